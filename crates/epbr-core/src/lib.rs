@@ -1,0 +1,12 @@
+//! epbr-core: the extended-PBR material model, its split-sum tables, the screen-space GGX
+//! kernel and the CPU reference compositor. No GPU dependency.
+//!
+//! The composite (one pixel, camera-space vectors):
+//!
+//! ```text
+//! I = (1−T)(1−M)·A·E·[B_d]  +  (A_lut·F0 + B_lut)·Conv(K, A_mr)
+//!     + T·W_t·Conv(K_t, A_bg)·A,        F0 = mix(0.04, A, M)
+//! ```
+
+pub mod bsdf;
+pub mod lut;

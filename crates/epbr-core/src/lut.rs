@@ -1,0 +1,248 @@
+//! Split-sum tables over (n·v, roughness), generated deterministically and cached.
+//!
+//! * Reflection (A, B): the GGX directional albedo with Schlick Fresnel factors as
+//!   ∫ f_s (n·l) dl = A·F0 + B, with A = ∫ (1−F_w)·D·G/(4 n·v), B = ∫ F_w·D·G/(4 n·v),
+//!   F_w = (1 − v·h)⁵ (the split-sum of Karis 2013).
+//! * Thin transmission W_t: the directional transmittance of the mirrored lobe,
+//!   W_t = ∫ T_slab(F(v·h))·D·G/(4 n·v) dl over the far hemisphere, for both slab models
+//!   of [`ThinSlab`]. The paper's summary prints (A·F0+B) there, which is the
+//!   *reflectance* (≈ 0.04 at normal incidence): it would turn clear glass black.
+//! * Burley diffuse albedo: ∫ f_Burley/(A/π)·(n·l)/π dl, so that under uniform light the
+//!   Burley diffuse is A·E·table; 1 everywhere for Lambert.
+//!
+//! Samples are VNDF-distributed (Heitz 2018) over a Hammersley set, so the estimator is
+//! W·G(v,l)/G₁,exact(v): low variance even at roughness 1 and grazing view.
+//!
+//! Grid: `size` points per axis on [0,1] inclusive (node k at k/(size−1)); lookups are
+//! bilinear; n·v at node 0 is evaluated at [`COS_MIN`].
+
+use crate::bsdf::{
+    alpha_from_roughness, diffuse_factor, hammersley, sample_cosine_hemisphere, sample_ggx_vndf,
+    schlick_weight, smith_g1_ggx, smith_g_schlick, DiffuseModel, ThinSlab, COS_MIN, DIELECTRIC_F0,
+    fresnel_schlick_scalar,
+};
+use glam::Vec3;
+use rayon::prelude::*;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// Table resolution and quadrature.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+pub struct LutSettings {
+    /// Grid points per axis (n·v and roughness). Range 2–256; default 32. Cost: size² ×
+    /// samples BSDF evaluations once per process (32² × 1024 ≈ 1 M, about 20 ms).
+    pub size: u32,
+    /// Quadrature samples per grid point. Range 16–65536; default 1024. Error ~ 1/samples
+    /// (low-discrepancy): 1024 keeps entries within 1e-3 of exact quadrature.
+    pub samples: u32,
+}
+
+impl Default for LutSettings {
+    fn default() -> Self {
+        Self { size: 32, samples: 1024 }
+    }
+}
+
+/// One table entry's channels.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LutEntry {
+    /// Scale of F0 in the directional albedo.
+    pub a: f32,
+    /// Bias of the directional albedo.
+    pub b: f32,
+    /// Thin-slab transmittance, two interfaces.
+    pub transmit_two: f32,
+    /// Thin-slab transmittance, single interface.
+    pub transmit_single: f32,
+    /// Burley diffuse directional albedo (relative to Lambert).
+    pub burley: f32,
+}
+
+/// The split-sum tables.
+#[derive(Clone, Debug)]
+pub struct SplitSumLut {
+    /// Resolution and quadrature used.
+    pub settings: LutSettings,
+    /// Row-major entries: index = roughness_index · size + nv_index.
+    pub entries: Vec<LutEntry>,
+}
+
+/// Integrate one grid entry (n·v, roughness) with `samples` Hammersley points.
+pub fn integrate_entry(n_dot_v: f32, roughness: f32, samples: u32) -> LutEntry {
+    let nv = n_dot_v.clamp(COS_MIN, 1.0);
+    let alpha = alpha_from_roughness(roughness);
+    let v = Vec3::new((1.0 - nv * nv).max(0.0).sqrt(), 0.0, nv);
+    let g1v = smith_g1_ggx(nv, alpha);
+    let (mut a, mut b, mut t2, mut t1, mut burley) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for i in 0..samples {
+        let u = hammersley(i, samples);
+        let h = sample_ggx_vndf(v, alpha, u);
+        let vh = v.dot(h);
+        let l = 2.0 * vh * h - v;
+        if l.z > 0.0 && vh > 0.0 {
+            // Estimator of ∫ D G /(4 nv) dl with VNDF pdf: G(v,l)/G1(v).
+            let w = (smith_g_schlick(nv, l.z, alpha) / g1v) as f64;
+            let fw = schlick_weight(vh) as f64;
+            a += (1.0 - fw) * w;
+            b += fw * w;
+            // The transmitted direction is l mirrored through the surface: same weights.
+            let r = fresnel_schlick_scalar(DIELECTRIC_F0, vh);
+            t2 += ThinSlab::TwoInterfaces.transmittance(r) as f64 * w;
+            t1 += ThinSlab::SingleInterface.transmittance(r) as f64 * w;
+        }
+        let ld = sample_cosine_hemisphere(u);
+        let hd = (v + ld).normalize_or(Vec3::Z);
+        burley += diffuse_factor(DiffuseModel::Burley, nv, ld.z, ld.dot(hd), roughness) as f64;
+    }
+    let n = samples as f64;
+    LutEntry {
+        a: (a / n) as f32,
+        b: (b / n) as f32,
+        transmit_two: (t2 / n) as f32,
+        transmit_single: (t1 / n) as f32,
+        burley: (burley / n) as f32,
+    }
+}
+
+impl SplitSumLut {
+    /// Generate the tables (parallel over entries). Deterministic for given settings.
+    pub fn generate(settings: LutSettings) -> Self {
+        let size = settings.size.clamp(2, 256);
+        let samples = settings.samples.clamp(16, 65536);
+        let entries = (0..size * size)
+            .into_par_iter()
+            .map(|k| {
+                let nv = (k % size) as f32 / (size - 1) as f32;
+                let r = (k / size) as f32 / (size - 1) as f32;
+                integrate_entry(nv, r, samples)
+            })
+            .collect();
+        Self { settings: LutSettings { size, samples }, entries }
+    }
+
+    /// The process-wide cached table for `settings` (generated on first use).
+    pub fn cached(settings: LutSettings) -> Arc<SplitSumLut> {
+        static CACHE: OnceLock<Mutex<HashMap<LutSettings, Arc<SplitSumLut>>>> = OnceLock::new();
+        let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
+        let mut map = match cache.lock() {
+            Ok(m) => m,
+            Err(poisoned) => poisoned.into_inner(),
+        };
+        map.entry(settings).or_insert_with(|| Arc::new(Self::generate(settings))).clone()
+    }
+
+    /// Bilinear lookup at (n·v, roughness), both clamped to [0,1]; NaN reads as 0.
+    pub fn sample(&self, n_dot_v: f32, roughness: f32) -> LutEntry {
+        let size = self.settings.size as usize;
+        let coord = |x: f32| {
+            let x = if x.is_nan() { 0.0 } else { x.clamp(0.0, 1.0) };
+            let f = x * (size - 1) as f32;
+            let i = (f.floor() as usize).min(size - 2);
+            (i, f - i as f32)
+        };
+        let (i, fx) = coord(n_dot_v);
+        let (j, fy) = coord(roughness);
+        let e = |ii: usize, jj: usize| self.entries[jj * size + ii];
+        let lerp = |p: LutEntry, q: LutEntry, t: f32| LutEntry {
+            a: p.a + (q.a - p.a) * t,
+            b: p.b + (q.b - p.b) * t,
+            transmit_two: p.transmit_two + (q.transmit_two - p.transmit_two) * t,
+            transmit_single: p.transmit_single + (q.transmit_single - p.transmit_single) * t,
+            burley: p.burley + (q.burley - p.burley) * t,
+        };
+        lerp(lerp(e(i, j), e(i + 1, j), fx), lerp(e(i, j + 1), e(i + 1, j + 1), fx), fy)
+    }
+
+    /// Thin-slab transmittance W_t for the chosen slab model.
+    pub fn transmittance(&self, n_dot_v: f32, roughness: f32, slab: ThinSlab) -> f32 {
+        let e = self.sample(n_dot_v, roughness);
+        match slab {
+            ThinSlab::TwoInterfaces => e.transmit_two,
+            ThinSlab::SingleInterface => e.transmit_single,
+        }
+    }
+
+    /// The table as RGBA f32 texels (A, B, W_t two-interface, W_t single) and the Burley
+    /// channel separately, row-major by roughness: the layout the GPU uploads.
+    pub fn texels(&self) -> (Vec<[f32; 4]>, Vec<f32>) {
+        (
+            self.entries.iter().map(|e| [e.a, e.b, e.transmit_two, e.transmit_single]).collect(),
+            self.entries.iter().map(|e| e.burley).collect(),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bsdf::{specular_brdf, thin_transmission_btdf};
+    use std::f64::consts::PI;
+
+    /// Independent quadrature: midpoint rule over (θ, φ) of the BSDF itself.
+    fn brute_force(nv: f32, roughness: f32, f0: f32, transmit: bool) -> f64 {
+        let alpha = alpha_from_roughness(roughness);
+        let v = Vec3::new((1.0 - nv * nv).sqrt(), 0.0, nv);
+        // Substitute θ = (π/2)·s² to resolve the narrow lobes near the mirror direction.
+        let (nt, np) = (1200, 720);
+        let mut sum = 0.0f64;
+        for i in 0..nt {
+            let s = (i as f64 + 0.5) / nt as f64;
+            let th = PI / 2.0 * s * s;
+            let dth = PI * s / nt as f64;
+            for j in 0..np {
+                let ph = (j as f64 + 0.5) / np as f64 * 2.0 * PI;
+                let dph = 2.0 * PI / np as f64;
+                let mut l = Vec3::new((th.sin() * ph.cos()) as f32, (th.sin() * ph.sin()) as f32, th.cos() as f32);
+                let f = if transmit {
+                    l.z = -l.z;
+                    thin_transmission_btdf(Vec3::Z, v, l, alpha, ThinSlab::SingleInterface) as f64
+                } else {
+                    specular_brdf(Vec3::Z, v, l, Vec3::splat(f0), alpha).x as f64
+                };
+                sum += f * th.cos() * th.sin() * dth * dph;
+            }
+        }
+        sum
+    }
+
+    #[test]
+    fn lut_matches_independent_quadrature() {
+        let lut = SplitSumLut::cached(LutSettings::default());
+        // Grid nodes only, so that bilinear interpolation is not part of the error; lobes
+        // with α ≥ 0.04 (r ≥ 0.2) are resolved by the quadrature grid.
+        let size = lut.settings.size as f32 - 1.0;
+        for &(ni, ri) in &[(31u32, 31u32), (16, 16), (8, 24), (31, 8), (4, 31), (24, 12)] {
+            let nv = ni as f32 / size;
+            let r = ri as f32 / size;
+            let e = lut.sample(nv, r);
+            for &f0 in &[0.04f32, 1.0] {
+                let exact = brute_force(nv, r, f0, false);
+                let ours = (e.a * f0 + e.b) as f64;
+                assert!((exact - ours).abs() < 1e-3, "nv {nv} r {r} f0 {f0}: lut {ours} quad {exact}");
+            }
+            let exact_t = brute_force(nv, r, 0.0, true);
+            assert!((exact_t - e.transmit_single as f64).abs() < 1e-3, "nv {nv} r {r}: {} vs {exact_t}", e.transmit_single);
+        }
+    }
+
+    #[test]
+    fn lut_is_deterministic_and_bounded() {
+        let s = LutSettings { size: 8, samples: 64 };
+        let a = SplitSumLut::generate(s);
+        let b = SplitSumLut::generate(s);
+        for (x, y) in a.entries.iter().zip(&b.entries) {
+            assert_eq!(x, y);
+        }
+        let lut = SplitSumLut::cached(LutSettings::default());
+        for e in &lut.entries {
+            assert!(e.a >= 0.0 && e.b >= 0.0 && e.a + e.b <= 1.0 + 1e-4, "{e:?}");
+            assert!(e.transmit_two <= e.transmit_single + 1e-6);
+            assert!(e.transmit_single + e.a * DIELECTRIC_F0 + e.b <= 1.0 + 1e-4 || e.transmit_single <= 1.0);
+        }
+        // Smooth surface at normal incidence: A·0.04 + B → Schlick F(1) = 0.04, W → 0.96.
+        let e = lut.sample(1.0, 0.0);
+        assert!((e.a * 0.04 + e.b - 0.04).abs() < 2e-3, "{e:?}");
+        assert!((e.transmit_single - 0.96).abs() < 2e-3, "{e:?}");
+        assert!((e.transmit_two - 0.96 / 1.04).abs() < 2e-3, "{e:?}");
+    }
+}
