@@ -10,3 +10,20 @@
 
 pub mod bsdf;
 pub mod lut;
+pub mod camera;
+pub mod error;
+#[cfg(feature = "io")]
+pub mod io;
+pub mod scene;
+
+pub use camera::Camera;
+pub use error::{Error, Result};
+pub use scene::{ChannelSource, Channels, LoadOptions, LoadedScene, Scene};
+pub mod kernel;
+#[cfg(feature = "io")]
+pub mod metrics;
+pub mod plan;
+pub mod reference;
+pub mod settings;
+
+pub use settings::Settings;

@@ -1,0 +1,73 @@
+//! Composite every scene of a shared-scenes folder with the CPU reference under a few
+//! setting variants and print the tonemapped-sRGB PSNR against `beauty.exr`.
+//!
+//! `cargo run --release -p epbr-core --example shared_scenes -- ../shared/scenes`
+
+use epbr_core::bsdf::{DiffuseModel, ThinSlab};
+use epbr_core::io::{read_rgb_exr, FolderSource};
+use epbr_core::metrics::psnr_tonemapped;
+use epbr_core::reference::composite_scene;
+use epbr_core::settings::{KernelMode, KernelShape, TransmissionLobe};
+use epbr_core::{ChannelSource, LoadOptions, Settings};
+use std::path::PathBuf;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let root = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "../shared/scenes".into()));
+    let only = std::env::args().nth(2);
+    let base = Settings::default();
+    let variants: Vec<(&str, Settings)> = vec![
+        ("default", base),
+        ("lambert", Settings { diffuse: DiffuseModel::Lambert, ..base }),
+        ("energy-conserving", Settings { diffuse_energy_conservation: true, ..base }),
+        ("two-interface slab", Settings { thin_slab: ThinSlab::TwoInterfaces, ..base }),
+        ("double-interface lobe", Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..base }),
+        ("gaussian", Settings { kernel_shape: KernelShape::Gaussian, ..base }),
+        ("taps64", Settings { taps: 64, ..base }),
+        ("exact2d", Settings { kernel_mode: KernelMode::Exact2d, ..base }),
+    ];
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
+    dirs.sort();
+    for dir in dirs {
+        let name = dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        let loaded = FolderSource::new(&dir).load(&LoadOptions::default())?;
+        let (_, _, beauty) = read_rgb_exr(&dir.join("beauty.exr"), 1 << 28)?;
+        let (_, _, h0) = read_rgb_exr(&dir.join("beauty_half0.exr"), 1 << 28)?;
+        let (_, _, h1) = read_rgb_exr(&dir.join("beauty_half1.exr"), 1 << 28)?;
+        print!("{name:10} noise floor {:.1} dB |", psnr_tonemapped(&h0, &h1));
+        for (label, s) in &variants {
+            if only.as_deref().is_some_and(|o| o != *label) && *label != "default" {
+                continue;
+            }
+            let t = std::time::Instant::now();
+            let out = composite_scene(&loaded.scene, s)?;
+            let p = psnr_tonemapped(&out.layers.image, &beauty);
+            print!(" {label}: {p:.2} ({:.0} ms) |", t.elapsed().as_secs_f64() * 1e3);
+            if let Ok(diag) = std::env::var("EPBR_DIAG") {
+                let k = epbr_core::metrics::tonemap_scale(&beauty);
+                let (w, h) = (loaded.scene.channels.width, loaded.scene.channels.height);
+                let d = std::path::Path::new(&diag);
+                std::fs::create_dir_all(d)?;
+                let ours = epbr_core::metrics::tonemap(&out.layers.image, k);
+                let refi = epbr_core::metrics::tonemap(&beauty, k);
+                let mut sheet = Vec::new();
+                for j in 0..h {
+                    for img in [&ours, &refi] {
+                        for i in 0..w {
+                            let p = img[j * w + i];
+                            sheet.extend([p.x, p.y, p.z].map(|c| (c * 255.0) as u8));
+                        }
+                    }
+                    for i in 0..w {
+                        let e = (ours[j * w + i] - refi[j * w + i]) * 4.0;
+                        let pos = e.max(glam::Vec3::ZERO).length().min(1.0);
+                        let neg = (-e).max(glam::Vec3::ZERO).length().min(1.0);
+                        sheet.extend([(pos * 255.0) as u8, 0, (neg * 255.0) as u8]);
+                    }
+                }
+                epbr_core::io::write_png_bytes(&d.join(format!("{name}_{label}.png")), 3 * w, h, sheet)?;
+            }
+        }
+        println!();
+    }
+    Ok(())
+}

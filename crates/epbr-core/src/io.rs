@@ -1,0 +1,480 @@
+//! Channel folders of EXR files (the canonical format of `../shared/scenes/*`), one
+//! multi-layer EXR holding the same channels as layers, and image writers.
+//!
+//! Written files go to a temporary name in the target folder and are renamed into place,
+//! so a failure never leaves a partial output behind.
+
+use crate::camera::{Camera, DepthKind, NormalSpace};
+use crate::error::{Error, Result};
+use crate::scene::{ChannelOrigin, ChannelSource, Channels, LoadOptions, LoadedScene, Scene};
+use glam::{Mat4, Vec3, Vec4};
+use std::path::{Path, PathBuf};
+
+/// Accepted file stems (case-insensitive) for each channel, canonical name first.
+pub const CHANNEL_ALIASES: &[(&str, &[&str])] = &[
+    ("albedo", &["albedo", "basecolor", "base_color", "diffuse_color", "diffusecolor", "color"]),
+    ("normal", &["normal", "normals", "n", "shading_normal"]),
+    ("depth", &["depth", "z", "distance", "d"]),
+    ("roughness", &["roughness", "rough", "r"]),
+    ("metallic", &["metallic", "metalness", "metal", "m"]),
+    ("transparency", &["transparency", "transmission", "spec_trans", "t"]),
+    ("irradiance", &["irradiance", "diffuse_irradiance", "e", "shading"]),
+    ("mirror", &["mirror", "mirror_reflectance", "a_mr", "reflection"]),
+    ("background", &["background", "a_bg", "background_radiance"]),
+    ("mirror_distance", &["mirror_distance", "reflection_distance"]),
+    ("background_distance", &["background_distance", "transmission_distance"]),
+    ("radiance", &["radiance", "lit", "direct"]),
+];
+
+/// Aliases of a canonical channel name.
+pub fn aliases(channel: &str) -> &'static [&'static str] {
+    CHANNEL_ALIASES.iter().find(|(c, _)| *c == channel).map(|(_, a)| *a).unwrap_or(&[])
+}
+
+/// One decoded EXR channel.
+struct RawChannel {
+    layer: String,
+    name: String,
+    values: Vec<f32>,
+}
+
+/// A decoded EXR: size plus its channels.
+struct RawImage {
+    width: usize,
+    height: usize,
+    channels: Vec<RawChannel>,
+}
+
+fn exr_error(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Exr { path: path.to_path_buf(), message: e.to_string() }
+}
+
+/// Read every channel of every layer, refusing oversized headers before allocating.
+fn read_exr(path: &Path, max_pixels: u64) -> Result<RawImage> {
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| exr_error(path, e))?;
+    let mut size = None;
+    for header in &meta.headers {
+        let (w, h) = (header.layer_size.width(), header.layer_size.height());
+        let pixels = w as u64 * h as u64;
+        if pixels > max_pixels {
+            return Err(Error::TooLarge { path: path.to_path_buf(), width: w, height: h, pixels, max: max_pixels });
+        }
+        size.get_or_insert((w, h));
+    }
+    let image = exr::prelude::read_all_flat_layers_from_file(path).map_err(|e| exr_error(path, e))?;
+    let (width, height) = size.unwrap_or((0, 0));
+    let mut channels = Vec::new();
+    for layer in &image.layer_data {
+        if (layer.size.width(), layer.size.height()) != (width, height) {
+            return Err(Error::ChannelLayout {
+                path: path.to_path_buf(),
+                message: format!("layers of different sizes ({}x{} and {width}x{height})", layer.size.width(), layer.size.height()),
+            });
+        }
+        let layer_name = layer.attributes.layer_name.as_ref().map(|t| t.to_string()).unwrap_or_default();
+        for ch in &layer.channel_data.list {
+            let full = ch.name.to_string();
+            // "albedo.R" in a single-part file is layer "albedo", channel "R".
+            let (sub_layer, name) = match full.rsplit_once('.') {
+                Some((l, n)) => (l.to_string(), n.to_string()),
+                None => (String::new(), full.clone()),
+            };
+            let layer = match (layer_name.is_empty(), sub_layer.is_empty()) {
+                (true, _) => sub_layer,
+                (false, true) => layer_name.clone(),
+                (false, false) => format!("{layer_name}.{sub_layer}"),
+            };
+            channels.push(RawChannel { layer, name, values: ch.sample_data.values_as_f32().collect() });
+        }
+    }
+    Ok(RawImage { width, height, channels })
+}
+
+fn channel_names(chs: &[&RawChannel]) -> String {
+    chs.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ")
+}
+
+/// Pick an RGB triple from the channels of one layer: R,G,B or X,Y,Z (any order in the
+/// file); a single channel is broadcast to grey.
+fn pick_rgb(path: &Path, chs: &[&RawChannel], note: &mut Option<String>) -> Result<Vec<Vec3>> {
+    let find = |names: &[&str]| -> Option<&RawChannel> {
+        chs.iter().copied().find(|c| names.iter().any(|n| c.name.eq_ignore_ascii_case(n)))
+    };
+    let triple = match (find(&["R", "red"]), find(&["G", "green"]), find(&["B", "blue"])) {
+        (Some(r), Some(g), Some(b)) => Some((r, g, b)),
+        _ => match (find(&["X"]), find(&["Y"]), find(&["Z"])) {
+            (Some(x), Some(y), Some(z)) => Some((x, y, z)),
+            _ => None,
+        },
+    };
+    if let Some((r, g, b)) = triple {
+        return Ok(r.values.iter().zip(&g.values).zip(&b.values).map(|((r, g), b)| Vec3::new(*r, *g, *b)).collect());
+    }
+    if chs.len() == 1 {
+        *note = Some(format!("single channel '{}' used as grey", chs[0].name));
+        return Ok(chs[0].values.iter().map(|v| Vec3::splat(*v)).collect());
+    }
+    Err(Error::ChannelLayout {
+        path: path.to_path_buf(),
+        message: format!("{} channels ({}) where RGB is expected", chs.len(), channel_names(chs)),
+    })
+}
+
+/// Pick a scalar: the only channel, else Y, else R, else the first.
+fn pick_scalar(path: &Path, chs: &[&RawChannel], note: &mut Option<String>) -> Result<Vec<f32>> {
+    if chs.is_empty() {
+        return Err(Error::ChannelLayout { path: path.to_path_buf(), message: "no channels".into() });
+    }
+    if chs.len() == 1 {
+        return Ok(chs[0].values.clone());
+    }
+    let pick = ["Y", "R", "Z", "A"]
+        .iter()
+        .find_map(|n| chs.iter().find(|c| c.name.eq_ignore_ascii_case(n)))
+        .unwrap_or(&chs[0]);
+    *note = Some(format!("channel '{}' of {} used", pick.name, chs.len()));
+    Ok(pick.values.clone())
+}
+
+/// Parsed `camera.json`.
+#[derive(serde::Deserialize)]
+struct CameraJson {
+    width: Option<usize>,
+    height: Option<usize>,
+    fov_y_deg: f32,
+    camera_to_world: [[f32; 4]; 4],
+    #[serde(default = "default_normal_space")]
+    normal_space: NormalSpace,
+    #[serde(default = "default_depth")]
+    depth: DepthKind,
+}
+
+fn default_normal_space() -> NormalSpace {
+    NormalSpace::World
+}
+fn default_depth() -> DepthKind {
+    DepthKind::Distance
+}
+
+/// Read `camera.json` (row-major camera-to-world, column 3 = position).
+pub fn read_camera(path: &Path) -> Result<Camera> {
+    let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+    let c: CameraJson =
+        serde_json::from_str(&text).map_err(|e| Error::Camera { path: path.to_path_buf(), message: e.to_string() })?;
+    if !(c.fov_y_deg.is_finite() && c.fov_y_deg > 0.0 && c.fov_y_deg < 180.0) {
+        return Err(Error::Camera {
+            path: path.to_path_buf(),
+            message: format!("fov_y_deg must be in (0, 180), got {}", c.fov_y_deg),
+        });
+    }
+    let m = c.camera_to_world;
+    if m.iter().flatten().any(|x| !x.is_finite()) {
+        return Err(Error::Camera { path: path.to_path_buf(), message: "camera_to_world has non-finite entries".into() });
+    }
+    let rows = m.map(Vec4::from_array);
+    let camera_to_world = Mat4::from_cols(rows[0], rows[1], rows[2], rows[3]).transpose();
+    Ok(Camera {
+        width: c.width.unwrap_or(0),
+        height: c.height.unwrap_or(0),
+        fov_y: c.fov_y_deg.to_radians(),
+        camera_to_world,
+        normal_space: c.normal_space,
+        depth: c.depth,
+    })
+}
+
+/// A folder of per-channel EXR files, or a single multi-layer EXR file.
+#[derive(Clone, Debug)]
+pub struct FolderSource {
+    /// The folder (or `.exr` file).
+    pub path: PathBuf,
+}
+
+impl FolderSource {
+    /// Source reading `path`.
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        Self { path: path.into() }
+    }
+}
+
+/// Channel data gathered from files before assembly.
+enum Data {
+    Rgb(Vec<Vec3>),
+    Scalar(Vec<f32>),
+}
+
+const RGB_CHANNELS: &[&str] = &["albedo", "normal", "irradiance", "mirror", "background", "radiance"];
+
+impl ChannelSource for FolderSource {
+    fn describe(&self) -> String {
+        self.path.display().to_string()
+    }
+
+    fn load(&self, options: &LoadOptions) -> Result<LoadedScene> {
+        let meta = std::fs::metadata(&self.path).map_err(|source| Error::Io { path: self.path.clone(), source })?;
+        let mut origins = Vec::new();
+        let mut found: Vec<(&'static str, PathBuf, Data)> = Vec::new();
+        let mut size: Option<(usize, usize, String)> = None;
+        let mut check_size = |path: &Path, w: usize, h: usize| -> Result<()> {
+            match &size {
+                None => {
+                    size = Some((w, h, path.display().to_string()));
+                    Ok(())
+                }
+                Some((ew, eh, reference)) if (*ew, *eh) != (w, h) => Err(Error::SizeMismatch {
+                    path: path.to_path_buf(),
+                    width: w,
+                    height: h,
+                    reference: reference.clone(),
+                    expected_width: *ew,
+                    expected_height: *eh,
+                }),
+                Some(_) => Ok(()),
+            }
+        };
+        let camera_dir;
+        if meta.is_file() {
+            // One multi-layer EXR: layers named after channels.
+            camera_dir = self.path.parent().map(Path::to_path_buf).unwrap_or_default();
+            let raw = read_exr(&self.path, options.max_pixels)?;
+            check_size(&self.path, raw.width, raw.height)?;
+            for (canon, names) in CHANNEL_ALIASES {
+                let layer = names.iter().find_map(|n| {
+                    let chs: Vec<&RawChannel> = raw.channels.iter().filter(|c| c.layer.eq_ignore_ascii_case(n)).collect();
+                    (!chs.is_empty()).then_some((n, chs))
+                });
+                if let Some((name, chs)) = layer {
+                    let mut note = None;
+                    let data = if RGB_CHANNELS.contains(canon) {
+                        Data::Rgb(pick_rgb(&self.path, &chs, &mut note)?)
+                    } else {
+                        Data::Scalar(pick_scalar(&self.path, &chs, &mut note)?)
+                    };
+                    let mut origin = format!("{} (layer '{name}')", self.path.display());
+                    if let Some(n) = note {
+                        origin = format!("{origin}: {n}");
+                    }
+                    origins.push(ChannelOrigin { channel: canon, origin, defaulted: false });
+                    found.push((canon, self.path.clone(), data));
+                }
+            }
+        } else {
+            camera_dir = self.path.clone();
+            let entries = std::fs::read_dir(&self.path).map_err(|source| Error::Io { path: self.path.clone(), source })?;
+            let mut files: Vec<PathBuf> = entries
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("exr")))
+                .collect();
+            files.sort();
+            for (canon, names) in CHANNEL_ALIASES {
+                let hit = names.iter().find_map(|n| {
+                    files.iter().find(|p| p.file_stem().is_some_and(|s| s.to_string_lossy().eq_ignore_ascii_case(n)))
+                });
+                let Some(path) = hit else { continue };
+                let raw = read_exr(path, options.max_pixels)?;
+                check_size(path, raw.width, raw.height)?;
+                let chs: Vec<&RawChannel> = raw.channels.iter().collect();
+                let mut note = None;
+                let data = if RGB_CHANNELS.contains(canon) {
+                    Data::Rgb(pick_rgb(path, &chs, &mut note)?)
+                } else {
+                    Data::Scalar(pick_scalar(path, &chs, &mut note)?)
+                };
+                if options.strict {
+                    let bad = match &data {
+                        Data::Rgb(v) => v.iter().filter(|x| !x.is_finite()).count(),
+                        Data::Scalar(v) => v.iter().filter(|x| x.is_nan() || **x == f32::NEG_INFINITY).count(),
+                    } as u64;
+                    if bad > 0 && *canon != "depth" {
+                        return Err(Error::NonFinite { path: path.clone(), count: bad });
+                    }
+                }
+                let mut origin = path.display().to_string();
+                if let Some(n) = note {
+                    origin = format!("{origin}: {n}");
+                }
+                origins.push(ChannelOrigin { channel: canon, origin, defaulted: false });
+                found.push((canon, path.clone(), data));
+            }
+        }
+
+        let mut take_rgb = |name: &str| -> Option<Vec<Vec3>> {
+            let pos = found.iter().position(|(c, _, _)| *c == name)?;
+            match found.swap_remove(pos).2 {
+                Data::Rgb(v) => Some(v),
+                Data::Scalar(v) => Some(v.into_iter().map(Vec3::splat).collect()),
+            }
+        };
+        let albedo = take_rgb("albedo");
+        let normal = take_rgb("normal");
+        let irradiance = take_rgb("irradiance");
+        let mirror = take_rgb("mirror");
+        let background = take_rgb("background");
+        let radiance = take_rgb("radiance");
+        let mut take_scalar = |name: &str| -> Option<Vec<f32>> {
+            let pos = found.iter().position(|(c, _, _)| *c == name)?;
+            match found.swap_remove(pos).2 {
+                Data::Scalar(v) => Some(v),
+                Data::Rgb(v) => Some(v.into_iter().map(|x| x.x).collect()),
+            }
+        };
+        let depth = take_scalar("depth");
+        let roughness = take_scalar("roughness");
+        let metallic = take_scalar("metallic");
+        let transparency = take_scalar("transparency");
+        let mirror_distance = take_scalar("mirror_distance");
+        let background_distance = take_scalar("background_distance");
+
+        let missing = |channel: &'static str| Error::MissingChannel {
+            dir: self.path.clone(),
+            channel,
+            candidates: aliases(channel).iter().map(|a| format!("{a}.exr")).collect::<Vec<_>>().join(", "),
+        };
+        let albedo = albedo.ok_or_else(|| missing("albedo"))?;
+        let normal = normal.ok_or_else(|| missing("normal"))?;
+        let depth = depth.ok_or_else(|| missing("depth"))?;
+        let roughness = roughness.ok_or_else(|| missing("roughness"))?;
+        let irradiance = irradiance.ok_or_else(|| missing("irradiance"))?;
+        let (width, height, _) = size.unwrap_or((0, 0, String::new()));
+        let n = width * height;
+        let mut default = |channel: &'static str, what: &str| {
+            origins.push(ChannelOrigin { channel, origin: what.to_string(), defaulted: true });
+        };
+        let metallic = metallic.unwrap_or_else(|| {
+            default("metallic", "no metallic file: M = 0");
+            vec![0.0; n]
+        });
+        let transparency = transparency.unwrap_or_else(|| {
+            default("transparency", "no transparency file: T = 0");
+            vec![0.0; n]
+        });
+        if mirror.is_none() {
+            default("mirror", "no mirror file: traced by SSRT");
+        }
+        let channels = Channels {
+            width,
+            height,
+            albedo,
+            normal,
+            depth,
+            roughness,
+            metallic,
+            transparency,
+            irradiance,
+            mirror,
+            background,
+            mirror_distance,
+            background_distance,
+            radiance,
+        };
+        let camera_path = camera_dir.join("camera.json");
+        let mut camera = if camera_path.exists() {
+            read_camera(&camera_path)?
+        } else {
+            default("camera", "no camera.json: 45° vertical field of view, camera-space normals, distance depth");
+            Camera::looking_down_z(width, height, 45.0)
+        };
+        if (camera.width != 0 && camera.width != width) || (camera.height != 0 && camera.height != height) {
+            return Err(Error::Camera {
+                path: camera_path,
+                message: format!("says {}x{} but the channels are {width}x{height}", camera.width, camera.height),
+            });
+        }
+        camera.width = width;
+        camera.height = height;
+        let needs_background = channels.transparency.iter().any(|t| *t > 0.0);
+        if needs_background && channels.background.is_none() {
+            default("background", "transparency > 0 but no background file: the background is the opaque layer");
+        }
+        let (scene, sanitized) = Scene::new(camera, channels);
+        Ok(LoadedScene { scene, origins, sanitized })
+    }
+}
+
+/// Read a single RGB EXR image (e.g. a `beauty.exr` reference).
+pub fn read_rgb_exr(path: &Path, max_pixels: u64) -> Result<(usize, usize, Vec<Vec3>)> {
+    let raw = read_exr(path, max_pixels)?;
+    let chs: Vec<&RawChannel> = raw.channels.iter().collect();
+    let mut note = None;
+    Ok((raw.width, raw.height, pick_rgb(path, &chs, &mut note)?))
+}
+
+/// Write through a temporary file in the same folder, then rename into place; on error
+/// the temporary file is removed and `path` is untouched.
+pub fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        return Err(Error::Io {
+            path: dir.to_path_buf(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "output folder does not exist"),
+        });
+    }
+    let file_name = path.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_else(|| "out".into());
+    let tmp = dir.join(format!(".{file_name}.{}.tmp", std::process::id()));
+    let result = write(&tmp).and_then(|()| {
+        std::fs::rename(&tmp, path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Write an RGB EXR (f32, or f16 with `half`), atomically.
+pub fn write_rgb_exr(path: &Path, width: usize, height: usize, pixels: &[Vec3], half: bool) -> Result<()> {
+    use exr::prelude::*;
+    write_atomic(path, |tmp| {
+        let err = |e: exr::error::Error| crate::error::Error::Write { path: path.to_path_buf(), message: e.to_string() };
+        if half {
+            let ch = SpecificChannels::rgb(|p: Vec2<usize>| {
+                let v = pixels[p.y() * width + p.x()];
+                (f16::from_f32(v.x), f16::from_f32(v.y), f16::from_f32(v.z))
+            });
+            Image::from_channels((width, height), ch).write().to_file(tmp).map_err(err)
+        } else {
+            let ch = SpecificChannels::rgb(|p: Vec2<usize>| {
+                let v = pixels[p.y() * width + p.x()];
+                (v.x, v.y, v.z)
+            });
+            Image::from_channels((width, height), ch).write().to_file(tmp).map_err(err)
+        }
+    })
+}
+
+/// Linear → sRGB transfer function, for x in [0,1].
+#[inline]
+pub fn linear_to_srgb(x: f32) -> f32 {
+    let x = if x.is_nan() { 0.0 } else { x.clamp(0.0, 1.0) };
+    if x <= 0.003_130_8 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// 8-bit sRGB of `scale·x` clamped to [0,1].
+pub fn to_srgb8(pixels: &[Vec3], scale: f32) -> Vec<u8> {
+    pixels
+        .iter()
+        .flat_map(|p| {
+            let q = *p * scale;
+            [q.x, q.y, q.z].map(|c| (linear_to_srgb(c) * 255.0 + 0.5) as u8)
+        })
+        .collect()
+}
+
+/// Write an 8-bit sRGB PNG of `pixels·2^exposure`, atomically.
+pub fn write_png(path: &Path, width: usize, height: usize, pixels: &[Vec3], exposure: f32) -> Result<()> {
+    let bytes = to_srgb8(pixels, exposure.exp2());
+    write_png_bytes(path, width, height, bytes)
+}
+
+/// Write 8-bit RGB bytes as PNG, atomically.
+pub fn write_png_bytes(path: &Path, width: usize, height: usize, bytes: Vec<u8>) -> Result<()> {
+    write_atomic(path, |tmp| {
+        let img = image::RgbImage::from_raw(width as u32, height as u32, bytes)
+            .ok_or_else(|| Error::Write { path: path.to_path_buf(), message: "buffer size mismatch".into() })?;
+        img.save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(|e| Error::Write { path: path.to_path_buf(), message: e.to_string() })
+    })
+}

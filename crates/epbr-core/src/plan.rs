@@ -1,0 +1,167 @@
+//! What a scene requires, derived from its data, and the passes that follow from it.
+//! Passes a scene does not need are never run (CPU) nor built or dispatched (GPU).
+
+use crate::bsdf::ALPHA_MIN;
+use crate::scene::Channels;
+use crate::settings::Settings;
+
+/// Roughness at and below which α is clamped to [`ALPHA_MIN`]: such lobes are narrower
+/// than 0.05 px at any sane focal length, so no blur is needed.
+pub fn blur_roughness_min() -> f32 {
+    ALPHA_MIN.sqrt()
+}
+
+/// The facts about a scene that select passes. Derived from channels with
+/// [`SceneFeatures::from_channels`], or stated by an engine that knows its materials.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct SceneFeatures {
+    /// Pixels that hit a surface.
+    pub surface_pixels: u64,
+    /// Pixels that hit nothing (shown from the background or environment).
+    pub sky_pixels: u64,
+    /// Pixels with T > 0.
+    pub transparent_pixels: u64,
+    /// Largest roughness over surface pixels.
+    pub max_roughness: f32,
+    /// Largest roughness over transparent pixels.
+    pub max_transparent_roughness: f32,
+    /// The mirror image is given (else traced).
+    pub mirror_given: bool,
+    /// Mirror travel distances are given.
+    pub mirror_distance_given: bool,
+    /// Background travel distances are given.
+    pub background_distance_given: bool,
+    /// A background image is given.
+    pub background_given: bool,
+    /// A radiance image to trace over is given.
+    pub radiance_given: bool,
+}
+
+impl SceneFeatures {
+    /// Derive the features from normalized channels.
+    pub fn from_channels(c: &Channels) -> Self {
+        let mut f = SceneFeatures {
+            surface_pixels: 0,
+            sky_pixels: 0,
+            transparent_pixels: 0,
+            max_roughness: 0.0,
+            max_transparent_roughness: 0.0,
+            mirror_given: c.mirror.is_some(),
+            mirror_distance_given: c.mirror_distance.is_some(),
+            background_distance_given: c.background_distance.is_some(),
+            background_given: c.background.is_some(),
+            radiance_given: c.radiance.is_some(),
+        };
+        for idx in 0..c.len() {
+            if !c.is_surface(idx) {
+                f.sky_pixels += 1;
+                continue;
+            }
+            f.surface_pixels += 1;
+            f.max_roughness = f.max_roughness.max(c.roughness[idx]);
+            if c.transparency[idx] > 0.0 {
+                f.transparent_pixels += 1;
+                f.max_transparent_roughness = f.max_transparent_roughness.max(c.roughness[idx]);
+            }
+        }
+        f
+    }
+}
+
+/// A compositor pass. The names are the shader entry points and the `reference` functions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+#[non_exhaustive]
+pub enum Pass {
+    /// SSRT of the mirror direction (radiance and/or travel distance).
+    TraceMirror,
+    /// Per-pixel kernel ellipses.
+    Footprint,
+    /// Horizontal blur of the mirror layer.
+    BlurMirrorHorizontal,
+    /// Vertical blur of the mirror layer.
+    BlurMirrorVertical,
+    /// Horizontal blur of the background layer (one per transmission blur).
+    BlurBackgroundHorizontal,
+    /// Vertical blur of the background layer.
+    BlurBackgroundVertical,
+    /// Layer compositing.
+    Composite,
+}
+
+/// One scheduled pass and why it is needed.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Step {
+    /// The pass.
+    pub pass: Pass,
+    /// Why the scene needs it.
+    pub reason: String,
+}
+
+/// The passes a scene needs, in order.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Plan {
+    /// What was derived from the data.
+    pub features: SceneFeatures,
+    /// The mirror must be traced (no mirror image).
+    pub trace_radiance: bool,
+    /// SSRT runs only to measure travel distances (mirror given, distance not).
+    pub trace_distance_only: bool,
+    /// The mirror layer is blurred.
+    pub blur_mirror: bool,
+    /// Number of background blurs (0, 1 or 2).
+    pub background_blurs: usize,
+    /// The scheduled passes.
+    pub steps: Vec<Step>,
+}
+
+impl Plan {
+    /// Plan the passes of a scene with `features` under `settings`.
+    pub fn new(features: SceneFeatures, settings: &Settings) -> Self {
+        let rmin = blur_roughness_min();
+        let any_surface = features.surface_pixels > 0;
+        let blur_mirror = any_surface && features.max_roughness > rmin;
+        let trace_radiance = any_surface && !features.mirror_given;
+        let trace_distance_only =
+            !trace_radiance && blur_mirror && !features.mirror_distance_given && settings.trace_missing_distance;
+        let background_blurs = if features.transparent_pixels > 0
+            && settings.transmission_lobe.lobe_roughness(features.max_transparent_roughness) > rmin
+        {
+            settings.transmission_lobe.blur_count()
+        } else {
+            0
+        };
+        let mut steps = Vec::new();
+        let mut add = |pass, reason: String| steps.push(Step { pass, reason });
+        if trace_radiance {
+            add(Pass::TraceMirror, "no mirror image: trace mirror reflectance by SSRT".into());
+        } else if trace_distance_only {
+            add(Pass::TraceMirror, "mirror image given without mirror_distance: trace for travel distance".into());
+        }
+        if blur_mirror || background_blurs > 0 {
+            add(Pass::Footprint, "some lobe is wider than a pixel".into());
+        }
+        if blur_mirror {
+            let why = format!("roughness up to {:.3} > {:.3}", features.max_roughness, rmin);
+            add(Pass::BlurMirrorHorizontal, why.clone());
+            add(Pass::BlurMirrorVertical, why);
+        }
+        for k in 0..background_blurs {
+            let why = format!(
+                "{} transparent pixels, roughness up to {:.3} (blur {} of {})",
+                features.transparent_pixels,
+                features.max_transparent_roughness,
+                k + 1,
+                background_blurs
+            );
+            add(Pass::BlurBackgroundHorizontal, why.clone());
+            add(Pass::BlurBackgroundVertical, why);
+        }
+        add(Pass::Composite, "always".into());
+        Plan { features, trace_radiance, trace_distance_only, blur_mirror, background_blurs, steps }
+    }
+
+    /// Whether `pass` is scheduled.
+    pub fn runs(&self, pass: Pass) -> bool {
+        self.steps.iter().any(|s| s.pass == pass)
+    }
+}

@@ -1,0 +1,481 @@
+//! The CPU reference compositor: one function per GPU pass, with the shader's names
+//! (`trace_mirror`, `footprint`, `blur_horizontal`, `blur_vertical`, `composite`), plus
+//! the exact non-separable 2D convolution used as the accuracy reference. It is the
+//! oracle the GPU tests compare against.
+//!
+//! Edge handling of the blurs: taps outside the image are skipped and the weights
+//! renormalized (no clamp-to-edge smearing). Depth discontinuities: mirror-layer taps are
+//! weighted by exp(−(plane distance / (tol·depth))²)·max(0, n·n′)^p, so a pixel never
+//! gathers another surface's mirror radiance; sky taps get weight 0. The background layer
+//! is radiance along view rays and is gathered without geometric weights.
+
+use crate::bsdf::{clamp_cos, f0_from_metallic, mirror_direction, DiffuseModel, DIELECTRIC_F0};
+use crate::kernel::{self, radius_px, weight_1d, weight_2d, Ellipse, Footprint};
+use crate::lut::SplitSumLut;
+use crate::plan::{Plan, SceneFeatures};
+use crate::scene::Scene;
+use crate::settings::{KernelMode, Settings, SsrtSettings};
+use glam::{Vec2, Vec3};
+use rayon::prelude::*;
+
+/// Per-pixel camera-space geometry for the bilateral weights.
+#[derive(Clone, Debug)]
+pub struct Geometry {
+    /// Position (camera space); zero where no surface.
+    pub position: Vec<Vec3>,
+    /// Unit normal; zero where no surface.
+    pub normal: Vec<Vec3>,
+    /// Distance; 0 where no surface.
+    pub depth: Vec<f32>,
+}
+
+impl Geometry {
+    /// Geometry of a normalized scene.
+    pub fn of(scene: &Scene) -> Self {
+        let c = &scene.channels;
+        let position = (0..c.len())
+            .map(|idx| {
+                let (i, j) = (idx % c.width, idx / c.width);
+                scene.camera.ray_dir(i as f32, j as f32) * c.depth[idx]
+            })
+            .collect();
+        Self { position, normal: c.normal.clone(), depth: c.depth.clone() }
+    }
+
+    /// Bilateral weight of tap `t` for centre `c`.
+    #[inline]
+    pub fn bilateral(&self, c: usize, t: usize, settings: &Settings) -> f32 {
+        if self.depth[t] <= 0.0 {
+            return 0.0;
+        }
+        let n = self.normal[c];
+        let plane = n.dot(self.position[t] - self.position[c]).abs() / (settings.depth_tolerance * self.depth[c]);
+        let facing = n.dot(self.normal[t]).max(0.0);
+        (-plane * plane).exp() * facing.powf(settings.normal_power)
+    }
+}
+
+/// Output of [`trace_mirror`].
+#[derive(Clone, Debug)]
+pub struct Traced {
+    /// Mirror radiance: conf·hit radiance + (1−conf)·environment.
+    pub radiance: Vec<Vec3>,
+    /// Hit distance along the mirror ray; +∞ on a miss.
+    pub distance: Vec<f32>,
+    /// Confidence in [0,1]: 1 for a clean hit, fading to 0 near the screen border; 0 miss.
+    pub confidence: Vec<f32>,
+}
+
+/// The `trace_mirror` pass: screen-space ray tracing along reflect(−v, n).
+///
+/// Linear march in screen space with perspective-correct depth (McGuire & Mara 2014),
+/// `stride_px` pixels a step, at most `max_steps`; a step whose ray depth passes behind
+/// the depth buffer by less than `thickness·depth` is a hit, refined by `refine_steps`
+/// bisections. Misses (off screen, behind the camera, no hit) return the environment.
+pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings) -> Traced {
+    let c = &scene.channels;
+    let (w, h) = (c.width, c.height);
+    let max_depth = c.depth.iter().copied().fold(0.0f32, f32::max);
+    let geometry = Geometry::of(scene);
+    let mut out = Traced { radiance: vec![settings.environment; w * h], distance: vec![f32::INFINITY; w * h], confidence: vec![0.0; w * h] };
+    let rows: Vec<(Vec<Vec3>, Vec<f32>, Vec<f32>)> = (0..h)
+        .into_par_iter()
+        .map(|j| {
+            let mut rad = vec![settings.environment; w];
+            let mut dist = vec![f32::INFINITY; w];
+            let mut conf = vec![0.0; w];
+            for i in 0..w {
+                let idx = j * w + i;
+                if !c.is_surface(idx) {
+                    continue;
+                }
+                let p = geometry.position[idx];
+                let n = geometry.normal[idx];
+                let v = -scene.camera.ray_dir(i as f32, j as f32);
+                let r = mirror_direction(n, v).normalize_or(n);
+                if let Some((hit_idx, t, fade)) = march(scene, &geometry, p, n, r, max_depth, &settings.ssrt) {
+                    rad[i] = radiance[hit_idx] * fade + settings.environment * (1.0 - fade);
+                    dist[i] = t;
+                    conf[i] = fade;
+                }
+            }
+            (rad, dist, conf)
+        })
+        .collect();
+    for (j, (rad, dist, conf)) in rows.into_iter().enumerate() {
+        out.radiance[j * w..(j + 1) * w].copy_from_slice(&rad);
+        out.distance[j * w..(j + 1) * w].copy_from_slice(&dist);
+        out.confidence[j * w..(j + 1) * w].copy_from_slice(&conf);
+    }
+    out
+}
+
+/// Planar (−z) depth of the surface at pixel `idx`; 0 where no surface.
+#[inline]
+fn planar_depth(geometry: &Geometry, idx: usize) -> f32 {
+    -geometry.position[idx].z
+}
+
+/// March one ray; returns (hit pixel, distance, confidence).
+fn march(scene: &Scene, g: &Geometry, p: Vec3, n: Vec3, r: Vec3, max_depth: f32, s: &SsrtSettings) -> Option<(usize, f32, f32)> {
+    let cam = &scene.camera;
+    let (w, h) = (scene.channels.width as f32, scene.channels.height as f32);
+    let origin = p + n * (1e-3 * (-p.z).max(1e-3));
+    let mut length = s.max_distance_scale * max_depth.max(1e-3);
+    // Clip the ray at a near plane just in front of the camera.
+    let near = -1e-3 * max_depth.max(1e-3);
+    if origin.z + r.z * length > near {
+        if r.z.abs() < 1e-12 {
+            return None;
+        }
+        length = (near - origin.z) / r.z;
+        if length <= 0.0 {
+            return None;
+        }
+    }
+    let end = origin + r * length;
+    let (h0, h1) = (cam.project(origin)?, cam.project(end)?);
+    let (k0, k1) = (1.0 / -origin.z, 1.0 / -end.z);
+    let delta = Vec2::new(h1.0 - h0.0, h1.1 - h0.1);
+    let screen_len = delta.length();
+    if screen_len < 1e-6 {
+        return None;
+    }
+    let steps_needed = (screen_len / s.stride_px).ceil().max(1.0);
+    let steps = steps_needed.min(s.max_steps as f32) as u32;
+    let dt = 1.0 / steps_needed;
+    // Ray depth at parameter t (screen-linear), perspective-correct.
+    let ray_depth = |t: f32| 1.0 / (k0 + (k1 - k0) * t);
+    let pixel = |t: f32| -> Option<usize> {
+        let x = h0.0 + delta.x * t;
+        let y = h0.1 + delta.y * t;
+        if x < 0.0 || y < 0.0 || x >= w || y >= h {
+            return None;
+        }
+        Some(y as usize * scene.channels.width + x as usize)
+    };
+    let start_idx = pixel(0.0);
+    let mut t_prev = 0.0f32;
+    for step in 1..=steps {
+        let t = (step as f32 * dt).min(1.0);
+        let idx = pixel(t)?;
+        if Some(idx) == start_idx {
+            t_prev = t;
+            continue;
+        }
+        let scene_z = planar_depth(g, idx);
+        let rz = ray_depth(t);
+        if g.depth[idx] > 0.0 && rz >= scene_z && rz <= scene_z * (1.0 + s.thickness) {
+            // Bisection between t_prev (in front) and t (behind).
+            let (mut lo, mut hi) = (t_prev, t);
+            for _ in 0..s.refine_steps {
+                let mid = 0.5 * (lo + hi);
+                let Some(mi) = pixel(mid) else { break };
+                let z = planar_depth(g, mi);
+                if g.depth[mi] > 0.0 && ray_depth(mid) >= z {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            let hit = pixel(hi).unwrap_or(idx);
+            if g.depth[hit] <= 0.0 {
+                return None;
+            }
+            let dist = (g.position[hit] - origin).length();
+            // Fade hits near the screen border, where the traced data ends.
+            let (hx, hy) = ((hit % scene.channels.width) as f32, (hit / scene.channels.width) as f32);
+            let border = hx.min(w - 1.0 - hx).min(hy).min(h - 1.0 - hy);
+            let fade = (border / (0.05 * w.min(h)).max(1.0)).clamp(0.0, 1.0);
+            return Some((hit, dist, fade));
+        }
+        t_prev = t;
+    }
+    None
+}
+
+/// Travel distances for the kernels: the channels when given, else SSRT hit distances
+/// (when `traced` is given), else the documented fallbacks of [`Settings`].
+pub fn travel_distances(scene: &Scene, settings: &Settings, traced: Option<&Traced>) -> (Vec<f32>, Vec<f32>) {
+    let c = &scene.channels;
+    let max_depth = c.depth.iter().copied().fold(0.0f32, f32::max);
+    let far = settings.fallback_distance_scale * max_depth;
+    let mirror = match (&c.mirror_distance, traced) {
+        (Some(d), _) => d.iter().map(|&x| if x.is_infinite() { f32::INFINITY } else { x }).collect(),
+        (None, Some(t)) => t.distance.iter().map(|&x| if x.is_finite() { x } else { far }).collect(),
+        (None, None) => vec![far; c.len()],
+    };
+    let background = match &c.background_distance {
+        Some(d) => d
+            .iter()
+            .zip(&c.depth)
+            .map(|(&x, &dv)| if x > 0.0 { x } else { settings.background_distance_fallback * dv })
+            .collect(),
+        None => c.depth.iter().map(|&dv| settings.background_distance_fallback * dv).collect(),
+    };
+    (mirror, background)
+}
+
+/// The `footprint` pass (see [`kernel::footprint`]).
+pub fn footprint(scene: &Scene, settings: &Settings, mirror_distance: &[f32], background_distance: &[f32]) -> Vec<Footprint> {
+    kernel::footprint(scene, settings, mirror_distance, background_distance)
+}
+
+/// One separable 1D pass along `axis` (0 = x, 1 = y) with per-pixel kernels.
+fn blur_axis(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    src: &[Vec3],
+    kernels: &[Ellipse],
+    settings: &Settings,
+    axis: usize,
+) -> Vec<Vec3> {
+    let (w, h) = (scene.channels.width, scene.channels.height);
+    let mut out = src.to_vec();
+    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
+        for (i, px) in row.iter_mut().enumerate() {
+            let idx = j * w + i;
+            let k = kernels[idx];
+            let c = if axis == 0 { k.scale_x() } else { k.scale_y() };
+            let radius = radius_px(c, settings);
+            if radius < 0.5 || c <= 0.0 {
+                continue;
+            }
+            let stride = (radius / settings.taps as f32).max(1.0);
+            let n = (radius / stride).floor() as i32;
+            let mut sum = Vec3::ZERO;
+            let mut wsum = 0.0f32;
+            for t in -n..=n {
+                let off = (t as f32 * stride).round() as isize;
+                let (ti, tj) = if axis == 0 { (i as isize + off, j as isize) } else { (i as isize, j as isize + off) };
+                if ti < 0 || tj < 0 || ti >= w as isize || tj >= h as isize {
+                    continue;
+                }
+                let tidx = tj as usize * w + ti as usize;
+                let mut wt = weight_1d(settings.kernel_shape, t as f32 * stride / c);
+                if let Some(g) = geometry {
+                    if tidx != idx {
+                        wt *= g.bilateral(idx, tidx, settings);
+                    }
+                }
+                sum += src[tidx] * wt;
+                wsum += wt;
+            }
+            if wsum > 0.0 {
+                *px = sum / wsum;
+            }
+        }
+    });
+    out
+}
+
+/// The `blur_horizontal` pass: 1D blur along x with each pixel's kernel scale √C_xx.
+/// `geometry` enables the bilateral weights (mirror layer); `None` gathers freely.
+pub fn blur_horizontal(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec3], kernels: &[Ellipse], settings: &Settings) -> Vec<Vec3> {
+    blur_axis(scene, geometry, src, kernels, settings, 0)
+}
+
+/// The `blur_vertical` pass: 1D blur along y with each pixel's kernel scale √C_yy.
+pub fn blur_vertical(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec3], kernels: &[Ellipse], settings: &Settings) -> Vec<Vec3> {
+    blur_axis(scene, geometry, src, kernels, settings, 1)
+}
+
+/// The exact, oriented, non-separable 2D convolution: every pixel within the radius,
+/// weight = profile(Δᵀ C⁻¹ Δ) × bilateral. The accuracy reference of the separable pair.
+pub fn blur_exact_2d(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec3], kernels: &[Ellipse], settings: &Settings) -> Vec<Vec3> {
+    let (w, h) = (scene.channels.width, scene.channels.height);
+    let mut out = src.to_vec();
+    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
+        for (i, px) in row.iter_mut().enumerate() {
+            let idx = j * w + i;
+            let k = kernels[idx];
+            let rx = radius_px(k.scale_x(), settings);
+            let ry = radius_px(k.scale_y(), settings);
+            if rx < 0.5 && ry < 0.5 {
+                continue;
+            }
+            let (rx, ry) = (rx.floor() as isize, ry.floor() as isize);
+            let mut sum = Vec3::ZERO;
+            let mut wsum = 0.0f32;
+            for dy in -ry..=ry {
+                let tj = j as isize + dy;
+                if tj < 0 || tj >= h as isize {
+                    continue;
+                }
+                for dx in -rx..=rx {
+                    let ti = i as isize + dx;
+                    if ti < 0 || ti >= w as isize {
+                        continue;
+                    }
+                    let tidx = tj as usize * w + ti as usize;
+                    let q = k.mahalanobis2(Vec2::new(dx as f32, dy as f32));
+                    let mut wt = weight_2d(settings.kernel_shape, q);
+                    if let Some(g) = geometry {
+                        if tidx != idx {
+                            wt *= g.bilateral(idx, tidx, settings);
+                        }
+                    }
+                    sum += src[tidx] * wt;
+                    wsum += wt;
+                }
+            }
+            if wsum > 0.0 {
+                *px = sum / wsum;
+            }
+        }
+    });
+    out
+}
+
+/// Apply the configured kernel (separable pair or exact 2D).
+pub fn convolve(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec3], kernels: &[Ellipse], settings: &Settings) -> Vec<Vec3> {
+    match settings.kernel_mode {
+        // Vertical first: the second pass gathers along rows, where kernels vary least
+        // (depth and hence footprint change mostly with the image row on floors and
+        // walls), so its inputs were blurred with nearly the centre pixel's own kernel.
+        KernelMode::Separable => {
+            let tmp = blur_vertical(scene, geometry, src, kernels, settings);
+            blur_horizontal(scene, geometry, &tmp, kernels, settings)
+        }
+        KernelMode::Exact2d => blur_exact_2d(scene, geometry, src, kernels, settings),
+    }
+}
+
+/// The composited image and its layers.
+#[derive(Clone, Debug)]
+pub struct Layers {
+    /// Final image: diffuse + specular + transmission (+ what sky pixels show).
+    pub image: Vec<Vec3>,
+    /// (1−T)(1−M)·A·E·B_d.
+    pub diffuse: Vec<Vec3>,
+    /// (A_lut·F0 + B_lut)·Conv(K, A_mr).
+    pub specular: Vec<Vec3>,
+    /// T·W_t·Conv(K_t, A_bg)·A.
+    pub transmission: Vec<Vec3>,
+}
+
+/// The diffuse layer alone: (1−T)(1−M)·A·E·B_d (SSRT's fallback radiance).
+pub fn diffuse_layer(scene: &Scene, lut: &SplitSumLut, settings: &Settings) -> Vec<Vec3> {
+    let c = &scene.channels;
+    (0..c.len())
+        .into_par_iter()
+        .map(|idx| {
+            if !c.is_surface(idx) {
+                return c.background.as_ref().map_or(settings.environment, |b| b[idx]);
+            }
+            let (i, j) = (idx % c.width, idx / c.width);
+            let v = -scene.camera.ray_dir(i as f32, j as f32);
+            diffuse_term(scene, lut, settings, idx, clamp_cos(c.normal[idx].dot(v)))
+        })
+        .collect()
+}
+
+#[inline]
+fn diffuse_term(scene: &Scene, lut: &SplitSumLut, settings: &Settings, idx: usize, n_dot_v: f32) -> Vec3 {
+    let c = &scene.channels;
+    let t = c.transparency[idx];
+    let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
+    let e = lut.sample(n_dot_v, c.roughness[idx]);
+    let mut factor = match settings.diffuse {
+        DiffuseModel::Burley => e.burley,
+        _ => 1.0,
+    };
+    if settings.diffuse_energy_conservation {
+        factor *= (1.0 - (e.a * DIELECTRIC_F0 + e.b)).max(0.0);
+    }
+    c.albedo[idx] * c.irradiance[idx] * ((1.0 - t) * (1.0 - m) * factor)
+}
+
+/// The `composite` pass: I = diffuse + specular + transmission; pixels without a surface
+/// show the background (else the environment).
+pub fn composite(scene: &Scene, lut: &SplitSumLut, settings: &Settings, mirror: &[Vec3], background: &[Vec3]) -> Layers {
+    let c = &scene.channels;
+    let n = c.len();
+    let px: Vec<[Vec3; 4]> = (0..n)
+        .into_par_iter()
+        .map(|idx| {
+            if !c.is_surface(idx) {
+                let sky = c.background.as_ref().map_or(settings.environment, |b| b[idx]);
+                return [sky, Vec3::ZERO, Vec3::ZERO, Vec3::ZERO];
+            }
+            let (i, j) = (idx % c.width, idx / c.width);
+            let v = -scene.camera.ray_dir(i as f32, j as f32);
+            let n_dot_v = clamp_cos(c.normal[idx].dot(v));
+            let t = c.transparency[idx];
+            let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
+            let a = c.albedo[idx];
+            let r = c.roughness[idx];
+            let e = lut.sample(n_dot_v, r);
+            let diffuse = diffuse_term(scene, lut, settings, idx, n_dot_v);
+            let f0 = f0_from_metallic(a, m);
+            let specular = (f0 * e.a + Vec3::splat(e.b)) * mirror[idx];
+            let transmission = if t > 0.0 {
+                let wt = lut.transmittance(n_dot_v, settings.transmission_lobe.lobe_roughness(r), settings.thin_slab);
+                background[idx] * a * (t * wt)
+            } else {
+                Vec3::ZERO
+            };
+            [diffuse + specular + transmission, diffuse, specular, transmission]
+        })
+        .collect();
+    let pick = |k: usize| px.iter().map(|p| p[k]).collect::<Vec<_>>();
+    Layers { image: pick(0), diffuse: pick(1), specular: pick(2), transmission: pick(3) }
+}
+
+/// Everything a full CPU composite produced.
+#[derive(Clone, Debug)]
+pub struct Output {
+    /// The image and layers.
+    pub layers: Layers,
+    /// The plan that was run.
+    pub plan: Plan,
+    /// Mirror radiance before blurring (given or traced).
+    pub mirror: Vec<Vec3>,
+    /// SSRT result, when traced.
+    pub traced: Option<Traced>,
+}
+
+/// Composite a scene on the CPU, running only the passes its [`Plan`] schedules.
+pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Output> {
+    settings.validate()?;
+    let c = &scene.channels;
+    let lut = SplitSumLut::cached(settings.lut);
+    let plan = Plan::new(SceneFeatures::from_channels(c), settings);
+    let geometry = Geometry::of(scene);
+    let traced = if plan.trace_radiance || plan.trace_distance_only {
+        let radiance = match &c.radiance {
+            Some(r) => r.clone(),
+            None => diffuse_layer(scene, &lut, settings),
+        };
+        Some(trace_mirror(scene, &radiance, settings))
+    } else {
+        None
+    };
+    let mirror = match (&c.mirror, &traced) {
+        (Some(m), _) => m.clone(),
+        (None, Some(t)) => t.radiance.clone(),
+        (None, None) => vec![settings.environment; c.len()],
+    };
+    let background_src = match (&c.background, &c.radiance) {
+        (Some(b), _) => b.clone(),
+        (None, Some(r)) => r.clone(),
+        (None, None) => vec![settings.environment; c.len()],
+    };
+    let (dm, db) = travel_distances(scene, settings, traced.as_ref());
+    let fp = if plan.blur_mirror || plan.background_blurs > 0 { footprint(scene, settings, &dm, &db) } else { Vec::new() };
+    let blurred_mirror = if plan.blur_mirror {
+        let k: Vec<Ellipse> = fp.iter().map(|f| f.mirror).collect();
+        convolve(scene, Some(&geometry), &mirror, &k, settings)
+    } else {
+        mirror.clone()
+    };
+    let mut blurred_background = background_src;
+    if plan.background_blurs > 0 {
+        let k: Vec<Ellipse> = fp.iter().map(|f| f.background).collect();
+        for _ in 0..plan.background_blurs {
+            blurred_background = convolve(scene, None, &blurred_background, &k, settings);
+        }
+    }
+    let layers = composite(scene, &lut, settings, &blurred_mirror, &blurred_background);
+    Ok(Output { layers, plan, mirror, traced })
+}

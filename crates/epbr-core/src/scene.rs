@@ -1,0 +1,300 @@
+//! Channel buffers, their normalization to camera space, and the input-sanitizing rule.
+//!
+//! The seam for channel producers is [`ChannelSource`]: the EXR folder reader implements
+//! it today; a glTF rasterizer will implement it later and nothing downstream changes.
+
+use crate::camera::{Camera, DepthKind, NormalSpace};
+use crate::error::Result;
+use glam::Vec3;
+
+/// Largest radiance kept: +Inf and values above become 1e30 (finite in f32 even after
+/// the kernel's weighted sums and the composite's three terms).
+pub const RADIANCE_MAX: f32 = 1e30;
+
+/// Distances at or above this mean "escaped": the renderer's 1e9 convention.
+pub const DISTANCE_ESCAPE: f32 = 1e9;
+
+/// All channels of one frame, at image resolution, row-major from the top row.
+///
+/// After [`Channels::normalize`]: normals are unit camera-space vectors (or zero where no
+/// surface was hit), depth is Euclidean distance (0 = no surface), every value is finite
+/// and in range, and distances are ≥ 0 with `f32::INFINITY` for "escaped".
+#[derive(Clone, Debug, Default)]
+pub struct Channels {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Base colour A, [0,1].
+    pub albedo: Vec<Vec3>,
+    /// Shading normal N.
+    pub normal: Vec<Vec3>,
+    /// Depth D (see [`DepthKind`] before normalization; distance after).
+    pub depth: Vec<f32>,
+    /// Perceptual roughness R, [0,1].
+    pub roughness: Vec<f32>,
+    /// Metallic M, [0,1].
+    pub metallic: Vec<f32>,
+    /// Transparency T, [0,1].
+    pub transparency: Vec<f32>,
+    /// Diffuse irradiance E, scaled so diffuse = A·E (radiance units).
+    pub irradiance: Vec<Vec3>,
+    /// Mirror reflectance A_mr: radiance along reflect(−v, n). `None` → traced.
+    pub mirror: Option<Vec<Vec3>>,
+    /// Background radiance A_bg (scene without transparent objects).
+    pub background: Option<Vec<Vec3>>,
+    /// Distance from the hit to the next surface along the mirror direction.
+    pub mirror_distance: Option<Vec<f32>>,
+    /// Distance from glass to the next opaque surface along the view ray.
+    pub background_distance: Option<Vec<f32>>,
+    /// Radiance image SSRT traces over (else the composited opaque layer).
+    pub radiance: Option<Vec<Vec3>>,
+}
+
+/// What sanitizing changed, per channel: values that were NaN or ±Inf.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct SanitizeReport {
+    /// (channel name, count of non-finite values replaced).
+    pub non_finite: Vec<(&'static str, u64)>,
+    /// Pixels that are not surfaces (depth 0/non-finite or zero normal).
+    pub sky_pixels: u64,
+}
+
+impl SanitizeReport {
+    /// Total non-finite values replaced.
+    pub fn total_non_finite(&self) -> u64 {
+        self.non_finite.iter().map(|(_, n)| n).sum()
+    }
+}
+
+/// Sanitize a factor in [0,1]: NaN → 0, ±Inf → clamp (+Inf → 1, −Inf → 0).
+#[inline]
+pub fn sanitize_unit(x: f32) -> f32 {
+    if x.is_nan() {
+        0.0
+    } else {
+        x.clamp(0.0, 1.0)
+    }
+}
+
+/// Sanitize radiance: NaN and −Inf → 0, negatives → 0, +Inf and > 1e30 → 1e30.
+#[inline]
+pub fn sanitize_radiance(x: f32) -> f32 {
+    if x.is_nan() {
+        0.0
+    } else {
+        x.clamp(0.0, RADIANCE_MAX)
+    }
+}
+
+/// Sanitize a distance: NaN → 0 (contact: no blur, the conservative choice), negatives →
+/// 0, ≥ 1e9 or +Inf → +Inf (escaped).
+#[inline]
+pub fn sanitize_distance(x: f32) -> f32 {
+    if x.is_nan() || x <= 0.0 {
+        0.0
+    } else if x >= DISTANCE_ESCAPE {
+        f32::INFINITY
+    } else {
+        x
+    }
+}
+
+fn count_non_finite_f(v: &[f32]) -> u64 {
+    v.iter().filter(|x| !x.is_finite()).count() as u64
+}
+
+fn count_non_finite_v(v: &[Vec3]) -> u64 {
+    v.iter().filter(|x| !x.is_finite()).count() as u64
+}
+
+impl Channels {
+    /// Number of pixels.
+    pub fn len(&self) -> usize {
+        self.width * self.height
+    }
+
+    /// True for a 0×0 frame.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// A constant-material frame of `width`×`height` facing the camera (tests, examples).
+    pub fn uniform(width: usize, height: usize, albedo: Vec3, roughness: f32, depth: f32) -> Self {
+        let n = width * height;
+        Self {
+            width,
+            height,
+            albedo: vec![albedo; n],
+            normal: vec![Vec3::Z; n],
+            depth: vec![depth; n],
+            roughness: vec![roughness; n],
+            metallic: vec![0.0; n],
+            transparency: vec![0.0; n],
+            irradiance: vec![Vec3::ONE; n],
+            mirror: Some(vec![Vec3::ONE; n]),
+            background: None,
+            mirror_distance: None,
+            background_distance: None,
+            radiance: None,
+        }
+    }
+
+    /// True where a surface was hit.
+    #[inline]
+    pub fn is_surface(&self, idx: usize) -> bool {
+        self.depth[idx] > 0.0 && self.normal[idx] != Vec3::ZERO
+    }
+
+    /// Bring the channels to the canonical form (camera-space unit normals, Euclidean
+    /// depth, finite in-range values) and count what the sanitizing rule replaced.
+    ///
+    /// The rule: NaN → 0 everywhere; factors clamp to [0,1]; radiance clamps to
+    /// [0, 1e30]; a pixel whose depth is ≤ 0 or non-finite, or whose normal is non-finite
+    /// or shorter than 1e-6, is "no surface" (depth 0, normal 0) and shows what lies
+    /// behind; distances follow [`sanitize_distance`]. `camera` is updated to say the
+    /// channels are now camera-space normals and distance depth.
+    pub fn normalize(&mut self, camera: &mut Camera) -> SanitizeReport {
+        let mut report = SanitizeReport::default();
+        let mut note = |name: &'static str, n: u64| {
+            if n > 0 {
+                report.non_finite.push((name, n));
+            }
+        };
+        note("albedo", count_non_finite_v(&self.albedo));
+        note("normal", count_non_finite_v(&self.normal));
+        note("depth", self.depth.iter().filter(|x| x.is_nan() || **x == f32::NEG_INFINITY).count() as u64);
+        note("roughness", count_non_finite_f(&self.roughness));
+        note("metallic", count_non_finite_f(&self.metallic));
+        note("transparency", count_non_finite_f(&self.transparency));
+        note("irradiance", count_non_finite_v(&self.irradiance));
+        if let Some(m) = &self.mirror {
+            note("mirror", count_non_finite_v(m));
+        }
+        if let Some(b) = &self.background {
+            note("background", count_non_finite_v(b));
+        }
+        if let Some(r) = &self.radiance {
+            note("radiance", count_non_finite_v(r));
+        }
+        if let Some(d) = &self.mirror_distance {
+            note("mirror_distance", d.iter().filter(|x| x.is_nan()).count() as u64);
+        }
+        if let Some(d) = &self.background_distance {
+            note("background_distance", d.iter().filter(|x| x.is_nan()).count() as u64);
+        }
+
+        let unit3 = |v: Vec3| Vec3::new(sanitize_unit(v.x), sanitize_unit(v.y), sanitize_unit(v.z));
+        let rad3 = |v: Vec3| Vec3::new(sanitize_radiance(v.x), sanitize_radiance(v.y), sanitize_radiance(v.z));
+        self.albedo.iter_mut().for_each(|a| *a = unit3(*a));
+        for x in self.roughness.iter_mut().chain(self.metallic.iter_mut()).chain(self.transparency.iter_mut()) {
+            *x = sanitize_unit(*x);
+        }
+        self.irradiance.iter_mut().for_each(|e| *e = rad3(*e));
+        for img in [&mut self.mirror, &mut self.background, &mut self.radiance].into_iter().flatten() {
+            img.iter_mut().for_each(|e| *e = rad3(*e));
+        }
+        for d in [&mut self.mirror_distance, &mut self.background_distance].into_iter().flatten() {
+            d.iter_mut().for_each(|x| *x = sanitize_distance(*x));
+        }
+
+        let to_camera = camera.world_to_camera_rotation();
+        let (w, h) = (self.width, self.height);
+        for j in 0..h {
+            for i in 0..w {
+                let idx = j * w + i;
+                let ray = camera.ray_dir(i as f32, j as f32);
+                let mut d = self.depth[idx];
+                if d.is_finite() && d > 0.0 && camera.depth == DepthKind::Z {
+                    d /= (-ray.z).max(1e-6);
+                }
+                let mut n = self.normal[idx];
+                if camera.normal_space == NormalSpace::World {
+                    n = to_camera * n;
+                }
+                let len = n.length();
+                let surface = d.is_finite() && d > 0.0 && len.is_finite() && len > 1e-6;
+                if surface {
+                    self.depth[idx] = d;
+                    self.normal[idx] = n / len;
+                } else {
+                    self.depth[idx] = 0.0;
+                    self.normal[idx] = Vec3::ZERO;
+                    report.sky_pixels += 1;
+                }
+            }
+        }
+        camera.normal_space = NormalSpace::Camera;
+        camera.depth = DepthKind::Distance;
+        report
+    }
+
+    /// Zero-based index of pixel (i, j).
+    #[inline]
+    pub fn index(&self, i: usize, j: usize) -> usize {
+        j * self.width + i
+    }
+}
+
+/// A frame ready to composite: camera plus normalized channels.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// The camera (after normalization: camera-space normals, distance depth).
+    pub camera: Camera,
+    /// The channels.
+    pub channels: Channels,
+}
+
+impl Scene {
+    /// Normalize `channels` for `camera` and wrap them.
+    pub fn new(mut camera: Camera, mut channels: Channels) -> (Self, SanitizeReport) {
+        let report = channels.normalize(&mut camera);
+        (Self { camera, channels }, report)
+    }
+}
+
+/// Where one channel came from.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct ChannelOrigin {
+    /// Canonical channel name (`albedo`, `normal`...).
+    pub channel: &'static str,
+    /// Where it was read ("scene/basecolor.exr"), or how it was defaulted.
+    pub origin: String,
+    /// True when no file provided it and a documented default was used.
+    pub defaulted: bool,
+}
+
+/// What a [`ChannelSource`] produced, with the provenance of every channel.
+#[derive(Clone, Debug)]
+pub struct LoadedScene {
+    /// The normalized scene.
+    pub scene: Scene,
+    /// Per-channel provenance.
+    pub origins: Vec<ChannelOrigin>,
+    /// What sanitizing replaced.
+    pub sanitized: SanitizeReport,
+}
+
+/// Options every channel source honours.
+#[derive(Clone, Copy, Debug)]
+pub struct LoadOptions {
+    /// Refuse images with more pixels than this before allocating. Default 2²⁸ (268 M).
+    pub max_pixels: u64,
+    /// Refuse NaN/Inf input instead of sanitizing it.
+    pub strict: bool,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        Self { max_pixels: 1 << 28, strict: false }
+    }
+}
+
+/// The seam between channel producers (EXR folders today, a glTF rasterizer later) and
+/// everything downstream.
+pub trait ChannelSource {
+    /// A human-readable name for messages ("folder scenes/hall").
+    fn describe(&self) -> String;
+    /// Produce the normalized scene.
+    fn load(&self, options: &LoadOptions) -> Result<LoadedScene>;
+}

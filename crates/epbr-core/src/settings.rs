@@ -1,0 +1,185 @@
+//! Every knob of the compositor: meaning, unit, range, cost and default.
+
+use crate::bsdf::{DiffuseModel, ThinSlab};
+use crate::lut::LutSettings;
+use glam::Vec3;
+
+/// Shape of the screen-space filter K.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum KernelShape {
+    /// Gaussian with the GGX lobe's median radius: w = exp(−q/(2κ²)), κ = 0.8493
+    /// (the GGX slope distribution P₂₂ has half its mass within q = 1; a 2D Gaussian
+    /// has it within √(2 ln 2)·σ).
+    Gaussian,
+    /// The GGX slope profile itself, heavy-tailed: w = (1 + q)⁻² in 2D, and its
+    /// marginal (1 + x²)^(−3/2) for the separable passes.
+    Ggx,
+}
+
+/// How the 2D kernel is applied.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum KernelMode {
+    /// Horizontal then vertical 1D passes (2·(2·taps+1) taps per pixel), ignoring the
+    /// ellipse's tilt (its xy covariance). Default.
+    Separable,
+    /// The exact, oriented 2D kernel over every pixel within the radius
+    /// ((2R+1)² taps per pixel): the accuracy reference, 10–100× slower.
+    Exact2d,
+}
+
+/// The transmission lobe of the thin surface.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum TransmissionLobe {
+    /// The paper: K with the surface roughness applied twice (two rough interfaces).
+    /// Two more blur passes.
+    DoubleInterface,
+    /// Disney's thin surface (Burley 2015; Mitsuba `principledthin`, Blender): one lobe
+    /// with roughness scaled by (0.65·η − 0.35) = 0.625 at η = 1.5. One blur.
+    DisneyThin,
+}
+
+impl TransmissionLobe {
+    /// Roughness of one transmission blur for surface roughness `r`.
+    pub fn lobe_roughness(self, r: f32) -> f32 {
+        match self {
+            TransmissionLobe::DoubleInterface => r,
+            TransmissionLobe::DisneyThin => r * (0.65 * crate::bsdf::DIELECTRIC_ETA - 0.35),
+        }
+    }
+
+    /// How many times the kernel is applied.
+    pub fn blur_count(self) -> usize {
+        match self {
+            TransmissionLobe::DoubleInterface => 2,
+            TransmissionLobe::DisneyThin => 1,
+        }
+    }
+}
+
+/// Screen-space ray tracing of the mirror channel.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SsrtSettings {
+    /// Maximum march steps per ray. Range 1–1024; default 64. Cost linear in steps.
+    pub max_steps: u32,
+    /// Pixels advanced per step before refinement. Range 0.5–64; default 2.
+    pub stride_px: f32,
+    /// Depth thickness of a surface, as a fraction of its depth. Range 0.001–1;
+    /// default 0.03. Larger hides gaps behind thin objects but makes false hits.
+    pub thickness: f32,
+    /// Binary refinement steps after a hit. Range 0–16; default 5.
+    pub refine_steps: u32,
+    /// Longest ray, in units of the farthest depth in the frame. Default 2.
+    pub max_distance_scale: f32,
+}
+
+impl Default for SsrtSettings {
+    fn default() -> Self {
+        Self { max_steps: 64, stride_px: 2.0, thickness: 0.03, refine_steps: 5, max_distance_scale: 2.0 }
+    }
+}
+
+/// All compositor settings.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Settings {
+    /// Diffuse model. Default Burley (what renderers producing channel folders use).
+    pub diffuse: DiffuseModel,
+    /// Weight the diffuse by (1 − E_spec(n·v, r)) of the dielectric coat, so that diffuse
+    /// plus specular never exceeds the white furnace. Default false (renderers' principled
+    /// BSDFs do not). Cost: none.
+    pub diffuse_energy_conservation: bool,
+    /// Thin-slab model for W_t. Default single interface (see [`ThinSlab`]).
+    pub thin_slab: ThinSlab,
+    /// Transmission lobe. Default Disney thin (one blur).
+    pub transmission_lobe: TransmissionLobe,
+    /// Kernel profile. Default GGX.
+    pub kernel_shape: KernelShape,
+    /// Separable or exact 2D. Default separable.
+    pub kernel_mode: KernelMode,
+    /// Taps per side of a separable pass (2·taps+1 in all). Range 1–256; default 16.
+    /// Kernels wider than `taps` pixels are sampled with a stride. Cost linear.
+    pub taps: u32,
+    /// Kernel radius in units of the lobe's screen-space scale c (√ of the ellipse's
+    /// variance along the axis). Range 1–10; default 3 (a Gaussian's 3.5σ; 90% of GGX).
+    pub radius_scale: f32,
+    /// Largest kernel radius, pixels. Range 1–1024; default 64. Caps cost at grazing
+    /// and for distant reflections.
+    pub max_radius_px: f32,
+    /// Bilateral plane-distance tolerance, fraction of depth. Range 0.001–1; default
+    /// 0.02. Taps farther from the pixel's tangent plane are rejected (other surfaces).
+    pub depth_tolerance: f32,
+    /// Bilateral normal exponent: weight × max(0, n·n')^p. Range 0–256; default 8.
+    pub normal_power: f32,
+    /// Where nothing is known of a reflected ray's travel (no distance channel, an SSRT
+    /// miss), it is assumed to travel this multiple of the farthest depth in the frame.
+    /// Default 2.
+    pub fallback_distance_scale: f32,
+    /// Where no `background_distance` is given, the background is assumed this multiple
+    /// of the view distance behind the glass. Default 1.
+    pub background_distance_fallback: f32,
+    /// Trace the mirror direction by SSRT to estimate the travel distance when the
+    /// folder gives a mirror image but no `mirror_distance`. Default true.
+    pub trace_missing_distance: bool,
+    /// SSRT parameters.
+    pub ssrt: SsrtSettings,
+    /// Radiance of rays that leave the screen and of sky pixels without a background.
+    /// Linear RGB; default 0.
+    pub environment: Vec3,
+    /// Split-sum table resolution.
+    pub lut: LutSettings,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            diffuse: DiffuseModel::Burley,
+            diffuse_energy_conservation: false,
+            thin_slab: ThinSlab::SingleInterface,
+            transmission_lobe: TransmissionLobe::DisneyThin,
+            kernel_shape: KernelShape::Ggx,
+            kernel_mode: KernelMode::Separable,
+            taps: 16,
+            radius_scale: 3.0,
+            max_radius_px: 64.0,
+            depth_tolerance: 0.02,
+            normal_power: 8.0,
+            fallback_distance_scale: 2.0,
+            background_distance_fallback: 1.0,
+            trace_missing_distance: true,
+            ssrt: SsrtSettings::default(),
+            environment: Vec3::ZERO,
+            lut: LutSettings::default(),
+        }
+    }
+}
+
+impl Settings {
+    /// Check ranges; the error names the setting.
+    pub fn validate(&self) -> crate::Result<()> {
+        let bad = |what: &str| Err(crate::Error::InvalidSetting(what.to_string()));
+        if !(1..=256).contains(&self.taps) {
+            return bad("taps must be in 1..=256");
+        }
+        if !(self.radius_scale >= 1.0 && self.radius_scale <= 10.0) {
+            return bad("radius_scale must be in [1, 10]");
+        }
+        if !(self.max_radius_px >= 1.0 && self.max_radius_px <= 1024.0) {
+            return bad("max_radius_px must be in [1, 1024]");
+        }
+        if !(self.ssrt.max_steps >= 1 && self.ssrt.max_steps <= 1024) {
+            return bad("ssrt.max_steps must be in 1..=1024");
+        }
+        if !(self.ssrt.stride_px >= 0.5 && self.ssrt.stride_px <= 64.0) {
+            return bad("ssrt.stride_px must be in [0.5, 64]");
+        }
+        if !(2..=256).contains(&self.lut.size) {
+            return bad("lut.size must be in 2..=256");
+        }
+        if !self.environment.is_finite() {
+            return bad("environment must be finite");
+        }
+        Ok(())
+    }
+}
