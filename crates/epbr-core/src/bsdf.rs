@@ -79,6 +79,30 @@ pub fn smith_g1_ggx(n_dot_v: f32, alpha: f32) -> f32 {
     2.0 * c / (c + (a2 + (1.0 - a2) * c * c).sqrt())
 }
 
+/// Masking-shadowing function of the specular lobe.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum Masking {
+    /// Smith-Schlick, G = G₁(v)G₁(l), G₁(x) = (n·x)/((n·x)(1−k)+k), k = α/2: the paper's.
+    /// Matches Smith-GGX in the grazing limit (slope 2/α) but is up to 14% low in between
+    /// (n·x = 0.2, α = 0.16).
+    SmithSchlick,
+    /// Separable Smith for GGX, exact: G₁(x) = 2(n·x)/((n·x) + √(α² + (1−α²)(n·x)²)), the
+    /// masking of Mitsuba's and Cycles' GGX.
+    SmithGgx,
+}
+
+impl Masking {
+    /// G(v, l) for this masking model.
+    #[inline]
+    pub fn g(self, n_dot_v: f32, n_dot_l: f32, alpha: f32) -> f32 {
+        match self {
+            Masking::SmithSchlick => smith_g_schlick(n_dot_v, n_dot_l, alpha),
+            Masking::SmithGgx => smith_g1_ggx(n_dot_v, alpha) * smith_g1_ggx(n_dot_l, alpha),
+        }
+    }
+}
+
 /// Schlick's Fresnel weight (1 − cos θ)⁵.
 #[inline]
 pub fn schlick_weight(cos_theta: f32) -> f32 {
@@ -135,7 +159,7 @@ pub fn diffuse_factor(model: DiffuseModel, n_dot_v: f32, n_dot_l: f32, l_dot_h: 
 }
 
 /// GGX specular BRDF: f_s = D(h)·G(v,l)·F(v·h) / (4 (n·v)(n·l)); zero below the horizon.
-pub fn specular_brdf(n: Vec3, v: Vec3, l: Vec3, f0: Vec3, alpha: f32) -> Vec3 {
+pub fn specular_brdf(n: Vec3, v: Vec3, l: Vec3, f0: Vec3, alpha: f32, masking: Masking) -> Vec3 {
     let nl = n.dot(l);
     let nv = n.dot(v);
     if nl <= 0.0 || nv <= 0.0 {
@@ -148,7 +172,7 @@ pub fn specular_brdf(n: Vec3, v: Vec3, l: Vec3, f0: Vec3, alpha: f32) -> Vec3 {
     let nv = clamp_cos(nv);
     let nl = clamp_cos(nl);
     let d = ggx_d(n.dot(h), alpha);
-    let g = smith_g_schlick(nv, nl, alpha);
+    let g = masking.g(nv, nl, alpha);
     let f = fresnel_schlick(f0, v.dot(h));
     f * (d * g / (4.0 * nv * nl))
 }
@@ -185,7 +209,7 @@ impl ThinSlab {
 /// refractions of a zero-thickness slab cancel). With l' = l − 2(n·l)n mirrored back to
 /// the viewer's side and h = normalize(v + l'):
 /// f_t = W(v·h)·D(h)·G(v,l') / (4 (n·v)|n·l|), W = the slab transmittance of R = F_Schlick(0.04, v·h).
-pub fn thin_transmission_btdf(n: Vec3, v: Vec3, l: Vec3, alpha: f32, slab: ThinSlab) -> f32 {
+pub fn thin_transmission_btdf(n: Vec3, v: Vec3, l: Vec3, alpha: f32, slab: ThinSlab, masking: Masking) -> f32 {
     let nl = n.dot(l);
     let nv = n.dot(v);
     if nl >= 0.0 || nv <= 0.0 {
@@ -199,7 +223,7 @@ pub fn thin_transmission_btdf(n: Vec3, v: Vec3, l: Vec3, alpha: f32, slab: ThinS
     let nv = clamp_cos(nv);
     let nl = clamp_cos(-nl);
     let d = ggx_d(n.dot(h), alpha);
-    let g = smith_g_schlick(nv, nl, alpha);
+    let g = masking.g(nv, nl, alpha);
     let w = slab.transmittance(fresnel_schlick_scalar(DIELECTRIC_F0, v.dot(h)));
     w * d * g / (4.0 * nv * nl)
 }
@@ -239,6 +263,7 @@ pub fn epbr_bsdf(
     diffuse: DiffuseModel,
     transmission_alpha: f32,
     slab: ThinSlab,
+    masking: Masking,
 ) -> Vec3 {
     let t = mat.transparency.clamp(0.0, 1.0);
     let m = mat.effective_metallic();
@@ -248,10 +273,10 @@ pub fn epbr_bsdf(
         let h = (v + l).normalize_or_zero();
         let fd = mat.albedo / PI
             * diffuse_factor(diffuse, n.dot(v), nl, l.dot(h), mat.roughness);
-        let fs = specular_brdf(n, v, l, f0_from_metallic(mat.albedo, m), alpha);
+        let fs = specular_brdf(n, v, l, f0_from_metallic(mat.albedo, m), alpha, masking);
         fd * ((1.0 - t) * (1.0 - m)) + fs
     } else {
-        mat.albedo * (t * thin_transmission_btdf(n, v, l, transmission_alpha, slab))
+        mat.albedo * (t * thin_transmission_btdf(n, v, l, transmission_alpha, slab, masking))
     }
 }
 
@@ -329,9 +354,11 @@ mod tests {
                 let v = dir(0.07 * i as f32, 0.3 * i as f32);
                 let l = dir(1.5 - 0.07 * i as f32, 2.0 + 0.5 * i as f32);
                 let f0 = Vec3::new(0.04, 0.5, 1.0);
-                let a = specular_brdf(n, v, l, f0, alpha);
-                let b = specular_brdf(n, l, v, f0, alpha);
+                for masking in [Masking::SmithSchlick, Masking::SmithGgx] {
+                let a = specular_brdf(n, v, l, f0, alpha, masking);
+                let b = specular_brdf(n, l, v, f0, alpha, masking);
                 assert!((a - b).abs().max_element() <= 1e-5 * a.max_element().max(1.0), "{a} {b}");
+                }
             }
         }
     }

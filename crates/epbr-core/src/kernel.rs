@@ -228,14 +228,14 @@ mod tests {
     use crate::camera::Camera;
     use crate::scene::Channels;
 
-    fn plane_scene(w: usize, h: usize, roughness: f32, depth: f32) -> Scene {
+    fn plane_scene(w: usize, h: usize, roughness: f32, depth: f32, fov_deg: f32) -> Scene {
         let ch = Channels::uniform(w, h, Vec3::splat(0.5), roughness, depth);
-        Scene::new(Camera::looking_down_z(w, h, 40.0), ch).0
+        Scene::new(Camera::looking_down_z(w, h, fov_deg), ch).0
     }
 
     #[test]
     fn planar_footprint_follows_distance_and_focal_length() {
-        let scene = plane_scene(33, 33, 0.5, 2.0);
+        let scene = plane_scene(33, 33, 0.5, 2.0, 40.0);
         let s = Settings { max_radius_px: 1024.0, ..Settings::default() };
         let f = scene.camera.focal_px();
         let alpha = 0.25;
@@ -256,7 +256,8 @@ mod tests {
         let n = Vec3::new(0.0, 0.95, 0.312).normalize();
         ch.normal = vec![n; w * h];
         let scene = Scene::new(Camera::looking_down_z(w, h, 10.0), ch).0;
-        let fp = footprint(&scene, &Settings::default(), &vec![f32::INFINITY; w * h], &vec![1.0; w * h]);
+        let s = Settings { max_radius_px: 1024.0, ..Settings::default() };
+        let fp = footprint(&scene, &s, &vec![f32::INFINITY; w * h], &vec![1.0; w * h]);
         let c = fp[4 * w + 4].mirror;
         let ratio = c.scale_y() / c.scale_x();
         let nv = n.dot(Vec3::Z);
@@ -286,9 +287,9 @@ mod tests {
             }
         }
         let sphere = Scene::new(cam, ch).0;
-        let plane = plane_scene(w, h, 0.4, 3.0);
+        let plane = plane_scene(w, h, 0.4, 3.0, 30.0);
         let inf = vec![f32::INFINITY; w * h];
-        let s = Settings::default();
+        let s = Settings { max_radius_px: 1024.0, ..Settings::default() };
         let a = footprint(&sphere, &s, &inf, &inf)[20 * w + 20].mirror.scale_x();
         let b = footprint(&plane, &s, &inf, &inf)[20 * w + 20].mirror.scale_x();
         // dr/dΔ at the sphere's centre is (1 + 2·d_v/R)/f = 7/f versus 1/f.

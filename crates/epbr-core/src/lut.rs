@@ -18,7 +18,7 @@
 
 use crate::bsdf::{
     alpha_from_roughness, diffuse_factor, hammersley, sample_cosine_hemisphere, sample_ggx_vndf,
-    schlick_weight, smith_g1_ggx, smith_g_schlick, DiffuseModel, ThinSlab, COS_MIN, DIELECTRIC_F0,
+    schlick_weight, smith_g1_ggx, DiffuseModel, Masking, ThinSlab, COS_MIN, DIELECTRIC_F0,
     fresnel_schlick_scalar,
 };
 use glam::Vec3;
@@ -35,11 +35,13 @@ pub struct LutSettings {
     /// Quadrature samples per grid point. Range 16–65536; default 1024. Error ~ 1/samples
     /// (low-discrepancy): 1024 keeps entries within 1e-3 of exact quadrature.
     pub samples: u32,
+    /// Masking-shadowing function integrated into the tables. Default exact Smith-GGX.
+    pub masking: Masking,
 }
 
 impl Default for LutSettings {
     fn default() -> Self {
-        Self { size: 32, samples: 1024 }
+        Self { size: 32, samples: 1024, masking: Masking::SmithGgx }
     }
 }
 
@@ -68,7 +70,7 @@ pub struct SplitSumLut {
 }
 
 /// Integrate one grid entry (n·v, roughness) with `samples` Hammersley points.
-pub fn integrate_entry(n_dot_v: f32, roughness: f32, samples: u32) -> LutEntry {
+pub fn integrate_entry(n_dot_v: f32, roughness: f32, samples: u32, masking: Masking) -> LutEntry {
     let nv = n_dot_v.clamp(COS_MIN, 1.0);
     let alpha = alpha_from_roughness(roughness);
     let v = Vec3::new((1.0 - nv * nv).max(0.0).sqrt(), 0.0, nv);
@@ -81,7 +83,7 @@ pub fn integrate_entry(n_dot_v: f32, roughness: f32, samples: u32) -> LutEntry {
         let l = 2.0 * vh * h - v;
         if l.z > 0.0 && vh > 0.0 {
             // Estimator of ∫ D G /(4 nv) dl with VNDF pdf: G(v,l)/G1(v).
-            let w = (smith_g_schlick(nv, l.z, alpha) / g1v) as f64;
+            let w = (masking.g(nv, l.z, alpha) / g1v) as f64;
             let fw = schlick_weight(vh) as f64;
             a += (1.0 - fw) * w;
             b += fw * w;
@@ -114,10 +116,10 @@ impl SplitSumLut {
             .map(|k| {
                 let nv = (k % size) as f32 / (size - 1) as f32;
                 let r = (k / size) as f32 / (size - 1) as f32;
-                integrate_entry(nv, r, samples)
+                integrate_entry(nv, r, samples, settings.masking)
             })
             .collect();
-        Self { settings: LutSettings { size, samples }, entries }
+        Self { settings: LutSettings { size, samples, masking: settings.masking }, entries }
     }
 
     /// The process-wide cached table for `settings` (generated on first use).
@@ -179,7 +181,7 @@ mod tests {
     use std::f64::consts::PI;
 
     /// Independent quadrature: midpoint rule over (θ, φ) of the BSDF itself.
-    fn brute_force(nv: f32, roughness: f32, f0: f32, transmit: bool) -> f64 {
+    fn brute_force(nv: f32, roughness: f32, f0: f32, transmit: bool, masking: Masking) -> f64 {
         let alpha = alpha_from_roughness(roughness);
         let v = Vec3::new((1.0 - nv * nv).sqrt(), 0.0, nv);
         // Substitute θ = (π/2)·s² to resolve the narrow lobes near the mirror direction.
@@ -195,9 +197,9 @@ mod tests {
                 let mut l = Vec3::new((th.sin() * ph.cos()) as f32, (th.sin() * ph.sin()) as f32, th.cos() as f32);
                 let f = if transmit {
                     l.z = -l.z;
-                    thin_transmission_btdf(Vec3::Z, v, l, alpha, ThinSlab::SingleInterface) as f64
+                    thin_transmission_btdf(Vec3::Z, v, l, alpha, ThinSlab::SingleInterface, masking) as f64
                 } else {
-                    specular_brdf(Vec3::Z, v, l, Vec3::splat(f0), alpha).x as f64
+                    specular_brdf(Vec3::Z, v, l, Vec3::splat(f0), alpha, masking).x as f64
                 };
                 sum += f * th.cos() * th.sin() * dth * dph;
             }
@@ -207,7 +209,8 @@ mod tests {
 
     #[test]
     fn lut_matches_independent_quadrature() {
-        let lut = SplitSumLut::cached(LutSettings::default());
+        for masking in [Masking::SmithSchlick, Masking::SmithGgx] {
+        let lut = SplitSumLut::cached(LutSettings { masking, ..LutSettings::default() });
         // Grid nodes only, so that bilinear interpolation is not part of the error; lobes
         // with α ≥ 0.04 (r ≥ 0.2) are resolved by the quadrature grid.
         let size = lut.settings.size as f32 - 1.0;
@@ -216,18 +219,19 @@ mod tests {
             let r = ri as f32 / size;
             let e = lut.sample(nv, r);
             for &f0 in &[0.04f32, 1.0] {
-                let exact = brute_force(nv, r, f0, false);
+                let exact = brute_force(nv, r, f0, false, masking);
                 let ours = (e.a * f0 + e.b) as f64;
                 assert!((exact - ours).abs() < 1e-3, "nv {nv} r {r} f0 {f0}: lut {ours} quad {exact}");
             }
-            let exact_t = brute_force(nv, r, 0.0, true);
+            let exact_t = brute_force(nv, r, 0.0, true, masking);
             assert!((exact_t - e.transmit_single as f64).abs() < 1e-3, "nv {nv} r {r}: {} vs {exact_t}", e.transmit_single);
+        }
         }
     }
 
     #[test]
     fn lut_is_deterministic_and_bounded() {
-        let s = LutSettings { size: 8, samples: 64 };
+        let s = LutSettings { size: 8, samples: 64, masking: Masking::SmithSchlick };
         let a = SplitSumLut::generate(s);
         let b = SplitSumLut::generate(s);
         for (x, y) in a.entries.iter().zip(&b.entries) {
