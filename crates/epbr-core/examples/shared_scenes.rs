@@ -17,7 +17,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let base = Settings::default();
     let variants: Vec<(&str, Settings)> = vec![
         ("default", base),
-        ("smith-schlick", Settings { lut: epbr_core::lut::LutSettings { masking: epbr_core::bsdf::Masking::SmithSchlick, ..base.lut }, ..base }),
+        (
+            "smith-schlick",
+            Settings {
+                lut: epbr_core::lut::LutSettings { masking: epbr_core::bsdf::Masking::SmithSchlick, ..base.lut },
+                ..base
+            },
+        ),
         ("lambert", Settings { diffuse: DiffuseModel::Lambert, ..base }),
         ("energy-conserving", Settings { diffuse_energy_conservation: true, ..base }),
         ("two-interface slab", Settings { thin_slab: ThinSlab::TwoInterfaces, ..base }),
@@ -26,7 +32,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("taps64", Settings { taps: 64, ..base }),
         ("exact2d", Settings { kernel_mode: KernelMode::Exact2d, ..base }),
     ];
-    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
+    let mut dirs: Vec<PathBuf> =
+        std::fs::read_dir(&root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
     dirs.sort();
     for dir in dirs {
         let name = dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
@@ -50,18 +57,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let c = &loaded.scene.channels;
                 let mut bins = std::collections::BTreeMap::<String, (f64, usize, f64, f64)>::new();
                 for idx in 0..c.len() {
-                    let cat = if !c.is_surface(idx) { "sky".to_string() }
-                        else if c.transparency[idx] > 0.0 { format!("glass r{:.1}", c.roughness[idx]) }
-                        else if c.metallic[idx] > 0.5 { format!("metal r{:.1}", c.roughness[idx]) }
-                        else { format!("diel r{:.2}", (c.roughness[idx] * 10.0).round() / 10.0) };
+                    let cat = if !c.is_surface(idx) {
+                        "sky".to_string()
+                    } else if c.transparency[idx] > 0.0 {
+                        format!("glass r{:.1}", c.roughness[idx])
+                    } else if c.metallic[idx] > 0.5 {
+                        format!("metal r{:.1}", c.roughness[idx])
+                    } else {
+                        format!("diel r{:.2}", (c.roughness[idx] * 10.0).round() / 10.0)
+                    };
                     let d = ours[idx] - refi[idx];
                     let e = bins.entry(cat).or_default();
-                    e.0 += d.length_squared() as f64; e.1 += 1;
-                    e.2 += epbr_core::metrics::luminance(out.layers.image[idx]) as f64; e.3 += epbr_core::metrics::luminance(beauty[idx]) as f64;
+                    e.0 += d.length_squared() as f64;
+                    e.1 += 1;
+                    e.2 += epbr_core::metrics::luminance(out.layers.image[idx]) as f64;
+                    e.3 += epbr_core::metrics::luminance(beauty[idx]) as f64;
                 }
                 let total: f64 = bins.values().map(|b| b.0).sum();
                 print!("\n   ");
-                for (cat, (se, n, lo, lr)) in &bins { if *n > 100 { print!(" [{cat}: {n} px, {:.0}% err, ours/ref {:.3}]", 100.0 * se / total, lo / lr); } }
+                for (cat, (se, n, lo, lr)) in &bins {
+                    if *n > 100 {
+                        print!(" [{cat}: {n} px, {:.0}% err, ours/ref {:.3}]", 100.0 * se / total, lo / lr);
+                    }
+                }
                 println!();
             }
             if let Ok(diag) = std::env::var("EPBR_DIAG") {

@@ -253,30 +253,35 @@ impl Material {
     }
 }
 
+/// The lobe models an [`epbr_bsdf`] evaluation uses.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BsdfModel {
+    /// Diffuse lobe.
+    pub diffuse: DiffuseModel,
+    /// Thin-slab transmittance model.
+    pub slab: ThinSlab,
+    /// Masking-shadowing function.
+    pub masking: Masking,
+    /// Transmission-lobe roughness as a multiple of the surface roughness (1 for the
+    /// paper's lobe, 0.65η − 0.35 for Disney's thin surface).
+    pub transmission_roughness_scale: f32,
+}
+
 /// Full ePBR BSDF (cosine not included):
 /// f = (1−t)(1−m)·f_d + f_s + t·A·f_t, with m forced to 0 where t > 0.
-pub fn epbr_bsdf(
-    mat: &Material,
-    n: Vec3,
-    v: Vec3,
-    l: Vec3,
-    diffuse: DiffuseModel,
-    transmission_alpha: f32,
-    slab: ThinSlab,
-    masking: Masking,
-) -> Vec3 {
+pub fn epbr_bsdf(mat: &Material, n: Vec3, v: Vec3, l: Vec3, model: &BsdfModel) -> Vec3 {
     let t = mat.transparency.clamp(0.0, 1.0);
     let m = mat.effective_metallic();
     let alpha = alpha_from_roughness(mat.roughness);
     let nl = n.dot(l);
     if nl > 0.0 {
         let h = (v + l).normalize_or_zero();
-        let fd = mat.albedo / PI
-            * diffuse_factor(diffuse, n.dot(v), nl, l.dot(h), mat.roughness);
-        let fs = specular_brdf(n, v, l, f0_from_metallic(mat.albedo, m), alpha, masking);
+        let fd = mat.albedo / PI * diffuse_factor(model.diffuse, n.dot(v), nl, l.dot(h), mat.roughness);
+        let fs = specular_brdf(n, v, l, f0_from_metallic(mat.albedo, m), alpha, model.masking);
         fd * ((1.0 - t) * (1.0 - m)) + fs
     } else {
-        mat.albedo * (t * thin_transmission_btdf(n, v, l, transmission_alpha, slab, masking))
+        let alpha_t = alpha_from_roughness(mat.roughness * model.transmission_roughness_scale);
+        mat.albedo * (t * thin_transmission_btdf(n, v, l, alpha_t, model.slab, model.masking))
     }
 }
 
@@ -286,10 +291,7 @@ pub fn orthonormal_basis(n: Vec3) -> (Vec3, Vec3) {
     let sign = 1.0f32.copysign(n.z);
     let a = -1.0 / (sign + n.z);
     let b = n.x * n.y * a;
-    (
-        Vec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x),
-        Vec3::new(b, sign + n.y * n.y * a, -n.y),
-    )
+    (Vec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x), Vec3::new(b, sign + n.y * n.y * a, -n.y))
 }
 
 /// Sample a GGX visible normal (Heitz 2018) for `v_local` (z = normal, v_local.z > 0).
@@ -297,11 +299,7 @@ pub fn orthonormal_basis(n: Vec3) -> (Vec3, Vec3) {
 pub fn sample_ggx_vndf(v_local: Vec3, alpha: f32, u: [f32; 2]) -> Vec3 {
     let vh = Vec3::new(alpha * v_local.x, alpha * v_local.y, v_local.z).normalize();
     let lensq = vh.x * vh.x + vh.y * vh.y;
-    let t1 = if lensq > 0.0 {
-        Vec3::new(-vh.y, vh.x, 0.0) / lensq.sqrt()
-    } else {
-        Vec3::X
-    };
+    let t1 = if lensq > 0.0 { Vec3::new(-vh.y, vh.x, 0.0) / lensq.sqrt() } else { Vec3::X };
     let t2 = vh.cross(t1);
     let r = u[0].sqrt();
     let phi = 2.0 * PI * u[1];
@@ -355,9 +353,9 @@ mod tests {
                 let l = dir(1.5 - 0.07 * i as f32, 2.0 + 0.5 * i as f32);
                 let f0 = Vec3::new(0.04, 0.5, 1.0);
                 for masking in [Masking::SmithSchlick, Masking::SmithGgx] {
-                let a = specular_brdf(n, v, l, f0, alpha, masking);
-                let b = specular_brdf(n, l, v, f0, alpha, masking);
-                assert!((a - b).abs().max_element() <= 1e-5 * a.max_element().max(1.0), "{a} {b}");
+                    let a = specular_brdf(n, v, l, f0, alpha, masking);
+                    let b = specular_brdf(n, l, v, f0, alpha, masking);
+                    assert!((a - b).abs().max_element() <= 1e-5 * a.max_element().max(1.0), "{a} {b}");
                 }
             }
         }

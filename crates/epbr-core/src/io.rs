@@ -68,7 +68,11 @@ fn read_exr(path: &Path, max_pixels: u64) -> Result<RawImage> {
         if (layer.size.width(), layer.size.height()) != (width, height) {
             return Err(Error::ChannelLayout {
                 path: path.to_path_buf(),
-                message: format!("layers of different sizes ({}x{} and {width}x{height})", layer.size.width(), layer.size.height()),
+                message: format!(
+                    "layers of different sizes ({}x{} and {width}x{height})",
+                    layer.size.width(),
+                    layer.size.height()
+                ),
             });
         }
         let layer_name = layer.attributes.layer_name.as_ref().map(|t| t.to_string()).unwrap_or_default();
@@ -169,7 +173,10 @@ pub fn read_camera(path: &Path) -> Result<Camera> {
     }
     let m = c.camera_to_world;
     if m.iter().flatten().any(|x| !x.is_finite()) {
-        return Err(Error::Camera { path: path.to_path_buf(), message: "camera_to_world has non-finite entries".into() });
+        return Err(Error::Camera {
+            path: path.to_path_buf(),
+            message: "camera_to_world has non-finite entries".into(),
+        });
     }
     let rows = m.map(Vec4::from_array);
     let camera_to_world = Mat4::from_cols(rows[0], rows[1], rows[2], rows[3]).transpose();
@@ -240,7 +247,8 @@ impl ChannelSource for FolderSource {
             check_size(&self.path, raw.width, raw.height)?;
             for (canon, names) in CHANNEL_ALIASES {
                 let layer = names.iter().find_map(|n| {
-                    let chs: Vec<&RawChannel> = raw.channels.iter().filter(|c| c.layer.eq_ignore_ascii_case(n)).collect();
+                    let chs: Vec<&RawChannel> =
+                        raw.channels.iter().filter(|c| c.layer.eq_ignore_ascii_case(n)).collect();
                     (!chs.is_empty()).then_some((n, chs))
                 });
                 if let Some((name, chs)) = layer {
@@ -260,7 +268,8 @@ impl ChannelSource for FolderSource {
             }
         } else {
             camera_dir = self.path.clone();
-            let entries = std::fs::read_dir(&self.path).map_err(|source| Error::Io { path: self.path.clone(), source })?;
+            let entries =
+                std::fs::read_dir(&self.path).map_err(|source| Error::Io { path: self.path.clone(), source })?;
             let mut files: Vec<PathBuf> = entries
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("exr")))
@@ -411,9 +420,8 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Res
     }
     let file_name = path.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_else(|| "out".into());
     let tmp = dir.join(format!(".{file_name}.{}.tmp", std::process::id()));
-    let result = write(&tmp).and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
-    });
+    let result = write(&tmp)
+        .and_then(|()| std::fs::rename(&tmp, path).map_err(|source| Error::Io { path: path.to_path_buf(), source }));
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -424,7 +432,8 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Res
 pub fn write_rgb_exr(path: &Path, width: usize, height: usize, pixels: &[Vec3], half: bool) -> Result<()> {
     use exr::prelude::*;
     write_atomic(path, |tmp| {
-        let err = |e: exr::error::Error| crate::error::Error::Write { path: path.to_path_buf(), message: e.to_string() };
+        let err =
+            |e: exr::error::Error| crate::error::Error::Write { path: path.to_path_buf(), message: e.to_string() };
         if half {
             let ch = SpecificChannels::rgb(|p: Vec2<usize>| {
                 let v = pixels[p.y() * width + p.x()];

@@ -62,8 +62,20 @@ impl Ellipse {
         let det = self.xx * self.yy - self.xy * self.xy;
         if det <= 1e-12 {
             // Degenerate: fall back to the axis scales.
-            let qx = if self.xx > 1e-12 { d.x * d.x / self.xx } else if d.x != 0.0 { f32::INFINITY } else { 0.0 };
-            let qy = if self.yy > 1e-12 { d.y * d.y / self.yy } else if d.y != 0.0 { f32::INFINITY } else { 0.0 };
+            let qx = if self.xx > 1e-12 {
+                d.x * d.x / self.xx
+            } else if d.x != 0.0 {
+                f32::INFINITY
+            } else {
+                0.0
+            };
+            let qy = if self.yy > 1e-12 {
+                d.y * d.y / self.yy
+            } else if d.y != 0.0 {
+                f32::INFINITY
+            } else {
+                0.0
+            };
             return qx + qy;
         }
         (self.yy * d.x * d.x - 2.0 * self.xy * d.x * d.y + self.xx * d.y * d.y) / det
@@ -185,7 +197,12 @@ fn mirror_derivative(scene: &Scene, i: usize, j: usize, axis: usize, p: Vec3, n:
 ///
 /// `mirror_distance` and `background_distance` are per-pixel travel distances (may be
 /// +∞); see [`crate::reference::travel_distances`] for where they come from.
-pub fn footprint(scene: &Scene, settings: &Settings, mirror_distance: &[f32], background_distance: &[f32]) -> Vec<Footprint> {
+pub fn footprint(
+    scene: &Scene,
+    settings: &Settings,
+    mirror_distance: &[f32],
+    background_distance: &[f32],
+) -> Vec<Footprint> {
     let c = &scene.channels;
     let (w, h) = (c.width, c.height);
     let c_max = settings.max_radius_px / settings.radius_scale;
@@ -199,8 +216,10 @@ pub fn footprint(scene: &Scene, settings: &Settings, mirror_distance: &[f32], ba
             let v = -ray;
             let n_dot_v = clamp_cos(n.dot(v));
             // dv/dΔ from the camera (exact, per axis).
-            let dvx = -(scene.camera.ray_dir(i as f32 + 0.5, j as f32) - scene.camera.ray_dir(i as f32 - 0.5, j as f32));
-            let dvy = -(scene.camera.ray_dir(i as f32, j as f32 + 0.5) - scene.camera.ray_dir(i as f32, j as f32 - 0.5));
+            let dvx =
+                -(scene.camera.ray_dir(i as f32 + 0.5, j as f32) - scene.camera.ray_dir(i as f32 - 0.5, j as f32));
+            let dvy =
+                -(scene.camera.ray_dir(i as f32, j as f32 + 0.5) - scene.camera.ray_dir(i as f32, j as f32 - 0.5));
             let refl = |x: Vec3| x - 2.0 * x.dot(n) * n;
             let r = mirror_direction(n, v).normalize_or(n);
             let planar_x = -refl(dvx);

@@ -9,11 +9,11 @@
 //! ```
 
 pub mod bsdf;
-pub mod lut;
 pub mod camera;
 pub mod error;
 #[cfg(feature = "io")]
 pub mod io;
+pub mod lut;
 pub mod scene;
 
 pub use camera::Camera;

@@ -17,9 +17,8 @@
 //! bilinear; n·v at node 0 is evaluated at [`COS_MIN`].
 
 use crate::bsdf::{
-    alpha_from_roughness, diffuse_factor, hammersley, sample_cosine_hemisphere, sample_ggx_vndf,
-    schlick_weight, smith_g1_ggx, DiffuseModel, Masking, ThinSlab, COS_MIN, DIELECTRIC_F0,
-    fresnel_schlick_scalar,
+    alpha_from_roughness, diffuse_factor, fresnel_schlick_scalar, hammersley, sample_cosine_hemisphere,
+    sample_ggx_vndf, schlick_weight, smith_g1_ggx, DiffuseModel, Masking, ThinSlab, COS_MIN, DIELECTRIC_F0,
 };
 use glam::Vec3;
 use rayon::prelude::*;
@@ -210,22 +209,26 @@ mod tests {
     #[test]
     fn lut_matches_independent_quadrature() {
         for masking in [Masking::SmithSchlick, Masking::SmithGgx] {
-        let lut = SplitSumLut::cached(LutSettings { masking, ..LutSettings::default() });
-        // Grid nodes only, so that bilinear interpolation is not part of the error; lobes
-        // with α ≥ 0.04 (r ≥ 0.2) are resolved by the quadrature grid.
-        let size = lut.settings.size as f32 - 1.0;
-        for &(ni, ri) in &[(31u32, 31u32), (16, 16), (8, 24), (31, 8), (4, 31), (24, 12)] {
-            let nv = ni as f32 / size;
-            let r = ri as f32 / size;
-            let e = lut.sample(nv, r);
-            for &f0 in &[0.04f32, 1.0] {
-                let exact = brute_force(nv, r, f0, false, masking);
-                let ours = (e.a * f0 + e.b) as f64;
-                assert!((exact - ours).abs() < 1e-3, "nv {nv} r {r} f0 {f0}: lut {ours} quad {exact}");
+            let lut = SplitSumLut::cached(LutSettings { masking, ..LutSettings::default() });
+            // Grid nodes only, so that bilinear interpolation is not part of the error; lobes
+            // with α ≥ 0.04 (r ≥ 0.2) are resolved by the quadrature grid.
+            let size = lut.settings.size as f32 - 1.0;
+            for &(ni, ri) in &[(31u32, 31u32), (16, 16), (8, 24), (31, 8), (4, 31), (24, 12)] {
+                let nv = ni as f32 / size;
+                let r = ri as f32 / size;
+                let e = lut.sample(nv, r);
+                for &f0 in &[0.04f32, 1.0] {
+                    let exact = brute_force(nv, r, f0, false, masking);
+                    let ours = (e.a * f0 + e.b) as f64;
+                    assert!((exact - ours).abs() < 1e-3, "nv {nv} r {r} f0 {f0}: lut {ours} quad {exact}");
+                }
+                let exact_t = brute_force(nv, r, 0.0, true, masking);
+                assert!(
+                    (exact_t - e.transmit_single as f64).abs() < 1e-3,
+                    "nv {nv} r {r}: {} vs {exact_t}",
+                    e.transmit_single
+                );
             }
-            let exact_t = brute_force(nv, r, 0.0, true, masking);
-            assert!((exact_t - e.transmit_single as f64).abs() < 1e-3, "nv {nv} r {r}: {} vs {exact_t}", e.transmit_single);
-        }
         }
     }
 

@@ -77,7 +77,11 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings) -> Tr
     let (w, h) = (c.width, c.height);
     let max_depth = c.depth.iter().copied().fold(0.0f32, f32::max);
     let geometry = Geometry::of(scene);
-    let mut out = Traced { radiance: vec![settings.environment; w * h], distance: vec![f32::INFINITY; w * h], confidence: vec![0.0; w * h] };
+    let mut out = Traced {
+        radiance: vec![settings.environment; w * h],
+        distance: vec![f32::INFINITY; w * h],
+        confidence: vec![0.0; w * h],
+    };
     let rows: Vec<(Vec<Vec3>, Vec<f32>, Vec<f32>)> = (0..h)
         .into_par_iter()
         .map(|j| {
@@ -117,7 +121,15 @@ fn planar_depth(geometry: &Geometry, idx: usize) -> f32 {
 }
 
 /// March one ray; returns (hit pixel, distance, confidence).
-fn march(scene: &Scene, g: &Geometry, p: Vec3, n: Vec3, r: Vec3, max_depth: f32, s: &SsrtSettings) -> Option<(usize, f32, f32)> {
+fn march(
+    scene: &Scene,
+    g: &Geometry,
+    p: Vec3,
+    n: Vec3,
+    r: Vec3,
+    max_depth: f32,
+    s: &SsrtSettings,
+) -> Option<(usize, f32, f32)> {
     let cam = &scene.camera;
     let (w, h) = (scene.channels.width as f32, scene.channels.height as f32);
     let origin = p + n * (1e-3 * (-p.z).max(1e-3));
@@ -217,7 +229,12 @@ pub fn travel_distances(scene: &Scene, settings: &Settings, traced: Option<&Trac
 }
 
 /// The `footprint` pass (see [`kernel::footprint`]).
-pub fn footprint(scene: &Scene, settings: &Settings, mirror_distance: &[f32], background_distance: &[f32]) -> Vec<Footprint> {
+pub fn footprint(
+    scene: &Scene,
+    settings: &Settings,
+    mirror_distance: &[f32],
+    background_distance: &[f32],
+) -> Vec<Footprint> {
     kernel::footprint(scene, settings, mirror_distance, background_distance)
 }
 
@@ -271,18 +288,36 @@ fn blur_axis(
 
 /// The `blur_horizontal` pass: 1D blur along x with each pixel's kernel scale √C_xx.
 /// `geometry` enables the bilateral weights (mirror layer); `None` gathers freely.
-pub fn blur_horizontal(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec3], kernels: &[Ellipse], settings: &Settings) -> Vec<Vec3> {
+pub fn blur_horizontal(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    src: &[Vec3],
+    kernels: &[Ellipse],
+    settings: &Settings,
+) -> Vec<Vec3> {
     blur_axis(scene, geometry, src, kernels, settings, 0)
 }
 
 /// The `blur_vertical` pass: 1D blur along y with each pixel's kernel scale √C_yy.
-pub fn blur_vertical(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec3], kernels: &[Ellipse], settings: &Settings) -> Vec<Vec3> {
+pub fn blur_vertical(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    src: &[Vec3],
+    kernels: &[Ellipse],
+    settings: &Settings,
+) -> Vec<Vec3> {
     blur_axis(scene, geometry, src, kernels, settings, 1)
 }
 
 /// The exact, oriented, non-separable 2D convolution: every pixel within the radius,
 /// weight = profile(Δᵀ C⁻¹ Δ) × bilateral. The accuracy reference of the separable pair.
-pub fn blur_exact_2d(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec3], kernels: &[Ellipse], settings: &Settings) -> Vec<Vec3> {
+pub fn blur_exact_2d(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    src: &[Vec3],
+    kernels: &[Ellipse],
+    settings: &Settings,
+) -> Vec<Vec3> {
     let (w, h) = (scene.channels.width, scene.channels.height);
     let mut out = src.to_vec();
     out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
@@ -328,7 +363,13 @@ pub fn blur_exact_2d(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec3], k
 }
 
 /// Apply the configured kernel (separable pair or exact 2D).
-pub fn convolve(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec3], kernels: &[Ellipse], settings: &Settings) -> Vec<Vec3> {
+pub fn convolve(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    src: &[Vec3],
+    kernels: &[Ellipse],
+    settings: &Settings,
+) -> Vec<Vec3> {
     match settings.kernel_mode {
         // Vertical first: the second pass gathers along rows, where kernels vary least
         // (depth and hence footprint change mostly with the image row on floors and
@@ -388,7 +429,13 @@ fn diffuse_term(scene: &Scene, lut: &SplitSumLut, settings: &Settings, idx: usiz
 
 /// The `composite` pass: I = diffuse + specular + transmission; pixels without a surface
 /// show the background (else the environment).
-pub fn composite(scene: &Scene, lut: &SplitSumLut, settings: &Settings, mirror: &[Vec3], background: &[Vec3]) -> Layers {
+pub fn composite(
+    scene: &Scene,
+    lut: &SplitSumLut,
+    settings: &Settings,
+    mirror: &[Vec3],
+    background: &[Vec3],
+) -> Layers {
     let c = &scene.channels;
     let n = c.len();
     let px: Vec<[Vec3; 4]> = (0..n)
@@ -410,7 +457,12 @@ pub fn composite(scene: &Scene, lut: &SplitSumLut, settings: &Settings, mirror: 
             let f0 = f0_from_metallic(a, m);
             let specular = (f0 * e.a + Vec3::splat(e.b)) * mirror[idx];
             let transmission = if t > 0.0 {
-                let wt = lut.transmittance(n_dot_v, settings.transmission_lobe.lobe_roughness(r), settings.thin_slab);
+                // What is not reflected passes, at most: the transmission lobe may be
+                // narrower than the reflection lobe (Disney thin), so cap W_t by 1 − E_s.
+                let reflected = e.a * DIELECTRIC_F0 + e.b;
+                let wt = lut
+                    .transmittance(n_dot_v, settings.transmission_lobe.lobe_roughness(r), settings.thin_slab)
+                    .min((1.0 - reflected).max(0.0));
                 background[idx] * a * (t * wt)
             } else {
                 Vec3::ZERO
@@ -462,7 +514,8 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
         (None, None) => vec![settings.environment; c.len()],
     };
     let (dm, db) = travel_distances(scene, settings, traced.as_ref());
-    let fp = if plan.blur_mirror || plan.background_blurs > 0 { footprint(scene, settings, &dm, &db) } else { Vec::new() };
+    let fp =
+        if plan.blur_mirror || plan.background_blurs > 0 { footprint(scene, settings, &dm, &db) } else { Vec::new() };
     let blurred_mirror = if plan.blur_mirror {
         let k: Vec<Ellipse> = fp.iter().map(|f| f.mirror).collect();
         convolve(scene, Some(&geometry), &mirror, &k, settings)

@@ -1,0 +1,88 @@
+//! `epbr info`.
+
+use anyhow::Result;
+use clap::Args;
+use epbr_core::plan::{Plan, SceneFeatures};
+use epbr_core::{LoadOptions, Settings};
+use glam::Vec3;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `epbr info`.
+#[derive(Args, Debug)]
+#[command(after_help = "Examples:
+  epbr info assets/shopfront
+  epbr info scene/ --json | jq .plan.steps")]
+pub struct InfoArgs {
+    /// Channel folder (or multi-layer EXR file).
+    pub input: PathBuf,
+    /// Print JSON for scripts.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn range_f(v: &[f32]) -> [f32; 2] {
+    v.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], x| [lo.min(*x), hi.max(*x)])
+}
+
+fn range_v(v: &[Vec3]) -> [f32; 2] {
+    v.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], x| [lo.min(x.min_element()), hi.max(x.max_element())])
+}
+
+/// Run `epbr info`.
+pub fn info(args: InfoArgs) -> Result<ExitCode> {
+    let loaded = crate::run::load(&args.input, &LoadOptions::default(), true)?;
+    let c = &loaded.scene.channels;
+    let features = SceneFeatures::from_channels(c);
+    let plan = Plan::new(features, &Settings::default());
+    let mut ranges: Vec<(&str, [f32; 2])> = vec![
+        ("albedo", range_v(&c.albedo)),
+        ("depth", range_f(&c.depth)),
+        ("roughness", range_f(&c.roughness)),
+        ("metallic", range_f(&c.metallic)),
+        ("transparency", range_f(&c.transparency)),
+        ("irradiance", range_v(&c.irradiance)),
+    ];
+    for (name, img) in [("mirror", &c.mirror), ("background", &c.background), ("radiance", &c.radiance)] {
+        if let Some(i) = img {
+            ranges.push((name, range_v(i)));
+        }
+    }
+    if args.json {
+        let j = serde_json::json!({
+            "input": args.input.display().to_string(),
+            "width": c.width,
+            "height": c.height,
+            "channels": loaded.origins,
+            "ranges": ranges.iter().map(|(n, r)| (n.to_string(), serde_json::json!(r))).collect::<serde_json::Map<_, _>>(),
+            "sanitized": loaded.sanitized,
+            "features": features,
+            "plan": plan,
+        });
+        println!("{}", serde_json::to_string_pretty(&j)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("{}: {}x{} ({} pixels)", args.input.display(), c.width, c.height, c.len());
+    println!("channels:");
+    for o in &loaded.origins {
+        println!("  {:20} {}{}", o.channel, o.origin, if o.defaulted { " (default)" } else { "" });
+    }
+    println!("value ranges (after sanitizing):");
+    for (n, [lo, hi]) in &ranges {
+        println!("  {n:20} [{lo:.4}, {hi:.4}]");
+    }
+    let nf = loaded.sanitized.total_non_finite();
+    println!(
+        "NaN/Inf values: {nf}{}",
+        if nf > 0 { format!(" {:?}", loaded.sanitized.non_finite) } else { String::new() }
+    );
+    println!(
+        "surface pixels {}, empty pixels {}, transparent pixels {}, max roughness {:.3}",
+        features.surface_pixels, features.sky_pixels, features.transparent_pixels, features.max_roughness
+    );
+    println!("passes:");
+    for s in &plan.steps {
+        println!("  {:28} {}", format!("{:?}", s.pass), s.reason);
+    }
+    Ok(ExitCode::SUCCESS)
+}

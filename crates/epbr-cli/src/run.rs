@@ -1,0 +1,415 @@
+//! `epbr composite`.
+
+use crate::edit::{self, Edit};
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use epbr_core::bsdf::DiffuseModel;
+use epbr_core::io::{write_png, write_png_bytes, write_rgb_exr, FolderSource};
+use epbr_core::reference::Layers;
+use epbr_core::settings::{KernelMode, KernelShape, TransmissionLobe};
+use epbr_core::{ChannelSource, LoadOptions, LoadedScene, Settings};
+use glam::Vec3;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Quality presets: documented bundles of settings.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Quality {
+    /// 6 taps a side, Gaussian profile, 24 SSRT steps of 4 px, 16² tables.
+    Draft,
+    /// 16 taps a side, GGX profile, 64 SSRT steps of 2 px, 32² tables (default).
+    Balanced,
+    /// Exact 2D kernel, GGX profile, 256 SSRT steps of 1 px, 64² tables × 4096 samples.
+    Reference,
+}
+
+impl Quality {
+    /// The settings of this preset.
+    pub fn settings(self) -> Settings {
+        let mut s = Settings::default();
+        match self {
+            Quality::Draft => {
+                s.taps = 6;
+                s.kernel_shape = KernelShape::Gaussian;
+                s.ssrt.max_steps = 24;
+                s.ssrt.stride_px = 4.0;
+                s.lut.size = 16;
+                s.lut.samples = 256;
+            }
+            Quality::Balanced => {}
+            Quality::Reference => {
+                s.kernel_mode = KernelMode::Exact2d;
+                s.ssrt.max_steps = 256;
+                s.ssrt.stride_px = 1.0;
+                s.lut.size = 64;
+                s.lut.samples = 4096;
+            }
+        }
+        s
+    }
+}
+
+/// Which implementation composites.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Backend {
+    /// The CPU reference (rayon).
+    Cpu,
+}
+
+/// Kernel profile on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ShapeArg {
+    /// Gaussian with the GGX median radius.
+    Gaussian,
+    /// Heavy-tailed GGX slope profile.
+    Ggx,
+}
+
+/// Diffuse model on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DiffuseArg {
+    /// Lambert (the paper).
+    Lambert,
+    /// Burley/Disney with retro-reflection (renderers' principled BSDFs).
+    Burley,
+}
+
+/// Transmission lobe on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LobeArg {
+    /// One lobe, roughness × (0.65η − 0.35).
+    Disney,
+    /// The paper's kernel applied twice.
+    Double,
+}
+
+/// Output format when OUT is a folder.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// OpenEXR, linear float.
+    Exr,
+    /// 8-bit sRGB PNG.
+    Png,
+}
+
+/// Arguments of `epbr composite`.
+#[derive(Args, Debug)]
+#[command(after_help = "Examples:
+  epbr composite assets/shopfront -o shopfront.png
+  epbr composite scene/ -o out.exr --half --layers layers/
+  epbr composite scene/ -o rough.exr --set roughness=0.4 --mask glass_mask.png
+  epbr composite scenes/* -o renders/ --format png --quality draft
+
+Exit codes: 0 success, 1 an item failed (message names the file), 2 usage error.")]
+pub struct CompositeArgs {
+    /// Channel folders (or multi-layer EXR files).
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Output file for one input (.exr or .png), output folder for several.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Backend.
+    #[arg(long, value_enum, default_value_t = Backend::Cpu)]
+    pub backend: Backend,
+    /// Settings preset; individual knobs below override it.
+    #[arg(long, value_enum, default_value_t = Quality::Balanced)]
+    pub quality: Quality,
+    /// Taps per side of each separable blur pass (1–256).
+    #[arg(long)]
+    pub taps: Option<u32>,
+    /// Maximum SSRT march steps (1–1024).
+    #[arg(long)]
+    pub ssrt_steps: Option<u32>,
+    /// Use the exact 2D kernel instead of the separable pair.
+    #[arg(long)]
+    pub exact_kernel: bool,
+    /// Kernel profile.
+    #[arg(long, value_enum)]
+    pub kernel_shape: Option<ShapeArg>,
+    /// Diffuse model.
+    #[arg(long, value_enum)]
+    pub diffuse: Option<DiffuseArg>,
+    /// Transmission lobe model.
+    #[arg(long, value_enum)]
+    pub transmission_lobe: Option<LobeArg>,
+    /// Environment radiance for rays leaving the screen and empty pixels: R,G,B.
+    #[arg(long, value_parser = parse_rgb)]
+    pub environment: Option<Vec3>,
+    /// Write EXR as half floats.
+    #[arg(long)]
+    pub half: bool,
+    /// PNG exposure in stops (pixel × 2^EV before sRGB).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub exposure: f32,
+    /// Output format when OUT is a folder.
+    #[arg(long, value_enum, default_value_t = Format::Exr)]
+    pub format: Format,
+    /// Also write diffuse/specular/transmission EXR layers and a PNG contact sheet here.
+    #[arg(long)]
+    pub layers: Option<PathBuf>,
+    /// Set a material channel: roughness=0.2, transparency=1, albedo=1,0.5,0 (repeatable).
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    pub set: Vec<String>,
+    /// Scale a material channel: roughness=0.5 (repeatable).
+    #[arg(long = "scale", value_name = "NAME=FACTOR")]
+    pub scale: Vec<String>,
+    /// Limit edits to a mask image (grey levels are weights), same size as the scene.
+    #[arg(long)]
+    pub mask: Option<PathBuf>,
+    /// Refuse images larger than this many pixels (checked before allocating).
+    #[arg(long, default_value_t = 1 << 28)]
+    pub max_pixels: u64,
+    /// Refuse NaN/Inf input instead of sanitizing it.
+    #[arg(long)]
+    pub strict: bool,
+    /// Overwrite existing outputs.
+    #[arg(long)]
+    pub force: bool,
+}
+
+fn parse_rgb(s: &str) -> Result<Vec3, String> {
+    let v: Vec<f32> =
+        s.split(',').map(|p| p.trim().parse::<f32>().map_err(|e| format!("'{p}': {e}"))).collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [x] => Ok(Vec3::splat(*x)),
+        [r, g, b] => Ok(Vec3::new(*r, *g, *b)),
+        _ => Err("give one value or R,G,B".into()),
+    }
+}
+
+impl CompositeArgs {
+    /// The settings: preset, then individual knobs.
+    pub fn settings(&self) -> Result<Settings> {
+        let mut s = self.quality.settings();
+        if let Some(t) = self.taps {
+            s.taps = t;
+        }
+        if let Some(n) = self.ssrt_steps {
+            s.ssrt.max_steps = n;
+        }
+        if self.exact_kernel {
+            s.kernel_mode = KernelMode::Exact2d;
+        }
+        if let Some(k) = self.kernel_shape {
+            s.kernel_shape = match k {
+                ShapeArg::Gaussian => KernelShape::Gaussian,
+                ShapeArg::Ggx => KernelShape::Ggx,
+            };
+        }
+        if let Some(d) = self.diffuse {
+            s.diffuse = match d {
+                DiffuseArg::Lambert => DiffuseModel::Lambert,
+                DiffuseArg::Burley => DiffuseModel::Burley,
+            };
+        }
+        if let Some(l) = self.transmission_lobe {
+            s.transmission_lobe = match l {
+                LobeArg::Disney => TransmissionLobe::DisneyThin,
+                LobeArg::Double => TransmissionLobe::DoubleInterface,
+            };
+        }
+        if let Some(e) = self.environment {
+            s.environment = e;
+        }
+        s.validate().context("settings")?;
+        Ok(s)
+    }
+
+    fn edits(&self) -> Result<Vec<Edit>> {
+        let mut edits = Vec::new();
+        for s in &self.set {
+            let (n, v) = edit::parse_assignment(s).context("--set")?;
+            edits.push(Edit::Set(n, v));
+        }
+        for s in &self.scale {
+            let (n, v) = edit::parse_assignment(s).context("--scale")?;
+            edits.push(Edit::Scale(n, v));
+        }
+        Ok(edits)
+    }
+}
+
+/// Load one input, reporting what was defaulted on stderr.
+pub fn load(input: &Path, options: &LoadOptions, quiet: bool) -> Result<LoadedScene> {
+    let loaded = FolderSource::new(input).load(options).with_context(|| format!("reading {}", input.display()))?;
+    if !quiet {
+        for o in loaded.origins.iter().filter(|o| o.defaulted) {
+            eprintln!("{}: {}", input.display(), o.origin);
+        }
+        for (name, n) in &loaded.sanitized.non_finite {
+            eprintln!("{}: {name}: {n} NaN/Inf values sanitized (see --strict)", input.display());
+        }
+    }
+    Ok(loaded)
+}
+
+fn check_output(path: &Path, force: bool) -> Result<()> {
+    if path.exists() && !force {
+        bail!("{}: already exists (use --force to overwrite)", path.display());
+    }
+    let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        bail!("{}: output folder {} does not exist", path.display(), parent.display());
+    }
+    Ok(())
+}
+
+fn write_image(path: &Path, w: usize, h: usize, px: &[Vec3], args: &CompositeArgs) -> Result<()> {
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
+    match ext.as_deref() {
+        Some("png") => write_png(path, w, h, px, args.exposure)?,
+        Some("exr") => write_rgb_exr(path, w, h, px, args.half)?,
+        _ => bail!("{}: output must end in .exr or .png", path.display()),
+    }
+    Ok(())
+}
+
+/// Composite one input to `out`.
+fn composite_one(
+    input: &Path,
+    out: &Path,
+    args: &CompositeArgs,
+    settings: &Settings,
+    edits: &[Edit],
+    quiet: bool,
+) -> Result<()> {
+    check_output(out, args.force)?;
+    let options = LoadOptions { max_pixels: args.max_pixels, strict: args.strict };
+    let mut loaded = load(input, &options, quiet)?;
+    let (w, h) = (loaded.scene.channels.width, loaded.scene.channels.height);
+    if !edits.is_empty() {
+        let mask = match &args.mask {
+            Some(m) => Some(edit::load_mask(m, w, h)?),
+            None => None,
+        };
+        edit::apply(&mut loaded.scene.channels, edits, mask.as_deref());
+    }
+    let layers = match args.backend {
+        Backend::Cpu => {
+            epbr_core::reference::composite_scene(&loaded.scene, settings)
+                .with_context(|| format!("compositing {}", input.display()))?
+                .layers
+        }
+    };
+    write_image(out, w, h, &layers.image, args)?;
+    if let Some(dir) = &args.layers {
+        write_layers(dir, input, &loaded, &layers, args)?;
+    }
+    Ok(())
+}
+
+fn stem(input: &Path) -> String {
+    input.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "scene".into())
+}
+
+/// Layers as EXR plus a PNG contact sheet of inputs and layers.
+fn write_layers(dir: &Path, input: &Path, loaded: &LoadedScene, layers: &Layers, args: &CompositeArgs) -> Result<()> {
+    if !dir.is_dir() {
+        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create layers folder", dir.display()))?;
+    }
+    let c = &loaded.scene.channels;
+    let (w, h) = (c.width, c.height);
+    let name = stem(input);
+    for (layer, px) in
+        [("diffuse", &layers.diffuse), ("specular", &layers.specular), ("transmission", &layers.transmission)]
+    {
+        let path = dir.join(format!("{name}_{layer}.exr"));
+        check_output(&path, args.force)?;
+        write_rgb_exr(&path, w, h, px, args.half)?;
+    }
+    let k = epbr_core::metrics::tonemap_scale(&layers.image);
+    let grey = |v: &[f32]| v.iter().map(|x| Vec3::splat(*x)).collect::<Vec<_>>();
+    let normal_vis: Vec<Vec3> = c.normal.iter().map(|n| *n * 0.5 + Vec3::splat(0.5)).collect();
+    let mut tiles: Vec<(Vec<Vec3>, f32)> = vec![
+        (c.albedo.clone(), 1.0),
+        (normal_vis, 1.0),
+        (grey(&c.roughness), 1.0),
+        (grey(&c.metallic), 1.0),
+        (grey(&c.transparency), 1.0),
+        (c.irradiance.clone(), k),
+    ];
+    if let Some(m) = &c.mirror {
+        tiles.push((m.clone(), k));
+    }
+    if let Some(b) = &c.background {
+        tiles.push((b.clone(), k));
+    }
+    tiles.extend([
+        (layers.diffuse.clone(), k),
+        (layers.specular.clone(), k),
+        (layers.transmission.clone(), k),
+        (layers.image.clone(), k),
+    ]);
+    let cols = 4;
+    let rows = tiles.len().div_ceil(cols);
+    let (sw, sh) = (cols * w, rows * h);
+    let mut bytes = vec![0u8; sw * sh * 3];
+    for (t, (px, scale)) in tiles.iter().enumerate() {
+        let srgb = epbr_core::io::to_srgb8(px, *scale);
+        let (ox, oy) = ((t % cols) * w, (t / cols) * h);
+        for j in 0..h {
+            let dst = ((oy + j) * sw + ox) * 3;
+            bytes[dst..dst + w * 3].copy_from_slice(&srgb[j * w * 3..(j + 1) * w * 3]);
+        }
+    }
+    let sheet = dir.join(format!("{name}_contact_sheet.png"));
+    check_output(&sheet, args.force)?;
+    write_png_bytes(&sheet, sw, sh, bytes)?;
+    Ok(())
+}
+
+/// Run `epbr composite`.
+pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
+    let settings = args.settings()?;
+    let edits = args.edits()?;
+    if args.mask.is_some() && edits.is_empty() {
+        bail!("--mask limits --set/--scale edits, but none was given");
+    }
+    if args.inputs.len() == 1 {
+        composite_one(&args.inputs[0], &args.output, &args, &settings, &edits, false)?;
+        eprintln!("wrote {}", args.output.display());
+        return Ok(ExitCode::SUCCESS);
+    }
+    if !args.output.is_dir() {
+        bail!("{}: with several inputs OUT must be an existing folder", args.output.display());
+    }
+    let ext = match args.format {
+        Format::Exr => "exr",
+        Format::Png => "png",
+    };
+    let bar = if std::io::stderr().is_terminal() {
+        let b = indicatif::ProgressBar::new(args.inputs.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        Some(b)
+    } else {
+        None
+    };
+    let mut failed = Vec::new();
+    for input in &args.inputs {
+        if let Some(b) = &bar {
+            b.set_message(input.display().to_string());
+        }
+        let out = args.output.join(format!("{}.{ext}", stem(input)));
+        if let Err(e) = composite_one(input, &out, &args, &settings, &edits, bar.is_some()) {
+            let msg = format!("{e:#}");
+            match &bar {
+                Some(b) => b.println(format!("failed: {msg}")),
+                None => eprintln!("failed: {msg}"),
+            }
+            failed.push(msg);
+        }
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    let ok = args.inputs.len() - failed.len();
+    eprintln!("{ok} of {} composited into {}; {} failed", args.inputs.len(), args.output.display(), failed.len());
+    Ok(if failed.is_empty() { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}

@@ -1,0 +1,163 @@
+//! Numerical stability where the formulas break: the extremes matrix, NaN/Inf input,
+//! degenerate normals and depths, tiny images, and the white furnace.
+
+use epbr_core::bsdf::DiffuseModel;
+use epbr_core::reference::composite_scene;
+use epbr_core::settings::{KernelMode, KernelShape};
+use epbr_core::{Camera, Channels, Scene, Settings};
+use glam::Vec3;
+
+/// A w×h frame of one material whose normal makes n·v = `n_dot_v` with the view ray of
+/// the centre pixel, with every radiance input set to `radiance`.
+fn frame(w: usize, h: usize, roughness: f32, n_dot_v: f32, metallic: f32, transparency: f32, radiance: f32) -> Scene {
+    let mut c = Channels::uniform(w, h, Vec3::splat(0.8), roughness, 2.0);
+    let s = (1.0 - n_dot_v * n_dot_v).max(0.0).sqrt();
+    c.normal = vec![Vec3::new(s, 0.0, n_dot_v); w * h];
+    c.metallic = vec![metallic; w * h];
+    c.transparency = vec![transparency; w * h];
+    c.irradiance = vec![Vec3::splat(radiance); w * h];
+    c.mirror = Some(vec![Vec3::splat(radiance); w * h]);
+    c.background = Some(vec![Vec3::splat(radiance); w * h]);
+    c.mirror_distance = Some(vec![1.0; w * h]);
+    Scene::new(Camera::looking_down_z(w, h, 40.0), c).0
+}
+
+fn assert_all_finite_non_negative(img: &[Vec3], what: &str) {
+    for (k, p) in img.iter().enumerate() {
+        assert!(p.is_finite() && p.min_element() >= 0.0, "{what}: pixel {k} = {p}");
+    }
+}
+
+#[test]
+fn extremes_matrix_is_finite_and_non_negative() {
+    let roughness = [0.0, 1e-7, 1e-4, 0.01, 0.5, 1.0];
+    let n_dot_v = [0.0, 1e-7, 1e-3, 0.5, 1.0];
+    let factors = [0.0, 0.5, 1.0];
+    let radiance = [0.0, 1e-30, 1.0, 65504.0, 1e30];
+    let settings = [
+        Settings::default(),
+        Settings { kernel_mode: KernelMode::Exact2d, kernel_shape: KernelShape::Gaussian, ..Settings::default() },
+    ];
+    let mut cases = 0;
+    for &r in &roughness {
+        for &nv in &n_dot_v {
+            for &m in &factors {
+                for &t in &factors {
+                    for &l in &radiance {
+                        let scene = frame(3, 3, r, nv, m, t, l);
+                        for s in &settings {
+                            let out = composite_scene(&scene, s).expect("composite");
+                            let what = format!("r {r} nv {nv} m {m} t {t} L {l}");
+                            assert_all_finite_non_negative(&out.layers.image, &what);
+                            // Linear in radiance: never more than the three terms allow.
+                            let bound = 3.0 * l.max(1e-30) * 1.5;
+                            assert!(out.layers.image.iter().all(|p| p.max_element() <= bound), "{what}");
+                            cases += 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(cases >= 500, "{cases} cases");
+    println!("extremes matrix: {cases} cases, all finite and non-negative");
+}
+
+#[test]
+fn nan_and_inf_inputs_are_sanitized_and_counted() {
+    let bad = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY];
+    for &x in &bad {
+        let mut c = Channels::uniform(5, 4, Vec3::splat(0.5), 0.3, 2.0);
+        c.albedo[1] = Vec3::splat(x);
+        c.normal[2] = Vec3::new(x, 0.0, 1.0);
+        c.depth[3] = x;
+        c.roughness[4] = x;
+        c.metallic[5] = x;
+        c.transparency[6] = x;
+        c.irradiance[7] = Vec3::splat(x);
+        c.mirror.as_mut().expect("mirror")[8] = Vec3::splat(x);
+        c.background = Some(vec![Vec3::splat(x); 20]);
+        c.transparency[9] = 1.0;
+        let (scene, report) = Scene::new(Camera::looking_down_z(5, 4, 40.0), c);
+        assert!(report.total_non_finite() >= 8, "{x}: {report:?}");
+        for s in [Settings::default(), Settings { kernel_mode: KernelMode::Exact2d, ..Settings::default() }] {
+            let out = composite_scene(&scene, &s).expect("composite");
+            assert_all_finite_non_negative(&out.layers.image, &format!("input {x}"));
+        }
+    }
+}
+
+#[test]
+fn degenerate_geometry() {
+    let mut c = Channels::uniform(4, 3, Vec3::splat(0.5), 0.5, 2.0);
+    c.normal[0] = Vec3::ZERO; // zero length: no surface
+    c.normal[1] = Vec3::new(0.0, 0.0, 7.0); // non-unit: normalized
+    c.normal[2] = Vec3::new(0.0, 0.0, -1.0); // facing away: n·v clamped
+    c.depth[3] = 0.0; // nothing hit
+    c.depth[4] = f32::INFINITY; // nothing hit
+    c.depth[5] = 1e-30; // at the eye
+    c.depth[6] = 1e30; // very far
+    c.background = Some(vec![Vec3::new(0.1, 0.2, 0.3); 12]);
+    let (scene, report) = Scene::new(Camera::looking_down_z(4, 3, 40.0), c);
+    assert_eq!(report.sky_pixels, 3);
+    assert_eq!(scene.channels.normal[1], Vec3::Z);
+    let out = composite_scene(&scene, &Settings::default()).expect("composite");
+    assert_all_finite_non_negative(&out.layers.image, "degenerate");
+    // No-surface pixels show the background.
+    for idx in [0, 3, 4] {
+        assert_eq!(out.layers.image[idx], Vec3::new(0.1, 0.2, 0.3));
+    }
+}
+
+#[test]
+fn tiny_images() {
+    for (w, h) in [(1, 1), (1, 9), (9, 1), (2, 1), (1, 2)] {
+        for r in [0.0, 0.5, 1.0] {
+            let scene = frame(w, h, r, 0.7, 0.0, 0.5, 1.0);
+            for s in [Settings::default(), Settings { kernel_mode: KernelMode::Exact2d, ..Settings::default() }] {
+                let out = composite_scene(&scene, &s).expect("composite");
+                assert_eq!(out.layers.image.len(), w * h);
+                assert_all_finite_non_negative(&out.layers.image, &format!("{w}x{h}"));
+            }
+        }
+    }
+    // 0×0 composites to nothing.
+    let scene = Scene::new(Camera::looking_down_z(0, 0, 40.0), Channels::uniform(0, 0, Vec3::ONE, 0.5, 1.0)).0;
+    assert!(composite_scene(&scene, &Settings::default()).expect("empty").layers.image.is_empty());
+}
+
+/// White furnace: E = A_mr = A_bg = 1, albedo 1: the energy-conserving Lambert model's
+/// directional albedo never exceeds 1 + 1e-4, at any roughness, angle, M and T.
+#[test]
+fn white_furnace() {
+    let conserving =
+        Settings { diffuse: DiffuseModel::Lambert, diffuse_energy_conservation: true, ..Settings::default() };
+    let mut worst: f32 = 0.0;
+    let mut worst_default: f32 = 0.0;
+    for ri in 0..=20 {
+        for ni in 0..=20 {
+            for &m in &[0.0, 0.5, 1.0] {
+                for &t in &[0.0, 0.5, 1.0] {
+                    let r = ri as f32 / 20.0;
+                    let nv = ni as f32 / 20.0;
+                    let mut scene = frame(1, 1, r, nv, m, t, 1.0);
+                    scene.channels.albedo = vec![Vec3::ONE];
+                    let out = composite_scene(&scene, &conserving).expect("composite");
+                    worst = worst.max(out.layers.image[0].max_element());
+                    let out = composite_scene(&scene, &Settings::default()).expect("composite");
+                    worst_default = worst_default.max(out.layers.image[0].max_element());
+                }
+            }
+        }
+    }
+    println!("white furnace: conserving max {worst:.5}, default (Burley, no conservation) max {worst_default:.5}");
+    assert!(worst <= 1.0 + 1e-4, "furnace {worst}");
+    // Burley with an unweighted specular exceeds 1 (retro-reflection at grazing view on
+    // rough surfaces plus the coat): the composite must add nothing beyond its tables.
+    let lut = epbr_core::lut::SplitSumLut::cached(Settings::default().lut);
+    let table_max = lut.entries.iter().map(|e| e.burley + e.a * 0.04 + e.b).fold(0.0f32, f32::max);
+    let metal_max = lut.entries.iter().map(|e| e.a + e.b).fold(0.0f32, f32::max);
+    println!("tables: Burley + coat max {table_max:.4}, metal max {metal_max:.4}");
+    assert!(metal_max <= 1.0 + 1e-4);
+    assert!(worst_default <= table_max.max(metal_max) + 1e-4, "default furnace {worst_default} > {table_max}");
+}
