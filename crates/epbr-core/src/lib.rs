@@ -27,3 +27,4 @@ pub mod reference;
 pub mod settings;
 
 pub use settings::Settings;
+pub mod synthetic;

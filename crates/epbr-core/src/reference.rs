@@ -263,7 +263,8 @@ fn blur_axis(
             let mut sum = Vec3::ZERO;
             let mut wsum = 0.0f32;
             for t in -n..=n {
-                let off = (t as f32 * stride).round() as isize;
+                // floor(x + ½), not round(): the shader's round() is half-to-even.
+                let off = (t as f32 * stride + 0.5).floor() as isize;
                 let (ti, tj) = if axis == 0 { (i as isize + off, j as isize) } else { (i as isize, j as isize + off) };
                 if ti < 0 || tj < 0 || ti >= w as isize || tj >= h as isize {
                     continue;

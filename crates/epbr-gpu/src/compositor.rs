@@ -1,0 +1,738 @@
+//! The compositor: pipelines built for the passes a scene needs, resources reused across
+//! frames of the same size, passes recorded into the caller's command encoder.
+
+use crate::error::{GpuError, Result};
+use crate::params::{self, GpuParams};
+use crate::shaders::{self, StorageFormat};
+use epbr_core::lut::SplitSumLut;
+use epbr_core::plan::{Pass, Plan, SceneFeatures};
+use epbr_core::Settings;
+use std::collections::HashMap;
+use std::sync::Arc;
+use wgpu::util::DeviceExt;
+
+/// Precision of intermediate layers (blurred mirror and background).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize)]
+pub enum Precision {
+    /// 32-bit float intermediates. Default.
+    #[default]
+    F32,
+    /// 16-bit float intermediates: half the memory traffic of the blur passes; values are
+    /// clamped to 65504 (f16's largest finite) before each store, so HDR input saturates
+    /// instead of overflowing; relative rounding error 2⁻¹¹ per pass.
+    F16,
+}
+
+impl Precision {
+    fn storage(self) -> StorageFormat {
+        match self {
+            Precision::F32 => StorageFormat::Rgba32Float,
+            Precision::F16 => StorageFormat::Rgba16Float,
+        }
+    }
+    fn texture_format(self) -> wgpu::TextureFormat {
+        match self {
+            Precision::F32 => wgpu::TextureFormat::Rgba32Float,
+            Precision::F16 => wgpu::TextureFormat::Rgba16Float,
+        }
+    }
+}
+
+/// What the compositor needs to know of a frame besides its textures.
+#[derive(Clone, Copy, Debug)]
+pub struct Frame {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Vertical field of view, radians.
+    pub fov_y: f32,
+    /// Farthest surface distance in the frame (an engine passes its scene extent): scales
+    /// SSRT rays and the fallback travel distance.
+    pub max_depth: f32,
+    /// What the scene contains: selects the passes (see [`epbr_core::plan`]).
+    pub features: SceneFeatures,
+}
+
+impl Frame {
+    /// Focal length in pixels, as [`epbr_core::Camera::focal_px`].
+    pub fn focal_px(&self) -> f32 {
+        (self.height.max(1) as f32 * 0.5) / (self.fov_y * 0.5).tan().max(1e-6)
+    }
+}
+
+/// The caller's input textures.
+#[derive(Clone, Copy)]
+pub struct FrameInputs<'a> {
+    /// Albedo A (rgb).
+    pub albedo: &'a wgpu::TextureView,
+    /// Unit camera-space normal (xyz); zero where nothing was hit.
+    pub normal: &'a wgpu::TextureView,
+    /// Euclidean distance (r); 0 where nothing was hit.
+    pub depth: &'a wgpu::TextureView,
+    /// (roughness, metallic, transparency, _).
+    pub material: &'a wgpu::TextureView,
+    /// Diffuse irradiance E (rgb).
+    pub irradiance: &'a wgpu::TextureView,
+    /// Mirror reflectance A_mr (rgb); `None` → traced (needs `features.mirror_given = false`).
+    pub mirror: Option<&'a wgpu::TextureView>,
+    /// Background radiance A_bg (rgb).
+    pub background: Option<&'a wgpu::TextureView>,
+    /// (mirror distance, background distance, _, _); which are valid is told by
+    /// `features.mirror_distance_given` / `background_distance_given`.
+    pub distances: Option<&'a wgpu::TextureView>,
+    /// Radiance image to trace over.
+    pub radiance: Option<&'a wgpu::TextureView>,
+}
+
+/// The caller's output textures (`Rgba32Float`, `STORAGE_BINDING`).
+#[derive(Clone, Copy)]
+pub struct FrameOutputs<'a> {
+    /// The composited image.
+    pub image: &'a wgpu::TextureView,
+    /// Diffuse, specular and transmission layers, when wanted.
+    pub layers: Option<[&'a wgpu::TextureView; 3]>,
+}
+
+/// GPU time of one pass of the last frame.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct PassTiming {
+    /// Pass name (the shader entry point).
+    pub pass: &'static str,
+    /// Milliseconds between the pass's begin and end timestamps.
+    pub ms: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+enum PipelineKey {
+    TraceMirror,
+    Footprint,
+    Blur { horizontal: bool, bilateral: bool, storage: StorageFormat },
+    Composite { layers: bool },
+    CompositeDiffuse,
+}
+
+struct Intermediate {
+    width: u32,
+    height: u32,
+    precision: Precision,
+    traced: wgpu::Texture,
+    diffuse: wgpu::Texture,
+    ellipse_mirror: wgpu::Texture,
+    ellipse_background: wgpu::Texture,
+    temp: wgpu::Texture,
+    mirror_blurred: wgpu::Texture,
+    background_a: wgpu::Texture,
+    background_b: wgpu::Texture,
+    environment: Option<wgpu::Texture>,
+}
+
+const MAX_PASSES: u32 = 16;
+
+struct Timestamps {
+    query_set: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    readback: wgpu::Buffer,
+    period_ns: f32,
+}
+
+/// The ePBR compositor on the caller's device.
+pub struct Compositor {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    settings: Settings,
+    precision: Precision,
+    lut: Arc<SplitSumLut>,
+    lut_texture: wgpu::Texture,
+    burley_texture: wgpu::Texture,
+    dummy: wgpu::Texture,
+    layouts: HashMap<&'static str, wgpu::BindGroupLayout>,
+    pipelines: HashMap<PipelineKey, wgpu::ComputePipeline>,
+    intermediate: Option<Intermediate>,
+    params: wgpu::Buffer,
+    timestamps: Option<Timestamps>,
+    dispatched: Vec<&'static str>,
+}
+
+fn tex_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable: false },
+            view_dimension: wgpu::TextureViewDimension::D2,
+            multisampled: false,
+        },
+        count: None,
+    }
+}
+
+fn storage_entry(binding: u32, format: wgpu::TextureFormat) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::StorageTexture {
+            access: wgpu::StorageTextureAccess::WriteOnly,
+            format,
+            view_dimension: wgpu::TextureViewDimension::D2,
+        },
+        count: None,
+    }
+}
+
+fn uniform_entry() -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding: 0,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+fn float_texture(device: &wgpu::Device, label: &str, w: u32, h: u32, format: wgpu::TextureFormat) -> wgpu::Texture {
+    device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d { width: w.max(1), height: h.max(1), depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage: wgpu::TextureUsages::STORAGE_BINDING
+            | wgpu::TextureUsages::TEXTURE_BINDING
+            | wgpu::TextureUsages::COPY_SRC
+            | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    })
+}
+
+fn view(t: &wgpu::Texture) -> wgpu::TextureView {
+    t.create_view(&wgpu::TextureViewDescriptor::default())
+}
+
+impl Compositor {
+    /// A compositor on the caller's device and queue. Builds the split-sum tables (cached
+    /// per process) and uploads them; pipelines are built on first use by a frame whose
+    /// plan needs them.
+    pub fn new(device: &wgpu::Device, queue: &wgpu::Queue, settings: Settings) -> Result<Self> {
+        Self::with_precision(device, queue, settings, Precision::F32)
+    }
+
+    /// As [`Compositor::new`] with the intermediate precision.
+    pub fn with_precision(
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        settings: Settings,
+        precision: Precision,
+    ) -> Result<Self> {
+        settings.validate()?;
+        let lut = SplitSumLut::cached(settings.lut);
+        let size = lut.settings.size;
+        let (rgba, burley) = lut.texels();
+        let extent = wgpu::Extent3d { width: size, height: size, depth_or_array_layers: 1 };
+        let lut_texture = device.create_texture_with_data(
+            queue,
+            &wgpu::TextureDescriptor {
+                label: Some("epbr split-sum table"),
+                size: extent,
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: wgpu::TextureFormat::Rgba32Float,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            },
+            wgpu::util::TextureDataOrder::LayerMajor,
+            bytemuck::cast_slice(&rgba),
+        );
+        let burley_texture = device.create_texture_with_data(
+            queue,
+            &wgpu::TextureDescriptor {
+                label: Some("epbr Burley table"),
+                size: extent,
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: wgpu::TextureFormat::R32Float,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            },
+            wgpu::util::TextureDataOrder::LayerMajor,
+            bytemuck::cast_slice(&burley),
+        );
+        let dummy = float_texture(device, "epbr unused binding", 1, 1, wgpu::TextureFormat::Rgba32Float);
+        let params = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("epbr params"),
+            size: std::mem::size_of::<GpuParams>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let timestamps = device.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| {
+            let count = MAX_PASSES * 2;
+            Timestamps {
+                query_set: device.create_query_set(&wgpu::QuerySetDescriptor {
+                    label: Some("epbr pass timestamps"),
+                    ty: wgpu::QueryType::Timestamp,
+                    count,
+                }),
+                resolve: device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("epbr timestamp resolve"),
+                    size: count as u64 * 8,
+                    usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                    mapped_at_creation: false,
+                }),
+                readback: device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("epbr timestamp readback"),
+                    size: count as u64 * 8,
+                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                }),
+                period_ns: queue.get_timestamp_period(),
+            }
+        });
+        let f32s = wgpu::TextureFormat::Rgba32Float;
+        let storage = precision.texture_format();
+        let mut layouts = HashMap::new();
+        let mut layout = |name: &'static str, entries: Vec<wgpu::BindGroupLayoutEntry>| {
+            layouts.insert(
+                name,
+                device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                    label: Some(name),
+                    entries: &entries,
+                }),
+            );
+        };
+        layout("ssrt", vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3), storage_entry(4, f32s)]);
+        layout(
+            "footprint",
+            vec![
+                uniform_entry(),
+                tex_entry(1),
+                tex_entry(2),
+                tex_entry(3),
+                tex_entry(4),
+                tex_entry(5),
+                storage_entry(6, f32s),
+                storage_entry(7, f32s),
+            ],
+        );
+        layout(
+            "blur",
+            vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3), tex_entry(4), storage_entry(5, storage)],
+        );
+        let mut composite: Vec<_> = (1..=10).map(tex_entry).collect();
+        composite.insert(0, uniform_entry());
+        composite.push(storage_entry(11, f32s));
+        layout("composite", composite.clone());
+        composite.extend([storage_entry(12, f32s), storage_entry(13, f32s), storage_entry(14, f32s)]);
+        layout("composite_layers", composite);
+        Ok(Self {
+            device: device.clone(),
+            queue: queue.clone(),
+            settings,
+            precision,
+            lut,
+            lut_texture,
+            burley_texture,
+            dummy,
+            layouts,
+            pipelines: HashMap::new(),
+            intermediate: None,
+            params,
+            timestamps,
+            dispatched: Vec::new(),
+        })
+    }
+
+    /// The settings in use.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// The passes dispatched by the last [`Compositor::encode`], in order.
+    pub fn dispatched(&self) -> &[&'static str] {
+        &self.dispatched
+    }
+
+    /// Number of pipelines built so far (only the passes some frame needed).
+    pub fn pipelines_built(&self) -> usize {
+        self.pipelines.len()
+    }
+
+    /// Bytes of GPU memory held by the compositor's own textures and buffers.
+    pub fn allocated_bytes(&self) -> u64 {
+        let lut = self.lut.settings.size as u64;
+        let mut total = lut * lut * (16 + 4) + 16 + std::mem::size_of::<GpuParams>() as u64;
+        if let Some(i) = &self.intermediate {
+            let px = i.width as u64 * i.height as u64;
+            let inter = match i.precision {
+                Precision::F32 => 16,
+                Precision::F16 => 8,
+            };
+            total += px * (16 * 4 + inter * 4) + i.environment.as_ref().map_or(0, |_| px * 16);
+        }
+        if self.timestamps.is_some() {
+            total += MAX_PASSES as u64 * 2 * 8 * 2;
+        }
+        total
+    }
+
+    fn pipeline(&mut self, key: PipelineKey) -> &wgpu::ComputePipeline {
+        let device = &self.device;
+        let layouts = &self.layouts;
+        self.pipelines.entry(key).or_insert_with(|| {
+            let (src, entry, layout, label): (String, &str, &str, &str) = match key {
+                PipelineKey::TraceMirror => {
+                    (shaders::source(shaders::SSRT, StorageFormat::Rgba32Float, false), "trace_mirror", "ssrt", "ssrt")
+                }
+                PipelineKey::Footprint => (
+                    shaders::source(shaders::FOOTPRINT, StorageFormat::Rgba32Float, false),
+                    "footprint",
+                    "footprint",
+                    "footprint",
+                ),
+                PipelineKey::Blur { horizontal, storage, .. } => (
+                    shaders::source(shaders::GGX_BLUR, storage, false),
+                    if horizontal { "blur_horizontal" } else { "blur_vertical" },
+                    "blur",
+                    "ggx_blur",
+                ),
+                PipelineKey::Composite { layers } => (
+                    shaders::source(shaders::COMPOSITE, StorageFormat::Rgba32Float, layers),
+                    "composite",
+                    if layers { "composite_layers" } else { "composite" },
+                    "composite",
+                ),
+                PipelineKey::CompositeDiffuse => (
+                    shaders::source(shaders::COMPOSITE, StorageFormat::Rgba32Float, false),
+                    "composite_diffuse",
+                    "composite",
+                    "composite",
+                ),
+            };
+            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(label),
+                source: wgpu::ShaderSource::Wgsl(src.into()),
+            });
+            let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(label),
+                bind_group_layouts: &[Some(&layouts[layout])],
+                immediate_size: 0,
+            });
+            let constants: Vec<(&str, f64)> = match key {
+                PipelineKey::Blur { bilateral, .. } => vec![("BILATERAL", if bilateral { 1.0 } else { 0.0 })],
+                _ => Vec::new(),
+            };
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&pipeline_layout),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: wgpu::PipelineCompilationOptions { constants: &constants, ..Default::default() },
+                cache: None,
+            })
+        })
+    }
+
+    fn ensure_intermediate(&mut self, width: u32, height: u32, needs_environment: bool) {
+        let fresh = match &self.intermediate {
+            Some(i) => i.width != width || i.height != height || i.precision != self.precision,
+            None => true,
+        };
+        if fresh {
+            let d = &self.device;
+            let f32s = wgpu::TextureFormat::Rgba32Float;
+            let inter = self.precision.texture_format();
+            self.intermediate = Some(Intermediate {
+                width,
+                height,
+                precision: self.precision,
+                traced: float_texture(d, "epbr traced mirror", width, height, f32s),
+                diffuse: float_texture(d, "epbr diffuse radiance", width, height, f32s),
+                ellipse_mirror: float_texture(d, "epbr mirror kernels", width, height, f32s),
+                ellipse_background: float_texture(d, "epbr background kernels", width, height, f32s),
+                temp: float_texture(d, "epbr blur temp", width, height, inter),
+                mirror_blurred: float_texture(d, "epbr blurred mirror", width, height, inter),
+                background_a: float_texture(d, "epbr blurred background a", width, height, inter),
+                background_b: float_texture(d, "epbr blurred background b", width, height, inter),
+                environment: None,
+            });
+        }
+        if needs_environment {
+            let e = self.settings.environment;
+            if let Some(i) = self.intermediate.as_mut().filter(|i| i.environment.is_none()) {
+                let tex =
+                    float_texture(&self.device, "epbr environment", width, height, wgpu::TextureFormat::Rgba32Float);
+                let data: Vec<[f32; 4]> = vec![[e.x, e.y, e.z, 1.0]; (width * height) as usize];
+                self.queue.write_texture(
+                    tex.as_image_copy(),
+                    bytemuck::cast_slice(&data),
+                    wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(width * 16),
+                        rows_per_image: Some(height),
+                    },
+                    wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+                );
+                i.environment = Some(tex);
+            }
+        }
+    }
+
+    fn bind(&self, layout: &'static str, views: &[(u32, &wgpu::TextureView)]) -> wgpu::BindGroup {
+        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: self.params.as_entire_binding() }];
+        entries.extend(
+            views
+                .iter()
+                .map(|(b, v)| wgpu::BindGroupEntry { binding: *b, resource: wgpu::BindingResource::TextureView(v) }),
+        );
+        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(layout),
+            layout: &self.layouts[layout],
+            entries: &entries,
+        })
+    }
+
+    fn dispatch(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        key: PipelineKey,
+        name: &'static str,
+        group: &wgpu::BindGroup,
+        w: u32,
+        h: u32,
+    ) {
+        let index = self.dispatched.len() as u32;
+        self.pipeline(key);
+        let pipeline = &self.pipelines[&key];
+        let timestamp_writes =
+            self.timestamps.as_ref().filter(|_| index < MAX_PASSES).map(|t| wgpu::ComputePassTimestampWrites {
+                query_set: &t.query_set,
+                beginning_of_pass_write_index: Some(2 * index),
+                end_of_pass_write_index: Some(2 * index + 1),
+            });
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(name), timestamp_writes });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, group, &[]);
+        pass.dispatch_workgroups(w.div_ceil(8), h.div_ceil(8), 1);
+        drop(pass);
+        self.dispatched.push(name);
+    }
+
+    /// Record the passes of one frame into `encoder`. Only the passes the frame's plan
+    /// needs are built and dispatched. Submit the encoder with your frame.
+    pub fn encode(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        frame: &Frame,
+        inputs: &FrameInputs,
+        outputs: &FrameOutputs,
+    ) -> Result<()> {
+        let limit = self.device.limits().max_texture_dimension_2d;
+        for (what, v) in [("image width", frame.width), ("image height", frame.height)] {
+            if v > limit {
+                return Err(GpuError::LimitsExceeded { what, value: v as u64, limit: limit as u64 });
+            }
+        }
+        self.dispatched.clear();
+        let (w, h) = (frame.width, frame.height);
+        if w == 0 || h == 0 {
+            return Ok(());
+        }
+        let plan = Plan::new(frame.features, &self.settings);
+        let f = &frame.features;
+        if f.mirror_given && inputs.mirror.is_none() {
+            return Err(GpuError::MissingInput("mirror (features say it is given)"));
+        }
+        if f.background_given && inputs.background.is_none() {
+            return Err(GpuError::MissingInput("background (features say it is given)"));
+        }
+        if (f.mirror_distance_given || f.background_distance_given) && inputs.distances.is_none() {
+            return Err(GpuError::MissingInput("distances (features say they are given)"));
+        }
+        let needs_environment = plan.background_blurs > 0 && inputs.background.is_none() && inputs.radiance.is_none()
+            || f.transparent_pixels > 0 && inputs.background.is_none() && inputs.radiance.is_none();
+        self.ensure_intermediate(w, h, needs_environment);
+
+        let mut flags = 0;
+        if f.mirror_distance_given {
+            flags |= params::FLAG_MIRROR_DISTANCE;
+        }
+        if f.background_distance_given {
+            flags |= params::FLAG_BACKGROUND_DISTANCE;
+        }
+        if plan.trace_radiance || plan.trace_distance_only {
+            flags |= params::FLAG_TRACED_DISTANCE;
+        }
+        if inputs.background.is_some() {
+            flags |= params::FLAG_BACKGROUND_GIVEN;
+        }
+        let p = GpuParams::new(&self.settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
+        self.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+
+        let Some(inter) = self.intermediate.as_ref() else {
+            return Err(GpuError::DeviceLost("no intermediate".into()));
+        };
+        let traced = view(&inter.traced);
+        let diffuse = view(&inter.diffuse);
+        let ellipse_m = view(&inter.ellipse_mirror);
+        let ellipse_b = view(&inter.ellipse_background);
+        let temp = view(&inter.temp);
+        let mirror_blurred = view(&inter.mirror_blurred);
+        let bg = [view(&inter.background_a), view(&inter.background_b)];
+        let environment = inter.environment.as_ref().map(view);
+        let dummy = view(&self.dummy);
+        let lut = view(&self.lut_texture);
+        let burley = view(&self.burley_texture);
+
+        // Radiance for SSRT: given, else the diffuse layer (computed only when tracing
+        // radiance; a distance-only trace ignores it).
+        if plan.trace_radiance || plan.trace_distance_only {
+            let radiance_view = match (inputs.radiance, plan.trace_radiance) {
+                (Some(r), _) => r,
+                (None, false) => inputs.mirror.unwrap_or(&dummy),
+                (None, true) => {
+                    let g = self.bind(
+                        "composite",
+                        &[
+                            (1, inputs.albedo),
+                            (2, inputs.normal),
+                            (3, inputs.depth),
+                            (4, inputs.material),
+                            (5, inputs.irradiance),
+                            (6, &dummy),
+                            (7, &dummy),
+                            (8, inputs.background.unwrap_or(&dummy)),
+                            (9, &lut),
+                            (10, &burley),
+                            (11, &diffuse),
+                        ],
+                    );
+                    self.dispatch(encoder, PipelineKey::CompositeDiffuse, "composite_diffuse", &g, w, h);
+                    &diffuse
+                }
+            };
+            let g = self.bind("ssrt", &[(1, inputs.depth), (2, inputs.normal), (3, radiance_view), (4, &traced)]);
+            self.dispatch(encoder, PipelineKey::TraceMirror, "trace_mirror", &g, w, h);
+        }
+        let mirror_src: &wgpu::TextureView = match inputs.mirror {
+            Some(m) if !plan.trace_radiance => m,
+            _ => &traced,
+        };
+        if plan.runs(Pass::Footprint) {
+            let g = self.bind(
+                "footprint",
+                &[
+                    (1, inputs.depth),
+                    (2, inputs.normal),
+                    (3, inputs.material),
+                    (4, inputs.distances.unwrap_or(&dummy)),
+                    (5, if flags & params::FLAG_TRACED_DISTANCE != 0 { &traced } else { &dummy }),
+                    (6, &ellipse_m),
+                    (7, &ellipse_b),
+                ],
+            );
+            self.dispatch(encoder, PipelineKey::Footprint, "footprint", &g, w, h);
+        }
+        let storage = self.precision.storage();
+        let blur_pair = |this: &mut Self,
+                         encoder: &mut wgpu::CommandEncoder,
+                         src: &wgpu::TextureView,
+                         dst: &wgpu::TextureView,
+                         ellipse: &wgpu::TextureView,
+                         bilateral: bool| {
+            // Vertical first: see epbr_core::reference::convolve.
+            let g = this.bind("blur", &[(1, src), (2, ellipse), (3, inputs.depth), (4, inputs.normal), (5, &temp)]);
+            this.dispatch(
+                encoder,
+                PipelineKey::Blur { horizontal: false, bilateral, storage },
+                "blur_vertical",
+                &g,
+                w,
+                h,
+            );
+            let g = this.bind("blur", &[(1, &temp), (2, ellipse), (3, inputs.depth), (4, inputs.normal), (5, dst)]);
+            this.dispatch(
+                encoder,
+                PipelineKey::Blur { horizontal: true, bilateral, storage },
+                "blur_horizontal",
+                &g,
+                w,
+                h,
+            );
+        };
+        let mirror_final: &wgpu::TextureView = if plan.blur_mirror {
+            blur_pair(self, encoder, mirror_src, &mirror_blurred, &ellipse_m, true);
+            &mirror_blurred
+        } else {
+            mirror_src
+        };
+        let background_src: &wgpu::TextureView =
+            inputs.background.or(inputs.radiance).or(environment.as_ref()).unwrap_or(&dummy);
+        let mut background_final = background_src;
+        for k in 0..plan.background_blurs {
+            blur_pair(self, encoder, background_final, &bg[k % 2], &ellipse_b, false);
+            background_final = &bg[k % 2];
+        }
+        let mut views: Vec<(u32, &wgpu::TextureView)> = vec![
+            (1, inputs.albedo),
+            (2, inputs.normal),
+            (3, inputs.depth),
+            (4, inputs.material),
+            (5, inputs.irradiance),
+            (6, mirror_final),
+            (7, background_final),
+            (8, inputs.background.unwrap_or(&dummy)),
+            (9, &lut),
+            (10, &burley),
+            (11, outputs.image),
+        ];
+        let layers = outputs.layers.is_some();
+        if let Some([d, s, t]) = outputs.layers {
+            views.extend([(12, d), (13, s), (14, t)]);
+        }
+        let g = self.bind(if layers { "composite_layers" } else { "composite" }, &views);
+        self.dispatch(encoder, PipelineKey::Composite { layers }, "composite", &g, w, h);
+        if let Some(t) = &self.timestamps {
+            let n = self.dispatched.len().min(MAX_PASSES as usize) as u32 * 2;
+            encoder.resolve_query_set(&t.query_set, 0..n, &t.resolve, 0);
+            encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, n as u64 * 8);
+        }
+        Ok(())
+    }
+
+    /// GPU time per pass of the last submitted frame (waits for the GPU). Empty when the
+    /// device lacks `TIMESTAMP_QUERY`.
+    pub fn read_timings(&self) -> Result<Vec<PassTiming>> {
+        let Some(t) = &self.timestamps else { return Ok(Vec::new()) };
+        let n = self.dispatched.len().min(MAX_PASSES as usize);
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        let slice = t.readback.slice(0..n as u64 * 16);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::DeviceLost(e.to_string()))?;
+        rx.recv().map_err(|e| GpuError::DeviceLost(e.to_string()))?.map_err(|e| GpuError::DeviceLost(e.to_string()))?;
+        let ticks: Vec<u64> = {
+            let range = slice.get_mapped_range().map_err(|e| GpuError::DeviceLost(e.to_string()))?;
+            bytemuck::cast_slice(&range).to_vec()
+        };
+        t.readback.unmap();
+        Ok(self
+            .dispatched
+            .iter()
+            .take(n)
+            .enumerate()
+            .map(|(k, name)| PassTiming {
+                pass: name,
+                ms: ticks[2 * k + 1].saturating_sub(ticks[2 * k]) as f64 * t.period_ns as f64 * 1e-6,
+            })
+            .collect())
+    }
+}

@@ -1,0 +1,45 @@
+//! Typed errors of the GPU pipeline.
+
+/// What can go wrong on the GPU.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum GpuError {
+    /// No adapter could be found.
+    #[error(
+        "no GPU adapter found ({0}); for a CPU Vulkan driver install lavapipe: apt-get install -y mesa-vulkan-drivers"
+    )]
+    NoAdapter(String),
+    /// The device could not be created.
+    #[error("cannot create a device on {adapter}: {message}")]
+    RequestDevice {
+        /// Adapter name.
+        adapter: String,
+        /// What wgpu said.
+        message: String,
+    },
+    /// A required feature is missing on the device.
+    #[error("the device lacks the feature {0}")]
+    MissingFeature(&'static str),
+    /// A size exceeds the device's limits.
+    #[error("{what} is {value}, more than the device's limit of {limit}")]
+    LimitsExceeded {
+        /// What was too large.
+        what: &'static str,
+        /// Its value.
+        value: u64,
+        /// The limit.
+        limit: u64,
+    },
+    /// The device was lost or a GPU operation failed.
+    #[error("device lost or GPU operation failed: {0}")]
+    DeviceLost(String),
+    /// An input the plan needs was not given.
+    #[error("missing input texture: {0}")]
+    MissingInput(&'static str),
+    /// A core error (settings, input).
+    #[error(transparent)]
+    Core(#[from] epbr_core::Error),
+}
+
+/// Result with [`GpuError`].
+pub type Result<T, E = GpuError> = std::result::Result<T, E>;

@@ -1,0 +1,125 @@
+//! The uniform block every pass reads.
+
+use bytemuck::{Pod, Zeroable};
+use epbr_core::bsdf::{DiffuseModel, ThinSlab};
+use epbr_core::settings::{KernelShape, Settings};
+
+/// `distances.r` holds mirror travel distances.
+pub const FLAG_MIRROR_DISTANCE: u32 = 1;
+/// `distances.g` holds background distances.
+pub const FLAG_BACKGROUND_DISTANCE: u32 = 2;
+/// The traced texture's alpha holds SSRT hit distances.
+pub const FLAG_TRACED_DISTANCE: u32 = 4;
+/// Burley diffuse.
+pub const FLAG_BURLEY: u32 = 8;
+/// Diffuse weighted by 1 − E_spec.
+pub const FLAG_ENERGY_CONSERVATION: u32 = 16;
+/// Single-interface thin slab.
+pub const FLAG_SINGLE_INTERFACE: u32 = 32;
+/// A background image is bound for empty pixels.
+pub const FLAG_BACKGROUND_GIVEN: u32 = 64;
+
+/// Frame parameters. Keep in sync with `struct Params` in shaders/shared/common.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuParams {
+    /// Width, height in pixels.
+    pub size: [u32; 2],
+    /// Focal length in pixels.
+    pub focal_px: f32,
+    /// Farthest surface distance in the frame.
+    pub max_depth: f32,
+    /// Environment radiance (rgb, a unused).
+    pub environment: [f32; 4],
+    /// Taps per side of a separable pass.
+    pub taps: u32,
+    /// 0 Gaussian, 1 GGX.
+    pub kernel_shape: u32,
+    /// Radius in units of the lobe scale.
+    pub radius_scale: f32,
+    /// Largest radius, px.
+    pub max_radius_px: f32,
+    /// Bilateral plane tolerance.
+    pub depth_tolerance: f32,
+    /// Bilateral normal exponent.
+    pub normal_power: f32,
+    /// Travel distance where nothing is known.
+    pub fallback_far: f32,
+    /// Background distance as a multiple of view distance.
+    pub background_fallback: f32,
+    /// Transmission roughness / surface roughness.
+    pub transmission_roughness_scale: f32,
+    /// `FLAG_*` bits.
+    pub flags: u32,
+    /// Split-sum table size.
+    pub lut_size: u32,
+    /// SSRT steps.
+    pub ssrt_max_steps: u32,
+    /// SSRT stride, px.
+    pub ssrt_stride: f32,
+    /// SSRT thickness, fraction of depth.
+    pub ssrt_thickness: f32,
+    /// SSRT bisection steps.
+    pub ssrt_refine: u32,
+    /// SSRT longest ray in units of max depth.
+    pub ssrt_max_distance_scale: f32,
+}
+
+impl GpuParams {
+    /// Parameters for a frame of `width`×`height` with focal length `focal_px`.
+    pub fn new(
+        settings: &Settings,
+        width: u32,
+        height: u32,
+        focal_px: f32,
+        max_depth: f32,
+        flags: u32,
+        lut_size: u32,
+    ) -> Self {
+        let mut flags = flags;
+        if settings.diffuse == DiffuseModel::Burley {
+            flags |= FLAG_BURLEY;
+        }
+        if settings.diffuse_energy_conservation {
+            flags |= FLAG_ENERGY_CONSERVATION;
+        }
+        if settings.thin_slab == ThinSlab::SingleInterface {
+            flags |= FLAG_SINGLE_INTERFACE;
+        }
+        let e = settings.environment;
+        Self {
+            size: [width, height],
+            focal_px,
+            max_depth,
+            environment: [e.x, e.y, e.z, 0.0],
+            taps: settings.taps,
+            kernel_shape: match settings.kernel_shape {
+                KernelShape::Gaussian => 0,
+                _ => 1,
+            },
+            radius_scale: settings.radius_scale,
+            max_radius_px: settings.max_radius_px,
+            depth_tolerance: settings.depth_tolerance,
+            normal_power: settings.normal_power,
+            fallback_far: settings.fallback_distance_scale * max_depth,
+            background_fallback: settings.background_distance_fallback,
+            transmission_roughness_scale: settings.transmission_lobe.lobe_roughness(1.0),
+            flags,
+            lut_size,
+            ssrt_max_steps: settings.ssrt.max_steps,
+            ssrt_stride: settings.ssrt.stride_px,
+            ssrt_thickness: settings.ssrt.thickness,
+            ssrt_refine: settings.ssrt.refine_steps,
+            ssrt_max_distance_scale: settings.ssrt.max_distance_scale,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn size_matches_wgsl_layout() {
+        // 8 + 4 + 4 + 16 + 16 × 4 bytes, a multiple of 16.
+        assert_eq!(std::mem::size_of::<super::GpuParams>(), 96);
+    }
+}

@@ -1,0 +1,70 @@
+//! WGSL sources: one file per pass in `shaders/`, with `shaders/shared/common.wgsl`
+//! prepended, and the two variant switches resolved.
+
+/// Shared code prepended to every pass.
+pub const COMMON: &str = include_str!("../../../shaders/shared/common.wgsl");
+/// The `footprint` pass.
+pub const FOOTPRINT: &str = include_str!("../../../shaders/footprint.wgsl");
+/// The `blur_vertical` / `blur_horizontal` passes.
+pub const GGX_BLUR: &str = include_str!("../../../shaders/ggx_blur.wgsl");
+/// The `composite` / `composite_diffuse` passes.
+pub const COMPOSITE: &str = include_str!("../../../shaders/composite.wgsl");
+/// The `trace_mirror` pass.
+pub const SSRT: &str = include_str!("../../../shaders/ssrt.wgsl");
+
+/// Storage format of intermediate layers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum StorageFormat {
+    /// 32-bit float.
+    Rgba32Float,
+    /// 16-bit float (values clamped to 65504 before the store).
+    Rgba16Float,
+}
+
+impl StorageFormat {
+    /// The WGSL spelling.
+    pub fn wgsl(self) -> &'static str {
+        match self {
+            StorageFormat::Rgba32Float => "rgba32float",
+            StorageFormat::Rgba16Float => "rgba16float",
+        }
+    }
+}
+
+/// Keep or drop the `// #if LAYERS` … `// #endif` blocks.
+fn resolve_layers(src: &str, layers: bool) -> String {
+    let mut out = String::with_capacity(src.len());
+    let mut keep = true;
+    for line in src.lines() {
+        match line.trim() {
+            "// #if LAYERS" => keep = layers,
+            "// #endif" => keep = true,
+            _ if keep => {
+                out.push_str(line);
+                out.push('\n');
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+/// The full source of a pass: common code + the pass with variants resolved.
+pub fn source(pass: &str, storage: StorageFormat, layers: bool) -> String {
+    let body = resolve_layers(pass, layers).replace("{{STORAGE_FORMAT}}", storage.wgsl());
+    format!("{COMMON}\n{body}")
+}
+
+/// Every shader module the pipeline can build, with a label: the list the naga test
+/// validates.
+pub fn all_variants() -> Vec<(String, String)> {
+    let mut v = vec![("footprint".to_string(), source(FOOTPRINT, StorageFormat::Rgba32Float, false))];
+    v.push(("ssrt".into(), source(SSRT, StorageFormat::Rgba32Float, false)));
+    for s in [StorageFormat::Rgba32Float, StorageFormat::Rgba16Float] {
+        v.push((format!("ggx_blur/{}", s.wgsl()), source(GGX_BLUR, s, false)));
+    }
+    for layers in [false, true] {
+        v.push((format!("composite/layers={layers}"), source(COMPOSITE, StorageFormat::Rgba32Float, layers)));
+    }
+    v
+}

@@ -1,0 +1,147 @@
+// Pass `composite`: I = (1−T)(1−M)·A·E·B_d + (A_lut·F0 + B_lut)·mirror + T·W_t·background·A;
+// pixels without a surface show the background (else the environment).
+// Mirrors epbr_core::reference::composite. Entry point `composite_diffuse` writes the
+// diffuse layer alone (SSRT's radiance when the folder has none).
+// {{LAYERS}} blocks are compiled only in the variant that writes the layers.
+
+@group(0) @binding(1) var albedo_tex: texture_2d<f32>;
+@group(0) @binding(2) var normal_tex: texture_2d<f32>;
+@group(0) @binding(3) var depth_tex: texture_2d<f32>;
+@group(0) @binding(4) var material_tex: texture_2d<f32>;
+@group(0) @binding(5) var irradiance_tex: texture_2d<f32>;
+@group(0) @binding(6) var mirror_tex: texture_2d<f32>;
+@group(0) @binding(7) var background_tex: texture_2d<f32>;     // blurred
+@group(0) @binding(8) var sky_tex: texture_2d<f32>;            // unblurred background
+@group(0) @binding(9) var lut_tex: texture_2d<f32>;            // A, B, W_t two, W_t single
+@group(0) @binding(10) var burley_tex: texture_2d<f32>;
+@group(0) @binding(11) var image_out: texture_storage_2d<rgba32float, write>;
+// #if LAYERS
+@group(0) @binding(12) var diffuse_out: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(13) var specular_out: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(14) var transmission_out: texture_storage_2d<rgba32float, write>;
+// #endif
+
+struct Lut {
+    a: f32,
+    b: f32,
+    transmit_two: f32,
+    transmit_single: f32,
+    burley: f32,
+}
+
+// Bilinear lookup over nodes k/(size−1), as SplitSumLut::sample.
+fn sample_lut(n_dot_v: f32, roughness: f32) -> Lut {
+    let size = i32(params.lut_size);
+    let fx = clamp(n_dot_v, 0.0, 1.0) * f32(size - 1);
+    let fy = clamp(roughness, 0.0, 1.0) * f32(size - 1);
+    let i = min(i32(floor(fx)), size - 2);
+    let j = min(i32(floor(fy)), size - 2);
+    let tx = fx - f32(i);
+    let ty = fy - f32(j);
+    let e00 = textureLoad(lut_tex, vec2<i32>(i, j), 0);
+    let e10 = textureLoad(lut_tex, vec2<i32>(i + 1, j), 0);
+    let e01 = textureLoad(lut_tex, vec2<i32>(i, j + 1), 0);
+    let e11 = textureLoad(lut_tex, vec2<i32>(i + 1, j + 1), 0);
+    let b00 = textureLoad(burley_tex, vec2<i32>(i, j), 0).r;
+    let b10 = textureLoad(burley_tex, vec2<i32>(i + 1, j), 0).r;
+    let b01 = textureLoad(burley_tex, vec2<i32>(i, j + 1), 0).r;
+    let b11 = textureLoad(burley_tex, vec2<i32>(i + 1, j + 1), 0).r;
+    let e = mix(e00 + (e10 - e00) * tx, e01 + (e11 - e01) * tx, ty);
+    let lo = b00 + (b10 - b00) * tx;
+    let hi = b01 + (b11 - b01) * tx;
+    return Lut(e.x, e.y, e.z, e.w, lo + (hi - lo) * ty);
+}
+
+struct Terms {
+    diffuse: vec3<f32>,
+    specular: vec3<f32>,
+    transmission: vec3<f32>,
+    sky: bool,
+    sky_value: vec3<f32>,
+}
+
+fn sky_radiance(c: vec2<i32>) -> vec3<f32> {
+    if (has_flag(FLAG_BACKGROUND_GIVEN)) {
+        return textureLoad(sky_tex, c, 0).rgb;
+    }
+    return params.environment.rgb;
+}
+
+fn diffuse_term(c: vec2<i32>, lut: Lut, t: f32, m: f32) -> vec3<f32> {
+    var factor = 1.0;
+    if (has_flag(FLAG_BURLEY)) {
+        factor = lut.burley;
+    }
+    if (has_flag(FLAG_ENERGY_CONSERVATION)) {
+        factor = factor * max(1.0 - (lut.a * DIELECTRIC_F0 + lut.b), 0.0);
+    }
+    let a = textureLoad(albedo_tex, c, 0).rgb;
+    let e = textureLoad(irradiance_tex, c, 0).rgb;
+    return a * e * ((1.0 - t) * (1.0 - m) * factor);
+}
+
+fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
+    var out: Terms;
+    out.diffuse = vec3<f32>(0.0);
+    out.specular = vec3<f32>(0.0);
+    out.transmission = vec3<f32>(0.0);
+    out.sky = false;
+    let d = textureLoad(depth_tex, c, 0).r;
+    let n = textureLoad(normal_tex, c, 0).xyz;
+    if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
+        out.sky = true;
+        out.sky_value = sky_radiance(c);
+        return out;
+    }
+    let v = -ray_dir(f32(c.x), f32(c.y));
+    let n_dot_v = clamp_cos(dot(n, v));
+    let material = textureLoad(material_tex, c, 0);
+    let r = material.r;
+    let t = material.b;
+    let m = select(material.g, 0.0, t > 0.0);
+    let lut = sample_lut(n_dot_v, r);
+    out.diffuse = diffuse_term(c, lut, t, m);
+    if (!with_specular) {
+        return out;
+    }
+    let a = textureLoad(albedo_tex, c, 0).rgb;
+    let f0 = mix(vec3<f32>(DIELECTRIC_F0), a, m);
+    out.specular = (f0 * lut.a + vec3<f32>(lut.b)) * textureLoad(mirror_tex, c, 0).rgb;
+    if (t > 0.0) {
+        let lt = sample_lut(n_dot_v, r * params.transmission_roughness_scale);
+        let reflected = lut.a * DIELECTRIC_F0 + lut.b;
+        let w = select(lt.transmit_two, lt.transmit_single, has_flag(FLAG_SINGLE_INTERFACE));
+        let wt = min(w, max(1.0 - reflected, 0.0));
+        out.transmission = textureLoad(background_tex, c, 0).rgb * a * (t * wt);
+    }
+    return out;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn composite(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let s = terms(c, true);
+    var image = s.diffuse + s.specular + s.transmission;
+    if (s.sky) {
+        image = s.sky_value;
+    }
+    textureStore(image_out, c, vec4<f32>(image, 1.0));
+    // #if LAYERS
+    textureStore(diffuse_out, c, vec4<f32>(s.diffuse, 1.0));
+    textureStore(specular_out, c, vec4<f32>(s.specular, 1.0));
+    textureStore(transmission_out, c, vec4<f32>(s.transmission, 1.0));
+    // #endif
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn composite_diffuse(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let s = terms(c, false);
+    textureStore(image_out, c, vec4<f32>(select(s.diffuse, s.sky_value, s.sky), 1.0));
+}

@@ -1,0 +1,93 @@
+// Passes `blur_vertical` and `blur_horizontal`: one separable 1D pass of the per-pixel
+// GGX kernel. Mirrors epbr_core::reference::{blur_vertical, blur_horizontal}.
+// Taps outside the image are skipped (weights renormalized). With BILATERAL, taps are
+// weighted by exp(−(plane distance/(tol·depth))²)·max(0, n·n′)^p and empty pixels get 0,
+// so a pixel never gathers another surface's radiance.
+// {{STORAGE_FORMAT}} is replaced by rgba32float or rgba16float (the precision setting).
+
+override BILATERAL: bool = true;
+
+@group(0) @binding(1) var src_tex: texture_2d<f32>;
+@group(0) @binding(2) var ellipse_tex: texture_2d<f32>;
+@group(0) @binding(3) var depth_tex: texture_2d<f32>;
+@group(0) @binding(4) var normal_tex: texture_2d<f32>;
+@group(0) @binding(5) var dst: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
+
+// Largest finite f16: values are clamped before an f16 store so that HDR input never
+// overflows to infinity.
+const F16_MAX: f32 = 65504.0;
+
+fn weight_1d(u: f32) -> f32 {
+    let u2 = u * u;
+    if (params.kernel_shape == 0u) {
+        return exp(-u2 / (2.0 * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA));
+    }
+    let t = 1.0 / (1.0 + u2);
+    return t * sqrt(t);
+}
+
+fn bilateral(c: vec2<i32>, t: vec2<i32>, pc: vec3<f32>, nc: vec3<f32>, dc: f32) -> f32 {
+    let dt = textureLoad(depth_tex, t, 0).r;
+    if (dt <= 0.0) {
+        return 0.0;
+    }
+    let nt = textureLoad(normal_tex, t, 0).xyz;
+    let pt = ray_dir(f32(t.x), f32(t.y)) * dt;
+    let plane = abs(dot(nc, pt - pc)) / (params.depth_tolerance * dc);
+    let facing = max(dot(nc, nt), 0.0);
+    return exp(-plane * plane) * pow(facing, params.normal_power);
+}
+
+fn store(c: vec2<i32>, v: vec4<f32>) {
+    textureStore(dst, c, min(v, vec4<f32>(F16_MAX)));
+}
+
+fn blur(gid: vec3<u32>, axis: vec2<i32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let centre = textureLoad(src_tex, c, 0);
+    let e = textureLoad(ellipse_tex, c, 0);
+    let scale = sqrt(max(select(e.z, e.x, axis.x == 1), 0.0));
+    let radius = min(params.radius_scale * scale, params.max_radius_px);
+    if (radius < 0.5 || scale <= 0.0) {
+        store(c, centre);
+        return;
+    }
+    let stride = max(radius / f32(params.taps), 1.0);
+    let n = i32(floor(radius / stride));
+    let dc = textureLoad(depth_tex, c, 0).r;
+    let nc = textureLoad(normal_tex, c, 0).xyz;
+    let pc = ray_dir(f32(c.x), f32(c.y)) * dc;
+    var sum = vec3<f32>(0.0);
+    var wsum = 0.0;
+    for (var k = -n; k <= n; k = k + 1) {
+        let off = i32(floor(f32(k) * stride + 0.5));
+        let t = c + axis * off;
+        if (!in_image(t)) {
+            continue;
+        }
+        var w = weight_1d(f32(k) * stride / scale);
+        if (BILATERAL && off != 0) {
+            w = w * bilateral(c, t, pc, nc, dc);
+        }
+        sum = sum + textureLoad(src_tex, t, 0).rgb * w;
+        wsum = wsum + w;
+    }
+    if (wsum > 0.0) {
+        store(c, vec4<f32>(sum / wsum, 1.0));
+    } else {
+        store(c, centre);
+    }
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn blur_vertical(@builtin(global_invocation_id) gid: vec3<u32>) {
+    blur(gid, vec2<i32>(0, 1));
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn blur_horizontal(@builtin(global_invocation_id) gid: vec3<u32>) {
+    blur(gid, vec2<i32>(1, 0));
+}

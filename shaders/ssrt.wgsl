@@ -1,0 +1,135 @@
+// Pass `trace_mirror`: screen-space ray tracing along reflect(−v, n). Mirrors
+// epbr_core::reference::trace_mirror: a linear march in screen space with
+// perspective-correct depth, `ssrt_stride` px a step, at most `ssrt_max_steps`, hit when
+// the ray passes behind the depth buffer by less than thickness·depth, then bisection.
+// Output rgba: rgb = conf·radiance + (1−conf)·environment, a = hit distance (FAR on a miss).
+
+@group(0) @binding(1) var depth_tex: texture_2d<f32>;
+@group(0) @binding(2) var normal_tex: texture_2d<f32>;
+@group(0) @binding(3) var radiance_tex: texture_2d<f32>;
+@group(0) @binding(4) var traced_out: texture_storage_2d<rgba32float, write>;
+
+fn planar_depth(p: vec2<i32>) -> f32 {
+    let d = textureLoad(depth_tex, p, 0).r;
+    return -(ray_dir(f32(p.x), f32(p.y)) * d).z;
+}
+
+fn project(p: vec3<f32>) -> vec2<f32> {
+    let w = -p.z;
+    return vec2<f32>(p.x / w * params.focal_px + f32(params.size.x) * 0.5, f32(params.size.y) * 0.5 - p.y / w * params.focal_px);
+}
+
+fn pixel_at(h0: vec2<f32>, delta: vec2<f32>, t: f32) -> vec2<i32> {
+    let q = h0 + delta * t;
+    if (q.x < 0.0 || q.y < 0.0 || q.x >= f32(params.size.x) || q.y >= f32(params.size.y)) {
+        return vec2<i32>(-1, -1);
+    }
+    return vec2<i32>(i32(q.x), i32(q.y));
+}
+
+fn surface(p: vec2<i32>) -> bool {
+    return textureLoad(depth_tex, p, 0).r > 0.0;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let env = vec4<f32>(params.environment.rgb, FAR);
+    let d = textureLoad(depth_tex, c, 0).r;
+    let n = textureLoad(normal_tex, c, 0).xyz;
+    if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
+        textureStore(traced_out, c, env);
+        return;
+    }
+    let ray = ray_dir(f32(c.x), f32(c.y));
+    let p = ray * d;
+    let v = -ray;
+    let r_raw = mirror_direction(n, v);
+    let r = select(n, normalize(r_raw), dot(r_raw, r_raw) > 0.0);
+    let max_depth = max(params.max_depth, 1e-3);
+    let origin = p + n * (1e-3 * max(-p.z, 1e-3));
+    var ray_len = params.ssrt_max_distance_scale * max_depth;
+    let near = -1e-3 * max_depth;
+    if (origin.z + r.z * ray_len > near) {
+        if (abs(r.z) < 1e-12) {
+            textureStore(traced_out, c, env);
+            return;
+        }
+        ray_len = (near - origin.z) / r.z;
+        if (ray_len <= 0.0) {
+            textureStore(traced_out, c, env);
+            return;
+        }
+    }
+    let end = origin + r * ray_len;
+    if (origin.z >= -1e-6 || end.z >= -1e-6) {
+        textureStore(traced_out, c, env);
+        return;
+    }
+    let h0 = project(origin);
+    let h1 = project(end);
+    let k0 = 1.0 / -origin.z;
+    let k1 = 1.0 / -end.z;
+    let delta = h1 - h0;
+    let screen_len = length(delta);
+    if (screen_len < 1e-6) {
+        textureStore(traced_out, c, env);
+        return;
+    }
+    let steps_needed = max(ceil(screen_len / params.ssrt_stride), 1.0);
+    let steps = u32(min(steps_needed, f32(params.ssrt_max_steps)));
+    let dt = 1.0 / steps_needed;
+    let start = pixel_at(h0, delta, 0.0);
+    var t_prev = 0.0;
+    for (var step = 1u; step <= steps; step = step + 1u) {
+        let t = min(f32(step) * dt, 1.0);
+        let q = pixel_at(h0, delta, t);
+        if (q.x < 0) {
+            break;
+        }
+        if (all(q == start)) {
+            t_prev = t;
+            continue;
+        }
+        let scene_z = planar_depth(q);
+        let rz = 1.0 / (k0 + (k1 - k0) * t);
+        if (surface(q) && rz >= scene_z && rz <= scene_z * (1.0 + params.ssrt_thickness)) {
+            var lo = t_prev;
+            var hi = t;
+            for (var k = 0u; k < params.ssrt_refine; k = k + 1u) {
+                let mid = 0.5 * (lo + hi);
+                let mq = pixel_at(h0, delta, mid);
+                if (mq.x < 0) {
+                    break;
+                }
+                let z = planar_depth(mq);
+                if (surface(mq) && 1.0 / (k0 + (k1 - k0) * mid) >= z) {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            var hit = pixel_at(h0, delta, hi);
+            if (hit.x < 0) {
+                hit = q;
+            }
+            if (!surface(hit)) {
+                break;
+            }
+            let hp = ray_dir(f32(hit.x), f32(hit.y)) * textureLoad(depth_tex, hit, 0).r;
+            let dist = length(hp - origin);
+            let w = f32(params.size.x);
+            let h = f32(params.size.y);
+            let border = min(min(f32(hit.x), w - 1.0 - f32(hit.x)), min(f32(hit.y), h - 1.0 - f32(hit.y)));
+            let fade = clamp(border / max(0.05 * min(w, h), 1.0), 0.0, 1.0);
+            let rad = textureLoad(radiance_tex, hit, 0).rgb * fade + params.environment.rgb * (1.0 - fade);
+            textureStore(traced_out, c, vec4<f32>(rad, dist));
+            return;
+        }
+        t_prev = t;
+    }
+    textureStore(traced_out, c, env);
+}

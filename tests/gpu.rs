@@ -1,0 +1,321 @@
+//! The wgpu pipeline against the CPU reference, on lavapipe in CI.
+//!
+//! With `EPBR_REQUIRE_GPU=1` (set by `.ci/run`) a missing adapter fails the tests;
+//! otherwise they skip with a reason. On a mismatch the GPU image, the CPU image and a
+//! ×16 difference image are written to `target/test-output/`.
+
+use epbr_core::io::FolderSource;
+use epbr_core::metrics::psnr;
+use epbr_core::reference::composite_scene;
+use epbr_core::settings::{KernelShape, TransmissionLobe};
+use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
+use epbr_gpu::{Context, Precision};
+use glam::Vec3;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+fn context() -> Option<&'static Context> {
+    static CTX: OnceLock<Option<Context>> = OnceLock::new();
+    CTX.get_or_init(|| match Context::headless() {
+        Ok(c) => {
+            eprintln!("GPU tests on {}", c.adapter);
+            Some(c)
+        }
+        Err(e) => {
+            if std::env::var("EPBR_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+                panic!("EPBR_REQUIRE_GPU=1 but {e}");
+            }
+            eprintln!("skipping GPU test: {e}");
+            None
+        }
+    })
+    .as_ref()
+}
+
+fn output_dir() -> PathBuf {
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/test-output");
+    let _ = std::fs::create_dir_all(&d);
+    d
+}
+
+/// Error statistics of `gpu` against `cpu`: (max relative, mean relative, 99.9th
+/// percentile relative, PSNR in dB with peak max(cpu)). Relative = |g−c| / (|c| + 1e-3·peak).
+fn compare(gpu: &[Vec3], cpu: &[Vec3]) -> (f32, f32, f32, f64) {
+    let peak = cpu.iter().map(|p| p.max_element()).fold(1e-6f32, f32::max);
+    let mut rel: Vec<f32> = gpu
+        .iter()
+        .zip(cpu)
+        .map(|(g, c)| ((*g - *c).abs() / (c.abs() + Vec3::splat(1e-3 * peak))).max_element())
+        .collect();
+    let mean = rel.iter().sum::<f32>() / rel.len().max(1) as f32;
+    rel.sort_by(f32::total_cmp);
+    let max = rel.last().copied().unwrap_or(0.0);
+    let p999 = rel.get(((rel.len() as f64 - 1.0) * 0.999) as usize).copied().unwrap_or(0.0);
+    let scale = |v: &[Vec3]| v.iter().map(|p| *p / peak).collect::<Vec<_>>();
+    (max, mean, p999, psnr(&scale(gpu), &scale(cpu)))
+}
+
+fn dump(name: &str, scene: &Scene, gpu: &[Vec3], cpu: &[Vec3]) {
+    let (w, h) = (scene.channels.width, scene.channels.height);
+    let k = epbr_core::metrics::tonemap_scale(cpu);
+    let d = output_dir();
+    let diff: Vec<Vec3> = gpu.iter().zip(cpu).map(|(g, c)| (*g - *c).abs() * 16.0).collect();
+    let _ = epbr_core::io::write_png(
+        &d.join(format!("{name}_gpu.png")),
+        w,
+        h,
+        &gpu.iter().map(|p| *p * k).collect::<Vec<_>>(),
+        0.0,
+    );
+    let _ = epbr_core::io::write_png(
+        &d.join(format!("{name}_cpu.png")),
+        w,
+        h,
+        &cpu.iter().map(|p| *p * k).collect::<Vec<_>>(),
+        0.0,
+    );
+    let _ = epbr_core::io::write_png(
+        &d.join(format!("{name}_diff.png")),
+        w,
+        h,
+        &diff.iter().map(|p| *p * k).collect::<Vec<_>>(),
+        0.0,
+    );
+}
+
+/// GPU vs CPU reference with the stated tolerance: 99.9% of pixels within 1e-3 relative,
+/// mean within 1e-4, PSNR ≥ 70 dB. (Isolated pixels may differ more where a float
+/// comparison — an SSRT hit, a same-surface test — tips the other way.)
+fn check(name: &str, scene: &Scene, settings: &Settings, precision: Precision) -> Option<(f32, f32, f32, f64)> {
+    let ctx = context()?;
+    let gpu = epbr_gpu::composite_scene(ctx, scene, settings, precision).expect("gpu composite");
+    let cpu = composite_scene(scene, settings).expect("cpu composite");
+    let stats = compare(&gpu.layers.image, &cpu.layers.image);
+    let (max, mean, p999, db) = stats;
+    println!("{name}: max rel {max:.2e}, mean {mean:.2e}, p99.9 {p999:.2e}, {db:.1} dB, passes {:?}", gpu.dispatched);
+    let (tol_p, tol_mean, tol_db) = match precision {
+        Precision::F32 => (1e-3, 1e-4, 70.0),
+        Precision::F16 => (4e-3, 1e-3, 55.0),
+    };
+    if !(p999 <= tol_p && mean <= tol_mean && db >= tol_db) {
+        dump(name, scene, &gpu.layers.image, &cpu.layers.image);
+        panic!("{name}: GPU differs from the CPU reference (p99.9 {p999:.2e}, mean {mean:.2e}, {db:.1} dB); images in target/test-output");
+    }
+    Some(stats)
+}
+
+#[test]
+fn synthetic_scenes_match_reference_at_odd_sizes() {
+    for (w, h) in [(1, 1), (7, 3), (17, 9), (160, 90)] {
+        let scene = epbr_core::synthetic::scene(w, h);
+        check(&format!("synthetic_{w}x{h}"), &scene, &Settings::default(), Precision::F32);
+    }
+}
+
+#[test]
+fn large_frame_matches_reference() {
+    let scene = epbr_core::synthetic::scene(1921, 1079);
+    check("synthetic_1921x1079", &scene, &Settings::default(), Precision::F32);
+}
+
+#[test]
+fn setting_variants_match_reference() {
+    let scene = epbr_core::synthetic::scene(64, 48);
+    let base = Settings::default();
+    for (name, s) in [
+        ("gaussian", Settings { kernel_shape: KernelShape::Gaussian, ..base }),
+        ("double_lobe", Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..base }),
+        (
+            "lambert_conserving",
+            Settings { diffuse: epbr_core::bsdf::DiffuseModel::Lambert, diffuse_energy_conservation: true, ..base },
+        ),
+        ("few_taps", Settings { taps: 3, ..base }),
+    ] {
+        check(name, &scene, &s, Precision::F32);
+    }
+    check("f16", &scene, &base, Precision::F16);
+}
+
+#[test]
+fn traced_mirror_matches_reference() {
+    let mut scene = epbr_core::synthetic::scene(96, 64);
+    scene.channels.mirror = None;
+    scene.channels.mirror_distance = None;
+    check("ssrt_96x64", &scene, &Settings::default(), Precision::F32);
+    // And tracing over the diffuse layer when no radiance image is given.
+    scene.channels.radiance = None;
+    check("ssrt_diffuse_96x64", &scene, &Settings::default(), Precision::F32);
+}
+
+fn shared_scene(name: &str) -> Option<Scene> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenes").join(name);
+    if !dir.is_dir() {
+        eprintln!("{}: not present, scene skipped", dir.display());
+        return None;
+    }
+    Some(FolderSource::new(&dir).load(&LoadOptions::default()).expect("load shared scene").scene)
+}
+
+#[test]
+fn shared_scenes_match_reference() {
+    for name in ["hall", "table", "shopfront", "studio"] {
+        if let Some(scene) = shared_scene(name) {
+            check(name, &scene, &Settings::default(), Precision::F32);
+        }
+    }
+    // The bundled example is always present.
+    let scene = FolderSource::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/shopfront"))
+        .load(&LoadOptions::default())
+        .expect("assets")
+        .scene;
+    check("assets_shopfront", &scene, &Settings::default(), Precision::F32);
+}
+
+#[test]
+fn extremes_matrix_is_finite_on_gpu() {
+    let Some(ctx) = context() else { return };
+    // Every case is a 3×3 block of one material in one frame: 6 roughness × 5 n·v ×
+    // 3 metallic × 3 transparency × 5 radiance = 1350 cases.
+    let roughness = [0.0, 1e-7, 1e-4, 0.01, 0.5, 1.0];
+    let n_dot_v = [0.0f32, 1e-7, 1e-3, 0.5, 1.0];
+    let factors = [0.0, 0.5, 1.0];
+    let radiance = [0.0, 1e-30, 1.0, 65504.0, 1e30];
+    let mut cases = Vec::new();
+    for &r in &roughness {
+        for &nv in &n_dot_v {
+            for &m in &factors {
+                for &t in &factors {
+                    for &l in &radiance {
+                        cases.push((r, nv, m, t, l));
+                    }
+                }
+            }
+        }
+    }
+    let cols = 45;
+    let rows = cases.len().div_ceil(cols);
+    let (w, h) = (cols * 3, rows * 3);
+    let mut c = epbr_core::Channels::uniform(w, h, Vec3::splat(0.8), 0.5, 2.0);
+    c.mirror_distance = Some(vec![1.0; w * h]);
+    c.background = Some(vec![Vec3::ZERO; w * h]);
+    for (k, &(r, nv, m, t, l)) in cases.iter().enumerate() {
+        let (bx, by) = ((k % cols) * 3, (k / cols) * 3);
+        for j in by..by + 3 {
+            for i in bx..bx + 3 {
+                let idx = j * w + i;
+                c.roughness[idx] = r;
+                c.normal[idx] = Vec3::new((1.0 - nv * nv).sqrt(), 0.0, nv);
+                c.metallic[idx] = m;
+                c.transparency[idx] = t;
+                c.irradiance[idx] = Vec3::splat(l);
+                c.mirror.as_mut().expect("mirror")[idx] = Vec3::splat(l);
+                c.background.as_mut().expect("bg")[idx] = Vec3::splat(l);
+            }
+        }
+    }
+    let scene = Scene::new(epbr_core::Camera::looking_down_z(w, h, 40.0), c).0;
+    for precision in [Precision::F32, Precision::F16] {
+        let out = epbr_gpu::composite_scene(ctx, &scene, &Settings::default(), precision).expect("gpu");
+        let bad = out.layers.image.iter().filter(|p| !p.is_finite() || p.min_element() < 0.0).count();
+        println!("GPU extremes {precision:?}: {} cases, {bad} non-finite or negative pixels", cases.len());
+        assert_eq!(bad, 0);
+    }
+}
+
+#[test]
+fn runs_are_bitwise_deterministic() {
+    let Some(ctx) = context() else { return };
+    let scene = epbr_core::synthetic::scene(80, 60);
+    let a = epbr_gpu::composite_scene(ctx, &scene, &Settings::default(), Precision::F32).expect("gpu");
+    let b = epbr_gpu::composite_scene(ctx, &scene, &Settings::default(), Precision::F32).expect("gpu");
+    let bits = |v: &[Vec3]| v.iter().flat_map(|p| p.to_array().map(f32::to_bits)).collect::<Vec<_>>();
+    assert_eq!(bits(&a.layers.image), bits(&b.layers.image));
+}
+
+#[test]
+fn passes_a_scene_does_not_need_are_not_dispatched() {
+    let Some(ctx) = context() else { return };
+    let mut opaque = epbr_core::synthetic::scene(32, 24);
+    opaque.channels.transparency.iter_mut().for_each(|t| *t = 0.0);
+    let out = epbr_gpu::composite_scene(ctx, &opaque, &Settings::default(), Precision::F32).expect("gpu");
+    assert_eq!(out.dispatched, vec!["footprint", "blur_vertical", "blur_horizontal", "composite"]);
+
+    let glass = epbr_core::synthetic::scene(32, 24);
+    let out = epbr_gpu::composite_scene(ctx, &glass, &Settings::default(), Precision::F32).expect("gpu");
+    assert_eq!(out.dispatched.len(), 6, "{:?}", out.dispatched);
+    assert!(!out.dispatched.contains(&"trace_mirror"), "mirror is given: no SSRT");
+
+    let double = Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..Settings::default() };
+    let out = epbr_gpu::composite_scene(ctx, &glass, &double, Precision::F32).expect("gpu");
+    assert_eq!(out.dispatched.len(), 8, "{:?}", out.dispatched);
+
+    let mut smooth = opaque.clone();
+    smooth.channels.roughness.iter_mut().for_each(|r| *r = 0.0);
+    let out = epbr_gpu::composite_scene(ctx, &smooth, &Settings::default(), Precision::F32).expect("gpu");
+    assert_eq!(out.dispatched, vec!["composite"], "smooth opaque scene needs no blur");
+
+    let mut traced = opaque.clone();
+    traced.channels.mirror = None;
+    let out = epbr_gpu::composite_scene(ctx, &traced, &Settings::default(), Precision::F32).expect("gpu");
+    assert_eq!(out.dispatched[0], "trace_mirror", "radiance given: no diffuse pre-pass");
+
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    epbr_gpu::context::composite_with(ctx, &mut compositor, &smooth).expect("gpu");
+    assert_eq!(compositor.pipelines_built(), 1, "only the composite pipeline is built");
+}
+
+#[test]
+fn timestamps_name_every_pass() {
+    let Some(ctx) = context() else { return };
+    let scene = epbr_core::synthetic::scene(64, 48);
+    let out = epbr_gpu::composite_scene(ctx, &scene, &Settings::default(), Precision::F32).expect("gpu");
+    if ctx.device.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
+        assert_eq!(out.timings.len(), out.dispatched.len());
+        assert!(out.timings.iter().all(|t| t.ms.is_finite() && t.ms >= 0.0));
+    }
+}
+
+#[test]
+fn too_large_frames_are_refused() {
+    let Some(ctx) = context() else { return };
+    let limit = ctx.device.limits().max_texture_dimension_2d;
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    let frame = epbr_gpu::Frame {
+        width: limit + 1,
+        height: 1,
+        fov_y: 1.0,
+        max_depth: 1.0,
+        features: epbr_core::plan::SceneFeatures::from_channels(&epbr_core::Channels::uniform(
+            1,
+            1,
+            Vec3::ONE,
+            0.5,
+            1.0,
+        )),
+    };
+    let t = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: None,
+        size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::STORAGE_BINDING,
+        view_formats: &[],
+    });
+    let v = t.create_view(&Default::default());
+    let inputs = epbr_gpu::FrameInputs {
+        albedo: &v,
+        normal: &v,
+        depth: &v,
+        material: &v,
+        irradiance: &v,
+        mirror: Some(&v),
+        background: None,
+        distances: None,
+        radiance: None,
+    };
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    let err = compositor.encode(&mut encoder, &frame, &inputs, &epbr_gpu::FrameOutputs { image: &v, layers: None });
+    assert!(matches!(err, Err(epbr_gpu::GpuError::LimitsExceeded { .. })), "{:?}", err.err());
+}
