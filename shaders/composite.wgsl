@@ -106,7 +106,13 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     }
     let a = textureLoad(albedo_tex, c, 0).rgb;
     let f0 = mix(vec3<f32>(DIELECTRIC_F0), a, m);
-    out.specular = (f0 * lut.a + vec3<f32>(lut.b)) * textureLoad(mirror_tex, c, 0).rgb;
+    let mirror = textureLoad(mirror_tex, c, 0);
+    var mirror_radiance = mirror.rgb;
+    if (has_flag(FLAG_FILL_IRRADIANCE)) {
+        let a = clamp(mirror.a, 0.0, 1.0);
+        mirror_radiance = mirror.rgb * a + textureLoad(irradiance_tex, c, 0).rgb * (1.0 - a);
+    }
+    out.specular = (f0 * lut.a + vec3<f32>(lut.b)) * mirror_radiance;
     if (t > 0.0) {
         let lt = sample_lut(n_dot_v, r * params.transmission_roughness_scale);
         let reflected = lut.a * DIELECTRIC_F0 + lut.b;

@@ -1,11 +1,17 @@
 // Passes `blur_vertical` and `blur_horizontal`: one separable 1D pass of the per-pixel
 // GGX kernel. Mirrors epbr_core::reference::{blur_vertical, blur_horizontal}.
+// Alpha carries coverage: out.rgb = Σ w·b·a·rgb / Σ w·b·a, out.a = Σ w·b·a / Σ w.
 // Taps outside the image are skipped (weights renormalized). With BILATERAL, taps are
 // weighted by exp(−(plane distance/(tol·depth))²)·max(0, n·n′)^p and empty pixels get 0,
 // so a pixel never gathers another surface's radiance.
 // {{STORAGE_FORMAT}} is replaced by rgba32float or rgba16float (the precision setting).
 
 override BILATERAL: bool = true;
+// The first pass reads fresh input (coverage 1 whatever the texture's alpha holds); the
+// second reads the coverage the first wrote.
+override FIRST_PASS: bool = true;
+// Off-image taps count as missing coverage (CoverageFill::IrradianceWithEdges).
+override EDGES_MISSING: bool = false;
 
 @group(0) @binding(1) var src_tex: texture_2d<f32>;
 @group(0) @binding(2) var ellipse_tex: texture_2d<f32>;
@@ -52,7 +58,7 @@ fn blur(gid: vec3<u32>, axis: vec2<i32>) {
     let scale = sqrt(max(select(e.z, e.x, axis.x == 1), 0.0));
     let radius = min(params.radius_scale * scale, params.max_radius_px);
     if (radius < 0.5 || scale <= 0.0) {
-        store(c, centre);
+        store(c, vec4<f32>(centre.rgb, select(centre.a, 1.0, FIRST_PASS)));
         return;
     }
     let stride = max(radius / f32(params.taps), 1.0);
@@ -62,23 +68,33 @@ fn blur(gid: vec3<u32>, axis: vec2<i32>) {
     let pc = ray_dir(f32(c.x), f32(c.y)) * dc;
     var sum = vec3<f32>(0.0);
     var wsum = 0.0;
+    var wall = 0.0;
     for (var k = -n; k <= n; k = k + 1) {
         let off = i32(floor(f32(k) * stride + 0.5));
         let t = c + axis * off;
+        let w0 = weight_1d(f32(k) * stride / scale);
         if (!in_image(t)) {
+            if (EDGES_MISSING) {
+                wall = wall + w0;
+            }
             continue;
         }
-        var w = weight_1d(f32(k) * stride / scale);
+        wall = wall + w0;
+        let tap = textureLoad(src_tex, t, 0);
+        var w = w0;
+        if (!FIRST_PASS) {
+            w = w * tap.a;
+        }
         if (BILATERAL && off != 0) {
             w = w * bilateral(c, t, pc, nc, dc);
         }
-        sum = sum + textureLoad(src_tex, t, 0).rgb * w;
+        sum = sum + tap.rgb * w;
         wsum = wsum + w;
     }
     if (wsum > 0.0) {
-        store(c, vec4<f32>(sum / wsum, 1.0));
+        store(c, vec4<f32>(sum / wsum, wsum / wall));
     } else {
-        store(c, centre);
+        store(c, vec4<f32>(centre.rgb, select(centre.a, 1.0, FIRST_PASS)));
     }
 }
 

@@ -30,6 +30,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("double-interface lobe", Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..base }),
         ("gaussian", Settings { kernel_shape: KernelShape::Gaussian, ..base }),
         ("taps64", Settings { taps: 64, ..base }),
+        ("renormalize", Settings { coverage_fill: epbr_core::settings::CoverageFill::Renormalize, ..base }),
+        ("fill-edges", Settings { coverage_fill: epbr_core::settings::CoverageFill::IrradianceWithEdges, ..base }),
         ("exact2d", Settings { kernel_mode: KernelMode::Exact2d, ..base }),
     ];
     let mut dirs: Vec<PathBuf> =
@@ -49,7 +51,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let t = std::time::Instant::now();
             let out = composite_scene(&loaded.scene, s)?;
             let p = psnr_tonemapped(&out.layers.image, &beauty);
-            print!(" {label}: {p:.2} ({:.0} ms) |", t.elapsed().as_secs_f64() * 1e3);
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            let (w, h) = (loaded.scene.channels.width, loaded.scene.channels.height);
+            let f = epbr_core::metrics::flip_tonemapped(&out.layers.image, &beauty, w, h);
+            print!(" {label}: {p:.2} dB FLIP {:.4}/{:.4} ({ms:.0} ms) |", f.mean, f.p95);
             if std::env::var("EPBR_BREAKDOWN").is_ok() {
                 let k = epbr_core::metrics::tonemap_scale(&beauty);
                 let ours = epbr_core::metrics::tonemap(&out.layers.image, k);

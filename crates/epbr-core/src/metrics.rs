@@ -55,3 +55,29 @@ pub fn psnr(a: &[Vec3], b: &[Vec3]) -> f64 {
         -10.0 * mse.log10()
     }
 }
+
+/// FLIP statistics of an error map.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct FlipStats {
+    /// Mean FLIP error, [0,1].
+    pub mean: f32,
+    /// 95th percentile of the per-pixel FLIP error.
+    pub p95: f32,
+}
+
+/// Pixels per degree of the FLIP viewing condition (`shared/README.md`).
+pub const FLIP_PIXELS_PER_DEGREE: f32 = 67.0;
+
+/// LDR FLIP (67 ppd) of the two tonemapped sRGB images, tonemap scale from `reference`.
+#[cfg(feature = "flip")]
+pub fn flip_tonemapped(image: &[Vec3], reference: &[Vec3], width: usize, height: usize) -> FlipStats {
+    let k = tonemap_scale(reference);
+    let test = nv_flip::FlipImageRgb8::with_data(width as u32, height as u32, &crate::io::to_srgb8(image, k));
+    let refi = nv_flip::FlipImageRgb8::with_data(width as u32, height as u32, &crate::io::to_srgb8(reference, k));
+    let map = nv_flip::flip(refi, test, FLIP_PIXELS_PER_DEGREE).to_vec();
+    let mean = map.iter().sum::<f32>() / map.len().max(1) as f32;
+    let mut sorted = map;
+    sorted.sort_by(f32::total_cmp);
+    let p95 = sorted.get(((sorted.len() as f64 - 1.0) * 0.95).round() as usize).copied().unwrap_or(0.0);
+    FlipStats { mean, p95 }
+}

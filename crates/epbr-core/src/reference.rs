@@ -14,8 +14,8 @@ use crate::kernel::{self, radius_px, weight_1d, weight_2d, Ellipse, Footprint};
 use crate::lut::SplitSumLut;
 use crate::plan::{Plan, SceneFeatures};
 use crate::scene::Scene;
-use crate::settings::{KernelMode, Settings, SsrtSettings};
-use glam::{Vec2, Vec3};
+use crate::settings::{CoverageFill, KernelMode, Settings, SsrtSettings};
+use glam::{Vec2, Vec3, Vec4};
 use rayon::prelude::*;
 
 /// Per-pixel camera-space geometry for the bilateral weights.
@@ -239,14 +239,19 @@ pub fn footprint(
 }
 
 /// One separable 1D pass along `axis` (0 = x, 1 = y) with per-pixel kernels.
+///
+/// Alpha carries coverage: the fraction of the kernel's weight that found data on the
+/// pixel's own surface. out.rgb = Σ w·b·a·rgb / Σ w·b·a, out.a = Σ w·b·a / Σ w, where w is
+/// the profile, b the bilateral weight and the sums in the denominator of a run over all
+/// taps the kernel asks for (off-image taps count as missing when `edges_missing`).
 fn blur_axis(
     scene: &Scene,
     geometry: Option<&Geometry>,
-    src: &[Vec3],
+    src: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
     axis: usize,
-) -> Vec<Vec3> {
+) -> Vec<Vec4> {
     let (w, h) = (scene.channels.width, scene.channels.height);
     let mut out = src.to_vec();
     out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
@@ -262,25 +267,31 @@ fn blur_axis(
             let n = (radius / stride).floor() as i32;
             let mut sum = Vec3::ZERO;
             let mut wsum = 0.0f32;
+            let mut wall = 0.0f32;
             for t in -n..=n {
                 // floor(x + ½), not round(): the shader's round() is half-to-even.
                 let off = (t as f32 * stride + 0.5).floor() as isize;
                 let (ti, tj) = if axis == 0 { (i as isize + off, j as isize) } else { (i as isize, j as isize + off) };
+                let wt = weight_1d(settings.kernel_shape, t as f32 * stride / c);
                 if ti < 0 || tj < 0 || ti >= w as isize || tj >= h as isize {
+                    if settings.coverage_fill.edges_missing() {
+                        wall += wt;
+                    }
                     continue;
                 }
+                wall += wt;
                 let tidx = tj as usize * w + ti as usize;
-                let mut wt = weight_1d(settings.kernel_shape, t as f32 * stride / c);
+                let mut wt = wt * src[tidx].w;
                 if let Some(g) = geometry {
                     if tidx != idx {
                         wt *= g.bilateral(idx, tidx, settings);
                     }
                 }
-                sum += src[tidx] * wt;
+                sum += src[tidx].truncate() * wt;
                 wsum += wt;
             }
             if wsum > 0.0 {
-                *px = sum / wsum;
+                *px = (sum / wsum).extend(wsum / wall);
             }
         }
     });
@@ -292,10 +303,10 @@ fn blur_axis(
 pub fn blur_horizontal(
     scene: &Scene,
     geometry: Option<&Geometry>,
-    src: &[Vec3],
+    src: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
-) -> Vec<Vec3> {
+) -> Vec<Vec4> {
     blur_axis(scene, geometry, src, kernels, settings, 0)
 }
 
@@ -303,10 +314,10 @@ pub fn blur_horizontal(
 pub fn blur_vertical(
     scene: &Scene,
     geometry: Option<&Geometry>,
-    src: &[Vec3],
+    src: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
-) -> Vec<Vec3> {
+) -> Vec<Vec4> {
     blur_axis(scene, geometry, src, kernels, settings, 1)
 }
 
@@ -315,10 +326,10 @@ pub fn blur_vertical(
 pub fn blur_exact_2d(
     scene: &Scene,
     geometry: Option<&Geometry>,
-    src: &[Vec3],
+    src: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
-) -> Vec<Vec3> {
+) -> Vec<Vec4> {
     let (w, h) = (scene.channels.width, scene.channels.height);
     let mut out = src.to_vec();
     out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
@@ -333,44 +344,65 @@ pub fn blur_exact_2d(
             let (rx, ry) = (rx.floor() as isize, ry.floor() as isize);
             let mut sum = Vec3::ZERO;
             let mut wsum = 0.0f32;
+            let mut wall = 0.0f32;
+            let edges_missing = settings.coverage_fill.edges_missing();
             for dy in -ry..=ry {
                 let tj = j as isize + dy;
-                if tj < 0 || tj >= h as isize {
-                    continue;
-                }
                 for dx in -rx..=rx {
                     let ti = i as isize + dx;
-                    if ti < 0 || ti >= w as isize {
+                    let q = k.mahalanobis2(Vec2::new(dx as f32, dy as f32));
+                    let wt = weight_2d(settings.kernel_shape, q);
+                    if ti < 0 || ti >= w as isize || tj < 0 || tj >= h as isize {
+                        if edges_missing {
+                            wall += wt;
+                        }
                         continue;
                     }
+                    wall += wt;
                     let tidx = tj as usize * w + ti as usize;
-                    let q = k.mahalanobis2(Vec2::new(dx as f32, dy as f32));
-                    let mut wt = weight_2d(settings.kernel_shape, q);
+                    let mut wt = wt * src[tidx].w;
                     if let Some(g) = geometry {
                         if tidx != idx {
                             wt *= g.bilateral(idx, tidx, settings);
                         }
                     }
-                    sum += src[tidx] * wt;
+                    sum += src[tidx].truncate() * wt;
                     wsum += wt;
                 }
             }
             if wsum > 0.0 {
-                *px = sum / wsum;
+                *px = (sum / wsum).extend(wsum / wall);
             }
         }
     });
     out
 }
 
+/// Resolve coverage: the part of the lobe that found no data on the pixel's surface
+/// (alpha < 1) is filled per [`CoverageFill`].
+pub fn fill_uncovered(scene: &Scene, blurred: &[Vec4], settings: &Settings) -> Vec<Vec3> {
+    let c = &scene.channels;
+    blurred
+        .iter()
+        .enumerate()
+        .map(|(idx, v)| {
+            let a = v.w.clamp(0.0, 1.0);
+            match settings.coverage_fill {
+                CoverageFill::Renormalize => v.truncate(),
+                _ => v.truncate() * a + c.irradiance[idx] * (1.0 - a),
+            }
+        })
+        .collect()
+}
+
 /// Apply the configured kernel (separable pair or exact 2D).
 pub fn convolve(
     scene: &Scene,
     geometry: Option<&Geometry>,
-    src: &[Vec3],
+    src: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
-) -> Vec<Vec3> {
+) -> Vec<Vec4> {
     match settings.kernel_mode {
         // Vertical first: the second pass gathers along rows, where kernels vary least
         // (depth and hence footprint change mostly with the image row on floors and
@@ -519,15 +551,19 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
         if plan.blur_mirror || plan.background_blurs > 0 { footprint(scene, settings, &dm, &db) } else { Vec::new() };
     let blurred_mirror = if plan.blur_mirror {
         let k: Vec<Ellipse> = fp.iter().map(|f| f.mirror).collect();
-        convolve(scene, Some(&geometry), &mirror, &k, settings)
+        let src: Vec<Vec4> = mirror.iter().map(|m| m.extend(1.0)).collect();
+        let blurred = convolve(scene, Some(&geometry), &src, &k, settings);
+        fill_uncovered(scene, &blurred, settings)
     } else {
         mirror.clone()
     };
     let mut blurred_background = background_src;
     if plan.background_blurs > 0 {
         let k: Vec<Ellipse> = fp.iter().map(|f| f.background).collect();
+        let free = Settings { coverage_fill: CoverageFill::Renormalize, ..*settings };
         for _ in 0..plan.background_blurs {
-            blurred_background = convolve(scene, None, &blurred_background, &k, settings);
+            let src: Vec<Vec4> = blurred_background.iter().map(|m| m.extend(1.0)).collect();
+            blurred_background = convolve(scene, None, &src, &k, &free).iter().map(|v| v.truncate()).collect();
         }
     }
     let layers = composite(scene, &lut, settings, &blurred_mirror, &blurred_background);

@@ -59,6 +59,28 @@ impl TransmissionLobe {
     }
 }
 
+/// What fills the part of a reflection lobe that finds no data on the pixel's own surface
+/// (taps on other surfaces, on empty pixels, or off the image).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum CoverageFill {
+    /// Renormalize over the taps that found data (the lobe shrinks to what is visible).
+    Renormalize,
+    /// Fill the missing fraction with the pixel's irradiance E (the cosine-weighted mean
+    /// radiance of its hemisphere: what a lobe wider than the visible surface tends to);
+    /// off-image taps are renormalized.
+    Irradiance,
+    /// As `Irradiance`, and off-image taps count as missing too.
+    IrradianceWithEdges,
+}
+
+impl CoverageFill {
+    /// Whether off-image taps count as missing.
+    pub fn edges_missing(self) -> bool {
+        matches!(self, CoverageFill::IrradianceWithEdges)
+    }
+}
+
 /// Screen-space ray tracing of the mirror channel.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SsrtSettings {
@@ -107,6 +129,11 @@ pub struct Settings {
     /// Largest kernel radius, pixels. Range 1–1024; default 64. Caps cost at grazing
     /// and for distant reflections.
     pub max_radius_px: f32,
+    /// What fills the uncovered part of a reflection lobe. Default renormalize: the
+    /// irradiance fill gains 0.3–0.7 dB on the Mitsuba scenes (area lights) but loses
+    /// 1.2 dB under a sun (Blender `studio`), where E is far brighter than the occluded
+    /// reflection. Cost: none (the coverage rides in the blur's alpha).
+    pub coverage_fill: CoverageFill,
     /// Bilateral plane-distance tolerance, fraction of depth. Range 0.001–1; default
     /// 0.02. Taps farther from the pixel's tangent plane are rejected (other surfaces).
     pub depth_tolerance: f32,
@@ -143,6 +170,7 @@ impl Default for Settings {
             taps: 16,
             radius_scale: 3.0,
             max_radius_px: 64.0,
+            coverage_fill: CoverageFill::Renormalize,
             depth_tolerance: 0.02,
             normal_power: 8.0,
             fallback_distance_scale: 2.0,

@@ -107,7 +107,7 @@ pub struct PassTiming {
 enum PipelineKey {
     TraceMirror,
     Footprint,
-    Blur { horizontal: bool, bilateral: bool, storage: StorageFormat },
+    Blur { horizontal: bool, bilateral: bool, first: bool, edges_missing: bool, storage: StorageFormat },
     Composite { layers: bool },
     CompositeDiffuse,
 }
@@ -423,7 +423,11 @@ impl Compositor {
                 immediate_size: 0,
             });
             let constants: Vec<(&str, f64)> = match key {
-                PipelineKey::Blur { bilateral, .. } => vec![("BILATERAL", if bilateral { 1.0 } else { 0.0 })],
+                PipelineKey::Blur { bilateral, first, edges_missing, .. } => vec![
+                    ("BILATERAL", f64::from(u8::from(bilateral))),
+                    ("FIRST_PASS", f64::from(u8::from(first))),
+                    ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
+                ],
                 _ => Vec::new(),
             };
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
@@ -570,6 +574,10 @@ impl Compositor {
         if inputs.background.is_some() {
             flags |= params::FLAG_BACKGROUND_GIVEN;
         }
+        let fill = self.settings.coverage_fill;
+        if plan.blur_mirror && fill != epbr_core::settings::CoverageFill::Renormalize {
+            flags |= params::FLAG_FILL_IRRADIANCE;
+        }
         let p = GpuParams::new(&self.settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
         self.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
 
@@ -644,25 +652,15 @@ impl Compositor {
                          dst: &wgpu::TextureView,
                          ellipse: &wgpu::TextureView,
                          bilateral: bool| {
-            // Vertical first: see epbr_core::reference::convolve.
+            // Vertical first: see epbr_core::reference::convolve. Only the mirror blur
+            // counts off-image taps as missing coverage (as the reference).
+            let edges_missing = bilateral && fill.edges_missing();
             let g = this.bind("blur", &[(1, src), (2, ellipse), (3, inputs.depth), (4, inputs.normal), (5, &temp)]);
-            this.dispatch(
-                encoder,
-                PipelineKey::Blur { horizontal: false, bilateral, storage },
-                "blur_vertical",
-                &g,
-                w,
-                h,
-            );
+            let key = PipelineKey::Blur { horizontal: false, bilateral, first: true, edges_missing, storage };
+            this.dispatch(encoder, key, "blur_vertical", &g, w, h);
             let g = this.bind("blur", &[(1, &temp), (2, ellipse), (3, inputs.depth), (4, inputs.normal), (5, dst)]);
-            this.dispatch(
-                encoder,
-                PipelineKey::Blur { horizontal: true, bilateral, storage },
-                "blur_horizontal",
-                &g,
-                w,
-                h,
-            );
+            let key = PipelineKey::Blur { horizontal: true, bilateral, first: false, edges_missing, storage };
+            this.dispatch(encoder, key, "blur_horizontal", &g, w, h);
         };
         let mirror_final: &wgpu::TextureView = if plan.blur_mirror {
             blur_pair(self, encoder, mirror_src, &mirror_blurred, &ellipse_m, true);

@@ -18,6 +18,8 @@ pub const FLAG_ENERGY_CONSERVATION: u32 = 16;
 pub const FLAG_SINGLE_INTERFACE: u32 = 32;
 /// A background image is bound for empty pixels.
 pub const FLAG_BACKGROUND_GIVEN: u32 = 64;
+/// The blurred mirror's alpha is coverage; fill the rest with irradiance.
+pub const FLAG_FILL_IRRADIANCE: u32 = 128;
 
 /// Frame parameters. Keep in sync with `struct Params` in shaders/shared/common.wgsl.
 #[repr(C)]
