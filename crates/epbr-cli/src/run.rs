@@ -53,8 +53,68 @@ impl Quality {
 /// Which implementation composites.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Backend {
+    /// wgpu compute shaders (default).
+    Gpu,
     /// The CPU reference (rayon).
     Cpu,
+}
+
+/// Precision of the GPU's intermediate layers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PrecisionArg {
+    /// 32-bit float.
+    F32,
+    /// 16-bit float (clamped at 65504).
+    F16,
+}
+
+/// The compositing engine of one run: a GPU compositor reused across items, or the CPU.
+pub enum Engine {
+    /// GPU context and compositor.
+    Gpu(Box<(epbr_gpu::Context, epbr_gpu::Compositor)>),
+    /// CPU reference.
+    Cpu(Settings),
+}
+
+impl Engine {
+    /// Open the engine. Without an explicit `--backend`, a machine with no GPU adapter
+    /// falls back to the CPU reference with a warning; `--backend gpu` makes it an error.
+    pub fn open(backend: Option<Backend>, settings: Settings, precision: epbr_gpu::Precision) -> Result<Self> {
+        match backend.unwrap_or(Backend::Gpu) {
+            Backend::Cpu => Ok(Engine::Cpu(settings)),
+            Backend::Gpu => match epbr_gpu::Context::headless() {
+                Ok(ctx) => {
+                    let compositor = epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, settings, precision)
+                        .context("creating the GPU compositor")?;
+                    Ok(Engine::Gpu(Box::new((ctx, compositor))))
+                }
+                Err(e) if backend.is_none() => {
+                    eprintln!("warning: {e}; compositing on the CPU reference instead (--backend cpu to silence)");
+                    Ok(Engine::Cpu(settings))
+                }
+                Err(e) => Err(anyhow::Error::new(e).context("--backend gpu")),
+            },
+        }
+    }
+
+    /// Composite a scene.
+    pub fn composite(&mut self, scene: &epbr_core::Scene) -> Result<Layers> {
+        match self {
+            Engine::Cpu(settings) => Ok(epbr_core::reference::composite_scene(scene, settings)?.layers),
+            Engine::Gpu(b) => {
+                let (ctx, compositor) = &mut **b;
+                Ok(epbr_gpu::context::composite_with(ctx, compositor, scene)?.layers)
+            }
+        }
+    }
+
+    /// Name for messages.
+    pub fn describe(&self) -> String {
+        match self {
+            Engine::Cpu(_) => "CPU reference".into(),
+            Engine::Gpu(b) => format!("GPU: {}", b.0.adapter),
+        }
+    }
 }
 
 /// Kernel profile on the command line.
@@ -109,9 +169,13 @@ pub struct CompositeArgs {
     /// Output file for one input (.exr or .png), output folder for several.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Backend.
-    #[arg(long, value_enum, default_value_t = Backend::Cpu)]
-    pub backend: Backend,
+    /// Backend: gpu (default; falls back to cpu with a warning when no adapter exists
+    /// unless given explicitly) or cpu (the reference).
+    #[arg(long, value_enum)]
+    pub backend: Option<Backend>,
+    /// Precision of GPU intermediate layers.
+    #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
+    pub precision: PrecisionArg,
     /// Settings preset; individual knobs below override it.
     #[arg(long, value_enum, default_value_t = Quality::Balanced)]
     pub quality: Quality,
@@ -270,7 +334,7 @@ fn composite_one(
     input: &Path,
     out: &Path,
     args: &CompositeArgs,
-    settings: &Settings,
+    engine: &mut Engine,
     edits: &[Edit],
     quiet: bool,
 ) -> Result<()> {
@@ -285,13 +349,7 @@ fn composite_one(
         };
         edit::apply(&mut loaded.scene.channels, edits, mask.as_deref());
     }
-    let layers = match args.backend {
-        Backend::Cpu => {
-            epbr_core::reference::composite_scene(&loaded.scene, settings)
-                .with_context(|| format!("compositing {}", input.display()))?
-                .layers
-        }
-    };
+    let layers = engine.composite(&loaded.scene).with_context(|| format!("compositing {}", input.display()))?;
     write_image(out, w, h, &layers.image, args)?;
     if let Some(dir) = &args.layers {
         write_layers(dir, input, &loaded, &layers, args)?;
@@ -366,8 +424,17 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
     if args.mask.is_some() && edits.is_empty() {
         bail!("--mask limits --set/--scale edits, but none was given");
     }
+    let precision = match args.precision {
+        PrecisionArg::F32 => epbr_gpu::Precision::F32,
+        PrecisionArg::F16 => epbr_gpu::Precision::F16,
+    };
     if args.inputs.len() == 1 {
-        composite_one(&args.inputs[0], &args.output, &args, &settings, &edits, false)?;
+        // Check the output before opening a device: a bad path fails fast.
+        check_output(&args.output, args.force)?;
+    }
+    let mut engine = Engine::open(args.backend, settings, precision)?;
+    if args.inputs.len() == 1 {
+        composite_one(&args.inputs[0], &args.output, &args, &mut engine, &edits, false)?;
         eprintln!("wrote {}", args.output.display());
         return Ok(ExitCode::SUCCESS);
     }
@@ -394,7 +461,7 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
             b.set_message(input.display().to_string());
         }
         let out = args.output.join(format!("{}.{ext}", stem(input)));
-        if let Err(e) = composite_one(input, &out, &args, &settings, &edits, bar.is_some()) {
+        if let Err(e) = composite_one(input, &out, &args, &mut engine, &edits, bar.is_some()) {
             let msg = format!("{e:#}");
             match &bar {
                 Some(b) => b.println(format!("failed: {msg}")),
@@ -410,6 +477,12 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
         b.finish_and_clear();
     }
     let ok = args.inputs.len() - failed.len();
-    eprintln!("{ok} of {} composited into {}; {} failed", args.inputs.len(), args.output.display(), failed.len());
+    eprintln!(
+        "{ok} of {} composited into {} ({}); {} failed",
+        args.inputs.len(),
+        args.output.display(),
+        engine.describe(),
+        failed.len()
+    );
     Ok(if failed.is_empty() { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }

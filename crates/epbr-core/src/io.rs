@@ -290,11 +290,13 @@ impl ChannelSource for FolderSource {
                     Data::Scalar(pick_scalar(path, &chs, &mut note)?)
                 };
                 if options.strict {
+                    // +Inf is a legitimate "nothing hit" / "escaped" for depth and distances.
+                    let inf_ok = matches!(*canon, "depth" | "mirror_distance" | "background_distance");
                     let bad = match &data {
                         Data::Rgb(v) => v.iter().filter(|x| !x.is_finite()).count(),
-                        Data::Scalar(v) => v.iter().filter(|x| x.is_nan() || **x == f32::NEG_INFINITY).count(),
+                        Data::Scalar(v) => v.iter().filter(|x| x.is_nan() || !(inf_ok || x.is_finite())).count(),
                     } as u64;
-                    if bad > 0 && *canon != "depth" {
+                    if bad > 0 {
                         return Err(Error::NonFinite { path: path.clone(), count: bad });
                     }
                 }
@@ -449,6 +451,75 @@ pub fn write_rgb_exr(path: &Path, width: usize, height: usize, pixels: &[Vec3], 
         }
     })
 }
+
+/// Write a single-channel f32 EXR whose channel is named `channel` (e.g. "Y"), atomically.
+pub fn write_scalar_exr(path: &Path, width: usize, height: usize, channel: &str, values: &[f32]) -> Result<()> {
+    use exr::prelude::*;
+    write_atomic(path, |tmp| {
+        let ch = AnyChannel::new(channel, FlatSamples::F32(values.to_vec()));
+        let layer = Layer::new(
+            (width, height),
+            LayerAttributes::default(),
+            Encoding::FAST_LOSSLESS,
+            AnyChannels::sort(std::iter::once(ch).collect()),
+        );
+        Image::from_layer(layer)
+            .write()
+            .to_file(tmp)
+            .map_err(|e| crate::error::Error::Write { path: path.to_path_buf(), message: e.to_string() })
+    })
+}
+
+/// Write a whole channel folder (the canonical file names and `camera.json`) from
+/// `channels` as given (no normalization is undone: normals are written in the space
+/// they are in, with `normal_space` and `depth` set to match `camera`).
+pub fn write_folder(dir: &Path, camera: &Camera, channels: &Channels) -> Result<()> {
+    let (w, h) = (channels.width, channels.height);
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
+    write_rgb_exr(&dir.join("albedo.exr"), w, h, &channels.albedo, false)?;
+    write_rgb_exr(&dir.join("normal.exr"), w, h, &channels.normal, false)?;
+    write_rgb_exr(&dir.join("irradiance.exr"), w, h, &channels.irradiance, false)?;
+    for (name, v) in [
+        ("depth", &channels.depth),
+        ("roughness", &channels.roughness),
+        ("metallic", &channels.metallic),
+        ("transparency", &channels.transparency),
+    ] {
+        write_scalar_exr(&dir.join(format!("{name}.exr")), w, h, "Y", v)?;
+    }
+    for (name, img) in
+        [("mirror", &channels.mirror), ("background", &channels.background), ("radiance", &channels.radiance)]
+    {
+        if let Some(i) = img {
+            write_rgb_exr(&dir.join(format!("{name}.exr")), w, h, i, false)?;
+        }
+    }
+    for (name, d) in
+        [("mirror_distance", &channels.mirror_distance), ("background_distance", &channels.background_distance)]
+    {
+        if let Some(d) = d {
+            let v: Vec<f32> = d.iter().map(|x| if x.is_finite() { *x } else { DISTANCE_ESCAPE_WRITE }).collect();
+            write_scalar_exr(&dir.join(format!("{name}.exr")), w, h, "Y", &v)?;
+        }
+    }
+    let m = camera.camera_to_world.transpose().to_cols_array_2d();
+    let json = serde_json::json!({
+        "width": w,
+        "height": h,
+        "fov_y_deg": camera.fov_y.to_degrees(),
+        "camera_to_world": m,
+        "normal_space": match camera.normal_space { NormalSpace::World => "world", NormalSpace::Camera => "camera" },
+        "depth": match camera.depth { DepthKind::Distance => "distance", DepthKind::Z => "z" },
+    });
+    let path = dir.join("camera.json");
+    write_atomic(&path, |tmp| {
+        std::fs::write(tmp, serde_json::to_string_pretty(&json).unwrap_or_default())
+            .map_err(|source| Error::Io { path: path.clone(), source })
+    })
+}
+
+/// Escaped distances are written as 1e9 (the channel-folder convention).
+const DISTANCE_ESCAPE_WRITE: f32 = 1e9;
 
 /// Linear → sRGB transfer function, for x in [0,1].
 #[inline]

@@ -1,0 +1,383 @@
+//! The `epbr` command line: it composites, and bad input gets a clear error naming the
+//! file and the problem, a non-zero exit, and no output file, not even a partial one.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn epbr() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_epbr"))
+}
+
+/// A small valid channel folder.
+fn scene_folder(dir: &Path) -> PathBuf {
+    let scene = epbr_core::synthetic::scene(16, 12);
+    let path = dir.join("scene");
+    epbr_core::io::write_folder(&path, &scene.camera, &scene.channels).expect("write folder");
+    path
+}
+
+/// Run and expect failure; returns stderr. Asserts no file appeared in `out_dir`
+/// besides those listed in `before`.
+fn fails(args: &[&str], out_dir: &Path) -> String {
+    let before: Vec<_> =
+        std::fs::read_dir(out_dir).map(|d| d.filter_map(|e| e.ok()).map(|e| e.path()).collect()).unwrap_or_default();
+    let out = epbr().args(args).output().expect("run epbr");
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(!out.status.success(), "expected failure for {args:?}, stderr: {stderr}");
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let after: Vec<_> =
+        std::fs::read_dir(out_dir).map(|d| d.filter_map(|e| e.ok()).map(|e| e.path()).collect()).unwrap_or_default();
+    assert_eq!(before.len(), after.len(), "output left behind: {after:?}");
+    stderr
+}
+
+#[test]
+fn composites_a_folder_to_exr_and_png() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene = scene_folder(tmp.path());
+    for (name, extra) in [
+        ("out.exr", vec!["--backend", "cpu"]),
+        ("out.png", vec!["--backend", "cpu", "--exposure", "1"]),
+        ("half.exr", vec!["--backend", "cpu", "--half"]),
+    ] {
+        let out = tmp.path().join(name);
+        let mut args = vec!["composite", scene.to_str().expect("utf8"), "-o", out.to_str().expect("utf8")];
+        args.extend(extra);
+        let status = epbr().args(&args).output().expect("run");
+        assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+        assert!(out.metadata().expect("written").len() > 100);
+    }
+    let (w, h, px) = epbr_core::io::read_rgb_exr(&tmp.path().join("out.exr"), 1 << 20).expect("read back");
+    assert_eq!((w, h), (16, 12));
+    assert!(px.iter().all(|p| p.is_finite()) && px.iter().any(|p| p.max_element() > 0.0));
+}
+
+#[test]
+fn gpu_and_cpu_backends_agree() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene = scene_folder(tmp.path());
+    let (gpu, cpu) = (tmp.path().join("gpu.exr"), tmp.path().join("cpu.exr"));
+    let run = |backend: &str, out: &Path| {
+        epbr()
+            .args(["composite", scene.to_str().expect("utf8"), "-o", out.to_str().expect("utf8"), "--backend", backend])
+            .output()
+            .expect("run")
+    };
+    let g = run("gpu", &gpu);
+    if !g.status.success() {
+        let err = String::from_utf8_lossy(&g.stderr);
+        assert!(std::env::var("EPBR_REQUIRE_GPU").is_err(), "gpu backend failed: {err}");
+        eprintln!("skipping: {err}");
+        return;
+    }
+    assert!(run("cpu", &cpu).status.success());
+    let a = epbr_core::io::read_rgb_exr(&gpu, 1 << 20).expect("gpu").2;
+    let b = epbr_core::io::read_rgb_exr(&cpu, 1 << 20).expect("cpu").2;
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| ((*x - *y).abs() / (y.abs() + glam::Vec3::splat(1e-3))).max_element())
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-2, "worst relative difference {worst}");
+}
+
+#[test]
+fn material_edits_change_the_image_and_respect_the_mask() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene = scene_folder(tmp.path());
+    let base = tmp.path().join("base.exr");
+    let rough = tmp.path().join("rough.exr");
+    let masked = tmp.path().join("masked.exr");
+    let s = scene.to_str().expect("utf8");
+    assert!(epbr()
+        .args(["composite", s, "-o", base.to_str().expect("utf8"), "--backend", "cpu"])
+        .status()
+        .expect("run")
+        .success());
+    assert!(epbr()
+        .args([
+            "composite",
+            s,
+            "-o",
+            rough.to_str().expect("utf8"),
+            "--backend",
+            "cpu",
+            "--set",
+            "roughness=1",
+            "--set",
+            "transparency=0"
+        ])
+        .status()
+        .expect("run")
+        .success());
+    // An all-black mask: the edit has no effect.
+    let mask = tmp.path().join("mask.png");
+    epbr_core::io::write_png_bytes(&mask, 16, 12, vec![0; 16 * 12 * 3]).expect("mask");
+    assert!(epbr()
+        .args([
+            "composite",
+            s,
+            "-o",
+            masked.to_str().expect("utf8"),
+            "--backend",
+            "cpu",
+            "--set",
+            "roughness=1",
+            "--mask",
+            mask.to_str().expect("utf8")
+        ])
+        .status()
+        .expect("run")
+        .success());
+    let read = |p: &Path| epbr_core::io::read_rgb_exr(p, 1 << 20).expect("read").2;
+    let (b, r, m) = (read(&base), read(&rough), read(&masked));
+    let diff = |x: &[glam::Vec3], y: &[glam::Vec3]| {
+        x.iter().zip(y).map(|(a, b)| (*a - *b).abs().max_element()).fold(0.0f32, f32::max)
+    };
+    assert!(diff(&b, &r) > 1e-3, "edit changed nothing");
+    assert_eq!(diff(&b, &m), 0.0, "a zero mask must leave the image unchanged");
+}
+
+#[test]
+fn layers_and_contact_sheet() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene = scene_folder(tmp.path());
+    let layers = tmp.path().join("layers");
+    let out = tmp.path().join("out.exr");
+    let st = epbr()
+        .args([
+            "composite",
+            scene.to_str().expect("utf8"),
+            "-o",
+            out.to_str().expect("utf8"),
+            "--backend",
+            "cpu",
+            "--layers",
+            layers.to_str().expect("utf8"),
+        ])
+        .output()
+        .expect("run");
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    for f in ["scene_diffuse.exr", "scene_specular.exr", "scene_transmission.exr", "scene_contact_sheet.png"] {
+        assert!(layers.join(f).exists(), "{f}");
+    }
+}
+
+#[test]
+fn batch_writes_a_folder_and_reports_failures() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene = scene_folder(tmp.path());
+    let bad = tmp.path().join("empty");
+    std::fs::create_dir(&bad).expect("mkdir");
+    let outdir = tmp.path().join("renders");
+    std::fs::create_dir(&outdir).expect("mkdir");
+    let out = epbr()
+        .args([
+            "composite",
+            scene.to_str().expect("utf8"),
+            bad.to_str().expect("utf8"),
+            "-o",
+            outdir.to_str().expect("utf8"),
+            "--backend",
+            "cpu",
+            "--format",
+            "png",
+        ])
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(outdir.join("scene.png").exists(), "the good item still completes");
+    assert!(stderr.contains("1 of 2 composited"), "{stderr}");
+    assert!(stderr.contains("albedo"), "{stderr}");
+}
+
+#[test]
+fn info_reports_channels_and_passes() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene = scene_folder(tmp.path());
+    let out = epbr().args(["info", scene.to_str().expect("utf8"), "--json"]).output().expect("run");
+    assert!(out.status.success());
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(j["width"], 16);
+    let steps: Vec<String> = j["plan"]["steps"]
+        .as_array()
+        .expect("steps")
+        .iter()
+        .map(|s| s["pass"].as_str().unwrap_or("").to_string())
+        .collect();
+    assert!(steps.contains(&"Composite".to_string()));
+    assert!(!steps.contains(&"TraceMirror".to_string()), "mirror is given");
+}
+
+#[test]
+fn bad_inputs_fail_clearly_and_leave_nothing() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let t = tmp.path();
+    let out = t.join("out.exr");
+    let o = out.to_str().expect("utf8");
+    let cpu = ["--backend", "cpu"];
+    let run = |dir: &Path, extra: &[&str]| {
+        let mut a = vec!["composite", dir.to_str().expect("utf8"), "-o", o];
+        a.extend_from_slice(&cpu);
+        a.extend_from_slice(extra);
+        fails(&a, t)
+    };
+
+    // Missing folder.
+    let e = run(&t.join("nope"), &[]);
+    assert!(e.contains("nope"), "{e}");
+
+    // Folder without albedo.
+    let s = scene_folder(&t.join("a"));
+    std::fs::remove_file(s.join("albedo.exr")).expect("rm");
+    let e = run(&s, &[]);
+    assert!(e.contains("albedo") && e.contains("basecolor"), "{e}");
+
+    // A non-EXR file named .exr.
+    let s = scene_folder(&t.join("b"));
+    std::fs::write(s.join("roughness.exr"), b"this is not an exr file").expect("write");
+    let e = run(&s, &[]);
+    assert!(e.contains("roughness.exr") && e.contains("not a readable EXR"), "{e}");
+
+    // A truncated EXR.
+    let s = scene_folder(&t.join("c"));
+    let bytes = std::fs::read(s.join("albedo.exr")).expect("read");
+    std::fs::write(s.join("albedo.exr"), &bytes[..bytes.len() / 2]).expect("write");
+    let e = run(&s, &[]);
+    assert!(e.contains("albedo.exr"), "{e}");
+
+    // Channels of different sizes.
+    let s = scene_folder(&t.join("d"));
+    epbr_core::io::write_scalar_exr(&s.join("roughness.exr"), 5, 5, "Y", &[0.5; 25]).expect("write");
+    let e = run(&s, &[]);
+    assert!(e.contains("roughness.exr") && e.contains("5x5"), "{e}");
+
+    // A 2-channel file where RGB is expected.
+    let s = scene_folder(&t.join("e"));
+    {
+        use exr::prelude::*;
+        let chs = AnyChannels::sort(
+            vec![
+                AnyChannel::new("R", FlatSamples::F32(vec![0.5; 192])),
+                AnyChannel::new("G", FlatSamples::F32(vec![0.5; 192])),
+            ]
+            .into_iter()
+            .collect(),
+        );
+        Image::from_layer(Layer::new((16, 12), LayerAttributes::default(), Encoding::FAST_LOSSLESS, chs))
+            .write()
+            .to_file(s.join("irradiance.exr"))
+            .expect("write");
+    }
+    let e = run(&s, &[]);
+    assert!(e.contains("irradiance.exr") && e.contains("2 channels"), "{e}");
+
+    // A header claiming 100000×100000 pixels, refused before allocating.
+    let s = scene_folder(&t.join("f"));
+    let huge = s.join("metallic.exr");
+    let mut bytes = std::fs::read(&huge).expect("read");
+    let key = b"dataWindow\0box2i\0";
+    let at = bytes.windows(key.len()).position(|w| w == key).expect("dataWindow attribute") + key.len() + 4;
+    for (k, v) in [0i32, 0, 99_999, 99_999].iter().enumerate() {
+        bytes[at + 4 * k..at + 4 * k + 4].copy_from_slice(&v.to_le_bytes());
+    }
+    std::fs::write(&huge, bytes).expect("write");
+    let e = run(&s, &["--max-pixels", "1000000"]);
+    assert!(e.contains("metallic.exr") && e.contains("100000x100000"), "{e}");
+
+    // NaN pixels: sanitized and reported; --strict refuses them.
+    let s = scene_folder(&t.join("g"));
+    let mut r = vec![0.5f32; 192];
+    r[3] = f32::NAN;
+    r[4] = f32::INFINITY;
+    epbr_core::io::write_scalar_exr(&s.join("roughness.exr"), 16, 12, "Y", &r).expect("write");
+    let e = run(&s, &["--strict"]);
+    assert!(e.contains("roughness.exr") && e.contains("2 NaN/Inf"), "{e}");
+    let ok = epbr().args(["composite", s.to_str().expect("utf8"), "-o", o, "--backend", "cpu"]).output().expect("run");
+    assert!(ok.status.success());
+    assert!(String::from_utf8_lossy(&ok.stderr).contains("roughness: 2 NaN/Inf values sanitized"));
+    std::fs::remove_file(&out).expect("rm");
+
+    // Malformed camera.json.
+    let s = scene_folder(&t.join("h"));
+    std::fs::write(s.join("camera.json"), "{ \"fov_y_deg\": 40 ").expect("write");
+    let e = run(&s, &[]);
+    assert!(e.contains("camera.json") && e.contains("malformed"), "{e}");
+
+    // Output path in a missing folder.
+    let s = scene_folder(&t.join("i"));
+    let e = fails(
+        &[
+            "composite",
+            s.to_str().expect("utf8"),
+            "-o",
+            t.join("missing/out.exr").to_str().expect("utf8"),
+            "--backend",
+            "cpu",
+        ],
+        t,
+    );
+    assert!(e.contains("does not exist"), "{e}");
+
+    // An existing output is overwritten only with --force.
+    std::fs::write(&out, b"keep me").expect("write");
+    let e = fails(&["composite", s.to_str().expect("utf8"), "-o", o, "--backend", "cpu"], t);
+    assert!(e.contains("already exists"), "{e}");
+    assert_eq!(std::fs::read(&out).expect("read"), b"keep me");
+    assert!(epbr()
+        .args(["composite", s.to_str().expect("utf8"), "-o", o, "--backend", "cpu", "--force"])
+        .status()
+        .expect("run")
+        .success());
+}
+
+#[test]
+fn multi_layer_exr_is_a_scene() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene = epbr_core::synthetic::scene(8, 6);
+    let c = &scene.channels;
+    let file = tmp.path().join("frame.exr");
+    {
+        use exr::prelude::*;
+        let rgb = |name: &str, v: &[glam::Vec3]| {
+            let chs = AnyChannels::sort(
+                ["R", "G", "B"]
+                    .iter()
+                    .enumerate()
+                    .map(|(k, n)| AnyChannel::new(*n, FlatSamples::F32(v.iter().map(|p| p[k]).collect())))
+                    .collect(),
+            );
+            Layer::new((8, 6), LayerAttributes::named(name), Encoding::FAST_LOSSLESS, chs)
+        };
+        let y = |name: &str, v: &[f32]| {
+            let chs = AnyChannels::sort(std::iter::once(AnyChannel::new("Y", FlatSamples::F32(v.to_vec()))).collect());
+            Layer::new((8, 6), LayerAttributes::named(name), Encoding::FAST_LOSSLESS, chs)
+        };
+        let layers = vec![
+            rgb("albedo", &c.albedo),
+            rgb("normal", &c.normal),
+            y("depth", &c.depth),
+            y("roughness", &c.roughness),
+            rgb("irradiance", &c.irradiance),
+            rgb("mirror", c.mirror.as_ref().expect("mirror")),
+        ];
+        Image::from_layers(ImageAttributes::new(IntegerBounds::from_dimensions((8, 6))), layers)
+            .write()
+            .to_file(&file)
+            .expect("write");
+    }
+    std::fs::write(
+        tmp.path().join("camera.json"),
+        r#"{"fov_y_deg": 45, "camera_to_world": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]], "normal_space": "camera"}"#,
+    )
+    .expect("camera");
+    let out = tmp.path().join("out.exr");
+    let st = epbr()
+        .args(["composite", file.to_str().expect("utf8"), "-o", out.to_str().expect("utf8"), "--backend", "cpu"])
+        .output()
+        .expect("run");
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let info = epbr().args(["info", file.to_str().expect("utf8")]).output().expect("run");
+    assert!(String::from_utf8_lossy(&info.stdout).contains("layer 'albedo'"));
+}
