@@ -1,7 +1,8 @@
 // Pass `composite`: I = (1−T)(1−M)·A·E·B_d + (A_lut·F0 + B_lut)·mirror + T·W_t·background·A;
 // pixels without a surface show the background (else the environment).
-// Mirrors epbr_core::reference::composite. Entry point `composite_diffuse` writes the
-// diffuse layer alone (SSRT's radiance when the folder has none).
+// Mirrors epbr_core::reference::composite. Entry point `estimate_radiance` (mirrors
+// epbr_core::reference::estimate_radiance) writes the composite without its specular
+// term, background unblurred: SSRT's radiance when the folder has none.
 // {{LAYERS}} blocks are compiled only in the variant that writes the layers.
 
 @group(0) @binding(1) var albedo_tex: texture_2d<f32>;
@@ -101,10 +102,17 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     let m = select(material.g, 0.0, t > 0.0);
     let lut = sample_lut(n_dot_v, r);
     out.diffuse = diffuse_term(c, lut, t, m);
+    let a = textureLoad(albedo_tex, c, 0).rgb;
+    if (t > 0.0) {
+        let lt = sample_lut(n_dot_v, r * params.transmission_roughness_scale);
+        let reflected = lut.a * DIELECTRIC_F0 + lut.b;
+        let w = select(lt.transmit_two, lt.transmit_single, has_flag(FLAG_SINGLE_INTERFACE));
+        let wt = min(w, max(1.0 - reflected, 0.0));
+        out.transmission = textureLoad(background_tex, c, 0).rgb * a * (t * wt);
+    }
     if (!with_specular) {
         return out;
     }
-    let a = textureLoad(albedo_tex, c, 0).rgb;
     let f0 = mix(vec3<f32>(DIELECTRIC_F0), a, m);
     let mirror = textureLoad(mirror_tex, c, 0);
     var mirror_radiance = mirror.rgb;
@@ -113,13 +121,6 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
         mirror_radiance = mirror.rgb * a + textureLoad(irradiance_tex, c, 0).rgb * (1.0 - a);
     }
     out.specular = (f0 * lut.a + vec3<f32>(lut.b)) * mirror_radiance;
-    if (t > 0.0) {
-        let lt = sample_lut(n_dot_v, r * params.transmission_roughness_scale);
-        let reflected = lut.a * DIELECTRIC_F0 + lut.b;
-        let w = select(lt.transmit_two, lt.transmit_single, has_flag(FLAG_SINGLE_INTERFACE));
-        let wt = min(w, max(1.0 - reflected, 0.0));
-        out.transmission = textureLoad(background_tex, c, 0).rgb * a * (t * wt);
-    }
     return out;
 }
 
@@ -143,11 +144,11 @@ fn composite(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 @compute @workgroup_size(8, 8, 1)
-fn composite_diffuse(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn estimate_radiance(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= params.size.x || gid.y >= params.size.y) {
         return;
     }
     let c = vec2<i32>(gid.xy);
     let s = terms(c, false);
-    textureStore(image_out, c, vec4<f32>(select(s.diffuse, s.sky_value, s.sky), 1.0));
+    textureStore(image_out, c, vec4<f32>(select(s.diffuse + s.transmission, s.sky_value, s.sky), 1.0));
 }

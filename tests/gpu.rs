@@ -144,7 +144,7 @@ fn traced_mirror_matches_reference() {
     scene.channels.mirror = None;
     scene.channels.mirror_distance = None;
     check("ssrt_96x64", &scene, &Settings::default(), Precision::F32);
-    // And tracing over the diffuse layer when no radiance image is given.
+    // And tracing over the radiance estimate when no radiance image is given.
     scene.channels.radiance = None;
     check("ssrt_diffuse_96x64", &scene, &Settings::default(), Precision::F32);
 }

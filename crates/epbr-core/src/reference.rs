@@ -428,20 +428,52 @@ pub struct Layers {
     pub transmission: Vec<Vec3>,
 }
 
-/// The diffuse layer alone: (1−T)(1−M)·A·E·B_d (SSRT's fallback radiance).
-pub fn diffuse_layer(scene: &Scene, lut: &SplitSumLut, settings: &Settings) -> Vec<Vec3> {
+/// The `estimate_radiance` pass: SSRT's radiance when the folder has none — the
+/// composite without its specular term, with the background unblurred:
+/// (1−T)(1−M)·A·E·B_d + T·W_t·A_bg·A, and the background (else the environment) where
+/// nothing was hit. Transparent pixels must carry what shows through them, or a mirror
+/// ray that meets a glass pane would return black.
+pub fn estimate_radiance(scene: &Scene, lut: &SplitSumLut, settings: &Settings) -> Vec<Vec3> {
     let c = &scene.channels;
     (0..c.len())
         .into_par_iter()
         .map(|idx| {
+            let background = c.background.as_ref().map_or(settings.environment, |b| b[idx]);
             if !c.is_surface(idx) {
-                return c.background.as_ref().map_or(settings.environment, |b| b[idx]);
+                return background;
             }
             let (i, j) = (idx % c.width, idx / c.width);
             let v = -scene.camera.ray_dir(i as f32, j as f32);
-            diffuse_term(scene, lut, settings, idx, clamp_cos(c.normal[idx].dot(v)))
+            let n_dot_v = clamp_cos(c.normal[idx].dot(v));
+            diffuse_term(scene, lut, settings, idx, n_dot_v)
+                + transmission_term(scene, lut, settings, idx, n_dot_v, background)
         })
         .collect()
+}
+
+/// T·W_t·A·background for pixel `idx`, W_t capped by 1 − E_s: what is not reflected
+/// passes, at most (the transmission lobe may be narrower than the reflection lobe).
+#[inline]
+fn transmission_term(
+    scene: &Scene,
+    lut: &SplitSumLut,
+    settings: &Settings,
+    idx: usize,
+    n_dot_v: f32,
+    background: Vec3,
+) -> Vec3 {
+    let c = &scene.channels;
+    let t = c.transparency[idx];
+    if t <= 0.0 {
+        return Vec3::ZERO;
+    }
+    let r = c.roughness[idx];
+    let e = lut.sample(n_dot_v, r);
+    let reflected = e.a * DIELECTRIC_F0 + e.b;
+    let wt = lut
+        .transmittance(n_dot_v, settings.transmission_lobe.lobe_roughness(r), settings.thin_slab)
+        .min((1.0 - reflected).max(0.0));
+    background * c.albedo[idx] * (t * wt)
 }
 
 #[inline]
@@ -489,17 +521,7 @@ pub fn composite(
             let diffuse = diffuse_term(scene, lut, settings, idx, n_dot_v);
             let f0 = f0_from_metallic(a, m);
             let specular = (f0 * e.a + Vec3::splat(e.b)) * mirror[idx];
-            let transmission = if t > 0.0 {
-                // What is not reflected passes, at most: the transmission lobe may be
-                // narrower than the reflection lobe (Disney thin), so cap W_t by 1 − E_s.
-                let reflected = e.a * DIELECTRIC_F0 + e.b;
-                let wt = lut
-                    .transmittance(n_dot_v, settings.transmission_lobe.lobe_roughness(r), settings.thin_slab)
-                    .min((1.0 - reflected).max(0.0));
-                background[idx] * a * (t * wt)
-            } else {
-                Vec3::ZERO
-            };
+            let transmission = transmission_term(scene, lut, settings, idx, n_dot_v, background[idx]);
             [diffuse + specular + transmission, diffuse, specular, transmission]
         })
         .collect();
@@ -530,7 +552,7 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     let traced = if plan.trace_radiance || plan.trace_distance_only {
         let radiance = match &c.radiance {
             Some(r) => r.clone(),
-            None => diffuse_layer(scene, &lut, settings),
+            None => estimate_radiance(scene, &lut, settings),
         };
         Some(trace_mirror(scene, &radiance, settings))
     } else {

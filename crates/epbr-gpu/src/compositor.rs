@@ -109,7 +109,7 @@ enum PipelineKey {
     Footprint,
     Blur { horizontal: bool, bilateral: bool, first: bool, edges_missing: bool, storage: StorageFormat },
     Composite { layers: bool },
-    CompositeDiffuse,
+    EstimateRadiance,
 }
 
 struct Intermediate {
@@ -406,9 +406,9 @@ impl Compositor {
                     if layers { "composite_layers" } else { "composite" },
                     "composite",
                 ),
-                PipelineKey::CompositeDiffuse => (
+                PipelineKey::EstimateRadiance => (
                     shaders::source(shaders::COMPOSITE, StorageFormat::Rgba32Float, false),
-                    "composite_diffuse",
+                    "estimate_radiance",
                     "composite",
                     "composite",
                 ),
@@ -612,14 +612,14 @@ impl Compositor {
                             (4, inputs.material),
                             (5, inputs.irradiance),
                             (6, &dummy),
-                            (7, &dummy),
+                            (7, inputs.background.or(environment.as_ref()).unwrap_or(&dummy)),
                             (8, inputs.background.unwrap_or(&dummy)),
                             (9, &lut),
                             (10, &burley),
                             (11, &diffuse),
                         ],
                     );
-                    self.dispatch(encoder, PipelineKey::CompositeDiffuse, "composite_diffuse", &g, w, h);
+                    self.dispatch(encoder, PipelineKey::EstimateRadiance, "estimate_radiance", &g, w, h);
                     &diffuse
                 }
             };

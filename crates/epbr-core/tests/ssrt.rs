@@ -1,0 +1,94 @@
+//! Screen-space ray tracing against the path tracer's own mirror channel on the shared
+//! scenes: where SSRT reports an on-screen hit, its hit distance and radiance are
+//! compared with `mirror_distance.exr` and `mirror.exr`.
+
+use epbr_core::io::FolderSource;
+use epbr_core::lut::SplitSumLut;
+use epbr_core::metrics::luminance;
+use epbr_core::reference::{estimate_radiance, trace_mirror};
+use epbr_core::settings::SsrtSettings;
+use epbr_core::{ChannelSource, LoadOptions, Settings};
+use std::path::Path;
+
+struct Report {
+    hit_fraction: f64,
+    distance_median_rel: f64,
+    radiance_median_rel: f64,
+}
+
+fn evaluate(name: &str, ssrt: SsrtSettings) -> Option<Report> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenes").join(name);
+    if !dir.is_dir() {
+        eprintln!("{}: not present, skipped", dir.display());
+        return None;
+    }
+    let scene = FolderSource::new(&dir).load(&LoadOptions::default()).expect("load").scene;
+    let c = &scene.channels;
+    let settings = Settings { ssrt, ..Settings::default() };
+    let lut = SplitSumLut::cached(settings.lut);
+    // What the tool traces over when the folder has no radiance image: the composite without specular.
+    let radiance = c.radiance.clone().unwrap_or_else(|| estimate_radiance(&scene, &lut, &settings));
+    let traced = trace_mirror(&scene, &radiance, &settings);
+    let given = c.mirror.as_ref().expect("mirror.exr");
+    let given_d = c.mirror_distance.as_ref();
+    let mut dist_err = Vec::new();
+    let mut rad_err = Vec::new();
+    let mut hits = 0usize;
+    let mut surfaces = 0usize;
+    for i in 0..c.len() {
+        if !c.is_surface(i) {
+            continue;
+        }
+        surfaces += 1;
+        if traced.confidence[i] < 1.0 {
+            continue;
+        }
+        hits += 1;
+        if let Some(d) = given_d {
+            if d[i].is_finite() {
+                dist_err.push(((traced.distance[i] - d[i]) / d[i]).abs() as f64);
+            }
+        }
+        let (a, b) = (luminance(traced.radiance[i]), luminance(given[i]));
+        rad_err.push(((a - b) / b.max(1e-3)).abs() as f64);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    let r = Report {
+        hit_fraction: hits as f64 / surfaces.max(1) as f64,
+        distance_median_rel: median(&mut dist_err),
+        radiance_median_rel: median(&mut rad_err),
+    };
+    println!(
+        "{name} ({} steps, stride {}): on-screen hits {:.1}% of surface pixels; median |Δd|/d {:.3}; median |ΔL|/L {:.3} (traced over the composite without specular)",
+        ssrt.max_steps,
+        ssrt.stride_px,
+        100.0 * r.hit_fraction,
+        r.distance_median_rel,
+        r.radiance_median_rel
+    );
+    Some(r)
+}
+
+#[test]
+fn traced_hits_agree_with_the_path_tracer() {
+    // (scene, max median distance error, max median radiance error). In `table` and
+    // `shopfront` many mirror rays meet a glass pane: SSRT stops at the pane while the
+    // path tracer's mirror_distance passes through it (and the pane's radiance estimate
+    // lacks its reflection), hence the looser bounds there.
+    for (name, max_d, max_l) in [("hall", 0.02, 0.15), ("table", 0.12, 0.6), ("shopfront", 0.12, 0.6)] {
+        let Some(r) = evaluate(name, SsrtSettings::default()) else { continue };
+        assert!(r.hit_fraction > 0.02, "{name}: SSRT found almost no hits");
+        assert!(r.distance_median_rel < max_d, "{name}: distance error {}", r.distance_median_rel);
+        assert!(r.radiance_median_rel < max_l, "{name}: radiance error {}", r.radiance_median_rel);
+    }
+    // Fewer steps find fewer hits: the knob does what it says.
+    if let (Some(few), Some(many)) = (
+        evaluate("hall", SsrtSettings { max_steps: 8, ..SsrtSettings::default() }),
+        evaluate("hall", SsrtSettings { max_steps: 256, stride_px: 1.0, ..SsrtSettings::default() }),
+    ) {
+        assert!(few.hit_fraction < many.hit_fraction);
+    }
+}

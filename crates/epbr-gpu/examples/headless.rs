@@ -1,0 +1,126 @@
+//! Embedding epbr in an engine: composite on *your* device and queue, from *your*
+//! textures, recording into *your* command encoder. Copy this file as a starting point.
+//!
+//! `cargo run --release -p epbr-gpu --example headless`
+//!
+//! Here the "engine" is a headless wgpu device whose G-buffer textures are filled from
+//! the synthetic scene; in an engine they are the render targets of your G-buffer pass.
+
+use epbr_core::plan::SceneFeatures;
+use epbr_core::Settings;
+use epbr_gpu::{Compositor, Frame, FrameInputs, FrameOutputs};
+use wgpu::util::DeviceExt;
+
+fn gbuffer_texture(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    label: &str,
+    w: u32,
+    h: u32,
+    texels: &[[f32; 4]],
+) -> wgpu::Texture {
+    device.create_texture_with_data(
+        queue,
+        &wgpu::TextureDescriptor {
+            label: Some(label),
+            size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::RENDER_ATTACHMENT,
+            view_formats: &[],
+        },
+        wgpu::util::TextureDataOrder::LayerMajor,
+        bytemuck::cast_slice(texels),
+    )
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    // 1. Your engine's device and queue (here: a headless one).
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))?;
+    let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+    let (device, queue) = pollster::block_on(
+        adapter.request_device(&wgpu::DeviceDescriptor { required_features: features, ..Default::default() }),
+    )?;
+    println!("adapter: {}", adapter.get_info().name);
+
+    // 2. Your G-buffer. Normals in camera space, depth as Euclidean distance,
+    //    material = (roughness, metallic, transparency, _).
+    let (w, h) = (640u32, 360u32);
+    let scene = epbr_core::synthetic::scene(w as usize, h as usize);
+    let c = &scene.channels;
+    let rgb = |v: &[glam::Vec3]| v.iter().map(|p| [p.x, p.y, p.z, 1.0]).collect::<Vec<_>>();
+    let albedo = gbuffer_texture(&device, &queue, "albedo", w, h, &rgb(&c.albedo));
+    let normal = gbuffer_texture(&device, &queue, "normal", w, h, &rgb(&c.normal));
+    let depth = gbuffer_texture(
+        &device,
+        &queue,
+        "depth",
+        w,
+        h,
+        &c.depth.iter().map(|d| [*d, 0.0, 0.0, 0.0]).collect::<Vec<_>>(),
+    );
+    let material_texels: Vec<[f32; 4]> =
+        (0..c.len()).map(|i| [c.roughness[i], c.metallic[i], c.transparency[i], 0.0]).collect();
+    let material = gbuffer_texture(&device, &queue, "material", w, h, &material_texels);
+    let irradiance = gbuffer_texture(&device, &queue, "irradiance", w, h, &rgb(&c.irradiance));
+    let background = gbuffer_texture(&device, &queue, "background", w, h, &rgb(c.background.as_deref().unwrap_or(&[])));
+    // The radiance of your lit opaque pass: SSRT traces the mirror direction over it.
+    let radiance = gbuffer_texture(&device, &queue, "radiance", w, h, &rgb(c.radiance.as_deref().unwrap_or(&[])));
+    let output = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("epbr output"),
+        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
+        view_formats: &[],
+    });
+    let v = |t: &wgpu::Texture| t.create_view(&Default::default());
+    let (albedo_v, normal_v, depth_v, material_v, irradiance_v, background_v, radiance_v, output_v) =
+        (v(&albedo), v(&normal), v(&depth), v(&material), v(&irradiance), v(&background), v(&radiance), v(&output));
+
+    // 3. What the frame contains: an engine knows its materials, so it states them
+    //    (here derived from the CPU channels). No mirror image: it is traced.
+    let mut features = SceneFeatures::from_channels(c);
+    features.mirror_given = false;
+    features.mirror_distance_given = false;
+    features.background_distance_given = false;
+    let frame = Frame { width: w, height: h, fov_y: scene.camera.fov_y, max_depth: 10.0, features };
+
+    // 4. Once: the compositor on your device. Every frame: encode, submit with your work.
+    let mut compositor = Compositor::new(&device, &queue, Settings::default())?;
+    for frame_index in 0..3 {
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
+        // ... your G-buffer and lighting passes ...
+        compositor.encode(
+            &mut encoder,
+            &frame,
+            &FrameInputs {
+                albedo: &albedo_v,
+                normal: &normal_v,
+                depth: &depth_v,
+                material: &material_v,
+                irradiance: &irradiance_v,
+                mirror: None,
+                background: Some(&background_v),
+                distances: None,
+                radiance: Some(&radiance_v),
+            },
+            &FrameOutputs { image: &output_v, layers: None },
+        )?;
+        // ... your tonemapping / present pass reads `output` ...
+        queue.submit([encoder.finish()]);
+        let timings = compositor.read_timings()?;
+        let total: f64 = timings.iter().map(|t| t.ms).sum();
+        println!("frame {frame_index}: passes {:?}, GPU {total:.3} ms", compositor.dispatched());
+        for t in &timings {
+            println!("    {:18} {:.3} ms", t.pass, t.ms);
+        }
+    }
+    println!("compositor memory: {:.1} MiB", compositor.allocated_bytes() as f64 / (1 << 20) as f64);
+    Ok(())
+}
