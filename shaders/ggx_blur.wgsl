@@ -107,3 +107,82 @@ fn blur_vertical(@builtin(global_invocation_id) gid: vec3<u32>) {
 fn blur_horizontal(@builtin(global_invocation_id) gid: vec3<u32>) {
     blur(gid, vec2<i32>(1, 0));
 }
+
+fn weight_2d(q: f32) -> f32 {
+    if (params.kernel_shape == 0u) {
+        return exp(-q / (2.0 * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA));
+    }
+    let t = 1.0 / (1.0 + q);
+    return t * t;
+}
+
+// Δᵀ C⁻¹ Δ, as epbr_core::kernel::Ellipse::mahalanobis2 (degenerate C: axis scales).
+fn mahalanobis2(e: vec4<f32>, d: vec2<f32>) -> f32 {
+    let det = e.x * e.z - e.y * e.y;
+    if (det <= 1e-12) {
+        var qx = 0.0;
+        if (e.x > 1e-12) {
+            qx = d.x * d.x / e.x;
+        } else if (d.x != 0.0) {
+            qx = FAR;
+        }
+        var qy = 0.0;
+        if (e.z > 1e-12) {
+            qy = d.y * d.y / e.z;
+        } else if (d.y != 0.0) {
+            qy = FAR;
+        }
+        return qx + qy;
+    }
+    return (e.z * d.x * d.x - 2.0 * e.y * d.x * d.y + e.x * d.y * d.y) / det;
+}
+
+// Pass `blur_exact_2d`: the exact, oriented 2D kernel over every pixel within the
+// radius ((2R+1)² taps). Mirrors epbr_core::reference::blur_exact_2d.
+@compute @workgroup_size(8, 8, 1)
+fn blur_exact_2d(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let centre = textureLoad(src_tex, c, 0);
+    let e = textureLoad(ellipse_tex, c, 0);
+    let rxf = min(params.radius_scale * sqrt(max(e.x, 0.0)), params.max_radius_px);
+    let ryf = min(params.radius_scale * sqrt(max(e.z, 0.0)), params.max_radius_px);
+    if (rxf < 0.5 && ryf < 0.5) {
+        store(c, vec4<f32>(centre.rgb, 1.0));
+        return;
+    }
+    let rx = i32(floor(rxf));
+    let ry = i32(floor(ryf));
+    let dc = textureLoad(depth_tex, c, 0).r;
+    let nc = textureLoad(normal_tex, c, 0).xyz;
+    let pc = ray_dir(f32(c.x), f32(c.y)) * dc;
+    var sum = vec3<f32>(0.0);
+    var wsum = 0.0;
+    var wall = 0.0;
+    for (var dy = -ry; dy <= ry; dy = dy + 1) {
+        for (var dx = -rx; dx <= rx; dx = dx + 1) {
+            let t = c + vec2<i32>(dx, dy);
+            let w0 = weight_2d(mahalanobis2(e, vec2<f32>(f32(dx), f32(dy))));
+            if (!in_image(t)) {
+                if (EDGES_MISSING) {
+                    wall = wall + w0;
+                }
+                continue;
+            }
+            wall = wall + w0;
+            var w = w0;
+            if (BILATERAL && (dx != 0 || dy != 0)) {
+                w = w * bilateral(c, t, pc, nc, dc);
+            }
+            sum = sum + textureLoad(src_tex, t, 0).rgb * w;
+            wsum = wsum + w;
+        }
+    }
+    if (wsum > 0.0) {
+        store(c, vec4<f32>(sum / wsum, wsum / wall));
+    } else {
+        store(c, vec4<f32>(centre.rgb, 1.0));
+    }
+}

@@ -25,7 +25,15 @@ fn entry_points_are_the_reference_pass_names() {
             m.entry_points.iter().map(|e| e.name.clone()).collect::<Vec<_>>()
         })
         .collect();
-    for pass in ["trace_mirror", "footprint", "blur_horizontal", "blur_vertical", "composite"] {
+    for pass in [
+        "trace_mirror",
+        "footprint",
+        "blur_horizontal",
+        "blur_vertical",
+        "blur_exact_2d",
+        "composite",
+        "estimate_radiance",
+    ] {
         assert!(names.iter().any(|n| n == pass), "no entry point {pass}");
     }
 }

@@ -108,6 +108,7 @@ enum PipelineKey {
     TraceMirror,
     Footprint,
     Blur { horizontal: bool, bilateral: bool, first: bool, edges_missing: bool, storage: StorageFormat },
+    BlurExact { bilateral: bool, edges_missing: bool, storage: StorageFormat },
     Composite { layers: bool },
     EstimateRadiance,
 }
@@ -400,6 +401,9 @@ impl Compositor {
                     "blur",
                     "ggx_blur",
                 ),
+                PipelineKey::BlurExact { storage, .. } => {
+                    (shaders::source(shaders::GGX_BLUR, storage, false), "blur_exact_2d", "blur", "ggx_blur")
+                }
                 PipelineKey::Composite { layers } => (
                     shaders::source(shaders::COMPOSITE, StorageFormat::Rgba32Float, layers),
                     "composite",
@@ -426,6 +430,11 @@ impl Compositor {
                 PipelineKey::Blur { bilateral, first, edges_missing, .. } => vec![
                     ("BILATERAL", f64::from(u8::from(bilateral))),
                     ("FIRST_PASS", f64::from(u8::from(first))),
+                    ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
+                ],
+                PipelineKey::BlurExact { bilateral, edges_missing, .. } => vec![
+                    ("BILATERAL", f64::from(u8::from(bilateral))),
+                    ("FIRST_PASS", 1.0),
                     ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
                 ],
                 _ => Vec::new(),
@@ -646,6 +655,7 @@ impl Compositor {
             self.dispatch(encoder, PipelineKey::Footprint, "footprint", &g, w, h);
         }
         let storage = self.precision.storage();
+        let exact = self.settings.kernel_mode == epbr_core::settings::KernelMode::Exact2d;
         let blur_pair = |this: &mut Self,
                          encoder: &mut wgpu::CommandEncoder,
                          src: &wgpu::TextureView,
@@ -655,6 +665,12 @@ impl Compositor {
             // Vertical first: see epbr_core::reference::convolve. Only the mirror blur
             // counts off-image taps as missing coverage (as the reference).
             let edges_missing = bilateral && fill.edges_missing();
+            if exact {
+                let g = this.bind("blur", &[(1, src), (2, ellipse), (3, inputs.depth), (4, inputs.normal), (5, dst)]);
+                let key = PipelineKey::BlurExact { bilateral, edges_missing, storage };
+                this.dispatch(encoder, key, "blur_exact_2d", &g, w, h);
+                return;
+            }
             let g = this.bind("blur", &[(1, src), (2, ellipse), (3, inputs.depth), (4, inputs.normal), (5, &temp)]);
             let key = PipelineKey::Blur { horizontal: false, bilateral, first: true, edges_missing, storage };
             this.dispatch(encoder, key, "blur_vertical", &g, w, h);
