@@ -179,22 +179,10 @@ fn extremes_matrix_is_finite_on_gpu() {
     let Some(ctx) = context() else { return };
     // Every case is a 3×3 block of one material in one frame: 6 roughness × 5 n·v ×
     // 3 metallic × 3 transparency × 5 radiance = 1350 cases.
-    let roughness = [0.0, 1e-7, 1e-4, 0.01, 0.5, 1.0];
-    let n_dot_v = [0.0f32, 1e-7, 1e-3, 0.5, 1.0];
-    let factors = [0.0, 0.5, 1.0];
-    let radiance = [0.0, 1e-30, 1.0, 65504.0, 1e30];
-    let mut cases = Vec::new();
-    for &r in &roughness {
-        for &nv in &n_dot_v {
-            for &m in &factors {
-                for &t in &factors {
-                    for &l in &radiance {
-                        cases.push((r, nv, m, t, l));
-                    }
-                }
-            }
-        }
-    }
+    let cases: Vec<(f32, f32, f32, f32, f32)> = epbr_core::stability::cases()
+        .into_iter()
+        .map(|c| (c.roughness, c.n_dot_v, c.metallic, c.transparency, c.radiance))
+        .collect();
     let cols = 45;
     let rows = cases.len().div_ceil(cols);
     let (w, h) = (cols * 3, rows * 3);

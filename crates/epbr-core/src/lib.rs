@@ -27,4 +27,5 @@ pub mod reference;
 pub mod settings;
 
 pub use settings::Settings;
+pub mod stability;
 pub mod synthetic;

@@ -4,22 +4,12 @@
 use epbr_core::bsdf::DiffuseModel;
 use epbr_core::reference::composite_scene;
 use epbr_core::settings::{KernelMode, KernelShape};
+use epbr_core::stability::Case;
 use epbr_core::{Camera, Channels, Scene, Settings};
 use glam::Vec3;
 
-/// A w×h frame of one material whose normal makes n·v = `n_dot_v` with the view ray of
-/// the centre pixel, with every radiance input set to `radiance`.
 fn frame(w: usize, h: usize, roughness: f32, n_dot_v: f32, metallic: f32, transparency: f32, radiance: f32) -> Scene {
-    let mut c = Channels::uniform(w, h, Vec3::splat(0.8), roughness, 2.0);
-    let s = (1.0 - n_dot_v * n_dot_v).max(0.0).sqrt();
-    c.normal = vec![Vec3::new(s, 0.0, n_dot_v); w * h];
-    c.metallic = vec![metallic; w * h];
-    c.transparency = vec![transparency; w * h];
-    c.irradiance = vec![Vec3::splat(radiance); w * h];
-    c.mirror = Some(vec![Vec3::splat(radiance); w * h]);
-    c.background = Some(vec![Vec3::splat(radiance); w * h]);
-    c.mirror_distance = Some(vec![1.0; w * h]);
-    Scene::new(Camera::looking_down_z(w, h, 40.0), c).0
+    epbr_core::stability::case_scene(Case { roughness, n_dot_v, metallic, transparency, radiance }, w, h)
 }
 
 fn assert_all_finite_non_negative(img: &[Vec3], what: &str) {
@@ -30,37 +20,15 @@ fn assert_all_finite_non_negative(img: &[Vec3], what: &str) {
 
 #[test]
 fn extremes_matrix_is_finite_and_non_negative() {
-    let roughness = [0.0, 1e-7, 1e-4, 0.01, 0.5, 1.0];
-    let n_dot_v = [0.0, 1e-7, 1e-3, 0.5, 1.0];
-    let factors = [0.0, 0.5, 1.0];
-    let radiance = [0.0, 1e-30, 1.0, 65504.0, 1e30];
     let settings = [
         Settings::default(),
         Settings { kernel_mode: KernelMode::Exact2d, kernel_shape: KernelShape::Gaussian, ..Settings::default() },
     ];
-    let mut cases = 0;
-    for &r in &roughness {
-        for &nv in &n_dot_v {
-            for &m in &factors {
-                for &t in &factors {
-                    for &l in &radiance {
-                        let scene = frame(3, 3, r, nv, m, t, l);
-                        for s in &settings {
-                            let out = composite_scene(&scene, s).expect("composite");
-                            let what = format!("r {r} nv {nv} m {m} t {t} L {l}");
-                            assert_all_finite_non_negative(&out.layers.image, &what);
-                            // Linear in radiance: never more than the three terms allow.
-                            let bound = 3.0 * l.max(1e-30) * 1.5;
-                            assert!(out.layers.image.iter().all(|p| p.max_element() <= bound), "{what}");
-                            cases += 1;
-                        }
-                    }
-                }
-            }
-        }
-    }
-    assert!(cases >= 500, "{cases} cases");
-    println!("extremes matrix: {cases} cases, all finite and non-negative");
+    let r = epbr_core::stability::run_matrix(&settings);
+    println!("extremes matrix: {r:?}");
+    assert!(r.cases >= 500, "{} cases", r.cases);
+    assert_eq!((r.non_finite, r.negative, r.over_bound), (0, 0, 0), "{r:?}");
+    assert!(r.furnace_conserving <= 1.0 + 1e-4, "{r:?}");
 }
 
 #[test]
@@ -130,26 +98,11 @@ fn tiny_images() {
 /// directional albedo never exceeds 1 + 1e-4, at any roughness, angle, M and T.
 #[test]
 fn white_furnace() {
+    use epbr_core::stability::furnace;
     let conserving =
         Settings { diffuse: DiffuseModel::Lambert, diffuse_energy_conservation: true, ..Settings::default() };
-    let mut worst: f32 = 0.0;
-    let mut worst_default: f32 = 0.0;
-    for ri in 0..=20 {
-        for ni in 0..=20 {
-            for &m in &[0.0, 0.5, 1.0] {
-                for &t in &[0.0, 0.5, 1.0] {
-                    let r = ri as f32 / 20.0;
-                    let nv = ni as f32 / 20.0;
-                    let mut scene = frame(1, 1, r, nv, m, t, 1.0);
-                    scene.channels.albedo = vec![Vec3::ONE];
-                    let out = composite_scene(&scene, &conserving).expect("composite");
-                    worst = worst.max(out.layers.image[0].max_element());
-                    let out = composite_scene(&scene, &Settings::default()).expect("composite");
-                    worst_default = worst_default.max(out.layers.image[0].max_element());
-                }
-            }
-        }
-    }
+    let worst = furnace(&conserving);
+    let worst_default = furnace(&Settings::default());
     println!("white furnace: conserving max {worst:.5}, default (Burley, no conservation) max {worst_default:.5}");
     assert!(worst <= 1.0 + 1e-4, "furnace {worst}");
     // Burley with an unweighted specular exceeds 1 (retro-reflection at grazing view on
