@@ -2,12 +2,14 @@
 // epbr_core::reference::trace_mirror: a linear march in screen space with
 // perspective-correct depth, `ssrt_stride` px a step, at most `ssrt_max_steps`, hit when
 // the ray passes behind the depth buffer by less than thickness·depth, then bisection.
-// Output rgba: rgb = conf·radiance + (1−conf)·environment, a = hit distance (FAR on a miss).
+// Output rgba: rgb = conf·radiance + (1−conf)·miss, a = hit distance (FAR on a miss);
+// miss = the pixel's irradiance with FLAG_MISS_IRRADIANCE, else the environment.
 
 @group(0) @binding(1) var depth_tex: texture_2d<f32>;
 @group(0) @binding(2) var normal_tex: texture_2d<f32>;
 @group(0) @binding(3) var radiance_tex: texture_2d<f32>;
 @group(0) @binding(4) var traced_out: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(5) var irradiance_tex: texture_2d<f32>;
 
 fn planar_depth(p: vec2<i32>) -> f32 {
     let d = textureLoad(depth_tex, p, 0).r;
@@ -37,13 +39,17 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let c = vec2<i32>(gid.xy);
-    let env = vec4<f32>(params.environment.rgb, FAR);
     let d = textureLoad(depth_tex, c, 0).r;
     let n = textureLoad(normal_tex, c, 0).xyz;
     if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
-        textureStore(traced_out, c, env);
+        textureStore(traced_out, c, vec4<f32>(params.environment.rgb, FAR));
         return;
     }
+    var miss = params.environment.rgb;
+    if (has_flag(FLAG_MISS_IRRADIANCE)) {
+        miss = textureLoad(irradiance_tex, c, 0).rgb;
+    }
+    let env = vec4<f32>(miss, FAR);
     let ray = ray_dir(f32(c.x), f32(c.y));
     let p = ray * d;
     let v = -ray;
@@ -125,7 +131,7 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
             let h = f32(params.size.y);
             let border = min(min(f32(hit.x), w - 1.0 - f32(hit.x)), min(f32(hit.y), h - 1.0 - f32(hit.y)));
             let fade = clamp(border / max(0.05 * min(w, h), 1.0), 0.0, 1.0);
-            let rad = textureLoad(radiance_tex, hit, 0).rgb * fade + params.environment.rgb * (1.0 - fade);
+            let rad = textureLoad(radiance_tex, hit, 0).rgb * fade + miss * (1.0 - fade);
             textureStore(traced_out, c, vec4<f32>(rad, dist));
             return;
         }

@@ -3,6 +3,7 @@
 //! Exit codes: 0 success; 1 an input, output or compositing error (the message names the
 //! file and the problem; in a batch, any failed item); 2 a usage error.
 
+mod bench;
 mod edit;
 mod info;
 mod run;
@@ -24,6 +25,8 @@ enum Command {
     Composite(run::CompositeArgs),
     /// Describe what a folder holds and which passes its scene needs.
     Info(info::InfoArgs),
+    /// Measure the speed–accuracy trade: presets, knob sweeps, scaling, stability.
+    Bench(bench::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -31,6 +34,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Composite(args) => run::composite(args),
         Command::Info(args) => info::info(args),
+        Command::Bench(args) => bench::bench(args),
     };
     match result {
         Ok(code) => code,

@@ -14,7 +14,7 @@ use crate::kernel::{self, radius_px, weight_1d, weight_2d, Ellipse, Footprint};
 use crate::lut::SplitSumLut;
 use crate::plan::{Plan, SceneFeatures};
 use crate::scene::Scene;
-use crate::settings::{CoverageFill, KernelMode, Settings, SsrtSettings};
+use crate::settings::{CoverageFill, KernelMode, MissFallback, Settings, SsrtSettings};
 use glam::{Vec2, Vec3, Vec4};
 use rayon::prelude::*;
 
@@ -71,7 +71,8 @@ pub struct Traced {
 /// Linear march in screen space with perspective-correct depth (McGuire & Mara 2014),
 /// `stride_px` pixels a step, at most `max_steps`; a step whose ray depth passes behind
 /// the depth buffer by less than `thickness·depth` is a hit, refined by `refine_steps`
-/// bisections. Misses (off screen, behind the camera, no hit) return the environment.
+/// bisections. Misses (off screen, behind the camera, no hit) return the fallback of
+/// [`SsrtSettings::miss`]; hits near the screen border fade towards it.
 pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings) -> Traced {
     let c = &scene.channels;
     let (w, h) = (c.width, c.height);
@@ -93,12 +94,17 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings) -> Tr
                 if !c.is_surface(idx) {
                     continue;
                 }
+                let miss = match settings.ssrt.miss {
+                    MissFallback::Irradiance => c.irradiance[idx],
+                    _ => settings.environment,
+                };
+                rad[i] = miss;
                 let p = geometry.position[idx];
                 let n = geometry.normal[idx];
                 let v = -scene.camera.ray_dir(i as f32, j as f32);
                 let r = mirror_direction(n, v).normalize_or(n);
                 if let Some((hit_idx, t, fade)) = march(scene, &geometry, p, n, r, max_depth, &settings.ssrt) {
-                    rad[i] = radiance[hit_idx] * fade + settings.environment * (1.0 - fade);
+                    rad[i] = radiance[hit_idx] * fade + miss * (1.0 - fade);
                     dist[i] = t;
                     conf[i] = fade;
                 }

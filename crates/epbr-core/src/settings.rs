@@ -81,6 +81,18 @@ impl CoverageFill {
     }
 }
 
+/// What a traced mirror ray that finds no on-screen hit returns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum MissFallback {
+    /// The environment colour of [`Settings::environment`].
+    Environment,
+    /// The pixel's own irradiance E: the cosine-weighted mean radiance arriving at the
+    /// surface, which the channels already carry — the best estimate of an unseen
+    /// direction without an environment map.
+    Irradiance,
+}
+
 /// Screen-space ray tracing of the mirror channel.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SsrtSettings {
@@ -95,11 +107,20 @@ pub struct SsrtSettings {
     pub refine_steps: u32,
     /// Longest ray, in units of the farthest depth in the frame. Default 2.
     pub max_distance_scale: f32,
+    /// What misses return. Default irradiance.
+    pub miss: MissFallback,
 }
 
 impl Default for SsrtSettings {
     fn default() -> Self {
-        Self { max_steps: 64, stride_px: 2.0, thickness: 0.03, refine_steps: 5, max_distance_scale: 2.0 }
+        Self {
+            max_steps: 64,
+            stride_px: 2.0,
+            thickness: 0.03,
+            refine_steps: 5,
+            max_distance_scale: 2.0,
+            miss: MissFallback::Irradiance,
+        }
     }
 }
 

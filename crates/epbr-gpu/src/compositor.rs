@@ -306,7 +306,10 @@ impl Compositor {
                 }),
             );
         };
-        layout("ssrt", vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3), storage_entry(4, f32s)]);
+        layout(
+            "ssrt",
+            vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3), storage_entry(4, f32s), tex_entry(5)],
+        );
         layout(
             "footprint",
             vec![
@@ -632,7 +635,10 @@ impl Compositor {
                     &diffuse
                 }
             };
-            let g = self.bind("ssrt", &[(1, inputs.depth), (2, inputs.normal), (3, radiance_view), (4, &traced)]);
+            let g = self.bind(
+                "ssrt",
+                &[(1, inputs.depth), (2, inputs.normal), (3, radiance_view), (4, &traced), (5, inputs.irradiance)],
+            );
             self.dispatch(encoder, PipelineKey::TraceMirror, "trace_mirror", &g, w, h);
         }
         let mirror_src: &wgpu::TextureView = match inputs.mirror {

@@ -17,6 +17,9 @@ pub struct Context {
     pub queue: wgpu::Queue,
     /// Adapter name and backend, for reports.
     pub adapter: String,
+    /// A CPU implementation (lavapipe, WARP): its timestamps do not time passes
+    /// (llvmpipe runs a command buffer's passes as one batch), so time it by wall clock.
+    pub software: bool,
 }
 
 impl Context {
@@ -43,7 +46,7 @@ impl Context {
             ..Default::default()
         }))
         .map_err(|e| GpuError::RequestDevice { adapter: name.clone(), message: e.to_string() })?;
-        Ok(Self { device, queue, adapter: name })
+        Ok(Self { device, queue, adapter: name, software: info.device_type == wgpu::DeviceType::Cpu })
     }
 }
 
@@ -196,46 +199,85 @@ pub fn download(ctx: &Context, texture: &wgpu::Texture) -> Result<Vec<Vec3>> {
     Ok(out)
 }
 
+/// A scene uploaded once with its output textures, ready to be composited repeatedly
+/// (benchmarks time [`PreparedFrame::run`] without the upload).
+pub struct PreparedFrame {
+    gpu: GpuScene,
+    views: Vec<Option<wgpu::TextureView>>,
+    outputs: Vec<wgpu::Texture>,
+    output_views: Vec<wgpu::TextureView>,
+}
+
+const INPUTS: [&str; 9] =
+    ["albedo", "normal", "depth", "material", "irradiance", "mirror", "background", "distances", "radiance"];
+
+impl PreparedFrame {
+    /// Upload `scene` and create image and layer outputs.
+    pub fn new(ctx: &Context, scene: &Scene) -> Result<Self> {
+        let gpu = GpuScene::upload(ctx, scene)?;
+        let (w, h) = (gpu.frame.width.max(1), gpu.frame.height.max(1));
+        let views = INPUTS.iter().map(|n| gpu.view(n)).collect();
+        let outputs: Vec<wgpu::Texture> =
+            ["image", "diffuse", "specular", "transmission"].iter().map(|l| output_texture(ctx, l, w, h)).collect();
+        let output_views = outputs.iter().map(|t| t.create_view(&Default::default())).collect();
+        Ok(Self { gpu, views, outputs, output_views })
+    }
+
+    /// The frame description.
+    pub fn frame(&self) -> &Frame {
+        &self.gpu.frame
+    }
+
+    /// Encode, submit and wait for one composite; returns the wall time in milliseconds
+    /// (encode to GPU idle) and the per-pass GPU timings.
+    pub fn run(&self, ctx: &Context, compositor: &mut Compositor, layers: bool) -> Result<(f64, Vec<PassTiming>)> {
+        if self.gpu.frame.width == 0 || self.gpu.frame.height == 0 {
+            return Ok((0.0, Vec::new()));
+        }
+        let v = |k: usize| self.views[k].as_ref();
+        let need = |k: usize| v(k).ok_or(GpuError::MissingInput(INPUTS[k]));
+        let inputs = FrameInputs {
+            albedo: need(0)?,
+            normal: need(1)?,
+            depth: need(2)?,
+            material: need(3)?,
+            irradiance: need(4)?,
+            mirror: v(5),
+            background: v(6),
+            distances: v(7),
+            radiance: v(8),
+        };
+        let ov = &self.output_views;
+        let outputs = FrameOutputs { image: &ov[0], layers: layers.then(|| [&ov[1], &ov[2], &ov[3]]) };
+        let start = std::time::Instant::now();
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        compositor.encode(&mut encoder, &self.gpu.frame, &inputs, &outputs)?;
+        ctx.queue.submit([encoder.finish()]);
+        ctx.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::DeviceLost(e.to_string()))?;
+        let wall = start.elapsed().as_secs_f64() * 1e3;
+        Ok((wall, compositor.read_timings()?))
+    }
+
+    /// Download the image and layers of the last run.
+    pub fn layers(&self, ctx: &Context) -> Result<Layers> {
+        if self.gpu.frame.width == 0 || self.gpu.frame.height == 0 {
+            return Ok(Layers { image: vec![], diffuse: vec![], specular: vec![], transmission: vec![] });
+        }
+        Ok(Layers {
+            image: download(ctx, &self.outputs[0])?,
+            diffuse: download(ctx, &self.outputs[1])?,
+            specular: download(ctx, &self.outputs[2])?,
+            transmission: download(ctx, &self.outputs[3])?,
+        })
+    }
+}
+
 /// Upload a scene, composite it on the GPU with `compositor`, and download image and
 /// layers. The compositor's resources are reused across calls of the same size.
 pub fn composite_with(ctx: &Context, compositor: &mut Compositor, scene: &Scene) -> Result<GpuOutput> {
-    let gpu = GpuScene::upload(ctx, scene)?;
-    let (w, h) = (gpu.frame.width, gpu.frame.height);
-    if w == 0 || h == 0 {
-        let empty = Layers { image: vec![], diffuse: vec![], specular: vec![], transmission: vec![] };
-        return Ok(GpuOutput { layers: empty, dispatched: vec![], timings: vec![] });
-    }
-    let need = |n: &str| gpu.view(n).ok_or(GpuError::MissingInput("channel"));
-    let (albedo, normal, depth, material, irradiance) =
-        (need("albedo")?, need("normal")?, need("depth")?, need("material")?, need("irradiance")?);
-    let (mirror, background, distances, radiance) =
-        (gpu.view("mirror"), gpu.view("background"), gpu.view("distances"), gpu.view("radiance"));
-    let outs: Vec<wgpu::Texture> =
-        ["image", "diffuse", "specular", "transmission"].iter().map(|l| output_texture(ctx, l, w, h)).collect();
-    let ov: Vec<wgpu::TextureView> = outs.iter().map(|t| t.create_view(&Default::default())).collect();
-    let inputs = FrameInputs {
-        albedo: &albedo,
-        normal: &normal,
-        depth: &depth,
-        material: &material,
-        irradiance: &irradiance,
-        mirror: mirror.as_ref(),
-        background: background.as_ref(),
-        distances: distances.as_ref(),
-        radiance: radiance.as_ref(),
-    };
-    let outputs = FrameOutputs { image: &ov[0], layers: Some([&ov[1], &ov[2], &ov[3]]) };
-    let mut encoder = ctx.device.create_command_encoder(&Default::default());
-    compositor.encode(&mut encoder, &gpu.frame, &inputs, &outputs)?;
-    ctx.queue.submit([encoder.finish()]);
-    let timings = compositor.read_timings()?;
-    let layers = Layers {
-        image: download(ctx, &outs[0])?,
-        diffuse: download(ctx, &outs[1])?,
-        specular: download(ctx, &outs[2])?,
-        transmission: download(ctx, &outs[3])?,
-    };
-    Ok(GpuOutput { layers, dispatched: compositor.dispatched().to_vec(), timings })
+    let prepared = PreparedFrame::new(ctx, scene)?;
+    let (_, timings) = prepared.run(ctx, compositor, true)?;
+    Ok(GpuOutput { layers: prepared.layers(ctx)?, dispatched: compositor.dispatched().to_vec(), timings })
 }
 
 /// One-shot GPU composite of a CPU scene on `ctx`.

@@ -20,6 +20,8 @@ pub const FLAG_SINGLE_INTERFACE: u32 = 32;
 pub const FLAG_BACKGROUND_GIVEN: u32 = 64;
 /// The blurred mirror's alpha is coverage; fill the rest with irradiance.
 pub const FLAG_FILL_IRRADIANCE: u32 = 128;
+/// SSRT misses return the pixel's irradiance.
+pub const FLAG_MISS_IRRADIANCE: u32 = 256;
 
 /// Frame parameters. Keep in sync with `struct Params` in shaders/shared/common.wgsl.
 #[repr(C)]
@@ -87,6 +89,9 @@ impl GpuParams {
         }
         if settings.thin_slab == ThinSlab::SingleInterface {
             flags |= FLAG_SINGLE_INTERFACE;
+        }
+        if settings.ssrt.miss == epbr_core::settings::MissFallback::Irradiance {
+            flags |= FLAG_MISS_IRRADIANCE;
         }
         let e = settings.environment;
         Self {

@@ -1,0 +1,770 @@
+//! `epbr bench`: the speed–accuracy trade study.
+//!
+//! For every preset and a sweep of each knob it measures time (GPU timestamps per pass,
+//! wall time per frame: median of repeated runs after a warm-up) and error against the
+//! exact CPU reference (approximation error) and against the path-traced `beauty.exr`
+//! (model error), draws the Pareto front, measures cost scaling with resolution, compares
+//! separable and exact kernels per roughness band, relates the error to Mitsuba's
+//! samples per pixel, and summarizes the stability matrix.
+
+use crate::run::{Backend, Quality};
+use anyhow::{bail, Context as _, Result};
+use clap::Args;
+use epbr_core::io::{read_rgb_exr, FolderSource};
+use epbr_core::metrics::{flip_tonemapped, psnr, tonemap, tonemap_scale};
+use epbr_core::settings::{KernelMode, KernelShape};
+use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
+use epbr_gpu::Precision;
+use glam::Vec3;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Arguments of `epbr bench`.
+#[derive(Args, Debug)]
+#[command(after_help = "Examples:
+  epbr bench --quick -o report/
+  epbr bench --scenes ../shared/scenes -o docs/bench/cpu-lavapipe
+
+Writes REPORT_DIR/report.md, report.json and pareto.png.")]
+pub struct BenchArgs {
+    /// A reduced study that ends within two minutes on two CPU cores.
+    #[arg(long)]
+    pub quick: bool,
+    /// Folder of scene folders with `beauty.exr` (default ../shared/scenes, else assets/).
+    #[arg(long)]
+    pub scenes: Option<PathBuf>,
+    /// Report folder (created).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Backend: gpu (default, falls back to cpu) or cpu.
+    #[arg(long, value_enum)]
+    pub backend: Option<Backend>,
+    /// Timed runs per measurement (after one warm-up).
+    #[arg(long)]
+    pub repeats: Option<usize>,
+    /// Megapixels of the cost-scaling study (default 0.25 1 2 8; quick 0.25 1).
+    #[arg(long, num_args = 1..)]
+    pub megapixels: Vec<f32>,
+}
+
+struct SceneData {
+    name: String,
+    scene: Scene,
+    beauty: Option<Vec<Vec3>>,
+    halves: Option<(Vec<Vec3>, Vec<Vec3>)>,
+    render: Option<(f64, f64)>,
+}
+
+#[derive(Clone)]
+struct Variant {
+    label: String,
+    knob: &'static str,
+    settings: Settings,
+    precision: Precision,
+    traced: bool,
+}
+
+/// One variant on one scene.
+#[derive(Clone, Debug, Serialize)]
+struct Measurement {
+    variant: String,
+    knob: &'static str,
+    scene: String,
+    wall_ms: f64,
+    gpu_ms: Option<f64>,
+    passes: Vec<(String, f64)>,
+    psnr_vs_reference: f64,
+    psnr_vs_beauty: Option<f64>,
+    flip_mean: Option<f32>,
+    flip_p95: Option<f32>,
+}
+
+/// Per-variant means over scenes.
+#[derive(Clone, Debug, Serialize)]
+struct Summary {
+    variant: String,
+    knob: &'static str,
+    ms: f64,
+    psnr_vs_reference: f64,
+    psnr_vs_beauty: Option<f64>,
+    flip_mean: Option<f32>,
+    pareto: bool,
+}
+
+enum Timer {
+    Gpu(epbr_gpu::Context),
+    Cpu,
+}
+
+impl Timer {
+    fn adapter(&self) -> String {
+        match self {
+            Timer::Gpu(c) => c.adapter.clone(),
+            Timer::Cpu => format!("CPU reference (rayon, {} threads)", rayon_threads()),
+        }
+    }
+}
+
+fn rayon_threads() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+/// A warm-up slower than this is followed by one timed run instead of `repeats`.
+const SLOW_MS: f64 = 1000.0;
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v[v.len() / 2]
+    }
+}
+
+/// Time `repeats` runs after a warm-up; returns (median wall ms, median GPU ms, median
+/// per-pass ms, image).
+fn measure(
+    timer: &Timer,
+    scene: &Scene,
+    v: &Variant,
+    repeats: usize,
+) -> Result<(f64, Option<f64>, Vec<(String, f64)>, Vec<Vec3>)> {
+    match timer {
+        Timer::Cpu => {
+            let mut times = Vec::new();
+            let mut image = Vec::new();
+            let mut runs = repeats;
+            let mut k = 0;
+            while k <= runs {
+                let t = Instant::now();
+                let out = epbr_core::reference::composite_scene(scene, &v.settings)?;
+                let ms = t.elapsed().as_secs_f64() * 1e3;
+                if k == 0 && ms > SLOW_MS {
+                    runs = 1;
+                }
+                if k > 0 {
+                    times.push(ms);
+                }
+                image = out.layers.image;
+                k += 1;
+            }
+            Ok((median(&mut times), None, Vec::new(), image))
+        }
+        Timer::Gpu(ctx) => {
+            let mut compositor =
+                epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, v.settings, v.precision)?;
+            let frame = epbr_gpu::context::PreparedFrame::new(ctx, scene)?;
+            let mut walls = Vec::new();
+            let mut per_pass: BTreeMap<(usize, String), Vec<f64>> = BTreeMap::new();
+            let mut gpu_totals = Vec::new();
+            let mut runs = repeats;
+            for k in 0.. {
+                if k > runs {
+                    break;
+                }
+                let (wall, timings) = frame.run(ctx, &mut compositor, false)?;
+                if k == 0 {
+                    // Slow configurations (seconds a frame) are timed once after warm-up.
+                    if wall > SLOW_MS {
+                        runs = 1;
+                    }
+                    continue;
+                }
+                walls.push(wall);
+                if !timings.is_empty() {
+                    gpu_totals.push(timings.iter().map(|t| t.ms).sum());
+                }
+                for (i, t) in timings.iter().enumerate() {
+                    per_pass.entry((i, t.pass.to_string())).or_default().push(t.ms);
+                }
+            }
+            let passes = per_pass.into_iter().map(|((_, n), mut v)| (n, median(&mut v))).collect();
+            // Software adapters' timestamps do not time passes: report wall time only.
+            let gpu = (!gpu_totals.is_empty() && !ctx.software).then(|| median(&mut gpu_totals));
+            Ok((median(&mut walls), gpu, passes, frame.layers(ctx)?.image))
+        }
+    }
+}
+
+fn variants(quick: bool) -> Vec<Variant> {
+    let v = |label: String, knob: &'static str, settings: Settings| Variant {
+        label,
+        knob,
+        settings,
+        precision: Precision::F32,
+        traced: false,
+    };
+    let base = Quality::Balanced.settings();
+    let mut out = vec![
+        v("preset draft".into(), "preset", Quality::Draft.settings()),
+        v("preset balanced".into(), "preset", base),
+        v("preset reference".into(), "preset", Quality::Reference.settings()),
+    ];
+    let taps: &[u32] = if quick { &[4, 16] } else { &[2, 4, 8, 16, 32] };
+    for &t in taps {
+        out.push(v(format!("taps {t}"), "taps", Settings { taps: t, ..base }));
+    }
+    out.push(v("kernel exact 2D".into(), "kernel", Settings { kernel_mode: KernelMode::Exact2d, ..base }));
+    out.push(v("shape gaussian".into(), "shape", Settings { kernel_shape: KernelShape::Gaussian, ..base }));
+    out.push(Variant {
+        label: "precision f16".into(),
+        knob: "precision",
+        settings: base,
+        precision: Precision::F16,
+        traced: false,
+    });
+    if !quick {
+        for size in [8, 16, 64] {
+            out.push(v(
+                format!("lut {size}"),
+                "lut",
+                Settings { lut: epbr_core::lut::LutSettings { size, ..base.lut }, ..base },
+            ));
+        }
+    }
+    let steps: &[u32] = if quick { &[16, 64] } else { &[8, 16, 32, 64, 128] };
+    for &s in steps {
+        let mut settings = base;
+        settings.ssrt.max_steps = s;
+        out.push(Variant {
+            label: format!("ssrt {s} steps (traced)"),
+            knob: "ssrt",
+            settings,
+            precision: Precision::F32,
+            traced: true,
+        });
+    }
+    out
+}
+
+fn load_scenes(dir: &Path, quick: bool) -> Result<Vec<SceneData>> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("{}: cannot list scenes", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("beauty.exr").exists())
+        .collect();
+    dirs.sort();
+    if quick {
+        dirs.truncate(1);
+    }
+    if dirs.is_empty() {
+        bail!("{}: no scene folder with a beauty.exr", dir.display());
+    }
+    let mut out = Vec::new();
+    for d in dirs {
+        let name = d.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        let scene = FolderSource::new(&d).load(&LoadOptions::default())?.scene;
+        let read = |f: &str| read_rgb_exr(&d.join(f), 1 << 28).map(|x| x.2).ok();
+        let beauty = read("beauty.exr");
+        let halves = read("beauty_half0.exr").zip(read("beauty_half1.exr"));
+        let render = std::fs::read_to_string(d.join("render_log.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|j| Some((j["passes"]["beauty"]["spp"].as_f64()?, j["passes"]["beauty"]["seconds"].as_f64()?)));
+        out.push(SceneData { name, scene, beauty, halves, render });
+    }
+    Ok(out)
+}
+
+fn tm_psnr(a: &[Vec3], b: &[Vec3], k: f32) -> f64 {
+    psnr(&tonemap(a, k), &tonemap(b, k))
+}
+
+fn without_mirror(scene: &Scene) -> Scene {
+    let mut s = scene.clone();
+    s.channels.mirror = None;
+    s.channels.mirror_distance = None;
+    s
+}
+
+/// Run `epbr bench`.
+pub fn bench(args: BenchArgs) -> Result<ExitCode> {
+    let started = Instant::now();
+    let scenes_dir = args.scenes.clone().unwrap_or_else(|| {
+        let shared = PathBuf::from("../shared/scenes");
+        if shared.is_dir() {
+            shared
+        } else {
+            PathBuf::from("assets")
+        }
+    });
+    std::fs::create_dir_all(&args.output)
+        .with_context(|| format!("{}: cannot create report folder", args.output.display()))?;
+    let timer = match args.backend.unwrap_or(Backend::Gpu) {
+        Backend::Cpu => Timer::Cpu,
+        Backend::Gpu => match epbr_gpu::Context::headless() {
+            Ok(c) => Timer::Gpu(c),
+            Err(e) if args.backend.is_none() => {
+                eprintln!("warning: {e}; benchmarking the CPU reference");
+                Timer::Cpu
+            }
+            Err(e) => return Err(e.into()),
+        },
+    };
+    let repeats = args.repeats.unwrap_or(if args.quick { 3 } else { 7 });
+    let scenes = load_scenes(&scenes_dir, args.quick)?;
+    eprintln!("bench on {}: {} scenes from {}", timer.adapter(), scenes.len(), scenes_dir.display());
+
+    // Exact CPU references (approximation error), given and traced mirror.
+    let reference = Quality::Reference.settings();
+    let mut refs = Vec::new();
+    for s in &scenes {
+        let given = epbr_core::reference::composite_scene(&s.scene, &reference)?.layers.image;
+        let traced = epbr_core::reference::composite_scene(&without_mirror(&s.scene), &reference)?.layers.image;
+        refs.push((given, traced));
+    }
+
+    let mut measurements = Vec::new();
+    for v in variants(args.quick) {
+        if args.quick
+            && v.settings.kernel_mode == KernelMode::Exact2d
+            && matches!(timer, Timer::Gpu(_))
+            && v.knob != "preset"
+        {
+            continue;
+        }
+        for (s, (ref_given, ref_traced)) in scenes.iter().zip(&refs) {
+            let scene = if v.traced { without_mirror(&s.scene) } else { s.scene.clone() };
+            let (wall_ms, gpu_ms, passes, image) = measure(&timer, &scene, &v, repeats)?;
+            let k = s.beauty.as_deref().map_or(1.0, tonemap_scale);
+            let reference_image = if v.traced { ref_traced } else { ref_given };
+            let (w, h) = (scene.channels.width, scene.channels.height);
+            let flip = s.beauty.as_deref().map(|b| flip_tonemapped(&image, b, w, h));
+            measurements.push(Measurement {
+                variant: v.label.clone(),
+                knob: v.knob,
+                scene: s.name.clone(),
+                wall_ms,
+                gpu_ms,
+                passes,
+                psnr_vs_reference: tm_psnr(&image, reference_image, k),
+                psnr_vs_beauty: s.beauty.as_deref().map(|b| tm_psnr(&image, b, k)),
+                flip_mean: flip.map(|f| f.mean),
+                flip_p95: flip.map(|f| f.p95),
+            });
+        }
+        eprintln!("  {:28} done ({:.0} s)", v.label, started.elapsed().as_secs_f64());
+    }
+    let summaries = summarize(&measurements);
+    let scaling = cost_scaling(
+        &timer,
+        if args.megapixels.is_empty() {
+            if args.quick {
+                vec![0.25, 1.0]
+            } else {
+                vec![0.25, 1.0, 2.0, 8.0]
+            }
+        } else {
+            args.megapixels.clone()
+        },
+        repeats,
+    )?;
+    let bands = roughness_bands(&scenes, &refs, &timer, repeats.min(3))?;
+    let path_tracing = path_tracing_equivalence(&scenes, &measurements);
+    let stability = epbr_core::stability::run_matrix(&[Settings::default()]);
+
+    let report = serde_json::json!({
+        "adapter": timer.adapter(),
+        "machine": machine(),
+        "quick": args.quick,
+        "repeats": repeats,
+        "scenes": scenes.iter().map(|s| s.name.clone()).collect::<Vec<_>>(),
+        "measurements": measurements,
+        "summaries": summaries,
+        "cost_scaling": scaling,
+        "roughness_bands": bands,
+        "path_tracing": path_tracing,
+        "stability": stability,
+        "seconds": started.elapsed().as_secs_f64(),
+    });
+    std::fs::write(args.output.join("report.json"), serde_json::to_string_pretty(&report)?)?;
+    plot(&args.output.join("pareto.png"), &summaries, &timer.adapter())?;
+    let md = markdown(
+        &timer.adapter(),
+        &scenes,
+        &measurements,
+        &summaries,
+        &scaling,
+        &bands,
+        &path_tracing,
+        &stability,
+        args.quick,
+        repeats,
+    );
+    std::fs::write(args.output.join("report.md"), md)?;
+    eprintln!("wrote {} in {:.0} s", args.output.display(), started.elapsed().as_secs_f64());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    format!("{cpu}, {} cores", rayon_threads())
+}
+
+fn summarize(ms: &[Measurement]) -> Vec<Summary> {
+    let mut order: Vec<String> = Vec::new();
+    for m in ms {
+        if !order.contains(&m.variant) {
+            order.push(m.variant.clone());
+        }
+    }
+    let mut out: Vec<Summary> = order
+        .iter()
+        .map(|v| {
+            let rows: Vec<&Measurement> = ms.iter().filter(|m| &m.variant == v).collect();
+            let n = rows.len() as f64;
+            let mean = |f: &dyn Fn(&Measurement) -> f64| rows.iter().map(|m| f(m)).sum::<f64>() / n;
+            let beauty: Vec<f64> = rows.iter().filter_map(|m| m.psnr_vs_beauty).collect();
+            let flip: Vec<f32> = rows.iter().filter_map(|m| m.flip_mean).collect();
+            Summary {
+                variant: v.clone(),
+                knob: rows[0].knob,
+                ms: mean(&|m| m.gpu_ms.unwrap_or(m.wall_ms)),
+                psnr_vs_reference: mean(&|m| m.psnr_vs_reference.min(100.0)),
+                psnr_vs_beauty: (!beauty.is_empty()).then(|| beauty.iter().sum::<f64>() / beauty.len() as f64),
+                flip_mean: (!flip.is_empty()).then(|| flip.iter().sum::<f32>() / flip.len() as f32),
+                pareto: false,
+            }
+        })
+        .collect();
+    // Pareto front over (time ↓, PSNR vs beauty ↑), among variants on the same input
+    // (traced SSRT variants solve a harder problem and form their own front).
+    let score = |s: &Summary| s.psnr_vs_beauty.unwrap_or(s.psnr_vs_reference);
+    for i in 0..out.len() {
+        let traced = out[i].knob == "ssrt";
+        let dominated = out.iter().enumerate().any(|(j, o)| {
+            j != i
+                && (o.knob == "ssrt") == traced
+                && o.ms <= out[i].ms
+                && score(o) >= score(&out[i])
+                && (o.ms < out[i].ms || score(o) > score(&out[i]))
+        });
+        out[i].pareto = !dominated;
+    }
+    out
+}
+
+#[derive(Serialize)]
+struct Scaling {
+    megapixels: f64,
+    width: usize,
+    height: usize,
+    ms: f64,
+    ms_per_megapixel: f64,
+    passes_ms_per_megapixel: Vec<(String, f64)>,
+    gpu_bytes: u64,
+}
+
+fn cost_scaling(timer: &Timer, mps: Vec<f32>, repeats: usize) -> Result<Vec<Scaling>> {
+    let mut out = Vec::new();
+    for mp in mps {
+        let h = ((mp as f64 * 1e6 * 9.0 / 16.0).sqrt()).round().max(1.0) as usize;
+        let w = (h * 16 / 9).max(1);
+        let scene = epbr_core::synthetic::scene(w, h);
+        let v = Variant {
+            label: "balanced".into(),
+            knob: "preset",
+            settings: Settings::default(),
+            precision: Precision::F32,
+            traced: false,
+        };
+        let (wall, gpu, passes, _) = measure(timer, &scene, &v, repeats)?;
+        let real_mp = (w * h) as f64 / 1e6;
+        let ms = gpu.unwrap_or(wall);
+        // Bytes: the compositor's own textures plus the uploaded inputs (9 Rgba32Float).
+        let inputs = (w * h) as u64 * 16 * 9;
+        let own = match timer {
+            Timer::Gpu(ctx) => {
+                let mut c = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default())?;
+                epbr_gpu::context::composite_with(ctx, &mut c, &scene)?;
+                c.allocated_bytes()
+            }
+            Timer::Cpu => 0,
+        };
+        out.push(Scaling {
+            megapixels: real_mp,
+            width: w,
+            height: h,
+            ms,
+            ms_per_megapixel: ms / real_mp,
+            passes_ms_per_megapixel: passes.into_iter().map(|(n, t)| (n, t / real_mp)).collect(),
+            gpu_bytes: own + inputs,
+        });
+        eprintln!("  scaling {w}x{h}: {ms:.2} ms");
+    }
+    Ok(out)
+}
+
+#[derive(Serialize)]
+struct Band {
+    band: String,
+    pixels: usize,
+    separable_psnr: f64,
+    exact_psnr: f64,
+}
+
+#[derive(Serialize)]
+struct Bands {
+    separable_ms: f64,
+    exact_ms: f64,
+    bands: Vec<Band>,
+}
+
+/// Error of the separable pair and of the exact 2D kernel (both at balanced otherwise)
+/// against the exact reference, per roughness band, with their time ratio.
+fn roughness_bands(
+    scenes: &[SceneData],
+    refs: &[(Vec<Vec3>, Vec<Vec3>)],
+    timer: &Timer,
+    repeats: usize,
+) -> Result<Bands> {
+    let edges = [0.0, 0.1, 0.3, 0.6, 1.01];
+    let base = Settings::default();
+    let sep =
+        Variant { label: "separable".into(), knob: "kernel", settings: base, precision: Precision::F32, traced: false };
+    let exact = Variant { settings: Settings { kernel_mode: KernelMode::Exact2d, ..base }, ..sep.clone() };
+    let mut se = [[0.0f64; 2]; 4];
+    let mut count = [0usize; 4];
+    let (mut t_sep, mut t_exact) = (0.0, 0.0);
+    for (s, (r, _)) in scenes.iter().zip(refs) {
+        let (ws, gs, _, a) = measure(timer, &s.scene, &sep, repeats)?;
+        let (we, ge, _, b) = measure(timer, &s.scene, &exact, repeats)?;
+        t_sep += gs.unwrap_or(ws);
+        t_exact += ge.unwrap_or(we);
+        let k = s.beauty.as_deref().map_or(1.0, tonemap_scale);
+        let (ta, tb, tr) = (tonemap(&a, k), tonemap(&b, k), tonemap(r, k));
+        for i in 0..r.len() {
+            if !s.scene.channels.is_surface(i) {
+                continue;
+            }
+            let rough = s.scene.channels.roughness[i];
+            let Some(band) = edges.windows(2).position(|e| rough >= e[0] && rough < e[1]) else { continue };
+            se[band][0] += (ta[i] - tr[i]).length_squared() as f64;
+            se[band][1] += (tb[i] - tr[i]).length_squared() as f64;
+            count[band] += 1;
+        }
+    }
+    let db = |e: f64, n: usize| if e <= 0.0 || n == 0 { f64::INFINITY } else { -10.0 * (e / (3 * n) as f64).log10() };
+    Ok(Bands {
+        separable_ms: t_sep / scenes.len() as f64,
+        exact_ms: t_exact / scenes.len() as f64,
+        bands: (0..4)
+            .map(|b| Band {
+                band: format!("[{:.1}, {:.1})", edges[b], edges[b + 1].min(1.0)),
+                pixels: count[b],
+                separable_psnr: db(se[b][0], count[b]),
+                exact_psnr: db(se[b][1], count[b]),
+            })
+            .collect(),
+    })
+}
+
+#[derive(Serialize)]
+struct PathTracing {
+    scene: String,
+    mitsuba_spp: f64,
+    mitsuba_seconds: f64,
+    noise_psnr_full: f64,
+    ours_psnr: f64,
+    equal_error_spp: f64,
+    equal_error_seconds: f64,
+    our_ms: f64,
+    time_ratio: f64,
+}
+
+/// The spp at which the path tracer's own noise equals our model error, with 1/spp
+/// noise variance: σ²(s) = σ²_half·(spp/2)/s, σ²_half = MSE(half0, half1)/2, and our
+/// model error MSE(ours, beauty) − σ²(spp).
+fn path_tracing_equivalence(scenes: &[SceneData], ms: &[Measurement]) -> Vec<PathTracing> {
+    let mut out = Vec::new();
+    for s in scenes {
+        let (Some(beauty), Some((h0, h1)), Some((spp, seconds))) = (&s.beauty, &s.halves, s.render) else { continue };
+        let Some(m) = ms.iter().find(|m| m.scene == s.name && m.variant == "preset balanced") else { continue };
+        let k = tonemap_scale(beauty);
+        let mse = |a: &[Vec3], b: &[Vec3]| {
+            let (ta, tb) = (tonemap(a, k), tonemap(b, k));
+            ta.iter().zip(&tb).map(|(x, y)| (*x - *y).length_squared() as f64).sum::<f64>() / (3 * ta.len()) as f64
+        };
+        let var_half = mse(h0, h1) / 2.0;
+        let var_full = var_half / 2.0;
+        let ours_mse = 10f64.powf(-m.psnr_vs_beauty.unwrap_or(0.0) / 10.0);
+        let model = (ours_mse - var_full).max(1e-12);
+        let equal_spp = var_half * (spp / 2.0) / model;
+        let equal_seconds = seconds * equal_spp / spp;
+        let our_ms = m.gpu_ms.unwrap_or(m.wall_ms);
+        out.push(PathTracing {
+            scene: s.name.clone(),
+            mitsuba_spp: spp,
+            mitsuba_seconds: seconds,
+            noise_psnr_full: -10.0 * var_full.log10(),
+            ours_psnr: m.psnr_vs_beauty.unwrap_or(0.0),
+            equal_error_spp: equal_spp,
+            equal_error_seconds: equal_seconds,
+            our_ms,
+            time_ratio: equal_seconds * 1e3 / our_ms.max(1e-9),
+        });
+    }
+    out
+}
+
+fn plot(path: &Path, summaries: &[Summary], adapter: &str) -> Result<()> {
+    use plotters::prelude::*;
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    let root = BitMapBackend::new(path, (1000, 640)).into_drawing_area();
+    let err = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("plot: {e:?}");
+    root.fill(&WHITE).map_err(err)?;
+    let score = |s: &Summary| s.psnr_vs_beauty.unwrap_or(s.psnr_vs_reference);
+    let xs: Vec<f64> = summaries.iter().map(|s| s.ms.max(1e-3)).collect();
+    let ys: Vec<f64> = summaries.iter().map(score).collect();
+    let (x0, x1) =
+        (xs.iter().copied().fold(f64::INFINITY, f64::min) * 0.7, xs.iter().copied().fold(0.0, f64::max) * 1.4);
+    let (y0, y1) = (
+        ys.iter().copied().fold(f64::INFINITY, f64::min) - 0.5,
+        ys.iter().copied().fold(f64::NEG_INFINITY, f64::max) + 0.5,
+    );
+    let mut chart = ChartBuilder::on(&root)
+        .caption(format!("error vs time ({adapter})"), ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
+        .map_err(err)?;
+    chart.configure_mesh().x_desc("ms per frame (log)").y_desc("PSNR vs path-traced beauty, dB").draw().map_err(err)?;
+    for traced in [false, true] {
+        let mut front: Vec<(f64, f64)> = summaries
+            .iter()
+            .filter(|s| s.pareto && (s.knob == "ssrt") == traced)
+            .map(|s| (s.ms.max(1e-3), score(s)))
+            .collect();
+        front.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let colour = if traced { RGBColor(200, 120, 0) } else { RGBColor(30, 90, 200) };
+        chart
+            .draw_series(LineSeries::new(front, colour.stroke_width(2)))
+            .map_err(err)?
+            .label(if traced { "Pareto front (traced mirror)" } else { "Pareto front (given mirror)" })
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+    }
+    for s in summaries {
+        let p = (s.ms.max(1e-3), score(s));
+        let colour = if s.knob == "preset" {
+            RED
+        } else if s.pareto {
+            BLUE
+        } else {
+            RGBColor(120, 120, 120)
+        };
+        chart.draw_series(std::iter::once(Circle::new(p, 5, colour.filled()))).map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Text::new(s.variant.clone(), (p.0 * 1.03, p.1 + 0.05), ("sans-serif", 13))))
+            .map_err(err)?;
+    }
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn markdown(
+    adapter: &str,
+    scenes: &[SceneData],
+    ms: &[Measurement],
+    summaries: &[Summary],
+    scaling: &[Scaling],
+    bands: &Bands,
+    pt: &[PathTracing],
+    stability: &epbr_core::stability::StabilityReport,
+    quick: bool,
+    repeats: usize,
+) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# epbr speed–accuracy report\n");
+    let _ = writeln!(s, "- adapter: **{adapter}**\n- machine: {}\n- scenes: {}\n- {} timed runs per point after one warm-up (median; one run where the warm-up took over a second){}\n- time: GPU timestamps summed over passes on a hardware adapter; wall time per frame (encode → GPU idle) on a software adapter such as lavapipe, whose timestamps do not time individual passes (per-pass columns are then its timestamps, for what they are worth)\n",
+        machine(), scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "), repeats, if quick { "; **quick** study" } else { "" });
+    let _ = writeln!(s, "## Presets and knobs (means over scenes)\n");
+    let _ = writeln!(s, "| variant | ms | PSNR vs exact CPU reference | PSNR vs beauty | FLIP mean | Pareto |\n|---|---|---|---|---|---|");
+    for m in summaries {
+        let _ = writeln!(
+            s,
+            "| {} | {:.3} | {:.2} | {} | {} | {} |",
+            m.variant,
+            m.ms,
+            m.psnr_vs_reference,
+            m.psnr_vs_beauty.map_or("—".into(), |v| format!("{v:.2}")),
+            m.flip_mean.map_or("—".into(), |v| format!("{v:.4}")),
+            if m.pareto { "yes" } else { "dominated" }
+        );
+    }
+    let off: Vec<&str> =
+        summaries.iter().filter(|m| m.knob == "preset" && !m.pareto).map(|m| m.variant.as_str()).collect();
+    let _ = writeln!(
+        s,
+        "\nPresets off the front: {}.\n\n![error vs time](pareto.png)\n",
+        if off.is_empty() { "none".to_string() } else { off.join(", ") }
+    );
+    let _ = writeln!(s, "## Per scene\n\n| variant | scene | ms | PSNR vs reference | PSNR vs beauty | FLIP mean / p95 | slowest pass |\n|---|---|---|---|---|---|---|");
+    for m in ms {
+        let slowest =
+            m.passes.iter().max_by(|a, b| a.1.total_cmp(&b.1)).map_or("—".into(), |(n, t)| format!("{n} {t:.3} ms"));
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.3} | {:.2} | {} | {} | {} |",
+            m.variant,
+            m.scene,
+            m.gpu_ms.unwrap_or(m.wall_ms),
+            m.psnr_vs_reference,
+            m.psnr_vs_beauty.map_or("—".into(), |v| format!("{v:.2}")),
+            m.flip_mean.zip(m.flip_p95).map_or("—".into(), |(a, b)| format!("{a:.4} / {b:.4}")),
+            slowest
+        );
+    }
+    let _ = writeln!(s, "\n## Cost scaling (synthetic scene, balanced)\n\n| size | MP | ms | ms/MP | GPU bytes | per pass ms/MP |\n|---|---|---|---|---|---|");
+    for c in scaling {
+        let passes =
+            c.passes_ms_per_megapixel.iter().map(|(n, t)| format!("{n} {t:.3}")).collect::<Vec<_>>().join(", ");
+        let _ = writeln!(
+            s,
+            "| {}×{} | {:.2} | {:.3} | {:.3} | {:.1} MiB | {} |",
+            c.width,
+            c.height,
+            c.megapixels,
+            c.ms,
+            c.ms_per_megapixel,
+            c.gpu_bytes as f64 / (1 << 20) as f64,
+            if passes.is_empty() { "—".into() } else { passes }
+        );
+    }
+    let _ = writeln!(s, "\n## Separable vs exact 2D kernel by roughness band\n\nseparable {:.3} ms, exact {:.3} ms per frame (×{:.1}).\n\n| roughness | pixels | separable PSNR vs reference | exact PSNR vs reference |\n|---|---|---|---|", bands.separable_ms, bands.exact_ms, bands.exact_ms / bands.separable_ms.max(1e-9));
+    for b in &bands.bands {
+        let _ = writeln!(s, "| {} | {} | {:.2} | {:.2} |", b.band, b.pixels, b.separable_psnr, b.exact_psnr);
+    }
+    let _ = writeln!(s, "\n(The exact CPU reference is the `reference` preset: exact 2D kernel, 64² tables.)\n\n## Against path tracing (balanced preset)\n\n| scene | Mitsuba spp / s | reference noise PSNR | ours PSNR | equal-error spp | Mitsuba s at that spp | ours ms | time ratio |\n|---|---|---|---|---|---|---|---|");
+    for p in pt {
+        let _ = writeln!(
+            s,
+            "| {} | {:.0} / {:.1} | {:.1} | {:.2} | {:.1} | {:.3} | {:.3} | {:.0}× |",
+            p.scene,
+            p.mitsuba_spp,
+            p.mitsuba_seconds,
+            p.noise_psnr_full,
+            p.ours_psnr,
+            p.equal_error_spp,
+            p.equal_error_seconds,
+            p.our_ms,
+            p.time_ratio
+        );
+    }
+    let _ = writeln!(s, "\nNoise variance is taken as 1/spp (from the two half-sample renders); Mitsuba's times are on 2 CPU cores (render_log.json).\n\n## Stability\n\n{} cases of the extremes matrix (roughness × n·v × metallic × transparency × radiance): {} non-finite and {} negative output pixels, {} over the linear bound; white furnace maximum {:.5} (energy-conserving Lambert), {:.4} (default: Burley retro-reflection plus an unweighted coat).",
+        stability.cases, stability.non_finite, stability.negative, stability.over_bound, stability.furnace_conserving, stability.furnace_default);
+    s
+}
