@@ -125,14 +125,11 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// Time `repeats` runs after a warm-up; returns (median wall ms, median GPU ms, median
-/// per-pass ms, image).
-fn measure(
-    timer: &Timer,
-    scene: &Scene,
-    v: &Variant,
-    repeats: usize,
-) -> Result<(f64, Option<f64>, Vec<(String, f64)>, Vec<Vec3>)> {
+/// Median wall ms, median GPU ms (hardware adapters), median per-pass ms, the image.
+type Timing = (f64, Option<f64>, Vec<(String, f64)>, Vec<Vec3>);
+
+/// Time `repeats` runs after a warm-up.
+fn measure(timer: &Timer, scene: &Scene, v: &Variant, repeats: usize) -> Result<Timing> {
     match timer {
         Timer::Cpu => {
             let mut times = Vec::new();
