@@ -139,3 +139,180 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     textureStore(traced_out, c, env);
 }
+
+// ---- Hi-Z variant -------------------------------------------------------------------
+// Mirrors epbr_core::reference::{build_hiz, march_hiz}.
+
+@group(0) @binding(6) var hiz_tex: texture_2d<f32>;          // all mips (trace)
+@group(0) @binding(7) var hiz_src: texture_2d<f32>;          // mip L−1 (downsample)
+@group(0) @binding(8) var hiz_dst: texture_storage_2d<r32float, write>;
+
+// Pass `build_hiz` (level 0): planar depth, +∞ (FAR) where nothing was hit.
+@compute @workgroup_size(8, 8, 1)
+fn build_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let n = textureLoad(normal_tex, c, 0).xyz;
+    var z = FAR;
+    if (surface(c) && any(n != vec3<f32>(0.0))) {
+        z = planar_depth(c);
+    }
+    textureStore(hiz_dst, c, vec4<f32>(z, 0.0, 0.0, 0.0));
+}
+
+// Pass `build_hiz` (level L > 0): minimum of each 2×2 block of level L−1.
+@compute @workgroup_size(8, 8, 1)
+fn build_hiz_level(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let dst_size = textureDimensions(hiz_dst);
+    if (gid.x >= dst_size.x || gid.y >= dst_size.y) {
+        return;
+    }
+    let src_size = vec2<i32>(textureDimensions(hiz_src));
+    let c = vec2<i32>(gid.xy);
+    var m = FAR;
+    for (var k = 0; k < 4; k = k + 1) {
+        let p = 2 * c + vec2<i32>(k & 1, k >> 1u);
+        if (p.x < src_size.x && p.y < src_size.y) {
+            m = min(m, textureLoad(hiz_src, p, 0).r);
+        }
+    }
+    textureStore(hiz_dst, c, vec4<f32>(m, 0.0, 0.0, 0.0));
+}
+
+fn cell_exit(h0: vec2<f32>, delta: vec2<f32>, cell: vec2<i32>, size: f32) -> f32 {
+    var tx = FAR;
+    if (delta.x > 0.0) {
+        tx = ((f32(cell.x) + 1.0) * size - h0.x) / delta.x;
+    } else if (delta.x < 0.0) {
+        tx = (f32(cell.x) * size - h0.x) / delta.x;
+    }
+    var ty = FAR;
+    if (delta.y > 0.0) {
+        ty = ((f32(cell.y) + 1.0) * size - h0.y) / delta.y;
+    } else if (delta.y < 0.0) {
+        ty = (f32(cell.y) * size - h0.y) / delta.y;
+    }
+    return min(tx, ty);
+}
+
+fn finish_hit(hit_in: vec2<i32>, q: vec2<i32>, origin: vec3<f32>, miss: vec3<f32>) -> vec4<f32> {
+    var hit = hit_in;
+    if (hit.x < 0) {
+        hit = q;
+    }
+    if (!surface(hit)) {
+        return vec4<f32>(miss, FAR);
+    }
+    let hp = ray_dir(f32(hit.x), f32(hit.y)) * textureLoad(depth_tex, hit, 0).r;
+    let dist = length(hp - origin);
+    let w = f32(params.size.x);
+    let h = f32(params.size.y);
+    let border = min(min(f32(hit.x), w - 1.0 - f32(hit.x)), min(f32(hit.y), h - 1.0 - f32(hit.y)));
+    let fade = clamp(border / max(0.05 * min(w, h), 1.0), 0.0, 1.0);
+    let rad = textureLoad(radiance_tex, hit, 0).rgb * fade + miss * (1.0 - fade);
+    return vec4<f32>(rad, dist);
+}
+
+// Pass `trace_mirror` (Hi-Z variant).
+@compute @workgroup_size(8, 8, 1)
+fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let d = textureLoad(depth_tex, c, 0).r;
+    let n = textureLoad(normal_tex, c, 0).xyz;
+    if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
+        textureStore(traced_out, c, vec4<f32>(params.environment.rgb, FAR));
+        return;
+    }
+    var miss = params.environment.rgb;
+    if (has_flag(FLAG_MISS_IRRADIANCE)) {
+        miss = textureLoad(irradiance_tex, c, 0).rgb;
+    }
+    let env = vec4<f32>(miss, FAR);
+    let ray = ray_dir(f32(c.x), f32(c.y));
+    let p = ray * d;
+    let v = -ray;
+    let r_raw = mirror_direction(n, v);
+    let r = select(n, normalize(r_raw), dot(r_raw, r_raw) > 0.0);
+    let max_depth = max(params.max_depth, 1e-3);
+    let origin = p + n * (1e-3 * max(-p.z, 1e-3));
+    var ray_len = params.ssrt_max_distance_scale * max_depth;
+    let near = -1e-3 * max_depth;
+    if (origin.z + r.z * ray_len > near) {
+        if (abs(r.z) < 1e-12) {
+            textureStore(traced_out, c, env);
+            return;
+        }
+        ray_len = (near - origin.z) / r.z;
+        if (ray_len <= 0.0) {
+            textureStore(traced_out, c, env);
+            return;
+        }
+    }
+    let end = origin + r * ray_len;
+    if (origin.z >= -1e-6 || end.z >= -1e-6) {
+        textureStore(traced_out, c, env);
+        return;
+    }
+    let h0 = project(origin);
+    let delta = project(end) - h0;
+    let k0 = 1.0 / -origin.z;
+    let k1 = 1.0 / -end.z;
+    let screen_len = length(delta);
+    if (screen_len < 1e-6) {
+        textureStore(traced_out, c, env);
+        return;
+    }
+    let nudge = 1e-3 / screen_len;
+    let top = i32(textureNumLevels(hiz_tex)) - 1;
+    let w = f32(params.size.x);
+    let h = f32(params.size.y);
+    var t = cell_exit(h0, delta, vec2<i32>(max(h0, vec2<f32>(0.0))), 1.0) + nudge;
+    var level = 0;
+    for (var it = 0u; it < params.ssrt_max_steps; it = it + 1u) {
+        if (t > 1.0) {
+            break;
+        }
+        let q = h0 + delta * t;
+        if (q.x < 0.0 || q.y < 0.0 || q.x >= w || q.y >= h) {
+            break;
+        }
+        let size = f32(1 << u32(level));
+        let cell = vec2<i32>(q / size);
+        let t_exit = min(cell_exit(h0, delta, cell, size), 1.0);
+        let z_in = 1.0 / (k0 + (k1 - k0) * t);
+        let z_out = 1.0 / (k0 + (k1 - k0) * t_exit);
+        if (max(z_in, z_out) < textureLoad(hiz_tex, cell, level).r) {
+            t = t_exit + nudge;
+            level = min(level + 1, top);
+        } else if (level > 0) {
+            level = level - 1;
+        } else {
+            let z = planar_depth(cell);
+            if (surface(cell) && max(z_in, z_out) >= z && min(z_in, z_out) <= z * (1.0 + params.ssrt_thickness)) {
+                var lo = t - nudge;
+                var hi = t_exit;
+                for (var k = 0u; k < params.ssrt_refine; k = k + 1u) {
+                    let mid = 0.5 * (lo + hi);
+                    let mq = pixel_at(h0, delta, mid);
+                    if (mq.x < 0) {
+                        break;
+                    }
+                    if (surface(mq) && 1.0 / (k0 + (k1 - k0) * mid) >= planar_depth(mq)) {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                textureStore(traced_out, c, finish_hit(pixel_at(h0, delta, hi), cell, origin, miss));
+                return;
+            }
+            t = t_exit + nudge;
+        }
+    }
+    textureStore(traced_out, c, env);
+}

@@ -145,6 +145,16 @@ fn traced_mirror_matches_reference() {
     scene.channels.mirror = None;
     scene.channels.mirror_distance = None;
     check("ssrt_96x64", &scene, &Settings::default(), Precision::F32);
+    let mut hiz = Settings::default();
+    hiz.ssrt.hiz = true;
+    check("ssrt_hiz_96x64", &scene, &hiz, Precision::F32);
+    let odd = {
+        let mut s = epbr_core::synthetic::scene(37, 23);
+        s.channels.mirror = None;
+        s.channels.mirror_distance = None;
+        s
+    };
+    check("ssrt_hiz_37x23", &odd, &hiz, Precision::F32);
     // And tracing over the radiance estimate when no radiance image is given.
     scene.channels.radiance = None;
     check("ssrt_diffuse_96x64", &scene, &Settings::default(), Precision::F32);

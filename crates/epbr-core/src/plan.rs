@@ -72,6 +72,8 @@ impl SceneFeatures {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 #[non_exhaustive]
 pub enum Pass {
+    /// Min-depth pyramid for the Hi-Z SSRT variant (one dispatch per level on the GPU).
+    BuildHiz,
     /// SSRT of the mirror direction (radiance and/or travel distance).
     TraceMirror,
     /// Per-pixel kernel ellipses.
@@ -132,6 +134,9 @@ impl Plan {
         };
         let mut steps = Vec::new();
         let mut add = |pass, reason: String| steps.push(Step { pass, reason });
+        if (trace_radiance || trace_distance_only) && settings.ssrt.hiz {
+            add(Pass::BuildHiz, "SSRT traces through a min-depth pyramid (ssrt.hiz)".into());
+        }
         if trace_radiance {
             add(Pass::TraceMirror, "no mirror image: trace mirror reflectance by SSRT".into());
         } else if trace_distance_only {

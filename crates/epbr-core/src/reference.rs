@@ -78,6 +78,7 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings) -> Tr
     let (w, h) = (c.width, c.height);
     let max_depth = c.depth.iter().copied().fold(0.0f32, f32::max);
     let geometry = Geometry::of(scene);
+    let hiz = settings.ssrt.hiz.then(|| build_hiz(scene));
     let mut out = Traced {
         radiance: vec![settings.environment; w * h],
         distance: vec![f32::INFINITY; w * h],
@@ -103,7 +104,11 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings) -> Tr
                 let n = geometry.normal[idx];
                 let v = -scene.camera.ray_dir(i as f32, j as f32);
                 let r = mirror_direction(n, v).normalize_or(n);
-                if let Some((hit_idx, t, fade)) = march(scene, &geometry, p, n, r, max_depth, &settings.ssrt) {
+                let hit = ScreenRay::new(scene, p, n, r, max_depth, &settings.ssrt).and_then(|ray| match &hiz {
+                    Some(hz) => march_hiz(scene, &geometry, hz, &ray, &settings.ssrt),
+                    None => march(scene, &geometry, &ray, &settings.ssrt),
+                });
+                if let Some((hit_idx, t, fade)) = hit {
                     rad[i] = radiance[hit_idx] * fade + miss * (1.0 - fade);
                     dist[i] = t;
                     conf[i] = fade;
@@ -126,88 +131,230 @@ fn planar_depth(geometry: &Geometry, idx: usize) -> f32 {
     -geometry.position[idx].z
 }
 
-/// March one ray; returns (hit pixel, distance, confidence).
-fn march(
-    scene: &Scene,
-    g: &Geometry,
-    p: Vec3,
-    n: Vec3,
-    r: Vec3,
-    max_depth: f32,
-    s: &SsrtSettings,
-) -> Option<(usize, f32, f32)> {
-    let cam = &scene.camera;
-    let (w, h) = (scene.channels.width as f32, scene.channels.height as f32);
-    let origin = p + n * (1e-3 * (-p.z).max(1e-3));
-    let mut length = s.max_distance_scale * max_depth.max(1e-3);
-    // Clip the ray at a near plane just in front of the camera.
-    let near = -1e-3 * max_depth.max(1e-3);
-    if origin.z + r.z * length > near {
-        if r.z.abs() < 1e-12 {
-            return None;
-        }
-        length = (near - origin.z) / r.z;
-        if length <= 0.0 {
-            return None;
+/// A hierarchical min-depth pyramid (Hi-Z) of planar depth: level 0 is the depth buffer
+/// padded to powers of two (+∞ where nothing was hit and in the padding, so empty
+/// pixels never block a ray), level L+1 holds the minimum of each 2×2 block of level L.
+/// Power-of-two sizes keep every cell of level L exactly 2^L pixels wide, on the CPU
+/// and in a GPU mip chain alike.
+#[derive(Clone, Debug)]
+pub struct HiZ {
+    /// (width, height, minimum planar depth) per level, finest first.
+    pub levels: Vec<(usize, usize, Vec<f32>)>,
+}
+
+/// The `build_hiz` pass: the min-depth pyramid SSRT's Hi-Z variant skips empty space with.
+pub fn build_hiz(scene: &Scene) -> HiZ {
+    let c = &scene.channels;
+    let g = Geometry::of(scene);
+    let (pw, ph) = (c.width.max(1).next_power_of_two(), c.height.max(1).next_power_of_two());
+    let mut base = vec![f32::INFINITY; pw * ph];
+    for j in 0..c.height {
+        for i in 0..c.width {
+            let idx = j * c.width + i;
+            if c.is_surface(idx) {
+                base[j * pw + i] = planar_depth(&g, idx);
+            }
         }
     }
-    let end = origin + r * length;
-    let (h0, h1) = (cam.project(origin)?, cam.project(end)?);
-    let (k0, k1) = (1.0 / -origin.z, 1.0 / -end.z);
-    let delta = Vec2::new(h1.0 - h0.0, h1.1 - h0.1);
-    let screen_len = delta.length();
-    if screen_len < 1e-6 {
-        return None;
+    let mut levels = vec![(pw, ph, base)];
+    while let Some((w, h, prev)) = levels.last().filter(|(w, h, _)| *w > 1 || *h > 1) {
+        let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
+        let mut next = vec![f32::INFINITY; nw * nh];
+        for y in 0..nh {
+            for x in 0..nw {
+                let mut m = f32::INFINITY;
+                for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    let (px, py) = (2 * x + dx, 2 * y + dy);
+                    if px < *w && py < *h {
+                        m = m.min(prev[py * w + px]);
+                    }
+                }
+                next[y * nw + x] = m;
+            }
+        }
+        levels.push((nw, nh, next));
     }
-    let steps_needed = (screen_len / s.stride_px).ceil().max(1.0);
+    HiZ { levels }
+}
+
+/// A mirror ray projected to the screen.
+struct ScreenRay {
+    origin: Vec3,
+    h0: Vec2,
+    delta: Vec2,
+    k0: f32,
+    k1: f32,
+    screen_len: f32,
+}
+
+impl ScreenRay {
+    /// Project the ray from `p` (offset along `n`) along `r`, clipped to a near plane.
+    fn new(scene: &Scene, p: Vec3, n: Vec3, r: Vec3, max_depth: f32, s: &SsrtSettings) -> Option<Self> {
+        let cam = &scene.camera;
+        let origin = p + n * (1e-3 * (-p.z).max(1e-3));
+        let mut length = s.max_distance_scale * max_depth.max(1e-3);
+        let near = -1e-3 * max_depth.max(1e-3);
+        if origin.z + r.z * length > near {
+            if r.z.abs() < 1e-12 {
+                return None;
+            }
+            length = (near - origin.z) / r.z;
+            if length <= 0.0 {
+                return None;
+            }
+        }
+        let end = origin + r * length;
+        let (h0, h1) = (cam.project(origin)?, cam.project(end)?);
+        let delta = Vec2::new(h1.0 - h0.0, h1.1 - h0.1);
+        let screen_len = delta.length();
+        (screen_len >= 1e-6).then_some(Self {
+            origin,
+            h0: Vec2::new(h0.0, h0.1),
+            delta,
+            k0: 1.0 / -origin.z,
+            k1: 1.0 / -end.z,
+            screen_len,
+        })
+    }
+
+    /// Ray depth at parameter t (screen-linear), perspective-correct.
+    #[inline]
+    fn depth(&self, t: f32) -> f32 {
+        1.0 / (self.k0 + (self.k1 - self.k0) * t)
+    }
+
+    /// Continuous pixel position at t.
+    #[inline]
+    fn at(&self, t: f32) -> Vec2 {
+        self.h0 + self.delta * t
+    }
+
+    /// Pixel index at t, None off-image.
+    #[inline]
+    fn pixel(&self, t: f32, w: usize, h: usize) -> Option<usize> {
+        let q = self.at(t);
+        if q.x < 0.0 || q.y < 0.0 || q.x >= w as f32 || q.y >= h as f32 {
+            return None;
+        }
+        Some(q.y as usize * w + q.x as usize)
+    }
+
+    /// Bisection between `lo` (in front) and `hi` (behind), then the hit's distance and
+    /// border-fade confidence.
+    fn refine(
+        &self,
+        g: &Geometry,
+        (w, h): (usize, usize),
+        (mut lo, mut hi): (f32, f32),
+        idx: usize,
+        s: &SsrtSettings,
+    ) -> Option<(usize, f32, f32)> {
+        for _ in 0..s.refine_steps {
+            let mid = 0.5 * (lo + hi);
+            let Some(mi) = self.pixel(mid, w, h) else { break };
+            if g.depth[mi] > 0.0 && self.depth(mid) >= planar_depth(g, mi) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        let hit = self.pixel(hi, w, h).unwrap_or(idx);
+        if g.depth[hit] <= 0.0 {
+            return None;
+        }
+        let dist = (g.position[hit] - self.origin).length();
+        // Fade hits near the screen border, where the traced data ends.
+        let (hx, hy) = ((hit % w) as f32, (hit / w) as f32);
+        let (wf, hf) = (w as f32, h as f32);
+        let border = hx.min(wf - 1.0 - hx).min(hy).min(hf - 1.0 - hy);
+        let fade = (border / (0.05 * wf.min(hf)).max(1.0)).clamp(0.0, 1.0);
+        Some((hit, dist, fade))
+    }
+}
+
+/// Whether the ray at depth `rz` is behind the surface at `idx` by less than the thickness.
+#[inline]
+fn is_hit(g: &Geometry, idx: usize, rz: f32, s: &SsrtSettings) -> bool {
+    let z = planar_depth(g, idx);
+    g.depth[idx] > 0.0 && rz >= z && rz <= z * (1.0 + s.thickness)
+}
+
+/// March one ray linearly; returns (hit pixel, distance, confidence).
+fn march(scene: &Scene, g: &Geometry, ray: &ScreenRay, s: &SsrtSettings) -> Option<(usize, f32, f32)> {
+    let (w, h) = (scene.channels.width, scene.channels.height);
+    let steps_needed = (ray.screen_len / s.stride_px).ceil().max(1.0);
     let steps = steps_needed.min(s.max_steps as f32) as u32;
     let dt = 1.0 / steps_needed;
-    // Ray depth at parameter t (screen-linear), perspective-correct.
-    let ray_depth = |t: f32| 1.0 / (k0 + (k1 - k0) * t);
-    let pixel = |t: f32| -> Option<usize> {
-        let x = h0.0 + delta.x * t;
-        let y = h0.1 + delta.y * t;
-        if x < 0.0 || y < 0.0 || x >= w || y >= h {
-            return None;
-        }
-        Some(y as usize * scene.channels.width + x as usize)
-    };
-    let start_idx = pixel(0.0);
+    let start_idx = ray.pixel(0.0, w, h);
     let mut t_prev = 0.0f32;
     for step in 1..=steps {
         let t = (step as f32 * dt).min(1.0);
-        let idx = pixel(t)?;
+        let idx = ray.pixel(t, w, h)?;
         if Some(idx) == start_idx {
             t_prev = t;
             continue;
         }
-        let scene_z = planar_depth(g, idx);
-        let rz = ray_depth(t);
-        if g.depth[idx] > 0.0 && rz >= scene_z && rz <= scene_z * (1.0 + s.thickness) {
-            // Bisection between t_prev (in front) and t (behind).
-            let (mut lo, mut hi) = (t_prev, t);
-            for _ in 0..s.refine_steps {
-                let mid = 0.5 * (lo + hi);
-                let Some(mi) = pixel(mid) else { break };
-                let z = planar_depth(g, mi);
-                if g.depth[mi] > 0.0 && ray_depth(mid) >= z {
-                    hi = mid;
-                } else {
-                    lo = mid;
-                }
-            }
-            let hit = pixel(hi).unwrap_or(idx);
-            if g.depth[hit] <= 0.0 {
-                return None;
-            }
-            let dist = (g.position[hit] - origin).length();
-            // Fade hits near the screen border, where the traced data ends.
-            let (hx, hy) = ((hit % scene.channels.width) as f32, (hit / scene.channels.width) as f32);
-            let border = hx.min(w - 1.0 - hx).min(hy).min(h - 1.0 - hy);
-            let fade = (border / (0.05 * w.min(h)).max(1.0)).clamp(0.0, 1.0);
-            return Some((hit, dist, fade));
+        if is_hit(g, idx, ray.depth(t), s) {
+            return ray.refine(g, (w, h), (t_prev, t), idx, s);
         }
         t_prev = t;
+    }
+    None
+}
+
+/// Parameter at which the ray leaves the `size`-pixel cell `cell` (> t).
+#[inline]
+fn cell_exit(ray: &ScreenRay, cell: (usize, usize), size: f32) -> f32 {
+    let axis = |h0: f32, d: f32, c: usize| {
+        if d > 0.0 {
+            ((c as f32 + 1.0) * size - h0) / d
+        } else if d < 0.0 {
+            (c as f32 * size - h0) / d
+        } else {
+            f32::INFINITY
+        }
+    };
+    axis(ray.h0.x, ray.delta.x, cell.0).min(axis(ray.h0.y, ray.delta.y, cell.1))
+}
+
+/// March one ray through the Hi-Z pyramid: a cell whose nearest surface lies behind the
+/// ray's whole segment through it is skipped and the walk climbs a level; otherwise it
+/// descends, and at level 0 tests the pixel as the linear march does. `max_steps`
+/// bounds the iterations (each climb, descent or pixel test is one).
+fn march_hiz(scene: &Scene, g: &Geometry, hiz: &HiZ, ray: &ScreenRay, s: &SsrtSettings) -> Option<(usize, f32, f32)> {
+    let (w, h) = (scene.channels.width, scene.channels.height);
+    let nudge = 1e-3 / ray.screen_len;
+    let top = hiz.levels.len() - 1;
+    let start = ray.at(0.0);
+    let mut t = cell_exit(ray, (start.x.max(0.0) as usize, start.y.max(0.0) as usize), 1.0) + nudge;
+    let mut level = 0usize;
+    for _ in 0..s.max_steps {
+        if t > 1.0 {
+            return None;
+        }
+        let q = ray.at(t);
+        if q.x < 0.0 || q.y < 0.0 || q.x >= w as f32 || q.y >= h as f32 {
+            return None;
+        }
+        let size = (1usize << level) as f32;
+        let cell = ((q.x / size) as usize, (q.y / size) as usize);
+        let (lw, _, mins) = &hiz.levels[level];
+        let t_exit = cell_exit(ray, cell, size).min(1.0);
+        let (z_in, z_out) = (ray.depth(t), ray.depth(t_exit));
+        if z_in.max(z_out) < mins[cell.1 * lw + cell.0] {
+            // The whole segment is in front of everything in the cell: skip it.
+            t = t_exit + nudge;
+            level = (level + 1).min(top);
+        } else if level > 0 {
+            level -= 1;
+        } else {
+            let idx = cell.1 * w + cell.0;
+            let z = planar_depth(g, idx);
+            if g.depth[idx] > 0.0 && z_in.max(z_out) >= z && z_in.min(z_out) <= z * (1.0 + s.thickness) {
+                return ray.refine(g, (w, h), (t - nudge, t_exit), idx, s);
+            }
+            t = t_exit + nudge;
+        }
     }
     None
 }

@@ -109,6 +109,10 @@ pub struct SsrtSettings {
     pub max_distance_scale: f32,
     /// What misses return. Default irradiance.
     pub miss: MissFallback,
+    /// Trace through a hierarchical min-depth pyramid (Hi-Z) instead of marching
+    /// linearly: skips empty space, so long rays cost O(log) cells; `max_steps` then
+    /// bounds cell visits. Costs one `build_hiz` pass per level. Default false.
+    pub hiz: bool,
 }
 
 impl Default for SsrtSettings {
@@ -120,6 +124,7 @@ impl Default for SsrtSettings {
             refine_steps: 5,
             max_distance_scale: 2.0,
             miss: MissFallback::Irradiance,
+            hiz: false,
         }
     }
 }

@@ -62,7 +62,8 @@ fn evaluate(name: &str, ssrt: SsrtSettings) -> Option<Report> {
         radiance_median_rel: median(&mut rad_err),
     };
     println!(
-        "{name} ({} steps, stride {}): on-screen hits {:.1}% of surface pixels; median |Δd|/d {:.3}; median |ΔL|/L {:.3} (traced over the composite without specular)",
+        "{name} ({}{} steps, stride {}): on-screen hits {:.1}% of surface pixels; median |Δd|/d {:.3}; median |ΔL|/L {:.3} (traced over the composite without specular)",
+        if ssrt.hiz { "Hi-Z, " } else { "" },
         ssrt.max_steps,
         ssrt.stride_px,
         100.0 * r.hit_fraction,
@@ -90,5 +91,20 @@ fn traced_hits_agree_with_the_path_tracer() {
         evaluate("hall", SsrtSettings { max_steps: 256, stride_px: 1.0, ..SsrtSettings::default() }),
     ) {
         assert!(few.hit_fraction < many.hit_fraction);
+    }
+    // Hi-Z finds the hits of a long linear march with a fraction of the steps, as
+    // accurately.
+    for name in ["hall", "shopfront"] {
+        let hiz = SsrtSettings { hiz: true, max_steps: 48, ..SsrtSettings::default() };
+        let linear = SsrtSettings { max_steps: 256, stride_px: 1.0, ..SsrtSettings::default() };
+        if let (Some(h), Some(l)) = (evaluate(name, hiz), evaluate(name, linear)) {
+            assert!(
+                h.hit_fraction > 0.8 * l.hit_fraction,
+                "{name}: Hi-Z {} vs linear {}",
+                h.hit_fraction,
+                l.hit_fraction
+            );
+            assert!(h.distance_median_rel < 0.02, "{name}: Hi-Z distance error {}", h.distance_median_rel);
+        }
     }
 }

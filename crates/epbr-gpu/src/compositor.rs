@@ -106,6 +106,9 @@ pub struct PassTiming {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 enum PipelineKey {
     TraceMirror,
+    TraceMirrorHiz,
+    BuildHiz,
+    BuildHizLevel,
     Footprint,
     Blur { horizontal: bool, bilateral: bool, first: bool, edges_missing: bool, storage: StorageFormat },
     BlurExact { bilateral: bool, edges_missing: bool, storage: StorageFormat },
@@ -126,9 +129,10 @@ struct Intermediate {
     background_a: wgpu::Texture,
     background_b: wgpu::Texture,
     environment: Option<wgpu::Texture>,
+    hiz: Option<wgpu::Texture>,
 }
 
-const MAX_PASSES: u32 = 16;
+const MAX_PASSES: u32 = 32;
 
 struct Timestamps {
     query_set: wgpu::QuerySet,
@@ -311,6 +315,21 @@ impl Compositor {
             vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3), storage_entry(4, f32s), tex_entry(5)],
         );
         layout(
+            "ssrt_hiz",
+            vec![
+                uniform_entry(),
+                tex_entry(1),
+                tex_entry(2),
+                tex_entry(3),
+                storage_entry(4, f32s),
+                tex_entry(5),
+                tex_entry(6),
+            ],
+        );
+        let r32 = wgpu::TextureFormat::R32Float;
+        layout("hiz_base", vec![uniform_entry(), tex_entry(1), tex_entry(2), storage_entry(8, r32)]);
+        layout("hiz_level", vec![uniform_entry(), tex_entry(7), storage_entry(8, r32)]);
+        layout(
             "footprint",
             vec![
                 uniform_entry(),
@@ -377,6 +396,8 @@ impl Compositor {
                 Precision::F16 => 8,
             };
             total += px * (16 * 4 + inter * 4) + i.environment.as_ref().map_or(0, |_| px * 16);
+            // The Hi-Z chain: 4 bytes a texel, 4/3 of level 0 over all mips.
+            total += i.hiz.as_ref().map_or(0, |t| t.width() as u64 * t.height() as u64 * 4 * 4 / 3);
         }
         if self.timestamps.is_some() {
             total += MAX_PASSES as u64 * 2 * 8 * 2;
@@ -392,6 +413,21 @@ impl Compositor {
                 PipelineKey::TraceMirror => {
                     (shaders::source(shaders::SSRT, StorageFormat::Rgba32Float, false), "trace_mirror", "ssrt", "ssrt")
                 }
+                PipelineKey::TraceMirrorHiz => (
+                    shaders::source(shaders::SSRT, StorageFormat::Rgba32Float, false),
+                    "trace_mirror_hiz",
+                    "ssrt_hiz",
+                    "ssrt",
+                ),
+                PipelineKey::BuildHiz => {
+                    (shaders::source(shaders::SSRT, StorageFormat::Rgba32Float, false), "build_hiz", "hiz_base", "ssrt")
+                }
+                PipelineKey::BuildHizLevel => (
+                    shaders::source(shaders::SSRT, StorageFormat::Rgba32Float, false),
+                    "build_hiz_level",
+                    "hiz_level",
+                    "ssrt",
+                ),
                 PipelineKey::Footprint => (
                     shaders::source(shaders::FOOTPRINT, StorageFormat::Rgba32Float, false),
                     "footprint",
@@ -453,7 +489,7 @@ impl Compositor {
         })
     }
 
-    fn ensure_intermediate(&mut self, width: u32, height: u32, needs_environment: bool) {
+    fn ensure_intermediate(&mut self, width: u32, height: u32, needs_environment: bool, needs_hiz: bool) {
         let fresh = match &self.intermediate {
             Some(i) => i.width != width || i.height != height || i.precision != self.precision,
             None => true,
@@ -475,7 +511,25 @@ impl Compositor {
                 background_a: float_texture(d, "epbr blurred background a", width, height, inter),
                 background_b: float_texture(d, "epbr blurred background b", width, height, inter),
                 environment: None,
+                hiz: None,
             });
+        }
+        if needs_hiz {
+            if let Some(i) = self.intermediate.as_mut().filter(|i| i.hiz.is_none()) {
+                // Power-of-two padding keeps every level-L cell 2^L pixels wide.
+                let (pw, ph) = (width.next_power_of_two(), height.next_power_of_two());
+                let levels = 32 - pw.max(ph).leading_zeros();
+                i.hiz = Some(self.device.create_texture(&wgpu::TextureDescriptor {
+                    label: Some("epbr hi-z"),
+                    size: wgpu::Extent3d { width: pw, height: ph, depth_or_array_layers: 1 },
+                    mip_level_count: levels,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format: wgpu::TextureFormat::R32Float,
+                    usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
+                    view_formats: &[],
+                }));
+            }
         }
         if needs_environment {
             let e = self.settings.environment;
@@ -571,7 +625,8 @@ impl Compositor {
         }
         let needs_environment = plan.background_blurs > 0 && inputs.background.is_none() && inputs.radiance.is_none()
             || f.transparent_pixels > 0 && inputs.background.is_none() && inputs.radiance.is_none();
-        self.ensure_intermediate(w, h, needs_environment);
+        let needs_hiz = plan.runs(Pass::BuildHiz);
+        self.ensure_intermediate(w, h, needs_environment, needs_hiz);
 
         let mut flags = 0;
         if f.mirror_distance_given {
@@ -604,6 +659,7 @@ impl Compositor {
         let mirror_blurred = view(&inter.mirror_blurred);
         let bg = [view(&inter.background_a), view(&inter.background_b)];
         let environment = inter.environment.as_ref().map(view);
+        let hiz_texture = if needs_hiz { inter.hiz.clone() } else { None };
         let dummy = view(&self.dummy);
         let lut = view(&self.lut_texture);
         let burley = view(&self.burley_texture);
@@ -635,11 +691,44 @@ impl Compositor {
                     &diffuse
                 }
             };
-            let g = self.bind(
-                "ssrt",
-                &[(1, inputs.depth), (2, inputs.normal), (3, radiance_view), (4, &traced), (5, inputs.irradiance)],
-            );
-            self.dispatch(encoder, PipelineKey::TraceMirror, "trace_mirror", &g, w, h);
+            if let Some(hiz) = hiz_texture.as_ref() {
+                // Level 0 covers the padded power-of-two extent (padding = +∞).
+                let level_view = |l: u32| {
+                    hiz.create_view(&wgpu::TextureViewDescriptor {
+                        base_mip_level: l,
+                        mip_level_count: Some(1),
+                        ..Default::default()
+                    })
+                };
+                let v0 = level_view(0);
+                let g = self.bind("hiz_base", &[(1, inputs.depth), (2, inputs.normal), (8, &v0)]);
+                self.dispatch(encoder, PipelineKey::BuildHiz, "build_hiz", &g, hiz.width(), hiz.height());
+                for l in 1..hiz.mip_level_count() {
+                    let (src, dst) = (level_view(l - 1), level_view(l));
+                    let g = self.bind("hiz_level", &[(7, &src), (8, &dst)]);
+                    let (lw, lh) = ((hiz.width() >> l).max(1), (hiz.height() >> l).max(1));
+                    self.dispatch(encoder, PipelineKey::BuildHizLevel, "build_hiz", &g, lw, lh);
+                }
+                let all = view(hiz);
+                let g = self.bind(
+                    "ssrt_hiz",
+                    &[
+                        (1, inputs.depth),
+                        (2, inputs.normal),
+                        (3, radiance_view),
+                        (4, &traced),
+                        (5, inputs.irradiance),
+                        (6, &all),
+                    ],
+                );
+                self.dispatch(encoder, PipelineKey::TraceMirrorHiz, "trace_mirror", &g, w, h);
+            } else {
+                let g = self.bind(
+                    "ssrt",
+                    &[(1, inputs.depth), (2, inputs.normal), (3, radiance_view), (4, &traced), (5, inputs.irradiance)],
+                );
+                self.dispatch(encoder, PipelineKey::TraceMirror, "trace_mirror", &g, w, h);
+            }
         }
         let mirror_src: &wgpu::TextureView = match inputs.mirror {
             Some(m) if !plan.trace_radiance => m,
