@@ -187,19 +187,27 @@ fn measure(timer: &Timer, scene: &Scene, v: &Variant, repeats: usize) -> Result<
     }
 }
 
+/// Presets, then sweeps of one knob at a time around the balanced preset (f16 layers).
 fn variants(quick: bool) -> Vec<Variant> {
     let v = |label: String, knob: &'static str, settings: Settings| Variant {
         label,
         knob,
         settings,
-        precision: Precision::F32,
+        precision: Precision::F16,
         traced: false,
     };
     let base = Quality::Balanced.settings();
+    let preset = |q: Quality, label: &str| Variant {
+        label: label.into(),
+        knob: "preset",
+        settings: q.settings(),
+        precision: q.precision(),
+        traced: false,
+    };
     let mut out = vec![
-        v("preset draft".into(), "preset", Quality::Draft.settings()),
-        v("preset balanced".into(), "preset", base),
-        v("preset reference".into(), "preset", Quality::Reference.settings()),
+        preset(Quality::Draft, "preset draft"),
+        preset(Quality::Balanced, "preset balanced"),
+        preset(Quality::Reference, "preset reference"),
     ];
     let taps: &[u32] = if quick { &[4, 16] } else { &[2, 4, 8, 16, 32] };
     for &t in taps {
@@ -208,10 +216,10 @@ fn variants(quick: bool) -> Vec<Variant> {
     out.push(v("kernel exact 2D".into(), "kernel", Settings { kernel_mode: KernelMode::Exact2d, ..base }));
     out.push(v("shape gaussian".into(), "shape", Settings { kernel_shape: KernelShape::Gaussian, ..base }));
     out.push(Variant {
-        label: "precision f16".into(),
+        label: "precision f32".into(),
         knob: "precision",
         settings: base,
-        precision: Precision::F16,
+        precision: Precision::F32,
         traced: false,
     });
     if !quick {
@@ -227,13 +235,16 @@ fn variants(quick: bool) -> Vec<Variant> {
     for &s in steps {
         let mut settings = base;
         settings.ssrt.max_steps = s;
-        out.push(Variant {
-            label: format!("ssrt {s} steps (traced)"),
-            knob: "ssrt",
-            settings,
-            precision: Precision::F32,
-            traced: true,
-        });
+        for hiz in [false, true] {
+            settings.ssrt.hiz = hiz;
+            out.push(Variant {
+                label: format!("ssrt{} {s} steps (traced)", if hiz { " Hi-Z" } else { "" }),
+                knob: "ssrt",
+                settings,
+                precision: Precision::F16,
+                traced: true,
+            });
+        }
     }
     out
 }
@@ -435,9 +446,12 @@ fn summarize(ms: &[Measurement]) -> Vec<Summary> {
             }
         })
         .collect();
-    // Pareto front over (time ↓, PSNR vs beauty ↑), among variants on the same input
-    // (traced SSRT variants solve a harder problem and form their own front).
-    let score = |s: &Summary| s.psnr_vs_beauty.unwrap_or(s.psnr_vs_reference);
+    // Pareto front over (time ↓, approximation PSNR vs the exact reference ↑), among
+    // variants on the same input (traced SSRT variants solve a harder problem and form
+    // their own front). Timing noise of repeated runs is a few percent, so a variant is
+    // dominated only by one at most as slow and as accurate that is faster by more than
+    // 5% or more accurate by more than 0.05 dB.
+    let score = |s: &Summary| s.psnr_vs_reference;
     for i in 0..out.len() {
         let traced = out[i].knob == "ssrt";
         let dominated = out.iter().enumerate().any(|(j, o)| {
@@ -445,7 +459,7 @@ fn summarize(ms: &[Measurement]) -> Vec<Summary> {
                 && (o.knob == "ssrt") == traced
                 && o.ms <= out[i].ms
                 && score(o) >= score(&out[i])
-                && (o.ms < out[i].ms || score(o) > score(&out[i]))
+                && (o.ms < 0.95 * out[i].ms || score(o) > score(&out[i]) + 0.05)
         });
         out[i].pareto = !dominated;
     }
@@ -621,9 +635,11 @@ fn plot(path: &Path, summaries: &[Summary], adapter: &str) -> Result<()> {
     let root = BitMapBackend::new(path, (1000, 640)).into_drawing_area();
     let err = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("plot: {e:?}");
     root.fill(&WHITE).map_err(err)?;
-    let score = |s: &Summary| s.psnr_vs_beauty.unwrap_or(s.psnr_vs_reference);
+    let score = |s: &Summary| s.psnr_vs_reference;
+    // The reference preset is the yardstick itself (100 dB by definition): off the chart.
+    let summaries: Vec<&Summary> = summaries.iter().filter(|s| s.psnr_vs_reference < 99.0).collect();
     let xs: Vec<f64> = summaries.iter().map(|s| s.ms.max(1e-3)).collect();
-    let ys: Vec<f64> = summaries.iter().map(score).collect();
+    let ys: Vec<f64> = summaries.iter().map(|s| score(s)).collect();
     let (x0, x1) =
         (xs.iter().copied().fold(f64::INFINITY, f64::min) * 0.7, xs.iter().copied().fold(0.0, f64::max) * 1.4);
     let (y0, y1) = (
@@ -637,7 +653,12 @@ fn plot(path: &Path, summaries: &[Summary], adapter: &str) -> Result<()> {
         .y_label_area_size(60)
         .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
         .map_err(err)?;
-    chart.configure_mesh().x_desc("ms per frame (log)").y_desc("PSNR vs path-traced beauty, dB").draw().map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("ms per frame (log)")
+        .y_desc("PSNR vs the exact CPU reference, dB (approximation error)")
+        .draw()
+        .map_err(err)?;
     for traced in [false, true] {
         let mut front: Vec<(f64, f64)> = summaries
             .iter()
@@ -652,7 +673,7 @@ fn plot(path: &Path, summaries: &[Summary], adapter: &str) -> Result<()> {
             .label(if traced { "Pareto front (traced mirror)" } else { "Pareto front (given mirror)" })
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
     }
-    for s in summaries {
+    for s in &summaries {
         let p = (s.ms.max(1e-3), score(s));
         let colour = if s.knob == "preset" {
             RED
@@ -739,6 +760,14 @@ fn markdown(
             c.ms_per_megapixel,
             c.gpu_bytes as f64 / (1 << 20) as f64,
             if passes.is_empty() { "—".into() } else { passes }
+        );
+    }
+    if let (Some(first), Some(last)) = (scaling.first(), scaling.last()) {
+        let ratio = last.ms_per_megapixel / first.ms_per_megapixel.max(1e-9);
+        let _ = writeln!(
+            s,
+            "\nCost per megapixel changes ×{ratio:.2} from {:.2} to {:.2} MP. Not linear by design: the kernel's footprint in pixels grows with the focal length in pixels (∝ image height), so until a lobe reaches `taps` pixels (then it is strided) or `max_radius_px` (then it is capped), larger frames pay more taps per pixel; the passes' fixed overhead (dispatch, bind groups) weighs most at small sizes. Memory is linear: 16 B × 9 inputs + 16 B × 4 own + intermediates per pixel.",
+            first.megapixels, last.megapixels
         );
     }
     let _ = writeln!(s, "\n## Separable vs exact 2D kernel by roughness band\n\nseparable {:.3} ms, exact {:.3} ms per frame (×{:.1}).\n\n| roughness | pixels | separable PSNR vs reference | exact PSNR vs reference |\n|---|---|---|---|", bands.separable_ms, bands.exact_ms, bands.exact_ms / bands.separable_ms.max(1e-9));

@@ -13,18 +13,29 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// Quality presets: documented bundles of settings.
+/// Quality presets: documented bundles of settings, chosen on the Pareto front of the
+/// trade study (docs/bench).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Quality {
-    /// 6 taps a side, Gaussian profile, 24 SSRT steps of 4 px, 16² tables.
+    /// 6 taps a side, Gaussian profile, 24 SSRT steps of 4 px, 16² tables, f16 layers.
     Draft,
-    /// 16 taps a side, GGX profile, 64 SSRT steps of 2 px, 32² tables (default).
+    /// 16 taps a side, GGX profile, 64 SSRT steps of 2 px, 32² tables, f16 layers
+    /// (default; f16 matched f32 to 0.01 dB and was faster).
     Balanced,
-    /// Exact 2D kernel, GGX profile, 256 SSRT steps of 1 px, 64² tables × 4096 samples.
+    /// Exact 2D kernel, GGX profile, 256 SSRT steps of 1 px, 64² tables × 4096 samples,
+    /// f32 layers.
     Reference,
 }
 
 impl Quality {
+    /// The GPU intermediate precision of this preset.
+    pub fn precision(self) -> epbr_gpu::Precision {
+        match self {
+            Quality::Reference => epbr_gpu::Precision::F32,
+            _ => epbr_gpu::Precision::F16,
+        }
+    }
+
     /// The settings of this preset.
     pub fn settings(self) -> Settings {
         let mut s = Settings::default();
@@ -173,9 +184,10 @@ pub struct CompositeArgs {
     /// unless given explicitly) or cpu (the reference).
     #[arg(long, value_enum)]
     pub backend: Option<Backend>,
-    /// Precision of GPU intermediate layers.
-    #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
-    pub precision: PrecisionArg,
+    /// Precision of GPU intermediate layers (default: the preset's; f16 values clamp at
+    /// 65504 in the blurred layers).
+    #[arg(long, value_enum)]
+    pub precision: Option<PrecisionArg>,
     /// Settings preset; individual knobs below override it.
     #[arg(long, value_enum, default_value_t = Quality::Balanced)]
     pub quality: Quality,
@@ -425,8 +437,9 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
         bail!("--mask limits --set/--scale edits, but none was given");
     }
     let precision = match args.precision {
-        PrecisionArg::F32 => epbr_gpu::Precision::F32,
-        PrecisionArg::F16 => epbr_gpu::Precision::F16,
+        Some(PrecisionArg::F32) => epbr_gpu::Precision::F32,
+        Some(PrecisionArg::F16) => epbr_gpu::Precision::F16,
+        None => args.quality.precision(),
     };
     if args.inputs.len() == 1 {
         // Check the output before opening a device: a bad path fails fast.
