@@ -116,9 +116,15 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     let f0 = mix(vec3<f32>(DIELECTRIC_F0), a, m);
     let mirror = textureLoad(mirror_tex, c, 0);
     var mirror_radiance = mirror.rgb;
-    if (has_flag(FLAG_FILL_IRRADIANCE)) {
+    if (has_flag(FLAG_FILL_IRRADIANCE) || has_flag(FLAG_FILL_LOBE)) {
+        // As epbr_core::reference::fill_uncovered.
         let a = clamp(mirror.a, 0.0, 1.0);
-        mirror_radiance = mirror.rgb * a + textureLoad(irradiance_tex, c, 0).rgb * (1.0 - a);
+        var weight = 1.0;
+        if (has_flag(FLAG_FILL_LOBE)) {
+            let s = sin(2.0 * atan(alpha_from_roughness(r)));
+            weight = s * s;
+        }
+        mirror_radiance = mirror.rgb + (textureLoad(irradiance_tex, c, 0).rgb - mirror.rgb) * ((1.0 - a) * weight);
     }
     out.specular = (f0 * lut.a + vec3<f32>(lut.b)) * mirror_radiance;
     return out;

@@ -132,7 +132,10 @@ fn setting_variants_match_reference() {
         ("few_taps", Settings { taps: 3, ..base }),
         ("exact_2d", Settings { kernel_mode: epbr_core::settings::KernelMode::Exact2d, max_radius_px: 16.0, ..base }),
         ("fill_irradiance", Settings { coverage_fill: epbr_core::settings::CoverageFill::Irradiance, ..base }),
-        ("fill_edges", Settings { coverage_fill: epbr_core::settings::CoverageFill::IrradianceWithEdges, ..base }),
+        (
+            "fill_renormalize",
+            Settings { coverage_fill: epbr_core::settings::CoverageFill::Renormalize, coverage_edges: false, ..base },
+        ),
     ] {
         check(name, &scene, &s, Precision::F32);
     }

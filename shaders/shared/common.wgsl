@@ -33,6 +33,7 @@ const FLAG_ENERGY_CONSERVATION: u32 = 16u;
 const FLAG_SINGLE_INTERFACE: u32 = 32u;
 const FLAG_BACKGROUND_GIVEN: u32 = 64u;
 const FLAG_FILL_IRRADIANCE: u32 = 128u;    // mirror.a is coverage; fill the rest with E
+const FLAG_FILL_LOBE: u32 = 512u;          // ... weighted by sin²(2·atan α)
 const FLAG_MISS_IRRADIANCE: u32 = 256u;    // SSRT misses return the pixel's irradiance
 
 const PI: f32 = 3.14159265358979;

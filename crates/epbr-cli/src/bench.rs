@@ -764,9 +764,16 @@ fn markdown(
     }
     if let (Some(first), Some(last)) = (scaling.first(), scaling.last()) {
         let ratio = last.ms_per_megapixel / first.ms_per_megapixel.max(1e-9);
+        let verdict = if (0.85..=1.15).contains(&ratio) {
+            "linear within 15%: per-pixel work dominates, and the kernels' extra taps at higher resolution are absorbed by the stride (a lobe wider than `taps` pixels is sampled with a stride, so taps per pixel stop growing) and the `max_radius_px` cap"
+        } else if ratio > 1.0 {
+            "super-linear: the kernel's footprint in pixels grows with the focal length in pixels (∝ image height), so until a lobe reaches `taps` pixels (then it is strided) or `max_radius_px` (then capped) larger frames pay more taps per pixel, and larger working sets fall out of cache"
+        } else {
+            "sub-linear: fixed per-pass overhead (dispatch, bind groups, submission) weighs most at small sizes"
+        };
         let _ = writeln!(
             s,
-            "\nCost per megapixel changes ×{ratio:.2} from {:.2} to {:.2} MP. Not linear by design: the kernel's footprint in pixels grows with the focal length in pixels (∝ image height), so until a lobe reaches `taps` pixels (then it is strided) or `max_radius_px` (then it is capped), larger frames pay more taps per pixel; the passes' fixed overhead (dispatch, bind groups) weighs most at small sizes. Memory is linear: 16 B × 9 inputs + 16 B × 4 own + intermediates per pixel.",
+            "\nCost per megapixel changes ×{ratio:.2} from {:.2} to {:.2} MP: {verdict}. Memory is linear in pixels: 9 Rgba32Float inputs, 4 outputs and the intermediates.",
             first.megapixels, last.megapixels
         );
     }

@@ -30,8 +30,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("double-interface lobe", Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..base }),
         ("gaussian", Settings { kernel_shape: KernelShape::Gaussian, ..base }),
         ("taps64", Settings { taps: 64, ..base }),
-        ("renormalize", Settings { coverage_fill: epbr_core::settings::CoverageFill::Renormalize, ..base }),
-        ("fill-edges", Settings { coverage_fill: epbr_core::settings::CoverageFill::IrradianceWithEdges, ..base }),
+        (
+            "renormalize",
+            Settings { coverage_fill: epbr_core::settings::CoverageFill::Renormalize, coverage_edges: false, ..base },
+        ),
+        ("irradiance-fill", Settings { coverage_fill: epbr_core::settings::CoverageFill::Irradiance, ..base }),
+        ("edges-renormalized", Settings { coverage_edges: false, ..base }),
         ("exact2d", Settings { kernel_mode: KernelMode::Exact2d, ..base }),
     ];
     let mut dirs: Vec<PathBuf> =

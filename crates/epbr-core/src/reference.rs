@@ -427,7 +427,7 @@ fn blur_axis(
                 let (ti, tj) = if axis == 0 { (i as isize + off, j as isize) } else { (i as isize, j as isize + off) };
                 let wt = weight_1d(settings.kernel_shape, t as f32 * stride / c);
                 if ti < 0 || tj < 0 || ti >= w as isize || tj >= h as isize {
-                    if settings.coverage_fill.edges_missing() {
+                    if settings.coverage_edges {
                         wall += wt;
                     }
                     continue;
@@ -498,7 +498,7 @@ pub fn blur_exact_2d(
             let mut sum = Vec3::ZERO;
             let mut wsum = 0.0f32;
             let mut wall = 0.0f32;
-            let edges_missing = settings.coverage_fill.edges_missing();
+            let edges_missing = settings.coverage_edges;
             for dy in -ry..=ry {
                 let tj = j as isize + dy;
                 for dx in -rx..=rx {
@@ -531,6 +531,12 @@ pub fn blur_exact_2d(
     out
 }
 
+/// Weight of E in the fill of [`CoverageFill::LobeIrradiance`]: sin²(2·atan α).
+#[inline]
+pub fn lobe_irradiance_weight(alpha: f32) -> f32 {
+    (2.0 * alpha.atan()).sin().powi(2)
+}
+
 /// Resolve coverage: the part of the lobe that found no data on the pixel's surface
 /// (alpha < 1) is filled per [`CoverageFill`].
 pub fn fill_uncovered(scene: &Scene, blurred: &[Vec4], settings: &Settings) -> Vec<Vec3> {
@@ -540,10 +546,12 @@ pub fn fill_uncovered(scene: &Scene, blurred: &[Vec4], settings: &Settings) -> V
         .enumerate()
         .map(|(idx, v)| {
             let a = v.w.clamp(0.0, 1.0);
-            match settings.coverage_fill {
-                CoverageFill::Renormalize => v.truncate(),
-                _ => v.truncate() * a + c.irradiance[idx] * (1.0 - a),
-            }
+            let weight = match settings.coverage_fill {
+                CoverageFill::Renormalize => 0.0,
+                CoverageFill::Irradiance => 1.0,
+                _ => lobe_irradiance_weight(crate::bsdf::alpha_from_roughness(c.roughness[idx])),
+            };
+            v.truncate() + (c.irradiance[idx] - v.truncate()) * ((1.0 - a) * weight)
         })
         .collect()
 }
@@ -735,7 +743,7 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     let mut blurred_background = background_src;
     if plan.background_blurs > 0 {
         let k: Vec<Ellipse> = fp.iter().map(|f| f.background).collect();
-        let free = Settings { coverage_fill: CoverageFill::Renormalize, ..*settings };
+        let free = Settings { coverage_fill: CoverageFill::Renormalize, coverage_edges: false, ..*settings };
         for _ in 0..plan.background_blurs {
             let src: Vec<Vec4> = blurred_background.iter().map(|m| m.extend(1.0)).collect();
             blurred_background = convolve(scene, None, &src, &k, &free).iter().map(|v| v.truncate()).collect();

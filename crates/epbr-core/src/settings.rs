@@ -60,25 +60,24 @@ impl TransmissionLobe {
 }
 
 /// What fills the part of a reflection lobe that finds no data on the pixel's own surface
-/// (taps on other surfaces, on empty pixels, or off the image).
+/// (taps on other surfaces, on empty pixels, or, with [`Settings::coverage_edges`], off
+/// the image). The blur carries the covered fraction a of the kernel's weight in alpha.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum CoverageFill {
     /// Renormalize over the taps that found data (the lobe shrinks to what is visible).
     Renormalize,
-    /// Fill the missing fraction with the pixel's irradiance E (the cosine-weighted mean
-    /// radiance of its hemisphere: what a lobe wider than the visible surface tends to);
-    /// off-image taps are renormalized.
+    /// Fill the uncovered fraction with the pixel's irradiance E (the cosine-weighted
+    /// hemisphere mean): right for lobes as wide as the cosine lobe, too bright for
+    /// narrow lobes under a sun.
     Irradiance,
-    /// As `Irradiance`, and off-image taps count as missing too.
-    IrradianceWithEdges,
-}
-
-impl CoverageFill {
-    /// Whether off-image taps count as missing.
-    pub fn edges_missing(self) -> bool {
-        matches!(self, CoverageFill::IrradianceWithEdges)
-    }
+    /// Fill the uncovered fraction with mix(visible lobe mean, E, w), w = sin²(2·atan α):
+    /// the GGX slope distribution holds half its mass within slope α, so half the
+    /// reflected lobe lies within 2·atan α of the mirror direction, and a cone of
+    /// half-angle θ holds sin²θ of the cosine-weighted hemisphere E averages. A narrow
+    /// lobe's missing part looks like its visible part; a wide one's like E. No fitted
+    /// constant.
+    LobeIrradiance,
 }
 
 /// What a traced mirror ray that finds no on-screen hit returns.
@@ -155,11 +154,14 @@ pub struct Settings {
     /// Largest kernel radius, pixels. Range 1–1024; default 64. Caps cost at grazing
     /// and for distant reflections.
     pub max_radius_px: f32,
-    /// What fills the uncovered part of a reflection lobe. Default renormalize: the
-    /// irradiance fill gains 0.3–0.7 dB on the Mitsuba scenes (area lights) but loses
-    /// 1.2 dB under a sun (Blender `studio`), where E is far brighter than the occluded
-    /// reflection. Cost: none (the coverage rides in the blur's alpha).
+    /// What fills the uncovered part of a reflection lobe. Default lobe-weighted
+    /// irradiance: +0.07 to +0.74 dB over renormalizing on all four shared scenes, where
+    /// the plain irradiance fill loses 1.1 dB under a sun. Cost: none (the coverage rides
+    /// in the blur's alpha).
     pub coverage_fill: CoverageFill,
+    /// Off-image taps count as missing coverage (else they are skipped and renormalized).
+    /// Default true: +0.01 to +0.1 dB on the shared scenes. Cost: none.
+    pub coverage_edges: bool,
     /// Bilateral plane-distance tolerance, fraction of depth. Range 0.001–1; default
     /// 0.02. Taps farther from the pixel's tangent plane are rejected (other surfaces).
     pub depth_tolerance: f32,
@@ -196,7 +198,8 @@ impl Default for Settings {
             taps: 16,
             radius_scale: 3.0,
             max_radius_px: 64.0,
-            coverage_fill: CoverageFill::Renormalize,
+            coverage_fill: CoverageFill::LobeIrradiance,
+            coverage_edges: true,
             depth_tolerance: 0.02,
             normal_power: 8.0,
             fallback_distance_scale: 2.0,

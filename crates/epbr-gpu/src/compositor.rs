@@ -641,9 +641,13 @@ impl Compositor {
         if inputs.background.is_some() {
             flags |= params::FLAG_BACKGROUND_GIVEN;
         }
-        let fill = self.settings.coverage_fill;
-        if plan.blur_mirror && fill != epbr_core::settings::CoverageFill::Renormalize {
-            flags |= params::FLAG_FILL_IRRADIANCE;
+        let coverage_edges = self.settings.coverage_edges;
+        if plan.blur_mirror {
+            flags |= match self.settings.coverage_fill {
+                epbr_core::settings::CoverageFill::Irradiance => params::FLAG_FILL_IRRADIANCE,
+                epbr_core::settings::CoverageFill::LobeIrradiance => params::FLAG_FILL_LOBE,
+                _ => 0,
+            };
         }
         let p = GpuParams::new(&self.settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
         self.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
@@ -759,7 +763,7 @@ impl Compositor {
                          bilateral: bool| {
             // Vertical first: see epbr_core::reference::convolve. Only the mirror blur
             // counts off-image taps as missing coverage (as the reference).
-            let edges_missing = bilateral && fill.edges_missing();
+            let edges_missing = bilateral && coverage_edges;
             if exact {
                 let g = this.bind("blur", &[(1, src), (2, ellipse), (3, inputs.depth), (4, inputs.normal), (5, dst)]);
                 let key = PipelineKey::BlurExact { bilateral, edges_missing, storage };

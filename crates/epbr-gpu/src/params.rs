@@ -20,6 +20,8 @@ pub const FLAG_SINGLE_INTERFACE: u32 = 32;
 pub const FLAG_BACKGROUND_GIVEN: u32 = 64;
 /// The blurred mirror's alpha is coverage; fill the rest with irradiance.
 pub const FLAG_FILL_IRRADIANCE: u32 = 128;
+/// The fill of uncovered lobe parts is weighted by sin²(2·atan α).
+pub const FLAG_FILL_LOBE: u32 = 512;
 /// SSRT misses return the pixel's irradiance.
 pub const FLAG_MISS_IRRADIANCE: u32 = 256;
 
