@@ -395,7 +395,7 @@ impl ChannelSource for FolderSource {
         camera.height = height;
         let needs_background = channels.transparency.iter().any(|t| *t > 0.0);
         if needs_background && channels.background.is_none() {
-            default("background", "transparency > 0 but no background file: the background is the opaque layer");
+            default("background", "transparency > 0 but no background file: what shows through is radiance.exr if given, else the environment colour");
         }
         let (scene, sanitized) = Scene::new(camera, channels);
         Ok(LoadedScene { scene, origins, sanitized })
