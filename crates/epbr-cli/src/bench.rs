@@ -272,7 +272,13 @@ fn load_scenes(dir: &Path, quick: bool) -> Result<Vec<SceneData>> {
         let render = std::fs::read_to_string(d.join("render_log.json"))
             .ok()
             .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .and_then(|j| Some((j["passes"]["beauty"]["spp"].as_f64()?, j["passes"]["beauty"]["seconds"].as_f64()?)));
+            .and_then(|j| {
+                // Mitsuba logs `passes.beauty.spp`; the Blender scene logs `passes.main.samples`.
+                let p = &j["passes"];
+                let spp = p["beauty"]["spp"].as_f64().or_else(|| p["main"]["samples"].as_f64())?;
+                let seconds = p["beauty"]["seconds"].as_f64().or_else(|| p["main"]["seconds"].as_f64())?;
+                Some((spp, seconds))
+            });
         out.push(SceneData { name, scene, beauty, halves, render });
     }
     Ok(out)
@@ -781,7 +787,7 @@ fn markdown(
     for b in &bands.bands {
         let _ = writeln!(s, "| {} | {} | {:.2} | {:.2} |", b.band, b.pixels, b.separable_psnr, b.exact_psnr);
     }
-    let _ = writeln!(s, "\n(The exact CPU reference is the `reference` preset: exact 2D kernel, 64² tables.)\n\n## Against path tracing (balanced preset)\n\n| scene | Mitsuba spp / s | reference noise PSNR | ours PSNR | equal-error spp | Mitsuba s at that spp | ours ms | time ratio |\n|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "\n(The exact CPU reference is the `reference` preset: exact 2D kernel, 64² tables.)\n\n## Against path tracing (balanced preset)\n\n| scene | path tracer spp / s | reference noise PSNR | ours PSNR | equal-error spp | path tracer s at that spp | ours ms | time ratio |\n|---|---|---|---|---|---|---|---|");
     for p in pt {
         let _ = writeln!(
             s,
@@ -797,7 +803,7 @@ fn markdown(
             p.time_ratio
         );
     }
-    let _ = writeln!(s, "\nNoise variance is taken as 1/spp (from the two half-sample renders); Mitsuba's times are on 2 CPU cores (render_log.json).\n\n## Stability\n\n{} cases of the extremes matrix (roughness × n·v × metallic × transparency × radiance): {} non-finite and {} negative output pixels, {} over the linear bound; white furnace maximum {:.5} (energy-conserving Lambert), {:.4} (default: Burley retro-reflection plus an unweighted coat).",
+    let _ = writeln!(s, "\nNoise variance is taken as 1/spp (from the two half-sample renders); the path tracers' times (Mitsuba 3; Blender Cycles for studio) are on 2 CPU cores (render_log.json).\n\n## Stability\n\n{} cases of the extremes matrix (roughness × n·v × metallic × transparency × radiance): {} non-finite and {} negative output pixels, {} over the linear bound; white furnace maximum {:.5} (energy-conserving Lambert), {:.4} (default: Burley retro-reflection plus an unweighted coat).",
         stability.cases, stability.non_finite, stability.negative, stability.over_bound, stability.furnace_conserving, stability.furnace_default);
     s
 }

@@ -391,31 +391,31 @@ fn write_layers(dir: &Path, input: &Path, loaded: &LoadedScene, layers: &Layers,
     let k = epbr_core::metrics::tonemap_scale(&layers.image);
     let grey = |v: &[f32]| v.iter().map(|x| Vec3::splat(*x)).collect::<Vec<_>>();
     let normal_vis: Vec<Vec3> = c.normal.iter().map(|n| *n * 0.5 + Vec3::splat(0.5)).collect();
-    let mut tiles: Vec<(Vec<Vec3>, f32)> = vec![
-        (c.albedo.clone(), 1.0),
-        (normal_vis, 1.0),
-        (grey(&c.roughness), 1.0),
-        (grey(&c.metallic), 1.0),
-        (grey(&c.transparency), 1.0),
-        (c.irradiance.clone(), k),
+    let mut tiles: Vec<(&str, Vec<Vec3>, f32)> = vec![
+        ("albedo", c.albedo.clone(), 1.0),
+        ("normal (camera)", normal_vis, 1.0),
+        ("roughness", grey(&c.roughness), 1.0),
+        ("metallic", grey(&c.metallic), 1.0),
+        ("transparency", grey(&c.transparency), 1.0),
+        ("irradiance", c.irradiance.clone(), k),
     ];
     if let Some(m) = &c.mirror {
-        tiles.push((m.clone(), k));
+        tiles.push(("mirror", m.clone(), k));
     }
     if let Some(b) = &c.background {
-        tiles.push((b.clone(), k));
+        tiles.push(("background", b.clone(), k));
     }
     tiles.extend([
-        (layers.diffuse.clone(), k),
-        (layers.specular.clone(), k),
-        (layers.transmission.clone(), k),
-        (layers.image.clone(), k),
+        ("diffuse layer", layers.diffuse.clone(), k),
+        ("specular layer", layers.specular.clone(), k),
+        ("transmission layer", layers.transmission.clone(), k),
+        ("composite", layers.image.clone(), k),
     ]);
     let cols = 4;
     let rows = tiles.len().div_ceil(cols);
     let (sw, sh) = (cols * w, rows * h);
     let mut bytes = vec![0u8; sw * sh * 3];
-    for (t, (px, scale)) in tiles.iter().enumerate() {
+    for (t, (_, px, scale)) in tiles.iter().enumerate() {
         let srgb = epbr_core::io::to_srgb8(px, *scale);
         let (ox, oy) = ((t % cols) * w, (t / cols) * h);
         for j in 0..h {
@@ -423,10 +423,36 @@ fn write_layers(dir: &Path, input: &Path, loaded: &LoadedScene, layers: &Layers,
             bytes[dst..dst + w * 3].copy_from_slice(&srgb[j * w * 3..(j + 1) * w * 3]);
         }
     }
+    label_tiles(&mut bytes, (sw, sh), (w, h), cols, tiles.iter().map(|t| t.0));
     let sheet = dir.join(format!("{name}_contact_sheet.png"));
     check_output(&sheet, args.force)?;
     write_png_bytes(&sheet, sw, sh, bytes)?;
     Ok(())
+}
+
+/// Write each tile's name in its top-left corner (white on a dark box). Labels are
+/// skipped on tiles too small to hold them.
+fn label_tiles<'a>(
+    bytes: &mut [u8],
+    sheet: (usize, usize),
+    tile: (usize, usize),
+    cols: usize,
+    names: impl Iterator<Item = &'a str>,
+) {
+    use plotters::prelude::*;
+    if tile.0 < 64 || tile.1 < 24 {
+        return;
+    }
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    let root = BitMapBackend::with_buffer(bytes, (sheet.0 as u32, sheet.1 as u32)).into_drawing_area();
+    let size = (tile.1 / 16).clamp(10, 18) as i32;
+    for (t, name) in names.enumerate() {
+        let (x, y) = (((t % cols) * tile.0) as i32, ((t / cols) * tile.1) as i32);
+        let width = (name.chars().count() as i32 * size * 6 / 10 + 8).min(tile.0 as i32);
+        let _ = root.draw(&Rectangle::new([(x, y), (x + width, y + size + 6)], BLACK.mix(0.6).filled()));
+        let _ = root.draw(&Text::new(name.to_string(), (x + 4, y + 3), ("sans-serif", size).into_font().color(&WHITE)));
+    }
+    let _ = root.present();
 }
 
 /// Run `epbr composite`.
