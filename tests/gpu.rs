@@ -339,3 +339,70 @@ fn too_large_frames_are_refused() {
     let err = compositor.encode(&mut encoder, &frame, &inputs, &epbr_gpu::FrameOutputs { image: &v, layers: None });
     assert!(matches!(err, Err(epbr_gpu::GpuError::LimitsExceeded { .. })), "{:?}", err.err());
 }
+
+#[test]
+fn unusable_textures_are_typed_errors() {
+    let Some(ctx) = context() else { return };
+    let scene = epbr_core::synthetic::scene(8, 6);
+    let frame = epbr_gpu::Frame {
+        width: 8,
+        height: 6,
+        fov_y: scene.camera.fov_y,
+        max_depth: 10.0,
+        features: epbr_core::plan::SceneFeatures::from_channels(&scene.channels),
+    };
+    let texture = |w: u32, h: u32, format: wgpu::TextureFormat, usage: wgpu::TextureUsages| {
+        ctx.device
+            .create_texture(&wgpu::TextureDescriptor {
+                label: None,
+                size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+            .create_view(&Default::default())
+    };
+    let sampled = wgpu::TextureUsages::TEXTURE_BINDING;
+    let good = texture(8, 6, wgpu::TextureFormat::Rgba16Float, sampled);
+    let small = texture(4, 6, wgpu::TextureFormat::Rgba16Float, sampled);
+    let out_ok = texture(8, 6, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::STORAGE_BINDING);
+    let out_bad = texture(8, 6, wgpu::TextureFormat::Rgba8Unorm, wgpu::TextureUsages::STORAGE_BINDING);
+    let inputs = |albedo| epbr_gpu::FrameInputs {
+        albedo,
+        normal: &good,
+        depth: &good,
+        material: &good,
+        irradiance: &good,
+        mirror: Some(&good),
+        background: Some(&good),
+        distances: Some(&good),
+        radiance: None,
+    };
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    let r = compositor.encode(
+        &mut encoder,
+        &frame,
+        &inputs(&small),
+        &epbr_gpu::FrameOutputs { image: &out_ok, layers: None },
+    );
+    assert!(matches!(r, Err(epbr_gpu::GpuError::InvalidTexture { name: "albedo", .. })), "{:?}", r.err());
+    let r = compositor.encode(
+        &mut encoder,
+        &frame,
+        &inputs(&good),
+        &epbr_gpu::FrameOutputs { image: &out_bad, layers: None },
+    );
+    assert!(matches!(r, Err(epbr_gpu::GpuError::InvalidTexture { name: "image", .. })), "{:?}", r.err());
+    // Rgba16Float inputs are fine: the same frame encodes.
+    let r = compositor.encode(
+        &mut encoder,
+        &frame,
+        &inputs(&good),
+        &epbr_gpu::FrameOutputs { image: &out_ok, layers: None },
+    );
+    assert!(r.is_ok(), "{:?}", r.err());
+}

@@ -592,6 +592,71 @@ impl Compositor {
         self.dispatched.push(name);
     }
 
+    /// Check the caller's textures before anything is recorded, so a wrong format, usage
+    /// or size is a typed error instead of a wgpu validation panic.
+    fn validate_textures(frame: &Frame, inputs: &FrameInputs, outputs: &FrameOutputs) -> Result<()> {
+        let check_size = |name: &'static str, t: &wgpu::Texture| -> Result<()> {
+            if t.width() < frame.width || t.height() < frame.height {
+                return Err(GpuError::InvalidTexture {
+                    name,
+                    reason: format!("is {}x{}, the frame is {}x{}", t.width(), t.height(), frame.width, frame.height),
+                });
+            }
+            Ok(())
+        };
+        let mut named: Vec<(&'static str, &wgpu::TextureView)> = vec![
+            ("albedo", inputs.albedo),
+            ("normal", inputs.normal),
+            ("depth", inputs.depth),
+            ("material", inputs.material),
+            ("irradiance", inputs.irradiance),
+        ];
+        for (name, v) in [
+            ("mirror", inputs.mirror),
+            ("background", inputs.background),
+            ("distances", inputs.distances),
+            ("radiance", inputs.radiance),
+        ] {
+            if let Some(v) = v {
+                named.push((name, v));
+            }
+        }
+        for (name, v) in named {
+            let t = v.texture();
+            check_size(name, t)?;
+            if !t.usage().contains(wgpu::TextureUsages::TEXTURE_BINDING) {
+                return Err(GpuError::InvalidTexture { name, reason: "lacks TEXTURE_BINDING usage".into() });
+            }
+            match t.format().sample_type(None, None) {
+                Some(wgpu::TextureSampleType::Float { .. }) => {}
+                other => {
+                    return Err(GpuError::InvalidTexture {
+                        name,
+                        reason: format!("format {:?} is not a float format (sample type {other:?})", t.format()),
+                    })
+                }
+            }
+        }
+        let mut outs = vec![("image", outputs.image)];
+        if let Some([d, s, t]) = outputs.layers {
+            outs.extend([("diffuse layer", d), ("specular layer", s), ("transmission layer", t)]);
+        }
+        for (name, v) in outs {
+            let t = v.texture();
+            check_size(name, t)?;
+            if t.format() != wgpu::TextureFormat::Rgba32Float {
+                return Err(GpuError::InvalidTexture {
+                    name,
+                    reason: format!("format {:?}, expected Rgba32Float", t.format()),
+                });
+            }
+            if !t.usage().contains(wgpu::TextureUsages::STORAGE_BINDING) {
+                return Err(GpuError::InvalidTexture { name, reason: "lacks STORAGE_BINDING usage".into() });
+            }
+        }
+        Ok(())
+    }
+
     /// Record the passes of one frame into `encoder`. Only the passes the frame's plan
     /// needs are built and dispatched. Submit the encoder with your frame.
     pub fn encode(
@@ -612,6 +677,7 @@ impl Compositor {
         if w == 0 || h == 0 {
             return Ok(());
         }
+        Self::validate_textures(frame, inputs, outputs)?;
         let plan = Plan::new(frame.features, &self.settings);
         let f = &frame.features;
         if f.mirror_given && inputs.mirror.is_none() {

@@ -33,6 +33,14 @@ pub enum GpuError {
     /// The device was lost or a GPU operation failed.
     #[error("device lost or GPU operation failed: {0}")]
     DeviceLost(String),
+    /// A caller's texture cannot be used as given.
+    #[error("texture '{name}': {reason}")]
+    InvalidTexture {
+        /// Which input or output.
+        name: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// An input the plan needs was not given.
     #[error("missing input texture: {0}")]
     MissingInput(&'static str),
