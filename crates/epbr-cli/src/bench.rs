@@ -46,7 +46,8 @@ pub struct BenchArgs {
     /// Timed runs per measurement (after one warm-up).
     #[arg(long)]
     pub repeats: Option<usize>,
-    /// Megapixels of the cost-scaling study (default 0.25 1 2 8; quick 0.25 1).
+    /// Megapixels of the cost-scaling study (default 0.25 1 2 8; quick 0.25 1); 2 and 8
+    /// are run as 1920×1080 and 3840×2160.
     #[arg(long, num_args = 1..)]
     pub megapixels: Vec<f32>,
 }
@@ -486,8 +487,15 @@ struct Scaling {
 fn cost_scaling(timer: &Timer, mps: Vec<f32>, repeats: usize) -> Result<Vec<Scaling>> {
     let mut out = Vec::new();
     for mp in mps {
-        let h = ((mp as f64 * 1e6 * 9.0 / 16.0).sqrt()).round().max(1.0) as usize;
-        let w = (h * 16 / 9).max(1);
+        // 2 and 8 MP are the standard 1920×1080 and 3840×2160 frames; others are 16:9.
+        let (w, h) = match mp {
+            m if (m - 2.0).abs() < 1e-3 => (1920, 1080),
+            m if (m - 8.0).abs() < 1e-3 => (3840, 2160),
+            m => {
+                let h = ((m as f64 * 1e6 * 9.0 / 16.0).sqrt()).round().max(1.0) as usize;
+                ((h * 16 / 9).max(1), h)
+            }
+        };
         let scene = epbr_core::synthetic::scene(w, h);
         let v = Variant {
             label: "balanced".into(),
