@@ -44,6 +44,48 @@ fn bilateral(c: vec2<i32>, t: vec2<i32>, pc: vec3<f32>, nc: vec3<f32>, dc: f32) 
     return exp(-plane * plane) * pow(facing, params.normal_power);
 }
 
+// Weighted gather with coverage accounting, shared by the separable and exact passes
+// (as epbr_core::reference's Gather).
+struct Gather {
+    sum: vec3<f32>,
+    wsum: f32,
+    wall: f32,
+}
+
+struct Centre {
+    c: vec2<i32>,
+    p: vec3<f32>,
+    n: vec3<f32>,
+    d: f32,
+}
+
+fn centre_of(c: vec2<i32>) -> Centre {
+    let d = textureLoad(depth_tex, c, 0).r;
+    return Centre(c, ray_dir(f32(c.x), f32(c.y)) * d, textureLoad(normal_tex, c, 0).xyz, d);
+}
+
+fn gather_tap(g_in: Gather, ctr: Centre, t: vec2<i32>, w0: f32) -> Gather {
+    var g = g_in;
+    if (!in_image(t)) {
+        if (EDGES_MISSING) {
+            g.wall = g.wall + w0;
+        }
+        return g;
+    }
+    g.wall = g.wall + w0;
+    let tap = textureLoad(src_tex, t, 0);
+    var w = w0;
+    if (!FIRST_PASS) {
+        w = w * tap.a;
+    }
+    if (BILATERAL && any(t != ctr.c)) {
+        w = w * bilateral(ctr.c, t, ctr.p, ctr.n, ctr.d);
+    }
+    g.sum = g.sum + tap.rgb * w;
+    g.wsum = g.wsum + w;
+    return g;
+}
+
 fn store(c: vec2<i32>, v: vec4<f32>) {
     textureStore(dst, c, min(v, vec4<f32>(F16_MAX)));
 }
@@ -63,36 +105,14 @@ fn blur(gid: vec3<u32>, axis: vec2<i32>) {
     }
     let stride = max(radius / f32(params.taps), 1.0);
     let n = i32(floor(radius / stride));
-    let dc = textureLoad(depth_tex, c, 0).r;
-    let nc = textureLoad(normal_tex, c, 0).xyz;
-    let pc = ray_dir(f32(c.x), f32(c.y)) * dc;
-    var sum = vec3<f32>(0.0);
-    var wsum = 0.0;
-    var wall = 0.0;
+    let ctr = centre_of(c);
+    var g = Gather(vec3<f32>(0.0), 0.0, 0.0);
     for (var k = -n; k <= n; k = k + 1) {
         let off = i32(floor(f32(k) * stride + 0.5));
-        let t = c + axis * off;
-        let w0 = weight_1d(f32(k) * stride / scale);
-        if (!in_image(t)) {
-            if (EDGES_MISSING) {
-                wall = wall + w0;
-            }
-            continue;
-        }
-        wall = wall + w0;
-        let tap = textureLoad(src_tex, t, 0);
-        var w = w0;
-        if (!FIRST_PASS) {
-            w = w * tap.a;
-        }
-        if (BILATERAL && off != 0) {
-            w = w * bilateral(c, t, pc, nc, dc);
-        }
-        sum = sum + tap.rgb * w;
-        wsum = wsum + w;
+        g = gather_tap(g, ctr, c + axis * off, weight_1d(f32(k) * stride / scale));
     }
-    if (wsum > 0.0) {
-        store(c, vec4<f32>(sum / wsum, wsum / wall));
+    if (g.wsum > 0.0) {
+        store(c, vec4<f32>(g.sum / g.wsum, g.wsum / g.wall));
     } else {
         store(c, vec4<f32>(centre.rgb, select(centre.a, 1.0, FIRST_PASS)));
     }
@@ -155,33 +175,16 @@ fn blur_exact_2d(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let rx = i32(floor(rxf));
     let ry = i32(floor(ryf));
-    let dc = textureLoad(depth_tex, c, 0).r;
-    let nc = textureLoad(normal_tex, c, 0).xyz;
-    let pc = ray_dir(f32(c.x), f32(c.y)) * dc;
-    var sum = vec3<f32>(0.0);
-    var wsum = 0.0;
-    var wall = 0.0;
+    let ctr = centre_of(c);
+    var g = Gather(vec3<f32>(0.0), 0.0, 0.0);
     for (var dy = -ry; dy <= ry; dy = dy + 1) {
         for (var dx = -rx; dx <= rx; dx = dx + 1) {
-            let t = c + vec2<i32>(dx, dy);
             let w0 = weight_2d(mahalanobis2(e, vec2<f32>(f32(dx), f32(dy))));
-            if (!in_image(t)) {
-                if (EDGES_MISSING) {
-                    wall = wall + w0;
-                }
-                continue;
-            }
-            wall = wall + w0;
-            var w = w0;
-            if (BILATERAL && (dx != 0 || dy != 0)) {
-                w = w * bilateral(c, t, pc, nc, dc);
-            }
-            sum = sum + textureLoad(src_tex, t, 0).rgb * w;
-            wsum = wsum + w;
+            g = gather_tap(g, ctr, c + vec2<i32>(dx, dy), w0);
         }
     }
-    if (wsum > 0.0) {
-        store(c, vec4<f32>(sum / wsum, wsum / wall));
+    if (g.wsum > 0.0) {
+        store(c, vec4<f32>(g.sum / g.wsum, g.wsum / g.wall));
     } else {
         store(c, vec4<f32>(centre.rgb, 1.0));
     }

@@ -33,27 +33,34 @@ fn surface(p: vec2<i32>) -> bool {
     return textureLoad(depth_tex, p, 0).r > 0.0;
 }
 
-@compute @workgroup_size(8, 8, 1)
-fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if (gid.x >= params.size.x || gid.y >= params.size.y) {
-        return;
-    }
-    let c = vec2<i32>(gid.xy);
+// The mirror ray of pixel c projected to the screen, clipped to a near plane; `valid`
+// is false where nothing was hit or the ray is degenerate (then `miss` is the answer).
+struct ScreenRay {
+    valid: bool,
+    miss: vec3<f32>,
+    origin: vec3<f32>,
+    h0: vec2<f32>,
+    delta: vec2<f32>,
+    k0: f32,
+    k1: f32,
+    screen_len: f32,
+}
+
+fn screen_ray(c: vec2<i32>) -> ScreenRay {
+    var out: ScreenRay;
+    out.valid = false;
+    out.miss = params.environment.rgb;
     let d = textureLoad(depth_tex, c, 0).r;
     let n = textureLoad(normal_tex, c, 0).xyz;
     if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
-        textureStore(traced_out, c, vec4<f32>(params.environment.rgb, FAR));
-        return;
+        return out;
     }
-    var miss = params.environment.rgb;
     if (has_flag(FLAG_MISS_IRRADIANCE)) {
-        miss = textureLoad(irradiance_tex, c, 0).rgb;
+        out.miss = textureLoad(irradiance_tex, c, 0).rgb;
     }
-    let env = vec4<f32>(miss, FAR);
     let ray = ray_dir(f32(c.x), f32(c.y));
     let p = ray * d;
-    let v = -ray;
-    let r_raw = mirror_direction(n, v);
+    let r_raw = mirror_direction(n, -ray);
     let r = select(n, normalize(r_raw), dot(r_raw, r_raw) > 0.0);
     let max_depth = max(params.max_depth, 1e-3);
     let origin = p + n * (1e-3 * max(-p.z, 1e-3));
@@ -61,38 +68,89 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
     let near = -1e-3 * max_depth;
     if (origin.z + r.z * ray_len > near) {
         if (abs(r.z) < 1e-12) {
-            textureStore(traced_out, c, env);
-            return;
+            return out;
         }
         ray_len = (near - origin.z) / r.z;
         if (ray_len <= 0.0) {
-            textureStore(traced_out, c, env);
-            return;
+            return out;
         }
     }
     let end = origin + r * ray_len;
     if (origin.z >= -1e-6 || end.z >= -1e-6) {
-        textureStore(traced_out, c, env);
+        return out;
+    }
+    out.origin = origin;
+    out.h0 = project(origin);
+    out.delta = project(end) - out.h0;
+    out.k0 = 1.0 / -origin.z;
+    out.k1 = 1.0 / -end.z;
+    out.screen_len = length(out.delta);
+    out.valid = out.screen_len >= 1e-6;
+    return out;
+}
+
+// Perspective-correct ray depth at screen parameter t.
+fn ray_depth(ray: ScreenRay, t: f32) -> f32 {
+    return 1.0 / (ray.k0 + (ray.k1 - ray.k0) * t);
+}
+
+// Bisection between lo (in front of the depth buffer) and hi (behind); returns hi.
+fn refine(ray: ScreenRay, lo_in: f32, hi_in: f32) -> f32 {
+    var lo = lo_in;
+    var hi = hi_in;
+    for (var k = 0u; k < params.ssrt_refine; k = k + 1u) {
+        let mid = 0.5 * (lo + hi);
+        let mq = pixel_at(ray.h0, ray.delta, mid);
+        if (mq.x < 0) {
+            break;
+        }
+        if (surface(mq) && ray_depth(ray, mid) >= planar_depth(mq)) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    return hi;
+}
+
+// Radiance and distance of a hit (border-faded towards the miss value).
+fn finish_hit(hit_in: vec2<i32>, q: vec2<i32>, origin: vec3<f32>, miss: vec3<f32>) -> vec4<f32> {
+    var hit = hit_in;
+    if (hit.x < 0) {
+        hit = q;
+    }
+    if (!surface(hit)) {
+        return vec4<f32>(miss, FAR);
+    }
+    let hp = ray_dir(f32(hit.x), f32(hit.y)) * textureLoad(depth_tex, hit, 0).r;
+    let dist = length(hp - origin);
+    let w = f32(params.size.x);
+    let h = f32(params.size.y);
+    let border = min(min(f32(hit.x), w - 1.0 - f32(hit.x)), min(f32(hit.y), h - 1.0 - f32(hit.y)));
+    let fade = clamp(border / max(0.05 * min(w, h), 1.0), 0.0, 1.0);
+    let rad = textureLoad(radiance_tex, hit, 0).rgb * fade + miss * (1.0 - fade);
+    return vec4<f32>(rad, dist);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
         return;
     }
-    let h0 = project(origin);
-    let h1 = project(end);
-    let k0 = 1.0 / -origin.z;
-    let k1 = 1.0 / -end.z;
-    let delta = h1 - h0;
-    let screen_len = length(delta);
-    if (screen_len < 1e-6) {
-        textureStore(traced_out, c, env);
+    let c = vec2<i32>(gid.xy);
+    let ray = screen_ray(c);
+    if (!ray.valid) {
+        textureStore(traced_out, c, vec4<f32>(ray.miss, FAR));
         return;
     }
-    let steps_needed = max(ceil(screen_len / params.ssrt_stride), 1.0);
+    let steps_needed = max(ceil(ray.screen_len / params.ssrt_stride), 1.0);
     let steps = u32(min(steps_needed, f32(params.ssrt_max_steps)));
     let dt = 1.0 / steps_needed;
-    let start = pixel_at(h0, delta, 0.0);
+    let start = pixel_at(ray.h0, ray.delta, 0.0);
     var t_prev = 0.0;
     for (var step = 1u; step <= steps; step = step + 1u) {
         let t = min(f32(step) * dt, 1.0);
-        let q = pixel_at(h0, delta, t);
+        let q = pixel_at(ray.h0, ray.delta, t);
         if (q.x < 0) {
             break;
         }
@@ -101,43 +159,15 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
             continue;
         }
         let scene_z = planar_depth(q);
-        let rz = 1.0 / (k0 + (k1 - k0) * t);
+        let rz = ray_depth(ray, t);
         if (surface(q) && rz >= scene_z && rz <= scene_z * (1.0 + params.ssrt_thickness)) {
-            var lo = t_prev;
-            var hi = t;
-            for (var k = 0u; k < params.ssrt_refine; k = k + 1u) {
-                let mid = 0.5 * (lo + hi);
-                let mq = pixel_at(h0, delta, mid);
-                if (mq.x < 0) {
-                    break;
-                }
-                let z = planar_depth(mq);
-                if (surface(mq) && 1.0 / (k0 + (k1 - k0) * mid) >= z) {
-                    hi = mid;
-                } else {
-                    lo = mid;
-                }
-            }
-            var hit = pixel_at(h0, delta, hi);
-            if (hit.x < 0) {
-                hit = q;
-            }
-            if (!surface(hit)) {
-                break;
-            }
-            let hp = ray_dir(f32(hit.x), f32(hit.y)) * textureLoad(depth_tex, hit, 0).r;
-            let dist = length(hp - origin);
-            let w = f32(params.size.x);
-            let h = f32(params.size.y);
-            let border = min(min(f32(hit.x), w - 1.0 - f32(hit.x)), min(f32(hit.y), h - 1.0 - f32(hit.y)));
-            let fade = clamp(border / max(0.05 * min(w, h), 1.0), 0.0, 1.0);
-            let rad = textureLoad(radiance_tex, hit, 0).rgb * fade + miss * (1.0 - fade);
-            textureStore(traced_out, c, vec4<f32>(rad, dist));
+            let hi = refine(ray, t_prev, t);
+            textureStore(traced_out, c, finish_hit(pixel_at(ray.h0, ray.delta, hi), q, ray.origin, ray.miss));
             return;
         }
         t_prev = t;
     }
-    textureStore(traced_out, c, env);
+    textureStore(traced_out, c, vec4<f32>(ray.miss, FAR));
 }
 
 // ---- Hi-Z variant -------------------------------------------------------------------
@@ -197,24 +227,6 @@ fn cell_exit(h0: vec2<f32>, delta: vec2<f32>, cell: vec2<i32>, size: f32) -> f32
     return min(tx, ty);
 }
 
-fn finish_hit(hit_in: vec2<i32>, q: vec2<i32>, origin: vec3<f32>, miss: vec3<f32>) -> vec4<f32> {
-    var hit = hit_in;
-    if (hit.x < 0) {
-        hit = q;
-    }
-    if (!surface(hit)) {
-        return vec4<f32>(miss, FAR);
-    }
-    let hp = ray_dir(f32(hit.x), f32(hit.y)) * textureLoad(depth_tex, hit, 0).r;
-    let dist = length(hp - origin);
-    let w = f32(params.size.x);
-    let h = f32(params.size.y);
-    let border = min(min(f32(hit.x), w - 1.0 - f32(hit.x)), min(f32(hit.y), h - 1.0 - f32(hit.y)));
-    let fade = clamp(border / max(0.05 * min(w, h), 1.0), 0.0, 1.0);
-    let rad = textureLoad(radiance_tex, hit, 0).rgb * fade + miss * (1.0 - fade);
-    return vec4<f32>(rad, dist);
-}
-
 // Pass `trace_mirror` (Hi-Z variant).
 @compute @workgroup_size(8, 8, 1)
 fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -222,71 +234,32 @@ fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let c = vec2<i32>(gid.xy);
-    let d = textureLoad(depth_tex, c, 0).r;
-    let n = textureLoad(normal_tex, c, 0).xyz;
-    if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
-        textureStore(traced_out, c, vec4<f32>(params.environment.rgb, FAR));
+    let ray = screen_ray(c);
+    if (!ray.valid) {
+        textureStore(traced_out, c, vec4<f32>(ray.miss, FAR));
         return;
     }
-    var miss = params.environment.rgb;
-    if (has_flag(FLAG_MISS_IRRADIANCE)) {
-        miss = textureLoad(irradiance_tex, c, 0).rgb;
-    }
-    let env = vec4<f32>(miss, FAR);
-    let ray = ray_dir(f32(c.x), f32(c.y));
-    let p = ray * d;
-    let v = -ray;
-    let r_raw = mirror_direction(n, v);
-    let r = select(n, normalize(r_raw), dot(r_raw, r_raw) > 0.0);
-    let max_depth = max(params.max_depth, 1e-3);
-    let origin = p + n * (1e-3 * max(-p.z, 1e-3));
-    var ray_len = params.ssrt_max_distance_scale * max_depth;
-    let near = -1e-3 * max_depth;
-    if (origin.z + r.z * ray_len > near) {
-        if (abs(r.z) < 1e-12) {
-            textureStore(traced_out, c, env);
-            return;
-        }
-        ray_len = (near - origin.z) / r.z;
-        if (ray_len <= 0.0) {
-            textureStore(traced_out, c, env);
-            return;
-        }
-    }
-    let end = origin + r * ray_len;
-    if (origin.z >= -1e-6 || end.z >= -1e-6) {
-        textureStore(traced_out, c, env);
-        return;
-    }
-    let h0 = project(origin);
-    let delta = project(end) - h0;
-    let k0 = 1.0 / -origin.z;
-    let k1 = 1.0 / -end.z;
-    let screen_len = length(delta);
-    if (screen_len < 1e-6) {
-        textureStore(traced_out, c, env);
-        return;
-    }
-    let nudge = 1e-3 / screen_len;
+    let nudge = 1e-3 / ray.screen_len;
     let top = i32(textureNumLevels(hiz_tex)) - 1;
     let w = f32(params.size.x);
     let h = f32(params.size.y);
-    var t = cell_exit(h0, delta, vec2<i32>(max(h0, vec2<f32>(0.0))), 1.0) + nudge;
+    var t = cell_exit(ray.h0, ray.delta, vec2<i32>(max(ray.h0, vec2<f32>(0.0))), 1.0) + nudge;
     var level = 0;
     for (var it = 0u; it < params.ssrt_max_steps; it = it + 1u) {
         if (t > 1.0) {
             break;
         }
-        let q = h0 + delta * t;
+        let q = ray.h0 + ray.delta * t;
         if (q.x < 0.0 || q.y < 0.0 || q.x >= w || q.y >= h) {
             break;
         }
         let size = f32(1 << u32(level));
         let cell = vec2<i32>(q / size);
-        let t_exit = min(cell_exit(h0, delta, cell, size), 1.0);
-        let z_in = 1.0 / (k0 + (k1 - k0) * t);
-        let z_out = 1.0 / (k0 + (k1 - k0) * t_exit);
+        let t_exit = min(cell_exit(ray.h0, ray.delta, cell, size), 1.0);
+        let z_in = ray_depth(ray, t);
+        let z_out = ray_depth(ray, t_exit);
         if (max(z_in, z_out) < textureLoad(hiz_tex, cell, level).r) {
+            // The whole segment is in front of everything in the cell: skip it.
             t = t_exit + nudge;
             level = min(level + 1, top);
         } else if (level > 0) {
@@ -294,25 +267,12 @@ fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
         } else {
             let z = planar_depth(cell);
             if (surface(cell) && max(z_in, z_out) >= z && min(z_in, z_out) <= z * (1.0 + params.ssrt_thickness)) {
-                var lo = t - nudge;
-                var hi = t_exit;
-                for (var k = 0u; k < params.ssrt_refine; k = k + 1u) {
-                    let mid = 0.5 * (lo + hi);
-                    let mq = pixel_at(h0, delta, mid);
-                    if (mq.x < 0) {
-                        break;
-                    }
-                    if (surface(mq) && 1.0 / (k0 + (k1 - k0) * mid) >= planar_depth(mq)) {
-                        hi = mid;
-                    } else {
-                        lo = mid;
-                    }
-                }
-                textureStore(traced_out, c, finish_hit(pixel_at(h0, delta, hi), cell, origin, miss));
+                let hi = refine(ray, t - nudge, t_exit);
+                textureStore(traced_out, c, finish_hit(pixel_at(ray.h0, ray.delta, hi), cell, ray.origin, ray.miss));
                 return;
             }
             t = t_exit + nudge;
         }
     }
-    textureStore(traced_out, c, env);
+    textureStore(traced_out, c, vec4<f32>(ray.miss, FAR));
 }

@@ -391,6 +391,50 @@ pub fn footprint(
     kernel::footprint(scene, settings, mirror_distance, background_distance)
 }
 
+/// Weighted gather of one output pixel with coverage accounting (shared by the
+/// separable and the exact kernels).
+struct Gather<'a> {
+    src: &'a [Vec4],
+    geometry: Option<&'a Geometry>,
+    settings: &'a Settings,
+    centre: usize,
+    sum: Vec3,
+    wsum: f32,
+    wall: f32,
+}
+
+impl<'a> Gather<'a> {
+    fn new(src: &'a [Vec4], geometry: Option<&'a Geometry>, settings: &'a Settings, centre: usize) -> Self {
+        Self { src, geometry, settings, centre, sum: Vec3::ZERO, wsum: 0.0, wall: 0.0 }
+    }
+
+    /// A tap at pixel `tap` (None = off the image) with profile weight `weight`.
+    #[inline]
+    fn add(&mut self, tap: Option<usize>, weight: f32) {
+        let Some(t) = tap else {
+            if self.settings.coverage_edges {
+                self.wall += weight;
+            }
+            return;
+        };
+        self.wall += weight;
+        let mut w = weight * self.src[t].w;
+        if let Some(g) = self.geometry {
+            if t != self.centre {
+                w *= g.bilateral(self.centre, t, self.settings);
+            }
+        }
+        self.sum += self.src[t].truncate() * w;
+        self.wsum += w;
+    }
+
+    /// rgb = Σ w·b·a·rgb / Σ w·b·a, alpha = coverage Σ w·b·a / Σ w; None when nothing
+    /// was gathered.
+    fn finish(&self) -> Option<Vec4> {
+        (self.wsum > 0.0).then(|| (self.sum / self.wsum).extend(self.wsum / self.wall))
+    }
+}
+
 /// One separable 1D pass along `axis` (0 = x, 1 = y) with per-pixel kernels.
 ///
 /// Alpha carries coverage: the fraction of the kernel's weight that found data on the
@@ -418,33 +462,19 @@ fn blur_axis(
             }
             let stride = (radius / settings.taps as f32).max(1.0);
             let n = (radius / stride).floor() as i32;
-            let mut sum = Vec3::ZERO;
-            let mut wsum = 0.0f32;
-            let mut wall = 0.0f32;
+            let mut gather = Gather::new(src, geometry, settings, idx);
             for t in -n..=n {
                 // floor(x + ½), not round(): the shader's round() is half-to-even.
                 let off = (t as f32 * stride + 0.5).floor() as isize;
                 let (ti, tj) = if axis == 0 { (i as isize + off, j as isize) } else { (i as isize, j as isize + off) };
-                let wt = weight_1d(settings.kernel_shape, t as f32 * stride / c);
-                if ti < 0 || tj < 0 || ti >= w as isize || tj >= h as isize {
-                    if settings.coverage_edges {
-                        wall += wt;
-                    }
-                    continue;
-                }
-                wall += wt;
-                let tidx = tj as usize * w + ti as usize;
-                let mut wt = wt * src[tidx].w;
-                if let Some(g) = geometry {
-                    if tidx != idx {
-                        wt *= g.bilateral(idx, tidx, settings);
-                    }
-                }
-                sum += src[tidx].truncate() * wt;
-                wsum += wt;
+                let inside = ti >= 0 && tj >= 0 && ti < w as isize && tj < h as isize;
+                gather.add(
+                    inside.then(|| tj as usize * w + ti as usize),
+                    weight_1d(settings.kernel_shape, t as f32 * stride / c),
+                );
             }
-            if wsum > 0.0 {
-                *px = (sum / wsum).extend(wsum / wall);
+            if let Some(v) = gather.finish() {
+                *px = v;
             }
         }
     });
@@ -495,36 +525,18 @@ pub fn blur_exact_2d(
                 continue;
             }
             let (rx, ry) = (rx.floor() as isize, ry.floor() as isize);
-            let mut sum = Vec3::ZERO;
-            let mut wsum = 0.0f32;
-            let mut wall = 0.0f32;
-            let edges_missing = settings.coverage_edges;
+            let mut gather = Gather::new(src, geometry, settings, idx);
             for dy in -ry..=ry {
                 let tj = j as isize + dy;
                 for dx in -rx..=rx {
                     let ti = i as isize + dx;
+                    let inside = ti >= 0 && tj >= 0 && ti < w as isize && tj < h as isize;
                     let q = k.mahalanobis2(Vec2::new(dx as f32, dy as f32));
-                    let wt = weight_2d(settings.kernel_shape, q);
-                    if ti < 0 || ti >= w as isize || tj < 0 || tj >= h as isize {
-                        if edges_missing {
-                            wall += wt;
-                        }
-                        continue;
-                    }
-                    wall += wt;
-                    let tidx = tj as usize * w + ti as usize;
-                    let mut wt = wt * src[tidx].w;
-                    if let Some(g) = geometry {
-                        if tidx != idx {
-                            wt *= g.bilateral(idx, tidx, settings);
-                        }
-                    }
-                    sum += src[tidx].truncate() * wt;
-                    wsum += wt;
+                    gather.add(inside.then(|| tj as usize * w + ti as usize), weight_2d(settings.kernel_shape, q));
                 }
             }
-            if wsum > 0.0 {
-                *px = (sum / wsum).extend(wsum / wall);
+            if let Some(v) = gather.finish() {
+                *px = v;
             }
         }
     });
