@@ -57,19 +57,25 @@ pub struct GpuScene {
     textures: Vec<(&'static str, wgpu::Texture)>,
 }
 
+/// A `w`×`h` `Rgba32Float` texture descriptor with `usage`.
+fn rgba32_desc(label: &str, w: u32, h: u32, usage: wgpu::TextureUsages) -> wgpu::TextureDescriptor<'_> {
+    wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage,
+        view_formats: &[],
+    }
+}
+
 fn upload(ctx: &Context, label: &'static str, w: u32, h: u32, data: &[[f32; 4]]) -> wgpu::Texture {
+    let usage = wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST;
     ctx.device.create_texture_with_data(
         &ctx.queue,
-        &wgpu::TextureDescriptor {
-            label: Some(label),
-            size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Float,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        },
+        &rgba32_desc(label, w, h, usage),
         wgpu::util::TextureDataOrder::LayerMajor,
         bytemuck::cast_slice(data),
     )
@@ -149,16 +155,8 @@ pub struct GpuOutput {
 }
 
 fn output_texture(ctx: &Context, label: &str, w: u32, h: u32) -> wgpu::Texture {
-    ctx.device.create_texture(&wgpu::TextureDescriptor {
-        label: Some(label),
-        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba32Float,
-        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
-        view_formats: &[],
-    })
+    let usage = wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC;
+    ctx.device.create_texture(&rgba32_desc(label, w, h, usage))
 }
 
 /// Read an `Rgba32Float` texture back to the CPU (rgb).
