@@ -2,6 +2,13 @@
 
 use glam::{Mat3, Mat4, Vec3};
 
+/// Focal length in pixels of an image `height` pixels tall with vertical field of view
+/// `fov_y` (radians): f = (H/2) / tan(fov_y/2). One pixel at the image centre subtends
+/// 1/f radians.
+pub fn focal_length_px(height: usize, fov_y: f32) -> f32 {
+    (height.max(1) as f32 * 0.5) / (fov_y * 0.5).tan().max(1e-6)
+}
+
 /// Space the normal channel is expressed in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -52,10 +59,9 @@ impl Camera {
         }
     }
 
-    /// Focal length in pixels: f = (H/2) / tan(fov_y/2). One pixel at the image centre
-    /// subtends 1/f radians.
+    /// Focal length in pixels, see [`focal_length_px`].
     pub fn focal_px(&self) -> f32 {
-        (self.height.max(1) as f32 * 0.5) / (self.fov_y * 0.5).tan().max(1e-6)
+        focal_length_px(self.height, self.fov_y)
     }
 
     /// Unit view ray (camera space) through the centre of pixel (i, j), j from the top:

@@ -11,7 +11,7 @@
 
 use crate::bsdf::{clamp_cos, f0_from_metallic, mirror_direction, DiffuseModel, DIELECTRIC_F0};
 use crate::kernel::{self, radius_px, weight_1d, weight_2d, Ellipse, Footprint};
-use crate::lut::SplitSumLut;
+use crate::lut::{LutEntry, SplitSumLut};
 use crate::plan::{Plan, SceneFeatures};
 use crate::scene::Scene;
 use crate::settings::{CoverageFill, KernelMode, MissFallback, Settings, SsrtSettings};
@@ -78,7 +78,7 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings) -> Tr
     let (w, h) = (c.width, c.height);
     let max_depth = c.depth.iter().copied().fold(0.0f32, f32::max);
     let geometry = Geometry::of(scene);
-    let hiz = settings.ssrt.hiz.then(|| build_hiz(scene));
+    let hiz = settings.ssrt.hiz.then(|| build_hiz_from(scene, &geometry));
     let mut out = Traced {
         radiance: vec![settings.environment; w * h],
         distance: vec![f32::INFINITY; w * h],
@@ -144,15 +144,19 @@ pub struct HiZ {
 
 /// The `build_hiz` pass: the min-depth pyramid SSRT's Hi-Z variant skips empty space with.
 pub fn build_hiz(scene: &Scene) -> HiZ {
+    build_hiz_from(scene, &Geometry::of(scene))
+}
+
+/// [`build_hiz`] from geometry already at hand.
+fn build_hiz_from(scene: &Scene, g: &Geometry) -> HiZ {
     let c = &scene.channels;
-    let g = Geometry::of(scene);
     let (pw, ph) = (c.width.max(1).next_power_of_two(), c.height.max(1).next_power_of_two());
     let mut base = vec![f32::INFINITY; pw * ph];
     for j in 0..c.height {
         for i in 0..c.width {
             let idx = j * c.width + i;
             if c.is_surface(idx) {
-                base[j * pw + i] = planar_depth(&g, idx);
+                base[j * pw + i] = planar_depth(g, idx);
             }
         }
     }
@@ -618,8 +622,9 @@ pub fn estimate_radiance(scene: &Scene, lut: &SplitSumLut, settings: &Settings) 
             let (i, j) = (idx % c.width, idx / c.width);
             let v = -scene.camera.ray_dir(i as f32, j as f32);
             let n_dot_v = clamp_cos(c.normal[idx].dot(v));
-            diffuse_term(scene, lut, settings, idx, n_dot_v)
-                + transmission_term(scene, lut, settings, idx, n_dot_v, background)
+            let e = lut.sample(n_dot_v, c.roughness[idx]);
+            diffuse_term(scene, settings, idx, &e)
+                + transmission_term(scene, lut, settings, idx, n_dot_v, &e, background)
         })
         .collect()
 }
@@ -627,12 +632,14 @@ pub fn estimate_radiance(scene: &Scene, lut: &SplitSumLut, settings: &Settings) 
 /// T·W_t·A·background for pixel `idx`, W_t capped by 1 − E_s: what is not reflected
 /// passes, at most (the transmission lobe may be narrower than the reflection lobe).
 #[inline]
+/// `e` is the table entry at the pixel's (n·v, roughness).
 fn transmission_term(
     scene: &Scene,
     lut: &SplitSumLut,
     settings: &Settings,
     idx: usize,
     n_dot_v: f32,
+    e: &LutEntry,
     background: Vec3,
 ) -> Vec3 {
     let c = &scene.channels;
@@ -641,7 +648,6 @@ fn transmission_term(
         return Vec3::ZERO;
     }
     let r = c.roughness[idx];
-    let e = lut.sample(n_dot_v, r);
     let reflected = e.a * DIELECTRIC_F0 + e.b;
     let wt = lut
         .transmittance(n_dot_v, settings.transmission_lobe.lobe_roughness(r), settings.thin_slab)
@@ -649,12 +655,12 @@ fn transmission_term(
     background * c.albedo[idx] * (t * wt)
 }
 
+/// (1−T)(1−M)·A·E·B_d for pixel `idx`; `e` is the table entry at its (n·v, roughness).
 #[inline]
-fn diffuse_term(scene: &Scene, lut: &SplitSumLut, settings: &Settings, idx: usize, n_dot_v: f32) -> Vec3 {
+fn diffuse_term(scene: &Scene, settings: &Settings, idx: usize, e: &LutEntry) -> Vec3 {
     let c = &scene.channels;
     let t = c.transparency[idx];
     let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
-    let e = lut.sample(n_dot_v, c.roughness[idx]);
     let mut factor = match settings.diffuse {
         DiffuseModel::Burley => e.burley,
         _ => 1.0,
@@ -691,10 +697,10 @@ pub fn composite(
             let a = c.albedo[idx];
             let r = c.roughness[idx];
             let e = lut.sample(n_dot_v, r);
-            let diffuse = diffuse_term(scene, lut, settings, idx, n_dot_v);
+            let diffuse = diffuse_term(scene, settings, idx, &e);
             let f0 = f0_from_metallic(a, m);
             let specular = (f0 * e.a + Vec3::splat(e.b)) * mirror[idx];
-            let transmission = transmission_term(scene, lut, settings, idx, n_dot_v, background[idx]);
+            let transmission = transmission_term(scene, lut, settings, idx, n_dot_v, &e, background[idx]);
             [diffuse + specular + transmission, diffuse, specular, transmission]
         })
         .collect();

@@ -57,7 +57,7 @@ pub struct Frame {
 impl Frame {
     /// Focal length in pixels, as [`epbr_core::Camera::focal_px`].
     pub fn focal_px(&self) -> f32 {
-        (self.height.max(1) as f32 * 0.5) / (self.fov_y * 0.5).tan().max(1e-6)
+        epbr_core::camera::focal_length_px(self.height as usize, self.fov_y)
     }
 }
 
@@ -689,8 +689,8 @@ impl Compositor {
         if (f.mirror_distance_given || f.background_distance_given) && inputs.distances.is_none() {
             return Err(GpuError::MissingInput("distances (features say they are given)"));
         }
-        let needs_environment = plan.background_blurs > 0 && inputs.background.is_none() && inputs.radiance.is_none()
-            || f.transparent_pixels > 0 && inputs.background.is_none() && inputs.radiance.is_none();
+        // Transparent pixels with nothing to show through them show the environment.
+        let needs_environment = f.transparent_pixels > 0 && inputs.background.is_none() && inputs.radiance.is_none();
         let needs_hiz = plan.runs(Pass::BuildHiz);
         self.ensure_intermediate(w, h, needs_environment, needs_hiz);
 
