@@ -25,10 +25,18 @@ fn cpu_passes(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("footprint", |b| b.iter(|| reference::footprint(&scene, &settings, &dm, &db)));
     g.bench_function("blur_vertical", |b| {
-        b.iter(|| reference::blur_vertical(&scene, Some(&geometry), &mirror, &kernels, &settings))
+        b.iter(|| reference::blur_vertical(&scene, Some(&geometry), None, &mirror, &kernels, &settings))
     });
     g.bench_function("blur_horizontal", |b| {
-        b.iter(|| reference::blur_horizontal(&scene, Some(&geometry), &mirror, &kernels, &settings))
+        b.iter(|| reference::blur_horizontal(&scene, Some(&geometry), None, &mirror, &kernels, &settings))
+    });
+    let plain: Vec<_> = mirror.iter().map(|v| v.truncate()).collect();
+    g.bench_function("fill_pull", |b| b.iter(|| reference::fill_pull(&scene, &geometry, &plain, &settings)));
+    let pyramid = reference::fill_pull(&scene, &geometry, &plain, &settings);
+    g.bench_function("fill_push", |b| b.iter(|| reference::fill_push(&scene, &pyramid, &settings)));
+    let fill = reference::fill_push(&scene, &pyramid, &settings);
+    g.bench_function("blur_vertical pull-push", |b| {
+        b.iter(|| reference::blur_vertical(&scene, Some(&geometry), Some(&fill), &mirror, &kernels, &settings))
     });
     g.bench_function("composite", |b| {
         let m: Vec<_> = mirror.iter().map(|v| v.truncate()).collect();

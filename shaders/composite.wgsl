@@ -118,13 +118,9 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     var mirror_radiance = mirror.rgb;
     if (has_flag(FLAG_FILL_IRRADIANCE) || has_flag(FLAG_FILL_LOBE)) {
         // As epbr_core::reference::fill_uncovered.
-        let a = clamp(mirror.a, 0.0, 1.0);
-        var weight = 1.0;
-        if (has_flag(FLAG_FILL_LOBE)) {
-            let s = sin(2.0 * atan(alpha_from_roughness(r)));
-            weight = s * s;
-        }
-        mirror_radiance = mirror.rgb + (textureLoad(irradiance_tex, c, 0).rgb - mirror.rgb) * ((1.0 - a) * weight);
+        let covered = clamp(mirror.a, 0.0, 1.0);
+        let e = textureLoad(irradiance_tex, c, 0).rgb;
+        mirror_radiance = mirror.rgb + (e - mirror.rgb) * ((1.0 - covered) * uncovered_irradiance_weight(r));
     }
     out.specular = (f0 * lut.a + vec3<f32>(lut.b)) * mirror_radiance;
     return out;

@@ -10,14 +10,22 @@ override BILATERAL: bool = true;
 // The first pass reads fresh input (coverage 1 whatever the texture's alpha holds); the
 // second reads the coverage the first wrote.
 override FIRST_PASS: bool = true;
-// Off-image taps count as missing coverage (CoverageFill::IrradianceWithEdges).
+// Off-image taps count as missing coverage (Settings::coverage_edges).
 override EDGES_MISSING: bool = false;
+// Pull-push hole filling (Settings::hole_fill): a tap in front of the centre's tangent
+// plane (an occluder) gives its rejected weight to the hidden surface's estimate from
+// fill_push, where that lies on the centre's plane.
+override HOLE_FILL: bool = false;
 
 @group(0) @binding(1) var src_tex: texture_2d<f32>;
 @group(0) @binding(2) var ellipse_tex: texture_2d<f32>;
 @group(0) @binding(3) var depth_tex: texture_2d<f32>;
 @group(0) @binding(4) var normal_tex: texture_2d<f32>;
 @group(0) @binding(5) var dst: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
+@group(0) @binding(6) var fill_tex: texture_2d<f32>;
+@group(0) @binding(7) var fill_position_tex: texture_2d<f32>;
+@group(0) @binding(8) var irradiance_tex: texture_2d<f32>;
+@group(0) @binding(9) var material_tex: texture_2d<f32>;
 
 // Largest finite f16: values are clamped before an f16 store so that HDR input never
 // overflows to infinity.
@@ -32,16 +40,40 @@ fn weight_1d(u: f32) -> f32 {
     return t * sqrt(t);
 }
 
-fn bilateral(c: vec2<i32>, t: vec2<i32>, pc: vec3<f32>, nc: vec3<f32>, dc: f32) -> f32 {
+struct Centre {
+    c: vec2<i32>,
+    p: vec3<f32>,
+    n: vec3<f32>,
+    d: f32,
+    // What a filled tap contributes: mix(F, E, w) with the centre's irradiance E and
+    // w = uncovered_irradiance_weight (HOLE_FILL only).
+    e: vec3<f32>,
+    ew: f32,
+}
+
+fn centre_of(c: vec2<i32>) -> Centre {
+    let d = textureLoad(depth_tex, c, 0).r;
+    var e = vec3<f32>(0.0);
+    var ew = 0.0;
+    if (HOLE_FILL) {
+        e = textureLoad(irradiance_tex, c, 0).rgb;
+        ew = uncovered_irradiance_weight(textureLoad(material_tex, c, 0).r);
+    }
+    return Centre(c, ray_dir(f32(c.x), f32(c.y)) * d, textureLoad(normal_tex, c, 0).xyz, d, e, ew);
+}
+
+// Bilateral weight of tap t and its signed plane distance in units of tol·depth
+// (> 1: the tap is an occluder in front of the centre's plane).
+fn bilateral(ctr: Centre, t: vec2<i32>) -> vec2<f32> {
     let dt = textureLoad(depth_tex, t, 0).r;
     if (dt <= 0.0) {
-        return 0.0;
+        return vec2<f32>(0.0, -1.0);
     }
     let nt = textureLoad(normal_tex, t, 0).xyz;
     let pt = ray_dir(f32(t.x), f32(t.y)) * dt;
-    let plane = abs(dot(nc, pt - pc)) / (params.depth_tolerance * dc);
-    let facing = max(dot(nc, nt), 0.0);
-    return exp(-plane * plane) * pow(facing, params.normal_power);
+    let signed_plane = dot(ctr.n, pt - ctr.p) / (params.depth_tolerance * ctr.d);
+    let facing = max(dot(ctr.n, nt), 0.0);
+    return vec2<f32>(exp(-signed_plane * signed_plane) * pow(facing, params.normal_power), signed_plane);
 }
 
 // Weighted gather with coverage accounting, shared by the separable and exact passes
@@ -50,18 +82,6 @@ struct Gather {
     sum: vec3<f32>,
     wsum: f32,
     wall: f32,
-}
-
-struct Centre {
-    c: vec2<i32>,
-    p: vec3<f32>,
-    n: vec3<f32>,
-    d: f32,
-}
-
-fn centre_of(c: vec2<i32>) -> Centre {
-    let d = textureLoad(depth_tex, c, 0).r;
-    return Centre(c, ray_dir(f32(c.x), f32(c.y)) * d, textureLoad(normal_tex, c, 0).xyz, d);
 }
 
 fn gather_tap(g_in: Gather, ctr: Centre, t: vec2<i32>, w0: f32) -> Gather {
@@ -79,7 +99,18 @@ fn gather_tap(g_in: Gather, ctr: Centre, t: vec2<i32>, w0: f32) -> Gather {
         w = w * tap.a;
     }
     if (BILATERAL && any(t != ctr.c)) {
-        w = w * bilateral(ctr.c, t, ctr.p, ctr.n, ctr.d);
+        let b = bilateral(ctr, t);
+        w = w * b.x;
+        if (HOLE_FILL && b.y > 1.0) {
+            let f = textureLoad(fill_tex, t, 0);
+            if (f.a > 0.0) {
+                let x = textureLoad(fill_position_tex, t, 0).xyz;
+                let plane = abs(dot(ctr.n, x - ctr.p)) / (params.depth_tolerance * ctr.d);
+                let wf = w0 * (1.0 - b.x) * exp(-plane * plane);
+                g.sum = g.sum + (f.rgb + (ctr.e - f.rgb) * ctr.ew) * wf;
+                g.wsum = g.wsum + wf;
+            }
+        }
     }
     g.sum = g.sum + tap.rgb * w;
     g.wsum = g.wsum + w;

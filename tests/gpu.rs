@@ -7,7 +7,7 @@
 use epbr_core::io::FolderSource;
 use epbr_core::metrics::psnr;
 use epbr_core::reference::composite_scene;
-use epbr_core::settings::{KernelShape, TransmissionLobe};
+use epbr_core::settings::{HoleFill, KernelShape, TransmissionLobe};
 use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
 use epbr_gpu::{Context, Precision};
 use glam::Vec3;
@@ -152,6 +152,16 @@ fn setting_variants_match_reference() {
             "fill_renormalize",
             Settings { coverage_fill: epbr_core::settings::CoverageFill::Renormalize, coverage_edges: false, ..base },
         ),
+        ("pull_push", Settings { hole_fill: HoleFill::PullPush, ..base }),
+        (
+            "pull_push_exact_2d",
+            Settings {
+                hole_fill: HoleFill::PullPush,
+                kernel_mode: epbr_core::settings::KernelMode::Exact2d,
+                max_radius_px: 16.0,
+                ..base
+            },
+        ),
     ] {
         check(name, &scene, &s, Precision::F32);
     }
@@ -201,6 +211,12 @@ fn shared_scenes_match_reference() {
         .expect("assets")
         .scene;
     check("assets_shopfront", &scene, &Settings::default(), Precision::F32);
+    let pull_push = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
+    check("assets_shopfront_pull_push", &scene, &pull_push, Precision::F32);
+    check("assets_shopfront_pull_push_f16", &scene, &pull_push, Precision::F16);
+    let odd = epbr_core::synthetic::scene(37, 23);
+    check("pull_push_37x23", &odd, &pull_push, Precision::F32);
+    check("pull_push_1x1", &epbr_core::synthetic::scene(1, 1), &pull_push, Precision::F32);
 }
 
 #[test]
@@ -268,6 +284,14 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let double = Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..Settings::default() };
     let out = epbr_gpu::composite_scene(ctx, &glass, &double, Precision::F32).expect("gpu");
     assert_eq!(out.dispatched.len(), 8, "{:?}", out.dispatched);
+
+    // Pull-push: one pull per pyramid level (32×24 pads to 32×32: 5 levels), one push.
+    let pull_push = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
+    let out = epbr_gpu::composite_scene(ctx, &opaque, &pull_push, Precision::F32).expect("gpu");
+    let mut expected = vec!["footprint"];
+    expected.extend(["fill_pull"; 5]);
+    expected.extend(["fill_push", "blur_vertical", "blur_horizontal", "composite"]);
+    assert_eq!(out.dispatched, expected);
 
     let mut smooth = opaque.clone();
     smooth.channels.roughness.iter_mut().for_each(|r| *r = 0.0);

@@ -33,6 +33,8 @@ fn entry_points_are_the_reference_pass_names() {
         "blur_exact_2d",
         "composite",
         "estimate_radiance",
+        "fill_pull",
+        "fill_push",
     ] {
         assert!(names.iter().any(|n| n == pass), "no entry point {pass}");
     }

@@ -72,6 +72,17 @@ fn ray_dir(i: f32, j: f32) -> vec3<f32> {
     return normalize(vec3<f32>(x / f, y / f, -1.0));
 }
 
+// Weight of E in the estimate of a lobe part without data, as
+// epbr_core::reference::uncovered_irradiance_weight: 1 (irradiance fill), sin²(2·atan α)
+// (lobe-weighted fill) or 0 (renormalize).
+fn uncovered_irradiance_weight(r: f32) -> f32 {
+    if (has_flag(FLAG_FILL_LOBE)) {
+        let s = sin(2.0 * atan(alpha_from_roughness(r)));
+        return s * s;
+    }
+    return select(0.0, 1.0, has_flag(FLAG_FILL_IRRADIANCE));
+}
+
 fn in_image(p: vec2<i32>) -> bool {
     return p.x >= 0 && p.y >= 0 && p.x < i32(params.size.x) && p.y < i32(params.size.y);
 }

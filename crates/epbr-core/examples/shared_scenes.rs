@@ -37,6 +37,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("irradiance-fill", Settings { coverage_fill: epbr_core::settings::CoverageFill::Irradiance, ..base }),
         ("edges-renormalized", Settings { coverage_edges: false, ..base }),
         ("exact2d", Settings { kernel_mode: KernelMode::Exact2d, ..base }),
+        ("pull-push", Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..base }),
+        (
+            "pull-push-renormalize",
+            Settings {
+                hole_fill: epbr_core::settings::HoleFill::PullPush,
+                coverage_fill: epbr_core::settings::CoverageFill::Renormalize,
+                coverage_edges: false,
+                ..base
+            },
+        ),
     ];
     let mut dirs: Vec<PathBuf> =
         std::fs::read_dir(&root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
@@ -49,7 +59,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (_, _, h1) = read_rgb_exr(&dir.join("beauty_half1.exr"), 1 << 28)?;
         print!("{name:10} noise floor {:.1} dB |", psnr_tonemapped(&h0, &h1));
         for (label, s) in &variants {
-            if only.as_deref().is_some_and(|o| o != *label) && *label != "default" {
+            if only.as_deref().is_some_and(|o| !o.split(',').any(|o| o == *label)) && *label != "default" {
                 continue;
             }
             let t = std::time::Instant::now();

@@ -78,6 +78,10 @@ pub enum Pass {
     TraceMirror,
     /// Per-pixel kernel ellipses.
     Footprint,
+    /// Farther-surface pyramid of the mirror layer (one dispatch per level on the GPU).
+    FillPull,
+    /// Per-pixel estimate of the surface hidden behind each pixel, from the pyramid.
+    FillPush,
     /// Horizontal blur of the mirror layer.
     BlurMirrorHorizontal,
     /// Vertical blur of the mirror layer.
@@ -144,6 +148,11 @@ impl Plan {
         }
         if blur_mirror || background_blurs > 0 {
             add(Pass::Footprint, "some lobe is wider than a pixel".into());
+        }
+        if blur_mirror && settings.hole_fill == crate::settings::HoleFill::PullPush {
+            let why = "hole_fill = pull-push: extrapolate occluded glossy surfaces before the blur".to_string();
+            add(Pass::FillPull, why.clone());
+            add(Pass::FillPush, why);
         }
         if blur_mirror {
             let why = format!("roughness up to {:.3} > {:.3}", features.max_roughness, rmin);

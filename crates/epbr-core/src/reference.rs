@@ -12,7 +12,7 @@
 use crate::bsdf::{clamp_cos, f0_from_metallic, mirror_direction, DiffuseModel, DIELECTRIC_F0};
 use crate::kernel::{self, radius_px, weight_1d, weight_2d, Ellipse, Footprint};
 use crate::lut::{LutEntry, SplitSumLut};
-use crate::plan::{Plan, SceneFeatures};
+use crate::plan::{Pass, Plan, SceneFeatures};
 use crate::scene::Scene;
 use crate::settings::{CoverageFill, KernelMode, MissFallback, Settings, SsrtSettings};
 use glam::{Vec2, Vec3, Vec4};
@@ -40,6 +40,22 @@ impl Geometry {
             })
             .collect();
         Self { position, normal: c.normal.clone(), depth: c.depth.clone() }
+    }
+
+    /// Plane weight exp(−(|n_c·(x − p_c)| / (tol·d_c))²) of a camera-space point `x` for
+    /// centre `c`: 1 on the centre's tangent plane.
+    #[inline]
+    pub fn plane_weight(&self, c: usize, x: Vec3, settings: &Settings) -> f32 {
+        let plane = self.normal[c].dot(x - self.position[c]).abs() / (settings.depth_tolerance * self.depth[c]);
+        (-plane * plane).exp()
+    }
+
+    /// Whether tap `t` lies in front of the centre's tangent plane by more than the plane
+    /// tolerance: a nearer object hiding the centre's surface there.
+    #[inline]
+    pub fn occludes(&self, c: usize, t: usize, settings: &Settings) -> bool {
+        self.depth[t] > 0.0
+            && self.normal[c].dot(self.position[t] - self.position[c]) > settings.depth_tolerance * self.depth[c]
     }
 
     /// Bilateral weight of tap `t` for centre `c`.
@@ -400,16 +416,44 @@ pub fn footprint(
 struct Gather<'a> {
     src: &'a [Vec4],
     geometry: Option<&'a Geometry>,
+    fill: Option<&'a HoleFillImage>,
     settings: &'a Settings,
     centre: usize,
+    /// What a filled tap contributes: mix(F, E_c, w_c) = F + (E_c − F)·w_c.
+    fill_irradiance: Vec3,
+    fill_irradiance_weight: f32,
     sum: Vec3,
     wsum: f32,
     wall: f32,
 }
 
 impl<'a> Gather<'a> {
-    fn new(src: &'a [Vec4], geometry: Option<&'a Geometry>, settings: &'a Settings, centre: usize) -> Self {
-        Self { src, geometry, settings, centre, sum: Vec3::ZERO, wsum: 0.0, wall: 0.0 }
+    fn new(
+        scene: Option<&Scene>,
+        src: &'a [Vec4],
+        geometry: Option<&'a Geometry>,
+        fill: Option<&'a HoleFillImage>,
+        settings: &'a Settings,
+        centre: usize,
+    ) -> Self {
+        let (fill_irradiance, fill_irradiance_weight) = match (fill, scene) {
+            (Some(_), Some(sc)) => {
+                (sc.channels.irradiance[centre], uncovered_irradiance_weight(settings, sc.channels.roughness[centre]))
+            }
+            _ => (Vec3::ZERO, 0.0),
+        };
+        Self {
+            src,
+            geometry,
+            fill,
+            settings,
+            centre,
+            fill_irradiance,
+            fill_irradiance_weight,
+            sum: Vec3::ZERO,
+            wsum: 0.0,
+            wall: 0.0,
+        }
     }
 
     /// A tap at pixel `tap` (None = off the image) with profile weight `weight`.
@@ -425,7 +469,16 @@ impl<'a> Gather<'a> {
         let mut w = weight * self.src[t].w;
         if let Some(g) = self.geometry {
             if t != self.centre {
-                w *= g.bilateral(self.centre, t, self.settings);
+                let b = g.bilateral(self.centre, t, self.settings);
+                w *= b;
+                // The rejected part of the tap takes the hidden surface's extrapolated
+                // value where that lies on the centre's tangent plane.
+                if let Some(f) = self.fill.filter(|f| f.color[t].w > 0.0 && g.occludes(self.centre, t, self.settings)) {
+                    let wf = weight * (1.0 - b) * g.plane_weight(self.centre, f.position[t], self.settings);
+                    let v = f.color[t].truncate();
+                    self.sum += (v + (self.fill_irradiance - v) * self.fill_irradiance_weight) * wf;
+                    self.wsum += wf;
+                }
             }
         }
         self.sum += self.src[t].truncate() * w;
@@ -448,6 +501,7 @@ impl<'a> Gather<'a> {
 fn blur_axis(
     scene: &Scene,
     geometry: Option<&Geometry>,
+    fill: Option<&HoleFillImage>,
     src: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
@@ -466,7 +520,7 @@ fn blur_axis(
             }
             let stride = (radius / settings.taps as f32).max(1.0);
             let n = (radius / stride).floor() as i32;
-            let mut gather = Gather::new(src, geometry, settings, idx);
+            let mut gather = Gather::new(Some(scene), src, geometry, fill, settings, idx);
             for t in -n..=n {
                 // floor(x + ½), not round(): the shader's round() is half-to-even.
                 let off = (t as f32 * stride + 0.5).floor() as isize;
@@ -490,22 +544,24 @@ fn blur_axis(
 pub fn blur_horizontal(
     scene: &Scene,
     geometry: Option<&Geometry>,
+    fill: Option<&HoleFillImage>,
     src: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
 ) -> Vec<Vec4> {
-    blur_axis(scene, geometry, src, kernels, settings, 0)
+    blur_axis(scene, geometry, fill, src, kernels, settings, 0)
 }
 
 /// The `blur_vertical` pass: 1D blur along y with each pixel's kernel scale √C_yy.
 pub fn blur_vertical(
     scene: &Scene,
     geometry: Option<&Geometry>,
+    fill: Option<&HoleFillImage>,
     src: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
 ) -> Vec<Vec4> {
-    blur_axis(scene, geometry, src, kernels, settings, 1)
+    blur_axis(scene, geometry, fill, src, kernels, settings, 1)
 }
 
 /// The exact, oriented, non-separable 2D convolution: every pixel within the radius,
@@ -513,6 +569,7 @@ pub fn blur_vertical(
 pub fn blur_exact_2d(
     scene: &Scene,
     geometry: Option<&Geometry>,
+    fill: Option<&HoleFillImage>,
     src: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
@@ -529,7 +586,7 @@ pub fn blur_exact_2d(
                 continue;
             }
             let (rx, ry) = (rx.floor() as isize, ry.floor() as isize);
-            let mut gather = Gather::new(src, geometry, settings, idx);
+            let mut gather = Gather::new(Some(scene), src, geometry, fill, settings, idx);
             for dy in -ry..=ry {
                 let tj = j as isize + dy;
                 for dx in -rx..=rx {
@@ -547,10 +604,194 @@ pub fn blur_exact_2d(
     out
 }
 
+/// Blur taps rejected by less than this fraction keep their data and take no fill (saves
+/// the fill's texture reads on the GPU for taps on the centre's own surface).
+pub const FILL_MIN_REJECTION: f32 = 0.01;
+
+/// One level of the farther-surface pyramid of [`fill_pull`].
+#[derive(Clone, Debug)]
+pub struct FillLevel {
+    /// Cells along x.
+    pub width: usize,
+    /// Cells along y.
+    pub height: usize,
+    /// rgb = mean mirror radiance of the cell's farthest surface, a = the fraction of the
+    /// cell it covers (0 = no surface).
+    pub color: Vec<Vec4>,
+    /// Mean camera-space position of that surface.
+    pub position: Vec<Vec3>,
+    /// Its mean unit normal.
+    pub normal: Vec<Vec3>,
+}
+
+/// The farther-surface pyramid: level ℓ (ℓ = 1…L, `levels[ℓ−1]`) has cells of 2^ℓ pixels
+/// over the image padded to powers of two (padding = no surface), as the GPU's mip chain.
+#[derive(Clone, Debug)]
+pub struct FillPyramid {
+    /// Levels 1…L.
+    pub levels: Vec<FillLevel>,
+}
+
+/// Output of [`fill_push`]: per pixel, the estimate of a surface hidden behind it.
+#[derive(Clone, Debug)]
+pub struct HoleFillImage {
+    /// rgb = extrapolated mirror radiance of the hidden surface, a = 1 where one was
+    /// found, 0 else.
+    pub color: Vec<Vec4>,
+    /// Its camera-space position at this pixel.
+    pub position: Vec<Vec3>,
+}
+
+/// Number of pyramid levels above the image: log₂ of the padded extent, at least 1.
+pub fn fill_levels(width: usize, height: usize) -> usize {
+    let p = width.max(height).max(1).next_power_of_two();
+    (p.trailing_zeros() as usize).max(1)
+}
+
+/// Merge up to four children (colour with coverage, position, normal) into one cell:
+/// keep the farthest child's surface f and the children on its tangent plane, weighted
+/// by coverage × exp(−(|n_f·(x_k − x_f)| / (tol·d_f))²)·max(0, n_f·n_k)^p (the blur's
+/// bilateral weight), coverage = Σ weights / 4. Mirrors `merge` in hole_fill.wgsl.
+fn merge(children: &[(Vec4, Vec3, Vec3)], settings: &Settings) -> (Vec4, Vec3, Vec3) {
+    let mut far: Option<usize> = None;
+    for (k, c) in children.iter().enumerate() {
+        if c.0.w > 0.0 && far.is_none_or(|f| c.1.length() > children[f].1.length()) {
+            far = Some(k);
+        }
+    }
+    let Some(f) = far else { return (Vec4::ZERO, Vec3::ZERO, Vec3::ZERO) };
+    let (xf, nf) = (children[f].1, children[f].2);
+    let tol = settings.depth_tolerance * xf.length();
+    let (mut rgb, mut pos, mut nrm, mut wsum) = (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, 0.0);
+    for c in children.iter().filter(|c| c.0.w > 0.0) {
+        let plane = nf.dot(c.1 - xf).abs() / tol;
+        let w = c.0.w * (-plane * plane).exp() * nf.dot(c.2).max(0.0).powf(settings.normal_power);
+        rgb += c.0.truncate() * w;
+        pos += c.1 * w;
+        nrm += c.2 * w;
+        wsum += w;
+    }
+    // wsum ≥ the far child's own coverage > 0.
+    (((rgb / wsum).extend(wsum / 4.0)), pos / wsum, nrm.normalize_or(nf))
+}
+
+/// The `fill_pull` pass (one GPU dispatch per level): build the farther-surface pyramid of
+/// the mirror layer. Level 1 merges 2×2 pixels (sky pixels have no surface), each further
+/// level 2×2 cells of the one below, by `merge`: a cell keeps the farthest surface among
+/// its children, so a nearer occluder gives way to the surface it hides.
+pub fn fill_pull(scene: &Scene, geometry: &Geometry, mirror: &[Vec3], settings: &Settings) -> FillPyramid {
+    let c = &scene.channels;
+    let (w, h) = (c.width, c.height);
+    let levels = fill_levels(w, h);
+    let (pw, ph) = (w.max(1).next_power_of_two(), h.max(1).next_power_of_two());
+    let mut out: Vec<FillLevel> = Vec::with_capacity(levels);
+    for l in 1..=levels {
+        let (lw, lh) = ((pw >> l).max(1), (ph >> l).max(1));
+        let cells: Vec<(Vec4, Vec3, Vec3)> = (0..lw * lh)
+            .into_par_iter()
+            .map(|cell| {
+                let (ci, cj) = (cell % lw, cell / lw);
+                let mut children = Vec::with_capacity(4);
+                for (a, b) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    let (i, j) = (2 * ci + a, 2 * cj + b);
+                    if l == 1 {
+                        if i < w && j < h {
+                            let idx = j * w + i;
+                            let cover = if geometry.depth[idx] > 0.0 { 1.0 } else { 0.0 };
+                            children.push((mirror[idx].extend(cover), geometry.position[idx], geometry.normal[idx]));
+                        }
+                    } else {
+                        let below = &out[l - 2];
+                        if i < below.width && j < below.height {
+                            let k = j * below.width + i;
+                            children.push((below.color[k], below.position[k], below.normal[k]));
+                        }
+                    }
+                }
+                merge(&children, settings)
+            })
+            .collect();
+        out.push(FillLevel {
+            width: lw,
+            height: lh,
+            color: cells.iter().map(|c| c.0).collect(),
+            position: cells.iter().map(|c| c.1).collect(),
+            normal: cells.iter().map(|c| c.2).collect(),
+        });
+    }
+    FillPyramid { levels: out }
+}
+
+/// The `fill_push` pass: for every surface pixel, walk the pyramid from the finest level
+/// up and take the first level whose bilinear neighbourhood holds a surface this pixel
+/// hides: a cell whose tangent plane (mean position x_c, normal n_c) meets the pixel's
+/// view ray r at t = n_c·x_c / n_c·r > d·(1 + `ssrt.thickness`). The fill is the
+/// coverage- and bilinear-weighted mean of those cells' colour and of the points r·t on
+/// their planes. Sky pixels and pixels that hide nothing get coverage 0.
+pub fn fill_push(scene: &Scene, pyramid: &FillPyramid, settings: &Settings) -> HoleFillImage {
+    let c = &scene.channels;
+    let w = c.width;
+    let px: Vec<(Vec4, Vec3)> = (0..c.len())
+        .into_par_iter()
+        .map(|idx| {
+            let d = c.depth[idx];
+            if d <= 0.0 {
+                return (Vec4::ZERO, Vec3::ZERO);
+            }
+            let (i, j) = ((idx % w) as f32, (idx / w) as f32);
+            let ray = scene.camera.ray_dir(i, j);
+            let behind = d * (1.0 + settings.ssrt.thickness);
+            for (k, level) in pyramid.levels.iter().enumerate() {
+                let scale = (1u32 << (k + 1)) as f32;
+                let (u, v) = ((i + 0.5) / scale - 0.5, (j + 0.5) / scale - 0.5);
+                let (x0, y0) = (u.floor(), v.floor());
+                let (fx, fy) = (u - x0, v - y0);
+                let (mut rgb, mut t_sum, mut wsum) = (Vec3::ZERO, 0.0, 0.0);
+                for (dx, dy, bw) in
+                    [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
+                {
+                    let cx = (x0 as i64 + dx).clamp(0, level.width as i64 - 1) as usize;
+                    let cy = (y0 as i64 + dy).clamp(0, level.height as i64 - 1) as usize;
+                    let cell = cy * level.width + cx;
+                    let col = level.color[cell];
+                    let n = level.normal[cell];
+                    let facing = n.dot(ray);
+                    if col.w <= 0.0 || facing > -crate::bsdf::COS_MIN {
+                        continue;
+                    }
+                    let t = n.dot(level.position[cell]) / facing;
+                    if t > behind && t.is_finite() {
+                        let a = bw * col.w;
+                        rgb += col.truncate() * a;
+                        t_sum += t * a;
+                        wsum += a;
+                    }
+                }
+                if wsum > 0.0 {
+                    return ((rgb / wsum).extend(1.0), ray * (t_sum / wsum));
+                }
+            }
+            (Vec4::ZERO, Vec3::ZERO)
+        })
+        .collect();
+    HoleFillImage { color: px.iter().map(|p| p.0).collect(), position: px.iter().map(|p| p.1).collect() }
+}
+
 /// Weight of E in the fill of [`CoverageFill::LobeIrradiance`]: sin²(2·atan α).
 #[inline]
 pub fn lobe_irradiance_weight(alpha: f32) -> f32 {
     (2.0 * alpha.atan()).sin().powi(2)
+}
+
+/// Weight of E in the estimate of a lobe part without data, per [`CoverageFill`]: 0
+/// (renormalize), 1 (irradiance) or [`lobe_irradiance_weight`].
+#[inline]
+pub fn uncovered_irradiance_weight(settings: &Settings, roughness: f32) -> f32 {
+    match settings.coverage_fill {
+        CoverageFill::Renormalize => 0.0,
+        CoverageFill::Irradiance => 1.0,
+        _ => lobe_irradiance_weight(crate::bsdf::alpha_from_roughness(roughness)),
+    }
 }
 
 /// Resolve coverage: the part of the lobe that found no data on the pixel's surface
@@ -562,11 +803,7 @@ pub fn fill_uncovered(scene: &Scene, blurred: &[Vec4], settings: &Settings) -> V
         .enumerate()
         .map(|(idx, v)| {
             let a = v.w.clamp(0.0, 1.0);
-            let weight = match settings.coverage_fill {
-                CoverageFill::Renormalize => 0.0,
-                CoverageFill::Irradiance => 1.0,
-                _ => lobe_irradiance_weight(crate::bsdf::alpha_from_roughness(c.roughness[idx])),
-            };
+            let weight = uncovered_irradiance_weight(settings, c.roughness[idx]);
             v.truncate() + (c.irradiance[idx] - v.truncate()) * ((1.0 - a) * weight)
         })
         .collect()
@@ -576,6 +813,7 @@ pub fn fill_uncovered(scene: &Scene, blurred: &[Vec4], settings: &Settings) -> V
 pub fn convolve(
     scene: &Scene,
     geometry: Option<&Geometry>,
+    fill: Option<&HoleFillImage>,
     src: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
@@ -585,10 +823,10 @@ pub fn convolve(
         // (depth and hence footprint change mostly with the image row on floors and
         // walls), so its inputs were blurred with nearly the centre pixel's own kernel.
         KernelMode::Separable => {
-            let tmp = blur_vertical(scene, geometry, src, kernels, settings);
-            blur_horizontal(scene, geometry, &tmp, kernels, settings)
+            let tmp = blur_vertical(scene, geometry, fill, src, kernels, settings);
+            blur_horizontal(scene, geometry, fill, &tmp, kernels, settings)
         }
-        KernelMode::Exact2d => blur_exact_2d(scene, geometry, src, kernels, settings),
+        KernelMode::Exact2d => blur_exact_2d(scene, geometry, fill, src, kernels, settings),
     }
 }
 
@@ -753,7 +991,10 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     let blurred_mirror = if plan.blur_mirror {
         let k: Vec<Ellipse> = fp.iter().map(|f| f.mirror).collect();
         let src: Vec<Vec4> = mirror.iter().map(|m| m.extend(1.0)).collect();
-        let blurred = convolve(scene, Some(&geometry), &src, &k, settings);
+        let fill = plan
+            .runs(Pass::FillPush)
+            .then(|| fill_push(scene, &fill_pull(scene, &geometry, &mirror, settings), settings));
+        let blurred = convolve(scene, Some(&geometry), fill.as_ref(), &src, &k, settings);
         fill_uncovered(scene, &blurred, settings)
     } else {
         mirror.clone()
@@ -764,7 +1005,7 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
         let free = Settings { coverage_fill: CoverageFill::Renormalize, coverage_edges: false, ..*settings };
         for _ in 0..plan.background_blurs {
             let src: Vec<Vec4> = blurred_background.iter().map(|m| m.extend(1.0)).collect();
-            blurred_background = convolve(scene, None, &src, &k, &free).iter().map(|v| v.truncate()).collect();
+            blurred_background = convolve(scene, None, None, &src, &k, &free).iter().map(|v| v.truncate()).collect();
         }
     }
     let layers = composite(scene, &lut, settings, &blurred_mirror, &blurred_background);

@@ -110,9 +110,26 @@ enum PipelineKey {
     BuildHiz,
     BuildHizLevel,
     Footprint,
-    Blur { horizontal: bool, bilateral: bool, first: bool, edges_missing: bool, storage: StorageFormat },
-    BlurExact { bilateral: bool, edges_missing: bool, storage: StorageFormat },
-    Composite { layers: bool },
+    FillPullBase,
+    FillPull,
+    FillPush,
+    Blur {
+        horizontal: bool,
+        bilateral: bool,
+        first: bool,
+        edges_missing: bool,
+        hole_fill: bool,
+        storage: StorageFormat,
+    },
+    BlurExact {
+        bilateral: bool,
+        edges_missing: bool,
+        hole_fill: bool,
+        storage: StorageFormat,
+    },
+    Composite {
+        layers: bool,
+    },
     EstimateRadiance,
 }
 
@@ -130,9 +147,20 @@ struct Intermediate {
     background_b: wgpu::Texture,
     environment: Option<wgpu::Texture>,
     hiz: Option<wgpu::Texture>,
+    hole_fill: Option<HoleFillTextures>,
 }
 
-const MAX_PASSES: u32 = 32;
+/// Pull-push hole filling: the farther-surface pyramid (mip m = level m+1) and the
+/// per-pixel fill.
+struct HoleFillTextures {
+    pyramid_color: wgpu::Texture,
+    pyramid_position: wgpu::Texture,
+    pyramid_normal: wgpu::Texture,
+    fill: wgpu::Texture,
+    fill_position: wgpu::Texture,
+}
+
+const MAX_PASSES: u32 = 64;
 
 struct Timestamps {
     query_set: wgpu::QuerySet,
@@ -344,7 +372,29 @@ impl Compositor {
         );
         layout(
             "blur",
-            vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3), tex_entry(4), storage_entry(5, storage)],
+            vec![
+                uniform_entry(),
+                tex_entry(1),
+                tex_entry(2),
+                tex_entry(3),
+                tex_entry(4),
+                storage_entry(5, storage),
+                tex_entry(6),
+                tex_entry(7),
+                tex_entry(8),
+                tex_entry(9),
+            ],
+        );
+        let fill_out = [storage_entry(7, f32s), storage_entry(8, f32s), storage_entry(9, f32s)];
+        let mut fill_base = vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3)];
+        fill_base.extend(fill_out);
+        layout("fill_pull_base", fill_base);
+        let mut fill_level = vec![uniform_entry(), tex_entry(4), tex_entry(5), tex_entry(6)];
+        fill_level.extend(fill_out);
+        layout("fill_pull", fill_level);
+        layout(
+            "fill_push",
+            vec![uniform_entry(), tex_entry(2), tex_entry(4), tex_entry(5), tex_entry(6), fill_out[0], fill_out[1]],
         );
         let mut composite: Vec<_> = (1..=10).map(tex_entry).collect();
         composite.insert(0, uniform_entry());
@@ -398,6 +448,11 @@ impl Compositor {
             total += px * (16 * 4 + inter * 4) + i.environment.as_ref().map_or(0, |_| px * 16);
             // The Hi-Z chain: 4 bytes a texel, 4/3 of level 0 over all mips.
             total += i.hiz.as_ref().map_or(0, |t| t.width() as u64 * t.height() as u64 * 4 * 4 / 3);
+            // Pull-push: three RGBA32F chains and two full-resolution RGBA32F images.
+            total += i.hole_fill.as_ref().map_or(0, |f| {
+                let (w, h) = (f.pyramid_color.width() as u64, f.pyramid_color.height() as u64);
+                w * h * 16 * 3 * 4 / 3 + px * 16 * 2
+            });
         }
         if self.timestamps.is_some() {
             total += MAX_PASSES as u64 * 2 * 8 * 2;
@@ -434,6 +489,24 @@ impl Compositor {
                     "footprint",
                     "footprint",
                 ),
+                PipelineKey::FillPullBase => (
+                    shaders::source(shaders::HOLE_FILL, StorageFormat::Rgba32Float, false),
+                    "fill_pull_base",
+                    "fill_pull_base",
+                    "hole_fill",
+                ),
+                PipelineKey::FillPull => (
+                    shaders::source(shaders::HOLE_FILL, StorageFormat::Rgba32Float, false),
+                    "fill_pull",
+                    "fill_pull",
+                    "hole_fill",
+                ),
+                PipelineKey::FillPush => (
+                    shaders::source(shaders::HOLE_FILL, StorageFormat::Rgba32Float, false),
+                    "fill_push",
+                    "fill_push",
+                    "hole_fill",
+                ),
                 PipelineKey::Blur { horizontal, storage, .. } => (
                     shaders::source(shaders::GGX_BLUR, storage, false),
                     if horizontal { "blur_horizontal" } else { "blur_vertical" },
@@ -466,15 +539,17 @@ impl Compositor {
                 immediate_size: 0,
             });
             let constants: Vec<(&str, f64)> = match key {
-                PipelineKey::Blur { bilateral, first, edges_missing, .. } => vec![
+                PipelineKey::Blur { bilateral, first, edges_missing, hole_fill, .. } => vec![
                     ("BILATERAL", f64::from(u8::from(bilateral))),
                     ("FIRST_PASS", f64::from(u8::from(first))),
                     ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
+                    ("HOLE_FILL", f64::from(u8::from(hole_fill))),
                 ],
-                PipelineKey::BlurExact { bilateral, edges_missing, .. } => vec![
+                PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, .. } => vec![
                     ("BILATERAL", f64::from(u8::from(bilateral))),
                     ("FIRST_PASS", 1.0),
                     ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
+                    ("HOLE_FILL", f64::from(u8::from(hole_fill))),
                 ],
                 _ => Vec::new(),
             };
@@ -489,7 +564,14 @@ impl Compositor {
         })
     }
 
-    fn ensure_intermediate(&mut self, width: u32, height: u32, needs_environment: bool, needs_hiz: bool) {
+    fn ensure_intermediate(
+        &mut self,
+        width: u32,
+        height: u32,
+        needs_environment: bool,
+        needs_hiz: bool,
+        needs_hole_fill: bool,
+    ) {
         let fresh = match &self.intermediate {
             Some(i) => i.width != width || i.height != height || i.precision != self.precision,
             None => true,
@@ -512,7 +594,40 @@ impl Compositor {
                 background_b: float_texture(d, "epbr blurred background b", width, height, inter),
                 environment: None,
                 hiz: None,
+                hole_fill: None,
             });
+        }
+        if needs_hole_fill {
+            if let Some(i) = self.intermediate.as_mut().filter(|i| i.hole_fill.is_none()) {
+                // Level 1 over the power-of-two padded extent: mip m holds cells of
+                // 2^(m+1) pixels (as epbr_core::reference::fill_pull).
+                let (pw, ph) = (width.next_power_of_two(), height.next_power_of_two());
+                let levels = epbr_core::reference::fill_levels(width as usize, height as usize) as u32;
+                let chain = |label: &str| {
+                    self.device.create_texture(&wgpu::TextureDescriptor {
+                        label: Some(label),
+                        size: wgpu::Extent3d {
+                            width: (pw / 2).max(1),
+                            height: (ph / 2).max(1),
+                            depth_or_array_layers: 1,
+                        },
+                        mip_level_count: levels,
+                        sample_count: 1,
+                        dimension: wgpu::TextureDimension::D2,
+                        format: wgpu::TextureFormat::Rgba32Float,
+                        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
+                        view_formats: &[],
+                    })
+                };
+                let f32s = wgpu::TextureFormat::Rgba32Float;
+                i.hole_fill = Some(HoleFillTextures {
+                    pyramid_color: chain("epbr fill pyramid colour"),
+                    pyramid_position: chain("epbr fill pyramid position"),
+                    pyramid_normal: chain("epbr fill pyramid normal"),
+                    fill: float_texture(&self.device, "epbr hole fill", width, height, f32s),
+                    fill_position: float_texture(&self.device, "epbr hole fill position", width, height, f32s),
+                });
+            }
         }
         if needs_hiz {
             if let Some(i) = self.intermediate.as_mut().filter(|i| i.hiz.is_none()) {
@@ -692,7 +807,8 @@ impl Compositor {
         // Transparent pixels with nothing to show through them show the environment.
         let needs_environment = f.transparent_pixels > 0 && inputs.background.is_none() && inputs.radiance.is_none();
         let needs_hiz = plan.runs(Pass::BuildHiz);
-        self.ensure_intermediate(w, h, needs_environment, needs_hiz);
+        let hole_fill = plan.runs(Pass::FillPush);
+        self.ensure_intermediate(w, h, needs_environment, needs_hiz, hole_fill);
 
         let mut flags = 0;
         if f.mirror_distance_given {
@@ -730,6 +846,18 @@ impl Compositor {
         let bg = [view(&inter.background_a), view(&inter.background_b)];
         let environment = inter.environment.as_ref().map(view);
         let hiz_texture = if needs_hiz { inter.hiz.clone() } else { None };
+        let fill_textures = if hole_fill {
+            inter.hole_fill.as_ref().map(|f| {
+                (
+                    [f.pyramid_color.clone(), f.pyramid_position.clone(), f.pyramid_normal.clone()],
+                    view(&f.fill),
+                    view(&f.fill_position),
+                )
+            })
+        } else {
+            None
+        };
+        let irradiance_view = inputs.irradiance;
         let dummy = view(&self.dummy);
         let lut = view(&self.lut_texture);
         let burley = view(&self.burley_texture);
@@ -819,6 +947,34 @@ impl Compositor {
             );
             self.dispatch(encoder, PipelineKey::Footprint, "footprint", &g, w, h);
         }
+        if let Some((chains, fill, fill_position)) = fill_textures.as_ref() {
+            let level_views = |l: u32| {
+                chains.each_ref().map(|t| {
+                    t.create_view(&wgpu::TextureViewDescriptor {
+                        base_mip_level: l,
+                        mip_level_count: Some(1),
+                        ..Default::default()
+                    })
+                })
+            };
+            let [c0, p0, n0] = level_views(0);
+            let g = self.bind(
+                "fill_pull_base",
+                &[(1, mirror_src), (2, inputs.depth), (3, inputs.normal), (7, &c0), (8, &p0), (9, &n0)],
+            );
+            let (cw, ch) = (chains[0].width(), chains[0].height());
+            self.dispatch(encoder, PipelineKey::FillPullBase, "fill_pull", &g, cw, ch);
+            for l in 1..chains[0].mip_level_count() {
+                let [cb, pb, nb] = level_views(l - 1);
+                let [cl, pl, nl] = level_views(l);
+                let g = self.bind("fill_pull", &[(4, &cb), (5, &pb), (6, &nb), (7, &cl), (8, &pl), (9, &nl)]);
+                self.dispatch(encoder, PipelineKey::FillPull, "fill_pull", &g, (cw >> l).max(1), (ch >> l).max(1));
+            }
+            let [ca, pa, na] = chains.each_ref().map(view);
+            let g = self
+                .bind("fill_push", &[(2, inputs.depth), (4, &ca), (5, &pa), (6, &na), (7, fill), (8, fill_position)]);
+            self.dispatch(encoder, PipelineKey::FillPush, "fill_push", &g, w, h);
+        }
         let storage = self.precision.storage();
         let exact = self.settings.kernel_mode == epbr_core::settings::KernelMode::Exact2d;
         let blur_pair = |this: &mut Self,
@@ -830,17 +986,36 @@ impl Compositor {
             // Vertical first: see epbr_core::reference::convolve. Only the mirror blur
             // counts off-image taps as missing coverage (as the reference).
             let edges_missing = bilateral && coverage_edges;
+            // Only the mirror blur fills holes (the background has no bilateral weights).
+            let fill = fill_textures.as_ref().filter(|_| bilateral);
+            let hole_fill = fill.is_some();
+            let (fill_view, fill_position_view) = fill.map_or((&dummy, &dummy), |f| (&f.1, &f.2));
+            let views = |src, dst| {
+                [
+                    (1, src),
+                    (2, ellipse),
+                    (3, inputs.depth),
+                    (4, inputs.normal),
+                    (5, dst),
+                    (6, fill_view),
+                    (7, fill_position_view),
+                    (8, irradiance_view),
+                    (9, inputs.material),
+                ]
+            };
             if exact {
-                let g = this.bind("blur", &[(1, src), (2, ellipse), (3, inputs.depth), (4, inputs.normal), (5, dst)]);
-                let key = PipelineKey::BlurExact { bilateral, edges_missing, storage };
+                let g = this.bind("blur", &views(src, dst));
+                let key = PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, storage };
                 this.dispatch(encoder, key, "blur_exact_2d", &g, w, h);
                 return;
             }
-            let g = this.bind("blur", &[(1, src), (2, ellipse), (3, inputs.depth), (4, inputs.normal), (5, &temp)]);
-            let key = PipelineKey::Blur { horizontal: false, bilateral, first: true, edges_missing, storage };
+            let g = this.bind("blur", &views(src, &temp));
+            let key =
+                PipelineKey::Blur { horizontal: false, bilateral, first: true, edges_missing, hole_fill, storage };
             this.dispatch(encoder, key, "blur_vertical", &g, w, h);
-            let g = this.bind("blur", &[(1, &temp), (2, ellipse), (3, inputs.depth), (4, inputs.normal), (5, dst)]);
-            let key = PipelineKey::Blur { horizontal: true, bilateral, first: false, edges_missing, storage };
+            let g = this.bind("blur", &views(&temp, dst));
+            let key =
+                PipelineKey::Blur { horizontal: true, bilateral, first: false, edges_missing, hole_fill, storage };
             this.dispatch(encoder, key, "blur_horizontal", &g, w, h);
         };
         let mirror_final: &wgpu::TextureView = if plan.blur_mirror {

@@ -11,6 +11,8 @@ pub const GGX_BLUR: &str = include_str!("../../../shaders/ggx_blur.wgsl");
 pub const COMPOSITE: &str = include_str!("../../../shaders/composite.wgsl");
 /// The `trace_mirror` pass.
 pub const SSRT: &str = include_str!("../../../shaders/ssrt.wgsl");
+/// The `fill_pull_base` / `fill_pull` / `fill_push` passes (pull-push hole filling).
+pub const HOLE_FILL: &str = include_str!("../../../shaders/hole_fill.wgsl");
 
 /// Storage format of intermediate layers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -60,6 +62,7 @@ pub fn source(pass: &str, storage: StorageFormat, layers: bool) -> String {
 pub fn all_variants() -> Vec<(String, String)> {
     let mut v = vec![("footprint".to_string(), source(FOOTPRINT, StorageFormat::Rgba32Float, false))];
     v.push(("ssrt".into(), source(SSRT, StorageFormat::Rgba32Float, false)));
+    v.push(("hole_fill".into(), source(HOLE_FILL, StorageFormat::Rgba32Float, false)));
     for s in [StorageFormat::Rgba32Float, StorageFormat::Rgba16Float] {
         v.push((format!("ggx_blur/{}", s.wgsl()), source(GGX_BLUR, s, false)));
     }

@@ -1,0 +1,171 @@
+// Passes `fill_pull_base`, `fill_pull` and `fill_push`: pull-push hole filling of the
+// mirror layer (Settings::hole_fill). Mirrors epbr_core::reference::{fill_pull, fill_push}.
+//
+// The pyramid is a mip chain over the image padded to powers of two: mip m holds level
+// m+1, cells of 2^(m+1) pixels. Each cell keeps the farthest surface of its 2×2 children
+// (those on that surface's tangent plane, by the blur's bilateral weight), so a nearer
+// occluder gives way to the surface it hides. The push gives every pixel the finest
+// level's bilinear estimate of a surface its view ray meets behind it.
+
+@group(0) @binding(1) var mirror_tex: texture_2d<f32>;
+@group(0) @binding(2) var depth_tex: texture_2d<f32>;
+@group(0) @binding(3) var normal_tex: texture_2d<f32>;
+// The level below (pull) or the whole chain (push).
+@group(0) @binding(4) var pyramid_color: texture_2d<f32>;
+@group(0) @binding(5) var pyramid_position: texture_2d<f32>;
+@group(0) @binding(6) var pyramid_normal: texture_2d<f32>;
+@group(0) @binding(7) var out_color: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(8) var out_position: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(9) var out_normal: texture_storage_2d<rgba32float, write>;
+
+struct Cell {
+    color: vec4<f32>,     // rgb mean, a = covered fraction (0 = no surface)
+    position: vec3<f32>,  // mean camera-space position
+    normal: vec3<f32>,    // mean unit normal
+}
+
+// As epbr_core::reference's merge: keep the farthest child's surface f and the children
+// on its tangent plane, weight coverage·exp(−(|n_f·(x_k − x_f)|/(tol·d_f))²)·max(0, n_f·n_k)^p.
+fn merge(kids: array<Cell, 4>) -> Cell {
+    var far = -1;
+    var far_d = 0.0;
+    for (var k = 0; k < 4; k = k + 1) {
+        let d = length(kids[k].position);
+        if (kids[k].color.a > 0.0 && (far < 0 || d > far_d)) {
+            far = k;
+            far_d = d;
+        }
+    }
+    if (far < 0) {
+        return Cell(vec4<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+    }
+    let xf = kids[far].position;
+    let nf = kids[far].normal;
+    let tol = params.depth_tolerance * far_d;
+    var rgb = vec3<f32>(0.0);
+    var pos = vec3<f32>(0.0);
+    var nrm = vec3<f32>(0.0);
+    var wsum = 0.0;
+    for (var k = 0; k < 4; k = k + 1) {
+        let c = kids[k];
+        if (c.color.a <= 0.0) {
+            continue;
+        }
+        let plane = abs(dot(nf, c.position - xf)) / tol;
+        let w = c.color.a * exp(-plane * plane) * pow(max(dot(nf, c.normal), 0.0), params.normal_power);
+        rgb = rgb + c.color.rgb * w;
+        pos = pos + c.position * w;
+        nrm = nrm + c.normal * w;
+        wsum = wsum + w;
+    }
+    var n = nf;
+    if (dot(nrm, nrm) > 0.0) {
+        n = normalize(nrm);
+    }
+    return Cell(vec4<f32>(rgb / wsum, wsum / 4.0), pos / wsum, n);
+}
+
+fn store_cell(c: vec2<i32>, cell: Cell) {
+    textureStore(out_color, c, cell.color);
+    textureStore(out_position, c, vec4<f32>(cell.position, 0.0));
+    textureStore(out_normal, c, vec4<f32>(cell.normal, 0.0));
+}
+
+const CHILDREN: array<vec2<i32>, 4> = array<vec2<i32>, 4>(vec2<i32>(0, 0), vec2<i32>(1, 0), vec2<i32>(0, 1), vec2<i32>(1, 1));
+
+// Level 1 from the image: 2×2 pixels; sky pixels and the padding have no surface.
+@compute @workgroup_size(8, 8, 1)
+fn fill_pull_base(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let extent = textureDimensions(out_color);
+    if (gid.x >= extent.x || gid.y >= extent.y) {
+        return;
+    }
+    var kids: array<Cell, 4>;
+    for (var k = 0; k < 4; k = k + 1) {
+        let p = 2 * vec2<i32>(gid.xy) + CHILDREN[k];
+        kids[k] = Cell(vec4<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+        if (in_image(p)) {
+            let d = textureLoad(depth_tex, p, 0).r;
+            let cover = select(0.0, 1.0, d > 0.0);
+            let x = ray_dir(f32(p.x), f32(p.y)) * d;
+            kids[k] = Cell(vec4<f32>(textureLoad(mirror_tex, p, 0).rgb, cover), x, textureLoad(normal_tex, p, 0).xyz);
+        }
+    }
+    store_cell(vec2<i32>(gid.xy), merge(kids));
+}
+
+// Level ℓ+1 from level ℓ (bound as a single-mip view).
+@compute @workgroup_size(8, 8, 1)
+fn fill_pull(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let extent = textureDimensions(out_color);
+    if (gid.x >= extent.x || gid.y >= extent.y) {
+        return;
+    }
+    let below = vec2<i32>(textureDimensions(pyramid_color));
+    var kids: array<Cell, 4>;
+    for (var k = 0; k < 4; k = k + 1) {
+        let p = 2 * vec2<i32>(gid.xy) + CHILDREN[k];
+        kids[k] = Cell(vec4<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+        if (p.x < below.x && p.y < below.y) {
+            kids[k] = Cell(
+                textureLoad(pyramid_color, p, 0),
+                textureLoad(pyramid_position, p, 0).xyz,
+                textureLoad(pyramid_normal, p, 0).xyz,
+            );
+        }
+    }
+    store_cell(vec2<i32>(gid.xy), merge(kids));
+}
+
+// Per pixel: the first level (finest first) whose bilinear neighbourhood holds a cell
+// whose tangent plane meets the view ray r at t = n·x / n·r > d·(1 + thickness). Output:
+// colour (a = 1 found, 0 not) and the point r·t̄ on the hidden surface.
+@compute @workgroup_size(8, 8, 1)
+fn fill_push(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let d = textureLoad(depth_tex, c, 0).r;
+    textureStore(out_color, c, vec4<f32>(0.0));
+    textureStore(out_position, c, vec4<f32>(0.0));
+    if (d <= 0.0) {
+        return;
+    }
+    let ray = ray_dir(f32(c.x), f32(c.y));
+    let behind = d * (1.0 + params.ssrt_thickness);
+    let levels = i32(textureNumLevels(pyramid_color));
+    for (var m = 0; m < levels; m = m + 1) {
+        let scale = f32(2 << u32(m));
+        let extent = vec2<i32>(textureDimensions(pyramid_color, m));
+        let uv = (vec2<f32>(c) + 0.5) / scale - 0.5;
+        let base = floor(uv);
+        let f = uv - base;
+        var rgb = vec3<f32>(0.0);
+        var t_sum = 0.0;
+        var wsum = 0.0;
+        for (var k = 0; k < 4; k = k + 1) {
+            let o = CHILDREN[k];
+            let bw = select(1.0 - f.x, f.x, o.x == 1) * select(1.0 - f.y, f.y, o.y == 1);
+            let cell = clamp(vec2<i32>(base) + o, vec2<i32>(0), extent - 1);
+            let col = textureLoad(pyramid_color, cell, m);
+            let n = textureLoad(pyramid_normal, cell, m).xyz;
+            let facing = dot(n, ray);
+            if (col.a <= 0.0 || facing > -COS_MIN) {
+                continue;
+            }
+            let t = dot(n, textureLoad(pyramid_position, cell, m).xyz) / facing;
+            if (t > behind && t < FAR) {
+                let a = bw * col.a;
+                rgb = rgb + col.rgb * a;
+                t_sum = t_sum + t * a;
+                wsum = wsum + a;
+            }
+        }
+        if (wsum > 0.0) {
+            textureStore(out_color, c, vec4<f32>(rgb / wsum, 1.0));
+            textureStore(out_position, c, vec4<f32>(ray * (t_sum / wsum), 0.0));
+            return;
+        }
+    }
+}
