@@ -250,10 +250,17 @@ fn extremes_matrix_is_finite_on_gpu() {
         }
     }
     let scene = Scene::new(epbr_core::Camera::looking_down_z(w, h, 40.0), c).0;
-    for precision in [Precision::F32, Precision::F16] {
-        let out = epbr_gpu::composite_scene(ctx, &scene, &Settings::default(), precision).expect("gpu");
+    let pull_push = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
+    for (precision, settings) in
+        [(Precision::F32, Settings::default()), (Precision::F16, Settings::default()), (Precision::F32, pull_push)]
+    {
+        let out = epbr_gpu::composite_scene(ctx, &scene, &settings, precision).expect("gpu");
         let bad = out.layers.image.iter().filter(|p| !p.is_finite() || p.min_element() < 0.0).count();
-        println!("GPU extremes {precision:?}: {} cases, {bad} non-finite or negative pixels", cases.len());
+        println!(
+            "GPU extremes {precision:?} hole fill {:?}: {} cases, {bad} non-finite or negative pixels",
+            settings.hole_fill,
+            cases.len()
+        );
         assert_eq!(bad, 0);
     }
 }

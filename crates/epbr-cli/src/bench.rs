@@ -216,6 +216,11 @@ fn variants(quick: bool) -> Vec<Variant> {
     }
     out.push(v("kernel exact 2D".into(), "kernel", Settings { kernel_mode: KernelMode::Exact2d, ..base }));
     out.push(v("shape gaussian".into(), "shape", Settings { kernel_shape: KernelShape::Gaussian, ..base }));
+    out.push(v(
+        "hole fill pull-push".into(),
+        "hole fill",
+        Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..base },
+    ));
     out.push(Variant {
         label: "precision f32".into(),
         knob: "precision",

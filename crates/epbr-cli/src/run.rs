@@ -6,7 +6,7 @@ use clap::{Args, ValueEnum};
 use epbr_core::bsdf::DiffuseModel;
 use epbr_core::io::{write_png, write_png_bytes, write_rgb_exr, FolderSource};
 use epbr_core::reference::Layers;
-use epbr_core::settings::{KernelMode, KernelShape, TransmissionLobe};
+use epbr_core::settings::{HoleFill, KernelMode, KernelShape, TransmissionLobe};
 use epbr_core::{ChannelSource, LoadOptions, LoadedScene, Settings};
 use glam::Vec3;
 use std::io::IsTerminal;
@@ -137,6 +137,15 @@ pub enum ShapeArg {
     Ggx,
 }
 
+/// Hole filling on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum HoleFillArg {
+    /// Rejected taps are left to the coverage fill (default).
+    Off,
+    /// Pull-push extrapolation of occluded glossy surfaces.
+    PullPush,
+}
+
 /// Diffuse model on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum DiffuseArg {
@@ -200,6 +209,11 @@ pub struct CompositeArgs {
     /// Use the exact 2D kernel instead of the separable pair.
     #[arg(long)]
     pub exact_kernel: bool,
+    /// Fill the parts of glossy surfaces hidden by nearer objects before the blur
+    /// (pull-push; costs log2(size) small passes, one full-resolution pass and 2
+    /// full-resolution RGBA32F images).
+    #[arg(long, value_enum)]
+    pub hole_fill: Option<HoleFillArg>,
     /// Kernel profile.
     #[arg(long, value_enum)]
     pub kernel_shape: Option<ShapeArg>,
@@ -266,6 +280,12 @@ impl CompositeArgs {
         }
         if self.exact_kernel {
             s.kernel_mode = KernelMode::Exact2d;
+        }
+        if let Some(f) = self.hole_fill {
+            s.hole_fill = match f {
+                HoleFillArg::Off => HoleFill::Off,
+                HoleFillArg::PullPush => HoleFill::PullPush,
+            };
         }
         if let Some(k) = self.kernel_shape {
             s.kernel_shape = match k {

@@ -23,6 +23,7 @@ fn extremes_matrix_is_finite_and_non_negative() {
     let settings = [
         Settings::default(),
         Settings { kernel_mode: KernelMode::Exact2d, kernel_shape: KernelShape::Gaussian, ..Settings::default() },
+        Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..Settings::default() },
     ];
     let r = epbr_core::stability::run_matrix(&settings);
     println!("extremes matrix: {r:?}");

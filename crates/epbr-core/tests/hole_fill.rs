@@ -108,3 +108,49 @@ fn pull_push_changes_nothing_without_occluders() {
         .image;
     assert_eq!(off, on);
 }
+
+#[test]
+fn fill_passes_run_only_when_set_and_a_mirror_blur_needs_them() {
+    use epbr_core::plan::{Pass, Plan, SceneFeatures};
+    let rough = SceneFeatures::from_channels(&scene(true).channels);
+    let mut smooth_channels = scene(true).channels;
+    smooth_channels.roughness.iter_mut().for_each(|r| *r = 0.0);
+    let smooth = SceneFeatures::from_channels(&smooth_channels);
+    let on = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
+    let runs = |f: SceneFeatures, s: &Settings| {
+        let p = Plan::new(f, s);
+        (p.runs(Pass::FillPull), p.runs(Pass::FillPush))
+    };
+    assert_eq!(runs(rough, &on), (true, true));
+    assert_eq!(runs(rough, &Settings::default()), (false, false), "off by default");
+    assert_eq!(runs(smooth, &on), (false, false), "no mirror blur, nothing to fill");
+}
+
+#[test]
+fn pull_push_stays_finite_on_hdr_and_degenerate_input() {
+    let on = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
+    // HDR far beyond f16 and near f32's range: the pyramid's weighted sums must not overflow.
+    // Input passes the sanitizer (radiance clamps to 1e30), as every loaded scene does.
+    for scale in [1e4f32, 1e30, 3e38] {
+        let base = scene(true);
+        let mut c = base.channels.clone();
+        c.mirror.iter_mut().flatten().for_each(|m| *m = (*m * scale).min(Vec3::splat(f32::MAX)));
+        c.irradiance.iter_mut().for_each(|e| *e = (*e * scale).min(Vec3::splat(f32::MAX)));
+        let s = Scene::new(base.camera.clone(), c).0;
+        let out = composite_scene(&s, &on).expect("composite");
+        let bad = out.layers.image.iter().filter(|p| !p.is_finite() || p.min_element() < 0.0).count();
+        assert_eq!(bad, 0, "mirror × {scale:e}: {bad} non-finite or negative pixels");
+    }
+    // 1×1, 1×N and N×1 frames, and a frame that is all sky but one pixel.
+    for (w, h) in [(1, 1), (1, 9), (9, 1)] {
+        let c = Channels::uniform(w, h, Vec3::splat(0.5), 0.5, 2.0);
+        let s = Scene::new(Camera::looking_down_z(w, h, 40.0), c).0;
+        let out = composite_scene(&s, &on).expect("composite");
+        assert!(out.layers.image.iter().all(|p| p.is_finite()), "{w}x{h}");
+    }
+    let mut c = Channels::uniform(8, 8, Vec3::splat(0.5), 0.5, 2.0);
+    c.depth.iter_mut().skip(1).for_each(|d| *d = 0.0);
+    let s = Scene::new(Camera::looking_down_z(8, 8, 40.0), c).0;
+    let out = composite_scene(&s, &on).expect("composite");
+    assert!(out.layers.image.iter().all(|p| p.is_finite()), "lone pixel");
+}
