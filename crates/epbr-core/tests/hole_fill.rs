@@ -136,7 +136,7 @@ fn pull_push_stays_finite_on_hdr_and_degenerate_input() {
         let mut c = base.channels.clone();
         c.mirror.iter_mut().flatten().for_each(|m| *m = (*m * scale).min(Vec3::splat(f32::MAX)));
         c.irradiance.iter_mut().for_each(|e| *e = (*e * scale).min(Vec3::splat(f32::MAX)));
-        let s = Scene::new(base.camera.clone(), c).0;
+        let s = Scene::new(base.camera, c).0;
         let out = composite_scene(&s, &on).expect("composite");
         let bad = out.layers.image.iter().filter(|p| !p.is_finite() || p.min_element() < 0.0).count();
         assert_eq!(bad, 0, "mirror × {scale:e}: {bad} non-finite or negative pixels");
