@@ -82,11 +82,18 @@ fn gpu_frame(c: &mut Criterion) {
     for (w, h) in [(320usize, 240usize), (1280, 720)] {
         let scene = epbr_core::synthetic::scene(w, h);
         let frame = epbr_gpu::context::PreparedFrame::new(&ctx, &scene).expect("upload");
-        let mut compositor =
-            epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
-        g.bench_function(BenchmarkId::new("composite", format!("{w}x{h}")), |b| {
-            b.iter(|| frame.run(&ctx, &mut compositor, false).expect("run"))
-        });
+        for (label, settings) in [
+            ("composite", Settings::default()),
+            (
+                "composite pull-push",
+                Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..Settings::default() },
+            ),
+        ] {
+            let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, settings).expect("compositor");
+            g.bench_function(BenchmarkId::new(label, format!("{w}x{h}")), |b| {
+                b.iter(|| frame.run(&ctx, &mut compositor, false).expect("run"))
+            });
+        }
     }
     g.finish();
 }

@@ -26,43 +26,48 @@ struct Cell {
 
 // As epbr_core::reference's merge: keep the farthest child's surface f and the children
 // on its tangent plane, weight coverage·exp(−(|n_f·(x_k − x_f)|/(tol·d_f))²)·max(0, n_f·n_k)^p.
-fn merge(kids: array<Cell, 4>) -> Cell {
-    var far = -1;
-    var far_d = 0.0;
-    for (var k = 0; k < 4; k = k + 1) {
-        let d = length(kids[k].position);
-        if (kids[k].color.a > 0.0 && (far < 0 || d > far_d)) {
-            far = k;
-            far_d = d;
-        }
+// Four scalar arguments rather than an array: dynamically indexed private arrays spill
+// on some drivers (llvmpipe among them).
+fn farther(f: Cell, c: Cell) -> Cell {
+    // The first child with coverage, replaced only by a strictly farther one.
+    if (c.color.a > 0.0 && (f.color.a <= 0.0 || length(c.position) > length(f.position))) {
+        return c;
     }
-    if (far < 0) {
+    return f;
+}
+
+struct Acc {
+    rgb: vec3<f32>,
+    pos: vec3<f32>,
+    nrm: vec3<f32>,
+    wsum: f32,
+}
+
+fn accumulate(acc: Acc, c: Cell, f: Cell, tol: f32) -> Acc {
+    if (c.color.a <= 0.0) {
+        return acc;
+    }
+    let plane = abs(dot(f.normal, c.position - f.position)) / tol;
+    let w = c.color.a * exp(-plane * plane) * pow(max(dot(f.normal, c.normal), 0.0), params.normal_power);
+    return Acc(acc.rgb + c.color.rgb * w, acc.pos + c.position * w, acc.nrm + c.normal * w, acc.wsum + w);
+}
+
+fn merge(a: Cell, b: Cell, c: Cell, d: Cell) -> Cell {
+    let f = farther(farther(farther(a, b), c), d);
+    if (f.color.a <= 0.0) {
         return Cell(vec4<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
     }
-    let xf = kids[far].position;
-    let nf = kids[far].normal;
-    let tol = params.depth_tolerance * far_d;
-    var rgb = vec3<f32>(0.0);
-    var pos = vec3<f32>(0.0);
-    var nrm = vec3<f32>(0.0);
-    var wsum = 0.0;
-    for (var k = 0; k < 4; k = k + 1) {
-        let c = kids[k];
-        if (c.color.a <= 0.0) {
-            continue;
-        }
-        let plane = abs(dot(nf, c.position - xf)) / tol;
-        let w = c.color.a * exp(-plane * plane) * pow(max(dot(nf, c.normal), 0.0), params.normal_power);
-        rgb = rgb + c.color.rgb * w;
-        pos = pos + c.position * w;
-        nrm = nrm + c.normal * w;
-        wsum = wsum + w;
+    let tol = params.depth_tolerance * length(f.position);
+    var acc = Acc(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0), 0.0);
+    acc = accumulate(acc, a, f, tol);
+    acc = accumulate(acc, b, f, tol);
+    acc = accumulate(acc, c, f, tol);
+    acc = accumulate(acc, d, f, tol);
+    var n = f.normal;
+    if (dot(acc.nrm, acc.nrm) > 0.0) {
+        n = normalize(acc.nrm);
     }
-    var n = nf;
-    if (dot(nrm, nrm) > 0.0) {
-        n = normalize(nrm);
-    }
-    return Cell(vec4<f32>(rgb / wsum, wsum / 4.0), pos / wsum, n);
+    return Cell(vec4<f32>(acc.rgb / acc.wsum, acc.wsum / 4.0), acc.pos / acc.wsum, n);
 }
 
 fn store_cell(c: vec2<i32>, cell: Cell) {
@@ -73,6 +78,29 @@ fn store_cell(c: vec2<i32>, cell: Cell) {
 
 const CHILDREN: array<vec2<i32>, 4> = array<vec2<i32>, 4>(vec2<i32>(0, 0), vec2<i32>(1, 0), vec2<i32>(0, 1), vec2<i32>(1, 1));
 
+// A pixel as a level-0 cell; sky pixels and the padding have no surface.
+fn pixel_cell(p: vec2<i32>) -> Cell {
+    if (!in_image(p)) {
+        return Cell(vec4<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+    }
+    let d = textureLoad(depth_tex, p, 0).r;
+    let x = ray_dir(f32(p.x), f32(p.y)) * d;
+    return Cell(vec4<f32>(textureLoad(mirror_tex, p, 0).rgb, select(0.0, 1.0, d > 0.0)), x, textureLoad(normal_tex, p, 0).xyz);
+}
+
+// A cell of the level below; outside its extent, no surface.
+fn level_cell(p: vec2<i32>) -> Cell {
+    let below = vec2<i32>(textureDimensions(pyramid_color));
+    if (p.x >= below.x || p.y >= below.y) {
+        return Cell(vec4<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+    }
+    return Cell(
+        textureLoad(pyramid_color, p, 0),
+        textureLoad(pyramid_position, p, 0).xyz,
+        textureLoad(pyramid_normal, p, 0).xyz,
+    );
+}
+
 // Level 1 from the image: 2×2 pixels; sky pixels and the padding have no surface.
 @compute @workgroup_size(8, 8, 1)
 fn fill_pull_base(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -80,18 +108,11 @@ fn fill_pull_base(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= extent.x || gid.y >= extent.y) {
         return;
     }
-    var kids: array<Cell, 4>;
-    for (var k = 0; k < 4; k = k + 1) {
-        let p = 2 * vec2<i32>(gid.xy) + CHILDREN[k];
-        kids[k] = Cell(vec4<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
-        if (in_image(p)) {
-            let d = textureLoad(depth_tex, p, 0).r;
-            let cover = select(0.0, 1.0, d > 0.0);
-            let x = ray_dir(f32(p.x), f32(p.y)) * d;
-            kids[k] = Cell(vec4<f32>(textureLoad(mirror_tex, p, 0).rgb, cover), x, textureLoad(normal_tex, p, 0).xyz);
-        }
-    }
-    store_cell(vec2<i32>(gid.xy), merge(kids));
+    let p = 2 * vec2<i32>(gid.xy);
+    store_cell(
+        vec2<i32>(gid.xy),
+        merge(pixel_cell(p), pixel_cell(p + vec2<i32>(1, 0)), pixel_cell(p + vec2<i32>(0, 1)), pixel_cell(p + vec2<i32>(1, 1))),
+    );
 }
 
 // Level ℓ+1 from level ℓ (bound as a single-mip view).
@@ -101,20 +122,11 @@ fn fill_pull(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= extent.x || gid.y >= extent.y) {
         return;
     }
-    let below = vec2<i32>(textureDimensions(pyramid_color));
-    var kids: array<Cell, 4>;
-    for (var k = 0; k < 4; k = k + 1) {
-        let p = 2 * vec2<i32>(gid.xy) + CHILDREN[k];
-        kids[k] = Cell(vec4<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
-        if (p.x < below.x && p.y < below.y) {
-            kids[k] = Cell(
-                textureLoad(pyramid_color, p, 0),
-                textureLoad(pyramid_position, p, 0).xyz,
-                textureLoad(pyramid_normal, p, 0).xyz,
-            );
-        }
-    }
-    store_cell(vec2<i32>(gid.xy), merge(kids));
+    let p = 2 * vec2<i32>(gid.xy);
+    store_cell(
+        vec2<i32>(gid.xy),
+        merge(level_cell(p), level_cell(p + vec2<i32>(1, 0)), level_cell(p + vec2<i32>(0, 1)), level_cell(p + vec2<i32>(1, 1))),
+    );
 }
 
 // Per pixel: the first level (finest first) whose bilinear neighbourhood holds a cell
