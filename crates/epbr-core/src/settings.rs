@@ -96,7 +96,7 @@ pub enum HoleFill {
     /// of a surface at least `ssrt.thickness` behind it. A blur tap rejected as another
     /// surface uses that estimate when its position lies on the centre's tangent plane
     /// (bilateral plane weight), so the fill stays per surface without object IDs. Cost:
-    /// log₂(size) small pull passes, one full-resolution push, two extra texture reads
+    /// ⌈log₂ max_radius_px⌉ + 1 (7) or fewer small pull passes, one full-resolution push, two extra texture reads
     /// per rejected tap; memory 2 full-resolution RGBA32F images plus a pyramid of 3 at
     /// ≤ 4/3 of the padded half-resolution size.
     PullPush,

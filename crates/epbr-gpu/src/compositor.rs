@@ -602,7 +602,7 @@ impl Compositor {
                 // Level 1 over the power-of-two padded extent: mip m holds cells of
                 // 2^(m+1) pixels (as epbr_core::reference::fill_pull).
                 let (pw, ph) = (width.next_power_of_two(), height.next_power_of_two());
-                let levels = epbr_core::reference::fill_levels(width as usize, height as usize) as u32;
+                let levels = epbr_core::reference::fill_levels(width as usize, height as usize, &self.settings) as u32;
                 let chain = |label: &str| {
                     self.device.create_texture(&wgpu::TextureDescriptor {
                         label: Some(label),
