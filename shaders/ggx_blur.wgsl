@@ -5,6 +5,14 @@
 // weighted by exp(−(plane distance/(tol·depth))²)·max(0, n·n′)^p and empty pixels get 0,
 // so a pixel never gathers another surface's radiance.
 // {{STORAGE_FORMAT}} is replaced by rgba32float or rgba16float (the precision setting).
+// Precision::F16Arithmetic builds the separable passes with `enable f16;` prepended and
+// `acc` = f16: they accumulate in f16 with profile weights normalized to sum to ½, so
+// Σ w·v ≤ ½·65504 never overflows (one extra ALU-only loop over the profile). The exact
+// pass supports it too but is built with f32 accumulators: f16 sums over (2R+1)² taps
+// lose ~1e-2.
+alias acc = f32;
+// Set with acc = f16 (the pipeline constant mirrors the source variant).
+override F16_ACCUMULATOR: bool = false;
 
 override BILATERAL: bool = true;
 // The first pass reads fresh input (coverage 1 whatever the texture's alpha holds); the
@@ -78,10 +86,32 @@ fn bilateral(ctr: Centre, t: vec2<i32>) -> vec2<f32> {
 
 // Weighted gather with coverage accounting, shared by the separable and exact passes
 // (as epbr_core::reference's Gather).
+// sum and wsum carry the weights × `norm` (1, or 1/(2·Σ profile) when `acc` is f16);
+// wall carries the unscaled profile weights.
 struct Gather {
-    sum: vec3<f32>,
-    wsum: f32,
+    sum: vec3<acc>,
+    wsum: acc,
     wall: f32,
+    norm: f32,
+}
+
+// A radiance as an accumulator value: f16 saturates at 65504 (HDR input is not yet
+// clamped in the first pass), f32 is left as it is.
+fn to_acc(v: vec3<f32>) -> vec3<acc> {
+    if (F16_ACCUMULATOR) {
+        return vec3<acc>(min(v, vec3<f32>(F16_MAX)));
+    }
+    return vec3<acc>(v);
+}
+
+fn gather_new(norm: f32) -> Gather {
+    return Gather(vec3<acc>(0.0), acc(0.0), 0.0, norm);
+}
+
+// rgb = Σ w·v / Σ w, a = coverage Σ w / Σ w0.
+fn gather_result(g: Gather) -> vec4<f32> {
+    let wsum = f32(g.wsum);
+    return vec4<f32>(vec3<f32>(g.sum) / wsum, wsum / (g.wall * g.norm));
 }
 
 fn gather_tap(g_in: Gather, ctr: Centre, t: vec2<i32>, w0: f32) -> Gather {
@@ -106,14 +136,15 @@ fn gather_tap(g_in: Gather, ctr: Centre, t: vec2<i32>, w0: f32) -> Gather {
             if (f.a > 0.0) {
                 let x = textureLoad(fill_position_tex, t, 0).xyz;
                 let plane = abs(dot(ctr.n, x - ctr.p)) / (params.depth_tolerance * ctr.d);
-                let wf = w0 * (1.0 - b.x) * exp(-plane * plane);
-                g.sum = g.sum + (f.rgb + (ctr.e - f.rgb) * ctr.ew) * wf;
+                let wf = acc(w0 * (1.0 - b.x) * exp(-plane * plane) * g.norm);
+                g.sum = g.sum + to_acc(f.rgb + (ctr.e - f.rgb) * ctr.ew) * wf;
                 g.wsum = g.wsum + wf;
             }
         }
     }
-    g.sum = g.sum + tap.rgb * w;
-    g.wsum = g.wsum + w;
+    let wn = acc(w * g.norm);
+    g.sum = g.sum + to_acc(tap.rgb) * wn;
+    g.wsum = g.wsum + wn;
     return g;
 }
 
@@ -137,13 +168,21 @@ fn blur(gid: vec3<u32>, axis: vec2<i32>) {
     let stride = max(radius / f32(params.taps), 1.0);
     let n = i32(floor(radius / stride));
     let ctr = centre_of(c);
-    var g = Gather(vec3<f32>(0.0), 0.0, 0.0);
+    var norm = 1.0;
+    if (F16_ACCUMULATOR) {
+        var total = 0.0;
+        for (var k = -n; k <= n; k = k + 1) {
+            total = total + weight_1d(f32(k) * stride / scale);
+        }
+        norm = 0.5 / total;
+    }
+    var g = gather_new(norm);
     for (var k = -n; k <= n; k = k + 1) {
         let off = i32(floor(f32(k) * stride + 0.5));
         g = gather_tap(g, ctr, c + axis * off, weight_1d(f32(k) * stride / scale));
     }
-    if (g.wsum > 0.0) {
-        store(c, vec4<f32>(g.sum / g.wsum, g.wsum / g.wall));
+    if (g.wsum > acc(0.0)) {
+        store(c, gather_result(g));
     } else {
         store(c, vec4<f32>(centre.rgb, select(centre.a, 1.0, FIRST_PASS)));
     }
@@ -207,15 +246,25 @@ fn blur_exact_2d(@builtin(global_invocation_id) gid: vec3<u32>) {
     let rx = i32(floor(rxf));
     let ry = i32(floor(ryf));
     let ctr = centre_of(c);
-    var g = Gather(vec3<f32>(0.0), 0.0, 0.0);
+    var norm = 1.0;
+    if (F16_ACCUMULATOR) {
+        var total = 0.0;
+        for (var dy = -ry; dy <= ry; dy = dy + 1) {
+            for (var dx = -rx; dx <= rx; dx = dx + 1) {
+                total = total + weight_2d(mahalanobis2(e, vec2<f32>(f32(dx), f32(dy))));
+            }
+        }
+        norm = 0.5 / total;
+    }
+    var g = gather_new(norm);
     for (var dy = -ry; dy <= ry; dy = dy + 1) {
         for (var dx = -rx; dx <= rx; dx = dx + 1) {
             let w0 = weight_2d(mahalanobis2(e, vec2<f32>(f32(dx), f32(dy))));
             g = gather_tap(g, ctr, c + vec2<i32>(dx, dy), w0);
         }
     }
-    if (g.wsum > 0.0) {
-        store(c, vec4<f32>(g.sum / g.wsum, g.wsum / g.wall));
+    if (g.wsum > acc(0.0)) {
+        store(c, gather_result(g));
     } else {
         store(c, vec4<f32>(centre.rgb, 1.0));
     }

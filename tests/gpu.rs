@@ -111,7 +111,7 @@ fn check(name: &str, scene: &Scene, settings: &Settings, precision: Precision) -
     );
     let (tol_p, tol_mean, tol_db, tol_flip) = match precision {
         Precision::F32 => (1e-3, 1e-4, 70.0, 1e-3),
-        Precision::F16 => (4e-3, 1e-3, 55.0, 5e-3),
+        _ => (4e-3, 1e-3, 55.0, 5e-3),
     };
     if !(p999 <= tol_p && mean <= tol_mean && db >= tol_db && flip <= tol_flip) {
         dump(name, scene, &gpu.layers.image, &cpu.layers.image);
@@ -166,6 +166,40 @@ fn setting_variants_match_reference() {
         check(name, &scene, &s, Precision::F32);
     }
     check("f16", &scene, &base, Precision::F16);
+    if f16_arithmetic_available() {
+        check("f16_arithmetic", &scene, &base, Precision::F16Arithmetic);
+        let exact = Settings { kernel_mode: epbr_core::settings::KernelMode::Exact2d, max_radius_px: 16.0, ..base };
+        check("f16_arithmetic_exact_2d (f32 accumulators)", &scene, &exact, Precision::F16Arithmetic);
+        let pull_push = Settings { hole_fill: HoleFill::PullPush, ..base };
+        check("f16_arithmetic_pull_push", &scene, &pull_push, Precision::F16Arithmetic);
+    }
+}
+
+#[test]
+fn f16_arithmetic_without_the_feature_is_a_typed_error() {
+    if context().is_none() {
+        return;
+    }
+    // A device created without SHADER_F16 on the same adapter.
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default())).expect("adapter");
+    let (device, queue) =
+        pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor::default())).expect("plain device");
+    assert!(!device.features().contains(wgpu::Features::SHADER_F16));
+    let refused = epbr_gpu::Compositor::with_precision(&device, &queue, Settings::default(), Precision::F16Arithmetic);
+    assert!(matches!(refused, Err(epbr_gpu::GpuError::MissingFeature(_))), "expected MissingFeature");
+    assert!(epbr_gpu::Compositor::with_precision(&device, &queue, Settings::default(), Precision::F16).is_ok());
+}
+
+/// Whether the test device has `SHADER_F16` (lavapipe does); says so when it does not.
+fn f16_arithmetic_available() -> bool {
+    let Some(ctx) = context() else { return false };
+    let has = ctx.device.features().contains(wgpu::Features::SHADER_F16);
+    if !has {
+        eprintln!("{}: no SHADER_F16, Precision::F16Arithmetic not tested", ctx.adapter);
+    }
+    has
 }
 
 #[test]
@@ -214,6 +248,9 @@ fn shared_scenes_match_reference() {
     let pull_push = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
     check("assets_shopfront_pull_push", &scene, &pull_push, Precision::F32);
     check("assets_shopfront_pull_push_f16", &scene, &pull_push, Precision::F16);
+    if f16_arithmetic_available() {
+        check("assets_shopfront_f16_arithmetic", &scene, &Settings::default(), Precision::F16Arithmetic);
+    }
     let odd = epbr_core::synthetic::scene(37, 23);
     check("pull_push_37x23", &odd, &pull_push, Precision::F32);
     check("pull_push_1x1", &epbr_core::synthetic::scene(1, 1), &pull_push, Precision::F32);
@@ -251,9 +288,12 @@ fn extremes_matrix_is_finite_on_gpu() {
     }
     let scene = Scene::new(epbr_core::Camera::looking_down_z(w, h, 40.0), c).0;
     let pull_push = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
-    for (precision, settings) in
-        [(Precision::F32, Settings::default()), (Precision::F16, Settings::default()), (Precision::F32, pull_push)]
-    {
+    let mut runs =
+        vec![(Precision::F32, Settings::default()), (Precision::F16, Settings::default()), (Precision::F32, pull_push)];
+    if f16_arithmetic_available() {
+        runs.push((Precision::F16Arithmetic, Settings::default()));
+    }
+    for (precision, settings) in runs {
         let out = epbr_gpu::composite_scene(ctx, &scene, &settings, precision).expect("gpu");
         let bad = out.layers.image.iter().filter(|p| !p.is_finite() || p.min_element() < 0.0).count();
         println!(

@@ -222,6 +222,13 @@ fn variants(quick: bool) -> Vec<Variant> {
         Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..base },
     ));
     out.push(Variant {
+        label: "precision f16 arithmetic".into(),
+        knob: "precision",
+        settings: base,
+        precision: Precision::F16Arithmetic,
+        traced: false,
+    });
+    out.push(Variant {
         label: "precision f32".into(),
         knob: "precision",
         settings: base,
@@ -345,6 +352,13 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             && matches!(timer, Timer::Gpu(_))
             && v.knob != "preset"
         {
+            continue;
+        }
+        // f16 shader arithmetic only where the device has it (and only on the GPU).
+        let has_f16 =
+            matches!(&timer, Timer::Gpu(c) if c.device.features().contains(epbr_gpu::wgpu::Features::SHADER_F16));
+        if v.precision == Precision::F16Arithmetic && !has_f16 {
+            eprintln!("  {:28} skipped: no SHADER_F16 on this device", v.label);
             continue;
         }
         for (s, (ref_given, ref_traced)) in scenes.iter().zip(&refs) {

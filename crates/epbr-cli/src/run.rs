@@ -77,6 +77,8 @@ pub enum PrecisionArg {
     F32,
     /// 16-bit float (clamped at 65504).
     F16,
+    /// 16-bit float layers and f16 sums in the separable blurs (needs SHADER_F16).
+    F16Arithmetic,
 }
 
 /// The compositing engine of one run: a GPU compositor reused across items, or the CPU.
@@ -485,6 +487,7 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
     let precision = match args.precision {
         Some(PrecisionArg::F32) => epbr_gpu::Precision::F32,
         Some(PrecisionArg::F16) => epbr_gpu::Precision::F16,
+        Some(PrecisionArg::F16Arithmetic) => epbr_gpu::Precision::F16Arithmetic,
         None => args.quality.precision(),
     };
     if args.inputs.len() == 1 {

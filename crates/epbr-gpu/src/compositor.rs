@@ -21,19 +21,25 @@ pub enum Precision {
     /// clamped to 65504 (f16's largest finite) before each store, so HDR input saturates
     /// instead of overflowing; relative rounding error 2⁻¹¹ per pass.
     F16,
+    /// As [`Precision::F16`], and the separable blur passes also accumulate in f16 (WGSL `f16`,
+    /// device feature `SHADER_F16`; [`Compositor::with_precision`] returns
+    /// [`GpuError::MissingFeature`] without it). Profile weights are normalized to sum to
+    /// ½ so the sums cannot overflow; each tap adds up to 2⁻¹¹ relative rounding. The
+    /// exact 2D kernel keeps f32 accumulators (f16 sums over its (2R+1)² taps lose 1e-2).
+    F16Arithmetic,
 }
 
 impl Precision {
     fn storage(self) -> StorageFormat {
         match self {
             Precision::F32 => StorageFormat::Rgba32Float,
-            Precision::F16 => StorageFormat::Rgba16Float,
+            Precision::F16 | Precision::F16Arithmetic => StorageFormat::Rgba16Float,
         }
     }
     fn texture_format(self) -> wgpu::TextureFormat {
         match self {
             Precision::F32 => wgpu::TextureFormat::Rgba32Float,
-            Precision::F16 => wgpu::TextureFormat::Rgba16Float,
+            Precision::F16 | Precision::F16Arithmetic => wgpu::TextureFormat::Rgba16Float,
         }
     }
 }
@@ -120,12 +126,14 @@ enum PipelineKey {
         edges_missing: bool,
         hole_fill: bool,
         storage: StorageFormat,
+        f16_accumulator: bool,
     },
     BlurExact {
         bilateral: bool,
         edges_missing: bool,
         hole_fill: bool,
         storage: StorageFormat,
+        f16_accumulator: bool,
     },
     Composite {
         layers: bool,
@@ -242,6 +250,15 @@ fn float_texture(device: &wgpu::Device, label: &str, w: u32, h: u32, format: wgp
     })
 }
 
+/// The blur module: f32 accumulators, or f16 ones for [`Precision::F16Arithmetic`].
+fn blur_source(storage: StorageFormat, f16_accumulator: bool) -> String {
+    if f16_accumulator {
+        shaders::source_f16_accumulator(shaders::GGX_BLUR, storage)
+    } else {
+        shaders::source(shaders::GGX_BLUR, storage, false)
+    }
+}
+
 fn view(t: &wgpu::Texture) -> wgpu::TextureView {
     t.create_view(&wgpu::TextureViewDescriptor::default())
 }
@@ -262,6 +279,9 @@ impl Compositor {
         precision: Precision,
     ) -> Result<Self> {
         settings.validate()?;
+        if precision == Precision::F16Arithmetic && !device.features().contains(wgpu::Features::SHADER_F16) {
+            return Err(GpuError::MissingFeature("SHADER_F16 (needed by Precision::F16Arithmetic)"));
+        }
         let lut = SplitSumLut::cached(settings.lut);
         let size = lut.settings.size;
         let (rgba, burley) = lut.texels();
@@ -443,7 +463,7 @@ impl Compositor {
             let px = i.width as u64 * i.height as u64;
             let inter = match i.precision {
                 Precision::F32 => 16,
-                Precision::F16 => 8,
+                Precision::F16 | Precision::F16Arithmetic => 8,
             };
             total += px * (16 * 4 + inter * 4) + i.environment.as_ref().map_or(0, |_| px * 16);
             // The Hi-Z chain: 4 bytes a texel, 4/3 of level 0 over all mips.
@@ -507,14 +527,14 @@ impl Compositor {
                     "fill_push",
                     "hole_fill",
                 ),
-                PipelineKey::Blur { horizontal, storage, .. } => (
-                    shaders::source(shaders::GGX_BLUR, storage, false),
+                PipelineKey::Blur { horizontal, storage, f16_accumulator, .. } => (
+                    blur_source(storage, f16_accumulator),
                     if horizontal { "blur_horizontal" } else { "blur_vertical" },
                     "blur",
                     "ggx_blur",
                 ),
-                PipelineKey::BlurExact { storage, .. } => {
-                    (shaders::source(shaders::GGX_BLUR, storage, false), "blur_exact_2d", "blur", "ggx_blur")
+                PipelineKey::BlurExact { storage, f16_accumulator, .. } => {
+                    (blur_source(storage, f16_accumulator), "blur_exact_2d", "blur", "ggx_blur")
                 }
                 PipelineKey::Composite { layers } => (
                     shaders::source(shaders::COMPOSITE, StorageFormat::Rgba32Float, layers),
@@ -539,17 +559,19 @@ impl Compositor {
                 immediate_size: 0,
             });
             let constants: Vec<(&str, f64)> = match key {
-                PipelineKey::Blur { bilateral, first, edges_missing, hole_fill, .. } => vec![
+                PipelineKey::Blur { bilateral, first, edges_missing, hole_fill, f16_accumulator, .. } => vec![
                     ("BILATERAL", f64::from(u8::from(bilateral))),
                     ("FIRST_PASS", f64::from(u8::from(first))),
                     ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
                     ("HOLE_FILL", f64::from(u8::from(hole_fill))),
+                    ("F16_ACCUMULATOR", f64::from(u8::from(f16_accumulator))),
                 ],
-                PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, .. } => vec![
+                PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, f16_accumulator, .. } => vec![
                     ("BILATERAL", f64::from(u8::from(bilateral))),
                     ("FIRST_PASS", 1.0),
                     ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
                     ("HOLE_FILL", f64::from(u8::from(hole_fill))),
+                    ("F16_ACCUMULATOR", f64::from(u8::from(f16_accumulator))),
                 ],
                 _ => Vec::new(),
             };
@@ -976,6 +998,7 @@ impl Compositor {
             self.dispatch(encoder, PipelineKey::FillPush, "fill_push", &g, w, h);
         }
         let storage = self.precision.storage();
+        let f16_accumulator = self.precision == Precision::F16Arithmetic;
         let exact = self.settings.kernel_mode == epbr_core::settings::KernelMode::Exact2d;
         let blur_pair = |this: &mut Self,
                          encoder: &mut wgpu::CommandEncoder,
@@ -1005,17 +1028,34 @@ impl Compositor {
             };
             if exact {
                 let g = this.bind("blur", &views(src, dst));
-                let key = PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, storage };
+                // f16 sums over (2R+1)² taps lose ~1e-2 (measured p99.9 8.8e-3 at R = 16):
+                // the exact kernel keeps f32 accumulators in every precision.
+                let key =
+                    PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, storage, f16_accumulator: false };
                 this.dispatch(encoder, key, "blur_exact_2d", &g, w, h);
                 return;
             }
             let g = this.bind("blur", &views(src, &temp));
-            let key =
-                PipelineKey::Blur { horizontal: false, bilateral, first: true, edges_missing, hole_fill, storage };
+            let key = PipelineKey::Blur {
+                horizontal: false,
+                bilateral,
+                first: true,
+                edges_missing,
+                hole_fill,
+                storage,
+                f16_accumulator,
+            };
             this.dispatch(encoder, key, "blur_vertical", &g, w, h);
             let g = this.bind("blur", &views(&temp, dst));
-            let key =
-                PipelineKey::Blur { horizontal: true, bilateral, first: false, edges_missing, hole_fill, storage };
+            let key = PipelineKey::Blur {
+                horizontal: true,
+                bilateral,
+                first: false,
+                edges_missing,
+                hole_fill,
+                storage,
+                f16_accumulator,
+            };
             this.dispatch(encoder, key, "blur_horizontal", &g, w, h);
         };
         let mirror_final: &wgpu::TextureView = if plan.blur_mirror {

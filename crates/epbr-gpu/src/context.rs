@@ -24,7 +24,7 @@ pub struct Context {
 
 impl Context {
     /// Open the first adapter wgpu finds (respects `WGPU_BACKEND` and
-    /// `WGPU_ADAPTER_NAME`), with `TIMESTAMP_QUERY` when the adapter has it and the
+    /// `WGPU_ADAPTER_NAME`), with `TIMESTAMP_QUERY` and `SHADER_F16` when the adapter has them and the
     /// adapter's own texture-size limits.
     pub fn headless() -> Result<Self> {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
@@ -37,7 +37,8 @@ impl Context {
         .map_err(|e| GpuError::NoAdapter(e.to_string()))?;
         let info = adapter.get_info();
         let name = format!("{} ({:?}, {})", info.name, info.backend, info.driver);
-        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+        // Timestamps for per-pass timing; f16 shader arithmetic for Precision::F16Arithmetic.
+        let features = adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16);
         let limits = wgpu::Limits::default().using_resolution(adapter.limits());
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("epbr"),

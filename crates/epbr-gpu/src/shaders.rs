@@ -57,6 +57,13 @@ pub fn source(pass: &str, storage: StorageFormat, layers: bool) -> String {
     format!("{COMMON}\n{body}")
 }
 
+/// The blur passes with f16 accumulators (`Precision::F16Arithmetic`): `enable f16;`
+/// first, `alias acc = f16`. Needs the device feature `SHADER_F16`.
+pub fn source_f16_accumulator(pass: &str, storage: StorageFormat) -> String {
+    let src = source(pass, storage, false).replace("alias acc = f32;", "alias acc = f16;");
+    format!("enable f16;\n{src}")
+}
+
 /// Every shader module the pipeline can build, with a label: the list the naga test
 /// validates.
 pub fn all_variants() -> Vec<(String, String)> {
@@ -66,6 +73,7 @@ pub fn all_variants() -> Vec<(String, String)> {
     for s in [StorageFormat::Rgba32Float, StorageFormat::Rgba16Float] {
         v.push((format!("ggx_blur/{}", s.wgsl()), source(GGX_BLUR, s, false)));
     }
+    v.push(("ggx_blur/f16-accumulator".into(), source_f16_accumulator(GGX_BLUR, StorageFormat::Rgba16Float)));
     for layers in [false, true] {
         v.push((format!("composite/layers={layers}"), source(COMPOSITE, StorageFormat::Rgba32Float, layers)));
     }
