@@ -879,7 +879,6 @@ impl Compositor {
         } else {
             None
         };
-        let irradiance_view = inputs.irradiance;
         let dummy = view(&self.dummy);
         let lut = view(&self.lut_texture);
         let burley = view(&self.burley_texture);
@@ -1022,7 +1021,7 @@ impl Compositor {
                     (5, dst),
                     (6, fill_view),
                     (7, fill_position_view),
-                    (8, irradiance_view),
+                    (8, inputs.irradiance),
                     (9, inputs.material),
                 ]
             };
