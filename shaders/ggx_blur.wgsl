@@ -70,6 +70,12 @@ fn centre_of(c: vec2<i32>) -> Centre {
     return Centre(c, ray_dir(f32(c.x), f32(c.y)) * d, textureLoad(normal_tex, c, 0).xyz, d, e, ew);
 }
 
+// Signed distance of camera-space point x from the centre's tangent plane, in units of
+// tol·depth (as epbr_core::reference::Geometry::plane_weight).
+fn plane_distance(ctr: Centre, x: vec3<f32>) -> f32 {
+    return dot(ctr.n, x - ctr.p) / (params.depth_tolerance * ctr.d);
+}
+
 // Bilateral weight of tap t and its signed plane distance in units of tol·depth
 // (> 1: the tap is an occluder in front of the centre's plane).
 fn bilateral(ctr: Centre, t: vec2<i32>) -> vec2<f32> {
@@ -79,7 +85,7 @@ fn bilateral(ctr: Centre, t: vec2<i32>) -> vec2<f32> {
     }
     let nt = textureLoad(normal_tex, t, 0).xyz;
     let pt = ray_dir(f32(t.x), f32(t.y)) * dt;
-    let signed_plane = dot(ctr.n, pt - ctr.p) / (params.depth_tolerance * ctr.d);
+    let signed_plane = plane_distance(ctr, pt);
     let facing = max(dot(ctr.n, nt), 0.0);
     return vec2<f32>(exp(-signed_plane * signed_plane) * pow(facing, params.normal_power), signed_plane);
 }
@@ -134,8 +140,7 @@ fn gather_tap(g_in: Gather, ctr: Centre, t: vec2<i32>, w0: f32) -> Gather {
         if (HOLE_FILL && b.y > 1.0) {
             let f = textureLoad(fill_tex, t, 0);
             if (f.a > 0.0) {
-                let x = textureLoad(fill_position_tex, t, 0).xyz;
-                let plane = abs(dot(ctr.n, x - ctr.p)) / (params.depth_tolerance * ctr.d);
+                let plane = plane_distance(ctr, textureLoad(fill_position_tex, t, 0).xyz);
                 let wf = acc(w0 * (1.0 - b.x) * exp(-plane * plane) * g.norm);
                 g.sum = g.sum + to_acc(f.rgb + (ctr.e - f.rgb) * ctr.ew) * wf;
                 g.wsum = g.wsum + wf;

@@ -130,19 +130,17 @@ fn fill_pull(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 // Per pixel: the first level (finest first) whose bilinear neighbourhood holds a cell
-// whose tangent plane meets the view ray r at t = n·x / n·r > d·(1 + thickness). Output:
+// whose tangent plane meets the view ray r at t = n·x / n·r > d·(1 + thickness). Result:
 // colour (a = 1 found, 0 not) and the point r·t̄ on the hidden surface.
-@compute @workgroup_size(8, 8, 1)
-fn fill_push(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if (gid.x >= params.size.x || gid.y >= params.size.y) {
-        return;
-    }
-    let c = vec2<i32>(gid.xy);
-    let d = textureLoad(depth_tex, c, 0).r;
-    textureStore(out_color, c, vec4<f32>(0.0));
-    textureStore(out_position, c, vec4<f32>(0.0));
+struct Hidden {
+    color: vec4<f32>,
+    position: vec3<f32>,
+}
+
+fn hidden_surface(c: vec2<i32>, d: f32) -> Hidden {
+    let none = Hidden(vec4<f32>(0.0), vec3<f32>(0.0));
     if (d <= 0.0) {
-        return;
+        return none;
     }
     let ray = ray_dir(f32(c.x), f32(c.y));
     let behind = d * (1.0 + params.ssrt_thickness);
@@ -175,9 +173,19 @@ fn fill_push(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (wsum > 0.0) {
-            textureStore(out_color, c, vec4<f32>(rgb / wsum, 1.0));
-            textureStore(out_position, c, vec4<f32>(ray * (t_sum / wsum), 0.0));
-            return;
+            return Hidden(vec4<f32>(rgb / wsum, 1.0), ray * (t_sum / wsum));
         }
     }
+    return none;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn fill_push(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let h = hidden_surface(c, textureLoad(depth_tex, c, 0).r);
+    textureStore(out_color, c, h.color);
+    textureStore(out_position, c, vec4<f32>(h.position, 0.0));
 }

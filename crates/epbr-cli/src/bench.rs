@@ -345,6 +345,8 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         refs.push((given, traced));
     }
 
+    // f16 shader arithmetic only where the device has it (and only on the GPU).
+    let has_f16 = matches!(&timer, Timer::Gpu(c) if c.device.features().contains(epbr_gpu::wgpu::Features::SHADER_F16));
     let mut measurements = Vec::new();
     for v in variants(args.quick) {
         if args.quick
@@ -354,9 +356,6 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         {
             continue;
         }
-        // f16 shader arithmetic only where the device has it (and only on the GPU).
-        let has_f16 =
-            matches!(&timer, Timer::Gpu(c) if c.device.features().contains(epbr_gpu::wgpu::Features::SHADER_F16));
         if v.precision == Precision::F16Arithmetic && !has_f16 {
             eprintln!("  {:28} skipped: no SHADER_F16 on this device", v.label);
             continue;

@@ -64,10 +64,8 @@ impl Geometry {
         if self.depth[t] <= 0.0 {
             return 0.0;
         }
-        let n = self.normal[c];
-        let plane = n.dot(self.position[t] - self.position[c]).abs() / (settings.depth_tolerance * self.depth[c]);
-        let facing = n.dot(self.normal[t]).max(0.0);
-        (-plane * plane).exp() * facing.powf(settings.normal_power)
+        let facing = self.normal[c].dot(self.normal[t]).max(0.0);
+        self.plane_weight(c, self.position[t], settings) * facing.powf(settings.normal_power)
     }
 }
 
@@ -429,18 +427,17 @@ struct Gather<'a> {
 
 impl<'a> Gather<'a> {
     fn new(
-        scene: Option<&Scene>,
+        scene: &Scene,
         src: &'a [Vec4],
         geometry: Option<&'a Geometry>,
         fill: Option<&'a HoleFillImage>,
         settings: &'a Settings,
         centre: usize,
     ) -> Self {
-        let (fill_irradiance, fill_irradiance_weight) = match (fill, scene) {
-            (Some(_), Some(sc)) => {
-                (sc.channels.irradiance[centre], uncovered_irradiance_weight(settings, sc.channels.roughness[centre]))
-            }
-            _ => (Vec3::ZERO, 0.0),
+        let c = &scene.channels;
+        let (fill_irradiance, fill_irradiance_weight) = match fill {
+            Some(_) => (c.irradiance[centre], uncovered_irradiance_weight(settings, c.roughness[centre])),
+            None => (Vec3::ZERO, 0.0),
         };
         Self {
             src,
@@ -520,7 +517,7 @@ fn blur_axis(
             }
             let stride = (radius / settings.taps as f32).max(1.0);
             let n = (radius / stride).floor() as i32;
-            let mut gather = Gather::new(Some(scene), src, geometry, fill, settings, idx);
+            let mut gather = Gather::new(scene, src, geometry, fill, settings, idx);
             for t in -n..=n {
                 // floor(x + ½), not round(): the shader's round() is half-to-even.
                 let off = (t as f32 * stride + 0.5).floor() as isize;
@@ -586,7 +583,7 @@ pub fn blur_exact_2d(
                 continue;
             }
             let (rx, ry) = (rx.floor() as isize, ry.floor() as isize);
-            let mut gather = Gather::new(Some(scene), src, geometry, fill, settings, idx);
+            let mut gather = Gather::new(scene, src, geometry, fill, settings, idx);
             for dy in -ry..=ry {
                 let tj = j as isize + dy;
                 for dx in -rx..=rx {
@@ -603,10 +600,6 @@ pub fn blur_exact_2d(
     });
     out
 }
-
-/// Blur taps rejected by less than this fraction keep their data and take no fill (saves
-/// the fill's texture reads on the GPU for taps on the centre's own surface).
-pub const FILL_MIN_REJECTION: f32 = 0.01;
 
 /// One level of the farther-surface pyramid of [`fill_pull`].
 #[derive(Clone, Debug)]

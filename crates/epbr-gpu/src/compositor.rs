@@ -250,6 +250,12 @@ fn float_texture(device: &wgpu::Device, label: &str, w: u32, h: u32, format: wgp
     })
 }
 
+/// A pass module with f32 storage and no layer outputs (every pass but the blurs and the
+/// layered composite).
+fn f32_source(pass: &str) -> String {
+    shaders::source(pass, StorageFormat::Rgba32Float, false)
+}
+
 /// The blur module: f32 accumulators, or f16 ones for [`Precision::F16Arithmetic`].
 fn blur_source(storage: StorageFormat, f16_accumulator: bool) -> String {
     if f16_accumulator {
@@ -485,48 +491,16 @@ impl Compositor {
         let layouts = &self.layouts;
         self.pipelines.entry(key).or_insert_with(|| {
             let (src, entry, layout, label): (String, &str, &str, &str) = match key {
-                PipelineKey::TraceMirror => {
-                    (shaders::source(shaders::SSRT, StorageFormat::Rgba32Float, false), "trace_mirror", "ssrt", "ssrt")
+                PipelineKey::TraceMirror => (f32_source(shaders::SSRT), "trace_mirror", "ssrt", "ssrt"),
+                PipelineKey::TraceMirrorHiz => (f32_source(shaders::SSRT), "trace_mirror_hiz", "ssrt_hiz", "ssrt"),
+                PipelineKey::BuildHiz => (f32_source(shaders::SSRT), "build_hiz", "hiz_base", "ssrt"),
+                PipelineKey::BuildHizLevel => (f32_source(shaders::SSRT), "build_hiz_level", "hiz_level", "ssrt"),
+                PipelineKey::Footprint => (f32_source(shaders::FOOTPRINT), "footprint", "footprint", "footprint"),
+                PipelineKey::FillPullBase => {
+                    (f32_source(shaders::HOLE_FILL), "fill_pull_base", "fill_pull_base", "hole_fill")
                 }
-                PipelineKey::TraceMirrorHiz => (
-                    shaders::source(shaders::SSRT, StorageFormat::Rgba32Float, false),
-                    "trace_mirror_hiz",
-                    "ssrt_hiz",
-                    "ssrt",
-                ),
-                PipelineKey::BuildHiz => {
-                    (shaders::source(shaders::SSRT, StorageFormat::Rgba32Float, false), "build_hiz", "hiz_base", "ssrt")
-                }
-                PipelineKey::BuildHizLevel => (
-                    shaders::source(shaders::SSRT, StorageFormat::Rgba32Float, false),
-                    "build_hiz_level",
-                    "hiz_level",
-                    "ssrt",
-                ),
-                PipelineKey::Footprint => (
-                    shaders::source(shaders::FOOTPRINT, StorageFormat::Rgba32Float, false),
-                    "footprint",
-                    "footprint",
-                    "footprint",
-                ),
-                PipelineKey::FillPullBase => (
-                    shaders::source(shaders::HOLE_FILL, StorageFormat::Rgba32Float, false),
-                    "fill_pull_base",
-                    "fill_pull_base",
-                    "hole_fill",
-                ),
-                PipelineKey::FillPull => (
-                    shaders::source(shaders::HOLE_FILL, StorageFormat::Rgba32Float, false),
-                    "fill_pull",
-                    "fill_pull",
-                    "hole_fill",
-                ),
-                PipelineKey::FillPush => (
-                    shaders::source(shaders::HOLE_FILL, StorageFormat::Rgba32Float, false),
-                    "fill_push",
-                    "fill_push",
-                    "hole_fill",
-                ),
+                PipelineKey::FillPull => (f32_source(shaders::HOLE_FILL), "fill_pull", "fill_pull", "hole_fill"),
+                PipelineKey::FillPush => (f32_source(shaders::HOLE_FILL), "fill_push", "fill_push", "hole_fill"),
                 PipelineKey::Blur { horizontal, storage, f16_accumulator, .. } => (
                     blur_source(storage, f16_accumulator),
                     if horizontal { "blur_horizontal" } else { "blur_vertical" },
@@ -542,12 +516,9 @@ impl Compositor {
                     if layers { "composite_layers" } else { "composite" },
                     "composite",
                 ),
-                PipelineKey::EstimateRadiance => (
-                    shaders::source(shaders::COMPOSITE, StorageFormat::Rgba32Float, false),
-                    "estimate_radiance",
-                    "composite",
-                    "composite",
-                ),
+                PipelineKey::EstimateRadiance => {
+                    (f32_source(shaders::COMPOSITE), "estimate_radiance", "composite", "composite")
+                }
             };
             let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(label),
