@@ -46,7 +46,7 @@ fn cpu_passes(c: &mut Criterion) {
         let mut s = settings;
         s.ssrt.hiz = hiz;
         g.bench_with_input(BenchmarkId::new("trace_mirror", if hiz { "hiz" } else { "linear" }), &s, |b, s| {
-            b.iter(|| reference::trace_mirror(&scene, &radiance, s))
+            b.iter(|| reference::trace_mirror(&scene, &radiance, s, None))
         });
     }
     g.finish();

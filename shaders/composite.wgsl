@@ -1,4 +1,5 @@
-// Pass `composite`: I = (1−T)(1−M)·A·E·B_d + (A_lut·F0 + B_lut)·mirror + T·W_t·background·A;
+// Pass `composite`: I = (1−T)(1−M)·A·E·B_d + (A_lut·F0 + B_lut)·mirror + T·W_t·background·A
+// + emission;
 // pixels without a surface show the background (else the environment).
 // Mirrors epbr_core::reference::composite. Entry point `estimate_radiance` (mirrors
 // epbr_core::reference::estimate_radiance) writes the composite without its specular
@@ -16,6 +17,8 @@
 @group(0) @binding(9) var lut_tex: texture_2d<f32>;            // A, B, W_t two, W_t single
 @group(0) @binding(10) var burley_tex: texture_2d<f32>;
 @group(0) @binding(11) var image_out: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(15) var emission_tex: texture_2d<f32>;       // FLAG_EMISSION
+@group(0) @binding(16) var probe_fill_tex: texture_2d<f32>;     // FLAG_PROBE_FILL
 // #if LAYERS
 @group(0) @binding(12) var diffuse_out: texture_storage_2d<rgba32float, write>;
 @group(0) @binding(13) var specular_out: texture_storage_2d<rgba32float, write>;
@@ -57,6 +60,7 @@ struct Terms {
     diffuse: vec3<f32>,
     specular: vec3<f32>,
     transmission: vec3<f32>,
+    emission: vec3<f32>,
     sky: bool,
     sky_value: vec3<f32>,
 }
@@ -86,6 +90,7 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     out.diffuse = vec3<f32>(0.0);
     out.specular = vec3<f32>(0.0);
     out.transmission = vec3<f32>(0.0);
+    out.emission = vec3<f32>(0.0);
     out.sky = false;
     let d = textureLoad(depth_tex, c, 0).r;
     let n = textureLoad(normal_tex, c, 0).xyz;
@@ -102,6 +107,9 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     let m = select(material.g, 0.0, t > 0.0);
     let lut = sample_lut(n_dot_v, r);
     out.diffuse = diffuse_term(c, lut, t, m);
+    if (has_flag(FLAG_EMISSION)) {
+        out.emission = textureLoad(emission_tex, c, 0).rgb;
+    }
     let a = textureLoad(albedo_tex, c, 0).rgb;
     if (t > 0.0) {
         let lt = sample_lut(n_dot_v, r * params.transmission_roughness_scale);
@@ -117,10 +125,16 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     let mirror = textureLoad(mirror_tex, c, 0);
     var mirror_radiance = mirror.rgb;
     if (has_flag(FLAG_FILL_IRRADIANCE) || has_flag(FLAG_FILL_LOBE)) {
-        // As epbr_core::reference::fill_uncovered.
+        // As epbr_core::reference::fill_uncovered: the prefiltered probe where there is
+        // one, else E weighted by the lobe.
         let covered = clamp(mirror.a, 0.0, 1.0);
-        let e = textureLoad(irradiance_tex, c, 0).rgb;
-        mirror_radiance = mirror.rgb + (e - mirror.rgb) * ((1.0 - covered) * uncovered_irradiance_weight(r));
+        var fill_target = textureLoad(irradiance_tex, c, 0).rgb;
+        var weight = uncovered_irradiance_weight(r);
+        if (has_flag(FLAG_PROBE_FILL)) {
+            fill_target = textureLoad(probe_fill_tex, c, 0).rgb;
+            weight = 1.0;
+        }
+        mirror_radiance = mirror.rgb + (fill_target - mirror.rgb) * ((1.0 - covered) * weight);
     }
     out.specular = (f0 * lut.a + vec3<f32>(lut.b)) * mirror_radiance;
     return out;
@@ -133,7 +147,7 @@ fn composite(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let c = vec2<i32>(gid.xy);
     let s = terms(c, true);
-    var image = s.diffuse + s.specular + s.transmission;
+    var image = s.diffuse + s.specular + s.transmission + s.emission;
     if (s.sky) {
         image = s.sky_value;
     }
@@ -152,5 +166,5 @@ fn estimate_radiance(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let c = vec2<i32>(gid.xy);
     let s = terms(c, false);
-    textureStore(image_out, c, vec4<f32>(select(s.diffuse + s.transmission, s.sky_value, s.sky), 1.0));
+    textureStore(image_out, c, vec4<f32>(select(s.diffuse + s.transmission + s.emission, s.sky_value, s.sky), 1.0));
 }

@@ -2,14 +2,30 @@
 // epbr_core::reference::trace_mirror: a linear march in screen space with
 // perspective-correct depth, `ssrt_stride` px a step, at most `ssrt_max_steps`, hit when
 // the ray passes behind the depth buffer by less than thickness·depth, then bisection.
-// Output rgba: rgb = conf·radiance + (1−conf)·miss, a = hit distance (FAR on a miss);
-// miss = the pixel's irradiance with FLAG_MISS_IRRADIANCE, else the environment.
+// Output rgba: rgb = conf·radiance + (1−conf)·miss, a = travel distance (FAR when unknown).
+// miss, the fallback chain: with FLAG_PROBE the probe along the ray (parallax-corrected by
+// its distance map with FLAG_PROBE_DISTANCE, else at infinity); else the pixel's
+// irradiance with FLAG_MISS_IRRADIANCE; else the environment. Also written: the hit pixel
+// and confidence (hit_out), the fallback (fallback_out) and, with FLAG_PROBE_FILL, the
+// prefiltered probe at the pixel's roughness (fill_out). Entry point `gather_bounce`
+// (epbr_core::reference::gather_bounce) re-gathers a further bounce at those hits.
 
 @group(0) @binding(1) var depth_tex: texture_2d<f32>;
 @group(0) @binding(2) var normal_tex: texture_2d<f32>;
 @group(0) @binding(3) var radiance_tex: texture_2d<f32>;
 @group(0) @binding(4) var traced_out: texture_storage_2d<rgba32float, write>;
 @group(0) @binding(5) var irradiance_tex: texture_2d<f32>;
+@group(0) @binding(9) var probe_mips: texture_2d<f32>;          // box mips, level 0 = the probe
+@group(0) @binding(10) var probe_distance_tex: texture_2d<f32>;
+@group(0) @binding(11) var probe_prefiltered: texture_2d<f32>;
+@group(0) @binding(12) var hit_out: texture_storage_2d<rgba32float, write>;       // (x, y, conf, _)
+@group(0) @binding(13) var fallback_out: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(14) var fill_out: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(15) var traced_in: texture_2d<f32>;       // gather_bounce
+@group(0) @binding(16) var hit_in: texture_2d<f32>;
+@group(0) @binding(17) var fallback_in: texture_2d<f32>;
+@group(0) @binding(18) var material_tex: texture_2d<f32>;
+@group(0) @binding(19) var probe_irradiance: texture_2d<f32>;
 
 fn planar_depth(p: vec2<i32>) -> f32 {
     let d = textureLoad(depth_tex, p, 0).r;
@@ -38,6 +54,8 @@ fn surface(p: vec2<i32>) -> bool {
 struct ScreenRay {
     valid: bool,
     miss: vec3<f32>,
+    miss_distance: f32,
+    fill: vec3<f32>,
     origin: vec3<f32>,
     h0: vec2<f32>,
     delta: vec2<f32>,
@@ -50,20 +68,32 @@ fn screen_ray(c: vec2<i32>) -> ScreenRay {
     var out: ScreenRay;
     out.valid = false;
     out.miss = params.environment.rgb;
+    out.miss_distance = FAR;
+    out.fill = vec3<f32>(0.0);
     let d = textureLoad(depth_tex, c, 0).r;
     let n = textureLoad(normal_tex, c, 0).xyz;
     if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
         return out;
     }
-    if (has_flag(FLAG_MISS_IRRADIANCE)) {
-        out.miss = textureLoad(irradiance_tex, c, 0).rgb;
-    }
     let ray = ray_dir(f32(c.x), f32(c.y));
     let p = ray * d;
     let r_raw = mirror_direction(n, -ray);
     let r = select(n, normalize(r_raw), dot(r_raw, r_raw) > 0.0);
-    let max_depth = max(params.max_depth, 1e-3);
     let origin = p + n * (1e-3 * max(-p.z, 1e-3));
+    if (has_flag(FLAG_PROBE)) {
+        let rotation = mat3x3<f32>(params.probe_x.xyz, params.probe_y.xyz, params.probe_z.xyz);
+        let hit = probe_march(probe_distance_tex, rotation * origin + params.probe_origin.xyz, rotation * r);
+        out.miss = probe_sample(probe_mips, 0, hit.xyz);
+        out.miss_distance = hit.w;
+        if (has_flag(FLAG_PROBE_FILL)) {
+            let lobe = probe_rough(probe_prefiltered, hit.xyz, textureLoad(material_tex, c, 0).r);
+            let predicted = probe_sample(probe_irradiance, 0, rotation * n);
+            out.fill = normalized_fill(lobe, textureLoad(irradiance_tex, c, 0).rgb, predicted);
+        }
+    } else if (has_flag(FLAG_MISS_IRRADIANCE)) {
+        out.miss = textureLoad(irradiance_tex, c, 0).rgb;
+    }
+    let max_depth = max(params.max_depth, 1e-3);
     var ray_len = params.ssrt_max_distance_scale * max_depth;
     let near = -1e-3 * max_depth;
     if (origin.z + r.z * ray_len > near) {
@@ -113,15 +143,32 @@ fn refine(ray: ScreenRay, lo_in: f32, hi_in: f32) -> f32 {
     return hi;
 }
 
-// Radiance and distance of a hit (border-faded towards the miss value).
-fn finish_hit(hit_in: vec2<i32>, q: vec2<i32>, origin: vec3<f32>, miss: vec3<f32>) -> vec4<f32> {
-    var hit = hit_in;
+// Every output of one pixel: the traced value, the hit (x, y, confidence), the fallback
+// and the prefiltered fill.
+fn store_result(c: vec2<i32>, ray: ScreenRay, traced: vec4<f32>, hit: vec3<f32>) {
+    textureStore(traced_out, c, traced);
+    textureStore(hit_out, c, vec4<f32>(hit, 0.0));
+    textureStore(fallback_out, c, vec4<f32>(ray.miss, 1.0));
+    textureStore(fill_out, c, vec4<f32>(ray.fill, 1.0));
+}
+
+// A ray with no SSRT hit: the fallback chain's value and distance.
+fn store_miss(c: vec2<i32>, ray: ScreenRay) {
+    store_result(c, ray, vec4<f32>(ray.miss, ray.miss_distance), vec3<f32>(-1.0, -1.0, 0.0));
+}
+
+// Radiance and distance of a hit (border-faded towards the miss value), stored.
+fn finish_hit(c: vec2<i32>, ray: ScreenRay, hit_px: vec2<i32>, q: vec2<i32>) {
+    var hit = hit_px;
     if (hit.x < 0) {
         hit = q;
     }
     if (!surface(hit)) {
-        return vec4<f32>(miss, FAR);
+        store_miss(c, ray);
+        return;
     }
+    let origin = ray.origin;
+    let miss = ray.miss;
     let hp = ray_dir(f32(hit.x), f32(hit.y)) * textureLoad(depth_tex, hit, 0).r;
     let dist = length(hp - origin);
     let w = f32(params.size.x);
@@ -129,7 +176,7 @@ fn finish_hit(hit_in: vec2<i32>, q: vec2<i32>, origin: vec3<f32>, miss: vec3<f32
     let border = min(min(f32(hit.x), w - 1.0 - f32(hit.x)), min(f32(hit.y), h - 1.0 - f32(hit.y)));
     let fade = clamp(border / max(0.05 * min(w, h), 1.0), 0.0, 1.0);
     let rad = textureLoad(radiance_tex, hit, 0).rgb * fade + miss * (1.0 - fade);
-    return vec4<f32>(rad, dist);
+    store_result(c, ray, vec4<f32>(rad, dist), vec3<f32>(f32(hit.x), f32(hit.y), fade));
 }
 
 @compute @workgroup_size(8, 8, 1)
@@ -140,7 +187,7 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = vec2<i32>(gid.xy);
     let ray = screen_ray(c);
     if (!ray.valid) {
-        textureStore(traced_out, c, vec4<f32>(ray.miss, FAR));
+        store_miss(c, ray);
         return;
     }
     let steps_needed = max(ceil(ray.screen_len / params.ssrt_stride), 1.0);
@@ -162,12 +209,12 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
         let rz = ray_depth(ray, t);
         if (surface(q) && rz >= scene_z && rz <= scene_z * (1.0 + params.ssrt_thickness)) {
             let hi = refine(ray, t_prev, t);
-            textureStore(traced_out, c, finish_hit(pixel_at(ray.h0, ray.delta, hi), q, ray.origin, ray.miss));
+            finish_hit(c, ray, pixel_at(ray.h0, ray.delta, hi), q);
             return;
         }
         t_prev = t;
     }
-    textureStore(traced_out, c, vec4<f32>(ray.miss, FAR));
+    store_miss(c, ray);
 }
 
 // ---- Hi-Z variant -------------------------------------------------------------------
@@ -236,7 +283,7 @@ fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = vec2<i32>(gid.xy);
     let ray = screen_ray(c);
     if (!ray.valid) {
-        textureStore(traced_out, c, vec4<f32>(ray.miss, FAR));
+        store_miss(c, ray);
         return;
     }
     let nudge = 1e-3 / ray.screen_len;
@@ -268,11 +315,30 @@ fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
             let z = planar_depth(cell);
             if (surface(cell) && max(z_in, z_out) >= z && min(z_in, z_out) <= z * (1.0 + params.ssrt_thickness)) {
                 let hi = refine(ray, t - nudge, t_exit);
-                textureStore(traced_out, c, finish_hit(pixel_at(ray.h0, ray.delta, hi), cell, ray.origin, ray.miss));
+                finish_hit(c, ray, pixel_at(ray.h0, ray.delta, hi), cell);
                 return;
             }
             t = t_exit + nudge;
         }
     }
-    textureStore(traced_out, c, vec4<f32>(ray.miss, FAR));
+    store_miss(c, ray);
+}
+
+// Pass `gather_bounce`: the next bounce's mirror from the previous bounce's composite
+// (radiance_tex) at the traced hits: conf·radiance[hit] + (1 − conf)·fallback; pixels
+// without a hit keep the traced value. a = the traced travel distance.
+@compute @workgroup_size(8, 8, 1)
+fn gather_bounce(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let traced = textureLoad(traced_in, c, 0);
+    let hit = textureLoad(hit_in, c, 0);
+    var rgb = traced.rgb;
+    if (hit.x >= 0.0) {
+        let conf = hit.z;
+        rgb = textureLoad(radiance_tex, vec2<i32>(hit.xy), 0).rgb * conf + textureLoad(fallback_in, c, 0).rgb * (1.0 - conf);
+    }
+    textureStore(traced_out, c, vec4<f32>(rgb, traced.a));
 }

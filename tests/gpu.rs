@@ -89,6 +89,19 @@ fn dump(name: &str, scene: &Scene, gpu: &[Vec3], cpu: &[Vec3]) {
 /// may differ more where a float comparison — an SSRT hit, a same-surface test — tips
 /// the other way; the max relative error is reported.)
 fn check(name: &str, scene: &Scene, settings: &Settings, precision: Precision) -> Option<(f32, f32, f32, f64)> {
+    check_within(name, scene, settings, precision, None)
+}
+
+/// [`check`] with the 99.9th-percentile bound replaced by `p999_bound`: probe-traced frames,
+/// where f32 trigonometry that differs in the last bits between the CPU and the GPU moves
+/// a handful of equirect lookups across a texel edge or a distance-map silhouette.
+fn check_within(
+    name: &str,
+    scene: &Scene,
+    settings: &Settings,
+    precision: Precision,
+    p999_bound: Option<f32>,
+) -> Option<(f32, f32, f32, f64)> {
     let ctx = context()?;
     let gpu = epbr_gpu::composite_scene(ctx, scene, settings, precision).expect("gpu composite");
     let cpu = composite_scene(scene, settings).expect("cpu composite");
@@ -109,10 +122,13 @@ fn check(name: &str, scene: &Scene, settings: &Settings, precision: Precision) -
         max_abs / peak,
         gpu.dispatched
     );
-    let (tol_p, tol_mean, tol_db, tol_flip) = match precision {
+    let (mut tol_p, tol_mean, tol_db, tol_flip) = match precision {
         Precision::F32 => (1e-3, 1e-4, 70.0, 1e-3),
         _ => (4e-3, 1e-3, 55.0, 5e-3),
     };
+    if let Some(b) = p999_bound {
+        tol_p = b;
+    }
     if !(p999 <= tol_p && mean <= tol_mean && db >= tol_db && flip <= tol_flip) {
         dump(name, scene, &gpu.layers.image, &cpu.layers.image);
         panic!("{name}: GPU differs from the CPU reference (p99.9 {p999:.2e}, mean {mean:.2e}, {db:.1} dB); images in target/test-output");
@@ -221,6 +237,42 @@ fn traced_mirror_matches_reference() {
     // And tracing over the radiance estimate when no radiance image is given.
     scene.channels.radiance = None;
     check("ssrt_diffuse_96x64", &scene, &Settings::default(), Precision::F32);
+}
+
+#[test]
+fn traced_with_probe_matches_reference() {
+    let mut scene = epbr_core::synthetic::scene(96, 64).with_probe(epbr_core::synthetic::probe(64, 32));
+    scene.channels.mirror = None;
+    scene.channels.mirror_distance = None;
+    scene.channels.radiance = None;
+    let base = Settings::default();
+    check_within("probe_parallax_96x64", &scene, &base, Precision::F32, Some(3e-3));
+    let mut no_prefilter = base;
+    no_prefilter.probe.prefilter_levels = 1;
+    check_within("probe_no_prefilter_96x64", &scene, &no_prefilter, Precision::F32, Some(3e-3));
+    let mut three = base;
+    three.ssrt.bounces = 3;
+    check_within("probe_3_bounces_96x64", &scene, &three, Precision::F32, Some(3e-3));
+    let mut hiz = base;
+    hiz.ssrt.hiz = true;
+    check_within("probe_hiz_96x64", &scene, &hiz, Precision::F32, Some(3e-3));
+    let mut at_infinity = scene.clone();
+    if let Some(p) = at_infinity.probe.as_mut() {
+        p.distance = None;
+    }
+    check_within("probe_infinity_96x64", &at_infinity, &base, Precision::F32, Some(3e-3));
+    // Emission: a bright patch, in the image and in what SSRT traces.
+    let mut lit = scene.clone();
+    let n = lit.channels.len();
+    lit.channels.emission =
+        Some((0..n).map(|i| if i % 96 < 8 { Vec3::new(5.0, 4.0, 3.0) } else { Vec3::ZERO }).collect());
+    check_within("probe_emission_96x64", &lit, &base, Precision::F32, Some(3e-3));
+    let odd = {
+        let mut s = epbr_core::synthetic::scene(37, 23).with_probe(epbr_core::synthetic::probe(1, 1));
+        s.channels.mirror = None;
+        s
+    };
+    check_within("probe_1x1_37x23", &odd, &base, Precision::F32, Some(3e-3));
 }
 
 fn shared_scene(name: &str) -> Option<Scene> {
@@ -383,6 +435,7 @@ fn too_large_frames_are_refused() {
             0.5,
             1.0,
         )),
+        camera_to_world: glam::Mat4::IDENTITY,
     };
     let t = ctx.device.create_texture(&wgpu::TextureDescriptor {
         label: None,
@@ -405,6 +458,7 @@ fn too_large_frames_are_refused() {
         background: None,
         distances: None,
         radiance: None,
+        emission: None,
     };
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
     let err = compositor.encode(&mut encoder, &frame, &inputs, &epbr_gpu::FrameOutputs { image: &v, layers: None });
@@ -421,6 +475,7 @@ fn unusable_textures_are_typed_errors() {
         fov_y: scene.camera.fov_y,
         max_depth: 10.0,
         features: epbr_core::plan::SceneFeatures::from_channels(&scene.channels),
+        camera_to_world: glam::Mat4::IDENTITY,
     };
     let texture = |w: u32, h: u32, format: wgpu::TextureFormat, usage: wgpu::TextureUsages| {
         ctx.device
@@ -451,6 +506,7 @@ fn unusable_textures_are_typed_errors() {
         background: Some(&good),
         distances: Some(&good),
         radiance: None,
+        emission: None,
     };
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
@@ -476,4 +532,85 @@ fn unusable_textures_are_typed_errors() {
         &epbr_gpu::FrameOutputs { image: &out_ok, layers: None },
     );
     assert!(r.is_ok(), "{:?}", r.err());
+}
+
+/// The probe passes (`probe_import`, `probe_downsample`, `prefilter_probe`,
+/// `irradiance_probe`) against `epbr_core::reference::probe`, and a cube probe
+/// (`probe_import_cube`) against its CPU twin.
+#[test]
+fn probe_passes_match_reference() {
+    use epbr_core::reference::probe::{build_pyramid, cube_texel_dir, probe_import_cube};
+    use wgpu::util::DeviceExt;
+    let Some(ctx) = context() else { return };
+    let settings = Settings::default();
+    let probe = epbr_core::synthetic::probe(64, 32);
+    let pyramid = build_pyramid(&probe, settings.probe.prefilter_levels, settings.probe.prefilter_samples);
+    let scene = {
+        let mut s = epbr_core::synthetic::scene(8, 6).with_probe(probe.clone());
+        s.channels.mirror = None;
+        s
+    };
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, settings).expect("compositor");
+    epbr_gpu::context::composite_with(ctx, &mut compositor, &scene).expect("composite");
+    let [mips, _, prefiltered, irradiance] = compositor.probe_textures().expect("probe installed");
+    let db = |g: &[Vec3], c: &[Vec3]| compare(g, c).3;
+    for l in 0..mips.mip_level_count() {
+        let g = epbr_gpu::context::download_level(ctx, mips, l).expect("download");
+        assert!(db(&g, &pyramid.mips[l as usize].texels) > 120.0, "box mip {l}");
+    }
+    for l in 0..prefiltered.mip_level_count() {
+        let g = epbr_gpu::context::download_level(ctx, prefiltered, l).expect("download");
+        let d = db(&g, &pyramid.prefiltered[l as usize].texels);
+        println!("prefiltered level {l}: {d:.1} dB");
+        assert!(d > 80.0, "prefiltered level {l}: {d:.1} dB");
+    }
+    let g = epbr_gpu::context::download(ctx, irradiance).expect("download");
+    let d = db(&g, &pyramid.irradiance.texels);
+    println!("irradiance: {d:.1} dB");
+    assert!(d > 80.0, "irradiance {d:.1} dB");
+
+    // A cube probe of the same environment: faces sampled from the equirect.
+    let size = 16usize;
+    let faces: [Vec<Vec3>; 6] = std::array::from_fn(|f| {
+        (0..size * size).map(|k| probe.radiance.sample(cube_texel_dir(f, k % size, k / size, size))).collect()
+    });
+    let cpu = probe_import_cube(&faces, size);
+    let data: Vec<[f32; 4]> = faces.iter().flatten().map(|v| [v.x, v.y, v.z, 1.0]).collect();
+    let cube = ctx.device.create_texture_with_data(
+        &ctx.queue,
+        &wgpu::TextureDescriptor {
+            label: Some("cube probe"),
+            size: wgpu::Extent3d { width: size as u32, height: size as u32, depth_or_array_layers: 6 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        },
+        wgpu::util::TextureDataOrder::LayerMajor,
+        bytemuck::cast_slice(&data),
+    );
+    let cube_view = cube.create_view(&wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::Cube),
+        ..Default::default()
+    });
+    let input = epbr_gpu::ProbeInput {
+        radiance: &cube_view,
+        distance: None,
+        max_distance: 0.0,
+        layout: epbr_gpu::ProbeLayout::Cube,
+        position: Vec3::ZERO,
+        to_world: glam::Mat3::IDENTITY,
+    };
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    compositor.set_probe(&mut encoder, &input).expect("cube probe");
+    ctx.queue.submit([encoder.finish()]);
+    let [mips, ..] = compositor.probe_textures().expect("cube installed");
+    assert_eq!((mips.width(), mips.height()), (4 * size as u32, 2 * size as u32));
+    let gpu = epbr_gpu::context::download(ctx, mips).expect("download");
+    // Nearest-texel face selection may tip at a face edge: 99% of texels are exact.
+    let exact = gpu.iter().zip(&cpu.texels).filter(|(g, c)| (**g - **c).abs().max_element() <= 1e-5).count();
+    println!("cube import: {exact}/{} texels exact", gpu.len());
+    assert!(exact as f64 >= 0.99 * gpu.len() as f64, "{exact}/{} texels", gpu.len());
 }

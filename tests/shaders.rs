@@ -35,6 +35,12 @@ fn entry_points_are_the_reference_pass_names() {
         "estimate_radiance",
         "fill_pull",
         "fill_push",
+        "gather_bounce",
+        "probe_import",
+        "probe_import_cube",
+        "probe_downsample",
+        "prefilter_probe",
+        "irradiance_probe",
     ] {
         assert!(names.iter().any(|n| n == pass), "no entry point {pass}");
     }

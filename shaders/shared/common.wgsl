@@ -23,6 +23,19 @@ struct Params {
     ssrt_thickness: f32,
     ssrt_refine: u32,
     ssrt_max_distance_scale: f32,
+    // Camera space → probe space: local = mat3(probe_x, probe_y, probe_z)·x + probe_origin.xyz.
+    probe_x: vec4<f32>,
+    probe_y: vec4<f32>,
+    probe_z: vec4<f32>,
+    probe_origin: vec4<f32>,    // w: largest finite probe distance
+    probe_steps: u32,
+    probe_refine: u32,
+    probe_start_cos: f32,
+    probe_levels: u32,
+    probe_samples: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 const FLAG_MIRROR_DISTANCE: u32 = 1u;      // distances.r is given
@@ -35,6 +48,10 @@ const FLAG_BACKGROUND_GIVEN: u32 = 64u;
 const FLAG_FILL_IRRADIANCE: u32 = 128u;    // mirror.a is coverage; fill the rest with E
 const FLAG_FILL_LOBE: u32 = 512u;          // ... weighted by sin²(2·atan α)
 const FLAG_MISS_IRRADIANCE: u32 = 256u;    // SSRT misses return the pixel's irradiance
+const FLAG_PROBE: u32 = 1024u;             // misses read the radiance probe
+const FLAG_PROBE_DISTANCE: u32 = 2048u;    // ... parallax-corrected by its distance map
+const FLAG_PROBE_FILL: u32 = 4096u;        // uncovered lobe parts take the prefiltered probe
+const FLAG_EMISSION: u32 = 8192u;          // an emission image is bound
 
 const PI: f32 = 3.14159265358979;
 const ALPHA_MIN: f32 = 1e-3;

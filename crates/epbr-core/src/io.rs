@@ -24,6 +24,7 @@ pub const CHANNEL_ALIASES: &[(&str, &[&str])] = &[
     ("mirror_distance", &["mirror_distance", "reflection_distance"]),
     ("background_distance", &["background_distance", "transmission_distance"]),
     ("radiance", &["radiance", "lit", "direct"]),
+    ("emission", &["emission", "emit", "emissive"]),
 ];
 
 /// Aliases of a canonical channel name.
@@ -210,7 +211,7 @@ enum Data {
     Scalar(Vec<f32>),
 }
 
-const RGB_CHANNELS: &[&str] = &["albedo", "normal", "irradiance", "mirror", "background", "radiance"];
+const RGB_CHANNELS: &[&str] = &["albedo", "normal", "irradiance", "mirror", "background", "radiance", "emission"];
 
 impl ChannelSource for FolderSource {
     fn describe(&self) -> String {
@@ -322,6 +323,7 @@ impl ChannelSource for FolderSource {
         let mirror = take_rgb("mirror");
         let background = take_rgb("background");
         let radiance = take_rgb("radiance");
+        let emission = take_rgb("emission");
         let mut take_scalar = |name: &str| -> Option<Vec<f32>> {
             let pos = found.iter().position(|(c, _, _)| *c == name)?;
             match found.swap_remove(pos).2 {
@@ -377,6 +379,7 @@ impl ChannelSource for FolderSource {
             mirror_distance,
             background_distance,
             radiance,
+            emission,
         };
         let camera_path = camera_dir.join("camera.json");
         let mut camera = if camera_path.exists() {
@@ -397,9 +400,98 @@ impl ChannelSource for FolderSource {
         if needs_background && channels.background.is_none() {
             default("background", "transparency > 0 but no background file: what shows through is radiance.exr if given, else the environment colour");
         }
-        let (scene, sanitized) = Scene::new(camera, channels);
+        let (mut scene, mut sanitized) = Scene::new(camera, channels);
+        if let Some((probe, report, origin)) = read_probe(&camera_dir, options)? {
+            if report.radiance > 0 {
+                sanitized.non_finite.push(("environment", report.radiance));
+            }
+            if report.distance > 0 {
+                sanitized.non_finite.push(("environment_distance", report.distance));
+            }
+            origins.push(ChannelOrigin { channel: "environment", origin, defaulted: false });
+            scene = scene.with_probe(probe);
+        }
         Ok(LoadedScene { scene, origins, sanitized })
     }
+}
+
+/// Parsed `environment.json`.
+#[derive(serde::Deserialize)]
+struct ProbeJson {
+    projection: String,
+    position: [f32; 3],
+    #[serde(default = "identity3")]
+    to_world: [[f32; 3]; 3],
+}
+
+fn identity3() -> [[f32; 3]; 3] {
+    [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+}
+
+/// Read the radiance probe of a folder: `environment.exr` (equirect RGB) with
+/// `environment.json` (`projection`, `position`, row-major `to_world`) and, optionally,
+/// `environment_distance.exr` (same size, one channel). `None` when the folder has no
+/// `environment.exr`; an error names the file when one part is missing or malformed.
+pub fn read_probe(
+    dir: &Path,
+    options: &LoadOptions,
+) -> Result<Option<(crate::reference::probe::Probe, crate::reference::probe::ProbeSanitized, String)>> {
+    let exr_path = dir.join("environment.exr");
+    if !exr_path.is_file() {
+        return Ok(None);
+    }
+    let json_path = dir.join("environment.json");
+    let text = std::fs::read_to_string(&json_path).map_err(|source| Error::Io { path: json_path.clone(), source })?;
+    let bad = |message: String| Error::Camera { path: json_path.clone(), message };
+    let j: ProbeJson = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    if !j.projection.eq_ignore_ascii_case("equirect") {
+        return Err(bad(format!("projection '{}' is not supported (only \"equirect\")", j.projection)));
+    }
+    if j.position.iter().chain(j.to_world.iter().flatten()).any(|x| !x.is_finite()) {
+        return Err(bad("position and to_world must be finite".into()));
+    }
+    let rows = j.to_world.map(Vec3::from_array);
+    let to_world = glam::Mat3::from_cols(rows[0], rows[1], rows[2]).transpose();
+    let raw = read_exr(&exr_path, options.max_pixels)?;
+    let chs: Vec<&RawChannel> = raw.channels.iter().collect();
+    let mut note = None;
+    let radiance = pick_rgb(&exr_path, &chs, &mut note)?;
+    let dist_path = dir.join("environment_distance.exr");
+    let distance = if dist_path.is_file() {
+        let raw_d = read_exr(&dist_path, options.max_pixels)?;
+        if (raw_d.width, raw_d.height) != (raw.width, raw.height) {
+            return Err(Error::SizeMismatch {
+                path: dist_path,
+                width: raw_d.width,
+                height: raw_d.height,
+                reference: exr_path.display().to_string(),
+                expected_width: raw.width,
+                expected_height: raw.height,
+            });
+        }
+        let chs: Vec<&RawChannel> = raw_d.channels.iter().collect();
+        Some(pick_scalar(&dist_path, &chs, &mut note)?)
+    } else {
+        None
+    };
+    if options.strict {
+        let bad = radiance.iter().filter(|x| !x.is_finite()).count() as u64;
+        if bad > 0 {
+            return Err(Error::NonFinite { path: exr_path, count: bad });
+        }
+        let bad = distance.as_ref().map_or(0, |d| d.iter().filter(|x| x.is_nan()).count()) as u64;
+        if bad > 0 {
+            return Err(Error::NonFinite { path: dist_path, count: bad });
+        }
+    }
+    let origin = match &distance {
+        Some(_) => format!("{} + {} (parallax-corrected)", exr_path.display(), dist_path.display()),
+        None => format!("{} (at infinity: no environment_distance.exr)", exr_path.display()),
+    };
+    let position = Vec3::from_array(j.position);
+    let (probe, report) =
+        crate::reference::probe::Probe::new(raw.width, raw.height, radiance, distance, position, to_world);
+    Ok(Some((probe, report, origin)))
 }
 
 /// Read a single RGB EXR image (e.g. a `beauty.exr` reference).

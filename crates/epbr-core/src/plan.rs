@@ -35,6 +35,12 @@ pub struct SceneFeatures {
     pub background_given: bool,
     /// A radiance image to trace over is given.
     pub radiance_given: bool,
+    /// An emission image is given.
+    pub emission_given: bool,
+    /// A radiance probe (`environment.*`) is given for rays that leave the screen.
+    pub probe_given: bool,
+    /// The probe has a distance map (parallax-corrected lookups; else at infinity).
+    pub probe_distance_given: bool,
 }
 
 impl SceneFeatures {
@@ -51,6 +57,9 @@ impl SceneFeatures {
             background_distance_given: c.background_distance.is_some(),
             background_given: c.background.is_some(),
             radiance_given: c.radiance.is_some(),
+            emission_given: c.emission.is_some(),
+            probe_given: false,
+            probe_distance_given: false,
         };
         for idx in 0..c.len() {
             if !c.is_surface(idx) {
@@ -66,12 +75,24 @@ impl SceneFeatures {
         }
         f
     }
+
+    /// Derive the features of a scene: its channels and its probe.
+    pub fn of_scene(scene: &crate::Scene) -> Self {
+        let mut f = Self::from_channels(&scene.channels);
+        f.probe_given = scene.probe.is_some();
+        f.probe_distance_given = scene.probe.as_ref().is_some_and(|p| p.distance.is_some());
+        f
+    }
 }
 
 /// A compositor pass. The names are the shader entry points and the `reference` functions.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 #[non_exhaustive]
 pub enum Pass {
+    /// Box mip chain of the radiance probe (one dispatch per mip on the GPU).
+    ProbeDownsample,
+    /// GGX-prefiltered probe levels (one dispatch per level on the GPU).
+    PrefilterProbe,
     /// Min-depth pyramid for the Hi-Z SSRT variant (one dispatch per level on the GPU).
     BuildHiz,
     /// SSRT of the mirror direction (radiance and/or travel distance).
@@ -92,6 +113,9 @@ pub enum Pass {
     BlurBackgroundVertical,
     /// Layer compositing.
     Composite,
+    /// A further light bounce: the previous composite re-gathered at the traced hits
+    /// (then the mirror blur and the composite run again).
+    GatherBounce,
 }
 
 /// One scheduled pass and why it is needed.
@@ -116,6 +140,8 @@ pub struct Plan {
     pub blur_mirror: bool,
     /// Number of background blurs (0, 1 or 2).
     pub background_blurs: usize,
+    /// Light bounces through the traced mirror (1 when the mirror is given).
+    pub bounces: usize,
     /// The scheduled passes.
     pub steps: Vec<Step>,
 }
@@ -138,6 +164,15 @@ impl Plan {
         };
         let mut steps = Vec::new();
         let mut add = |pass, reason: String| steps.push(Step { pass, reason });
+        let prefilter = trace_radiance && features.probe_given && settings.probe.prefilter_levels > 1;
+        if prefilter {
+            let why = format!(
+                "traced mirror with a probe: GGX-prefiltered probe ({} levels) fills lobe parts off screen",
+                settings.probe.prefilter_levels
+            );
+            add(Pass::ProbeDownsample, why.clone());
+            add(Pass::PrefilterProbe, why);
+        }
         if (trace_radiance || trace_distance_only) && settings.ssrt.hiz {
             add(Pass::BuildHiz, "SSRT traces through a min-depth pyramid (ssrt.hiz)".into());
         }
@@ -171,7 +206,20 @@ impl Plan {
             add(Pass::BlurBackgroundVertical, why);
         }
         add(Pass::Composite, "always".into());
-        Plan { features, trace_radiance, trace_distance_only, blur_mirror, background_blurs, steps }
+        // A further bounce re-gathers the composite at the traced hits; it adds the
+        // specular term of the pixels hits land on, which every surface has (F0 ≥ 0.04), so
+        // it is planned whenever the mirror is traced, and never when it is given.
+        let bounces = if trace_radiance { settings.ssrt.bounces.max(1) as usize } else { 1 };
+        for b in 2..=bounces {
+            let why = format!("ssrt.bounces = {bounces}: bounce {b} sees the specular term of the pixels hits land on");
+            add(Pass::GatherBounce, why.clone());
+            if blur_mirror {
+                add(Pass::BlurMirrorHorizontal, why.clone());
+                add(Pass::BlurMirrorVertical, why.clone());
+            }
+            add(Pass::Composite, why);
+        }
+        Plan { features, trace_radiance, trace_distance_only, blur_mirror, background_blurs, bounces, steps }
     }
 
     /// Whether `pass` is scheduled.

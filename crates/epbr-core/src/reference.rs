@@ -16,7 +16,10 @@ use crate::plan::{Pass, Plan, SceneFeatures};
 use crate::scene::Scene;
 use crate::settings::{CoverageFill, KernelMode, MissFallback, Settings, SsrtSettings};
 use glam::{Vec2, Vec3, Vec4};
+use probe::{probe_march, MarchParams, Probe, ProbeFrame, ProbePyramid};
 use rayon::prelude::*;
+
+pub mod probe;
 
 /// Per-pixel camera-space geometry for the bilateral weights.
 #[derive(Clone, Debug)]
@@ -72,52 +75,117 @@ impl Geometry {
 /// Output of [`trace_mirror`].
 #[derive(Clone, Debug)]
 pub struct Traced {
-    /// Mirror radiance: conf·hit radiance + (1−conf)·environment.
+    /// Mirror radiance: conf·hit radiance + (1−conf)·fallback.
     pub radiance: Vec<Vec3>,
-    /// Hit distance along the mirror ray; +∞ on a miss.
+    /// Travel distance of the mirror ray: the SSRT hit's, else the probe hit's; +∞ when
+    /// nothing is known (escaped, or no probe distances).
     pub distance: Vec<f32>,
     /// Confidence in [0,1]: 1 for a clean hit, fading to 0 near the screen border; 0 miss.
     pub confidence: Vec<f32>,
+    /// The pixel an SSRT hit landed on ([`NO_HIT`] for none): later bounces re-gather
+    /// there.
+    pub hit: Vec<u32>,
+    /// What the ray returns where SSRT has no (or a faded) hit: the fallback chain of
+    /// [`trace_mirror`].
+    pub fallback: Vec<Vec3>,
+    /// The GGX-prefiltered probe at the pixel's roughness, along the parallax-corrected
+    /// mirror direction: fills the part of the lobe the screen has no data for. `None`
+    /// without a probe or with `probe.prefilter_levels` = 1.
+    pub probe_fill: Option<Vec<Vec3>>,
 }
 
-/// The `trace_mirror` pass: screen-space ray tracing along reflect(−v, n).
+/// [`Traced::hit`] of a pixel whose ray has no SSRT hit.
+pub const NO_HIT: u32 = u32::MAX;
+
+/// A probe ready for lookups from one camera: its frame, march parameters and (when
+/// prefiltering is on) its pyramid.
+#[derive(Clone, Debug)]
+pub struct ProbeLookup<'a> {
+    /// The probe.
+    pub probe: &'a Probe,
+    /// Camera space → probe space.
+    pub frame: ProbeFrame,
+    /// The distance-impostor march.
+    pub march: MarchParams,
+    /// Box mips and prefiltered levels; `None` when `probe.prefilter_levels` = 1.
+    pub pyramid: Option<ProbePyramid>,
+}
+
+impl<'a> ProbeLookup<'a> {
+    /// The lookup for the scene's probe (`None` without one). Builds the pyramid
+    /// (`probe_downsample`, `prefilter_probe`) when prefiltering is on.
+    pub fn new(scene: &'a Scene, settings: &Settings) -> Option<Self> {
+        let probe = scene.probe.as_ref()?;
+        let p = &settings.probe;
+        let march = MarchParams {
+            steps: p.march_steps,
+            refine: p.refine_steps,
+            max_distance: probe.max_distance(),
+            start_cos: probe.texel_angle().min(std::f32::consts::PI).cos(),
+            thickness: settings.ssrt.thickness,
+        };
+        let pyramid =
+            (p.prefilter_levels > 1).then(|| probe::build_pyramid(probe, p.prefilter_levels, p.prefilter_samples));
+        Some(Self { probe, frame: ProbeFrame::new(probe, &scene.camera), march, pyramid })
+    }
+}
+
+/// The `trace_mirror` pass: screen-space ray tracing along reflect(−v, n), then the
+/// fallback chain for what SSRT does not find.
 ///
 /// Linear march in screen space with perspective-correct depth (McGuire & Mara 2014),
 /// `stride_px` pixels a step, at most `max_steps`; a step whose ray depth passes behind
 /// the depth buffer by less than `thickness·depth` is a hit, refined by `refine_steps`
-/// bisections. Misses (off screen, behind the camera, no hit) return the fallback of
-/// [`SsrtSettings::miss`]; hits near the screen border fade towards it.
-pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings) -> Traced {
+/// bisections. Hits near the screen border fade (confidence) towards the fallback:
+/// 1. with a probe, the probe along the ray, parallax-corrected by its distance map
+///    ([`probe::probe_march`]), else along r at infinity;
+/// 2. else the constant environment ([`MissFallback::Environment`]);
+/// 3. else the pixel's irradiance ([`MissFallback::Irradiance`]).
+pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe: Option<&ProbeLookup>) -> Traced {
     let c = &scene.channels;
     let (w, h) = (c.width, c.height);
     let max_depth = c.depth.iter().copied().fold(0.0f32, f32::max);
     let geometry = Geometry::of(scene);
     let hiz = settings.ssrt.hiz.then(|| build_hiz_from(scene, &geometry));
-    let mut out = Traced {
-        radiance: vec![settings.environment; w * h],
-        distance: vec![f32::INFINITY; w * h],
-        confidence: vec![0.0; w * h],
-    };
-    let rows: Vec<(Vec<Vec3>, Vec<f32>, Vec<f32>)> = (0..h)
+    let with_fill = probe.is_some_and(|p| p.pyramid.is_some());
+    type Row = (Vec<Vec3>, Vec<f32>, Vec<f32>, Vec<u32>, Vec<Vec3>, Vec<Vec3>);
+    let rows: Vec<Row> = (0..h)
         .into_par_iter()
         .map(|j| {
             let mut rad = vec![settings.environment; w];
             let mut dist = vec![f32::INFINITY; w];
             let mut conf = vec![0.0; w];
+            let mut hits = vec![NO_HIT; w];
+            let mut fallback = vec![settings.environment; w];
+            let mut fill = vec![Vec3::ZERO; if with_fill { w } else { 0 }];
             for i in 0..w {
                 let idx = j * w + i;
                 if !c.is_surface(idx) {
                     continue;
                 }
-                let miss = match settings.ssrt.miss {
-                    MissFallback::Irradiance => c.irradiance[idx],
-                    _ => settings.environment,
-                };
-                rad[i] = miss;
                 let p = geometry.position[idx];
                 let n = geometry.normal[idx];
                 let v = -scene.camera.ray_dir(i as f32, j as f32);
                 let r = mirror_direction(n, v).normalize_or(n);
+                let (miss, miss_distance) = match probe {
+                    Some(pl) => {
+                        let origin = p + n * (1e-3 * (-p.z).max(1e-3));
+                        let hit = probe_march(pl.probe, &pl.march, pl.frame.point(origin), pl.frame.rotation * r);
+                        if let Some(pyr) = &pl.pyramid {
+                            let lobe = pyr.sample_rough(hit.dir, c.roughness[idx]);
+                            let predicted = pyr.irradiance.sample(pl.frame.rotation * n);
+                            fill[i] = probe::normalized_fill(lobe, c.irradiance[idx], predicted);
+                        }
+                        (pl.probe.radiance.sample(hit.dir), hit.distance)
+                    }
+                    None => match settings.ssrt.miss {
+                        MissFallback::Irradiance => (c.irradiance[idx], f32::INFINITY),
+                        _ => (settings.environment, f32::INFINITY),
+                    },
+                };
+                rad[i] = miss;
+                dist[i] = miss_distance;
+                fallback[i] = miss;
                 let hit = ScreenRay::new(scene, p, n, r, max_depth, &settings.ssrt).and_then(|ray| match &hiz {
                     Some(hz) => march_hiz(scene, &geometry, hz, &ray, &settings.ssrt),
                     None => march(scene, &geometry, &ray, &settings.ssrt),
@@ -126,17 +194,48 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings) -> Tr
                     rad[i] = radiance[hit_idx] * fade + miss * (1.0 - fade);
                     dist[i] = t;
                     conf[i] = fade;
+                    hits[i] = hit_idx as u32;
                 }
             }
-            (rad, dist, conf)
+            (rad, dist, conf, hits, fallback, fill)
         })
         .collect();
-    for (j, (rad, dist, conf)) in rows.into_iter().enumerate() {
-        out.radiance[j * w..(j + 1) * w].copy_from_slice(&rad);
-        out.distance[j * w..(j + 1) * w].copy_from_slice(&dist);
-        out.confidence[j * w..(j + 1) * w].copy_from_slice(&conf);
+    let mut out = Traced {
+        radiance: Vec::with_capacity(w * h),
+        distance: Vec::with_capacity(w * h),
+        confidence: Vec::with_capacity(w * h),
+        hit: Vec::with_capacity(w * h),
+        fallback: Vec::with_capacity(w * h),
+        probe_fill: with_fill.then(|| Vec::with_capacity(w * h)),
+    };
+    for (rad, dist, conf, hits, fallback, fill) in rows {
+        out.radiance.extend(rad);
+        out.distance.extend(dist);
+        out.confidence.extend(conf);
+        out.hit.extend(hits);
+        out.fallback.extend(fallback);
+        if let Some(f) = out.probe_fill.as_mut() {
+            f.extend(fill);
+        }
     }
     out
+}
+
+/// The `gather_bounce` pass: the next bounce's mirror radiance from the previous
+/// bounce's full composite `radiance`, at the hit pixels the trace found:
+/// conf·radiance[hit] + (1 − conf)·fallback (the fallback does not change between
+/// bounces).
+pub fn gather_bounce(traced: &Traced, radiance: &[Vec3]) -> Vec<Vec3> {
+    (0..traced.hit.len())
+        .into_par_iter()
+        .map(|idx| match traced.hit[idx] {
+            NO_HIT => traced.radiance[idx],
+            hit => {
+                let conf = traced.confidence[idx];
+                radiance[hit as usize] * conf + traced.fallback[idx] * (1.0 - conf)
+            }
+        })
+        .collect()
 }
 
 /// Planar (−z) depth of the surface at pixel `idx`; 0 where no surface.
@@ -793,15 +892,24 @@ pub fn uncovered_irradiance_weight(settings: &Settings, roughness: f32) -> f32 {
 
 /// Resolve coverage: the part of the lobe that found no data on the pixel's surface
 /// (alpha < 1) is filled per [`CoverageFill`].
-pub fn fill_uncovered(scene: &Scene, blurred: &[Vec4], settings: &Settings) -> Vec<Vec3> {
+///
+/// With a prefiltered probe (`probe_fill`, see [`Traced::probe_fill`]) the uncovered part
+/// is the probe's GGX-prefiltered radiance along the pixel's parallax-corrected mirror
+/// direction: mirror = rgb + (P_α − rgb)·(1 − a), unless the fill is
+/// [`CoverageFill::Renormalize`].
+pub fn fill_uncovered(scene: &Scene, blurred: &[Vec4], settings: &Settings, probe_fill: Option<&[Vec3]>) -> Vec<Vec3> {
     let c = &scene.channels;
+    let renormalize = settings.coverage_fill == CoverageFill::Renormalize;
     blurred
         .iter()
         .enumerate()
         .map(|(idx, v)| {
             let a = v.w.clamp(0.0, 1.0);
-            let weight = uncovered_irradiance_weight(settings, c.roughness[idx]);
-            v.truncate() + (c.irradiance[idx] - v.truncate()) * ((1.0 - a) * weight)
+            let (target, weight) = match probe_fill {
+                Some(f) if !renormalize => (f[idx], 1.0),
+                _ => (c.irradiance[idx], uncovered_irradiance_weight(settings, c.roughness[idx])),
+            };
+            v.truncate() + (target - v.truncate()) * ((1.0 - a) * weight)
         })
         .collect()
 }
@@ -830,7 +938,7 @@ pub fn convolve(
 /// The composited image and its layers.
 #[derive(Clone, Debug)]
 pub struct Layers {
-    /// Final image: diffuse + specular + transmission (+ what sky pixels show).
+    /// Final image: diffuse + specular + transmission + emission (+ what sky pixels show).
     pub image: Vec<Vec3>,
     /// (1−T)(1−M)·A·E·B_d.
     pub diffuse: Vec<Vec3>,
@@ -840,10 +948,10 @@ pub struct Layers {
     pub transmission: Vec<Vec3>,
 }
 
-/// The `estimate_radiance` pass: SSRT's radiance when the folder has none — the
-/// composite without its specular term, with the background unblurred:
-/// (1−T)(1−M)·A·E·B_d + T·W_t·A_bg·A, and the background (else the environment) where
-/// nothing was hit. Transparent pixels must carry what shows through them, or a mirror
+/// The `estimate_radiance` pass: SSRT's first-bounce radiance when the folder has none —
+/// the composite without its specular term, with the background unblurred:
+/// (1−T)(1−M)·A·E·B_d + T·W_t·A_bg·A + emission, and the background (else the
+/// environment) where nothing was hit. Transparent pixels must carry what shows through them, or a mirror
 /// ray that meets a glass pane would return black.
 pub fn estimate_radiance(scene: &Scene, lut: &SplitSumLut, settings: &Settings) -> Vec<Vec3> {
     let c = &scene.channels;
@@ -860,6 +968,7 @@ pub fn estimate_radiance(scene: &Scene, lut: &SplitSumLut, settings: &Settings) 
             let e = lut.sample(n_dot_v, c.roughness[idx]);
             diffuse_term(scene, settings, idx, &e)
                 + transmission_term(scene, lut, settings, idx, n_dot_v, &e, background)
+                + scene.emission(idx)
         })
         .collect()
 }
@@ -906,8 +1015,8 @@ fn diffuse_term(scene: &Scene, settings: &Settings, idx: usize, e: &LutEntry) ->
     c.albedo[idx] * c.irradiance[idx] * ((1.0 - t) * (1.0 - m) * factor)
 }
 
-/// The `composite` pass: I = diffuse + specular + transmission; pixels without a surface
-/// show the background (else the environment).
+/// The `composite` pass: I = diffuse + specular + transmission + emission; pixels without
+/// a surface show the background (else the environment).
 pub fn composite(
     scene: &Scene,
     lut: &SplitSumLut,
@@ -936,7 +1045,7 @@ pub fn composite(
             let f0 = f0_from_metallic(a, m);
             let specular = (f0 * e.a + Vec3::splat(e.b)) * mirror[idx];
             let transmission = transmission_term(scene, lut, settings, idx, n_dot_v, &e, background[idx]);
-            [diffuse + specular + transmission, diffuse, specular, transmission]
+            [diffuse + specular + transmission + scene.emission(idx), diffuse, specular, transmission]
         })
         .collect();
     let pick = |k: usize| px.iter().map(|p| p[k]).collect::<Vec<_>>();
@@ -961,18 +1070,19 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     settings.validate()?;
     let c = &scene.channels;
     let lut = SplitSumLut::cached(settings.lut);
-    let plan = Plan::new(SceneFeatures::from_channels(c), settings);
+    let plan = Plan::new(SceneFeatures::of_scene(scene), settings);
     let geometry = Geometry::of(scene);
+    let probe = if plan.runs(Pass::TraceMirror) { ProbeLookup::new(scene, settings) } else { None };
     let traced = if plan.trace_radiance || plan.trace_distance_only {
         let radiance = match &c.radiance {
             Some(r) => r.clone(),
             None => estimate_radiance(scene, &lut, settings),
         };
-        Some(trace_mirror(scene, &radiance, settings))
+        Some(trace_mirror(scene, &radiance, settings, probe.as_ref()))
     } else {
         None
     };
-    let mirror = match (&c.mirror, &traced) {
+    let mut mirror = match (&c.mirror, &traced) {
         (Some(m), _) => m.clone(),
         (None, Some(t)) => t.radiance.clone(),
         (None, None) => vec![settings.environment; c.len()],
@@ -985,16 +1095,18 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     let (dm, db) = travel_distances(scene, settings, traced.as_ref());
     let fp =
         if plan.blur_mirror || plan.background_blurs > 0 { footprint(scene, settings, &dm, &db) } else { Vec::new() };
-    let blurred_mirror = if plan.blur_mirror {
+    let probe_fill = traced.as_ref().filter(|_| plan.trace_radiance).and_then(|t| t.probe_fill.as_deref());
+    let blur_mirror = |mirror: &[Vec3]| {
+        if !plan.blur_mirror {
+            return mirror.to_vec();
+        }
         let k: Vec<Ellipse> = fp.iter().map(|f| f.mirror).collect();
         let src: Vec<Vec4> = mirror.iter().map(|m| m.extend(1.0)).collect();
         let fill = plan
             .runs(Pass::FillPush)
-            .then(|| fill_push(scene, &fill_pull(scene, &geometry, &mirror, settings), settings));
+            .then(|| fill_push(scene, &fill_pull(scene, &geometry, mirror, settings), settings));
         let blurred = convolve(scene, Some(&geometry), fill.as_ref(), &src, &k, settings);
-        fill_uncovered(scene, &blurred, settings)
-    } else {
-        mirror.clone()
+        fill_uncovered(scene, &blurred, settings, probe_fill)
     };
     let mut blurred_background = background_src;
     if plan.background_blurs > 0 {
@@ -1005,6 +1117,12 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
             blurred_background = convolve(scene, None, None, &src, &k, &free).iter().map(|v| v.truncate()).collect();
         }
     }
-    let layers = composite(scene, &lut, settings, &blurred_mirror, &blurred_background);
+    let mut layers = composite(scene, &lut, settings, &blur_mirror(&mirror), &blurred_background);
+    if let Some(t) = traced.as_ref().filter(|_| plan.trace_radiance) {
+        for _ in 1..plan.bounces {
+            mirror = gather_bounce(t, &layers.image);
+            layers = composite(scene, &lut, settings, &blur_mirror(&mirror), &blurred_background);
+        }
+    }
     Ok(Output { layers, plan, mirror, traced })
 }

@@ -49,6 +49,9 @@ pub struct Channels {
     pub background_distance: Option<Vec<f32>>,
     /// Radiance image SSRT traces over (else the composited opaque layer).
     pub radiance: Option<Vec<Vec3>>,
+    /// Emitted radiance at the first hit (lights in view): added to the image and to what
+    /// SSRT traces.
+    pub emission: Option<Vec<Vec3>>,
 }
 
 /// What sanitizing changed, per channel: values that were NaN or ±Inf.
@@ -137,6 +140,7 @@ impl Channels {
             mirror_distance: None,
             background_distance: None,
             radiance: None,
+            emission: None,
         }
     }
 
@@ -177,6 +181,9 @@ impl Channels {
         if let Some(r) = &self.radiance {
             note("radiance", count_non_finite_v(r));
         }
+        if let Some(e) = &self.emission {
+            note("emission", count_non_finite_v(e));
+        }
         if let Some(d) = &self.mirror_distance {
             note("mirror_distance", d.iter().filter(|x| x.is_nan()).count() as u64);
         }
@@ -191,7 +198,9 @@ impl Channels {
             *x = sanitize_unit(*x);
         }
         self.irradiance.iter_mut().for_each(|e| *e = rad3(*e));
-        for img in [&mut self.mirror, &mut self.background, &mut self.radiance].into_iter().flatten() {
+        for img in
+            [&mut self.mirror, &mut self.background, &mut self.radiance, &mut self.emission].into_iter().flatten()
+        {
             img.iter_mut().for_each(|e| *e = rad3(*e));
         }
         for d in [&mut self.mirror_distance, &mut self.background_distance].into_iter().flatten() {
@@ -243,13 +252,27 @@ pub struct Scene {
     pub camera: Camera,
     /// The channels.
     pub channels: Channels,
+    /// The radiance probe for rays that leave the screen (`environment.*`), if any.
+    pub probe: Option<crate::reference::probe::Probe>,
 }
 
 impl Scene {
-    /// Normalize `channels` for `camera` and wrap them.
+    /// Normalize `channels` for `camera` and wrap them (no probe).
     pub fn new(mut camera: Camera, mut channels: Channels) -> (Self, SanitizeReport) {
         let report = channels.normalize(&mut camera);
-        (Self { camera, channels }, report)
+        (Self { camera, channels, probe: None }, report)
+    }
+
+    /// The same scene with a radiance probe.
+    pub fn with_probe(mut self, probe: crate::reference::probe::Probe) -> Self {
+        self.probe = Some(probe);
+        self
+    }
+
+    /// Emitted radiance at pixel `idx` (0 without an emission channel).
+    #[inline]
+    pub fn emission(&self, idx: usize) -> Vec3 {
+        self.channels.emission.as_ref().map_or(Vec3::ZERO, |e| e[idx])
     }
 }
 

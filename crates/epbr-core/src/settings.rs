@@ -134,6 +134,13 @@ pub struct SsrtSettings {
     /// linearly: skips empty space, so long rays cost O(log) cells; `max_steps` then
     /// bounds cell visits. Costs one `build_hiz` pass per level. Default false.
     pub hiz: bool,
+    /// Light bounces through the traced mirror: 1 traces over the composite without its
+    /// specular term; each further bounce re-gathers the previous bounce's full composite
+    /// (diffuse, specular, transmission, emission) at the same hit pixels, so mirrors see
+    /// mirrors, glass and metal. Range 1–8; default 2. Cost per further bounce: one
+    /// `gather_bounce` pass, one mirror blur and one composite (the hits are traced once:
+    /// the geometry does not change between bounces).
+    pub bounces: u32,
 }
 
 impl Default for SsrtSettings {
@@ -146,7 +153,34 @@ impl Default for SsrtSettings {
             max_distance_scale: 2.0,
             miss: MissFallback::Irradiance,
             hiz: false,
+            bounces: 2,
         }
+    }
+}
+
+/// The radiance probe (`environment.*`): what mirror rays that leave the screen return.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ProbeSettings {
+    /// Steps of the distance-impostor march through the probe's distance map (parallax
+    /// correction). 0 puts the probe at infinity. Range 0–1024; default 32. Cost: one
+    /// distance lookup per step for every surface pixel, in `trace_mirror`.
+    pub march_steps: u32,
+    /// Bisection steps after a crossing. Range 0–16; default 5.
+    pub refine_steps: u32,
+    /// GGX-prefiltered probe levels over roughness k/(levels − 1) (split-sum's
+    /// prefiltered environment): the part of a lobe the screen has no data for is taken
+    /// from them instead of the irradiance. 1 disables the prefiltered fill. Range 1–16
+    /// (at most one per mip); default 6. Cost: one `prefilter_probe` pass per level, once
+    /// per probe, and a lookup per pixel.
+    pub prefilter_levels: u32,
+    /// GGX samples per prefiltered texel (filtered importance sampling reads box mips, so
+    /// few samples do not alias). Range 1–4096; default 64. Cost linear, once per probe.
+    pub prefilter_samples: u32,
+}
+
+impl Default for ProbeSettings {
+    fn default() -> Self {
+        Self { march_steps: 32, refine_steps: 5, prefilter_levels: 6, prefilter_samples: 64 }
     }
 }
 
@@ -204,6 +238,8 @@ pub struct Settings {
     pub trace_missing_distance: bool,
     /// SSRT parameters.
     pub ssrt: SsrtSettings,
+    /// Radiance-probe parameters.
+    pub probe: ProbeSettings,
     /// Radiance of rays that leave the screen and of sky pixels without a background.
     /// Linear RGB; default 0.
     pub environment: Vec3,
@@ -232,6 +268,7 @@ impl Default for Settings {
             background_distance_fallback: 1.0,
             trace_missing_distance: true,
             ssrt: SsrtSettings::default(),
+            probe: ProbeSettings::default(),
             environment: Vec3::ZERO,
             lut: LutSettings::default(),
         }
@@ -256,6 +293,15 @@ impl Settings {
         }
         if !(self.ssrt.stride_px >= 0.5 && self.ssrt.stride_px <= 64.0) {
             return bad("ssrt.stride_px must be in [0.5, 64]");
+        }
+        if !(1..=8).contains(&self.ssrt.bounces) {
+            return bad("ssrt.bounces must be in 1..=8");
+        }
+        if self.probe.march_steps > 1024 || self.probe.refine_steps > 16 {
+            return bad("probe.march_steps must be in 0..=1024 and probe.refine_steps in 0..=16");
+        }
+        if !(1..=16).contains(&self.probe.prefilter_levels) || !(1..=4096).contains(&self.probe.prefilter_samples) {
+            return bad("probe.prefilter_levels must be in 1..=16 and probe.prefilter_samples in 1..=4096");
         }
         if !(2..=256).contains(&self.lut.size) {
             return bad("lut.size must be in 2..=256");

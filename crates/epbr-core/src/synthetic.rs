@@ -145,3 +145,20 @@ pub fn scene(width: usize, height: usize) -> Scene {
     c.radiance = Some(radiance);
     Scene::new(camera, c).0
 }
+
+/// The procedural environment as a radiance probe at the synthetic camera (the origin):
+/// `width`×`height` equirect, each texel sampled at its centre, with the distance to the
+/// ground plane y = −1 (+∞ above the horizon).
+pub fn probe(width: usize, height: usize) -> crate::reference::probe::Probe {
+    use crate::reference::probe::{equirect_dir, Probe};
+    let mut radiance = Vec::with_capacity(width * height);
+    let mut distance = Vec::with_capacity(width * height);
+    for j in 0..height {
+        for i in 0..width {
+            let d = equirect_dir((i as f32 + 0.5) / width as f32, (j as f32 + 0.5) / height as f32);
+            radiance.push(environment(Vec3::ZERO, d));
+            distance.push(if d.y < -1e-3 { 1.0 / -d.y } else { f32::INFINITY });
+        }
+    }
+    Probe::new(width, height, radiance, Some(distance), Vec3::ZERO, glam::Mat3::IDENTITY).0
+}

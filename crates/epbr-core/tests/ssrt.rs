@@ -28,7 +28,7 @@ fn evaluate(name: &str, ssrt: SsrtSettings) -> Option<Report> {
     let lut = SplitSumLut::cached(settings.lut);
     // What the tool traces over when the folder has no radiance image: the composite without specular.
     let radiance = c.radiance.clone().unwrap_or_else(|| estimate_radiance(&scene, &lut, &settings));
-    let traced = trace_mirror(&scene, &radiance, &settings);
+    let traced = trace_mirror(&scene, &radiance, &settings, None);
     let given = c.mirror.as_ref().expect("mirror.exr");
     let given_d = c.mirror_distance.as_ref();
     let mut dist_err = Vec::new();

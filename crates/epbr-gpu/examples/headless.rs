@@ -89,7 +89,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     features.mirror_given = false;
     features.mirror_distance_given = false;
     features.background_distance_given = false;
-    let frame = Frame { width: w, height: h, fov_y: scene.camera.fov_y, max_depth: 10.0, features };
+    let frame = Frame {
+        width: w,
+        height: h,
+        fov_y: scene.camera.fov_y,
+        max_depth: 10.0,
+        features,
+        camera_to_world: scene.camera.camera_to_world,
+    };
 
     // 4. Once: the compositor on your device. Every frame: encode, submit with your work.
     let mut compositor = Compositor::new(&device, &queue, Settings::default())?;
@@ -109,6 +116,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 background: Some(&background_v),
                 distances: None,
                 radiance: Some(&radiance_v),
+                emission: None,
             },
             &FrameOutputs { image: &output_v, layers: None },
         )?;

@@ -58,6 +58,9 @@ pub struct Frame {
     pub max_depth: f32,
     /// What the scene contains: selects the passes (see [`epbr_core::plan`]).
     pub features: SceneFeatures,
+    /// Camera-to-world transform (column 3 = position): places the radiance probe of
+    /// [`Compositor::set_probe`] relative to the camera.
+    pub camera_to_world: glam::Mat4,
 }
 
 impl Frame {
@@ -89,6 +92,51 @@ pub struct FrameInputs<'a> {
     pub distances: Option<&'a wgpu::TextureView>,
     /// Radiance image to trace over.
     pub radiance: Option<&'a wgpu::TextureView>,
+    /// Emitted radiance (rgb), added to the image and to what SSRT traces.
+    pub emission: Option<&'a wgpu::TextureView>,
+}
+
+/// A radiance probe on the caller's device, for mirror rays that leave the screen.
+#[derive(Clone, Copy)]
+pub struct ProbeInput<'a> {
+    /// Radiance: an equirect 2D view (layout in `shared/README.md`) or a cube view
+    /// (`TextureViewDimension::Cube`, faces +X, −X, +Y, −Y, +Z, −Z in the probe's frame).
+    pub radiance: &'a wgpu::TextureView,
+    /// Distance from `position` to the first surface (r), the same kind of view; ≥ 1e9 =
+    /// escapes. `None` puts the probe at infinity.
+    pub distance: Option<&'a wgpu::TextureView>,
+    /// Largest finite value of `distance` (bounds the parallax march; an engine passes its
+    /// scene extent).
+    pub max_distance: f32,
+    /// Equirect or cube views.
+    pub layout: ProbeLayout,
+    /// Where the probe was captured (world space).
+    pub position: glam::Vec3,
+    /// Columns: the probe's local axes in world space.
+    pub to_world: glam::Mat3,
+}
+
+/// How a [`ProbeInput`]'s views are laid out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ProbeLayout {
+    /// 2D equirect views (W×H, u over 2π, v over π).
+    Equirect,
+    /// Cube views of face size S: resampled to a 4S×2S equirect (nearest texel).
+    Cube,
+}
+
+/// The compositor's copy of the probe: box mips, distance map, prefiltered levels.
+struct ProbeTextures {
+    mips: wgpu::Texture,
+    distance: wgpu::Texture,
+    prefiltered: wgpu::Texture,
+    irradiance: wgpu::Texture,
+    has_distance: bool,
+    max_distance: f32,
+    start_cos: f32,
+    position: glam::Vec3,
+    to_world: glam::Mat3,
+    tag: u64,
 }
 
 /// The caller's output textures (`Rgba32Float`, `STORAGE_BINDING`).
@@ -139,6 +187,12 @@ enum PipelineKey {
         layers: bool,
     },
     EstimateRadiance,
+    GatherBounce,
+    ProbeImport,
+    ProbeImportCube,
+    ProbeDownsample,
+    PrefilterProbe,
+    IrradianceProbe,
 }
 
 struct Intermediate {
@@ -156,6 +210,10 @@ struct Intermediate {
     environment: Option<wgpu::Texture>,
     hiz: Option<wgpu::Texture>,
     hole_fill: Option<HoleFillTextures>,
+    /// (hit, fallback, prefiltered fill) of `trace_mirror`.
+    trace_aux: Option<[wgpu::Texture; 3]>,
+    /// (previous bounce's composite, next bounce's mirror) for `gather_bounce`.
+    bounce: Option<[wgpu::Texture; 2]>,
 }
 
 /// Pull-push hole filling: the farther-surface pyramid (mip m = level m+1) and the
@@ -166,6 +224,16 @@ struct HoleFillTextures {
     pyramid_normal: wgpu::Texture,
     fill: wgpu::Texture,
     fill_position: wgpu::Texture,
+}
+
+/// Which optional intermediates a frame needs.
+#[derive(Clone, Copy)]
+struct Needs {
+    environment: bool,
+    hiz: bool,
+    hole_fill: bool,
+    trace: bool,
+    bounce: bool,
 }
 
 const MAX_PASSES: u32 = 64;
@@ -193,6 +261,24 @@ pub struct Compositor {
     params: wgpu::Buffer,
     timestamps: Option<Timestamps>,
     dispatched: Vec<&'static str>,
+    probe: Option<ProbeTextures>,
+    probe_params: wgpu::Buffer,
+    dummy_r32: wgpu::Texture,
+    dummy_cube: wgpu::Texture,
+    nearest: wgpu::Sampler,
+}
+
+fn cube_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable: false },
+            view_dimension: wgpu::TextureViewDimension::Cube,
+            multisampled: false,
+        },
+        count: None,
+    }
 }
 
 fn tex_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
@@ -364,23 +450,40 @@ impl Compositor {
                 }),
             );
         };
+        let r32 = wgpu::TextureFormat::R32Float;
+        let mut ssrt =
+            vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3), storage_entry(4, f32s), tex_entry(5)];
+        ssrt.extend([tex_entry(9), tex_entry(10), tex_entry(11), tex_entry(18), tex_entry(19)]);
+        ssrt.extend([storage_entry(12, f32s), storage_entry(13, f32s), storage_entry(14, f32s)]);
+        layout("ssrt", ssrt.clone());
+        ssrt.push(tex_entry(6));
+        layout("ssrt_hiz", ssrt);
         layout(
-            "ssrt",
-            vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3), storage_entry(4, f32s), tex_entry(5)],
+            "gather_bounce",
+            vec![uniform_entry(), tex_entry(3), storage_entry(4, f32s), tex_entry(15), tex_entry(16), tex_entry(17)],
         );
         layout(
-            "ssrt_hiz",
+            "probe_import",
+            vec![uniform_entry(), tex_entry(1), tex_entry(2), storage_entry(7, f32s), storage_entry(8, r32)],
+        );
+        layout(
+            "probe_import_cube",
             vec![
                 uniform_entry(),
-                tex_entry(1),
-                tex_entry(2),
-                tex_entry(3),
-                storage_entry(4, f32s),
-                tex_entry(5),
-                tex_entry(6),
+                cube_entry(3),
+                cube_entry(4),
+                wgpu::BindGroupLayoutEntry {
+                    binding: 5,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::NonFiltering),
+                    count: None,
+                },
+                storage_entry(7, f32s),
+                storage_entry(8, r32),
             ],
         );
-        let r32 = wgpu::TextureFormat::R32Float;
+        layout("probe_downsample", vec![uniform_entry(), tex_entry(1), storage_entry(7, f32s)]);
+        layout("prefilter_probe", vec![uniform_entry(), tex_entry(6), storage_entry(7, f32s)]);
         layout("hiz_base", vec![uniform_entry(), tex_entry(1), tex_entry(2), storage_entry(8, r32)]);
         layout("hiz_level", vec![uniform_entry(), tex_entry(7), storage_entry(8, r32)]);
         layout(
@@ -425,6 +528,7 @@ impl Compositor {
         let mut composite: Vec<_> = (1..=10).map(tex_entry).collect();
         composite.insert(0, uniform_entry());
         composite.push(storage_entry(11, f32s));
+        composite.extend([tex_entry(15), tex_entry(16)]);
         layout("composite", composite.clone());
         composite.extend([storage_entry(12, f32s), storage_entry(13, f32s), storage_entry(14, f32s)]);
         layout("composite_layers", composite);
@@ -443,6 +547,28 @@ impl Compositor {
             params,
             timestamps,
             dispatched: Vec::new(),
+            probe: None,
+            probe_params: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("epbr probe params"),
+                size: std::mem::size_of::<GpuParams>() as u64,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+            dummy_r32: float_texture(device, "epbr unused r32 binding", 1, 1, wgpu::TextureFormat::R32Float),
+            dummy_cube: device.create_texture(&wgpu::TextureDescriptor {
+                label: Some("epbr unused cube binding"),
+                size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 6 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: wgpu::TextureFormat::Rgba32Float,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            }),
+            nearest: device.create_sampler(&wgpu::SamplerDescriptor {
+                label: Some("epbr probe cube sampler"),
+                ..Default::default()
+            }),
         })
     }
 
@@ -472,6 +598,7 @@ impl Compositor {
                 Precision::F16 | Precision::F16Arithmetic => 8,
             };
             total += px * (16 * 4 + inter * 4) + i.environment.as_ref().map_or(0, |_| px * 16);
+            total += i.trace_aux.as_ref().map_or(0, |_| px * 16 * 3) + i.bounce.as_ref().map_or(0, |_| px * 16 * 2);
             // The Hi-Z chain: 4 bytes a texel, 4/3 of level 0 over all mips.
             total += i.hiz.as_ref().map_or(0, |t| t.width() as u64 * t.height() as u64 * 4 * 4 / 3);
             // Pull-push: three RGBA32F chains and two full-resolution RGBA32F images.
@@ -482,6 +609,14 @@ impl Compositor {
         }
         if self.timestamps.is_some() {
             total += MAX_PASSES as u64 * 2 * 8 * 2;
+        }
+        if let Some(p) = &self.probe {
+            let texels = |t: &wgpu::Texture| {
+                (0..t.mip_level_count())
+                    .map(|l| ((t.width() >> l).max(1) * (t.height() >> l).max(1)) as u64)
+                    .sum::<u64>()
+            };
+            total += texels(&p.mips) * 16 + texels(&p.prefiltered) * 16 + texels(&p.distance) * 4;
         }
         total
     }
@@ -518,6 +653,20 @@ impl Compositor {
                 ),
                 PipelineKey::EstimateRadiance => {
                     (f32_source(shaders::COMPOSITE), "estimate_radiance", "composite", "composite")
+                }
+                PipelineKey::GatherBounce => (f32_source(shaders::SSRT), "gather_bounce", "gather_bounce", "ssrt"),
+                PipelineKey::ProbeImport => (f32_source(shaders::PROBE), "probe_import", "probe_import", "probe"),
+                PipelineKey::ProbeImportCube => {
+                    (f32_source(shaders::PROBE), "probe_import_cube", "probe_import_cube", "probe")
+                }
+                PipelineKey::ProbeDownsample => {
+                    (f32_source(shaders::PROBE), "probe_downsample", "probe_downsample", "probe")
+                }
+                PipelineKey::PrefilterProbe => {
+                    (f32_source(shaders::PROBE), "prefilter_probe", "prefilter_probe", "probe")
+                }
+                PipelineKey::IrradianceProbe => {
+                    (f32_source(shaders::PROBE), "irradiance_probe", "prefilter_probe", "probe")
                 }
             };
             let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -557,14 +706,14 @@ impl Compositor {
         })
     }
 
-    fn ensure_intermediate(
-        &mut self,
-        width: u32,
-        height: u32,
-        needs_environment: bool,
-        needs_hiz: bool,
-        needs_hole_fill: bool,
-    ) {
+    fn ensure_intermediate(&mut self, width: u32, height: u32, needs: Needs) {
+        let Needs {
+            environment: needs_environment,
+            hiz: needs_hiz,
+            hole_fill: needs_hole_fill,
+            trace: needs_trace,
+            bounce: needs_bounce,
+        } = needs;
         let fresh = match &self.intermediate {
             Some(i) => i.width != width || i.height != height || i.precision != self.precision,
             None => true,
@@ -588,7 +737,21 @@ impl Compositor {
                 environment: None,
                 hiz: None,
                 hole_fill: None,
+                trace_aux: None,
+                bounce: None,
             });
+        }
+        if needs_trace {
+            if let Some(i) = self.intermediate.as_mut().filter(|i| i.trace_aux.is_none()) {
+                let t = |label| float_texture(&self.device, label, width, height, wgpu::TextureFormat::Rgba32Float);
+                i.trace_aux = Some([t("epbr traced hits"), t("epbr traced fallback"), t("epbr probe fill")]);
+            }
+        }
+        if needs_bounce {
+            if let Some(i) = self.intermediate.as_mut().filter(|i| i.bounce.is_none()) {
+                let t = |label| float_texture(&self.device, label, width, height, wgpu::TextureFormat::Rgba32Float);
+                i.bounce = Some([t("epbr bounce radiance"), t("epbr bounce mirror")]);
+            }
         }
         if needs_hole_fill {
             if let Some(i) = self.intermediate.as_mut().filter(|i| i.hole_fill.is_none()) {
@@ -661,7 +824,20 @@ impl Compositor {
     }
 
     fn bind(&self, layout: &'static str, views: &[(u32, &wgpu::TextureView)]) -> wgpu::BindGroup {
-        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: self.params.as_entire_binding() }];
+        self.bind_with(&self.params, layout, views, None)
+    }
+
+    fn bind_with(
+        &self,
+        params: &wgpu::Buffer,
+        layout: &'static str,
+        views: &[(u32, &wgpu::TextureView)],
+        sampler: Option<(u32, &wgpu::Sampler)>,
+    ) -> wgpu::BindGroup {
+        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: params.as_entire_binding() }];
+        if let Some((b, s)) = sampler {
+            entries.push(wgpu::BindGroupEntry { binding: b, resource: wgpu::BindingResource::Sampler(s) });
+        }
         entries.extend(
             views
                 .iter()
@@ -698,6 +874,210 @@ impl Compositor {
         pass.dispatch_workgroups(w.div_ceil(8), h.div_ceil(8), 1);
         drop(pass);
         self.dispatched.push(name);
+    }
+
+    /// Give the compositor a radiance probe for mirror rays that leave the screen (used by
+    /// frames whose `features.probe_given` is set). Records into `encoder`, once per probe:
+    /// `probe_import` (or `probe_import_cube`, resampling a cube to a 4S×2S equirect), one
+    /// `probe_downsample` per mip and, with `probe.prefilter_levels` > 1, one
+    /// `prefilter_probe` per level. Submit it before or with the frames that use the probe;
+    /// call again whenever the probe's content changes.
+    pub fn set_probe(&mut self, encoder: &mut wgpu::CommandEncoder, probe: &ProbeInput) -> Result<()> {
+        self.set_probe_tagged(encoder, probe, 0)
+    }
+
+    /// As [`Compositor::set_probe`], remembering `tag` (see [`Compositor::probe_tag`]).
+    pub fn set_probe_tagged(&mut self, encoder: &mut wgpu::CommandEncoder, probe: &ProbeInput, tag: u64) -> Result<()> {
+        let t = probe.radiance.texture();
+        let check = |name: &'static str, t: &wgpu::Texture| -> Result<()> {
+            if !t.usage().contains(wgpu::TextureUsages::TEXTURE_BINDING) {
+                return Err(GpuError::InvalidTexture { name, reason: "lacks TEXTURE_BINDING usage".into() });
+            }
+            if !matches!(t.format().sample_type(None, None), Some(wgpu::TextureSampleType::Float { .. })) {
+                return Err(GpuError::InvalidTexture {
+                    name,
+                    reason: format!("format {:?} is not a float format", t.format()),
+                });
+            }
+            if probe.layout == ProbeLayout::Cube && t.depth_or_array_layers() < 6 {
+                return Err(GpuError::InvalidTexture { name, reason: "a cube probe needs 6 layers".into() });
+            }
+            Ok(())
+        };
+        check("probe radiance", t)?;
+        if let Some(d) = probe.distance {
+            check("probe distance", d.texture())?;
+        }
+        if !(probe.max_distance.is_finite() && probe.max_distance >= 0.0) {
+            return Err(GpuError::InvalidTexture {
+                name: "probe",
+                reason: "max_distance must be finite and ≥ 0".into(),
+            });
+        }
+        let (w, h) = match probe.layout {
+            ProbeLayout::Equirect => (t.width(), t.height()),
+            ProbeLayout::Cube => (4 * t.width(), 2 * t.width()),
+        };
+        let limit = self.device.limits().max_texture_dimension_2d;
+        if w > limit || h > limit {
+            return Err(GpuError::LimitsExceeded { what: "probe width", value: w.max(h) as u64, limit: limit as u64 });
+        }
+        let mip_count = 32 - w.max(h).leading_zeros();
+        let levels =
+            epbr_core::reference::probe::probe_levels(w as usize, h as usize, self.settings.probe.prefilter_levels)
+                as u32;
+        let chain = |label: &str, format, mips, usage| {
+            self.device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+                mip_level_count: mips,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING | usage,
+                view_formats: &[],
+            })
+        };
+        let f32s = wgpu::TextureFormat::Rgba32Float;
+        let mips = chain("epbr probe mips", f32s, mip_count, wgpu::TextureUsages::COPY_SRC);
+        let distance = chain("epbr probe distance", wgpu::TextureFormat::R32Float, 1, wgpu::TextureUsages::empty());
+        let prefiltered = chain(
+            "epbr probe prefiltered",
+            f32s,
+            levels,
+            wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC,
+        );
+        let mut flags = 0;
+        if probe.distance.is_some() {
+            flags |= params::FLAG_PROBE_DISTANCE;
+        }
+        let p = GpuParams::new(&self.settings, w, h, 1.0, 0.0, flags, self.lut.settings.size);
+        self.queue.write_buffer(&self.probe_params, 0, bytemuck::bytes_of(&p));
+        let level_view = |t: &wgpu::Texture, l: u32| {
+            t.create_view(&wgpu::TextureViewDescriptor {
+                base_mip_level: l,
+                mip_level_count: Some(1),
+                ..Default::default()
+            })
+        };
+        self.dispatched.clear();
+        // Probe passes are not timed: encode() reuses the query slots.
+        let timestamps = self.timestamps.take();
+        let (m0, dist_view) = (level_view(&mips, 0), view(&distance));
+        match probe.layout {
+            ProbeLayout::Equirect => {
+                let dummy = view(&self.dummy_r32);
+                let g = self.bind_with(
+                    &self.probe_params,
+                    "probe_import",
+                    &[(1, probe.radiance), (2, probe.distance.unwrap_or(&dummy)), (7, &m0), (8, &dist_view)],
+                    None,
+                );
+                self.dispatch(encoder, PipelineKey::ProbeImport, "probe_import", &g, w, h);
+            }
+            ProbeLayout::Cube => {
+                let dummy = self.dummy_cube.create_view(&wgpu::TextureViewDescriptor {
+                    dimension: Some(wgpu::TextureViewDimension::Cube),
+                    ..Default::default()
+                });
+                let g = self.bind_with(
+                    &self.probe_params,
+                    "probe_import_cube",
+                    &[(3, probe.radiance), (4, probe.distance.unwrap_or(&dummy)), (7, &m0), (8, &dist_view)],
+                    Some((5, &self.nearest)),
+                );
+                self.dispatch(encoder, PipelineKey::ProbeImportCube, "probe_import_cube", &g, w, h);
+            }
+        }
+        for l in 1..mip_count {
+            let (src, dst) = (level_view(&mips, l - 1), level_view(&mips, l));
+            let g = self.bind_with(&self.probe_params, "probe_downsample", &[(1, &src), (7, &dst)], None);
+            self.dispatch(
+                encoder,
+                PipelineKey::ProbeDownsample,
+                "probe_downsample",
+                &g,
+                (w >> l).max(1),
+                (h >> l).max(1),
+            );
+        }
+        encoder.copy_texture_to_texture(
+            mips.as_image_copy(),
+            prefiltered.as_image_copy(),
+            wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        );
+        let all_mips = view(&mips);
+        for l in 1..levels {
+            let dst = level_view(&prefiltered, l);
+            let g = self.bind_with(&self.probe_params, "prefilter_probe", &[(6, &all_mips), (7, &dst)], None);
+            self.dispatch(
+                encoder,
+                PipelineKey::PrefilterProbe,
+                "prefilter_probe",
+                &g,
+                (w >> l).max(1),
+                (h >> l).max(1),
+            );
+        }
+        let irradiance_mip = (epbr_core::reference::probe::IRRADIANCE_MIP as u32).min(mip_count - 1);
+        let (iw, ih) = ((w >> irradiance_mip).max(1), (h >> irradiance_mip).max(1));
+        let irradiance = self.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("epbr probe irradiance"),
+            size: wgpu::Extent3d { width: iw, height: ih, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: f32s,
+            usage: wgpu::TextureUsages::STORAGE_BINDING
+                | wgpu::TextureUsages::TEXTURE_BINDING
+                | wgpu::TextureUsages::COPY_SRC,
+            view_formats: &[],
+        });
+        if self.settings.probe.prefilter_levels > 1 {
+            let dst = view(&irradiance);
+            let g = self.bind_with(&self.probe_params, "prefilter_probe", &[(6, &all_mips), (7, &dst)], None);
+            self.dispatch(encoder, PipelineKey::IrradianceProbe, "irradiance_probe", &g, iw, ih);
+        }
+        self.timestamps = timestamps;
+        let texel = {
+            let (du, dv) = (2.0 * std::f32::consts::PI / w as f32, std::f32::consts::PI / h as f32);
+            (du * du + dv * dv).sqrt().min(std::f32::consts::PI)
+        };
+        self.probe = Some(ProbeTextures {
+            mips,
+            distance,
+            prefiltered,
+            irradiance,
+            has_distance: probe.distance.is_some(),
+            max_distance: probe.max_distance,
+            start_cos: texel.cos(),
+            position: probe.position,
+            to_world: probe.to_world,
+            tag,
+        });
+        Ok(())
+    }
+
+    /// The tag of the installed probe (`None` without one): lets a caller that switches
+    /// between probes skip re-installing the one already there.
+    pub fn probe_tag(&self) -> Option<u64> {
+        self.probe.as_ref().map(|p| p.tag)
+    }
+
+    /// The installed probe's box mips, distance map and prefiltered levels (tests compare
+    /// them with `epbr_core::reference::probe`).
+    pub fn probe_textures(&self) -> Option<[&wgpu::Texture; 4]> {
+        self.probe.as_ref().map(|p| [&p.mips, &p.distance, &p.prefiltered, &p.irradiance])
+    }
+
+    /// The last trace's (hit, fallback, prefiltered fill) textures, when a frame traced.
+    pub fn trace_textures(&self) -> Option<[&wgpu::Texture; 3]> {
+        self.intermediate.as_ref()?.trace_aux.as_ref().map(|a| a.each_ref())
+    }
+
+    /// Forget the probe of [`Compositor::set_probe`].
+    pub fn clear_probe(&mut self) {
+        self.probe = None;
     }
 
     /// Check the caller's textures before anything is recorded, so a wrong format, usage
@@ -797,11 +1177,25 @@ impl Compositor {
         if (f.mirror_distance_given || f.background_distance_given) && inputs.distances.is_none() {
             return Err(GpuError::MissingInput("distances (features say they are given)"));
         }
+        if f.emission_given && inputs.emission.is_none() {
+            return Err(GpuError::MissingInput("emission (features say it is given)"));
+        }
+        if f.probe_given && self.probe.is_none() {
+            return Err(GpuError::MissingInput("probe (features say it is given: call Compositor::set_probe)"));
+        }
         // Transparent pixels with nothing to show through them show the environment.
         let needs_environment = f.transparent_pixels > 0 && inputs.background.is_none() && inputs.radiance.is_none();
         let needs_hiz = plan.runs(Pass::BuildHiz);
         let hole_fill = plan.runs(Pass::FillPush);
-        self.ensure_intermediate(w, h, needs_environment, needs_hiz, hole_fill);
+        let tracing = plan.trace_radiance || plan.trace_distance_only;
+        let needs = Needs {
+            environment: needs_environment,
+            hiz: needs_hiz,
+            hole_fill,
+            trace: tracing,
+            bounce: plan.bounces > 1,
+        };
+        self.ensure_intermediate(w, h, needs);
 
         let mut flags = 0;
         if f.mirror_distance_given {
@@ -816,6 +1210,19 @@ impl Compositor {
         if inputs.background.is_some() {
             flags |= params::FLAG_BACKGROUND_GIVEN;
         }
+        if f.emission_given {
+            flags |= params::FLAG_EMISSION;
+        }
+        let probe = self.probe.as_ref().filter(|_| f.probe_given && tracing);
+        if let Some(pr) = probe {
+            flags |= params::FLAG_PROBE;
+            if pr.has_distance {
+                flags |= params::FLAG_PROBE_DISTANCE;
+            }
+            if plan.trace_radiance && self.settings.probe.prefilter_levels > 1 {
+                flags |= params::FLAG_PROBE_FILL;
+            }
+        }
         let coverage_edges = self.settings.coverage_edges;
         if plan.blur_mirror {
             flags |= match self.settings.coverage_fill {
@@ -824,7 +1231,17 @@ impl Compositor {
                 _ => 0,
             };
         }
-        let p = GpuParams::new(&self.settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
+        let mut p =
+            GpuParams::new(&self.settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
+        if let Some(pr) = probe {
+            let pf = epbr_core::reference::probe::ProbeFrame::from_transforms(
+                frame.camera_to_world,
+                pr.position,
+                pr.to_world,
+            );
+            p = p.with_probe(&pf, pr.max_distance, pr.start_cos);
+            p.probe_levels = pr.prefiltered.mip_level_count();
+        }
         self.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
 
         let Some(inter) = self.intermediate.as_ref() else {
@@ -851,6 +1268,12 @@ impl Compositor {
             None
         };
         let dummy = view(&self.dummy);
+        let dummy_r32 = view(&self.dummy_r32);
+        let probe_views =
+            probe.map(|pr| (view(&pr.mips), view(&pr.distance), view(&pr.prefiltered), view(&pr.irradiance)));
+        let aux = inter.trace_aux.as_ref().map(|a| a.each_ref().map(view));
+        let bounce = if plan.bounces > 1 { inter.bounce.as_ref().map(|b| b.each_ref().map(view)) } else { None };
+        let emission = inputs.emission.unwrap_or(&dummy);
         let lut = view(&self.lut_texture);
         let burley = view(&self.burley_texture);
 
@@ -875,12 +1298,36 @@ impl Compositor {
                             (9, &lut),
                             (10, &burley),
                             (11, &diffuse),
+                            (15, emission),
+                            (16, &dummy),
                         ],
                     );
                     self.dispatch(encoder, PipelineKey::EstimateRadiance, "estimate_radiance", &g, w, h);
                     &diffuse
                 }
             };
+            let Some(aux) = aux.as_ref() else {
+                return Err(GpuError::DeviceLost("no trace outputs".into()));
+            };
+            let (probe_mips, probe_distance, probe_prefiltered, probe_irradiance) = match &probe_views {
+                Some((m, d, p, i)) => (m, d, p, i),
+                None => (&dummy, &dummy_r32, &dummy, &dummy),
+            };
+            let trace_views: Vec<(u32, &wgpu::TextureView)> = vec![
+                (1, inputs.depth),
+                (2, inputs.normal),
+                (3, radiance_view),
+                (4, &traced),
+                (5, inputs.irradiance),
+                (9, probe_mips),
+                (10, probe_distance),
+                (11, probe_prefiltered),
+                (12, &aux[0]),
+                (13, &aux[1]),
+                (14, &aux[2]),
+                (18, inputs.material),
+                (19, probe_irradiance),
+            ];
             if let Some(hiz) = hiz_texture.as_ref() {
                 // Level 0 covers the padded power-of-two extent (padding = +∞).
                 let level_view = |l: u32| {
@@ -900,23 +1347,12 @@ impl Compositor {
                     self.dispatch(encoder, PipelineKey::BuildHizLevel, "build_hiz", &g, lw, lh);
                 }
                 let all = view(hiz);
-                let g = self.bind(
-                    "ssrt_hiz",
-                    &[
-                        (1, inputs.depth),
-                        (2, inputs.normal),
-                        (3, radiance_view),
-                        (4, &traced),
-                        (5, inputs.irradiance),
-                        (6, &all),
-                    ],
-                );
+                let mut views = trace_views.clone();
+                views.push((6, &all));
+                let g = self.bind("ssrt_hiz", &views);
                 self.dispatch(encoder, PipelineKey::TraceMirrorHiz, "trace_mirror", &g, w, h);
             } else {
-                let g = self.bind(
-                    "ssrt",
-                    &[(1, inputs.depth), (2, inputs.normal), (3, radiance_view), (4, &traced), (5, inputs.irradiance)],
-                );
+                let g = self.bind("ssrt", &trace_views);
                 self.dispatch(encoder, PipelineKey::TraceMirror, "trace_mirror", &g, w, h);
             }
         }
@@ -939,34 +1375,39 @@ impl Compositor {
             );
             self.dispatch(encoder, PipelineKey::Footprint, "footprint", &g, w, h);
         }
-        if let Some((chains, fill, fill_position)) = fill_textures.as_ref() {
-            let level_views = |l: u32| {
-                chains.each_ref().map(|t| {
-                    t.create_view(&wgpu::TextureViewDescriptor {
-                        base_mip_level: l,
-                        mip_level_count: Some(1),
-                        ..Default::default()
+        let run_fill = |this: &mut Self, encoder: &mut wgpu::CommandEncoder, mirror_src: &wgpu::TextureView| {
+            if let Some((chains, fill, fill_position)) = fill_textures.as_ref() {
+                let level_views = |l: u32| {
+                    chains.each_ref().map(|t| {
+                        t.create_view(&wgpu::TextureViewDescriptor {
+                            base_mip_level: l,
+                            mip_level_count: Some(1),
+                            ..Default::default()
+                        })
                     })
-                })
-            };
-            let [c0, p0, n0] = level_views(0);
-            let g = self.bind(
-                "fill_pull_base",
-                &[(1, mirror_src), (2, inputs.depth), (3, inputs.normal), (7, &c0), (8, &p0), (9, &n0)],
-            );
-            let (cw, ch) = (chains[0].width(), chains[0].height());
-            self.dispatch(encoder, PipelineKey::FillPullBase, "fill_pull", &g, cw, ch);
-            for l in 1..chains[0].mip_level_count() {
-                let [cb, pb, nb] = level_views(l - 1);
-                let [cl, pl, nl] = level_views(l);
-                let g = self.bind("fill_pull", &[(4, &cb), (5, &pb), (6, &nb), (7, &cl), (8, &pl), (9, &nl)]);
-                self.dispatch(encoder, PipelineKey::FillPull, "fill_pull", &g, (cw >> l).max(1), (ch >> l).max(1));
+                };
+                let [c0, p0, n0] = level_views(0);
+                let g = this.bind(
+                    "fill_pull_base",
+                    &[(1, mirror_src), (2, inputs.depth), (3, inputs.normal), (7, &c0), (8, &p0), (9, &n0)],
+                );
+                let (cw, ch) = (chains[0].width(), chains[0].height());
+                this.dispatch(encoder, PipelineKey::FillPullBase, "fill_pull", &g, cw, ch);
+                for l in 1..chains[0].mip_level_count() {
+                    let [cb, pb, nb] = level_views(l - 1);
+                    let [cl, pl, nl] = level_views(l);
+                    let g = this.bind("fill_pull", &[(4, &cb), (5, &pb), (6, &nb), (7, &cl), (8, &pl), (9, &nl)]);
+                    this.dispatch(encoder, PipelineKey::FillPull, "fill_pull", &g, (cw >> l).max(1), (ch >> l).max(1));
+                }
+                let [ca, pa, na] = chains.each_ref().map(view);
+                let g = this.bind(
+                    "fill_push",
+                    &[(2, inputs.depth), (4, &ca), (5, &pa), (6, &na), (7, fill), (8, fill_position)],
+                );
+                this.dispatch(encoder, PipelineKey::FillPush, "fill_push", &g, w, h);
             }
-            let [ca, pa, na] = chains.each_ref().map(view);
-            let g = self
-                .bind("fill_push", &[(2, inputs.depth), (4, &ca), (5, &pa), (6, &na), (7, fill), (8, fill_position)]);
-            self.dispatch(encoder, PipelineKey::FillPush, "fill_push", &g, w, h);
-        }
+        };
+        run_fill(self, encoder, mirror_src);
         let storage = self.precision.storage();
         let f16_accumulator = self.precision == Precision::F16Arithmetic;
         let exact = self.settings.kernel_mode == epbr_core::settings::KernelMode::Exact2d;
@@ -1028,12 +1469,6 @@ impl Compositor {
             };
             this.dispatch(encoder, key, "blur_horizontal", &g, w, h);
         };
-        let mirror_final: &wgpu::TextureView = if plan.blur_mirror {
-            blur_pair(self, encoder, mirror_src, &mirror_blurred, &ellipse_m, true);
-            &mirror_blurred
-        } else {
-            mirror_src
-        };
         let background_src: &wgpu::TextureView =
             inputs.background.or(inputs.radiance).or(environment.as_ref()).unwrap_or(&dummy);
         let mut background_final = background_src;
@@ -1041,25 +1476,73 @@ impl Compositor {
             blur_pair(self, encoder, background_final, &bg[k % 2], &ellipse_b, false);
             background_final = &bg[k % 2];
         }
-        let mut views: Vec<(u32, &wgpu::TextureView)> = vec![
+        let fill_view = match (&aux, flags & params::FLAG_PROBE_FILL != 0) {
+            (Some(a), true) => &a[2],
+            _ => &dummy,
+        };
+        fn composite_views<'v>(
+            common: &[(u32, &'v wgpu::TextureView)],
+            mirror: &'v wgpu::TextureView,
+            out: &'v wgpu::TextureView,
+        ) -> Vec<(u32, &'v wgpu::TextureView)> {
+            let mut v = common.to_vec();
+            v.extend([(6, mirror), (11, out)]);
+            v
+        }
+        let common_views: Vec<(u32, &wgpu::TextureView)> = vec![
             (1, inputs.albedo),
             (2, inputs.normal),
             (3, inputs.depth),
             (4, inputs.material),
             (5, inputs.irradiance),
-            (6, mirror_final),
             (7, background_final),
             (8, inputs.background.unwrap_or(&dummy)),
             (9, &lut),
             (10, &burley),
-            (11, outputs.image),
+            (15, emission),
+            (16, fill_view),
         ];
-        let layers = outputs.layers.is_some();
-        if let Some([d, s, t]) = outputs.layers {
-            views.extend([(12, d), (13, s), (14, t)]);
+        // Bounce b ≥ 2 re-gathers bounce b−1's composite at the traced hits (the geometry,
+        // and so the hits, do not change), then blurs and composites again.
+        let mut mirror_now: &wgpu::TextureView = mirror_src;
+        for b in 1..=plan.bounces {
+            if b > 1 {
+                let Some([radiance_prev, mirror_next]) = bounce.as_ref() else {
+                    return Err(GpuError::DeviceLost("no bounce textures".into()));
+                };
+                let Some(a) = aux.as_ref() else {
+                    return Err(GpuError::DeviceLost("no trace outputs".into()));
+                };
+                let g = self.bind(
+                    "gather_bounce",
+                    &[(3, radiance_prev), (4, mirror_next), (15, &traced), (16, &a[0]), (17, &a[1])],
+                );
+                self.dispatch(encoder, PipelineKey::GatherBounce, "gather_bounce", &g, w, h);
+                mirror_now = mirror_next;
+                run_fill(self, encoder, mirror_now);
+            }
+            let mirror_final: &wgpu::TextureView = if plan.blur_mirror {
+                blur_pair(self, encoder, mirror_now, &mirror_blurred, &ellipse_m, true);
+                &mirror_blurred
+            } else {
+                mirror_now
+            };
+            if b < plan.bounces {
+                let Some([radiance_prev, _]) = bounce.as_ref() else {
+                    return Err(GpuError::DeviceLost("no bounce textures".into()));
+                };
+                let g = self.bind("composite", &composite_views(&common_views, mirror_final, radiance_prev));
+                self.dispatch(encoder, PipelineKey::Composite { layers: false }, "composite", &g, w, h);
+                continue;
+            }
+            let mut views = composite_views(&common_views, mirror_final, outputs.image);
+            let layers = outputs.layers.is_some();
+            if let Some([d, s, t]) = outputs.layers {
+                views.extend([(12, d), (13, s), (14, t)]);
+            }
+            let g = self.bind(if layers { "composite_layers" } else { "composite" }, &views);
+            self.dispatch(encoder, PipelineKey::Composite { layers }, "composite", &g, w, h);
         }
-        let g = self.bind(if layers { "composite_layers" } else { "composite" }, &views);
-        self.dispatch(encoder, PipelineKey::Composite { layers }, "composite", &g, w, h);
         if let Some(t) = &self.timestamps {
             let n = self.dispatched.len().min(MAX_PASSES as usize) as u32 * 2;
             encoder.resolve_query_set(&t.query_set, 0..n, &t.resolve, 0);

@@ -56,7 +56,20 @@ pub struct GpuScene {
     /// Frame description.
     pub frame: Frame,
     textures: Vec<(&'static str, wgpu::Texture)>,
+    probe: Option<UploadedProbe>,
 }
+
+/// A scene's radiance probe on the GPU.
+struct UploadedProbe {
+    radiance: wgpu::Texture,
+    distance: Option<wgpu::Texture>,
+    max_distance: f32,
+    position: Vec3,
+    to_world: glam::Mat3,
+    tag: u64,
+}
+
+static NEXT_PROBE_TAG: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
 
 /// A `w`×`h` `Rgba32Float` texture descriptor with `usage`.
 fn rgba32_desc(label: &str, w: u32, h: u32, usage: wgpu::TextureUsages) -> wgpu::TextureDescriptor<'_> {
@@ -113,7 +126,12 @@ impl GpuScene {
                 (0..c.len()).map(|i| [c.roughness[i], c.metallic[i], c.transparency[i], 0.0]).collect();
             textures.push(("material", upload(ctx, "material", w, h, &material)));
             textures.push(("irradiance", upload(ctx, "irradiance", w, h, &rgb(&c.irradiance))));
-            for (name, img) in [("mirror", &c.mirror), ("background", &c.background), ("radiance", &c.radiance)] {
+            for (name, img) in [
+                ("mirror", &c.mirror),
+                ("background", &c.background),
+                ("radiance", &c.radiance),
+                ("emission", &c.emission),
+            ] {
                 if let Some(i) = img {
                     textures.push((name, upload(ctx, name, w, h, &rgb(i))));
                 }
@@ -129,15 +147,55 @@ impl GpuScene {
                 textures.push(("distances", upload(ctx, "distances", w, h, &d)));
             }
         }
+        let probe = scene.probe.as_ref().map(|p| {
+            let (pw, ph) = (p.radiance.width as u32, p.radiance.height as u32);
+            let radiance = upload(ctx, "probe", pw, ph, &rgb(&p.radiance.texels));
+            let distance = p.distance.as_ref().map(|d| {
+                let d: Vec<[f32; 4]> = d.iter().map(|x| [finite_distance(*x), 0.0, 0.0, 0.0]).collect();
+                upload(ctx, "probe distance", pw, ph, &d)
+            });
+            UploadedProbe {
+                radiance,
+                distance,
+                max_distance: p.max_distance(),
+                position: p.position,
+                to_world: p.to_world,
+                tag: NEXT_PROBE_TAG.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
+            }
+        });
         let max_depth = c.depth.iter().copied().fold(0.0f32, f32::max);
         let frame = Frame {
             width: w,
             height: h,
             fov_y: scene.camera.fov_y,
             max_depth,
-            features: SceneFeatures::from_channels(c),
+            features: SceneFeatures::of_scene(scene),
+            camera_to_world: scene.camera.camera_to_world,
         };
-        Ok(Self { frame, textures })
+        Ok(Self { frame, textures, probe })
+    }
+
+    /// Install this scene's probe in `compositor` (a no-op without one, or when it is
+    /// installed already): records and submits `set_probe`.
+    pub fn install_probe(&self, ctx: &Context, compositor: &mut Compositor) -> Result<()> {
+        let Some(p) = &self.probe else { return Ok(()) };
+        if compositor.probe_tag() == Some(p.tag) {
+            return Ok(());
+        }
+        let radiance = p.radiance.create_view(&Default::default());
+        let distance = p.distance.as_ref().map(|d| d.create_view(&Default::default()));
+        let input = crate::compositor::ProbeInput {
+            radiance: &radiance,
+            distance: distance.as_ref(),
+            max_distance: p.max_distance,
+            layout: crate::compositor::ProbeLayout::Equirect,
+            position: p.position,
+            to_world: p.to_world,
+        };
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        compositor.set_probe_tagged(&mut encoder, &input, p.tag)?;
+        ctx.queue.submit([encoder.finish()]);
+        Ok(())
     }
 
     fn view(&self, name: &str) -> Option<wgpu::TextureView> {
@@ -162,7 +220,12 @@ fn output_texture(ctx: &Context, label: &str, w: u32, h: u32) -> wgpu::Texture {
 
 /// Read an `Rgba32Float` texture back to the CPU (rgb).
 pub fn download(ctx: &Context, texture: &wgpu::Texture) -> Result<Vec<Vec3>> {
-    let (w, h) = (texture.width(), texture.height());
+    download_level(ctx, texture, 0)
+}
+
+/// Read mip `level` of an `Rgba32Float` texture back to the CPU (rgb).
+pub fn download_level(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Result<Vec<Vec3>> {
+    let (w, h) = ((texture.width() >> level).max(1), (texture.height() >> level).max(1));
     let row = (w * 16).div_ceil(256) * 256;
     let buffer = ctx.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("epbr readback"),
@@ -172,7 +235,7 @@ pub fn download(ctx: &Context, texture: &wgpu::Texture) -> Result<Vec<Vec3>> {
     });
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
     encoder.copy_texture_to_buffer(
-        texture.as_image_copy(),
+        wgpu::TexelCopyTextureInfo { mip_level: level, ..texture.as_image_copy() },
         wgpu::TexelCopyBufferInfo {
             buffer: &buffer,
             layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(row), rows_per_image: Some(h) },
@@ -207,8 +270,18 @@ pub struct PreparedFrame {
     output_views: Vec<wgpu::TextureView>,
 }
 
-const INPUTS: [&str; 9] =
-    ["albedo", "normal", "depth", "material", "irradiance", "mirror", "background", "distances", "radiance"];
+const INPUTS: [&str; 10] = [
+    "albedo",
+    "normal",
+    "depth",
+    "material",
+    "irradiance",
+    "mirror",
+    "background",
+    "distances",
+    "radiance",
+    "emission",
+];
 
 impl PreparedFrame {
     /// Upload `scene` and create image and layer outputs.
@@ -233,6 +306,7 @@ impl PreparedFrame {
         if self.gpu.frame.width == 0 || self.gpu.frame.height == 0 {
             return Ok((0.0, Vec::new()));
         }
+        self.gpu.install_probe(ctx, compositor)?;
         let v = |k: usize| self.views[k].as_ref();
         let need = |k: usize| v(k).ok_or(GpuError::MissingInput(INPUTS[k]));
         let inputs = FrameInputs {
@@ -245,6 +319,7 @@ impl PreparedFrame {
             background: v(6),
             distances: v(7),
             radiance: v(8),
+            emission: v(9),
         };
         let ov = &self.output_views;
         let outputs = FrameOutputs { image: &ov[0], layers: layers.then(|| [&ov[1], &ov[2], &ov[3]]) };

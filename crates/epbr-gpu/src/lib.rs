@@ -24,7 +24,7 @@ mod error;
 pub mod params;
 pub mod shaders;
 
-pub use compositor::{Compositor, Frame, FrameInputs, FrameOutputs, PassTiming, Precision};
+pub use compositor::{Compositor, Frame, FrameInputs, FrameOutputs, PassTiming, Precision, ProbeInput, ProbeLayout};
 pub use context::{composite_scene, Context, GpuOutput};
 pub use error::{GpuError, Result};
 /// The wgpu this crate is built against (30.0.2): name its types through this re-export to

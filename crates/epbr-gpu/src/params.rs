@@ -24,6 +24,14 @@ pub const FLAG_FILL_IRRADIANCE: u32 = 128;
 pub const FLAG_FILL_LOBE: u32 = 512;
 /// SSRT misses return the pixel's irradiance.
 pub const FLAG_MISS_IRRADIANCE: u32 = 256;
+/// Misses read the radiance probe.
+pub const FLAG_PROBE: u32 = 1024;
+/// The probe has a distance map (parallax-corrected lookups).
+pub const FLAG_PROBE_DISTANCE: u32 = 2048;
+/// Uncovered lobe parts take the prefiltered probe (`fill_out` / binding 16 of composite).
+pub const FLAG_PROBE_FILL: u32 = 4096;
+/// An emission image is bound.
+pub const FLAG_EMISSION: u32 = 8192;
 
 /// Frame parameters. Keep in sync with `struct Params` in shaders/shared/common.wgsl.
 #[repr(C)]
@@ -69,6 +77,26 @@ pub struct GpuParams {
     pub ssrt_refine: u32,
     /// SSRT longest ray in units of max depth.
     pub ssrt_max_distance_scale: f32,
+    /// Camera → probe rotation, column 0 (w unused).
+    pub probe_x: [f32; 4],
+    /// Column 1.
+    pub probe_y: [f32; 4],
+    /// Column 2.
+    pub probe_z: [f32; 4],
+    /// Camera centre in probe space (xyz); w: largest finite probe distance.
+    pub probe_origin: [f32; 4],
+    /// Probe march steps.
+    pub probe_steps: u32,
+    /// Probe march bisection steps.
+    pub probe_refine: u32,
+    /// Cosine of one probe texel's diagonal (crossings nearer the start are ignored).
+    pub probe_start_cos: f32,
+    /// Prefiltered probe levels.
+    pub probe_levels: u32,
+    /// GGX samples per prefiltered texel.
+    pub probe_samples: u32,
+    /// Padding to 16 bytes.
+    pub pad: [u32; 3],
 }
 
 impl GpuParams {
@@ -120,7 +148,34 @@ impl GpuParams {
             ssrt_thickness: settings.ssrt.thickness,
             ssrt_refine: settings.ssrt.refine_steps,
             ssrt_max_distance_scale: settings.ssrt.max_distance_scale,
+            probe_x: [0.0; 4],
+            probe_y: [0.0; 4],
+            probe_z: [0.0; 4],
+            probe_origin: [0.0; 4],
+            probe_steps: settings.probe.march_steps,
+            probe_refine: settings.probe.refine_steps,
+            probe_start_cos: 1.0,
+            probe_levels: settings.probe.prefilter_levels,
+            probe_samples: settings.probe.prefilter_samples,
+            pad: [0; 3],
         }
+    }
+
+    /// Set the probe's frame and march limits (from [`epbr_core::reference::ProbeLookup`]'s
+    /// parts, or an engine's own probe).
+    pub fn with_probe(
+        mut self,
+        frame: &epbr_core::reference::probe::ProbeFrame,
+        max_distance: f32,
+        start_cos: f32,
+    ) -> Self {
+        let m = frame.rotation;
+        self.probe_x = m.x_axis.extend(0.0).to_array();
+        self.probe_y = m.y_axis.extend(0.0).to_array();
+        self.probe_z = m.z_axis.extend(0.0).to_array();
+        self.probe_origin = frame.origin.extend(max_distance).to_array();
+        self.probe_start_cos = start_cos;
+        self
     }
 }
 
@@ -128,7 +183,7 @@ impl GpuParams {
 mod tests {
     #[test]
     fn size_matches_wgsl_layout() {
-        // 8 + 4 + 4 + 16 + 16 × 4 bytes, a multiple of 16.
-        assert_eq!(std::mem::size_of::<super::GpuParams>(), 96);
+        // 8 + 4 + 4 + 16 + 16 × 4 + 4 × 16 + 8 × 4 bytes, a multiple of 16.
+        assert_eq!(std::mem::size_of::<super::GpuParams>(), 192);
     }
 }

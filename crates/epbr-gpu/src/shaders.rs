@@ -7,10 +7,14 @@ pub const COMMON: &str = include_str!("../../../shaders/shared/common.wgsl");
 pub const FOOTPRINT: &str = include_str!("../../../shaders/footprint.wgsl");
 /// The `blur_vertical` / `blur_horizontal` passes.
 pub const GGX_BLUR: &str = include_str!("../../../shaders/ggx_blur.wgsl");
-/// The `composite` / `composite_diffuse` passes.
+/// The `composite` / `estimate_radiance` passes.
 pub const COMPOSITE: &str = include_str!("../../../shaders/composite.wgsl");
-/// The `trace_mirror` pass.
+/// The `trace_mirror`, `build_hiz` and `gather_bounce` passes.
 pub const SSRT: &str = include_str!("../../../shaders/ssrt.wgsl");
+/// Probe lookups shared by the passes that read the radiance probe.
+pub const PROBE_SHARED: &str = include_str!("../../../shaders/shared/probe.wgsl");
+/// The `probe_import`, `probe_import_cube`, `probe_downsample` and `prefilter_probe` passes.
+pub const PROBE: &str = include_str!("../../../shaders/probe.wgsl");
 /// The `fill_pull_base` / `fill_pull` / `fill_push` passes (pull-push hole filling).
 pub const HOLE_FILL: &str = include_str!("../../../shaders/hole_fill.wgsl");
 
@@ -54,6 +58,9 @@ fn resolve_layers(src: &str, layers: bool) -> String {
 /// The full source of a pass: common code + the pass with variants resolved.
 pub fn source(pass: &str, storage: StorageFormat, layers: bool) -> String {
     let body = resolve_layers(pass, layers).replace("{{STORAGE_FORMAT}}", storage.wgsl());
+    if pass == SSRT || pass == PROBE {
+        return format!("{COMMON}\n{PROBE_SHARED}\n{body}");
+    }
     format!("{COMMON}\n{body}")
 }
 
@@ -70,6 +77,7 @@ pub fn all_variants() -> Vec<(String, String)> {
     let mut v = vec![("footprint".to_string(), source(FOOTPRINT, StorageFormat::Rgba32Float, false))];
     v.push(("ssrt".into(), source(SSRT, StorageFormat::Rgba32Float, false)));
     v.push(("hole_fill".into(), source(HOLE_FILL, StorageFormat::Rgba32Float, false)));
+    v.push(("probe".into(), source(PROBE, StorageFormat::Rgba32Float, false)));
     for s in [StorageFormat::Rgba32Float, StorageFormat::Rgba16Float] {
         v.push((format!("ggx_blur/{}", s.wgsl()), source(GGX_BLUR, s, false)));
     }

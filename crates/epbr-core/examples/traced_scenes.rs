@@ -1,0 +1,88 @@
+//! The screen-space path against the given mirror: composite every shared scene with its
+//! `mirror.exr`, then without it (SSRT) under the fallback chain's variants, and print
+//! tonemapped-sRGB PSNR and FLIP against `beauty.exr`.
+//!
+//! `cargo run --release -p epbr-core --features flip --example traced_scenes -- ../shared/scenes [variant,...]`
+
+use epbr_core::io::{read_rgb_exr, FolderSource};
+use epbr_core::metrics::{flip_tonemapped, psnr_tonemapped};
+use epbr_core::reference::composite_scene;
+use epbr_core::settings::MissFallback;
+use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
+use std::path::PathBuf;
+
+fn traced(scene: &Scene) -> Scene {
+    let mut s = scene.clone();
+    s.channels.mirror = None;
+    s.channels.mirror_distance = None;
+    s
+}
+
+/// The sky pixels' mean background radiance: what a user of a scene without a probe
+/// passes as `--environment` (its open sky's colour).
+fn sky_colour(scene: &Scene) -> Option<glam::Vec3> {
+    let c = &scene.channels;
+    let bg = c.background.as_ref()?;
+    let sky: Vec<glam::Vec3> = (0..c.len()).filter(|&i| !c.is_surface(i)).map(|i| bg[i]).collect();
+    (!sky.is_empty()).then(|| sky.iter().copied().sum::<glam::Vec3>() / sky.len() as f32)
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let root = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "../shared/scenes".into()));
+    let only = std::env::args().nth(2);
+    let mut dirs: Vec<PathBuf> =
+        std::fs::read_dir(&root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
+    dirs.sort();
+    for dir in dirs {
+        let name = dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        let loaded = FolderSource::new(&dir).load(&LoadOptions::default())?;
+        let (_, _, beauty) = read_rgb_exr(&dir.join("beauty.exr"), 1 << 28)?;
+        let given = loaded.scene.clone();
+        let with_probe = traced(&given);
+        let mut at_infinity = with_probe.clone();
+        if let Some(p) = at_infinity.probe.as_mut() {
+            p.distance = None;
+        }
+        let mut no_probe = with_probe.clone();
+        no_probe.probe = None;
+        let base = Settings::default();
+        let mut variants: Vec<(String, Scene, Settings)> =
+            vec![("given mirror".into(), given, base), ("traced, no probe".into(), no_probe.clone(), base)];
+        if with_probe.probe.is_some() {
+            variants.push(("traced, probe".into(), with_probe.clone(), base));
+            variants.push(("traced, probe at infinity".into(), at_infinity, base));
+            let mut s = base;
+            s.probe.prefilter_levels = 1;
+            variants.push(("traced, probe, no prefilter".into(), with_probe.clone(), s));
+            let mut s = base;
+            s.ssrt.bounces = 1;
+            variants.push(("traced, probe, 1 bounce".into(), with_probe.clone(), s));
+            let mut s = base;
+            s.ssrt.bounces = 3;
+            variants.push(("traced, probe, 3 bounces".into(), with_probe.clone(), s));
+            for steps in [8, 16, 64] {
+                let mut s = base;
+                s.probe.march_steps = steps;
+                variants.push((format!("traced, probe, {steps} march steps"), with_probe.clone(), s));
+            }
+        } else if let Some(sky) = sky_colour(&no_probe) {
+            let mut s = base;
+            s.environment = sky;
+            s.ssrt.miss = MissFallback::Environment;
+            variants.push((format!("traced, constant sky {:.3},{:.3},{:.3}", sky.x, sky.y, sky.z), no_probe, s));
+        }
+        for (label, scene, settings) in variants {
+            if only.as_deref().is_some_and(|o| !o.split(',').any(|o| label.contains(o))) {
+                continue;
+            }
+            let t = std::time::Instant::now();
+            let out = composite_scene(&scene, &settings)?;
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            let p = psnr_tonemapped(&out.layers.image, &beauty);
+            let (w, h) = (scene.channels.width, scene.channels.height);
+            let f = flip_tonemapped(&out.layers.image, &beauty, w, h);
+            println!("{name:10} | {label:36} | {p:6.2} dB | FLIP {:.4} / {:.4} | {ms:5.0} ms", f.mean, f.p95);
+        }
+    }
+    Ok(())
+}

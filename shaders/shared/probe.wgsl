@@ -1,0 +1,152 @@
+// Radiance-probe lookups: equirect mapping, bilinear and nearest reads, the
+// distance-impostor march. Mirrors epbr_core::reference::probe. Prepended after
+// common.wgsl to the passes that read the probe (ssrt.wgsl, probe.wgsl).
+
+// (u, v) of a local direction: u = 0.5 + atan2(l.x, −l.z)/(2π), v = acos(l.y)/π.
+fn equirect_uv(dir: vec3<f32>) -> vec2<f32> {
+    var l = vec3<f32>(0.0, 1.0, 0.0);
+    let len2 = dot(dir, dir);
+    if (len2 > 0.0 && len2 < FAR) {
+        l = dir * inverseSqrt(len2);
+    }
+    // At a pole u is undefined (atan2(±0, ±0) differs between drivers): 0.5.
+    var u = 0.5;
+    if (l.x != 0.0 || l.z != 0.0) {
+        u = 0.5 + atan2(l.x, -l.z) / (2.0 * PI);
+    }
+    return vec2<f32>(u, acos(clamp(l.y, -1.0, 1.0)) / PI);
+}
+
+// The unit local direction at (u, v).
+fn equirect_dir(uv: vec2<f32>) -> vec3<f32> {
+    let phi = (uv.x - 0.5) * 2.0 * PI;
+    let theta = uv.y * PI;
+    return vec3<f32>(sin(theta) * sin(phi), cos(theta), -sin(theta) * cos(phi));
+}
+
+fn probe_texel(tex: texture_2d<f32>, level: i32, size: vec2<i32>, i: i32, j: i32) -> vec3<f32> {
+    let x = ((i % size.x) + size.x) % size.x;
+    let y = clamp(j, 0, size.y - 1);
+    return textureLoad(tex, vec2<i32>(x, y), level).rgb;
+}
+
+// Size of mip `level`: max(size₀ >> level, 1). (Computed, not queried: lavapipe answered
+// textureDimensions(t, level) with 0 for a texture passed as a function argument.)
+fn probe_level_size(tex: texture_2d<f32>, level: i32) -> vec2<i32> {
+    return max(vec2<i32>(textureDimensions(tex, 0)) >> vec2<u32>(u32(level)), vec2<i32>(1));
+}
+
+// Bilinear read at continuous texel coordinates (centres at +0.5): u wraps, v clamps.
+fn probe_bilinear(tex: texture_2d<f32>, level: i32, x: f32, y: f32) -> vec3<f32> {
+    let size = probe_level_size(tex, level);
+    let fx = x - 0.5;
+    let fy = y - 0.5;
+    let x0 = floor(fx);
+    let y0 = floor(fy);
+    let tx = fx - x0;
+    let ty = fy - y0;
+    let i0 = i32(x0);
+    let j0 = i32(y0);
+    let top = probe_texel(tex, level, size, i0, j0) * (1.0 - tx) + probe_texel(tex, level, size, i0 + 1, j0) * tx;
+    let bottom =
+        probe_texel(tex, level, size, i0, j0 + 1) * (1.0 - tx) + probe_texel(tex, level, size, i0 + 1, j0 + 1) * tx;
+    return top * (1.0 - ty) + bottom * ty;
+}
+
+// Bilinear read of mip `level` along a local direction (ProbeImage::sample).
+fn probe_sample(tex: texture_2d<f32>, level: i32, dir: vec3<f32>) -> vec3<f32> {
+    let uv = equirect_uv(dir);
+    let size = vec2<f32>(probe_level_size(tex, level));
+    return probe_bilinear(tex, level, uv.x * size.x, uv.y * size.y);
+}
+
+// Nearest-texel distance along a local direction; FAR where the ray escapes
+// (Probe::distance_along).
+fn probe_distance(tex: texture_2d<f32>, dir: vec3<f32>) -> f32 {
+    let uv = equirect_uv(dir);
+    let size = vec2<i32>(textureDimensions(tex, 0));
+    let i = ((i32(floor(uv.x * f32(size.x))) % size.x) + size.x) % size.x;
+    let j = clamp(i32(floor(uv.y * f32(size.y))), 0, size.y - 1);
+    let d = textureLoad(tex, vec2<i32>(i, j), 0).r;
+    return select(d, FAR, d >= DISTANCE_ESCAPE);
+}
+
+fn probe_inside(tex: texture_2d<f32>, x: vec3<f32>) -> bool {
+    return length(x) < probe_distance(tex, x);
+}
+
+// The distance-impostor march (epbr_core::reference::probe::probe_march): from local point
+// p along unit local direction r, the first t where |p + t·r| reaches the probe's
+// distance within the SSRT thickness (else the ray passed behind a nearer surface and the
+// march goes on); t = a·s/(1 − s) with s uniform up to t = a + max distance. Returns the local
+// lookup direction (xyz) and the travel distance (w, FAR when the ray escapes).
+fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
+    let escape = vec4<f32>(r, FAR);
+    let max_distance = params.probe_origin.w;
+    if (!has_flag(FLAG_PROBE_DISTANCE) || max_distance <= 0.0 || params.probe_steps == 0u) {
+        return escape;
+    }
+    let a = length(p);
+    let scale = max(a, 1e-3 * max_distance);
+    let t_end = a + max_distance;
+    let s_end = t_end / (scale + t_end);
+    let start = p / max(a, 1e-30);
+    var s_prev = 0.0;
+    var was_inside = true;
+    for (var k = 1u; k <= params.probe_steps; k = k + 1u) {
+        let s = s_end * f32(k) / f32(params.probe_steps);
+        let x = p + r * (scale * s / (1.0 - s));
+        var xn = r;
+        if (dot(x, x) > 0.0) {
+            xn = normalize(x);
+        }
+        if (a > 0.0 && dot(xn, start) > params.probe_start_cos) {
+            s_prev = s;
+            continue;
+        }
+        let now_inside = probe_inside(tex, x);
+        if (was_inside && !now_inside) {
+            var lo = s_prev;
+            var hi = s;
+            for (var b = 0u; b < params.probe_refine; b = b + 1u) {
+                let mid = 0.5 * (lo + hi);
+                if (probe_inside(tex, p + r * (scale * mid / (1.0 - mid)))) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let t = scale * hi / (1.0 - hi);
+            let hit = p + r * t;
+            if (length(hit) <= (1.0 + params.ssrt_thickness) * probe_distance(tex, hit)) {
+                var dir = r;
+                if (dot(hit, hit) > 0.0) {
+                    dir = normalize(hit);
+                }
+                return vec4<f32>(dir, t);
+            }
+        }
+        was_inside = now_inside;
+        s_prev = s;
+    }
+    return escape;
+}
+
+// Prefiltered radiance along `dir` for roughness r: linear between the levels around
+// r·(L − 1) (ProbePyramid::sample_rough).
+fn probe_rough(tex: texture_2d<f32>, dir: vec3<f32>, roughness: f32) -> vec3<f32> {
+    let levels = i32(params.probe_levels);
+    if (levels <= 1) {
+        return probe_sample(tex, 0, dir);
+    }
+    let f = clamp(roughness, 0.0, 1.0) * f32(levels - 1);
+    let k0 = min(i32(floor(f)), levels - 2);
+    let t = f - f32(k0);
+    return probe_sample(tex, k0, dir) * (1.0 - t) + probe_sample(tex, k0 + 1, dir) * t;
+}
+
+// The prefiltered lobe relit by the pixel's own irradiance: lobe·E/predicted per channel,
+// E where the probe predicts no light (epbr_core::reference::probe::normalized_fill).
+fn normalized_fill(lobe: vec3<f32>, irradiance: vec3<f32>, predicted: vec3<f32>) -> vec3<f32> {
+    return select(irradiance, lobe * (irradiance / max(predicted, vec3<f32>(1e-38))), predicted > vec3<f32>(0.0));
+}
