@@ -92,9 +92,10 @@ fn check(name: &str, scene: &Scene, settings: &Settings, precision: Precision) -
     check_within(name, scene, settings, precision, None)
 }
 
-/// [`check`] with the 99.9th-percentile bound replaced by `p999_bound`: probe-traced frames,
-/// where f32 trigonometry that differs in the last bits between the CPU and the GPU moves
-/// a handful of equirect lookups across a texel edge or a distance-map silhouette.
+/// [`check`] with the 99.9th-percentile bound replaced by `p999_bound` (and the mean bound
+/// by a tenth of it): probe-traced frames, where f32 trigonometry that differs in the last
+/// bits between the CPU and the GPU moves a few equirect lookups across a texel edge or a
+/// distance-map silhouette, and the march then finds another surface.
 fn check_within(
     name: &str,
     scene: &Scene,
@@ -122,12 +123,13 @@ fn check_within(
         max_abs / peak,
         gpu.dispatched
     );
-    let (mut tol_p, tol_mean, tol_db, tol_flip) = match precision {
+    let (mut tol_p, mut tol_mean, tol_db, tol_flip) = match precision {
         Precision::F32 => (1e-3, 1e-4, 70.0, 1e-3),
         _ => (4e-3, 1e-3, 55.0, 5e-3),
     };
     if let Some(b) = p999_bound {
         tol_p = b;
+        tol_mean = tol_mean.max(0.1 * b);
     }
     if !(p999 <= tol_p && mean <= tol_mean && db >= tol_db && flip <= tol_flip) {
         dump(name, scene, &gpu.layers.image, &cpu.layers.image);
@@ -278,6 +280,11 @@ fn traced_with_probe_matches_reference() {
 fn shared_scene(name: &str) -> Option<Scene> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenes").join(name);
     if !dir.is_dir() {
+        assert!(
+            std::env::var("EPBR_REQUIRE_SHARED").map_or(true, |v| v != "1"),
+            "EPBR_REQUIRE_SHARED=1 but {} is missing",
+            dir.display()
+        );
         eprintln!("{}: not present, scene skipped", dir.display());
         return None;
     }
@@ -289,6 +296,11 @@ fn shared_scenes_match_reference() {
     for name in ["hall", "table", "shopfront", "studio"] {
         if let Some(scene) = shared_scene(name) {
             check(name, &scene, &Settings::default(), Precision::F32);
+            // The screen-space path: no mirror channel, the probe where the scene has one.
+            let mut traced = scene.clone();
+            traced.channels.mirror = None;
+            traced.channels.mirror_distance = None;
+            check_within(&format!("{name}_traced"), &traced, &Settings::default(), Precision::F32, Some(2e-2));
         }
     }
     // The bundled example is always present.
@@ -345,11 +357,38 @@ fn extremes_matrix_is_finite_on_gpu() {
     if f16_arithmetic_available() {
         runs.push((Precision::F16Arithmetic, Settings::default()));
     }
-    for (precision, settings) in runs {
-        let out = epbr_gpu::composite_scene(ctx, &scene, &settings, precision).expect("gpu");
+    // Traced against a hostile probe: 1e30 and NaN radiance, distances 0, NaN and escaping.
+    let mut rad = vec![Vec3::splat(1e30); 8 * 4];
+    rad[3] = Vec3::splat(f32::NAN);
+    let mut dist = vec![0.0f32; 8 * 4];
+    dist[7] = f32::NAN;
+    dist[9] = 1e9;
+    let hostile = epbr_core::reference::probe::Probe::new(8, 4, rad, Some(dist), Vec3::ZERO, glam::Mat3::IDENTITY).0;
+    let mut traced = scene.clone().with_probe(hostile);
+    traced.channels.mirror = None;
+    traced.channels.mirror_distance = None;
+    let one = epbr_core::reference::probe::Probe::new(
+        1,
+        1,
+        vec![Vec3::splat(1e30)],
+        Some(vec![0.0]),
+        Vec3::ZERO,
+        glam::Mat3::IDENTITY,
+    )
+    .0;
+    let traced_1x1 = traced.clone().with_probe(one);
+    let mut scenes = vec![("given", &scene); runs.len()];
+    runs.push((Precision::F32, Settings::default()));
+    scenes.push(("traced, hostile probe", &traced));
+    runs.push((Precision::F16, Settings::default()));
+    scenes.push(("traced, hostile probe", &traced));
+    runs.push((Precision::F32, Settings::default()));
+    scenes.push(("traced, 1x1 probe", &traced_1x1));
+    for ((precision, settings), (label, scene)) in runs.into_iter().zip(scenes) {
+        let out = epbr_gpu::composite_scene(ctx, scene, &settings, precision).expect("gpu");
         let bad = out.layers.image.iter().filter(|p| !p.is_finite() || p.min_element() < 0.0).count();
         println!(
-            "GPU extremes {precision:?} hole fill {:?}: {} cases, {bad} non-finite or negative pixels",
+            "GPU extremes {label} {precision:?} hole fill {:?}: {} cases, {bad} non-finite or negative pixels",
             settings.hole_fill,
             cases.len()
         );
@@ -405,6 +444,35 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     epbr_gpu::context::composite_with(ctx, &mut compositor, &smooth).expect("gpu");
     assert_eq!(compositor.pipelines_built(), 1, "only the composite pipeline is built");
+
+    // A probe is prepared once: import, one downsample per mip (64×32: 7 mips), one
+    // prefilter per level above 0 (6 levels), the probe's irradiance.
+    let with_probe = traced.clone().with_probe(epbr_core::synthetic::probe(64, 32));
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    let uploaded = epbr_gpu::context::GpuScene::upload(ctx, &with_probe).expect("upload");
+    uploaded.install_probe(ctx, &mut compositor).expect("probe");
+    let mut expected = vec!["probe_import"];
+    expected.extend(["probe_downsample"; 6]);
+    expected.extend(["prefilter_probe"; 5]);
+    expected.push("irradiance_probe");
+    assert_eq!(compositor.dispatched(), expected.as_slice());
+    // Each further bounce is one gather, one mirror blur pair and one composite.
+    for bounces in [1u32, 2, 3] {
+        let mut s = Settings::default();
+        s.ssrt.bounces = bounces;
+        let out = epbr_gpu::composite_scene(ctx, &with_probe, &s, Precision::F32).expect("gpu");
+        let mut expected = vec!["trace_mirror", "footprint", "blur_vertical", "blur_horizontal", "composite"];
+        for _ in 1..bounces {
+            expected.extend(["gather_bounce", "blur_vertical", "blur_horizontal", "composite"]);
+        }
+        assert_eq!(out.dispatched, expected, "{bounces} bounces");
+    }
+    // Prefiltering off: the probe needs only the import and its mips.
+    let mut s = Settings::default();
+    s.probe.prefilter_levels = 1;
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, s).expect("compositor");
+    uploaded.install_probe(ctx, &mut compositor).expect("probe");
+    assert!(!compositor.dispatched().iter().any(|p| *p == "prefilter_probe" || *p == "irradiance_probe"));
 }
 
 #[test]

@@ -78,7 +78,8 @@ fn probe_inside(tex: texture_2d<f32>, x: vec3<f32>) -> bool {
 // The distance-impostor march (epbr_core::reference::probe::probe_march): from local point
 // p along unit local direction r, the first t where |p + t·r| reaches the probe's
 // distance within the SSRT thickness (else the ray passed behind a nearer surface and the
-// march goes on); t = a·s/(1 − s) with s uniform up to t = a + max distance. Returns the local
+// march goes on; a ray that ends hidden returns its first rejected crossing); t = a·s/(1 − s)
+// with s uniform up to t = a + max distance. Returns the local
 // lookup direction (xyz) and the travel distance (w, FAR when the ray escapes).
 fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
     let escape = vec4<f32>(r, FAR);
@@ -93,6 +94,8 @@ fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
     let start = p / max(a, 1e-30);
     var s_prev = 0.0;
     var was_inside = true;
+    var hidden = escape;
+    var has_hidden = false;
     for (var k = 1u; k <= params.probe_steps; k = k + 1u) {
         let s = s_end * f32(k) / f32(params.probe_steps);
         let x = p + r * (scale * s / (1.0 - s));
@@ -118,18 +121,25 @@ fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
             }
             let t = scale * hi / (1.0 - hi);
             let hit = p + r * t;
+            var dir = r;
+            if (dot(hit, hit) > 0.0) {
+                dir = normalize(hit);
+            }
             if (length(hit) <= (1.0 + params.ssrt_thickness) * probe_distance(tex, hit)) {
-                var dir = r;
-                if (dot(hit, hit) > 0.0) {
-                    dir = normalize(hit);
-                }
                 return vec4<f32>(dir, t);
+            }
+            if (!has_hidden) {
+                hidden = vec4<f32>(dir, t);
+                has_hidden = true;
             }
         }
         was_inside = now_inside;
         s_prev = s;
     }
-    return escape;
+    if (was_inside) {
+        return escape;
+    }
+    return hidden;
 }
 
 // Prefiltered radiance along `dir` for roughness r: linear between the levels around
@@ -146,7 +156,23 @@ fn probe_rough(tex: texture_2d<f32>, dir: vec3<f32>, roughness: f32) -> vec3<f32
 }
 
 // The prefiltered lobe relit by the pixel's own irradiance: lobe·E/predicted per channel,
-// E where the probe predicts no light (epbr_core::reference::probe::normalized_fill).
+// E where the probe predicts no light, saturating at 1e30; every product stays finite
+// (epbr_core::reference::probe::normalized_fill).
+fn normalized_channel(p: f32, e: f32, q: f32) -> f32 {
+    if (!(q > e * 1e-30)) {
+        return e;
+    }
+    let ratio = e / q;
+    if (p * (ratio * 1e-30) >= 1.0) {
+        return 1e30;
+    }
+    return p * ratio;
+}
+
 fn normalized_fill(lobe: vec3<f32>, irradiance: vec3<f32>, predicted: vec3<f32>) -> vec3<f32> {
-    return select(irradiance, lobe * (irradiance / max(predicted, vec3<f32>(1e-38))), predicted > vec3<f32>(0.0));
+    return vec3<f32>(
+        normalized_channel(lobe.x, irradiance.x, predicted.x),
+        normalized_channel(lobe.y, irradiance.y, predicted.y),
+        normalized_channel(lobe.z, irradiance.z, predicted.z),
+    );
 }

@@ -33,8 +33,10 @@ fn range_v(v: &[Vec3]) -> [f32; 2] {
 pub fn info(args: InfoArgs) -> Result<ExitCode> {
     let loaded = crate::run::load(&args.input, &LoadOptions::default(), true)?;
     let c = &loaded.scene.channels;
-    let features = SceneFeatures::from_channels(c);
-    let plan = Plan::new(features, &Settings::default());
+    let features = SceneFeatures::of_scene(&loaded.scene);
+    let settings = Settings::default();
+    let plan = Plan::new(features, &settings);
+    let miss = epbr_core::reference::MissSource::of(&loaded.scene, &settings);
     let mut ranges: Vec<(&str, [f32; 2])> = vec![
         ("albedo", range_v(&c.albedo)),
         ("depth", range_f(&c.depth)),
@@ -57,6 +59,14 @@ pub fn info(args: InfoArgs) -> Result<ExitCode> {
             "ranges": ranges.iter().map(|(n, r)| (n.to_string(), serde_json::json!(r))).collect::<serde_json::Map<_, _>>(),
             "sanitized": loaded.sanitized,
             "features": features,
+            "mirror_rays_leaving_the_screen": miss,
+            "probe": loaded.scene.probe.as_ref().map(|p| serde_json::json!({
+                "width": p.radiance.width,
+                "height": p.radiance.height,
+                "position": p.position.to_array(),
+                "distance_map": p.distance.is_some(),
+                "max_distance": p.max_distance(),
+            })),
             "plan": plan,
         });
         println!("{}", serde_json::to_string_pretty(&j)?);
@@ -80,6 +90,20 @@ pub fn info(args: InfoArgs) -> Result<ExitCode> {
         "surface pixels {}, empty pixels {}, transparent pixels {}, max roughness {:.3}",
         features.surface_pixels, features.sky_pixels, features.transparent_pixels, features.max_roughness
     );
+    if let Some(p) = &loaded.scene.probe {
+        println!(
+            "radiance probe: {}x{} equirect at {:?}, {}",
+            p.radiance.width,
+            p.radiance.height,
+            p.position.to_array(),
+            if p.distance.is_some() {
+                format!("distance map up to {:.3}", p.max_distance())
+            } else {
+                "no distance map (at infinity)".into()
+            }
+        );
+    }
+    println!("mirror rays that leave the screen: {}", miss.describe());
     println!("passes:");
     for s in &plan.steps {
         println!("  {:28} {}", format!("{:?}", s.pass), s.reason);

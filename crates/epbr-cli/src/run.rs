@@ -17,13 +17,14 @@ use std::process::ExitCode;
 /// trade study (docs/bench).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Quality {
-    /// 6 taps a side, Gaussian profile, 24 SSRT steps of 4 px, 16² tables, f16 layers.
+    /// 6 taps a side, Gaussian profile, 24 SSRT steps of 4 px, 16² tables, one bounce,
+    /// 16 probe-march steps, no prefiltered probe, f16 layers.
     Draft,
     /// 16 taps a side, GGX profile, 64 SSRT steps of 2 px, 32² tables, f16 layers
     /// (default; f16 matched f32 to 0.01 dB and was faster).
     Balanced,
     /// Exact 2D kernel, GGX profile, 256 SSRT steps of 1 px, 64² tables × 4096 samples,
-    /// f32 layers.
+    /// 3 bounces, 256 probe-march steps, f32 layers.
     Reference,
 }
 
@@ -47,6 +48,9 @@ impl Quality {
                 s.ssrt.stride_px = 4.0;
                 s.lut.size = 16;
                 s.lut.samples = 256;
+                s.ssrt.bounces = 1;
+                s.probe.march_steps = 16;
+                s.probe.prefilter_levels = 1;
             }
             Quality::Balanced => {}
             Quality::Reference => {
@@ -55,6 +59,8 @@ impl Quality {
                 s.ssrt.stride_px = 1.0;
                 s.lut.size = 64;
                 s.lut.samples = 4096;
+                s.ssrt.bounces = 3;
+                s.probe.march_steps = 256;
             }
         }
         s
@@ -225,9 +231,25 @@ pub struct CompositeArgs {
     /// Transmission lobe model.
     #[arg(long, value_enum)]
     pub transmission_lobe: Option<LobeArg>,
-    /// Environment radiance for rays leaving the screen and empty pixels: R,G,B.
+    /// Constant environment radiance for rays leaving the screen (without a probe) and
+    /// for empty pixels without a background: R,G,B.
     #[arg(long, value_parser = parse_rgb)]
     pub environment: Option<Vec3>,
+    /// Light bounces through the traced mirror (1–8; default 2): each further bounce
+    /// re-gathers the previous composite at the traced hits.
+    #[arg(long)]
+    pub bounces: Option<u32>,
+    /// Steps of the parallax march through the probe's distance map (0–1024; 0 = probe
+    /// at infinity; default 64).
+    #[arg(long)]
+    pub probe_steps: Option<u32>,
+    /// GGX-prefiltered probe levels for the lobe parts the screen has no data for (1–16;
+    /// 1 = off; default 6).
+    #[arg(long)]
+    pub prefilter_levels: Option<u32>,
+    /// Ignore the folder's radiance probe (environment.*).
+    #[arg(long)]
+    pub no_probe: bool,
     /// Write EXR as half floats.
     #[arg(long)]
     pub half: bool,
@@ -309,6 +331,16 @@ impl CompositeArgs {
         }
         if let Some(e) = self.environment {
             s.environment = e;
+            s.ssrt.miss = epbr_core::settings::MissFallback::Environment;
+        }
+        if let Some(b) = self.bounces {
+            s.ssrt.bounces = b;
+        }
+        if let Some(n) = self.probe_steps {
+            s.probe.march_steps = n;
+        }
+        if let Some(n) = self.prefilter_levels {
+            s.probe.prefilter_levels = n;
         }
         s.validate().context("settings")?;
         Ok(s)
@@ -375,6 +407,9 @@ fn composite_one(
     check_output(out, args.force)?;
     let options = LoadOptions { max_pixels: args.max_pixels, strict: args.strict };
     let mut loaded = load(input, &options, quiet)?;
+    if args.no_probe {
+        loaded.scene.probe = None;
+    }
     let (w, h) = (loaded.scene.channels.width, loaded.scene.channels.height);
     if !edits.is_empty() {
         let mask = match &args.mask {

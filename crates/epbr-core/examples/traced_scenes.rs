@@ -69,7 +69,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut s = base;
             s.environment = sky;
             s.ssrt.miss = MissFallback::Environment;
-            variants.push((format!("traced, constant sky {:.3},{:.3},{:.3}", sky.x, sky.y, sky.z), no_probe, s));
+            variants.push((
+                format!("traced, constant sky {:.3},{:.3},{:.3}", sky.x, sky.y, sky.z),
+                no_probe.clone(),
+                s,
+            ));
+            if let Some(p) = epbr_core::reference::probe::sky_probe(&no_probe, None) {
+                variants.push(("traced, probe from sky pixels".into(), no_probe.clone().with_probe(p), base));
+            }
+            if let Some(p) = epbr_core::reference::probe::sky_probe(&no_probe, Some(sky)) {
+                variants.push(("traced, sky pixels + constant".into(), no_probe.with_probe(p), base));
+            }
         }
         for (label, scene, settings) in variants {
             if only.as_deref().is_some_and(|o| !o.split(',').any(|o| label.contains(o))) {

@@ -94,6 +94,53 @@ pub struct Traced {
     pub probe_fill: Option<Vec<Vec3>>,
 }
 
+/// What mirror rays that leave the screen return for a scene: the fallback chain of
+/// [`trace_mirror`], resolved.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[non_exhaustive]
+pub enum MissSource {
+    /// The mirror is given: nothing is traced for radiance.
+    NotTraced,
+    /// The radiance probe, parallax-corrected by its distance map.
+    ProbeParallax,
+    /// The radiance probe at infinity (no distance map, or `probe.march_steps` = 0).
+    ProbeAtInfinity,
+    /// The constant environment colour.
+    Environment([f32; 3]),
+    /// The pixel's own irradiance.
+    Irradiance,
+}
+
+impl MissSource {
+    /// The source `scene` uses under `settings`.
+    pub fn of(scene: &Scene, settings: &Settings) -> Self {
+        if scene.channels.mirror.is_some() {
+            return MissSource::NotTraced;
+        }
+        match (&scene.probe, settings.ssrt.miss) {
+            (Some(p), _) if p.distance.is_some() && settings.probe.march_steps > 0 => MissSource::ProbeParallax,
+            (Some(_), _) => MissSource::ProbeAtInfinity,
+            (None, MissFallback::Environment) => MissSource::Environment(settings.environment.to_array()),
+            (None, _) => MissSource::Irradiance,
+        }
+    }
+
+    /// One line for `epbr info`.
+    pub fn describe(&self) -> String {
+        match self {
+            MissSource::NotTraced => "mirror given: no rays are traced for radiance".into(),
+            MissSource::ProbeParallax => {
+                "SSRT hit, else the radiance probe parallax-corrected by its distance map".into()
+            }
+            MissSource::ProbeAtInfinity => "SSRT hit, else the radiance probe at infinity".into(),
+            MissSource::Environment(e) => {
+                format!("SSRT hit, else the constant environment {:.3},{:.3},{:.3}", e[0], e[1], e[2])
+            }
+            MissSource::Irradiance => "SSRT hit, else the pixel's irradiance (no probe, no --environment)".into(),
+        }
+    }
+}
+
 /// [`Traced::hit`] of a pixel whose ray has no SSRT hit.
 pub const NO_HIT: u32 = u32::MAX;
 

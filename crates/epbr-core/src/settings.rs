@@ -162,7 +162,7 @@ impl Default for SsrtSettings {
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ProbeSettings {
     /// Steps of the distance-impostor march through the probe's distance map (parallax
-    /// correction). 0 puts the probe at infinity. Range 0–1024; default 32. Cost: one
+    /// correction). 0 puts the probe at infinity. Range 0–1024; default 64. Cost: one
     /// distance lookup per step for every surface pixel, in `trace_mirror`.
     pub march_steps: u32,
     /// Bisection steps after a crossing. Range 0–16; default 5.
@@ -180,7 +180,7 @@ pub struct ProbeSettings {
 
 impl Default for ProbeSettings {
     fn default() -> Self {
-        Self { march_steps: 32, refine_steps: 5, prefilter_levels: 6, prefilter_samples: 64 }
+        Self { march_steps: 64, refine_steps: 5, prefilter_levels: 6, prefilter_samples: 64 }
     }
 }
 

@@ -11,7 +11,7 @@
 
 use crate::bsdf::{alpha_from_roughness, ggx_d, hammersley, orthonormal_basis};
 use crate::camera::Camera;
-use crate::scene::{sanitize_distance, sanitize_radiance};
+use crate::scene::{sanitize_distance, sanitize_radiance, RADIANCE_MAX};
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 use std::f32::consts::PI;
@@ -229,8 +229,9 @@ pub struct ProbeHit {
 /// the probe sweeps nearly uniformly in angle), up to t = a + max_distance, beyond which no
 /// crossing is possible. A crossing (from inside the probe's visible space to outside) is
 /// bisected `refine` times; it is a hit where |x| ≤ (1 + thickness)·D(x), else the ray went
-/// behind a nearer surface and the march goes on until it comes out. Rays with no hit (or a
-/// probe without distances) escape: looked up along r, at infinity. Mirrors `probe_march`
+/// behind a nearer surface and the march goes on until it comes out. A ray that ends still
+/// hidden returns its first rejected crossing; rays that end in the open (or a probe without
+/// distances) escape: looked up along r, at infinity. Mirrors `probe_march`
 /// in shared/probe.wgsl.
 pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit {
     let escape = ProbeHit { dir: r, distance: f32::INFINITY };
@@ -250,6 +251,10 @@ pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit
     let mut s_prev = 0.0f32;
     // The ray starts on a surface the probe sees: inside its visible space.
     let mut was_inside = true;
+    // The first crossing rejected by the thickness rule: what the ray returns if it never
+    // comes out from behind (its true surface is hidden from the probe; the nearer surface
+    // in front of it is the closest known radiance, and a consistent one).
+    let mut hidden: Option<ProbeHit> = None;
     for k in 1..=m.steps {
         let s = s_end * k as f32 / m.steps as f32;
         let x = p + r * t_of(s);
@@ -270,14 +275,20 @@ pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit
             }
             let t = t_of(hi);
             let hit = p + r * t;
+            let found = ProbeHit { dir: hit.normalize_or(r), distance: t };
             if hit.length() <= (1.0 + m.thickness) * probe.distance_along(hit) {
-                return ProbeHit { dir: hit.normalize_or(r), distance: t };
+                return found;
             }
+            hidden = hidden.or(Some(found));
         }
         was_inside = now_inside;
         s_prev = s;
     }
-    escape
+    if was_inside {
+        escape
+    } else {
+        hidden.unwrap_or(escape)
+    }
 }
 
 /// The probe pyramids the compositor reads: `mips` is the box-filtered chain of the
@@ -454,13 +465,26 @@ pub fn irradiance_probe(mips: &[ProbeImage], samples: u32, width: usize, height:
 /// The lobe fill normalized by the pixel's own irradiance: P_α(dir) · E / P_E(n) per
 /// channel (the probe's lobe, relit by the ratio of the irradiance the pixel really gets
 /// to what the probe predicts there; Lagarde & de Rousiers 2014, "Moving Frostbite to PBR",
-/// §4.9.2). At α = 1 it tends to E itself; where the probe predicts no light it is E.
+/// §4.9.2). At α = 1 it tends to E itself; where the probe predicts no light it is E;
+/// it saturates at 1e30 (the sanitizer's largest radiance).
 pub fn normalized_fill(prefiltered: Vec3, irradiance: Vec3, probe_irradiance: Vec3) -> Vec3 {
-    let ratio = |p: f32, e: f32, q: f32| if q > 0.0 { p * (e / q) } else { e };
+    // Every product stays finite for inputs in [0, 1e30]: the ratio is formed only below
+    // 1e30, and p·ratio is compared with 1e30 as p·(ratio·1e-30) ≥ 1.
+    let channel = |p: f32, e: f32, q: f32| {
+        if !(q > e * 1e-30) {
+            return e;
+        }
+        let ratio = e / q;
+        if p * (ratio * 1e-30) >= 1.0 {
+            RADIANCE_MAX
+        } else {
+            p * ratio
+        }
+    };
     Vec3::new(
-        ratio(prefiltered.x, irradiance.x, probe_irradiance.x),
-        ratio(prefiltered.y, irradiance.y, probe_irradiance.y),
-        ratio(prefiltered.z, irradiance.z, probe_irradiance.z),
+        channel(prefiltered.x, irradiance.x, probe_irradiance.x),
+        channel(prefiltered.y, irradiance.y, probe_irradiance.y),
+        channel(prefiltered.z, irradiance.z, probe_irradiance.z),
     )
 }
 
@@ -521,4 +545,80 @@ pub fn probe_import_cube(faces: &[Vec<Vec3>; 6], size: usize) -> ProbeImage {
         })
         .collect();
     ProbeImage { width: w, height: h, texels }
+}
+
+/// A partial probe at infinity built from the frame's own sky: every pixel that hits
+/// nothing shows the radiance arriving along its view ray from infinitely far away
+/// (`background`, else `radiance`, at that pixel), which is exactly what a probe at the
+/// camera holds in that direction. The pixels are averaged into an equirect of
+/// 2π·f/2 × π·f/2 texels (two screen pixels a texel, at most 2048 wide), in world axes,
+/// at the camera position. Directions the frame does not show take `fill` when given (an
+/// `--environment` colour), else a pull-push extrapolation of the sky that is shown (each
+/// empty texel takes the coverage-weighted mean of the finest 2ᵏ×2ᵏ block around it that
+/// holds sky). `None` without sky pixels or without a radiance for them.
+pub fn sky_probe(scene: &crate::Scene, fill: Option<Vec3>) -> Option<Probe> {
+    let c = &scene.channels;
+    let source = c.background.as_ref().or(c.radiance.as_ref())?;
+    let cam = &scene.camera;
+    let width = ((PI * cam.focal_px()).round() as usize).clamp(16, 2048);
+    let height = (width / 2).max(8);
+    let rotation = Mat3::from_mat4(cam.camera_to_world);
+    let mut sum = vec![Vec3::ZERO; width * height];
+    let mut count = vec![0.0f32; width * height];
+    let mut any = false;
+    for j in 0..c.height {
+        for i in 0..c.width {
+            let idx = j * c.width + i;
+            if c.is_surface(idx) {
+                continue;
+            }
+            let d = rotation * cam.ray_dir(i as f32, j as f32);
+            let (u, v) = equirect_uv(d);
+            let x = ((u * width as f32).floor() as i64).rem_euclid(width as i64) as usize;
+            let y = ((v * height as f32).floor() as i64).clamp(0, height as i64 - 1) as usize;
+            sum[y * width + x] += source[idx];
+            count[y * width + x] += 1.0;
+            any = true;
+        }
+    }
+    if !any {
+        return None;
+    }
+    // Pull: coverage pyramid of (sum, count) over 2×2 blocks (u wraps, so widths stay even
+    // until the top); push: empty texels take their finest non-empty ancestor's mean.
+    let mut levels = vec![(width, height, sum.clone(), count.clone())];
+    while let Some((w, h, s, n)) = levels.last().filter(|(w, h, _, _)| *w > 1 || *h > 1) {
+        let (nw, nh) = ((w / 2).max(1), (h / 2).max(1));
+        let mut ns = vec![Vec3::ZERO; nw * nh];
+        let mut nn = vec![0.0f32; nw * nh];
+        for y in 0..*h {
+            for x in 0..*w {
+                let k = (y / 2).min(nh - 1) * nw + (x / 2).min(nw - 1);
+                ns[k] += s[y * w + x];
+                nn[k] += n[y * w + x];
+            }
+        }
+        levels.push((nw, nh, ns, nn));
+    }
+    let texels = (0..width * height)
+        .map(|k| {
+            if count[k] > 0.0 {
+                return sum[k] / count[k];
+            }
+            if let Some(f) = fill {
+                return f;
+            }
+            let (mut x, mut y) = (k % width, k / width);
+            for (w, h, s, n) in &levels[1..] {
+                x = (x / 2).min(w - 1);
+                y = (y / 2).min(h - 1);
+                if n[y * w + x] > 0.0 {
+                    return s[y * w + x] / n[y * w + x];
+                }
+            }
+            Vec3::ZERO
+        })
+        .collect();
+    let position = cam.camera_to_world.w_axis.truncate();
+    Some(Probe::new(width, height, texels, None, position, Mat3::IDENTITY).0)
 }
