@@ -123,13 +123,13 @@ fn check_within(
         max_abs / peak,
         gpu.dispatched
     );
-    let (mut tol_p, mut tol_mean, tol_db, tol_flip) = match precision {
+    let (mut tol_p, mut tol_mean, tol_db, tol_flip): (f32, f32, f64, f32) = match precision {
         Precision::F32 => (1e-3, 1e-4, 70.0, 1e-3),
         _ => (4e-3, 1e-3, 55.0, 5e-3),
     };
     if let Some(b) = p999_bound {
         tol_p = b;
-        tol_mean = tol_mean.max(0.1 * b);
+        tol_mean = f32::max(tol_mean, 0.1 * b);
     }
     if !(p999 <= tol_p && mean <= tol_mean && db >= tol_db && flip <= tol_flip) {
         dump(name, scene, &gpu.layers.image, &cpu.layers.image);

@@ -19,6 +19,11 @@ struct Report {
 fn evaluate(name: &str, ssrt: SsrtSettings) -> Option<Report> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenes").join(name);
     if !dir.is_dir() {
+        assert!(
+            std::env::var("EPBR_REQUIRE_SHARED").map_or(true, |v| v != "1"),
+            "EPBR_REQUIRE_SHARED=1 but {} is missing",
+            dir.display()
+        );
         eprintln!("{}: not present, skipped", dir.display());
         return None;
     }
