@@ -471,7 +471,8 @@ pub fn normalized_fill(prefiltered: Vec3, irradiance: Vec3, probe_irradiance: Ve
     // Every product stays finite for inputs in [0, 1e30]: the ratio is formed only below
     // 1e30, and p·ratio is compared with 1e30 as p·(ratio·1e-30) ≥ 1.
     let channel = |p: f32, e: f32, q: f32| {
-        if !(q > e * 1e-30) {
+        // Inputs are sanitized (finite, ≥ 0), so ≤ is the complement of >.
+        if q <= e * 1e-30 {
             return e;
         }
         let ratio = e / q;
