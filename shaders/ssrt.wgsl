@@ -26,6 +26,9 @@
 @group(0) @binding(17) var fallback_in: texture_2d<f32>;
 @group(0) @binding(18) var material_tex: texture_2d<f32>;
 @group(0) @binding(19) var probe_irradiance: texture_2d<f32>;
+@group(0) @binding(20) var albedo_tex: texture_2d<f32>;        // FLAG_RESHADE
+@group(0) @binding(21) var lut_tex: texture_2d<f32>;
+@group(0) @binding(22) var burley_tex: texture_2d<f32>;
 
 fn planar_depth(p: vec2<i32>) -> f32 {
     let d = textureLoad(depth_tex, p, 0).r;
@@ -57,6 +60,7 @@ struct ScreenRay {
     miss_distance: f32,
     fill: vec3<f32>,
     origin: vec3<f32>,
+    dir: vec3<f32>,
     h0: vec2<f32>,
     delta: vec2<f32>,
     k0: f32,
@@ -110,6 +114,7 @@ fn screen_ray(c: vec2<i32>) -> ScreenRay {
         return out;
     }
     out.origin = origin;
+    out.dir = r;
     out.h0 = project(origin);
     out.delta = project(end) - out.h0;
     out.k0 = 1.0 / -origin.z;
@@ -141,6 +146,34 @@ fn refine(ray: ScreenRay, lo_in: f32, hi_in: f32) -> f32 {
         }
     }
     return hi;
+}
+
+// The specular term of hit pixel q for the view along the ray r that hit it, from the
+// probe (epbr_core::reference::reshade_hit).
+fn reshade_hit(q: vec2<i32>, r: vec3<f32>) -> vec3<f32> {
+    let n = textureLoad(normal_tex, q, 0).xyz;
+    let v = -r;
+    let n_dot_v = dot(n, v);
+    if (n_dot_v <= 0.0) {
+        return vec3<f32>(0.0);
+    }
+    let material = textureLoad(material_tex, q, 0);
+    let roughness = material.r;
+    let metallic = select(material.g, 0.0, material.b > 0.0);
+    let lut = sample_lut(clamp_cos(n_dot_v), roughness);
+    let albedo = textureLoad(albedo_tex, q, 0).rgb;
+    let weight = mix(vec3<f32>(DIELECTRIC_F0), albedo, metallic) * lut.a + vec3<f32>(lut.b);
+    let m_raw = mirror_direction(n, v);
+    let mirrored = select(n, normalize(m_raw), dot(m_raw, m_raw) > 0.0);
+    let p = ray_dir(f32(q.x), f32(q.y)) * textureLoad(depth_tex, q, 0).r;
+    let origin = p + n * (1e-3 * max(-p.z, 1e-3));
+    let rotation = mat3x3<f32>(params.probe_x.xyz, params.probe_y.xyz, params.probe_z.xyz);
+    let hit = probe_march(probe_distance_tex, rotation * origin + params.probe_origin.xyz, rotation * mirrored);
+    var radiance = probe_sample(probe_mips, 0, hit.xyz);
+    if (has_flag(FLAG_PROBE_FILL)) {
+        radiance = probe_rough(probe_prefiltered, hit.xyz, roughness);
+    }
+    return weight * radiance;
 }
 
 // Every output of one pixel: the traced value, the hit (x, y, confidence), the fallback
@@ -175,7 +208,11 @@ fn finish_hit(c: vec2<i32>, ray: ScreenRay, hit_px: vec2<i32>, q: vec2<i32>) {
     let h = f32(params.size.y);
     let border = min(min(f32(hit.x), w - 1.0 - f32(hit.x)), min(f32(hit.y), h - 1.0 - f32(hit.y)));
     let fade = clamp(border / max(0.05 * min(w, h), 1.0), 0.0, 1.0);
-    let rad = textureLoad(radiance_tex, hit, 0).rgb * fade + miss * (1.0 - fade);
+    var hit_radiance = textureLoad(radiance_tex, hit, 0).rgb;
+    if (has_flag(FLAG_RESHADE)) {
+        hit_radiance = hit_radiance + reshade_hit(hit, ray.dir);
+    }
+    let rad = hit_radiance * fade + miss * (1.0 - fade);
     store_result(c, ray, vec4<f32>(rad, dist), vec3<f32>(f32(hit.x), f32(hit.y), fade));
 }
 

@@ -66,7 +66,35 @@ struct Variant {
     knob: &'static str,
     settings: Settings,
     precision: Precision,
+    /// Composite without the mirror channel (SSRT and the fallback chain).
     traced: bool,
+    /// What the traced variant keeps of the scene's radiance probe.
+    probe: ProbeUse,
+}
+
+/// The radiance probe in a traced variant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum ProbeUse {
+    /// As the scene has it (parallax-corrected where it has a distance map).
+    Keep,
+    /// Without its distance map: at infinity.
+    AtInfinity,
+    /// Without a probe: misses return the irradiance.
+    Drop,
+}
+
+impl ProbeUse {
+    fn apply(self, scene: &mut Scene) {
+        match self {
+            ProbeUse::Keep => {}
+            ProbeUse::AtInfinity => {
+                if let Some(p) = scene.probe.as_mut() {
+                    p.distance = None;
+                }
+            }
+            ProbeUse::Drop => scene.probe = None,
+        }
+    }
 }
 
 /// One variant on one scene.
@@ -74,6 +102,7 @@ struct Variant {
 struct Measurement {
     variant: String,
     knob: &'static str,
+    traced: bool,
     scene: String,
     wall_ms: f64,
     gpu_ms: Option<f64>,
@@ -89,6 +118,7 @@ struct Measurement {
 struct Summary {
     variant: String,
     knob: &'static str,
+    traced: bool,
     ms: f64,
     psnr_vs_reference: f64,
     psnr_vs_beauty: Option<f64>,
@@ -196,6 +226,7 @@ fn variants(quick: bool) -> Vec<Variant> {
         settings,
         precision: Precision::F16,
         traced: false,
+        probe: ProbeUse::Keep,
     };
     let base = Quality::Balanced.settings();
     let preset = |q: Quality, label: &str| Variant {
@@ -204,6 +235,7 @@ fn variants(quick: bool) -> Vec<Variant> {
         settings: q.settings(),
         precision: q.precision(),
         traced: false,
+        probe: ProbeUse::Keep,
     };
     let mut out = vec![
         preset(Quality::Draft, "preset draft"),
@@ -227,6 +259,7 @@ fn variants(quick: bool) -> Vec<Variant> {
         settings: base,
         precision: Precision::F16Arithmetic,
         traced: false,
+        probe: ProbeUse::Keep,
     });
     out.push(Variant {
         label: "precision f32".into(),
@@ -234,6 +267,7 @@ fn variants(quick: bool) -> Vec<Variant> {
         settings: base,
         precision: Precision::F32,
         traced: false,
+        probe: ProbeUse::Keep,
     });
     if !quick {
         for size in [8, 16, 64] {
@@ -256,10 +290,102 @@ fn variants(quick: bool) -> Vec<Variant> {
                 settings,
                 precision: Precision::F16,
                 traced: true,
+                probe: ProbeUse::Keep,
             });
         }
     }
+    // The fallback chain and its knobs (traced, balanced otherwise).
+    let traced = |label: &str, knob: &'static str, settings: Settings, probe: ProbeUse| Variant {
+        label: format!("{label} (traced)"),
+        knob,
+        settings,
+        precision: Precision::F16,
+        traced: true,
+        probe,
+    };
+    out.push(traced("no probe", "probe", base, ProbeUse::Drop));
+    out.push(traced("probe at infinity", "probe", base, ProbeUse::AtInfinity));
+    let march: &[u32] = if quick { &[16] } else { &[8, 16, 32, 128, 256] };
+    for &m in march {
+        let mut settings = base;
+        settings.probe.march_steps = m;
+        out.push(traced(&format!("probe march {m} steps"), "probe", settings, ProbeUse::Keep));
+    }
+    let mut settings = base;
+    settings.probe.prefilter_levels = 1;
+    out.push(traced("prefiltered probe off", "prefilter", settings, ProbeUse::Keep));
+    for b in [1u32, 3] {
+        let mut settings = base;
+        settings.ssrt.bounces = b;
+        out.push(traced(&format!("bounces {b}"), "bounces", settings, ProbeUse::Keep));
+    }
     out
+}
+
+/// The screen-space path per scene: the given mirror against the traced one under each
+/// part of the fallback chain, and the probe's one-off preparation.
+fn screen_space_section(ms: &[Measurement], probe_prep: &[(String, Option<f64>)]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "\n## The screen-space path (balanced; PSNR and FLIP against beauty)\n\n| scene | given mirror | traced, probe | traced, probe at infinity | traced, no probe | probe preparation |\n|---|---|---|---|---|---|"
+    );
+    let cell = |scene: &str, variant: &str| {
+        ms.iter().find(|m| m.scene == scene && m.variant == variant).map_or("—".to_string(), |m| {
+            format!(
+                "{} / {} ({:.1} ms)",
+                m.psnr_vs_beauty.map_or("—".into(), |v| format!("{v:.2} dB")),
+                m.flip_mean.map_or("—".into(), |v| format!("{v:.4}")),
+                m.gpu_ms.unwrap_or(m.wall_ms)
+            )
+        })
+    };
+    for (scene, prep) in probe_prep {
+        let _ = writeln!(
+            s,
+            "| {scene} | {} | {} | {} | {} | {} |",
+            cell(scene, "preset balanced"),
+            cell(scene, "ssrt 64 steps (traced)"),
+            cell(scene, "probe at infinity (traced)"),
+            cell(scene, "no probe (traced)"),
+            prep.map_or("no probe".into(), |p| format!("{p:.1} ms"))
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nScenes without a probe show the same traced value in every traced column. The probe is prepared once per probe (`set_probe`: import, box mips, prefiltered levels, irradiance), not per frame."
+    );
+    s
+}
+
+/// Time to prepare a scene's probe once (import, mips, prefiltered levels, irradiance):
+/// GPU wall time of `set_probe` to idle, or the CPU's `ProbeLookup::new`.
+fn probe_preparation_ms(timer: &Timer, scene: &Scene, settings: &Settings) -> Result<Option<f64>> {
+    if scene.probe.is_none() {
+        return Ok(None);
+    }
+    match timer {
+        Timer::Cpu => {
+            let t = Instant::now();
+            let lookup = epbr_core::reference::ProbeLookup::new(scene, settings);
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            drop(lookup);
+            Ok(Some(ms))
+        }
+        Timer::Gpu(ctx) => {
+            let uploaded = epbr_gpu::context::GpuScene::upload(ctx, scene)?;
+            let mut times = Vec::new();
+            for _ in 0..4 {
+                let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, *settings)?;
+                let t = Instant::now();
+                uploaded.install_probe(ctx, &mut compositor)?;
+                ctx.device.poll(epbr_gpu::wgpu::PollType::wait_indefinitely()).map_err(|e| anyhow::anyhow!("{e}"))?;
+                times.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+            // The first includes pipeline creation.
+            Ok(Some(median(&mut times[1..])))
+        }
+    }
 }
 
 fn load_scenes(dir: &Path, quick: bool) -> Result<Vec<SceneData>> {
@@ -361,7 +487,8 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             continue;
         }
         for (s, (ref_given, ref_traced)) in scenes.iter().zip(&refs) {
-            let scene = if v.traced { without_mirror(&s.scene) } else { s.scene.clone() };
+            let mut scene = if v.traced { without_mirror(&s.scene) } else { s.scene.clone() };
+            v.probe.apply(&mut scene);
             let (wall_ms, gpu_ms, passes, image) = measure(&timer, &scene, &v, repeats)?;
             let k = s.beauty.as_deref().map_or(1.0, tonemap_scale);
             let reference_image = if v.traced { ref_traced } else { ref_given };
@@ -370,6 +497,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             measurements.push(Measurement {
                 variant: v.label.clone(),
                 knob: v.knob,
+                traced: v.traced,
                 scene: s.name.clone(),
                 wall_ms,
                 gpu_ms,
@@ -399,6 +527,11 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     let bands = roughness_bands(&scenes, &refs, &timer, repeats.min(3))?;
     let path_tracing = path_tracing_equivalence(&scenes, &measurements);
     let stability = epbr_core::stability::run_matrix(&[Settings::default()]);
+    let base = Quality::Balanced.settings();
+    let mut probe_prep = Vec::new();
+    for sd in &scenes {
+        probe_prep.push((sd.name.clone(), probe_preparation_ms(&timer, &without_mirror(&sd.scene), &base)?));
+    }
 
     let report = serde_json::json!({
         "adapter": timer.adapter(),
@@ -412,6 +545,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         "roughness_bands": bands,
         "path_tracing": path_tracing,
         "stability": stability,
+        "probe_preparation_ms": probe_prep,
         "seconds": started.elapsed().as_secs_f64(),
     });
     std::fs::write(args.output.join("report.json"), serde_json::to_string_pretty(&report)?)?;
@@ -428,6 +562,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         args.quick,
         repeats,
     );
+    let md = md + &screen_space_section(&measurements, &probe_prep);
     std::fs::write(args.output.join("report.md"), md)?;
     eprintln!("wrote {} in {:.0} s", args.output.display(), started.elapsed().as_secs_f64());
     Ok(ExitCode::SUCCESS)
@@ -463,6 +598,7 @@ fn summarize(ms: &[Measurement]) -> Vec<Summary> {
             Summary {
                 variant: v.clone(),
                 knob: rows[0].knob,
+                traced: rows[0].traced,
                 ms: mean(&|m| m.gpu_ms.unwrap_or(m.wall_ms)),
                 psnr_vs_reference: mean(&|m| m.psnr_vs_reference.min(100.0)),
                 psnr_vs_beauty: (!beauty.is_empty()).then(|| beauty.iter().sum::<f64>() / beauty.len() as f64),
@@ -478,10 +614,10 @@ fn summarize(ms: &[Measurement]) -> Vec<Summary> {
     // 5% or more accurate by more than 0.05 dB.
     let score = |s: &Summary| s.psnr_vs_reference;
     for i in 0..out.len() {
-        let traced = out[i].knob == "ssrt";
+        let traced = out[i].traced;
         let dominated = out.iter().enumerate().any(|(j, o)| {
             j != i
-                && (o.knob == "ssrt") == traced
+                && o.traced == traced
                 && o.ms <= out[i].ms
                 && score(o) >= score(&out[i])
                 && (o.ms < 0.95 * out[i].ms || score(o) > score(&out[i]) + 0.05)
@@ -521,6 +657,7 @@ fn cost_scaling(timer: &Timer, mps: Vec<f32>, repeats: usize) -> Result<Vec<Scal
             settings: Settings::default(),
             precision: Precision::F32,
             traced: false,
+            probe: ProbeUse::Keep,
         };
         let (wall, gpu, passes, _) = measure(timer, &scene, &v, repeats)?;
         let real_mp = (w * h) as f64 / 1e6;
@@ -574,8 +711,14 @@ fn roughness_bands(
 ) -> Result<Bands> {
     let edges = [0.0, 0.1, 0.3, 0.6, 1.01];
     let base = Settings::default();
-    let sep =
-        Variant { label: "separable".into(), knob: "kernel", settings: base, precision: Precision::F32, traced: false };
+    let sep = Variant {
+        label: "separable".into(),
+        knob: "kernel",
+        settings: base,
+        precision: Precision::F32,
+        traced: false,
+        probe: ProbeUse::Keep,
+    };
     let exact = Variant { settings: Settings { kernel_mode: KernelMode::Exact2d, ..base }, ..sep.clone() };
     let mut se = [[0.0f64; 2]; 4];
     let mut count = [0usize; 4];
@@ -692,11 +835,8 @@ fn plot(path: &Path, summaries: &[Summary], adapter: &str) -> Result<()> {
         .draw()
         .map_err(err)?;
     for traced in [false, true] {
-        let mut front: Vec<(f64, f64)> = summaries
-            .iter()
-            .filter(|s| s.pareto && (s.knob == "ssrt") == traced)
-            .map(|s| (s.ms.max(1e-3), score(s)))
-            .collect();
+        let mut front: Vec<(f64, f64)> =
+            summaries.iter().filter(|s| s.pareto && s.traced == traced).map(|s| (s.ms.max(1e-3), score(s))).collect();
         front.sort_by(|a, b| a.0.total_cmp(&b.0));
         let colour = if traced { RGBColor(200, 120, 0) } else { RGBColor(30, 90, 200) };
         chart

@@ -54,12 +54,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut s = base;
             s.probe.prefilter_levels = 1;
             variants.push(("traced, probe, no prefilter".into(), with_probe.clone(), s));
-            let mut s = base;
-            s.ssrt.bounces = 1;
-            variants.push(("traced, probe, 1 bounce".into(), with_probe.clone(), s));
-            let mut s = base;
-            s.ssrt.bounces = 3;
-            variants.push(("traced, probe, 3 bounces".into(), with_probe.clone(), s));
+            for bounces in [1, 2, 3] {
+                let mut s = base;
+                s.probe.reshade_hits = false;
+                s.ssrt.bounces = bounces;
+                variants.push((format!("traced, probe, not re-shaded, {bounces} bounce(s)"), with_probe.clone(), s));
+            }
             for steps in [8, 16, 64] {
                 let mut s = base;
                 s.probe.march_steps = steps;

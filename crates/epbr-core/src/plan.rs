@@ -208,8 +208,11 @@ impl Plan {
         add(Pass::Composite, "always".into());
         // A further bounce re-gathers the composite at the traced hits; it adds the
         // specular term of the pixels hits land on, which every surface has (F0 ≥ 0.04), so
-        // it is planned whenever the mirror is traced, and never when it is given.
-        let bounces = if trace_radiance { settings.ssrt.bounces.max(1) as usize } else { 1 };
+        // it is planned whenever the mirror is traced without a probe, and never when it is
+        // given. With a probe and re-shaded hits, the hits' specular comes from the probe,
+        // which holds all light transport: no further bounce.
+        let reshaded = features.probe_given && !features.radiance_given && settings.probe.reshade_hits;
+        let bounces = if trace_radiance && !reshaded { settings.ssrt.bounces.max(1) as usize } else { 1 };
         for b in 2..=bounces {
             let why = format!("ssrt.bounces = {bounces}: bounce {b} sees the specular term of the pixels hits land on");
             add(Pass::GatherBounce, why.clone());

@@ -188,6 +188,9 @@ impl<'a> ProbeLookup<'a> {
 ///    ([`probe::probe_march`]), else along r at infinity;
 /// 2. else the constant environment ([`MissFallback::Environment`]);
 /// 3. else the pixel's irradiance ([`MissFallback::Irradiance`]).
+///
+/// With a probe and [`crate::settings::ProbeSettings::reshade_hits`], a hit's radiance is
+/// re-shaded for the ray's direction ([`reshade_hit`]).
 pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe: Option<&ProbeLookup>) -> Traced {
     let c = &scene.channels;
     let (w, h) = (c.width, c.height);
@@ -238,7 +241,12 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
                     None => march(scene, &geometry, &ray, &settings.ssrt),
                 });
                 if let Some((hit_idx, t, fade)) = hit {
-                    rad[i] = radiance[hit_idx] * fade + miss * (1.0 - fade);
+                    let reshade = settings.probe.reshade_hits && c.radiance.is_none();
+                    let hit_radiance = match probe.filter(|_| reshade) {
+                        Some(pl) => radiance[hit_idx] + reshade_hit(scene, &geometry, pl, settings, hit_idx, r),
+                        None => radiance[hit_idx],
+                    };
+                    rad[i] = hit_radiance * fade + miss * (1.0 - fade);
                     dist[i] = t;
                     conf[i] = fade;
                     hits[i] = hit_idx as u32;
@@ -266,6 +274,41 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
         }
     }
     out
+}
+
+/// The specular term of hit pixel `q` for the view along the ray `r` that hit it:
+/// (A_lut·F0 + B_lut)(n·v′, R)·P_R(d) with v′ = −r, d the probe direction found by marching
+/// from the hit along reflect(−v′, n), P_R the probe prefiltered at the hit's roughness (the
+/// sharp probe without a pyramid). 0 for a back-facing hit. Mirrors `reshade_hit` in
+/// ssrt.wgsl.
+pub fn reshade_hit(
+    scene: &Scene,
+    geometry: &Geometry,
+    pl: &ProbeLookup,
+    settings: &Settings,
+    q: usize,
+    r: Vec3,
+) -> Vec3 {
+    let c = &scene.channels;
+    let n = geometry.normal[q];
+    let v = -r;
+    let n_dot_v = n.dot(v);
+    if n_dot_v <= 0.0 {
+        return Vec3::ZERO;
+    }
+    let roughness = c.roughness[q];
+    let e = SplitSumLut::cached(settings.lut).sample(clamp_cos(n_dot_v), roughness);
+    let metallic = if c.transparency[q] > 0.0 { 0.0 } else { c.metallic[q] };
+    let weight = f0_from_metallic(c.albedo[q], metallic) * e.a + Vec3::splat(e.b);
+    let mirrored = mirror_direction(n, v).normalize_or(n);
+    let p = geometry.position[q];
+    let origin = p + n * (1e-3 * (-p.z).max(1e-3));
+    let hit = probe_march(pl.probe, &pl.march, pl.frame.point(origin), pl.frame.rotation * mirrored);
+    let radiance = match &pl.pyramid {
+        Some(pyr) => pyr.sample_rough(hit.dir, roughness),
+        None => pl.probe.radiance.sample(hit.dir),
+    };
+    weight * radiance
 }
 
 /// The `gather_bounce` pass: the next bounce's mirror radiance from the previous

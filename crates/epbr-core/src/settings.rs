@@ -176,11 +176,21 @@ pub struct ProbeSettings {
     /// GGX samples per prefiltered texel (filtered importance sampling reads box mips, so
     /// few samples do not alias). Range 1–4096; default 64. Cost linear, once per probe.
     pub prefilter_samples: u32,
+    /// Re-shade SSRT hits for the ray's direction: a hit pixel's radiance as the camera
+    /// sees it holds its specular term for the camera's view, not for the ray's. With a
+    /// probe, a hit returns its view-independent part (diffuse, transmission, emission)
+    /// plus (A_lut·F0 + B_lut)(n·v′)·P_r(reflect(−v′, n)) with v′ = −ray, P_r the probe
+    /// parallax-marched from the hit and prefiltered at the hit's roughness. The probe
+    /// holds all light transport, so no further bounce is planned. Only when SSRT traces
+    /// over the composite's view-independent part (no `radiance.exr`, which may already
+    /// hold the camera's specular). Default true. Cost: a second probe march for every
+    /// pixel with an SSRT hit; saves the bounces' blurs.
+    pub reshade_hits: bool,
 }
 
 impl Default for ProbeSettings {
     fn default() -> Self {
-        Self { march_steps: 64, refine_steps: 5, prefilter_levels: 6, prefilter_samples: 64 }
+        Self { march_steps: 64, refine_steps: 5, prefilter_levels: 6, prefilter_samples: 64, reshade_hits: true }
     }
 }
 

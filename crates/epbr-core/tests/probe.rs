@@ -219,7 +219,9 @@ fn traced_synthetic() -> Scene {
 
 #[test]
 fn a_second_bounce_adds_what_hit_pixels_reflect() {
-    let scene = traced_synthetic();
+    // Without a probe: bounces gather the previous composite at the hits.
+    let mut scene = traced_synthetic();
+    scene.probe = None;
     let one =
         Settings { ssrt: epbr_core::settings::SsrtSettings { bounces: 1, ..Default::default() }, ..Default::default() };
     let two =
@@ -237,7 +239,10 @@ fn a_second_bounce_adds_what_hit_pixels_reflect() {
             changed_hit += moved as usize;
         }
     }
-    println!("{hits} pixels with hits, {changed_hit} changed by bounce 2; {changed_miss} misses changed");
+    println!(
+        "{hits} pixels with hits, {changed_hit} changed by bounce 2; {changed_miss} misses changed; bounces {} {}",
+        a.plan.bounces, b.plan.bounces
+    );
     assert!(hits > 100 && changed_hit > hits / 2, "{changed_hit} of {hits}");
     assert_eq!(changed_miss, 0, "a miss's radiance does not depend on the bounce");
     // Bounce 2 gathers at least what bounce 1 had (it adds the specular term of hit pixels).
@@ -276,9 +281,17 @@ fn the_plan_counts_bounces_and_probe_passes() {
     let f = SceneFeatures::of_scene(&scene);
     assert!(f.probe_given && f.probe_distance_given);
     let count = |p: &Plan, pass: Pass| p.steps.iter().filter(|s| s.pass == pass).count();
+    // Re-shaded hits take their specular from the probe: no further bounce.
+    let mut s = Settings::default();
+    s.ssrt.bounces = 3;
+    assert_eq!(count(&Plan::new(f, &s), Pass::GatherBounce), 0, "re-shaded hits");
+    // Without re-shading (or over a given radiance.exr) bounces are gathered.
+    let over_radiance = SceneFeatures { radiance_given: true, ..f };
+    assert_eq!(count(&Plan::new(over_radiance, &s), Pass::GatherBounce), 2, "radiance.exr is not re-shaded");
     for bounces in 1..=4u32 {
         let mut s = Settings::default();
         s.ssrt.bounces = bounces;
+        s.probe.reshade_hits = false;
         let plan = Plan::new(f, &s);
         assert_eq!(count(&plan, Pass::GatherBounce), bounces as usize - 1);
         assert_eq!(count(&plan, Pass::Composite), bounces as usize);
@@ -308,6 +321,39 @@ fn the_plan_counts_bounces_and_probe_passes() {
     let mut none = scene.clone();
     none.probe = None;
     assert_eq!(MissSource::of(&none, &Settings::default()), MissSource::Irradiance);
+}
+
+/// Re-shading sees a chrome sphere from the floor as the probe shows the environment in the
+/// direction the floor's ray mirrors to, not as the camera sees the sphere.
+#[test]
+fn reshaded_hits_take_the_view_of_the_ray() {
+    let scene = traced_synthetic();
+    let on = composite_scene(&scene, &Settings::default()).expect("re-shaded");
+    let mut off_settings = Settings::default();
+    off_settings.probe.reshade_hits = false;
+    off_settings.ssrt.bounces = 1;
+    let off = composite_scene(&scene, &off_settings).expect("plain");
+    let t = on.traced.as_ref().expect("traced");
+    let c = &scene.channels;
+    let mut on_metal = 0;
+    for i in 0..c.len() {
+        let q = t.hit[i];
+        if q == NO_HIT {
+            assert!((on.mirror[i] - off.mirror[i]).abs().max_element() < 1e-6, "a miss is not re-shaded");
+            continue;
+        }
+        if t.confidence[i] < 1.0 {
+            continue;
+        }
+        let q = q as usize;
+        // A hit on a metal pixel gains its (non-zero) specular; the diffuse part is shared.
+        if c.metallic[q] > 0.5 && c.transparency[q] == 0.0 {
+            on_metal += 1;
+            assert!(on.mirror[i].max_element() > off.mirror[i].max_element(), "pixel {i}");
+        }
+    }
+    println!("{on_metal} pixels see the metal sphere through a re-shaded hit");
+    assert!(on_metal > 20, "{on_metal}");
 }
 
 #[test]

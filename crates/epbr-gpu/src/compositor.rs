@@ -454,6 +454,7 @@ impl Compositor {
         let mut ssrt =
             vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3), storage_entry(4, f32s), tex_entry(5)];
         ssrt.extend([tex_entry(9), tex_entry(10), tex_entry(11), tex_entry(18), tex_entry(19)]);
+        ssrt.extend([tex_entry(20), tex_entry(21), tex_entry(22)]);
         ssrt.extend([storage_entry(12, f32s), storage_entry(13, f32s), storage_entry(14, f32s)]);
         layout("ssrt", ssrt.clone());
         ssrt.push(tex_entry(6));
@@ -1222,6 +1223,9 @@ impl Compositor {
             if plan.trace_radiance && self.settings.probe.prefilter_levels > 1 {
                 flags |= params::FLAG_PROBE_FILL;
             }
+            if plan.trace_radiance && self.settings.probe.reshade_hits && inputs.radiance.is_none() {
+                flags |= params::FLAG_RESHADE;
+            }
         }
         let coverage_edges = self.settings.coverage_edges;
         if plan.blur_mirror {
@@ -1327,6 +1331,9 @@ impl Compositor {
                 (14, &aux[2]),
                 (18, inputs.material),
                 (19, probe_irradiance),
+                (20, inputs.albedo),
+                (21, &lut),
+                (22, &burley),
             ];
             if let Some(hiz) = hiz_texture.as_ref() {
                 // Level 0 covers the padded power-of-two extent (padding = +∞).

@@ -32,6 +32,8 @@ pub const FLAG_PROBE_DISTANCE: u32 = 2048;
 pub const FLAG_PROBE_FILL: u32 = 4096;
 /// An emission image is bound.
 pub const FLAG_EMISSION: u32 = 8192;
+/// SSRT hits are re-shaded for the ray's view from the probe.
+pub const FLAG_RESHADE: u32 = 16384;
 
 /// Frame parameters. Keep in sync with `struct Params` in shaders/shared/common.wgsl.
 #[repr(C)]

@@ -11,6 +11,8 @@ pub const GGX_BLUR: &str = include_str!("../../../shaders/ggx_blur.wgsl");
 pub const COMPOSITE: &str = include_str!("../../../shaders/composite.wgsl");
 /// The `trace_mirror`, `build_hiz` and `gather_bounce` passes.
 pub const SSRT: &str = include_str!("../../../shaders/ssrt.wgsl");
+/// The split-sum table lookup shared by the passes that read the tables.
+pub const LUT_SHARED: &str = include_str!("../../../shaders/shared/lut.wgsl");
 /// Probe lookups shared by the passes that read the radiance probe.
 pub const PROBE_SHARED: &str = include_str!("../../../shaders/shared/probe.wgsl");
 /// The `probe_import`, `probe_import_cube`, `probe_downsample` and `prefilter_probe` passes.
@@ -58,10 +60,9 @@ fn resolve_layers(src: &str, layers: bool) -> String {
 /// The full source of a pass: common code + the pass with variants resolved.
 pub fn source(pass: &str, storage: StorageFormat, layers: bool) -> String {
     let body = resolve_layers(pass, layers).replace("{{STORAGE_FORMAT}}", storage.wgsl());
-    if pass == SSRT || pass == PROBE {
-        return format!("{COMMON}\n{PROBE_SHARED}\n{body}");
-    }
-    format!("{COMMON}\n{body}")
+    let lut = if pass == SSRT || pass == COMPOSITE { LUT_SHARED } else { "" };
+    let probe = if pass == SSRT || pass == PROBE { PROBE_SHARED } else { "" };
+    format!("{COMMON}\n{lut}\n{probe}\n{body}")
 }
 
 /// The blur passes with f16 accumulators (`Precision::F16Arithmetic`): `enable f16;`
