@@ -192,6 +192,65 @@ fn batch_writes_a_folder_and_reports_failures() {
     assert!(stderr.contains("albedo"), "{stderr}");
 }
 
+/// A channel folder without a mirror channel, with a radiance probe.
+fn traced_folder_with_probe(dir: &Path) -> PathBuf {
+    let mut scene = epbr_core::synthetic::scene(24, 16);
+    scene.channels.mirror = None;
+    scene.channels.mirror_distance = None;
+    scene.channels.radiance = None;
+    let path = dir.join("traced");
+    epbr_core::io::write_folder(&path, &scene.camera, &scene.channels).expect("write folder");
+    epbr_core::io::write_probe(&path, &epbr_core::synthetic::probe(32, 16)).expect("write probe");
+    path
+}
+
+#[test]
+fn traced_scenes_use_the_probe_and_say_so() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene = traced_folder_with_probe(tmp.path());
+    let s = scene.to_str().expect("utf8");
+    let out = epbr().args(["info", s, "--json"]).output().expect("run");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(j["mirror_rays_leaving_the_screen"], "ProbeParallax");
+    assert_eq!(j["probe"]["width"], 32);
+    let text = String::from_utf8_lossy(&epbr().args(["info", s]).output().expect("run").stdout).to_string();
+    assert!(text.contains("radiance probe: 32x16") && text.contains("parallax-corrected"), "{text}");
+    // GPU and CPU agree with the probe; without it (and with a constant sky) the image changes.
+    let run = |name: &str, extra: &[&str]| {
+        let o = tmp.path().join(name);
+        let mut args = vec!["composite", s, "-o", o.to_str().expect("utf8")];
+        args.extend(extra);
+        let r = epbr().args(&args).output().expect("run");
+        assert!(r.status.success(), "{extra:?}: {}", String::from_utf8_lossy(&r.stderr));
+        epbr_core::io::read_rgb_exr(&o, 1 << 20).expect("read").2
+    };
+    let gpu = run("gpu.exr", &["--quality", "reference"]);
+    let cpu = run("cpu.exr", &["--quality", "reference", "--backend", "cpu"]);
+    let peak = cpu.iter().map(|p| p.max_element()).fold(0.0f32, f32::max);
+    let worst = gpu.iter().zip(&cpu).map(|(g, c)| (*g - *c).abs().max_element()).fold(0.0f32, f32::max);
+    assert!(worst <= 1e-2 * peak, "GPU and CPU differ by {worst} (peak {peak})");
+    let no_probe = run("no_probe.exr", &["--backend", "cpu", "--no-probe"]);
+    let sky = run("sky.exr", &["--backend", "cpu", "--no-probe", "--environment", "5,5,5"]);
+    let default = run("default.exr", &["--backend", "cpu"]);
+    let differs =
+        |a: &[glam::Vec3], b: &[glam::Vec3]| a.iter().zip(b).any(|(x, y)| (*x - *y).abs().max_element() > 1e-3);
+    assert!(differs(&default, &no_probe), "the probe changes what misses return");
+    assert!(differs(&no_probe, &sky), "--environment changes what misses return without a probe");
+    let one = run("one.exr", &["--backend", "cpu", "--no-probe", "--bounces", "1"]);
+    assert!(differs(&no_probe, &one), "a second bounce changes the image");
+    // A probe missing its description is refused with the file named, and no output.
+    std::fs::remove_file(scene.join("environment.json")).expect("rm");
+    let out_dir = tmp.path().join("bad_out");
+    std::fs::create_dir_all(&out_dir).expect("mkdir");
+    let o = out_dir.join("x.exr");
+    let err = fails(&["composite", s, "-o", o.to_str().expect("utf8"), "--backend", "cpu"], &out_dir);
+    assert!(err.contains("environment.json"), "{err}");
+    std::fs::write(scene.join("environment.json"), r#"{"projection": "cube", "position": [0, 0, 0]}"#).expect("write");
+    let err = fails(&["composite", s, "-o", o.to_str().expect("utf8"), "--backend", "cpu"], &out_dir);
+    assert!(err.contains("environment.json") && err.contains("equirect"), "{err}");
+}
+
 #[test]
 fn info_reports_channels_and_passes() {
     let tmp = tempfile::tempdir().expect("tmp");

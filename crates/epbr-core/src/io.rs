@@ -562,6 +562,33 @@ pub fn write_scalar_exr(path: &Path, width: usize, height: usize, channel: &str,
     })
 }
 
+/// Write a radiance probe into a folder as `environment.exr`, `environment.json` and,
+/// with a distance map, `environment_distance.exr` (+∞ written as the 1e9 convention).
+pub fn write_probe(dir: &Path, probe: &crate::reference::probe::Probe) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
+    let (w, h) = (probe.radiance.width, probe.radiance.height);
+    write_rgb_exr(&dir.join("environment.exr"), w, h, &probe.radiance.texels, false)?;
+    if let Some(d) = &probe.distance {
+        let d: Vec<f32> = d.iter().map(|x| if x.is_finite() { *x } else { crate::scene::DISTANCE_ESCAPE }).collect();
+        write_scalar_exr(&dir.join("environment_distance.exr"), w, h, "Y", &d)?;
+    }
+    let m = probe.to_world;
+    let json = serde_json::json!({
+        "projection": "equirect",
+        "position": probe.position.to_array(),
+        "to_world": [
+            [m.x_axis.x, m.y_axis.x, m.z_axis.x],
+            [m.x_axis.y, m.y_axis.y, m.z_axis.y],
+            [m.x_axis.z, m.y_axis.z, m.z_axis.z],
+        ],
+    });
+    let path = dir.join("environment.json");
+    write_atomic(&path, |tmp| {
+        std::fs::write(tmp, serde_json::to_string_pretty(&json).unwrap_or_default())
+            .map_err(|source| Error::Io { path: path.clone(), source })
+    })
+}
+
 /// Write a whole channel folder (the canonical file names and `camera.json`) from
 /// `channels` as given (no normalization is undone: normals are written in the space
 /// they are in, with `normal_space` and `depth` set to match `camera`).
@@ -579,9 +606,12 @@ pub fn write_folder(dir: &Path, camera: &Camera, channels: &Channels) -> Result<
     ] {
         write_scalar_exr(&dir.join(format!("{name}.exr")), w, h, "Y", v)?;
     }
-    for (name, img) in
-        [("mirror", &channels.mirror), ("background", &channels.background), ("radiance", &channels.radiance)]
-    {
+    for (name, img) in [
+        ("mirror", &channels.mirror),
+        ("background", &channels.background),
+        ("radiance", &channels.radiance),
+        ("emission", &channels.emission),
+    ] {
         if let Some(i) = img {
             write_rgb_exr(&dir.join(format!("{name}.exr")), w, h, i, false)?;
         }
