@@ -249,9 +249,12 @@ fn traced_with_probe_matches_reference() {
     scene.channels.radiance = None;
     let base = Settings::default();
     check_within("probe_parallax_96x64", &scene, &base, Precision::F32, Some(3e-3));
-    let mut no_prefilter = base;
-    no_prefilter.probe.prefilter_levels = 1;
-    check_within("probe_no_prefilter_96x64", &scene, &no_prefilter, Precision::F32, Some(3e-3));
+    let mut prefiltered = base;
+    prefiltered.probe.prefilter_levels = 6;
+    check_within("probe_prefiltered_96x64", &scene, &prefiltered, Precision::F32, Some(3e-3));
+    let mut not_reshaded = base;
+    not_reshaded.probe.reshade_hits = false;
+    check_within("probe_not_reshaded_96x64", &scene, &not_reshaded, Precision::F32, Some(3e-3));
     let mut three = base;
     three.ssrt.bounces = 3;
     check_within("probe_3_bounces_96x64", &scene, &three, Precision::F32, Some(3e-3));
@@ -448,7 +451,9 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     // A probe is prepared once: import, one downsample per mip (64×32: 7 mips), one
     // prefilter per level above 0 (6 levels), the probe's irradiance.
     let with_probe = traced.clone().with_probe(epbr_core::synthetic::probe(64, 32));
-    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    let mut prefiltered = Settings::default();
+    prefiltered.probe.prefilter_levels = 6;
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, prefiltered).expect("compositor");
     let uploaded = epbr_gpu::context::GpuScene::upload(ctx, &with_probe).expect("upload");
     uploaded.install_probe(ctx, &mut compositor).expect("probe");
     let mut expected = vec!["probe_import"];
@@ -467,10 +472,8 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
         }
         assert_eq!(out.dispatched, expected, "{bounces} bounces");
     }
-    // Prefiltering off: the probe needs only the import and its mips.
-    let mut s = Settings::default();
-    s.probe.prefilter_levels = 1;
-    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, s).expect("compositor");
+    // Prefiltering off (the default): the probe needs only the import and its mips.
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     uploaded.install_probe(ctx, &mut compositor).expect("probe");
     assert!(!compositor.dispatched().iter().any(|p| *p == "prefilter_probe" || *p == "irradiance_probe"));
 }
@@ -610,7 +613,8 @@ fn probe_passes_match_reference() {
     use epbr_core::reference::probe::{build_pyramid, cube_texel_dir, probe_import_cube};
     use wgpu::util::DeviceExt;
     let Some(ctx) = context() else { return };
-    let settings = Settings::default();
+    let mut settings = Settings::default();
+    settings.probe.prefilter_levels = 6;
     let probe = epbr_core::synthetic::probe(64, 32);
     let pyramid = build_pyramid(&probe, settings.probe.prefilter_levels, settings.probe.prefilter_samples);
     let scene = {

@@ -312,8 +312,11 @@ fn variants(quick: bool) -> Vec<Variant> {
         out.push(traced(&format!("probe march {m} steps"), "probe", settings, ProbeUse::Keep));
     }
     let mut settings = base;
-    settings.probe.prefilter_levels = 1;
-    out.push(traced("prefiltered probe off", "prefilter", settings, ProbeUse::Keep));
+    settings.probe.prefilter_levels = 6;
+    out.push(traced("prefiltered probe 6 levels", "prefilter", settings, ProbeUse::Keep));
+    let mut settings = base;
+    settings.probe.reshade_hits = false;
+    out.push(traced("hits not re-shaded", "reshade", settings, ProbeUse::Keep));
     for b in [1u32, 3] {
         let mut settings = base;
         settings.ssrt.bounces = b;

@@ -18,7 +18,7 @@ use std::process::ExitCode;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Quality {
     /// 6 taps a side, Gaussian profile, 24 SSRT steps of 4 px, 16² tables, one bounce,
-    /// 16 probe-march steps, no prefiltered probe, f16 layers.
+    /// 16 probe-march steps, f16 layers.
     Draft,
     /// 16 taps a side, GGX profile, 64 SSRT steps of 2 px, 32² tables, f16 layers
     /// (default; f16 matched f32 to 0.01 dB and was faster).
@@ -50,7 +50,6 @@ impl Quality {
                 s.lut.samples = 256;
                 s.ssrt.bounces = 1;
                 s.probe.march_steps = 16;
-                s.probe.prefilter_levels = 1;
             }
             Quality::Balanced => {}
             Quality::Reference => {
@@ -244,7 +243,7 @@ pub struct CompositeArgs {
     #[arg(long)]
     pub probe_steps: Option<u32>,
     /// GGX-prefiltered probe levels for the lobe parts the screen has no data for (1–16;
-    /// 1 = off; default 6).
+    /// 1 = off, the default).
     #[arg(long)]
     pub prefilter_levels: Option<u32>,
     /// Ignore the folder's radiance probe (environment.*).
@@ -409,6 +408,14 @@ fn composite_one(
     let mut loaded = load(input, &options, quiet)?;
     if args.no_probe {
         loaded.scene.probe = None;
+    } else if let (Some(env), true) =
+        (args.environment, loaded.origins.iter().any(|o| o.channel == "environment" && o.defaulted))
+    {
+        // A probe built from the sky pixels: the constant environment fills what the frame
+        // does not show.
+        let mut plain = loaded.scene.clone();
+        plain.probe = None;
+        loaded.scene.probe = epbr_core::reference::probe::sky_probe(&plain, Some(env));
     }
     let (w, h) = (loaded.scene.channels.width, loaded.scene.channels.height);
     if !edits.is_empty() {

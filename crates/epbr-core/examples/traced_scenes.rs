@@ -3,6 +3,10 @@
 //! tonemapped-sRGB PSNR and FLIP against `beauty.exr`.
 //!
 //! `cargo run --release -p epbr-core --features flip --example traced_scenes -- ../shared/scenes [variant,...]`
+//!
+//! With `--attribute` it prints instead where the traced composite loses against the given
+//! mirror: the PSNR it would have with one class of pixels taken from the given-mirror
+//! composite (bright reflections, glass, metal, dielectric).
 
 use epbr_core::io::{read_rgb_exr, FolderSource};
 use epbr_core::metrics::{flip_tonemapped, psnr_tonemapped};
@@ -27,9 +31,71 @@ fn sky_colour(scene: &Scene) -> Option<glam::Vec3> {
     (!sky.is_empty()).then(|| sky.iter().copied().sum::<glam::Vec3>() / sky.len() as f32)
 }
 
+/// Which pixels the traced composite loses its PSNR on: the PSNR the traced image would have
+/// if the pixels of one class took the given-mirror composite's values instead. Classes:
+/// material (glass, metal, dielectric) and the pixels within 8 px of a reflection brighter
+/// than 4× the beauty's 99th-percentile luminance.
+fn attribute(
+    name: &str,
+    given: &Scene,
+    traced: &Scene,
+    beauty: &[glam::Vec3],
+) -> Result<(), Box<dyn std::error::Error>> {
+    let s = Settings::default();
+    let a = composite_scene(given, &s)?.layers.image;
+    let b = composite_scene(traced, &s)?.layers.image;
+    let c = &given.channels;
+    let (w, h) = (c.width, c.height);
+    let mut lum: Vec<f32> = beauty.iter().map(|v| v.dot(glam::Vec3::new(0.2126, 0.7152, 0.0722))).collect();
+    lum.sort_by(f32::total_cmp);
+    let p99 = lum[((lum.len() as f32 * 0.99) as usize).min(lum.len() - 1)];
+    let mirror = c.mirror.as_ref().ok_or("attribution needs mirror.exr")?;
+    let mut near = vec![false; w * h];
+    for i in 0..w * h {
+        if mirror[i].max_element() > 4.0 * p99 {
+            let (x, y) = ((i % w) as i64, (i / w) as i64);
+            for dy in -8..=8i64 {
+                for dx in -8..=8i64 {
+                    let (xx, yy) = (x + dx, y + dy);
+                    if xx >= 0 && yy >= 0 && xx < w as i64 && yy < h as i64 {
+                        near[yy as usize * w + xx as usize] = true;
+                    }
+                }
+            }
+        }
+    }
+    let class = |i: usize| -> &'static str {
+        if !c.is_surface(i) {
+            "sky"
+        } else if c.transparency[i] > 0.0 {
+            "glass"
+        } else if c.metallic[i] > 0.5 {
+            "metal"
+        } else {
+            "dielectric"
+        }
+    };
+    let base = psnr_tonemapped(&b, beauty);
+    print!("{name:10} | traced {base:.2} dB, given {:.2} dB | if given on:", psnr_tonemapped(&a, beauty));
+    let with = |pick: &dyn Fn(usize) -> bool| {
+        let mixed: Vec<glam::Vec3> = (0..w * h).map(|i| if pick(i) { a[i] } else { b[i] }).collect();
+        psnr_tonemapped(&mixed, beauty)
+    };
+    let n_near = near.iter().filter(|x| **x).count();
+    print!(" bright reflections ({n_near} px) {:.2} |", with(&|i| near[i]));
+    for k in ["glass", "metal", "dielectric"] {
+        let n = (0..w * h).filter(|&i| class(i) == k).count();
+        if n > 0 {
+            print!(" {k} ({n} px) {:.2} |", with(&|i| class(i) == k));
+        }
+    }
+    println!();
+    Ok(())
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let root = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "../shared/scenes".into()));
-    let only = std::env::args().nth(2);
+    let only = std::env::args().nth(2).filter(|a| a != "--attribute");
     let mut dirs: Vec<PathBuf> =
         std::fs::read_dir(&root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
     dirs.sort();
@@ -48,12 +114,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let base = Settings::default();
         let mut variants: Vec<(String, Scene, Settings)> =
             vec![("given mirror".into(), given, base), ("traced, no probe".into(), no_probe.clone(), base)];
-        if with_probe.probe.is_some() {
+        if with_probe.probe.as_ref().is_some_and(|p| p.distance.is_some()) {
             variants.push(("traced, probe".into(), with_probe.clone(), base));
             variants.push(("traced, probe at infinity".into(), at_infinity, base));
             let mut s = base;
-            s.probe.prefilter_levels = 1;
-            variants.push(("traced, probe, no prefilter".into(), with_probe.clone(), s));
+            s.probe.prefilter_levels = 6;
+            variants.push(("traced, probe, prefiltered (6 levels)".into(), with_probe.clone(), s));
             for bounces in [1, 2, 3] {
                 let mut s = base;
                 s.probe.reshade_hits = false;
@@ -75,11 +141,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 s,
             ));
             if let Some(p) = epbr_core::reference::probe::sky_probe(&no_probe, None) {
-                variants.push(("traced, probe from sky pixels".into(), no_probe.clone().with_probe(p), base));
+                variants.push(("traced, probe from sky pixels (default)".into(), no_probe.clone().with_probe(p), base));
             }
             if let Some(p) = epbr_core::reference::probe::sky_probe(&no_probe, Some(sky)) {
                 variants.push(("traced, sky pixels + constant".into(), no_probe.with_probe(p), base));
             }
+        }
+        if std::env::args().any(|a| a == "--attribute") {
+            attribute(&name, &loaded.scene, &with_probe, &beauty)?;
+            continue;
         }
         for (label, scene, settings) in variants {
             if only.as_deref().is_some_and(|o| !o.split(',').any(|o| label.contains(o))) {

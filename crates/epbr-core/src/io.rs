@@ -410,6 +410,17 @@ impl ChannelSource for FolderSource {
             }
             origins.push(ChannelOrigin { channel: "environment", origin, defaulted: false });
             scene = scene.with_probe(probe);
+        } else if let Some(probe) = crate::reference::probe::sky_probe(&scene, None) {
+            // No probe: the frame's own sky is a partial probe at infinity.
+            let origin = format!(
+                "no environment.exr: {}x{} probe at infinity from the {} sky pixels' {} (the rest extrapolated)",
+                probe.radiance.width,
+                probe.radiance.height,
+                sanitized.sky_pixels,
+                if scene.channels.background.is_some() { "background" } else { "radiance" }
+            );
+            origins.push(ChannelOrigin { channel: "environment", origin, defaulted: true });
+            scene = scene.with_probe(probe);
         }
         Ok(LoadedScene { scene, origins, sanitized })
     }

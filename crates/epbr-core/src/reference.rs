@@ -160,8 +160,14 @@ pub struct ProbeLookup<'a> {
 
 impl<'a> ProbeLookup<'a> {
     /// The lookup for the scene's probe (`None` without one). Builds the pyramid
-    /// (`probe_downsample`, `prefilter_probe`) when prefiltering is on.
+    /// (`probe_downsample`, `prefilter_probe`, `irradiance_probe`) when prefiltering is on.
     pub fn new(scene: &'a Scene, settings: &Settings) -> Option<Self> {
+        Self::with_pyramid(scene, settings, true)
+    }
+
+    /// As [`ProbeLookup::new`]; `pyramid` = false skips the pyramid (a trace for travel
+    /// distances only reads the distance map).
+    pub fn with_pyramid(scene: &'a Scene, settings: &Settings, pyramid: bool) -> Option<Self> {
         let probe = scene.probe.as_ref()?;
         let p = &settings.probe;
         let march = MarchParams {
@@ -171,8 +177,8 @@ impl<'a> ProbeLookup<'a> {
             start_cos: probe.texel_angle().min(std::f32::consts::PI).cos(),
             thickness: settings.ssrt.thickness,
         };
-        let pyramid =
-            (p.prefilter_levels > 1).then(|| probe::build_pyramid(probe, p.prefilter_levels, p.prefilter_samples));
+        let pyramid = (pyramid && p.prefilter_levels > 1)
+            .then(|| probe::build_pyramid(probe, p.prefilter_levels, p.prefilter_samples));
         Some(Self { probe, frame: ProbeFrame::new(probe, &scene.camera), march, pyramid })
     }
 }
@@ -1162,7 +1168,11 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     let lut = SplitSumLut::cached(settings.lut);
     let plan = Plan::new(SceneFeatures::of_scene(scene), settings);
     let geometry = Geometry::of(scene);
-    let probe = if plan.runs(Pass::TraceMirror) { ProbeLookup::new(scene, settings) } else { None };
+    let probe = if plan.runs(Pass::TraceMirror) {
+        ProbeLookup::with_pyramid(scene, settings, plan.trace_radiance)
+    } else {
+        None
+    };
     let traced = if plan.trace_radiance || plan.trace_distance_only {
         let radiance = match &c.radiance {
             Some(r) => r.clone(),

@@ -169,9 +169,13 @@ pub struct ProbeSettings {
     pub refine_steps: u32,
     /// GGX-prefiltered probe levels over roughness k/(levels − 1) (split-sum's
     /// prefiltered environment): the part of a lobe the screen has no data for is taken
-    /// from them instead of the irradiance. 1 disables the prefiltered fill. Range 1–16
-    /// (at most one per mip); default 6. Cost: one `prefilter_probe` pass per level, once
-    /// per probe, and a lookup per pixel.
+    /// from them, normalized by the pixel's irradiance, instead of the irradiance, and
+    /// re-shaded hits read them at the hit's roughness. 1 disables them. Range 1–16 (at
+    /// most one per mip); default 1: on the shared scenes 6 levels measured +0.09 / −0.11 /
+    /// −0.17 dB (hall / shopfront / table) and a worse FLIP on all three, since a pixel's
+    /// own irradiance E is path-traced at the pixel while the probe is seen from the camera.
+    /// Cost: one `prefilter_probe` pass per level and one `irradiance_probe`, once per
+    /// probe, and a lookup per pixel.
     pub prefilter_levels: u32,
     /// GGX samples per prefiltered texel (filtered importance sampling reads box mips, so
     /// few samples do not alias). Range 1–4096; default 64. Cost linear, once per probe.
@@ -190,7 +194,7 @@ pub struct ProbeSettings {
 
 impl Default for ProbeSettings {
     fn default() -> Self {
-        Self { march_steps: 64, refine_steps: 5, prefilter_levels: 6, prefilter_samples: 64, reshade_hits: true }
+        Self { march_steps: 64, refine_steps: 5, prefilter_levels: 1, prefilter_samples: 64, reshade_hits: true }
     }
 }
 

@@ -292,16 +292,18 @@ fn the_plan_counts_bounces_and_probe_passes() {
         let mut s = Settings::default();
         s.ssrt.bounces = bounces;
         s.probe.reshade_hits = false;
+        s.probe.prefilter_levels = 6;
         let plan = Plan::new(f, &s);
         assert_eq!(count(&plan, Pass::GatherBounce), bounces as usize - 1);
         assert_eq!(count(&plan, Pass::Composite), bounces as usize);
         assert_eq!(count(&plan, Pass::BlurMirrorHorizontal), bounces as usize);
         assert_eq!(count(&plan, Pass::PrefilterProbe), 1);
     }
-    let mut s = Settings::default();
-    s.probe.prefilter_levels = 1;
-    assert_eq!(count(&Plan::new(f, &s), Pass::PrefilterProbe), 0, "prefiltering off");
+    assert_eq!(count(&Plan::new(f, &Settings::default()), Pass::PrefilterProbe), 0, "prefiltering off (default)");
     let given = SceneFeatures { mirror_given: true, ..f };
+    let mut prefiltered = Settings::default();
+    prefiltered.probe.prefilter_levels = 6;
+    assert_eq!(count(&Plan::new(given, &prefiltered), Pass::PrefilterProbe), 0, "nor the prefiltered probe");
     let plan = Plan::new(
         given,
         &Settings {
@@ -310,9 +312,8 @@ fn the_plan_counts_bounces_and_probe_passes() {
         },
     );
     assert_eq!(count(&plan, Pass::GatherBounce), 0, "a given mirror needs no bounce");
-    assert_eq!(count(&plan, Pass::PrefilterProbe), 0, "nor the prefiltered probe");
     let no_probe = SceneFeatures { probe_given: false, probe_distance_given: false, ..f };
-    assert_eq!(count(&Plan::new(no_probe, &Settings::default()), Pass::PrefilterProbe), 0);
+    assert_eq!(count(&Plan::new(no_probe, &prefiltered), Pass::PrefilterProbe), 0);
     // What mirror rays that leave the screen return, per scene.
     assert_eq!(MissSource::of(&scene, &Settings::default()), MissSource::ProbeParallax);
     let mut inf = scene.clone();
@@ -376,7 +377,7 @@ fn hostile_probes_stay_finite() {
             for settings in [
                 Settings::default(),
                 Settings {
-                    probe: epbr_core::settings::ProbeSettings { prefilter_levels: 1, ..Default::default() },
+                    probe: epbr_core::settings::ProbeSettings { prefilter_levels: 6, ..Default::default() },
                     ..Default::default()
                 },
             ] {

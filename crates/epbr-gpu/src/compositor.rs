@@ -1181,7 +1181,7 @@ impl Compositor {
         if f.emission_given && inputs.emission.is_none() {
             return Err(GpuError::MissingInput("emission (features say it is given)"));
         }
-        if f.probe_given && self.probe.is_none() {
+        if f.probe_given && self.probe.is_none() && (plan.trace_radiance || plan.trace_distance_only) {
             return Err(GpuError::MissingInput("probe (features say it is given: call Compositor::set_probe)"));
         }
         // Transparent pixels with nothing to show through them show the environment.

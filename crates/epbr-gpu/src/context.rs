@@ -306,7 +306,11 @@ impl PreparedFrame {
         if self.gpu.frame.width == 0 || self.gpu.frame.height == 0 {
             return Ok((0.0, Vec::new()));
         }
-        self.gpu.install_probe(ctx, compositor)?;
+        // The probe is read only by traced frames: prepare it only for them.
+        let plan = epbr_core::plan::Plan::new(self.gpu.frame.features, compositor.settings());
+        if plan.runs(epbr_core::plan::Pass::TraceMirror) {
+            self.gpu.install_probe(ctx, compositor)?;
+        }
         let v = |k: usize| self.views[k].as_ref();
         let need = |k: usize| v(k).ok_or(GpuError::MissingInput(INPUTS[k]));
         let inputs = FrameInputs {
