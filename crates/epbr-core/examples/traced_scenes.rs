@@ -51,8 +51,8 @@ fn attribute(
     let p99 = lum[((lum.len() as f32 * 0.99) as usize).min(lum.len() - 1)];
     let mirror = c.mirror.as_ref().ok_or("attribution needs mirror.exr")?;
     let mut near = vec![false; w * h];
-    for i in 0..w * h {
-        if mirror[i].max_element() > 4.0 * p99 {
+    for (i, m) in mirror.iter().enumerate() {
+        if m.max_element() > 4.0 * p99 {
             let (x, y) = ((i % w) as i64, (i / w) as i64);
             for dy in -8..=8i64 {
                 for dx in -8..=8i64 {
