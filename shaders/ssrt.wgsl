@@ -10,6 +10,13 @@
 // prefiltered probe at the pixel's roughness (fill_out). Entry point `gather_bounce`
 // (epbr_core::reference::gather_bounce) re-gathers a further bounce at those hits.
 
+// Pipeline variants (specialized at pipeline creation, so a frame that does not read the
+// probe does not carry its code: CPU drivers such as lavapipe run both sides of a branch
+// they cannot prove uniform).
+override PROBE: bool = false;        // misses read the radiance probe (FLAG_PROBE)
+override RESHADE: bool = false;      // hits are re-shaded from the probe (FLAG_RESHADE)
+override PROBE_FILL: bool = false;   // the prefiltered fill is written (FLAG_PROBE_FILL)
+
 @group(0) @binding(1) var depth_tex: texture_2d<f32>;
 @group(0) @binding(2) var normal_tex: texture_2d<f32>;
 @group(0) @binding(3) var radiance_tex: texture_2d<f32>;
@@ -84,12 +91,12 @@ fn screen_ray(c: vec2<i32>) -> ScreenRay {
     let r_raw = mirror_direction(n, -ray);
     let r = select(n, normalize(r_raw), dot(r_raw, r_raw) > 0.0);
     let origin = p + n * (1e-3 * max(-p.z, 1e-3));
-    if (has_flag(FLAG_PROBE)) {
+    if (PROBE) {
         let rotation = mat3x3<f32>(params.probe_x.xyz, params.probe_y.xyz, params.probe_z.xyz);
         let hit = probe_march(probe_distance_tex, rotation * origin + params.probe_origin.xyz, rotation * r);
         out.miss = probe_sample(probe_mips, 0, hit.xyz);
         out.miss_distance = hit.w;
-        if (has_flag(FLAG_PROBE_FILL)) {
+        if (PROBE_FILL) {
             let lobe = probe_rough(probe_prefiltered, hit.xyz, textureLoad(material_tex, c, 0).r);
             let predicted = probe_sample(probe_irradiance, 0, rotation * n);
             out.fill = normalized_fill(lobe, textureLoad(irradiance_tex, c, 0).rgb, predicted);
@@ -170,7 +177,7 @@ fn reshade_hit(q: vec2<i32>, r: vec3<f32>) -> vec3<f32> {
     let rotation = mat3x3<f32>(params.probe_x.xyz, params.probe_y.xyz, params.probe_z.xyz);
     let hit = probe_march(probe_distance_tex, rotation * origin + params.probe_origin.xyz, rotation * mirrored);
     var radiance = probe_sample(probe_mips, 0, hit.xyz);
-    if (has_flag(FLAG_PROBE_FILL)) {
+    if (PROBE_FILL) {
         radiance = probe_rough(probe_prefiltered, hit.xyz, roughness);
     }
     return weight * radiance;
@@ -209,7 +216,7 @@ fn finish_hit(c: vec2<i32>, ray: ScreenRay, hit_px: vec2<i32>, q: vec2<i32>) {
     let border = min(min(f32(hit.x), w - 1.0 - f32(hit.x)), min(f32(hit.y), h - 1.0 - f32(hit.y)));
     let fade = clamp(border / max(0.05 * min(w, h), 1.0), 0.0, 1.0);
     var hit_radiance = textureLoad(radiance_tex, hit, 0).rgb;
-    if (has_flag(FLAG_RESHADE)) {
+    if (RESHADE) {
         hit_radiance = hit_radiance + reshade_hit(hit, ray.dir);
     }
     let rad = hit_radiance * fade + miss * (1.0 - fade);

@@ -1168,11 +1168,10 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     let lut = SplitSumLut::cached(settings.lut);
     let plan = Plan::new(SceneFeatures::of_scene(scene), settings);
     let geometry = Geometry::of(scene);
-    let probe = if plan.runs(Pass::TraceMirror) {
-        ProbeLookup::with_pyramid(scene, settings, plan.trace_radiance)
-    } else {
-        None
-    };
+    // A radiance trace reads the probe; a distance-only trace only its distance map.
+    let f = &plan.features;
+    let reads_probe = plan.trace_radiance || (plan.trace_distance_only && f.probe_distance_given);
+    let probe = if reads_probe { ProbeLookup::with_pyramid(scene, settings, plan.trace_radiance) } else { None };
     let traced = if plan.trace_radiance || plan.trace_distance_only {
         let radiance = match &c.radiance {
             Some(r) => r.clone(),

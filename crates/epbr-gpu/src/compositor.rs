@@ -157,10 +157,31 @@ pub struct PassTiming {
     pub ms: f64,
 }
 
+/// The probe code `trace_mirror` is specialized with (WGSL overrides `PROBE`, `RESHADE`,
+/// `PROBE_FILL`, mirroring `FLAG_PROBE`, `FLAG_RESHADE`, `FLAG_PROBE_FILL`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+struct ProbeVariant {
+    probe: bool,
+    reshade: bool,
+    fill: bool,
+}
+
+impl ProbeVariant {
+    fn of_flags(flags: u32) -> Self {
+        Self {
+            probe: flags & params::FLAG_PROBE != 0,
+            reshade: flags & params::FLAG_RESHADE != 0,
+            fill: flags & params::FLAG_PROBE_FILL != 0,
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 enum PipelineKey {
-    TraceMirror,
-    TraceMirrorHiz,
+    TraceMirror {
+        hiz: bool,
+        probe: ProbeVariant,
+    },
     BuildHiz,
     BuildHizLevel,
     Footprint,
@@ -627,8 +648,12 @@ impl Compositor {
         let layouts = &self.layouts;
         self.pipelines.entry(key).or_insert_with(|| {
             let (src, entry, layout, label): (String, &str, &str, &str) = match key {
-                PipelineKey::TraceMirror => (f32_source(shaders::SSRT), "trace_mirror", "ssrt", "ssrt"),
-                PipelineKey::TraceMirrorHiz => (f32_source(shaders::SSRT), "trace_mirror_hiz", "ssrt_hiz", "ssrt"),
+                PipelineKey::TraceMirror { hiz: false, .. } => {
+                    (f32_source(shaders::SSRT), "trace_mirror", "ssrt", "ssrt")
+                }
+                PipelineKey::TraceMirror { hiz: true, .. } => {
+                    (f32_source(shaders::SSRT), "trace_mirror_hiz", "ssrt_hiz", "ssrt")
+                }
                 PipelineKey::BuildHiz => (f32_source(shaders::SSRT), "build_hiz", "hiz_base", "ssrt"),
                 PipelineKey::BuildHizLevel => (f32_source(shaders::SSRT), "build_hiz_level", "hiz_level", "ssrt"),
                 PipelineKey::Footprint => (f32_source(shaders::FOOTPRINT), "footprint", "footprint", "footprint"),
@@ -693,6 +718,11 @@ impl Compositor {
                     ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
                     ("HOLE_FILL", f64::from(u8::from(hole_fill))),
                     ("F16_ACCUMULATOR", f64::from(u8::from(f16_accumulator))),
+                ],
+                PipelineKey::TraceMirror { probe, .. } => vec![
+                    ("PROBE", f64::from(u8::from(probe.probe))),
+                    ("RESHADE", f64::from(u8::from(probe.reshade))),
+                    ("PROBE_FILL", f64::from(u8::from(probe.fill))),
                 ],
                 _ => Vec::new(),
             };
@@ -1181,7 +1211,10 @@ impl Compositor {
         if f.emission_given && inputs.emission.is_none() {
             return Err(GpuError::MissingInput("emission (features say it is given)"));
         }
-        if f.probe_given && self.probe.is_none() && (plan.trace_radiance || plan.trace_distance_only) {
+        // The probe is read by a radiance trace, and by a distance-only trace for its
+        // distance map.
+        let reads_probe = plan.trace_radiance || (plan.trace_distance_only && f.probe_distance_given);
+        if f.probe_given && self.probe.is_none() && reads_probe {
             return Err(GpuError::MissingInput("probe (features say it is given: call Compositor::set_probe)"));
         }
         // Transparent pixels with nothing to show through them show the environment.
@@ -1214,7 +1247,8 @@ impl Compositor {
         if f.emission_given {
             flags |= params::FLAG_EMISSION;
         }
-        let probe = self.probe.as_ref().filter(|_| f.probe_given && tracing);
+        let probe =
+            self.probe.as_ref().filter(|p| f.probe_given && reads_probe && (plan.trace_radiance || p.has_distance));
         if let Some(pr) = probe {
             flags |= params::FLAG_PROBE;
             if pr.has_distance {
@@ -1357,10 +1391,12 @@ impl Compositor {
                 let mut views = trace_views.clone();
                 views.push((6, &all));
                 let g = self.bind("ssrt_hiz", &views);
-                self.dispatch(encoder, PipelineKey::TraceMirrorHiz, "trace_mirror", &g, w, h);
+                let key = PipelineKey::TraceMirror { hiz: true, probe: ProbeVariant::of_flags(flags) };
+                self.dispatch(encoder, key, "trace_mirror", &g, w, h);
             } else {
                 let g = self.bind("ssrt", &trace_views);
-                self.dispatch(encoder, PipelineKey::TraceMirror, "trace_mirror", &g, w, h);
+                let key = PipelineKey::TraceMirror { hiz: false, probe: ProbeVariant::of_flags(flags) };
+                self.dispatch(encoder, key, "trace_mirror", &g, w, h);
             }
         }
         let mirror_src: &wgpu::TextureView = match inputs.mirror {
