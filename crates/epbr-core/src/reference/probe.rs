@@ -374,39 +374,54 @@ fn sample_mips(mips: &[ProbeImage], dir: Vec3, lod: f32) -> Vec3 {
 /// n = v), Ω_texel = 4π/(W·H) (Křivánek & Colbert 2008), so few samples do not alias.
 pub fn prefilter_probe(mips: &[ProbeImage], roughness: f32, samples: u32, width: usize, height: usize) -> ProbeImage {
     let alpha = alpha_from_roughness(roughness);
+    let lod_of = lod_for(mips, samples);
+    per_texel(width, height, |n, t, b| {
+        let n_samples = samples.max(1);
+        let mut sum = Vec3::ZERO;
+        let mut weight = 0.0;
+        for k in 0..n_samples {
+            let [u1, u2] = hammersley(k, n_samples);
+            // GGX-distributed half vector: cos²θ = (1 − u)/(1 + (α² − 1)u).
+            let cos2 = (1.0 - u1) / (1.0 + (alpha * alpha - 1.0) * u1);
+            let cos_h = cos2.max(0.0).sqrt();
+            let sin_h = (1.0 - cos2).max(0.0).sqrt();
+            let phi = 2.0 * PI * u2;
+            let h = t * (sin_h * phi.cos()) + b * (sin_h * phi.sin()) + n * cos_h;
+            let l = 2.0 * n.dot(h) * h - n;
+            let n_dot_l = n.dot(l);
+            if n_dot_l <= 0.0 {
+                continue;
+            }
+            // pdf = D/4 when n = v.
+            sum += sample_mips(mips, l, lod_of(ggx_d(cos_h, alpha) / 4.0)) * n_dot_l;
+            weight += n_dot_l;
+        }
+        if weight > 0.0 {
+            sum / weight
+        } else {
+            mips[0].sample(n)
+        }
+    })
+}
+
+/// Filtered importance sampling's mip for a sample of solid-angle pdf `pdf`:
+/// ½·log₂(Ω_s/Ω_texel) + 1 with Ω_s = 1/(N·pdf), Ω_texel = 4π/(W·H), at least 0.
+fn lod_for(mips: &[ProbeImage], samples: u32) -> impl Fn(f32) -> f32 {
     let omega_texel = 4.0 * PI / (mips[0].width * mips[0].height) as f32;
-    let n_samples = samples.max(1);
+    let n = samples.max(1) as f32;
+    move |pdf: f32| (0.5 * (1.0 / (n * pdf.max(1e-30)) / omega_texel).log2() + 1.0).max(0.0)
+}
+
+/// An equirect image whose texel is `f(n, t, b)` for its centre direction n and a tangent
+/// frame (t, b) around it.
+fn per_texel(width: usize, height: usize, f: impl Fn(Vec3, Vec3, Vec3) -> Vec3 + Sync) -> ProbeImage {
     let texels = (0..width * height)
         .into_par_iter()
         .map(|idx| {
             let (i, j) = (idx % width, idx / width);
             let n = equirect_dir((i as f32 + 0.5) / width as f32, (j as f32 + 0.5) / height as f32);
             let (t, b) = orthonormal_basis(n);
-            let mut sum = Vec3::ZERO;
-            let mut weight = 0.0;
-            for k in 0..n_samples {
-                let [u1, u2] = hammersley(k, n_samples);
-                // GGX-distributed half vector: cos²θ = (1 − u)/(1 + (α² − 1)u).
-                let cos2 = (1.0 - u1) / (1.0 + (alpha * alpha - 1.0) * u1);
-                let cos_h = cos2.max(0.0).sqrt();
-                let sin_h = (1.0 - cos2).max(0.0).sqrt();
-                let phi = 2.0 * PI * u2;
-                let h = t * (sin_h * phi.cos()) + b * (sin_h * phi.sin()) + n * cos_h;
-                let l = 2.0 * n.dot(h) * h - n;
-                let n_dot_l = n.dot(l);
-                if n_dot_l <= 0.0 {
-                    continue;
-                }
-                let omega_s = 4.0 / (n_samples as f32 * ggx_d(cos_h, alpha).max(1e-30));
-                let lod = (0.5 * (omega_s / omega_texel).log2() + 1.0).max(0.0);
-                sum += sample_mips(mips, l, lod) * n_dot_l;
-                weight += n_dot_l;
-            }
-            if weight > 0.0 {
-                sum / weight
-            } else {
-                mips[0].sample(n)
-            }
+            f(n, t, b)
         })
         .collect();
     ProbeImage { width, height, texels }
@@ -439,27 +454,18 @@ pub fn build_pyramid(probe: &Probe, levels: u32, samples: u32) -> ProbePyramid {
 /// directions l (Hammersley), the texel = (1/N)·Σ L(l) = E/π as the probe sees it. Samples
 /// read the box mips at lod = ½·log₂(Ω_s/Ω_texel) + 1 with Ω_s = π/(N·cos θ).
 pub fn irradiance_probe(mips: &[ProbeImage], samples: u32, width: usize, height: usize) -> ProbeImage {
-    let omega_texel = 4.0 * PI / (mips[0].width * mips[0].height) as f32;
-    let n_samples = samples.max(1);
-    let texels = (0..width * height)
-        .into_par_iter()
-        .map(|idx| {
-            let (i, j) = (idx % width, idx / width);
-            let n = equirect_dir((i as f32 + 0.5) / width as f32, (j as f32 + 0.5) / height as f32);
-            let (t, b) = orthonormal_basis(n);
-            let mut sum = Vec3::ZERO;
-            for k in 0..n_samples {
-                let [u1, u2] = hammersley(k, n_samples);
-                let l_local = crate::bsdf::sample_cosine_hemisphere([u1, u2]);
-                let l = t * l_local.x + b * l_local.y + n * l_local.z;
-                let omega_s = PI / (n_samples as f32 * l_local.z.max(1e-6));
-                let lod = (0.5 * (omega_s / omega_texel).log2() + 1.0).max(0.0);
-                sum += sample_mips(mips, l, lod);
-            }
-            sum / n_samples as f32
-        })
-        .collect();
-    ProbeImage { width, height, texels }
+    let lod_of = lod_for(mips, samples);
+    per_texel(width, height, |n, t, b| {
+        let n_samples = samples.max(1);
+        let mut sum = Vec3::ZERO;
+        for k in 0..n_samples {
+            let l_local = crate::bsdf::sample_cosine_hemisphere(hammersley(k, n_samples));
+            let l = t * l_local.x + b * l_local.y + n * l_local.z;
+            // pdf = cos θ / π.
+            sum += sample_mips(mips, l, lod_of(l_local.z.max(1e-6) / PI));
+        }
+        sum / n_samples as f32
+    })
 }
 
 /// The lobe fill normalized by the pixel's own irradiance: P_α(dir) · E / P_E(n) per
