@@ -38,6 +38,9 @@ override HOLE_FILL: bool = false;
 // Largest finite f16: values are clamped before an f16 store so that HDR input never
 // overflows to infinity.
 const F16_MAX: f32 = 65504.0;
+// The largest value a store keeps: 65504 for rgba16float layers (f16's largest finite),
+// f32's largest for rgba32float (the CPU reference does not clamp). Set per pipeline.
+override STORE_MAX: f32 = 65504.0;
 
 fn weight_1d(u: f32) -> f32 {
     let u2 = u * u;
@@ -154,7 +157,7 @@ fn gather_tap(g_in: Gather, ctr: Centre, t: vec2<i32>, w0: f32) -> Gather {
 }
 
 fn store(c: vec2<i32>, v: vec4<f32>) {
-    textureStore(dst, c, min(v, vec4<f32>(F16_MAX)));
+    textureStore(dst, c, min(v, vec4<f32>(STORE_MAX)));
 }
 
 fn blur(gid: vec3<u32>, axis: vec2<i32>) {

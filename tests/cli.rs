@@ -364,6 +364,18 @@ fn bad_inputs_fail_clearly_and_leave_nothing() {
     let e = run(&s, &[]);
     assert!(e.contains("camera.json") && e.contains("malformed"), "{e}");
 
+    // No camera.json: refused with what to write, no conventions guessed.
+    let s = scene_folder(&t.join("h2"));
+    std::fs::remove_file(s.join("camera.json")).expect("rm");
+    let e = run(&s, &[]);
+    assert!(e.contains("camera.json") && e.contains("fov_y_deg") && e.contains("normal_space"), "{e}");
+
+    // A beauty-like color.exr is not taken for the albedo.
+    let s = scene_folder(&t.join("h3"));
+    std::fs::rename(s.join("albedo.exr"), s.join("color.exr")).expect("mv");
+    let e = run(&s, &[]);
+    assert!(e.contains("albedo"), "{e}");
+
     // Output path in a missing folder.
     let s = scene_folder(&t.join("i"));
     let e = fails(

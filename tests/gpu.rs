@@ -111,29 +111,26 @@ fn check_within(
     let (w, h) = (scene.channels.width, scene.channels.height);
     let flip = epbr_core::metrics::flip_tonemapped(&gpu.layers.image, &cpu.layers.image, w, h).mean;
     let peak = cpu.layers.image.iter().map(|p| p.max_element()).fold(1e-6f32, f32::max);
-    let max_abs = gpu
-        .layers
-        .image
-        .iter()
-        .zip(&cpu.layers.image)
-        .map(|(g, c)| (*g - *c).abs().max_element())
-        .fold(0.0f32, f32::max);
+    let mut abs: Vec<f32> =
+        gpu.layers.image.iter().zip(&cpu.layers.image).map(|(g, c)| (*g - *c).abs().max_element() / peak).collect();
+    abs.sort_by(f32::total_cmp);
+    let max_abs = abs.last().copied().unwrap_or(0.0);
+    let abs_p999 = abs.get(((abs.len() as f64 - 1.0) * 0.999) as usize).copied().unwrap_or(0.0);
     println!(
-        "{name}: max rel {max:.2e}, mean {mean:.2e}, p99.9 {p999:.2e}, max abs {:.2e} of peak, {db:.1} dB, FLIP {flip:.2e}, passes {:?}",
-        max_abs / peak,
+        "{name}: max rel {max:.2e}, mean {mean:.2e}, p99.9 {p999:.2e}, max abs {max_abs:.2e} (p99.9 {abs_p999:.2e}) of peak, {db:.1} dB, FLIP {flip:.2e}, passes {:?}",
         gpu.dispatched
     );
-    let (mut tol_p, mut tol_mean, tol_db, tol_flip): (f32, f32, f64, f32) = match precision {
-        Precision::F32 => (1e-3, 1e-4, 70.0, 1e-3),
-        _ => (4e-3, 1e-3, 55.0, 5e-3),
+    let (mut tol_p, mut tol_mean, tol_db, tol_flip, tol_abs): (f32, f32, f64, f32, f32) = match precision {
+        Precision::F32 => (1e-3, 1e-4, 70.0, 1e-3, 1e-3),
+        _ => (4e-3, 1e-3, 55.0, 5e-3, 4e-3),
     };
     if let Some(b) = p999_bound {
         tol_p = b;
         tol_mean = f32::max(tol_mean, 0.1 * b);
     }
-    if !(p999 <= tol_p && mean <= tol_mean && db >= tol_db && flip <= tol_flip) {
+    if !(p999 <= tol_p && mean <= tol_mean && db >= tol_db && flip <= tol_flip && abs_p999 <= tol_abs) {
         dump(name, scene, &gpu.layers.image, &cpu.layers.image);
-        panic!("{name}: GPU differs from the CPU reference (p99.9 {p999:.2e}, mean {mean:.2e}, {db:.1} dB); images in target/test-output");
+        panic!("{name}: GPU differs from the CPU reference (p99.9 {p999:.2e}, mean {mean:.2e}, abs p99.9 {abs_p999:.2e} of peak, {db:.1} dB); images in target/test-output");
     }
     Some(stats)
 }
@@ -239,6 +236,32 @@ fn traced_mirror_matches_reference() {
     // And tracing over the radiance estimate when no radiance image is given.
     scene.channels.radiance = None;
     check("ssrt_diffuse_96x64", &scene, &Settings::default(), Precision::F32);
+}
+
+/// HDR through every blur in f32: mirror and background radiance up to the sanitizer's
+/// 1e30 must reach the composite unclamped, as in the CPU reference (f16 layers clamp at
+/// 65504 by design; f32 layers must not).
+#[test]
+fn hdr_passes_every_f32_blur_unclamped() {
+    let mut scene = epbr_core::synthetic::scene(48, 32);
+    let n = scene.channels.len();
+    let hot = |i: usize| match i % 7 {
+        0 => 1e30,
+        1 => 1e12,
+        2 => 7e4,
+        _ => 1.0,
+    };
+    scene.channels.mirror = Some((0..n).map(|i| Vec3::splat(hot(i))).collect());
+    scene.channels.background = Some((0..n).map(|i| Vec3::splat(hot(i + 3))).collect());
+    let exact = Settings { kernel_mode: epbr_core::settings::KernelMode::Exact2d, ..Settings::default() };
+    let double = Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..Settings::default() };
+    let pull_push = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
+    for (name, s) in
+        [("separable", Settings::default()), ("exact", exact), ("double", double), ("pull_push", pull_push)]
+    {
+        let (_, mean, _, _) = check(&format!("hdr_f32_{name}"), &scene, &s, Precision::F32).unwrap_or_default();
+        assert!(mean <= 1e-4, "{name}: mean relative error {mean}");
+    }
 }
 
 #[test]
@@ -426,11 +449,13 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let out = epbr_gpu::composite_scene(ctx, &glass, &double, Precision::F32).expect("gpu");
     assert_eq!(out.dispatched.len(), 8, "{:?}", out.dispatched);
 
-    // Pull-push: one pull per pyramid level (32×24 pads to 32×32: 5 levels), one push.
+    // Pull-push: one pull per pyramid level (32×24 pads to 32×32: 5 levels, the first from
+    // the image), one push. Dispatches are named after their entry points.
     let pull_push = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
     let out = epbr_gpu::composite_scene(ctx, &opaque, &pull_push, Precision::F32).expect("gpu");
     let mut expected = vec!["footprint"];
-    expected.extend(["fill_pull"; 5]);
+    expected.push("fill_pull_base");
+    expected.extend(["fill_pull"; 4]);
     expected.extend(["fill_push", "blur_vertical", "blur_horizontal", "composite"]);
     assert_eq!(out.dispatched, expected);
 
@@ -486,6 +511,31 @@ fn timestamps_name_every_pass() {
     if ctx.device.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
         assert_eq!(out.timings.len(), out.dispatched.len());
         assert!(out.timings.iter().all(|t| t.ms.is_finite() && t.ms >= 0.0));
+    }
+    // Every dispatch (hence every timing) is named after its shader entry point.
+    let entry_points: Vec<String> = epbr_gpu::shaders::all_variants()
+        .iter()
+        .flat_map(|(_, src)| {
+            naga::front::wgsl::parse_str(src).expect("parses").entry_points.into_iter().map(|e| e.name)
+        })
+        .collect();
+    let mut traced = scene.clone().with_probe(epbr_core::synthetic::probe(32, 16));
+    traced.channels.mirror = None;
+    let mut s = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
+    s.ssrt.hiz = true;
+    s.probe.reshade_hits = false;
+    s.probe.prefilter_levels = 4;
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, s).expect("compositor");
+    let uploaded = epbr_gpu::context::GpuScene::upload(ctx, &traced).expect("upload");
+    uploaded.install_probe(ctx, &mut compositor).expect("probe");
+    let mut names: Vec<&str> = compositor.dispatched().to_vec();
+    let out = epbr_gpu::context::composite_with(ctx, &mut compositor, &traced).expect("gpu");
+    names.extend(out.dispatched.iter().copied());
+    for n in ["build_hiz", "build_hiz_level", "fill_pull_base", "fill_pull", "gather_bounce", "prefilter_probe"] {
+        assert!(names.contains(&n), "{n} not dispatched: {names:?}");
+    }
+    for n in names {
+        assert!(entry_points.iter().any(|e| e == n), "dispatch {n} is no entry point");
     }
 }
 

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 /// Accepted file stems (case-insensitive) for each channel, canonical name first.
 pub const CHANNEL_ALIASES: &[(&str, &[&str])] = &[
-    ("albedo", &["albedo", "basecolor", "base_color", "diffuse_color", "diffusecolor", "color"]),
+    ("albedo", &["albedo", "basecolor", "base_color", "diffuse_color", "diffusecolor"]),
     ("normal", &["normal", "normals", "n", "shading_normal"]),
     ("depth", &["depth", "z", "distance", "d"]),
     ("roughness", &["roughness", "rough", "r"]),
@@ -382,12 +382,15 @@ impl ChannelSource for FolderSource {
             emission,
         };
         let camera_path = camera_dir.join("camera.json");
-        let mut camera = if camera_path.exists() {
-            read_camera(&camera_path)?
-        } else {
-            default("camera", "no camera.json: 45° vertical field of view, camera-space normals, distance depth");
-            Camera::looking_down_z(width, height, 45.0)
-        };
+        // Conventions are never guessed: renderers differ (Blender writes world-space
+        // normals and planar z, others camera space and distance).
+        if !camera_path.exists() {
+            return Err(Error::Camera {
+                path: camera_path,
+                message: "missing: write a camera.json beside the channels with fov_y_deg (vertical field of view, degrees), camera_to_world (row-major 4×4, column 3 = position, the camera looks down −Z with +Y up), normal_space (\"world\" or \"camera\") and depth (\"distance\" or \"z\"); see the README's \"Channel folders\"".into(),
+            });
+        }
+        let mut camera = read_camera(&camera_path)?;
         if (camera.width != 0 && camera.width != width) || (camera.height != 0 && camera.height != height) {
             return Err(Error::Camera {
                 path: camera_path,

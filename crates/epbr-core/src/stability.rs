@@ -102,15 +102,19 @@ pub fn run_matrix(settings: &[Settings]) -> StabilityReport {
             }
         }
     }
+    // A furnace that cannot composite reports +∞: it fails every bound.
     r.furnace_conserving =
-        furnace(&Settings { diffuse: DiffuseModel::Lambert, diffuse_energy_conservation: true, ..Settings::default() });
-    r.furnace_default = furnace(&Settings::default());
+        furnace(&Settings { diffuse: DiffuseModel::Lambert, diffuse_energy_conservation: true, ..Settings::default() })
+            .unwrap_or(f32::INFINITY);
+    r.furnace_default = furnace(&Settings::default()).unwrap_or(f32::INFINITY);
     r
 }
 
 /// White furnace: E = A_mr = A_bg = 1, albedo 1; the largest composited value over a
-/// 21×21 grid of (roughness, n·v) and M, T ∈ {0, ½, 1}.
-pub fn furnace(settings: &Settings) -> f32 {
+/// 21×21 grid of (roughness, n·v) and M, T ∈ {0, ½, 1}. A composite error is returned; a
+/// non-finite pixel makes the result +∞ (so it fails any bound instead of vanishing in
+/// `max`).
+pub fn furnace(settings: &Settings) -> crate::Result<f32> {
     let mut worst: f32 = 0.0;
     for ri in 0..=20 {
         for ni in 0..=20 {
@@ -125,12 +129,12 @@ pub fn furnace(settings: &Settings) -> f32 {
                     };
                     let mut scene = case_scene(case, 1, 1);
                     scene.channels.albedo = vec![Vec3::ONE];
-                    if let Ok(out) = composite_scene(&scene, settings) {
-                        worst = worst.max(out.layers.image[0].max_element());
-                    }
+                    let out = composite_scene(&scene, settings)?;
+                    let v = out.layers.image[0];
+                    worst = if v.is_finite() { worst.max(v.max_element()) } else { f32::INFINITY };
                 }
             }
         }
     }
-    worst
+    Ok(worst)
 }

@@ -102,8 +102,10 @@ fn white_furnace() {
     use epbr_core::stability::furnace;
     let conserving =
         Settings { diffuse: DiffuseModel::Lambert, diffuse_energy_conservation: true, ..Settings::default() };
-    let worst = furnace(&conserving);
-    let worst_default = furnace(&Settings::default());
+    let worst = furnace(&conserving).expect("furnace composites");
+    let worst_default = furnace(&Settings::default()).expect("furnace composites");
+    // A furnace that cannot composite is an error, not a pass.
+    assert!(furnace(&Settings { taps: 0, ..Settings::default() }).is_err());
     println!("white furnace: conserving max {worst:.5}, default (Burley, no conservation) max {worst_default:.5}");
     assert!(worst <= 1.0 + 1e-4, "furnace {worst}");
     // Burley with an unweighted specular exceeds 1 (retro-reflection at grazing view on

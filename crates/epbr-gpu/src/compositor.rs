@@ -368,6 +368,15 @@ fn blur_source(storage: StorageFormat, f16_accumulator: bool) -> String {
     }
 }
 
+/// The largest value a blur stores into a layer of `storage` (WGSL override `STORE_MAX`):
+/// f16's largest finite for f16 layers, else f32's (no clamp, as the CPU reference).
+fn store_max(storage: StorageFormat) -> f64 {
+    match storage {
+        StorageFormat::Rgba16Float => 65504.0,
+        StorageFormat::Rgba32Float => f64::from(f32::MAX),
+    }
+}
+
 fn view(t: &wgpu::Texture) -> wgpu::TextureView {
     t.create_view(&wgpu::TextureViewDescriptor::default())
 }
@@ -701,14 +710,16 @@ impl Compositor {
                 immediate_size: 0,
             });
             let constants: Vec<(&str, f64)> = match key {
-                PipelineKey::Blur { bilateral, first, edges_missing, hole_fill, f16_accumulator, .. } => vec![
+                PipelineKey::Blur { bilateral, first, edges_missing, hole_fill, f16_accumulator, storage, .. } => vec![
+                    ("STORE_MAX", store_max(storage)),
                     ("BILATERAL", f64::from(u8::from(bilateral))),
                     ("FIRST_PASS", f64::from(u8::from(first))),
                     ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
                     ("HOLE_FILL", f64::from(u8::from(hole_fill))),
                     ("F16_ACCUMULATOR", f64::from(u8::from(f16_accumulator))),
                 ],
-                PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, f16_accumulator, .. } => vec![
+                PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, f16_accumulator, storage } => vec![
+                    ("STORE_MAX", store_max(storage)),
                     ("BILATERAL", f64::from(u8::from(bilateral))),
                     ("FIRST_PASS", 1.0),
                     ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
@@ -1381,7 +1392,7 @@ impl Compositor {
                     let (src, dst) = (level_view(l - 1), level_view(l));
                     let g = self.bind("hiz_level", &[(7, &src), (8, &dst)]);
                     let (lw, lh) = ((hiz.width() >> l).max(1), (hiz.height() >> l).max(1));
-                    self.dispatch(encoder, PipelineKey::BuildHizLevel, "build_hiz", &g, lw, lh);
+                    self.dispatch(encoder, PipelineKey::BuildHizLevel, "build_hiz_level", &g, lw, lh);
                 }
                 let all = view(hiz);
                 let mut views = trace_views.clone();
@@ -1431,7 +1442,7 @@ impl Compositor {
                     &[(1, mirror_src), (2, inputs.depth), (3, inputs.normal), (7, &c0), (8, &p0), (9, &n0)],
                 );
                 let (cw, ch) = (chains[0].width(), chains[0].height());
-                this.dispatch(encoder, PipelineKey::FillPullBase, "fill_pull", &g, cw, ch);
+                this.dispatch(encoder, PipelineKey::FillPullBase, "fill_pull_base", &g, cw, ch);
                 for l in 1..chains[0].mip_level_count() {
                     let [cb, pb, nb] = level_views(l - 1);
                     let [cl, pl, nl] = level_views(l);

@@ -35,6 +35,26 @@ pub const FLAG_EMISSION: u32 = 8192;
 /// SSRT hits are re-shaded for the ray's view from the probe.
 pub const FLAG_RESHADE: u32 = 16384;
 
+/// Every `FLAG_*` bit with its name: the test in tests/shaders.rs checks each against the
+/// constant of the same name in shaders/shared/common.wgsl.
+pub const FLAGS: &[(&str, u32)] = &[
+    ("FLAG_MIRROR_DISTANCE", FLAG_MIRROR_DISTANCE),
+    ("FLAG_BACKGROUND_DISTANCE", FLAG_BACKGROUND_DISTANCE),
+    ("FLAG_TRACED_DISTANCE", FLAG_TRACED_DISTANCE),
+    ("FLAG_BURLEY", FLAG_BURLEY),
+    ("FLAG_ENERGY_CONSERVATION", FLAG_ENERGY_CONSERVATION),
+    ("FLAG_SINGLE_INTERFACE", FLAG_SINGLE_INTERFACE),
+    ("FLAG_BACKGROUND_GIVEN", FLAG_BACKGROUND_GIVEN),
+    ("FLAG_FILL_IRRADIANCE", FLAG_FILL_IRRADIANCE),
+    ("FLAG_FILL_LOBE", FLAG_FILL_LOBE),
+    ("FLAG_MISS_IRRADIANCE", FLAG_MISS_IRRADIANCE),
+    ("FLAG_PROBE", FLAG_PROBE),
+    ("FLAG_PROBE_DISTANCE", FLAG_PROBE_DISTANCE),
+    ("FLAG_PROBE_FILL", FLAG_PROBE_FILL),
+    ("FLAG_EMISSION", FLAG_EMISSION),
+    ("FLAG_RESHADE", FLAG_RESHADE),
+];
+
 /// Frame parameters. Keep in sync with `struct Params` in shaders/shared/common.wgsl.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -99,6 +119,43 @@ pub struct GpuParams {
     pub probe_samples: u32,
     /// Padding to 16 bytes.
     pub pad: [u32; 3],
+}
+
+/// Byte offset of every field of [`GpuParams`], by name (the test in tests/shaders.rs
+/// checks each against the WGSL `Params` member of that name; `pad` is WGSL's `pad0`).
+pub fn field_offsets() -> Vec<(&'static str, usize)> {
+    vec![
+        ("size", std::mem::offset_of!(GpuParams, size)),
+        ("focal_px", std::mem::offset_of!(GpuParams, focal_px)),
+        ("max_depth", std::mem::offset_of!(GpuParams, max_depth)),
+        ("environment", std::mem::offset_of!(GpuParams, environment)),
+        ("taps", std::mem::offset_of!(GpuParams, taps)),
+        ("kernel_shape", std::mem::offset_of!(GpuParams, kernel_shape)),
+        ("radius_scale", std::mem::offset_of!(GpuParams, radius_scale)),
+        ("max_radius_px", std::mem::offset_of!(GpuParams, max_radius_px)),
+        ("depth_tolerance", std::mem::offset_of!(GpuParams, depth_tolerance)),
+        ("normal_power", std::mem::offset_of!(GpuParams, normal_power)),
+        ("fallback_far", std::mem::offset_of!(GpuParams, fallback_far)),
+        ("background_fallback", std::mem::offset_of!(GpuParams, background_fallback)),
+        ("transmission_roughness_scale", std::mem::offset_of!(GpuParams, transmission_roughness_scale)),
+        ("flags", std::mem::offset_of!(GpuParams, flags)),
+        ("lut_size", std::mem::offset_of!(GpuParams, lut_size)),
+        ("ssrt_max_steps", std::mem::offset_of!(GpuParams, ssrt_max_steps)),
+        ("ssrt_stride", std::mem::offset_of!(GpuParams, ssrt_stride)),
+        ("ssrt_thickness", std::mem::offset_of!(GpuParams, ssrt_thickness)),
+        ("ssrt_refine", std::mem::offset_of!(GpuParams, ssrt_refine)),
+        ("ssrt_max_distance_scale", std::mem::offset_of!(GpuParams, ssrt_max_distance_scale)),
+        ("probe_x", std::mem::offset_of!(GpuParams, probe_x)),
+        ("probe_y", std::mem::offset_of!(GpuParams, probe_y)),
+        ("probe_z", std::mem::offset_of!(GpuParams, probe_z)),
+        ("probe_origin", std::mem::offset_of!(GpuParams, probe_origin)),
+        ("probe_steps", std::mem::offset_of!(GpuParams, probe_steps)),
+        ("probe_refine", std::mem::offset_of!(GpuParams, probe_refine)),
+        ("probe_start_cos", std::mem::offset_of!(GpuParams, probe_start_cos)),
+        ("probe_levels", std::mem::offset_of!(GpuParams, probe_levels)),
+        ("probe_samples", std::mem::offset_of!(GpuParams, probe_samples)),
+        ("pad", std::mem::offset_of!(GpuParams, pad)),
+    ]
 }
 
 impl GpuParams {

@@ -57,9 +57,18 @@ fn resolve_layers(src: &str, layers: bool) -> String {
     out
 }
 
+/// `src` with every `from` replaced by `to`; panics when `from` is absent, so an edit of
+/// the shader that removes a substitution target fails every build of that module (and the
+/// CPU-only naga test) instead of silently compiling the other variant.
+fn substitute(src: &str, from: &str, to: &str) -> String {
+    assert!(src.contains(from), "shader substitution target `{from}` is missing");
+    src.replace(from, to)
+}
+
 /// The full source of a pass: common code + the pass with variants resolved.
 pub fn source(pass: &str, storage: StorageFormat, layers: bool) -> String {
-    let body = resolve_layers(pass, layers).replace("{{STORAGE_FORMAT}}", storage.wgsl());
+    let resolved = resolve_layers(pass, layers);
+    let body = if pass == GGX_BLUR { substitute(&resolved, "{{STORAGE_FORMAT}}", storage.wgsl()) } else { resolved };
     let lut = if pass == SSRT || pass == COMPOSITE { LUT_SHARED } else { "" };
     let probe = if pass == SSRT || pass == PROBE { PROBE_SHARED } else { "" };
     format!("{COMMON}\n{lut}\n{probe}\n{body}")
@@ -68,7 +77,7 @@ pub fn source(pass: &str, storage: StorageFormat, layers: bool) -> String {
 /// The blur passes with f16 accumulators (`Precision::F16Arithmetic`): `enable f16;`
 /// first, `alias acc = f16`. Needs the device feature `SHADER_F16`.
 pub fn source_f16_accumulator(pass: &str, storage: StorageFormat) -> String {
-    let src = source(pass, storage, false).replace("alias acc = f32;", "alias acc = f16;");
+    let src = substitute(&source(pass, storage, false), "alias acc = f32;", "alias acc = f16;");
     format!("enable f16;\n{src}")
 }
 
