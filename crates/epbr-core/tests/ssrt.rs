@@ -33,7 +33,9 @@ fn evaluate(name: &str, ssrt: SsrtSettings) -> Option<Report> {
     let lut = SplitSumLut::cached(settings.lut);
     // What the tool traces over when the folder has no radiance image: the composite without specular.
     let radiance = c.radiance.clone().unwrap_or_else(|| estimate_radiance(&scene, &lut, &settings));
-    let traced = trace_mirror(&scene, &radiance, &settings, None);
+    // The pipeline's own trace: the scene's probe for misses and for re-shading hits.
+    let probe = epbr_core::reference::ProbeLookup::new(&scene, &settings);
+    let traced = trace_mirror(&scene, &radiance, &settings, probe.as_ref());
     let given = c.mirror.as_ref().expect("mirror.exr");
     let given_d = c.mirror_distance.as_ref();
     let mut dist_err = Vec::new();
@@ -67,7 +69,7 @@ fn evaluate(name: &str, ssrt: SsrtSettings) -> Option<Report> {
         radiance_median_rel: median(&mut rad_err),
     };
     println!(
-        "{name} ({}{} steps, stride {}): on-screen hits {:.1}% of surface pixels; median |Δd|/d {:.3}; median |ΔL|/L {:.3} (traced over the composite without specular)",
+        "{name} ({}{} steps, stride {}): on-screen hits {:.1}% of surface pixels; median |Δd|/d {:.3}; median |ΔL|/L {:.3} (traced over the composite without specular, hits re-shaded from the probe)",
         if ssrt.hiz { "Hi-Z, " } else { "" },
         ssrt.max_steps,
         ssrt.stride_px,
@@ -80,11 +82,12 @@ fn evaluate(name: &str, ssrt: SsrtSettings) -> Option<Report> {
 
 #[test]
 fn traced_hits_agree_with_the_path_tracer() {
-    // (scene, max median distance error, max median radiance error). In `table` and
-    // `shopfront` many mirror rays meet a glass pane: SSRT stops at the pane while the
-    // path tracer's mirror_distance passes through it (and the pane's radiance estimate
-    // lacks its reflection), hence the looser bounds there.
-    for (name, max_d, max_l) in [("hall", 0.02, 0.15), ("table", 0.12, 0.6), ("shopfront", 0.12, 0.6)] {
+    // (scene, max median distance error, max median radiance error), about 1.5× the
+    // measured medians (hall 0.006 / 0.030, shopfront 0.003 / 0.152, table 0.081 / 0.452
+    // with hits re-shaded from the probe). In `table` most hits land on the glass top:
+    // SSRT stops at the pane, whose composite is what the camera sees through it, while the
+    // path tracer's mirror ray passes through it; hence its looser bounds.
+    for (name, max_d, max_l) in [("hall", 0.01, 0.05), ("table", 0.12, 0.6), ("shopfront", 0.01, 0.25)] {
         let Some(r) = evaluate(name, SsrtSettings::default()) else { continue };
         assert!(r.hit_fraction > 0.02, "{name}: SSRT found almost no hits");
         assert!(r.distance_median_rel < max_d, "{name}: distance error {}", r.distance_median_rel);
