@@ -1,0 +1,162 @@
+//! CPU twin of `shaders/composite.wgsl`: `composite`, `estimate_radiance` and the fill of
+//! uncovered lobe parts the composite applies.
+
+use super::*;
+
+/// Weight of E in the fill of [`CoverageFill::LobeIrradiance`]: sin²(2·atan α).
+#[inline]
+pub fn lobe_irradiance_weight(alpha: f32) -> f32 {
+    (2.0 * alpha.atan()).sin().powi(2)
+}
+
+/// Weight of E in the estimate of a lobe part without data, per [`CoverageFill`]: 0
+/// (renormalize), 1 (irradiance) or [`lobe_irradiance_weight`].
+#[inline]
+pub fn uncovered_irradiance_weight(settings: &Settings, roughness: f32) -> f32 {
+    match settings.coverage_fill {
+        CoverageFill::Renormalize => 0.0,
+        CoverageFill::Irradiance => 1.0,
+        _ => lobe_irradiance_weight(crate::bsdf::alpha_from_roughness(roughness)),
+    }
+}
+
+/// Resolve coverage: the part of the lobe that found no data on the pixel's surface
+/// (alpha < 1) is filled per [`CoverageFill`].
+///
+/// With a prefiltered probe (`probe_fill`, see [`Traced::probe_fill`]) the uncovered part
+/// is the probe's GGX-prefiltered radiance along the pixel's parallax-corrected mirror
+/// direction: mirror = rgb + (P_α − rgb)·(1 − a), unless the fill is
+/// [`CoverageFill::Renormalize`].
+pub fn fill_uncovered(scene: &Scene, blurred: &[Vec4], settings: &Settings, probe_fill: Option<&[Vec3]>) -> Vec<Vec3> {
+    let c = &scene.channels;
+    let renormalize = settings.coverage_fill == CoverageFill::Renormalize;
+    blurred
+        .iter()
+        .enumerate()
+        .map(|(idx, v)| {
+            let a = v.w.clamp(0.0, 1.0);
+            let (target, weight) = match probe_fill {
+                Some(f) if !renormalize => (f[idx], 1.0),
+                _ => (c.irradiance[idx], uncovered_irradiance_weight(settings, c.roughness[idx])),
+            };
+            v.truncate() + (target - v.truncate()) * ((1.0 - a) * weight)
+        })
+        .collect()
+}
+
+/// The composited image and its layers.
+#[derive(Clone, Debug)]
+pub struct Layers {
+    /// Final image: diffuse + specular + transmission + emission (+ what sky pixels show).
+    pub image: Vec<Vec3>,
+    /// (1−T)(1−M)·A·E·B_d.
+    pub diffuse: Vec<Vec3>,
+    /// (A_lut·F0 + B_lut)·Conv(K, A_mr).
+    pub specular: Vec<Vec3>,
+    /// T·W_t·Conv(K_t, A_bg)·A.
+    pub transmission: Vec<Vec3>,
+}
+
+/// The `estimate_radiance` pass: SSRT's first-bounce radiance when the folder has none —
+/// the composite without its specular term, with the background unblurred:
+/// (1−T)(1−M)·A·E·B_d + T·W_t·A_bg·A + emission, and the background (else the
+/// environment) where nothing was hit. Transparent pixels must carry what shows through them, or a mirror
+/// ray that meets a glass pane would return black.
+pub fn estimate_radiance(scene: &Scene, lut: &SplitSumLut, settings: &Settings) -> Vec<Vec3> {
+    let c = &scene.channels;
+    (0..c.len())
+        .into_par_iter()
+        .map(|idx| {
+            let background = c.background.as_ref().map_or(settings.environment, |b| b[idx]);
+            if !c.is_surface(idx) {
+                return background;
+            }
+            let (i, j) = (idx % c.width, idx / c.width);
+            let v = -scene.camera.ray_dir(i as f32, j as f32);
+            let n_dot_v = clamp_cos(c.normal[idx].dot(v));
+            let e = lut.sample(n_dot_v, c.roughness[idx]);
+            diffuse_term(scene, settings, idx, &e)
+                + transmission_term(scene, lut, settings, idx, n_dot_v, &e, background)
+                + scene.emission(idx)
+        })
+        .collect()
+}
+
+/// T·W_t·A·background for pixel `idx`, W_t capped by 1 − E_s: what is not reflected
+/// passes, at most (the transmission lobe may be narrower than the reflection lobe).
+#[inline]
+/// `e` is the table entry at the pixel's (n·v, roughness).
+fn transmission_term(
+    scene: &Scene,
+    lut: &SplitSumLut,
+    settings: &Settings,
+    idx: usize,
+    n_dot_v: f32,
+    e: &LutEntry,
+    background: Vec3,
+) -> Vec3 {
+    let c = &scene.channels;
+    let t = c.transparency[idx];
+    if t <= 0.0 {
+        return Vec3::ZERO;
+    }
+    let r = c.roughness[idx];
+    let reflected = e.a * DIELECTRIC_F0 + e.b;
+    let wt = lut
+        .transmittance(n_dot_v, settings.transmission_lobe.lobe_roughness(r), settings.thin_slab)
+        .min((1.0 - reflected).max(0.0));
+    background * c.albedo[idx] * (t * wt)
+}
+
+/// (1−T)(1−M)·A·E·B_d for pixel `idx`; `e` is the table entry at its (n·v, roughness).
+#[inline]
+fn diffuse_term(scene: &Scene, settings: &Settings, idx: usize, e: &LutEntry) -> Vec3 {
+    let c = &scene.channels;
+    let t = c.transparency[idx];
+    let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
+    let mut factor = match settings.diffuse {
+        DiffuseModel::Burley => e.burley,
+        _ => 1.0,
+    };
+    if settings.diffuse_energy_conservation {
+        factor *= (1.0 - (e.a * DIELECTRIC_F0 + e.b)).max(0.0);
+    }
+    c.albedo[idx] * c.irradiance[idx] * ((1.0 - t) * (1.0 - m) * factor)
+}
+
+/// The `composite` pass: I = diffuse + specular + transmission + emission; pixels without
+/// a surface show the background (else the environment).
+pub fn composite(
+    scene: &Scene,
+    lut: &SplitSumLut,
+    settings: &Settings,
+    mirror: &[Vec3],
+    background: &[Vec3],
+) -> Layers {
+    let c = &scene.channels;
+    let n = c.len();
+    let px: Vec<[Vec3; 4]> = (0..n)
+        .into_par_iter()
+        .map(|idx| {
+            if !c.is_surface(idx) {
+                let sky = c.background.as_ref().map_or(settings.environment, |b| b[idx]);
+                return [sky, Vec3::ZERO, Vec3::ZERO, Vec3::ZERO];
+            }
+            let (i, j) = (idx % c.width, idx / c.width);
+            let v = -scene.camera.ray_dir(i as f32, j as f32);
+            let n_dot_v = clamp_cos(c.normal[idx].dot(v));
+            let t = c.transparency[idx];
+            let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
+            let a = c.albedo[idx];
+            let r = c.roughness[idx];
+            let e = lut.sample(n_dot_v, r);
+            let diffuse = diffuse_term(scene, settings, idx, &e);
+            let f0 = f0_from_metallic(a, m);
+            let specular = (f0 * e.a + Vec3::splat(e.b)) * mirror[idx];
+            let transmission = transmission_term(scene, lut, settings, idx, n_dot_v, &e, background[idx]);
+            [diffuse + specular + transmission + scene.emission(idx), diffuse, specular, transmission]
+        })
+        .collect();
+    let pick = |k: usize| px.iter().map(|p| p[k]).collect::<Vec<_>>();
+    Layers { image: pick(0), diffuse: pick(1), specular: pick(2), transmission: pick(3) }
+}

@@ -1,0 +1,504 @@
+//! CPU twin of `shaders/ssrt.wgsl`: `trace_mirror` (linear and Hi-Z marches, the
+//! fallback chain, re-shaded hits), `build_hiz`, `gather_bounce`.
+
+use super::*;
+
+/// Output of [`trace_mirror`].
+#[derive(Clone, Debug)]
+pub struct Traced {
+    /// Mirror radiance: conf·hit radiance + (1−conf)·fallback.
+    pub radiance: Vec<Vec3>,
+    /// Travel distance of the mirror ray: the SSRT hit's, else the probe hit's; +∞ when
+    /// nothing is known (escaped, or no probe distances).
+    pub distance: Vec<f32>,
+    /// Confidence in [0,1]: 1 for a clean hit, fading to 0 near the screen border; 0 miss.
+    pub confidence: Vec<f32>,
+    /// The pixel an SSRT hit landed on ([`NO_HIT`] for none): later bounces re-gather
+    /// there.
+    pub hit: Vec<u32>,
+    /// What the ray returns where SSRT has no (or a faded) hit: the fallback chain of
+    /// [`trace_mirror`].
+    pub fallback: Vec<Vec3>,
+    /// The GGX-prefiltered probe at the pixel's roughness, along the parallax-corrected
+    /// mirror direction: fills the part of the lobe the screen has no data for. `None`
+    /// without a probe or with `probe.prefilter_levels` = 1.
+    pub probe_fill: Option<Vec<Vec3>>,
+}
+
+/// What mirror rays that leave the screen return for a scene: the fallback chain of
+/// [`trace_mirror`], resolved.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[non_exhaustive]
+pub enum MissSource {
+    /// The mirror is given: nothing is traced for radiance.
+    NotTraced,
+    /// The radiance probe, parallax-corrected by its distance map.
+    ProbeParallax,
+    /// The radiance probe at infinity (no distance map, or `probe.march_steps` = 0).
+    ProbeAtInfinity,
+    /// The constant environment colour.
+    Environment([f32; 3]),
+    /// The pixel's own irradiance.
+    Irradiance,
+}
+
+impl MissSource {
+    /// The source `scene` uses under `settings`.
+    pub fn of(scene: &Scene, settings: &Settings) -> Self {
+        if scene.channels.mirror.is_some() {
+            return MissSource::NotTraced;
+        }
+        match (&scene.probe, settings.ssrt.miss) {
+            (Some(p), _) if p.distance.is_some() && settings.probe.march_steps > 0 => MissSource::ProbeParallax,
+            (Some(_), _) => MissSource::ProbeAtInfinity,
+            (None, MissFallback::Environment) => MissSource::Environment(settings.environment.to_array()),
+            (None, _) => MissSource::Irradiance,
+        }
+    }
+
+    /// One line for `epbr info`.
+    pub fn describe(&self) -> String {
+        match self {
+            MissSource::NotTraced => "mirror given: no rays are traced for radiance".into(),
+            MissSource::ProbeParallax => {
+                "SSRT hit, else the radiance probe parallax-corrected by its distance map".into()
+            }
+            MissSource::ProbeAtInfinity => "SSRT hit, else the radiance probe at infinity".into(),
+            MissSource::Environment(e) => {
+                format!("SSRT hit, else the constant environment {:.3},{:.3},{:.3}", e[0], e[1], e[2])
+            }
+            MissSource::Irradiance => "SSRT hit, else the pixel's irradiance (no probe, no --environment)".into(),
+        }
+    }
+}
+
+/// [`Traced::hit`] of a pixel whose ray has no SSRT hit.
+pub const NO_HIT: u32 = u32::MAX;
+
+/// A probe ready for lookups from one camera: its frame, march parameters and (when
+/// prefiltering is on) its pyramid.
+#[derive(Clone, Debug)]
+pub struct ProbeLookup<'a> {
+    /// The probe.
+    pub probe: &'a Probe,
+    /// Camera space → probe space.
+    pub frame: ProbeFrame,
+    /// The distance-impostor march.
+    pub march: MarchParams,
+    /// Box mips and prefiltered levels; `None` when `probe.prefilter_levels` = 1.
+    pub pyramid: Option<ProbePyramid>,
+}
+
+impl<'a> ProbeLookup<'a> {
+    /// The lookup for the scene's probe (`None` without one). Builds the pyramid
+    /// (`probe_downsample`, `prefilter_probe`, `irradiance_probe`) when prefiltering is on.
+    pub fn new(scene: &'a Scene, settings: &Settings) -> Option<Self> {
+        Self::with_pyramid(scene, settings, true)
+    }
+
+    /// As [`ProbeLookup::new`]; `pyramid` = false skips the pyramid (a trace for travel
+    /// distances only reads the distance map).
+    pub fn with_pyramid(scene: &'a Scene, settings: &Settings, pyramid: bool) -> Option<Self> {
+        let probe = scene.probe.as_ref()?;
+        let p = &settings.probe;
+        let march = MarchParams {
+            steps: p.march_steps,
+            refine: p.refine_steps,
+            max_distance: probe.max_distance(),
+            start_cos: probe.texel_angle().min(std::f32::consts::PI).cos(),
+            thickness: settings.ssrt.thickness,
+        };
+        let pyramid = (pyramid && p.prefilter_levels > 1)
+            .then(|| probe::build_pyramid(probe, p.prefilter_levels, p.prefilter_samples));
+        Some(Self { probe, frame: ProbeFrame::new(probe, &scene.camera), march, pyramid })
+    }
+}
+
+/// The `trace_mirror` pass: screen-space ray tracing along reflect(−v, n), then the
+/// fallback chain for what SSRT does not find.
+///
+/// Linear march in screen space with perspective-correct depth (McGuire & Mara 2014),
+/// `stride_px` pixels a step, at most `max_steps`; a step whose ray depth passes behind
+/// the depth buffer by less than `thickness·depth` is a hit, refined by `refine_steps`
+/// bisections. Hits near the screen border fade (confidence) towards the fallback:
+/// 1. with a probe, the probe along the ray, parallax-corrected by its distance map
+///    ([`probe::probe_march`]), else along r at infinity;
+/// 2. else the constant environment ([`MissFallback::Environment`]);
+/// 3. else the pixel's irradiance ([`MissFallback::Irradiance`]).
+///
+/// With a probe and [`crate::settings::ProbeSettings::reshade_hits`], a hit's radiance is
+/// re-shaded for the ray's direction ([`reshade_hit`]).
+pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe: Option<&ProbeLookup>) -> Traced {
+    let c = &scene.channels;
+    let (w, h) = (c.width, c.height);
+    let max_depth = c.depth.iter().copied().fold(0.0f32, f32::max);
+    let geometry = Geometry::of(scene);
+    let hiz = settings.ssrt.hiz.then(|| build_hiz_from(scene, &geometry));
+    let with_fill = probe.is_some_and(|p| p.pyramid.is_some());
+    type Row = (Vec<Vec3>, Vec<f32>, Vec<f32>, Vec<u32>, Vec<Vec3>, Vec<Vec3>);
+    let rows: Vec<Row> = (0..h)
+        .into_par_iter()
+        .map(|j| {
+            let mut rad = vec![settings.environment; w];
+            let mut dist = vec![f32::INFINITY; w];
+            let mut conf = vec![0.0; w];
+            let mut hits = vec![NO_HIT; w];
+            let mut fallback = vec![settings.environment; w];
+            let mut fill = vec![Vec3::ZERO; if with_fill { w } else { 0 }];
+            for i in 0..w {
+                let idx = j * w + i;
+                if !c.is_surface(idx) {
+                    continue;
+                }
+                let p = geometry.position[idx];
+                let n = geometry.normal[idx];
+                let v = -scene.camera.ray_dir(i as f32, j as f32);
+                let r = mirror_direction(n, v).normalize_or(n);
+                let (miss, miss_distance) = match probe {
+                    Some(pl) => {
+                        let origin = p + n * (1e-3 * (-p.z).max(1e-3));
+                        let hit = probe_march(pl.probe, &pl.march, pl.frame.point(origin), pl.frame.rotation * r);
+                        if let Some(pyr) = &pl.pyramid {
+                            let lobe = pyr.sample_rough(hit.dir, c.roughness[idx]);
+                            let predicted = pyr.irradiance.sample(pl.frame.rotation * n);
+                            fill[i] = probe::normalized_fill(lobe, c.irradiance[idx], predicted);
+                        }
+                        (pl.probe.radiance.sample(hit.dir), hit.distance)
+                    }
+                    None => match settings.ssrt.miss {
+                        MissFallback::Irradiance => (c.irradiance[idx], f32::INFINITY),
+                        _ => (settings.environment, f32::INFINITY),
+                    },
+                };
+                rad[i] = miss;
+                dist[i] = miss_distance;
+                fallback[i] = miss;
+                let hit = ScreenRay::new(scene, p, n, r, max_depth, &settings.ssrt).and_then(|ray| match &hiz {
+                    Some(hz) => march_hiz(scene, &geometry, hz, &ray, &settings.ssrt),
+                    None => march(scene, &geometry, &ray, &settings.ssrt),
+                });
+                if let Some((hit_idx, t, fade)) = hit {
+                    let reshade = settings.probe.reshade_hits && c.radiance.is_none();
+                    let hit_radiance = match probe.filter(|_| reshade) {
+                        Some(pl) => radiance[hit_idx] + reshade_hit(scene, &geometry, pl, settings, hit_idx, r),
+                        None => radiance[hit_idx],
+                    };
+                    rad[i] = hit_radiance * fade + miss * (1.0 - fade);
+                    dist[i] = t;
+                    conf[i] = fade;
+                    hits[i] = hit_idx as u32;
+                }
+            }
+            (rad, dist, conf, hits, fallback, fill)
+        })
+        .collect();
+    let mut out = Traced {
+        radiance: Vec::with_capacity(w * h),
+        distance: Vec::with_capacity(w * h),
+        confidence: Vec::with_capacity(w * h),
+        hit: Vec::with_capacity(w * h),
+        fallback: Vec::with_capacity(w * h),
+        probe_fill: with_fill.then(|| Vec::with_capacity(w * h)),
+    };
+    for (rad, dist, conf, hits, fallback, fill) in rows {
+        out.radiance.extend(rad);
+        out.distance.extend(dist);
+        out.confidence.extend(conf);
+        out.hit.extend(hits);
+        out.fallback.extend(fallback);
+        if let Some(f) = out.probe_fill.as_mut() {
+            f.extend(fill);
+        }
+    }
+    out
+}
+
+/// The specular term of hit pixel `q` for the view along the ray `r` that hit it:
+/// (A_lut·F0 + B_lut)(n·v′, R)·P_R(d) with v′ = −r, d the probe direction found by marching
+/// from the hit along reflect(−v′, n), P_R the probe prefiltered at the hit's roughness (the
+/// sharp probe without a pyramid). 0 for a back-facing hit. Mirrors `reshade_hit` in
+/// ssrt.wgsl.
+pub fn reshade_hit(
+    scene: &Scene,
+    geometry: &Geometry,
+    pl: &ProbeLookup,
+    settings: &Settings,
+    q: usize,
+    r: Vec3,
+) -> Vec3 {
+    let c = &scene.channels;
+    let n = geometry.normal[q];
+    let v = -r;
+    let n_dot_v = n.dot(v);
+    if n_dot_v <= 0.0 {
+        return Vec3::ZERO;
+    }
+    let roughness = c.roughness[q];
+    let e = SplitSumLut::cached(settings.lut).sample(clamp_cos(n_dot_v), roughness);
+    let metallic = if c.transparency[q] > 0.0 { 0.0 } else { c.metallic[q] };
+    let weight = f0_from_metallic(c.albedo[q], metallic) * e.a + Vec3::splat(e.b);
+    let mirrored = mirror_direction(n, v).normalize_or(n);
+    let p = geometry.position[q];
+    let origin = p + n * (1e-3 * (-p.z).max(1e-3));
+    let hit = probe_march(pl.probe, &pl.march, pl.frame.point(origin), pl.frame.rotation * mirrored);
+    let radiance = match &pl.pyramid {
+        Some(pyr) => pyr.sample_rough(hit.dir, roughness),
+        None => pl.probe.radiance.sample(hit.dir),
+    };
+    weight * radiance
+}
+
+/// The `gather_bounce` pass: the next bounce's mirror radiance from the previous
+/// bounce's full composite `radiance`, at the hit pixels the trace found:
+/// conf·radiance[hit] + (1 − conf)·fallback (the fallback does not change between
+/// bounces).
+pub fn gather_bounce(traced: &Traced, radiance: &[Vec3]) -> Vec<Vec3> {
+    (0..traced.hit.len())
+        .into_par_iter()
+        .map(|idx| match traced.hit[idx] {
+            NO_HIT => traced.radiance[idx],
+            hit => {
+                let conf = traced.confidence[idx];
+                radiance[hit as usize] * conf + traced.fallback[idx] * (1.0 - conf)
+            }
+        })
+        .collect()
+}
+
+/// Planar (−z) depth of the surface at pixel `idx`; 0 where no surface.
+#[inline]
+fn planar_depth(geometry: &Geometry, idx: usize) -> f32 {
+    -geometry.position[idx].z
+}
+
+/// A hierarchical min-depth pyramid (Hi-Z) of planar depth: level 0 is the depth buffer
+/// padded to powers of two (+∞ where nothing was hit and in the padding, so empty
+/// pixels never block a ray), level L+1 holds the minimum of each 2×2 block of level L.
+/// Power-of-two sizes keep every cell of level L exactly 2^L pixels wide, on the CPU
+/// and in a GPU mip chain alike.
+#[derive(Clone, Debug)]
+pub struct HiZ {
+    /// (width, height, minimum planar depth) per level, finest first.
+    pub levels: Vec<(usize, usize, Vec<f32>)>,
+}
+
+/// The `build_hiz` pass: the min-depth pyramid SSRT's Hi-Z variant skips empty space with.
+pub fn build_hiz(scene: &Scene) -> HiZ {
+    build_hiz_from(scene, &Geometry::of(scene))
+}
+
+/// [`build_hiz`] from geometry already at hand.
+fn build_hiz_from(scene: &Scene, g: &Geometry) -> HiZ {
+    let c = &scene.channels;
+    let (pw, ph) = (c.width.max(1).next_power_of_two(), c.height.max(1).next_power_of_two());
+    let mut base = vec![f32::INFINITY; pw * ph];
+    for j in 0..c.height {
+        for i in 0..c.width {
+            let idx = j * c.width + i;
+            if c.is_surface(idx) {
+                base[j * pw + i] = planar_depth(g, idx);
+            }
+        }
+    }
+    let mut levels = vec![(pw, ph, base)];
+    while let Some((w, h, prev)) = levels.last().filter(|(w, h, _)| *w > 1 || *h > 1) {
+        let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
+        let mut next = vec![f32::INFINITY; nw * nh];
+        for y in 0..nh {
+            for x in 0..nw {
+                let mut m = f32::INFINITY;
+                for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    let (px, py) = (2 * x + dx, 2 * y + dy);
+                    if px < *w && py < *h {
+                        m = m.min(prev[py * w + px]);
+                    }
+                }
+                next[y * nw + x] = m;
+            }
+        }
+        levels.push((nw, nh, next));
+    }
+    HiZ { levels }
+}
+
+/// A mirror ray projected to the screen.
+struct ScreenRay {
+    origin: Vec3,
+    h0: Vec2,
+    delta: Vec2,
+    k0: f32,
+    k1: f32,
+    screen_len: f32,
+}
+
+impl ScreenRay {
+    /// Project the ray from `p` (offset along `n`) along `r`, clipped to a near plane.
+    fn new(scene: &Scene, p: Vec3, n: Vec3, r: Vec3, max_depth: f32, s: &SsrtSettings) -> Option<Self> {
+        let cam = &scene.camera;
+        let origin = p + n * (1e-3 * (-p.z).max(1e-3));
+        let mut length = s.max_distance_scale * max_depth.max(1e-3);
+        let near = -1e-3 * max_depth.max(1e-3);
+        if origin.z + r.z * length > near {
+            if r.z.abs() < 1e-12 {
+                return None;
+            }
+            length = (near - origin.z) / r.z;
+            if length <= 0.0 {
+                return None;
+            }
+        }
+        let end = origin + r * length;
+        let (h0, h1) = (cam.project(origin)?, cam.project(end)?);
+        let delta = Vec2::new(h1.0 - h0.0, h1.1 - h0.1);
+        let screen_len = delta.length();
+        (screen_len >= 1e-6).then_some(Self {
+            origin,
+            h0: Vec2::new(h0.0, h0.1),
+            delta,
+            k0: 1.0 / -origin.z,
+            k1: 1.0 / -end.z,
+            screen_len,
+        })
+    }
+
+    /// Ray depth at parameter t (screen-linear), perspective-correct.
+    #[inline]
+    fn depth(&self, t: f32) -> f32 {
+        1.0 / (self.k0 + (self.k1 - self.k0) * t)
+    }
+
+    /// Continuous pixel position at t.
+    #[inline]
+    fn at(&self, t: f32) -> Vec2 {
+        self.h0 + self.delta * t
+    }
+
+    /// Pixel index at t, None off-image.
+    #[inline]
+    fn pixel(&self, t: f32, w: usize, h: usize) -> Option<usize> {
+        let q = self.at(t);
+        if q.x < 0.0 || q.y < 0.0 || q.x >= w as f32 || q.y >= h as f32 {
+            return None;
+        }
+        Some(q.y as usize * w + q.x as usize)
+    }
+
+    /// Bisection between `lo` (in front) and `hi` (behind), then the hit's distance and
+    /// border-fade confidence.
+    fn refine(
+        &self,
+        g: &Geometry,
+        (w, h): (usize, usize),
+        (mut lo, mut hi): (f32, f32),
+        idx: usize,
+        s: &SsrtSettings,
+    ) -> Option<(usize, f32, f32)> {
+        for _ in 0..s.refine_steps {
+            let mid = 0.5 * (lo + hi);
+            let Some(mi) = self.pixel(mid, w, h) else { break };
+            if g.depth[mi] > 0.0 && self.depth(mid) >= planar_depth(g, mi) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        let hit = self.pixel(hi, w, h).unwrap_or(idx);
+        if g.depth[hit] <= 0.0 {
+            return None;
+        }
+        let dist = (g.position[hit] - self.origin).length();
+        // Fade hits near the screen border, where the traced data ends.
+        let (hx, hy) = ((hit % w) as f32, (hit / w) as f32);
+        let (wf, hf) = (w as f32, h as f32);
+        let border = hx.min(wf - 1.0 - hx).min(hy).min(hf - 1.0 - hy);
+        let fade = (border / (0.05 * wf.min(hf)).max(1.0)).clamp(0.0, 1.0);
+        Some((hit, dist, fade))
+    }
+}
+
+/// Whether the ray at depth `rz` is behind the surface at `idx` by less than the thickness.
+#[inline]
+fn is_hit(g: &Geometry, idx: usize, rz: f32, s: &SsrtSettings) -> bool {
+    let z = planar_depth(g, idx);
+    g.depth[idx] > 0.0 && rz >= z && rz <= z * (1.0 + s.thickness)
+}
+
+/// March one ray linearly; returns (hit pixel, distance, confidence).
+fn march(scene: &Scene, g: &Geometry, ray: &ScreenRay, s: &SsrtSettings) -> Option<(usize, f32, f32)> {
+    let (w, h) = (scene.channels.width, scene.channels.height);
+    let steps_needed = (ray.screen_len / s.stride_px).ceil().max(1.0);
+    let steps = steps_needed.min(s.max_steps as f32) as u32;
+    let dt = 1.0 / steps_needed;
+    let start_idx = ray.pixel(0.0, w, h);
+    let mut t_prev = 0.0f32;
+    for step in 1..=steps {
+        let t = (step as f32 * dt).min(1.0);
+        let idx = ray.pixel(t, w, h)?;
+        if Some(idx) == start_idx {
+            t_prev = t;
+            continue;
+        }
+        if is_hit(g, idx, ray.depth(t), s) {
+            return ray.refine(g, (w, h), (t_prev, t), idx, s);
+        }
+        t_prev = t;
+    }
+    None
+}
+
+/// Parameter at which the ray leaves the `size`-pixel cell `cell` (> t).
+#[inline]
+fn cell_exit(ray: &ScreenRay, cell: (usize, usize), size: f32) -> f32 {
+    let axis = |h0: f32, d: f32, c: usize| {
+        if d > 0.0 {
+            ((c as f32 + 1.0) * size - h0) / d
+        } else if d < 0.0 {
+            (c as f32 * size - h0) / d
+        } else {
+            f32::INFINITY
+        }
+    };
+    axis(ray.h0.x, ray.delta.x, cell.0).min(axis(ray.h0.y, ray.delta.y, cell.1))
+}
+
+/// March one ray through the Hi-Z pyramid: a cell whose nearest surface lies behind the
+/// ray's whole segment through it is skipped and the walk climbs a level; otherwise it
+/// descends, and at level 0 tests the pixel as the linear march does. `max_steps`
+/// bounds the iterations (each climb, descent or pixel test is one).
+fn march_hiz(scene: &Scene, g: &Geometry, hiz: &HiZ, ray: &ScreenRay, s: &SsrtSettings) -> Option<(usize, f32, f32)> {
+    let (w, h) = (scene.channels.width, scene.channels.height);
+    let nudge = 1e-3 / ray.screen_len;
+    let top = hiz.levels.len() - 1;
+    let start = ray.at(0.0);
+    let mut t = cell_exit(ray, (start.x.max(0.0) as usize, start.y.max(0.0) as usize), 1.0) + nudge;
+    let mut level = 0usize;
+    for _ in 0..s.max_steps {
+        if t > 1.0 {
+            return None;
+        }
+        let q = ray.at(t);
+        if q.x < 0.0 || q.y < 0.0 || q.x >= w as f32 || q.y >= h as f32 {
+            return None;
+        }
+        let size = (1usize << level) as f32;
+        let cell = ((q.x / size) as usize, (q.y / size) as usize);
+        let (lw, _, mins) = &hiz.levels[level];
+        let t_exit = cell_exit(ray, cell, size).min(1.0);
+        let (z_in, z_out) = (ray.depth(t), ray.depth(t_exit));
+        if z_in.max(z_out) < mins[cell.1 * lw + cell.0] {
+            // The whole segment is in front of everything in the cell: skip it.
+            t = t_exit + nudge;
+            level = (level + 1).min(top);
+        } else if level > 0 {
+            level -= 1;
+        } else {
+            let idx = cell.1 * w + cell.0;
+            let z = planar_depth(g, idx);
+            if g.depth[idx] > 0.0 && z_in.max(z_out) >= z && z_in.min(z_out) <= z * (1.0 + s.thickness) {
+                return ray.refine(g, (w, h), (t - nudge, t_exit), idx, s);
+            }
+            t = t_exit + nudge;
+        }
+    }
+    None
+}
