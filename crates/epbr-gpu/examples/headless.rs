@@ -8,7 +8,7 @@
 
 use epbr_core::plan::SceneFeatures;
 use epbr_core::Settings;
-use epbr_gpu::{Compositor, Frame, FrameInputs, FrameOutputs};
+use epbr_gpu::{Compositor, Frame, FrameInputs, FrameOutputs, ProbeInput, ProbeLayout};
 use wgpu::util::DeviceExt;
 
 fn gbuffer_texture(
@@ -83,12 +83,47 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (albedo_v, normal_v, depth_v, material_v, irradiance_v, background_v, radiance_v, output_v) =
         (v(&albedo), v(&normal), v(&depth), v(&material), v(&irradiance), v(&background), v(&radiance), v(&output));
 
-    // 3. What the frame contains: an engine knows its materials, so it states them
-    //    (here derived from the CPU channels). No mirror image: it is traced.
+    // 3. Your reflection probe, as engines keep them: a cube map (here 32² faces sampled
+    //    from the synthetic environment; no distance map, so it lies at infinity).
+    let env = epbr_core::synthetic::probe(128, 64);
+    let face = 32usize;
+    let cube_texels: Vec<[f32; 4]> = (0..6)
+        .flat_map(|f| (0..face * face).map(move |k| (f, k)))
+        .map(|(f, k)| {
+            let d = epbr_core::reference::probe::cube_texel_dir(f, k % face, k / face, face);
+            let v = env.radiance.sample(d);
+            [v.x, v.y, v.z, 1.0]
+        })
+        .collect();
+    let cube = device.create_texture_with_data(
+        &queue,
+        &wgpu::TextureDescriptor {
+            label: Some("reflection probe"),
+            size: wgpu::Extent3d { width: face as u32, height: face as u32, depth_or_array_layers: 6 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        },
+        wgpu::util::TextureDataOrder::LayerMajor,
+        bytemuck::cast_slice(&cube_texels),
+    );
+    let cube_view = cube.create_view(&wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::Cube),
+        ..Default::default()
+    });
+
+    // 4. What the frame contains: an engine knows its materials, so it states them
+    //    (here derived from the CPU channels). No mirror image: it is traced, and rays that
+    //    leave the screen read the probe.
     let mut features = SceneFeatures::from_channels(c);
     features.mirror_given = false;
     features.mirror_distance_given = false;
     features.background_distance_given = false;
+    features.probe_given = true;
+    features.probe_distance_given = false;
     let frame = Frame {
         width: w,
         height: h,
@@ -98,8 +133,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         camera_to_world: scene.camera.camera_to_world,
     };
 
-    // 4. Once: the compositor on your device. Every frame: encode, submit with your work.
+    // 5. Once: the compositor on your device, and the probe (again whenever it changes).
+    //    Every frame: encode, submit with your work.
     let mut compositor = Compositor::new(&device, &queue, Settings::default())?;
+    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("probe") });
+    compositor.set_probe(
+        &mut encoder,
+        &ProbeInput {
+            radiance: &cube_view,
+            distance: None,
+            max_distance: 0.0,
+            layout: ProbeLayout::Cube,
+            position: env.position,
+            to_world: env.to_world,
+        },
+    )?;
+    queue.submit([encoder.finish()]);
+    println!("probe prepared: passes {:?}", compositor.dispatched());
     for frame_index in 0..3 {
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
         // ... your G-buffer and lighting passes ...
