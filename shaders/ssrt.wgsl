@@ -63,6 +63,8 @@ fn surface(p: vec2<i32>) -> bool {
 // is false where nothing was hit or the ray is degenerate (then `miss` is the answer).
 struct ScreenRay {
     valid: bool,
+    surface: bool,
+    normal: vec3<f32>,
     miss: vec3<f32>,
     miss_distance: f32,
     fill: vec3<f32>,
@@ -78,6 +80,7 @@ struct ScreenRay {
 fn screen_ray(c: vec2<i32>) -> ScreenRay {
     var out: ScreenRay;
     out.valid = false;
+    out.surface = false;
     out.miss = params.environment.rgb;
     out.miss_distance = FAR;
     out.fill = vec3<f32>(0.0);
@@ -90,18 +93,13 @@ fn screen_ray(c: vec2<i32>) -> ScreenRay {
     let p = ray * d;
     let r_raw = mirror_direction(n, -ray);
     let r = select(n, normalize(r_raw), dot(r_raw, r_raw) > 0.0);
-    let origin = p + n * (1e-3 * max(-p.z, 1e-3));
-    if (PROBE) {
-        let rotation = mat3x3<f32>(params.probe_x.xyz, params.probe_y.xyz, params.probe_z.xyz);
-        let hit = probe_march(probe_distance_tex, rotation * origin + params.probe_origin.xyz, rotation * r);
-        out.miss = probe_sample(probe_mips, 0, hit.xyz);
-        out.miss_distance = hit.w;
-        if (PROBE_FILL) {
-            let lobe = probe_rough(probe_prefiltered, hit.xyz, textureLoad(material_tex, c, 0).r);
-            let predicted = probe_sample(probe_irradiance, 0, rotation * n);
-            out.fill = normalized_fill(lobe, textureLoad(irradiance_tex, c, 0).rgb, predicted);
-        }
-    } else if (has_flag(FLAG_MISS_IRRADIANCE)) {
+    let origin = ray_origin(p, n);
+    out.surface = true;
+    out.normal = n;
+    out.origin = origin;
+    out.dir = r;
+    // With a probe the fallback is marched later, only where it is read (probe_fallback).
+    if (!PROBE && has_flag(FLAG_MISS_IRRADIANCE)) {
         out.miss = textureLoad(irradiance_tex, c, 0).rgb;
     }
     let max_depth = max(params.max_depth, 1e-3);
@@ -120,14 +118,49 @@ fn screen_ray(c: vec2<i32>) -> ScreenRay {
     if (origin.z >= -1e-6 || end.z >= -1e-6) {
         return out;
     }
-    out.origin = origin;
-    out.dir = r;
     out.h0 = project(origin);
     out.delta = project(end) - out.h0;
     out.k0 = 1.0 / -origin.z;
     out.k1 = 1.0 / -end.z;
     out.screen_len = length(out.delta);
     out.valid = out.screen_len >= 1e-6;
+    return out;
+}
+
+// Where a ray leaving surface point p with normal n starts: 1e-3 of its planar depth off
+// the surface (epbr_core::reference::ray_origin).
+fn ray_origin(p: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
+    return p + n * (1e-3 * max(-p.z, 1e-3));
+}
+
+// The parallax march of a camera-space ray from `origin` along `r` through the probe
+// (ProbeLookup::march_from).
+fn probe_march_from(origin: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
+    let rotation = mat3x3<f32>(params.probe_x.xyz, params.probe_y.xyz, params.probe_z.xyz);
+    return probe_march(probe_distance_tex, rotation * origin + params.probe_origin.xyz, rotation * r);
+}
+
+// The probe fallback of pixel c's ray (miss radiance and distance, and the prefiltered
+// fill): marched only where it is read, a missing or faded hit (and the fill everywhere).
+fn probe_fallback(c: vec2<i32>, ray: ScreenRay, faded: bool) -> ScreenRay {
+    var out = ray;
+    if (!PROBE || !ray.surface) {
+        return out;
+    }
+    if (!faded && !PROBE_FILL) {
+        return out;
+    }
+    let hit = probe_march_from(ray.origin, ray.dir);
+    if (faded) {
+        out.miss = probe_sample(probe_mips, 0, hit.xyz);
+        out.miss_distance = hit.w;
+    }
+    if (PROBE_FILL) {
+        let rotation = mat3x3<f32>(params.probe_x.xyz, params.probe_y.xyz, params.probe_z.xyz);
+        let lobe = probe_rough(probe_prefiltered, hit.xyz, textureLoad(material_tex, c, 0).r);
+        let predicted = probe_sample(probe_irradiance, 0, rotation * ray.normal);
+        out.fill = normalized_fill(lobe, textureLoad(irradiance_tex, c, 0).rgb, predicted);
+    }
     return out;
 }
 
@@ -173,9 +206,7 @@ fn reshade_hit(q: vec2<i32>, r: vec3<f32>) -> vec3<f32> {
     let m_raw = mirror_direction(n, v);
     let mirrored = select(n, normalize(m_raw), dot(m_raw, m_raw) > 0.0);
     let p = ray_dir(f32(q.x), f32(q.y)) * textureLoad(depth_tex, q, 0).r;
-    let origin = p + n * (1e-3 * max(-p.z, 1e-3));
-    let rotation = mat3x3<f32>(params.probe_x.xyz, params.probe_y.xyz, params.probe_z.xyz);
-    let hit = probe_march(probe_distance_tex, rotation * origin + params.probe_origin.xyz, rotation * mirrored);
+    let hit = probe_march_from(ray_origin(p, n), mirrored);
     var radiance = probe_sample(probe_mips, 0, hit.xyz);
     if (PROBE_FILL) {
         radiance = probe_rough(probe_prefiltered, hit.xyz, roughness);
@@ -192,34 +223,37 @@ fn store_result(c: vec2<i32>, ray: ScreenRay, traced: vec4<f32>, hit: vec3<f32>)
     textureStore(fill_out, c, vec4<f32>(ray.fill, 1.0));
 }
 
-// A ray with no SSRT hit: the fallback chain's value and distance.
-fn store_miss(c: vec2<i32>, ray: ScreenRay) {
-    store_result(c, ray, vec4<f32>(ray.miss, ray.miss_distance), vec3<f32>(-1.0, -1.0, 0.0));
-}
-
-// Radiance and distance of a hit (border-faded towards the miss value), stored.
-fn finish_hit(c: vec2<i32>, ray: ScreenRay, hit_px: vec2<i32>, q: vec2<i32>) {
+// The march's outcome for pixel c: a hit at hit_px (q when refinement left the image),
+// or none. Resolves the fallback (marching the probe only where it is read) and stores
+// every output. Each entry point calls it once, so its probe code is compiled once (a
+// CPU driver runs every inlined copy of a divergent branch).
+fn resolve(c: vec2<i32>, ray_in: ScreenRay, found: bool, hit_px: vec2<i32>, q: vec2<i32>) {
     var hit = hit_px;
     if (hit.x < 0) {
         hit = q;
     }
-    if (!surface(hit)) {
-        store_miss(c, ray);
+    let have = found && surface(hit);
+    var fade = 0.0;
+    var dist = FAR;
+    if (have) {
+        let hp = ray_dir(f32(hit.x), f32(hit.y)) * textureLoad(depth_tex, hit, 0).r;
+        dist = length(hp - ray_in.origin);
+        // Fade hits near the screen border, where the traced data ends.
+        let w = f32(params.size.x);
+        let h = f32(params.size.y);
+        let border = min(min(f32(hit.x), w - 1.0 - f32(hit.x)), min(f32(hit.y), h - 1.0 - f32(hit.y)));
+        fade = clamp(border / max(0.05 * min(w, h), 1.0), 0.0, 1.0);
+    }
+    let ray = probe_fallback(c, ray_in, !have || fade < 1.0);
+    if (!have) {
+        store_result(c, ray, vec4<f32>(ray.miss, ray.miss_distance), vec3<f32>(-1.0, -1.0, 0.0));
         return;
     }
-    let origin = ray.origin;
-    let miss = ray.miss;
-    let hp = ray_dir(f32(hit.x), f32(hit.y)) * textureLoad(depth_tex, hit, 0).r;
-    let dist = length(hp - origin);
-    let w = f32(params.size.x);
-    let h = f32(params.size.y);
-    let border = min(min(f32(hit.x), w - 1.0 - f32(hit.x)), min(f32(hit.y), h - 1.0 - f32(hit.y)));
-    let fade = clamp(border / max(0.05 * min(w, h), 1.0), 0.0, 1.0);
     var hit_radiance = textureLoad(radiance_tex, hit, 0).rgb;
     if (RESHADE) {
         hit_radiance = hit_radiance + reshade_hit(hit, ray.dir);
     }
-    let rad = hit_radiance * fade + miss * (1.0 - fade);
+    let rad = hit_radiance * fade + ray.miss * (1.0 - fade);
     store_result(c, ray, vec4<f32>(rad, dist), vec3<f32>(f32(hit.x), f32(hit.y), fade));
 }
 
@@ -230,12 +264,12 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let c = vec2<i32>(gid.xy);
     let ray = screen_ray(c);
-    if (!ray.valid) {
-        store_miss(c, ray);
-        return;
-    }
+    var found = false;
+    var hit_px = vec2<i32>(-1, -1);
+    var hit_q = vec2<i32>(-1, -1);
+    // An invalid ray marches no step (steps = 0).
     let steps_needed = max(ceil(ray.screen_len / params.ssrt_stride), 1.0);
-    let steps = u32(min(steps_needed, f32(params.ssrt_max_steps)));
+    let steps = select(0u, u32(min(steps_needed, f32(params.ssrt_max_steps))), ray.valid);
     let dt = 1.0 / steps_needed;
     let start = pixel_at(ray.h0, ray.delta, 0.0);
     var t_prev = 0.0;
@@ -253,12 +287,14 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
         let rz = ray_depth(ray, t);
         if (surface(q) && rz >= scene_z && rz <= scene_z * (1.0 + params.ssrt_thickness)) {
             let hi = refine(ray, t_prev, t);
-            finish_hit(c, ray, pixel_at(ray.h0, ray.delta, hi), q);
-            return;
+            found = true;
+            hit_px = pixel_at(ray.h0, ray.delta, hi);
+            hit_q = q;
+            break;
         }
         t_prev = t;
     }
-    store_miss(c, ray);
+    resolve(c, ray, found, hit_px, hit_q);
 }
 
 // ---- Hi-Z variant -------------------------------------------------------------------
@@ -326,17 +362,18 @@ fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let c = vec2<i32>(gid.xy);
     let ray = screen_ray(c);
-    if (!ray.valid) {
-        store_miss(c, ray);
-        return;
-    }
+    var found = false;
+    var hit_px = vec2<i32>(-1, -1);
+    var hit_q = vec2<i32>(-1, -1);
     let nudge = 1e-3 / ray.screen_len;
     let top = i32(textureNumLevels(hiz_tex)) - 1;
     let w = f32(params.size.x);
     let h = f32(params.size.y);
     var t = cell_exit(ray.h0, ray.delta, vec2<i32>(max(ray.h0, vec2<f32>(0.0))), 1.0) + nudge;
     var level = 0;
-    for (var it = 0u; it < params.ssrt_max_steps; it = it + 1u) {
+    // An invalid ray visits no cell.
+    let visits = select(0u, params.ssrt_max_steps, ray.valid);
+    for (var it = 0u; it < visits; it = it + 1u) {
         if (t > 1.0) {
             break;
         }
@@ -359,13 +396,15 @@ fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
             let z = planar_depth(cell);
             if (surface(cell) && max(z_in, z_out) >= z && min(z_in, z_out) <= z * (1.0 + params.ssrt_thickness)) {
                 let hi = refine(ray, t - nudge, t_exit);
-                finish_hit(c, ray, pixel_at(ray.h0, ray.delta, hi), cell);
-                return;
+                found = true;
+                hit_px = pixel_at(ray.h0, ray.delta, hi);
+                hit_q = cell;
+                break;
             }
             t = t_exit + nudge;
         }
     }
-    store_miss(c, ray);
+    resolve(c, ray, found, hit_px, hit_q);
 }
 
 // Pass `gather_bounce`: the next bounce's mirror from the previous bounce's composite

@@ -17,7 +17,8 @@ pub struct Traced {
     /// there.
     pub hit: Vec<u32>,
     /// What the ray returns where SSRT has no (or a faded) hit: the fallback chain of
-    /// [`trace_mirror`].
+    /// [`trace_mirror`]. With a probe, a full-confidence hit (whose fallback has weight 0)
+    /// is not marched for it and holds the environment colour.
     pub fallback: Vec<Vec3>,
     /// The GGX-prefiltered probe at the pixel's roughness, along the parallax-corrected
     /// mirror direction: fills the part of the lobe the screen has no data for. `None`
@@ -112,6 +113,19 @@ impl<'a> ProbeLookup<'a> {
             .then(|| probe::build_pyramid(probe, p.prefilter_levels, p.prefilter_samples));
         Some(Self { probe, frame: ProbeFrame::new(probe, &scene.camera), march, pyramid })
     }
+
+    /// The parallax march of a camera-space ray from surface point `p` (normal `n`, offset
+    /// off the surface as every traced ray is) along `r`.
+    pub fn march_from(&self, p: Vec3, n: Vec3, r: Vec3) -> probe::ProbeHit {
+        probe_march(self.probe, &self.march, self.frame.point(ray_origin(p, n)), self.frame.rotation * r)
+    }
+}
+
+/// Where a ray leaving surface point `p` with normal `n` starts: 1e-3 of its planar depth
+/// off the surface, so it does not hit its own pixel. Mirrors `ray_origin` in ssrt.wgsl.
+#[inline]
+pub fn ray_origin(p: Vec3, n: Vec3) -> Vec3 {
+    p + n * (1e-3 * (-p.z).max(1e-3))
 }
 
 /// The `trace_mirror` pass: screen-space ray tracing along reflect(−v, n), then the
@@ -135,6 +149,9 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
     let geometry = Geometry::of(scene);
     let hiz = settings.ssrt.hiz.then(|| build_hiz_from(scene, &geometry));
     let with_fill = probe.is_some_and(|p| p.pyramid.is_some());
+    // Hits are re-shaded from the probe unless SSRT traces a given radiance.exr.
+    let reshade = probe.filter(|_| settings.probe.reshade_hits && c.radiance.is_none());
+    let lut = SplitSumLut::cached(settings.lut);
     type Row = (Vec<Vec3>, Vec<f32>, Vec<f32>, Vec<u32>, Vec<Vec3>, Vec<Vec3>);
     let rows: Vec<Row> = (0..h)
         .into_par_iter()
@@ -154,18 +171,26 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
                 let n = geometry.normal[idx];
                 let v = -scene.camera.ray_dir(i as f32, j as f32);
                 let r = mirror_direction(n, v).normalize_or(n);
-                let (miss, miss_distance) = match probe {
-                    Some(pl) => {
-                        let origin = p + n * (1e-3 * (-p.z).max(1e-3));
-                        let hit = probe_march(pl.probe, &pl.march, pl.frame.point(origin), pl.frame.rotation * r);
-                        if let Some(pyr) = &pl.pyramid {
-                            let lobe = pyr.sample_rough(hit.dir, c.roughness[idx]);
-                            let predicted = pyr.irradiance.sample(pl.frame.rotation * n);
-                            fill[i] = probe::normalized_fill(lobe, c.irradiance[idx], predicted);
-                        }
-                        (pl.probe.radiance.sample(hit.dir), hit.distance)
+                let hit = ScreenRay::new(scene, p, n, r, max_depth, &settings.ssrt).and_then(|ray| match &hiz {
+                    Some(hz) => march_hiz(scene, &geometry, hz, &ray, &settings.ssrt),
+                    None => march(scene, &geometry, &ray, &settings.ssrt),
+                });
+                // The fallback is read only where the hit is missing or faded, the fill
+                // everywhere: march the probe only then.
+                let faded = hit.is_none_or(|(_, _, fade)| fade < 1.0);
+                let probe_hit = probe.filter(|_| faded || with_fill).map(|pl| (pl, pl.march_from(p, n, r)));
+                if let Some((pl, ph)) = &probe_hit {
+                    if let Some(pyr) = &pl.pyramid {
+                        let lobe = pyr.sample_rough(ph.dir, c.roughness[idx]);
+                        let predicted = pyr.irradiance.sample(pl.frame.rotation * n);
+                        fill[i] = probe::normalized_fill(lobe, c.irradiance[idx], predicted);
                     }
-                    None => match settings.ssrt.miss {
+                }
+                let (miss, miss_distance) = match (probe, &probe_hit) {
+                    (Some(_), Some((pl, ph))) if faded => (pl.probe.radiance.sample(ph.dir), ph.distance),
+                    // A full-confidence hit: the fallback has weight 0.
+                    (Some(_), _) => (settings.environment, f32::INFINITY),
+                    (None, _) => match settings.ssrt.miss {
                         MissFallback::Irradiance => (c.irradiance[idx], f32::INFINITY),
                         _ => (settings.environment, f32::INFINITY),
                     },
@@ -173,14 +198,9 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
                 rad[i] = miss;
                 dist[i] = miss_distance;
                 fallback[i] = miss;
-                let hit = ScreenRay::new(scene, p, n, r, max_depth, &settings.ssrt).and_then(|ray| match &hiz {
-                    Some(hz) => march_hiz(scene, &geometry, hz, &ray, &settings.ssrt),
-                    None => march(scene, &geometry, &ray, &settings.ssrt),
-                });
                 if let Some((hit_idx, t, fade)) = hit {
-                    let reshade = settings.probe.reshade_hits && c.radiance.is_none();
-                    let hit_radiance = match probe.filter(|_| reshade) {
-                        Some(pl) => radiance[hit_idx] + reshade_hit(scene, &geometry, pl, settings, hit_idx, r),
+                    let hit_radiance = match reshade {
+                        Some(pl) => radiance[hit_idx] + reshade_hit(scene, &geometry, pl, &lut, hit_idx, r),
                         None => radiance[hit_idx],
                     };
                     rad[i] = hit_radiance * fade + miss * (1.0 - fade);
@@ -218,14 +238,7 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
 /// from the hit along reflect(−v′, n), P_R the probe prefiltered at the hit's roughness (the
 /// sharp probe without a pyramid). 0 for a back-facing hit. Mirrors `reshade_hit` in
 /// ssrt.wgsl.
-pub fn reshade_hit(
-    scene: &Scene,
-    geometry: &Geometry,
-    pl: &ProbeLookup,
-    settings: &Settings,
-    q: usize,
-    r: Vec3,
-) -> Vec3 {
+pub fn reshade_hit(scene: &Scene, geometry: &Geometry, pl: &ProbeLookup, lut: &SplitSumLut, q: usize, r: Vec3) -> Vec3 {
     let c = &scene.channels;
     let n = geometry.normal[q];
     let v = -r;
@@ -234,13 +247,11 @@ pub fn reshade_hit(
         return Vec3::ZERO;
     }
     let roughness = c.roughness[q];
-    let e = SplitSumLut::cached(settings.lut).sample(clamp_cos(n_dot_v), roughness);
+    let e = lut.sample(clamp_cos(n_dot_v), roughness);
     let metallic = if c.transparency[q] > 0.0 { 0.0 } else { c.metallic[q] };
     let weight = f0_from_metallic(c.albedo[q], metallic) * e.a + Vec3::splat(e.b);
     let mirrored = mirror_direction(n, v).normalize_or(n);
-    let p = geometry.position[q];
-    let origin = p + n * (1e-3 * (-p.z).max(1e-3));
-    let hit = probe_march(pl.probe, &pl.march, pl.frame.point(origin), pl.frame.rotation * mirrored);
+    let hit = pl.march_from(geometry.position[q], n, mirrored);
     let radiance = match &pl.pyramid {
         Some(pyr) => pyr.sample_rough(hit.dir, roughness),
         None => pl.probe.radiance.sample(hit.dir),
@@ -335,7 +346,7 @@ impl ScreenRay {
     /// Project the ray from `p` (offset along `n`) along `r`, clipped to a near plane.
     fn new(scene: &Scene, p: Vec3, n: Vec3, r: Vec3, max_depth: f32, s: &SsrtSettings) -> Option<Self> {
         let cam = &scene.camera;
-        let origin = p + n * (1e-3 * (-p.z).max(1e-3));
+        let origin = ray_origin(p, n);
         let mut length = s.max_distance_scale * max_depth.max(1e-3);
         let near = -1e-3 * max_depth.max(1e-3);
         if origin.z + r.z * length > near {
