@@ -6,6 +6,7 @@
 
 use epbr_core::io::FolderSource;
 use epbr_core::metrics::psnr;
+use epbr_core::plan::Pass;
 use epbr_core::reference::composite_scene;
 use epbr_core::settings::{HoleFill, KernelShape, TransmissionLobe};
 use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
@@ -501,6 +502,54 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     uploaded.install_probe(ctx, &mut compositor).expect("probe");
     assert!(!compositor.dispatched().iter().any(|p| *p == "prefilter_probe" || *p == "irradiance_probe"));
+}
+
+/// The GPU records the plan's steps, in the plan's order: each dispatch belongs to the step
+/// that scheduled it (a pyramid's levels collapse into one step), over a matrix of scenes
+/// and settings that reaches every GPU pass.
+#[test]
+fn dispatches_follow_the_plan_step_by_step() {
+    let Some(ctx) = context() else { return };
+    let glass = epbr_core::synthetic::scene(32, 24);
+    let mut traced = glass.clone().with_probe(epbr_core::synthetic::probe(32, 16));
+    traced.channels.mirror = None;
+    let mut no_radiance = traced.clone();
+    no_radiance.channels.radiance = None;
+    no_radiance.probe = None;
+    let mut cases: Vec<(&str, &epbr_core::Scene, Settings)> = vec![
+        ("glass", &glass, Settings::default()),
+        ("double", &glass, Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..Settings::default() }),
+        ("exact", &glass, Settings { kernel_mode: epbr_core::settings::KernelMode::Exact2d, ..Settings::default() }),
+    ];
+    let mut hiz = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
+    hiz.ssrt.hiz = true;
+    hiz.probe.reshade_hits = false;
+    hiz.ssrt.bounces = 3;
+    cases.push(("traced, hi-z, pull-push, 3 bounces", &traced, hiz));
+    cases.push(("traced over the diffuse estimate", &no_radiance, Settings::default()));
+    let mut exact_bounces = Settings { kernel_mode: epbr_core::settings::KernelMode::Exact2d, ..Settings::default() };
+    exact_bounces.ssrt.bounces = 2;
+    cases.push(("traced, exact, 2 bounces", &no_radiance, exact_bounces));
+    for (label, scene, settings) in cases {
+        let plan = epbr_core::plan::Plan::new(epbr_core::plan::SceneFeatures::of_scene(scene), &settings);
+        let planned: Vec<Pass> = plan
+            .steps
+            .iter()
+            .map(|s| s.pass)
+            .filter(|p| !matches!(p, Pass::ProbeDownsample | Pass::PrefilterProbe))
+            .collect();
+        let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, settings).expect("compositor");
+        epbr_gpu::context::composite_with(ctx, &mut compositor, scene).expect("gpu");
+        let mut recorded: Vec<Pass> = Vec::new();
+        for (k, p) in compositor.dispatched_passes().iter().enumerate() {
+            let p = p.unwrap_or_else(|| panic!("{label}: dispatch {} has no plan step", compositor.dispatched()[k]));
+            let chain = matches!(p, Pass::BuildHiz | Pass::FillPull);
+            if !(chain && recorded.last() == Some(&p)) {
+                recorded.push(p);
+            }
+        }
+        assert_eq!(recorded, planned, "{label}: {:?}", compositor.dispatched());
+    }
 }
 
 #[test]

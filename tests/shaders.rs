@@ -86,3 +86,40 @@ fn params_fields_and_flags_match_wgsl() {
     let declared = common.matches("const FLAG_").count();
     assert_eq!(declared, epbr_gpu::params::FLAGS.len(), "common.wgsl declares flags Rust does not have");
 }
+
+/// Every entry point's bind-group layout is reflected from its WGSL (the only place the
+/// binding numbers, resource types and storage formats are written): each reflects, binding
+/// numbers are unique, and the storage format follows the variant.
+#[test]
+fn layouts_are_reflected_from_every_entry_point() {
+    let mut reflected = 0;
+    for (label, src) in epbr_gpu::shaders::all_variants() {
+        let module = naga::front::wgsl::parse_str(&src).expect("parses");
+        for e in &module.entry_points {
+            let b = epbr_gpu::reflect::entry_point_bindings(&src, &e.name)
+                .unwrap_or_else(|err| panic!("{label}/{}: {err}", e.name));
+            assert!(!b.used.is_empty(), "{label}/{}: binds nothing", e.name);
+            let mut numbers: Vec<u32> = b.used.iter().map(|x| x.binding).collect();
+            numbers.dedup();
+            assert_eq!(numbers.len(), b.used.len(), "{label}/{}: duplicate binding numbers", e.name);
+            assert!(b.used.iter().all(|x| b.declared.contains(&x.name)));
+            reflected += 1;
+        }
+        if label == "ggx_blur/rgba16float" {
+            let b = epbr_gpu::reflect::entry_point_bindings(&src, "blur_vertical").expect("reflects");
+            let dst = b.used.iter().find(|x| x.name == "dst").expect("dst");
+            assert_eq!(
+                dst.kind,
+                epbr_gpu::reflect::BindingKind::StorageTexture { format: wgpu::TextureFormat::Rgba16Float }
+            );
+        }
+    }
+    assert!(reflected >= 19, "{reflected} entry points");
+    // Unused bindings are not in an entry point's layout: build_hiz_level reads neither the
+    // parameters nor the depth.
+    let ssrt = epbr_gpu::shaders::source(epbr_gpu::shaders::SSRT, epbr_gpu::shaders::StorageFormat::Rgba32Float, false);
+    let level = epbr_gpu::reflect::entry_point_bindings(&ssrt, "build_hiz_level").expect("reflects");
+    let names: Vec<&str> = level.used.iter().map(|b| b.name.as_str()).collect();
+    assert_eq!(names, ["hiz_src", "hiz_dst"]);
+    assert!(epbr_gpu::reflect::entry_point_bindings(&ssrt, "no_such_pass").is_err());
+}

@@ -103,14 +103,22 @@ pub enum Pass {
     FillPull,
     /// Per-pixel estimate of the surface hidden behind each pixel, from the pyramid.
     FillPush,
+    /// The diffuse estimate of the frame's radiance that SSRT traces when no `radiance`
+    /// image is given (`composite.wgsl`'s `estimate_radiance`).
+    EstimateRadiance,
+    /// Vertical blur of the mirror layer (the separable pair runs vertical first).
+    BlurMirrorVertical,
     /// Horizontal blur of the mirror layer.
     BlurMirrorHorizontal,
-    /// Vertical blur of the mirror layer.
-    BlurMirrorVertical,
-    /// Horizontal blur of the background layer (one per transmission blur).
-    BlurBackgroundHorizontal,
-    /// Vertical blur of the background layer.
+    /// The exact 2D kernel over the mirror layer (`kernel_mode = exact-2d`, in place of the
+    /// separable pair).
+    BlurMirrorExact2d,
+    /// Vertical blur of the background layer (one pair per transmission blur).
     BlurBackgroundVertical,
+    /// Horizontal blur of the background layer.
+    BlurBackgroundHorizontal,
+    /// The exact 2D kernel over the background layer.
+    BlurBackgroundExact2d,
     /// Layer compositing.
     Composite,
     /// A further light bounce: the previous composite re-gathered at the traced hits
@@ -176,6 +184,9 @@ impl Plan {
         if (trace_radiance || trace_distance_only) && settings.ssrt.hiz {
             add(Pass::BuildHiz, "SSRT traces through a min-depth pyramid (ssrt.hiz)".into());
         }
+        if trace_radiance && !features.radiance_given {
+            add(Pass::EstimateRadiance, "no radiance image: SSRT traces the frame's diffuse estimate".into());
+        }
         if trace_radiance {
             add(Pass::TraceMirror, "no mirror image: trace mirror reflectance by SSRT".into());
         } else if trace_distance_only {
@@ -184,16 +195,23 @@ impl Plan {
         if blur_mirror || background_blurs > 0 {
             add(Pass::Footprint, "some lobe is wider than a pixel".into());
         }
-        if blur_mirror && settings.hole_fill == crate::settings::HoleFill::PullPush {
-            let why = "hole_fill = pull-push: extrapolate occluded glossy surfaces before the blur".to_string();
-            add(Pass::FillPull, why.clone());
-            add(Pass::FillPush, why);
-        }
-        if blur_mirror {
-            let why = format!("roughness up to {:.3} > {:.3}", features.max_roughness, rmin);
-            add(Pass::BlurMirrorHorizontal, why.clone());
-            add(Pass::BlurMirrorVertical, why);
-        }
+        let hole_fill = blur_mirror && settings.hole_fill == crate::settings::HoleFill::PullPush;
+        let exact = settings.kernel_mode == crate::settings::KernelMode::Exact2d;
+        // The mirror blur, with its hole fill: once per bounce.
+        let blur_mirror_steps = |add: &mut dyn FnMut(Pass, String), why: &str| {
+            if hole_fill {
+                let fill_why = format!("hole_fill = pull-push: extrapolate occluded glossy surfaces ({why})");
+                add(Pass::FillPull, fill_why.clone());
+                add(Pass::FillPush, fill_why);
+            }
+            if blur_mirror && exact {
+                add(Pass::BlurMirrorExact2d, why.to_string());
+            } else if blur_mirror {
+                add(Pass::BlurMirrorVertical, why.to_string());
+                add(Pass::BlurMirrorHorizontal, why.to_string());
+            }
+        };
+        blur_mirror_steps(&mut add, &format!("roughness up to {:.3} > {:.3}", features.max_roughness, rmin));
         for k in 0..background_blurs {
             let why = format!(
                 "{} transparent pixels, roughness up to {:.3} (blur {} of {})",
@@ -202,8 +220,12 @@ impl Plan {
                 k + 1,
                 background_blurs
             );
-            add(Pass::BlurBackgroundHorizontal, why.clone());
-            add(Pass::BlurBackgroundVertical, why);
+            if exact {
+                add(Pass::BlurBackgroundExact2d, why);
+            } else {
+                add(Pass::BlurBackgroundVertical, why.clone());
+                add(Pass::BlurBackgroundHorizontal, why);
+            }
         }
         add(Pass::Composite, "always".into());
         // A further bounce re-gathers the composite at the traced hits; it adds the
@@ -216,10 +238,7 @@ impl Plan {
         for b in 2..=bounces {
             let why = format!("ssrt.bounces = {bounces}: bounce {b} sees the specular term of the pixels hits land on");
             add(Pass::GatherBounce, why.clone());
-            if blur_mirror {
-                add(Pass::BlurMirrorHorizontal, why.clone());
-                add(Pass::BlurMirrorVertical, why.clone());
-            }
+            blur_mirror_steps(&mut add, &why);
             add(Pass::Composite, why);
         }
         Plan { features, trace_radiance, trace_distance_only, blur_mirror, background_blurs, bounces, steps }

@@ -3,6 +3,7 @@
 
 use crate::error::{GpuError, Result};
 use crate::params::{self, GpuParams};
+use crate::reflect;
 use crate::shaders::{self, StorageFormat};
 use epbr_core::lut::SplitSumLut;
 use epbr_core::plan::{Pass, Plan, SceneFeatures};
@@ -216,6 +217,127 @@ enum PipelineKey {
     IrradianceProbe,
 }
 
+impl PipelineKey {
+    /// The WGSL entry point: also the dispatch's name and the timestamp's.
+    fn entry(self) -> &'static str {
+        match self {
+            PipelineKey::TraceMirror { hiz: false, .. } => "trace_mirror",
+            PipelineKey::TraceMirror { hiz: true, .. } => "trace_mirror_hiz",
+            PipelineKey::BuildHiz => "build_hiz",
+            PipelineKey::BuildHizLevel => "build_hiz_level",
+            PipelineKey::Footprint => "footprint",
+            PipelineKey::FillPullBase => "fill_pull_base",
+            PipelineKey::FillPull => "fill_pull",
+            PipelineKey::FillPush => "fill_push",
+            PipelineKey::Blur { horizontal: true, .. } => "blur_horizontal",
+            PipelineKey::Blur { horizontal: false, .. } => "blur_vertical",
+            PipelineKey::BlurExact { .. } => "blur_exact_2d",
+            PipelineKey::Composite { .. } => "composite",
+            PipelineKey::EstimateRadiance => "estimate_radiance",
+            PipelineKey::GatherBounce => "gather_bounce",
+            PipelineKey::ProbeImport => "probe_import",
+            PipelineKey::ProbeImportCube => "probe_import_cube",
+            PipelineKey::ProbeDownsample => "probe_downsample",
+            PipelineKey::PrefilterProbe => "prefilter_probe",
+            PipelineKey::IrradianceProbe => "irradiance_probe",
+        }
+    }
+
+    /// The plan step this dispatch belongs to (`None`: the probe's import, recorded by
+    /// `set_probe` and not planned per frame).
+    fn pass(self) -> Option<Pass> {
+        Some(match self {
+            PipelineKey::TraceMirror { .. } => Pass::TraceMirror,
+            PipelineKey::BuildHiz | PipelineKey::BuildHizLevel => Pass::BuildHiz,
+            PipelineKey::Footprint => Pass::Footprint,
+            PipelineKey::FillPullBase | PipelineKey::FillPull => Pass::FillPull,
+            PipelineKey::FillPush => Pass::FillPush,
+            PipelineKey::Blur { horizontal: true, bilateral: true, .. } => Pass::BlurMirrorHorizontal,
+            PipelineKey::Blur { horizontal: false, bilateral: true, .. } => Pass::BlurMirrorVertical,
+            PipelineKey::Blur { horizontal: true, bilateral: false, .. } => Pass::BlurBackgroundHorizontal,
+            PipelineKey::Blur { horizontal: false, bilateral: false, .. } => Pass::BlurBackgroundVertical,
+            PipelineKey::BlurExact { bilateral: true, .. } => Pass::BlurMirrorExact2d,
+            PipelineKey::BlurExact { bilateral: false, .. } => Pass::BlurBackgroundExact2d,
+            PipelineKey::Composite { .. } => Pass::Composite,
+            PipelineKey::EstimateRadiance => Pass::EstimateRadiance,
+            PipelineKey::GatherBounce => Pass::GatherBounce,
+            PipelineKey::ProbeDownsample => Pass::ProbeDownsample,
+            PipelineKey::PrefilterProbe | PipelineKey::IrradianceProbe => Pass::PrefilterProbe,
+            PipelineKey::ProbeImport | PipelineKey::ProbeImportCube => return None,
+        })
+    }
+
+    /// The shader module (variant switches resolved).
+    fn source(self) -> String {
+        match self {
+            PipelineKey::TraceMirror { .. }
+            | PipelineKey::BuildHiz
+            | PipelineKey::BuildHizLevel
+            | PipelineKey::GatherBounce => f32_source(shaders::SSRT),
+            PipelineKey::Footprint => f32_source(shaders::FOOTPRINT),
+            PipelineKey::FillPullBase | PipelineKey::FillPull | PipelineKey::FillPush => f32_source(shaders::HOLE_FILL),
+            PipelineKey::Blur { storage, f16_accumulator, .. }
+            | PipelineKey::BlurExact { storage, f16_accumulator, .. } => blur_source(storage, f16_accumulator),
+            PipelineKey::Composite { layers } => {
+                shaders::source(shaders::COMPOSITE, StorageFormat::Rgba32Float, layers)
+            }
+            PipelineKey::EstimateRadiance => f32_source(shaders::COMPOSITE),
+            PipelineKey::ProbeImport
+            | PipelineKey::ProbeImportCube
+            | PipelineKey::ProbeDownsample
+            | PipelineKey::PrefilterProbe
+            | PipelineKey::IrradianceProbe => f32_source(shaders::PROBE),
+        }
+    }
+
+    /// The WGSL override values of this specialization.
+    fn constants(self) -> Vec<(&'static str, f64)> {
+        let b = |v: bool| f64::from(u8::from(v));
+        match self {
+            PipelineKey::Blur { bilateral, first, edges_missing, hole_fill, f16_accumulator, storage, .. } => vec![
+                ("STORE_MAX", store_max(storage)),
+                ("BILATERAL", b(bilateral)),
+                ("FIRST_PASS", b(first)),
+                ("EDGES_MISSING", b(edges_missing)),
+                ("HOLE_FILL", b(hole_fill)),
+                ("F16_ACCUMULATOR", b(f16_accumulator)),
+            ],
+            PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, f16_accumulator, storage } => vec![
+                ("STORE_MAX", store_max(storage)),
+                ("BILATERAL", b(bilateral)),
+                ("FIRST_PASS", 1.0),
+                ("EDGES_MISSING", b(edges_missing)),
+                ("HOLE_FILL", b(hole_fill)),
+                ("F16_ACCUMULATOR", b(f16_accumulator)),
+            ],
+            PipelineKey::TraceMirror { probe, .. } => {
+                vec![("PROBE", b(probe.probe)), ("RESHADE", b(probe.reshade)), ("PROBE_FILL", b(probe.fill))]
+            }
+            _ => Vec::new(),
+        }
+    }
+}
+
+/// A built pipeline with the bind-group layout reflected from its entry point.
+struct Built {
+    pipeline: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+    bindings: reflect::EntryBindings,
+}
+
+/// Which uniform block a pass reads.
+#[derive(Clone, Copy)]
+enum Uniforms {
+    /// The frame's parameters.
+    Frame,
+    /// The probe's (`set_probe`).
+    Probe,
+}
+
+/// The GPU work size of a pass (one invocation per texel of a `width × height` target).
+#[derive(Clone, Copy)]
+struct Size(u32, u32);
+
 struct Intermediate {
     width: u32,
     height: u32,
@@ -276,65 +398,17 @@ pub struct Compositor {
     lut_texture: wgpu::Texture,
     burley_texture: wgpu::Texture,
     dummy: wgpu::Texture,
-    layouts: HashMap<&'static str, wgpu::BindGroupLayout>,
-    pipelines: HashMap<PipelineKey, wgpu::ComputePipeline>,
+    pipelines: HashMap<PipelineKey, Built>,
     intermediate: Option<Intermediate>,
     params: wgpu::Buffer,
     timestamps: Option<Timestamps>,
     dispatched: Vec<&'static str>,
+    dispatched_passes: Vec<Option<Pass>>,
     probe: Option<ProbeTextures>,
     probe_params: wgpu::Buffer,
     dummy_r32: wgpu::Texture,
     dummy_cube: wgpu::Texture,
     nearest: wgpu::Sampler,
-}
-
-fn cube_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
-    texture_entry(binding, wgpu::TextureViewDimension::Cube)
-}
-
-fn tex_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
-    texture_entry(binding, wgpu::TextureViewDimension::D2)
-}
-
-/// A non-filterable float texture read by a compute pass.
-fn texture_entry(binding: u32, view_dimension: wgpu::TextureViewDimension) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Texture {
-            sample_type: wgpu::TextureSampleType::Float { filterable: false },
-            view_dimension,
-            multisampled: false,
-        },
-        count: None,
-    }
-}
-
-fn storage_entry(binding: u32, format: wgpu::TextureFormat) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::StorageTexture {
-            access: wgpu::StorageTextureAccess::WriteOnly,
-            format,
-            view_dimension: wgpu::TextureViewDimension::D2,
-        },
-        count: None,
-    }
-}
-
-fn uniform_entry() -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding: 0,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Uniform,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
 }
 
 fn float_texture(device: &wgpu::Device, label: &str, w: u32, h: u32, format: wgpu::TextureFormat) -> wgpu::Texture {
@@ -375,6 +449,137 @@ fn store_max(storage: StorageFormat) -> f64 {
         StorageFormat::Rgba16Float => 65504.0,
         StorageFormat::Rgba32Float => f64::from(f32::MAX),
     }
+}
+
+/// The hole-fill pyramid chains and the per-pixel fill of one frame.
+struct FillViews {
+    chains: [wgpu::Texture; 3],
+    fill: wgpu::TextureView,
+    fill_position: wgpu::TextureView,
+}
+
+/// Views of one frame's intermediates. They are owned, so that they keep the textures
+/// alive without borrowing the compositor while passes are recorded.
+struct FrameViews {
+    traced: wgpu::TextureView,
+    diffuse: wgpu::TextureView,
+    ellipse_mirror: wgpu::TextureView,
+    ellipse_background: wgpu::TextureView,
+    temp: wgpu::TextureView,
+    mirror_blurred: wgpu::TextureView,
+    background: [wgpu::TextureView; 2],
+    environment: Option<wgpu::TextureView>,
+    hiz: Option<wgpu::Texture>,
+    fill: Option<FillViews>,
+    /// (hit, fallback, prefiltered fill) of `trace_mirror`.
+    aux: Option<[wgpu::TextureView; 3]>,
+    /// (previous bounce's composite, next bounce's mirror).
+    bounce: Option<[wgpu::TextureView; 2]>,
+    /// The probe's (mips, distance, prefiltered, irradiance), or unused bindings.
+    probe: [wgpu::TextureView; 4],
+    lut: wgpu::TextureView,
+    burley: wgpu::TextureView,
+    dummy: wgpu::TextureView,
+}
+
+/// Where the mirror layer that the next pass reads is.
+#[derive(Clone, Copy)]
+enum MirrorAt {
+    /// The caller's `mirror` texture.
+    Input,
+    /// The traced mirror.
+    Traced,
+    /// The mirror gathered for the next bounce.
+    BounceNext,
+    /// The blurred mirror.
+    Blurred,
+}
+
+/// Where the background layer that the next pass reads is.
+#[derive(Clone, Copy)]
+enum BackgroundAt {
+    /// Unblurred: the given background, else the radiance, else the environment.
+    Source,
+    /// Blurred into `FrameViews::background[k]`.
+    Blurred(usize),
+}
+
+/// Which blur entry point.
+#[derive(Clone, Copy)]
+enum BlurPass {
+    Vertical,
+    Horizontal,
+    Exact2d,
+}
+
+/// What every pass of one frame reads.
+struct FramePass<'a> {
+    inputs: &'a FrameInputs<'a>,
+    fv: &'a FrameViews,
+    size: Size,
+    flags: u32,
+    coverage_edges: bool,
+}
+
+impl<'a> FramePass<'a> {
+    fn mirror(&self, at: MirrorAt) -> &'a wgpu::TextureView {
+        match at {
+            MirrorAt::Input => self.inputs.mirror.unwrap_or(&self.fv.dummy),
+            MirrorAt::Traced => &self.fv.traced,
+            MirrorAt::BounceNext => self.fv.bounce.as_ref().map_or(&self.fv.dummy, |b| &b[1]),
+            MirrorAt::Blurred => &self.fv.mirror_blurred,
+        }
+    }
+
+    fn background(&self, at: BackgroundAt) -> &'a wgpu::TextureView {
+        match at {
+            BackgroundAt::Source => self
+                .inputs
+                .background
+                .or(self.inputs.radiance)
+                .or(self.fv.environment.as_ref())
+                .unwrap_or(&self.fv.dummy),
+            BackgroundAt::Blurred(k) => &self.fv.background[k],
+        }
+    }
+
+    /// The bindings of `composite.wgsl` (`composite`, `estimate_radiance`).
+    fn composite_resources(
+        &self,
+        background: BackgroundAt,
+        mirror: &'a wgpu::TextureView,
+        out: &'a wgpu::TextureView,
+    ) -> Vec<(&'static str, &'a wgpu::TextureView)> {
+        let (inputs, fv) = (self.inputs, self.fv);
+        let probe_fill = match (&fv.aux, self.flags & params::FLAG_PROBE_FILL != 0) {
+            (Some(a), true) => &a[2],
+            _ => &fv.dummy,
+        };
+        let background = self.background(background);
+        vec![
+            ("albedo_tex", inputs.albedo),
+            ("normal_tex", inputs.normal),
+            ("depth_tex", inputs.depth),
+            ("material_tex", inputs.material),
+            ("irradiance_tex", inputs.irradiance),
+            ("mirror_tex", mirror),
+            ("background_tex", background),
+            ("sky_tex", inputs.background.unwrap_or(&fv.dummy)),
+            ("lut_tex", &fv.lut),
+            ("burley_tex", &fv.burley),
+            ("image_out", out),
+            ("emission_tex", inputs.emission.unwrap_or(&fv.dummy)),
+            ("probe_fill_tex", probe_fill),
+        ]
+    }
+}
+
+fn mip_view(t: &wgpu::Texture, level: u32) -> wgpu::TextureView {
+    t.create_view(&wgpu::TextureViewDescriptor {
+        base_mip_level: level,
+        mip_level_count: Some(1),
+        ..Default::default()
+    })
 }
 
 fn view(t: &wgpu::Texture) -> wgpu::TextureView {
@@ -464,101 +669,6 @@ impl Compositor {
                 period_ns: queue.get_timestamp_period(),
             }
         });
-        let f32s = wgpu::TextureFormat::Rgba32Float;
-        let storage = precision.texture_format();
-        let mut layouts = HashMap::new();
-        let mut layout = |name: &'static str, entries: Vec<wgpu::BindGroupLayoutEntry>| {
-            layouts.insert(
-                name,
-                device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                    label: Some(name),
-                    entries: &entries,
-                }),
-            );
-        };
-        let r32 = wgpu::TextureFormat::R32Float;
-        let mut ssrt =
-            vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3), storage_entry(4, f32s), tex_entry(5)];
-        ssrt.extend([tex_entry(9), tex_entry(10), tex_entry(11), tex_entry(18), tex_entry(19)]);
-        ssrt.extend([tex_entry(20), tex_entry(21), tex_entry(22)]);
-        ssrt.extend([storage_entry(12, f32s), storage_entry(13, f32s), storage_entry(14, f32s)]);
-        layout("ssrt", ssrt.clone());
-        ssrt.push(tex_entry(6));
-        layout("ssrt_hiz", ssrt);
-        layout(
-            "gather_bounce",
-            vec![uniform_entry(), tex_entry(3), storage_entry(4, f32s), tex_entry(15), tex_entry(16), tex_entry(17)],
-        );
-        layout(
-            "probe_import",
-            vec![uniform_entry(), tex_entry(1), tex_entry(2), storage_entry(7, f32s), storage_entry(8, r32)],
-        );
-        layout(
-            "probe_import_cube",
-            vec![
-                uniform_entry(),
-                cube_entry(3),
-                cube_entry(4),
-                wgpu::BindGroupLayoutEntry {
-                    binding: 5,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::NonFiltering),
-                    count: None,
-                },
-                storage_entry(7, f32s),
-                storage_entry(8, r32),
-            ],
-        );
-        layout("probe_downsample", vec![uniform_entry(), tex_entry(1), storage_entry(7, f32s)]);
-        layout("prefilter_probe", vec![uniform_entry(), tex_entry(6), storage_entry(7, f32s)]);
-        layout("hiz_base", vec![uniform_entry(), tex_entry(1), tex_entry(2), storage_entry(8, r32)]);
-        layout("hiz_level", vec![uniform_entry(), tex_entry(7), storage_entry(8, r32)]);
-        layout(
-            "footprint",
-            vec![
-                uniform_entry(),
-                tex_entry(1),
-                tex_entry(2),
-                tex_entry(3),
-                tex_entry(4),
-                tex_entry(5),
-                storage_entry(6, f32s),
-                storage_entry(7, f32s),
-            ],
-        );
-        layout(
-            "blur",
-            vec![
-                uniform_entry(),
-                tex_entry(1),
-                tex_entry(2),
-                tex_entry(3),
-                tex_entry(4),
-                storage_entry(5, storage),
-                tex_entry(6),
-                tex_entry(7),
-                tex_entry(8),
-                tex_entry(9),
-            ],
-        );
-        let fill_out = [storage_entry(7, f32s), storage_entry(8, f32s), storage_entry(9, f32s)];
-        let mut fill_base = vec![uniform_entry(), tex_entry(1), tex_entry(2), tex_entry(3)];
-        fill_base.extend(fill_out);
-        layout("fill_pull_base", fill_base);
-        let mut fill_level = vec![uniform_entry(), tex_entry(4), tex_entry(5), tex_entry(6)];
-        fill_level.extend(fill_out);
-        layout("fill_pull", fill_level);
-        layout(
-            "fill_push",
-            vec![uniform_entry(), tex_entry(2), tex_entry(4), tex_entry(5), tex_entry(6), fill_out[0], fill_out[1]],
-        );
-        let mut composite: Vec<_> = (1..=10).map(tex_entry).collect();
-        composite.insert(0, uniform_entry());
-        composite.push(storage_entry(11, f32s));
-        composite.extend([tex_entry(15), tex_entry(16)]);
-        layout("composite", composite.clone());
-        composite.extend([storage_entry(12, f32s), storage_entry(13, f32s), storage_entry(14, f32s)]);
-        layout("composite_layers", composite);
         Ok(Self {
             device: device.clone(),
             queue: queue.clone(),
@@ -568,12 +678,12 @@ impl Compositor {
             lut_texture,
             burley_texture,
             dummy,
-            layouts,
             pipelines: HashMap::new(),
             intermediate: None,
             params,
             timestamps,
             dispatched: Vec::new(),
+            dispatched_passes: Vec::new(),
             probe: None,
             probe_params: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("epbr probe params"),
@@ -607,6 +717,12 @@ impl Compositor {
     /// The passes dispatched by the last [`Compositor::encode`], in order.
     pub fn dispatched(&self) -> &[&'static str] {
         &self.dispatched
+    }
+
+    /// The plan step of each pass dispatched by the last [`Compositor::encode`] (one entry
+    /// per dispatch, parallel to [`Compositor::dispatched`]; `None` for the probe import).
+    pub fn dispatched_passes(&self) -> &[Option<Pass>] {
+        &self.dispatched_passes
     }
 
     /// Number of pipelines built so far (only the passes some frame needed).
@@ -648,100 +764,37 @@ impl Compositor {
         total
     }
 
-    fn pipeline(&mut self, key: PipelineKey) -> &wgpu::ComputePipeline {
-        let device = &self.device;
-        let layouts = &self.layouts;
-        self.pipelines.entry(key).or_insert_with(|| {
-            let (src, entry, layout, label): (String, &str, &str, &str) = match key {
-                PipelineKey::TraceMirror { hiz: false, .. } => {
-                    (f32_source(shaders::SSRT), "trace_mirror", "ssrt", "ssrt")
-                }
-                PipelineKey::TraceMirror { hiz: true, .. } => {
-                    (f32_source(shaders::SSRT), "trace_mirror_hiz", "ssrt_hiz", "ssrt")
-                }
-                PipelineKey::BuildHiz => (f32_source(shaders::SSRT), "build_hiz", "hiz_base", "ssrt"),
-                PipelineKey::BuildHizLevel => (f32_source(shaders::SSRT), "build_hiz_level", "hiz_level", "ssrt"),
-                PipelineKey::Footprint => (f32_source(shaders::FOOTPRINT), "footprint", "footprint", "footprint"),
-                PipelineKey::FillPullBase => {
-                    (f32_source(shaders::HOLE_FILL), "fill_pull_base", "fill_pull_base", "hole_fill")
-                }
-                PipelineKey::FillPull => (f32_source(shaders::HOLE_FILL), "fill_pull", "fill_pull", "hole_fill"),
-                PipelineKey::FillPush => (f32_source(shaders::HOLE_FILL), "fill_push", "fill_push", "hole_fill"),
-                PipelineKey::Blur { horizontal, storage, f16_accumulator, .. } => (
-                    blur_source(storage, f16_accumulator),
-                    if horizontal { "blur_horizontal" } else { "blur_vertical" },
-                    "blur",
-                    "ggx_blur",
-                ),
-                PipelineKey::BlurExact { storage, f16_accumulator, .. } => {
-                    (blur_source(storage, f16_accumulator), "blur_exact_2d", "blur", "ggx_blur")
-                }
-                PipelineKey::Composite { layers } => (
-                    shaders::source(shaders::COMPOSITE, StorageFormat::Rgba32Float, layers),
-                    "composite",
-                    if layers { "composite_layers" } else { "composite" },
-                    "composite",
-                ),
-                PipelineKey::EstimateRadiance => {
-                    (f32_source(shaders::COMPOSITE), "estimate_radiance", "composite", "composite")
-                }
-                PipelineKey::GatherBounce => (f32_source(shaders::SSRT), "gather_bounce", "gather_bounce", "ssrt"),
-                PipelineKey::ProbeImport => (f32_source(shaders::PROBE), "probe_import", "probe_import", "probe"),
-                PipelineKey::ProbeImportCube => {
-                    (f32_source(shaders::PROBE), "probe_import_cube", "probe_import_cube", "probe")
-                }
-                PipelineKey::ProbeDownsample => {
-                    (f32_source(shaders::PROBE), "probe_downsample", "probe_downsample", "probe")
-                }
-                PipelineKey::PrefilterProbe => {
-                    (f32_source(shaders::PROBE), "prefilter_probe", "prefilter_probe", "probe")
-                }
-                PipelineKey::IrradianceProbe => {
-                    (f32_source(shaders::PROBE), "irradiance_probe", "prefilter_probe", "probe")
-                }
-            };
-            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(label),
+    /// The pipeline of `key`, built on first use with the bind-group layout that naga
+    /// reflects from its entry point.
+    fn pipeline(&mut self, key: PipelineKey) -> Result<&Built> {
+        if !self.pipelines.contains_key(&key) {
+            let (src, entry) = (key.source(), key.entry());
+            let bindings = reflect::entry_point_bindings(&src, entry)?;
+            let entries: Vec<_> = bindings.used.iter().map(reflect::Binding::layout_entry).collect();
+            let layout = self
+                .device
+                .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(entry), entries: &entries });
+            let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(entry),
                 source: wgpu::ShaderSource::Wgsl(src.into()),
             });
-            let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some(label),
-                bind_group_layouts: &[Some(&layouts[layout])],
+            let pipeline_layout = self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(entry),
+                bind_group_layouts: &[Some(&layout)],
                 immediate_size: 0,
             });
-            let constants: Vec<(&str, f64)> = match key {
-                PipelineKey::Blur { bilateral, first, edges_missing, hole_fill, f16_accumulator, storage, .. } => vec![
-                    ("STORE_MAX", store_max(storage)),
-                    ("BILATERAL", f64::from(u8::from(bilateral))),
-                    ("FIRST_PASS", f64::from(u8::from(first))),
-                    ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
-                    ("HOLE_FILL", f64::from(u8::from(hole_fill))),
-                    ("F16_ACCUMULATOR", f64::from(u8::from(f16_accumulator))),
-                ],
-                PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, f16_accumulator, storage } => vec![
-                    ("STORE_MAX", store_max(storage)),
-                    ("BILATERAL", f64::from(u8::from(bilateral))),
-                    ("FIRST_PASS", 1.0),
-                    ("EDGES_MISSING", f64::from(u8::from(edges_missing))),
-                    ("HOLE_FILL", f64::from(u8::from(hole_fill))),
-                    ("F16_ACCUMULATOR", f64::from(u8::from(f16_accumulator))),
-                ],
-                PipelineKey::TraceMirror { probe, .. } => vec![
-                    ("PROBE", f64::from(u8::from(probe.probe))),
-                    ("RESHADE", f64::from(u8::from(probe.reshade))),
-                    ("PROBE_FILL", f64::from(u8::from(probe.fill))),
-                ],
-                _ => Vec::new(),
-            };
-            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            let constants = key.constants();
+            let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(entry),
                 layout: Some(&pipeline_layout),
                 module: &module,
                 entry_point: Some(entry),
                 compilation_options: wgpu::PipelineCompilationOptions { constants: &constants, ..Default::default() },
                 cache: None,
-            })
-        })
+            });
+            self.pipelines.insert(key, Built { pipeline, layout, bindings });
+        }
+        Ok(&self.pipelines[&key])
     }
 
     fn ensure_intermediate(&mut self, width: u32, height: u32, needs: Needs) {
@@ -861,57 +914,63 @@ impl Compositor {
         }
     }
 
-    fn bind(&self, layout: &'static str, views: &[(u32, &wgpu::TextureView)]) -> wgpu::BindGroup {
-        self.bind_with(&self.params, layout, views, None)
-    }
-
-    fn bind_with(
-        &self,
-        params: &wgpu::Buffer,
-        layout: &'static str,
-        views: &[(u32, &wgpu::TextureView)],
-        sampler: Option<(u32, &wgpu::Sampler)>,
-    ) -> wgpu::BindGroup {
-        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: params.as_entire_binding() }];
-        if let Some((b, s)) = sampler {
-            entries.push(wgpu::BindGroupEntry { binding: b, resource: wgpu::BindingResource::Sampler(s) });
-        }
-        entries.extend(
-            views
-                .iter()
-                .map(|(b, v)| wgpu::BindGroupEntry { binding: *b, resource: wgpu::BindingResource::TextureView(v) }),
-        );
-        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some(layout),
-            layout: &self.layouts[layout],
-            entries: &entries,
-        })
-    }
-
-    fn dispatch(
+    /// Record one pass: the pipeline of `key`, its bindings by WGSL name (uniform blocks
+    /// and samplers are bound implicitly), one invocation per texel of `size`. A name the
+    /// module does not declare, or a binding the entry point uses and `resources` lacks,
+    /// is an error (a defect of the pass table, caught by the dispatch tests).
+    fn record(
         &mut self,
         encoder: &mut wgpu::CommandEncoder,
         key: PipelineKey,
-        name: &'static str,
-        group: &wgpu::BindGroup,
-        w: u32,
-        h: u32,
-    ) {
+        uniforms: Uniforms,
+        resources: &[(&str, &wgpu::TextureView)],
+        Size(w, h): Size,
+    ) -> Result<()> {
+        self.pipeline(key)?;
+        let built = &self.pipelines[&key];
+        let entry = key.entry();
+        if let Some((name, _)) = resources.iter().find(|(n, _)| !built.bindings.declared.iter().any(|d| d == n)) {
+            return Err(GpuError::Shader(format!("{entry}: the module declares no binding `{name}`")));
+        }
+        let buffer = match uniforms {
+            Uniforms::Frame => &self.params,
+            Uniforms::Probe => &self.probe_params,
+        };
+        let mut entries = Vec::with_capacity(built.bindings.used.len());
+        for b in &built.bindings.used {
+            let resource = match b.kind {
+                reflect::BindingKind::Uniform { .. } => buffer.as_entire_binding(),
+                reflect::BindingKind::Sampler => wgpu::BindingResource::Sampler(&self.nearest),
+                reflect::BindingKind::Texture { .. } | reflect::BindingKind::StorageTexture { .. } => {
+                    match resources.iter().find(|(n, _)| *n == b.name) {
+                        Some((_, v)) => wgpu::BindingResource::TextureView(v),
+                        None => return Err(GpuError::Shader(format!("{entry}: nothing bound to `{}`", b.name))),
+                    }
+                }
+            };
+            entries.push(wgpu::BindGroupEntry { binding: b.binding, resource });
+        }
+        let group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(entry),
+            layout: &built.layout,
+            entries: &entries,
+        });
         let index = self.dispatched.len() as u32;
-        self.pipeline(key);
-        let pipeline = &self.pipelines[&key];
         let timestamp_writes =
             self.timestamps.as_ref().filter(|_| index < MAX_PASSES).map(|t| wgpu::ComputePassTimestampWrites {
                 query_set: &t.query_set,
                 beginning_of_pass_write_index: Some(2 * index),
                 end_of_pass_write_index: Some(2 * index + 1),
             });
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(name), timestamp_writes });
-        pass.set_pipeline(pipeline);
-        pass.set_bind_group(0, group, &[]);
+        let mut pass =
+            encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(entry), timestamp_writes });
+        pass.set_pipeline(&built.pipeline);
+        pass.set_bind_group(0, &group, &[]);
         pass.dispatch_workgroups(w.div_ceil(8), h.div_ceil(8), 1);
         drop(pass);
-        self.dispatched.push(name);
+        self.dispatched.push(entry);
+        self.dispatched_passes.push(key.pass());
+        Ok(())
     }
 
     /// Give the compositor a radiance probe for mirror rays that leave the screen (used by
@@ -991,92 +1050,13 @@ impl Compositor {
         }
         let p = GpuParams::new(&self.settings, w, h, 1.0, 0.0, flags, self.lut.settings.size);
         self.queue.write_buffer(&self.probe_params, 0, bytemuck::bytes_of(&p));
-        let level_view = |t: &wgpu::Texture, l: u32| {
-            t.create_view(&wgpu::TextureViewDescriptor {
-                base_mip_level: l,
-                mip_level_count: Some(1),
-                ..Default::default()
-            })
-        };
         self.dispatched.clear();
+        self.dispatched_passes.clear();
         // Probe passes are not timed: encode() reuses the query slots.
         let timestamps = self.timestamps.take();
-        let (m0, dist_view) = (level_view(&mips, 0), view(&distance));
-        match probe.layout {
-            ProbeLayout::Equirect => {
-                let dummy = view(&self.dummy_r32);
-                let g = self.bind_with(
-                    &self.probe_params,
-                    "probe_import",
-                    &[(1, probe.radiance), (2, probe.distance.unwrap_or(&dummy)), (7, &m0), (8, &dist_view)],
-                    None,
-                );
-                self.dispatch(encoder, PipelineKey::ProbeImport, "probe_import", &g, w, h);
-            }
-            ProbeLayout::Cube => {
-                let dummy = self.dummy_cube.create_view(&wgpu::TextureViewDescriptor {
-                    dimension: Some(wgpu::TextureViewDimension::Cube),
-                    ..Default::default()
-                });
-                let g = self.bind_with(
-                    &self.probe_params,
-                    "probe_import_cube",
-                    &[(3, probe.radiance), (4, probe.distance.unwrap_or(&dummy)), (7, &m0), (8, &dist_view)],
-                    Some((5, &self.nearest)),
-                );
-                self.dispatch(encoder, PipelineKey::ProbeImportCube, "probe_import_cube", &g, w, h);
-            }
-        }
-        for l in 1..mip_count {
-            let (src, dst) = (level_view(&mips, l - 1), level_view(&mips, l));
-            let g = self.bind_with(&self.probe_params, "probe_downsample", &[(1, &src), (7, &dst)], None);
-            self.dispatch(
-                encoder,
-                PipelineKey::ProbeDownsample,
-                "probe_downsample",
-                &g,
-                (w >> l).max(1),
-                (h >> l).max(1),
-            );
-        }
-        encoder.copy_texture_to_texture(
-            mips.as_image_copy(),
-            prefiltered.as_image_copy(),
-            wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-        );
-        let all_mips = view(&mips);
-        for l in 1..levels {
-            let dst = level_view(&prefiltered, l);
-            let g = self.bind_with(&self.probe_params, "prefilter_probe", &[(6, &all_mips), (7, &dst)], None);
-            self.dispatch(
-                encoder,
-                PipelineKey::PrefilterProbe,
-                "prefilter_probe",
-                &g,
-                (w >> l).max(1),
-                (h >> l).max(1),
-            );
-        }
-        let irradiance_mip = (epbr_core::reference::probe::IRRADIANCE_MIP as u32).min(mip_count - 1);
-        let (iw, ih) = ((w >> irradiance_mip).max(1), (h >> irradiance_mip).max(1));
-        let irradiance = self.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("epbr probe irradiance"),
-            size: wgpu::Extent3d { width: iw, height: ih, depth_or_array_layers: 1 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: f32s,
-            usage: wgpu::TextureUsages::STORAGE_BINDING
-                | wgpu::TextureUsages::TEXTURE_BINDING
-                | wgpu::TextureUsages::COPY_SRC,
-            view_formats: &[],
-        });
-        if self.settings.probe.prefilter_levels > 1 {
-            let dst = view(&irradiance);
-            let g = self.bind_with(&self.probe_params, "prefilter_probe", &[(6, &all_mips), (7, &dst)], None);
-            self.dispatch(encoder, PipelineKey::IrradianceProbe, "irradiance_probe", &g, iw, ih);
-        }
+        let recorded = self.record_probe(encoder, probe, &mips, &distance, &prefiltered, levels, Size(w, h));
         self.timestamps = timestamps;
+        let irradiance = recorded?;
         let texel = {
             let (du, dv) = (2.0 * std::f32::consts::PI / w as f32, std::f32::consts::PI / h as f32);
             (du * du + dv * dv).sqrt().min(std::f32::consts::PI)
@@ -1094,6 +1074,93 @@ impl Compositor {
             tag,
         });
         Ok(())
+    }
+
+    /// The probe passes of `set_probe`: import, box mips, prefiltered levels and, when the
+    /// prefiltered fill is on, the probe's irradiance; returns the irradiance texture.
+    #[allow(clippy::too_many_arguments)]
+    fn record_probe(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        probe: &ProbeInput,
+        mips: &wgpu::Texture,
+        distance: &wgpu::Texture,
+        prefiltered: &wgpu::Texture,
+        levels: u32,
+        Size(w, h): Size,
+    ) -> Result<wgpu::Texture> {
+        let level_view = |t: &wgpu::Texture, l: u32| {
+            t.create_view(&wgpu::TextureViewDescriptor {
+                base_mip_level: l,
+                mip_level_count: Some(1),
+                ..Default::default()
+            })
+        };
+        let mip_count = mips.mip_level_count();
+        let (m0, dist_view) = (level_view(mips, 0), view(distance));
+        match probe.layout {
+            ProbeLayout::Equirect => {
+                let dummy = view(&self.dummy_r32);
+                let resources = [
+                    ("source_tex", probe.radiance),
+                    ("source_distance_tex", probe.distance.unwrap_or(&dummy)),
+                    ("radiance_out", &m0),
+                    ("distance_out", &dist_view),
+                ];
+                self.record(encoder, PipelineKey::ProbeImport, Uniforms::Probe, &resources, Size(w, h))?;
+            }
+            ProbeLayout::Cube => {
+                let dummy = self.dummy_cube.create_view(&wgpu::TextureViewDescriptor {
+                    dimension: Some(wgpu::TextureViewDimension::Cube),
+                    ..Default::default()
+                });
+                let resources = [
+                    ("source_cube", probe.radiance),
+                    ("source_distance_cube", probe.distance.unwrap_or(&dummy)),
+                    ("radiance_out", &m0),
+                    ("distance_out", &dist_view),
+                ];
+                self.record(encoder, PipelineKey::ProbeImportCube, Uniforms::Probe, &resources, Size(w, h))?;
+            }
+        }
+        for l in 1..mip_count {
+            let (src, dst) = (level_view(mips, l - 1), level_view(mips, l));
+            let size = Size((w >> l).max(1), (h >> l).max(1));
+            let resources = [("source_tex", &src), ("radiance_out", &dst)];
+            self.record(encoder, PipelineKey::ProbeDownsample, Uniforms::Probe, &resources, size)?;
+        }
+        encoder.copy_texture_to_texture(
+            mips.as_image_copy(),
+            prefiltered.as_image_copy(),
+            wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        );
+        let all_mips = view(mips);
+        for l in 1..levels {
+            let dst = level_view(prefiltered, l);
+            let size = Size((w >> l).max(1), (h >> l).max(1));
+            let resources = [("mips_tex", &all_mips), ("radiance_out", &dst)];
+            self.record(encoder, PipelineKey::PrefilterProbe, Uniforms::Probe, &resources, size)?;
+        }
+        let irradiance_mip = (epbr_core::reference::probe::IRRADIANCE_MIP as u32).min(mip_count - 1);
+        let (iw, ih) = ((w >> irradiance_mip).max(1), (h >> irradiance_mip).max(1));
+        let irradiance = self.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("epbr probe irradiance"),
+            size: wgpu::Extent3d { width: iw, height: ih, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::STORAGE_BINDING
+                | wgpu::TextureUsages::TEXTURE_BINDING
+                | wgpu::TextureUsages::COPY_SRC,
+            view_formats: &[],
+        });
+        if self.settings.probe.prefilter_levels > 1 {
+            let dst = view(&irradiance);
+            let resources = [("mips_tex", &all_mips), ("radiance_out", &dst)];
+            self.record(encoder, PipelineKey::IrradianceProbe, Uniforms::Probe, &resources, Size(iw, ih))?;
+        }
+        Ok(irradiance)
     }
 
     /// The tag of the installed probe (`None` without one): lets a caller that switches
@@ -1199,6 +1266,7 @@ impl Compositor {
             }
         }
         self.dispatched.clear();
+        self.dispatched_passes.clear();
         let (w, h) = (frame.width, frame.height);
         if w == 0 || h == 0 {
             return Ok(());
@@ -1292,306 +1360,132 @@ impl Compositor {
         let Some(inter) = self.intermediate.as_ref() else {
             return Err(GpuError::DeviceLost("no intermediate".into()));
         };
-        let traced = view(&inter.traced);
-        let diffuse = view(&inter.diffuse);
-        let ellipse_m = view(&inter.ellipse_mirror);
-        let ellipse_b = view(&inter.ellipse_background);
-        let temp = view(&inter.temp);
-        let mirror_blurred = view(&inter.mirror_blurred);
-        let bg = [view(&inter.background_a), view(&inter.background_b)];
-        let environment = inter.environment.as_ref().map(view);
-        let hiz_texture = if needs_hiz { inter.hiz.clone() } else { None };
-        let fill_textures = if hole_fill {
-            inter.hole_fill.as_ref().map(|f| {
-                (
-                    [f.pyramid_color.clone(), f.pyramid_position.clone(), f.pyramid_normal.clone()],
-                    view(&f.fill),
-                    view(&f.fill_position),
-                )
-            })
-        } else {
-            None
-        };
         let dummy = view(&self.dummy);
-        let dummy_r32 = view(&self.dummy_r32);
-        let probe_views =
-            probe.map(|pr| (view(&pr.mips), view(&pr.distance), view(&pr.prefiltered), view(&pr.irradiance)));
-        let aux = inter.trace_aux.as_ref().map(|a| a.each_ref().map(view));
-        let bounce = if plan.bounces > 1 { inter.bounce.as_ref().map(|b| b.each_ref().map(view)) } else { None };
-        let emission = inputs.emission.unwrap_or(&dummy);
-        let lut = view(&self.lut_texture);
-        let burley = view(&self.burley_texture);
-
-        // Radiance for SSRT: given, else the diffuse layer (computed only when tracing
-        // radiance; a distance-only trace ignores it).
-        if plan.trace_radiance || plan.trace_distance_only {
-            let radiance_view = match (inputs.radiance, plan.trace_radiance) {
-                (Some(r), _) => r,
-                (None, false) => inputs.mirror.unwrap_or(&dummy),
-                (None, true) => {
-                    let g = self.bind(
-                        "composite",
-                        &[
-                            (1, inputs.albedo),
-                            (2, inputs.normal),
-                            (3, inputs.depth),
-                            (4, inputs.material),
-                            (5, inputs.irradiance),
-                            (6, &dummy),
-                            (7, inputs.background.or(environment.as_ref()).unwrap_or(&dummy)),
-                            (8, inputs.background.unwrap_or(&dummy)),
-                            (9, &lut),
-                            (10, &burley),
-                            (11, &diffuse),
-                            (15, emission),
-                            (16, &dummy),
-                        ],
-                    );
-                    self.dispatch(encoder, PipelineKey::EstimateRadiance, "estimate_radiance", &g, w, h);
-                    &diffuse
-                }
-            };
-            let Some(aux) = aux.as_ref() else {
-                return Err(GpuError::DeviceLost("no trace outputs".into()));
-            };
-            let (probe_mips, probe_distance, probe_prefiltered, probe_irradiance) = match &probe_views {
-                Some((m, d, p, i)) => (m, d, p, i),
-                None => (&dummy, &dummy_r32, &dummy, &dummy),
-            };
-            let trace_views: Vec<(u32, &wgpu::TextureView)> = vec![
-                (1, inputs.depth),
-                (2, inputs.normal),
-                (3, radiance_view),
-                (4, &traced),
-                (5, inputs.irradiance),
-                (9, probe_mips),
-                (10, probe_distance),
-                (11, probe_prefiltered),
-                (12, &aux[0]),
-                (13, &aux[1]),
-                (14, &aux[2]),
-                (18, inputs.material),
-                (19, probe_irradiance),
-                (20, inputs.albedo),
-                (21, &lut),
-                (22, &burley),
-            ];
-            if let Some(hiz) = hiz_texture.as_ref() {
-                // Level 0 covers the padded power-of-two extent (padding = +∞).
-                let level_view = |l: u32| {
-                    hiz.create_view(&wgpu::TextureViewDescriptor {
-                        base_mip_level: l,
-                        mip_level_count: Some(1),
-                        ..Default::default()
-                    })
-                };
-                let v0 = level_view(0);
-                let g = self.bind("hiz_base", &[(1, inputs.depth), (2, inputs.normal), (8, &v0)]);
-                self.dispatch(encoder, PipelineKey::BuildHiz, "build_hiz", &g, hiz.width(), hiz.height());
-                for l in 1..hiz.mip_level_count() {
-                    let (src, dst) = (level_view(l - 1), level_view(l));
-                    let g = self.bind("hiz_level", &[(7, &src), (8, &dst)]);
-                    let (lw, lh) = ((hiz.width() >> l).max(1), (hiz.height() >> l).max(1));
-                    self.dispatch(encoder, PipelineKey::BuildHizLevel, "build_hiz_level", &g, lw, lh);
-                }
-                let all = view(hiz);
-                let mut views = trace_views.clone();
-                views.push((6, &all));
-                let g = self.bind("ssrt_hiz", &views);
-                let key = PipelineKey::TraceMirror { hiz: true, probe: ProbeVariant::of_flags(flags) };
-                self.dispatch(encoder, key, "trace_mirror", &g, w, h);
+        let probe_views = match probe {
+            Some(pr) => [view(&pr.mips), view(&pr.distance), view(&pr.prefiltered), view(&pr.irradiance)],
+            None => [view(&self.dummy), view(&self.dummy_r32), view(&self.dummy), view(&self.dummy)],
+        };
+        let fv = FrameViews {
+            traced: view(&inter.traced),
+            diffuse: view(&inter.diffuse),
+            ellipse_mirror: view(&inter.ellipse_mirror),
+            ellipse_background: view(&inter.ellipse_background),
+            temp: view(&inter.temp),
+            mirror_blurred: view(&inter.mirror_blurred),
+            background: [view(&inter.background_a), view(&inter.background_b)],
+            environment: inter.environment.as_ref().map(view),
+            hiz: if needs_hiz { inter.hiz.clone() } else { None },
+            fill: if hole_fill {
+                inter.hole_fill.as_ref().map(|f| FillViews {
+                    chains: [f.pyramid_color.clone(), f.pyramid_position.clone(), f.pyramid_normal.clone()],
+                    fill: view(&f.fill),
+                    fill_position: view(&f.fill_position),
+                })
             } else {
-                let g = self.bind("ssrt", &trace_views);
-                let key = PipelineKey::TraceMirror { hiz: false, probe: ProbeVariant::of_flags(flags) };
-                self.dispatch(encoder, key, "trace_mirror", &g, w, h);
-            }
-        }
-        let mirror_src: &wgpu::TextureView = match inputs.mirror {
-            Some(m) if !plan.trace_radiance => m,
-            _ => &traced,
+                None
+            },
+            aux: inter.trace_aux.as_ref().map(|a| a.each_ref().map(view)),
+            bounce: if plan.bounces > 1 { inter.bounce.as_ref().map(|b| b.each_ref().map(view)) } else { None },
+            probe: probe_views,
+            lut: view(&self.lut_texture),
+            burley: view(&self.burley_texture),
+            dummy,
         };
-        if plan.runs(Pass::Footprint) {
-            let g = self.bind(
-                "footprint",
-                &[
-                    (1, inputs.depth),
-                    (2, inputs.normal),
-                    (3, inputs.material),
-                    (4, inputs.distances.unwrap_or(&dummy)),
-                    (5, if flags & params::FLAG_TRACED_DISTANCE != 0 { &traced } else { &dummy }),
-                    (6, &ellipse_m),
-                    (7, &ellipse_b),
-                ],
-            );
-            self.dispatch(encoder, PipelineKey::Footprint, "footprint", &g, w, h);
-        }
-        let run_fill = |this: &mut Self, encoder: &mut wgpu::CommandEncoder, mirror_src: &wgpu::TextureView| {
-            if let Some((chains, fill, fill_position)) = fill_textures.as_ref() {
-                let level_views = |l: u32| {
-                    chains.each_ref().map(|t| {
-                        t.create_view(&wgpu::TextureViewDescriptor {
-                            base_mip_level: l,
-                            mip_level_count: Some(1),
-                            ..Default::default()
-                        })
-                    })
-                };
-                let [c0, p0, n0] = level_views(0);
-                let g = this.bind(
-                    "fill_pull_base",
-                    &[(1, mirror_src), (2, inputs.depth), (3, inputs.normal), (7, &c0), (8, &p0), (9, &n0)],
-                );
-                let (cw, ch) = (chains[0].width(), chains[0].height());
-                this.dispatch(encoder, PipelineKey::FillPullBase, "fill_pull_base", &g, cw, ch);
-                for l in 1..chains[0].mip_level_count() {
-                    let [cb, pb, nb] = level_views(l - 1);
-                    let [cl, pl, nl] = level_views(l);
-                    let g = this.bind("fill_pull", &[(4, &cb), (5, &pb), (6, &nb), (7, &cl), (8, &pl), (9, &nl)]);
-                    this.dispatch(encoder, PipelineKey::FillPull, "fill_pull", &g, (cw >> l).max(1), (ch >> l).max(1));
+        let frame_pass = FramePass { inputs, fv: &fv, size: Size(w, h), flags, coverage_edges };
+        // The pass table: each plan step records its dispatches, so the plan, the
+        // dispatches and their timings cannot disagree (`dispatched_passes` reports them).
+        let mut mirror = match inputs.mirror {
+            Some(_) if !plan.trace_radiance => MirrorAt::Input,
+            _ => MirrorAt::Traced,
+        };
+        let mut background = BackgroundAt::Source;
+        let mut background_blurs = 0;
+        let composites = plan.steps.iter().filter(|s| s.pass == Pass::Composite).count();
+        let mut composited = 0;
+        for step in &plan.steps {
+            let fp = &frame_pass;
+            match step.pass {
+                // Recorded by `set_probe`, once per probe.
+                Pass::ProbeDownsample | Pass::PrefilterProbe => {}
+                Pass::EstimateRadiance => {
+                    let mut r = fp.composite_resources(BackgroundAt::Source, &fv.dummy, &fv.diffuse);
+                    r.retain(|(n, _)| *n != "probe_fill_tex");
+                    r.push(("probe_fill_tex", &fv.dummy));
+                    self.record(encoder, PipelineKey::EstimateRadiance, Uniforms::Frame, &r, fp.size)?;
                 }
-                let [ca, pa, na] = chains.each_ref().map(view);
-                let g = this.bind(
-                    "fill_push",
-                    &[(2, inputs.depth), (4, &ca), (5, &pa), (6, &na), (7, fill), (8, fill_position)],
-                );
-                this.dispatch(encoder, PipelineKey::FillPush, "fill_push", &g, w, h);
+                Pass::BuildHiz => self.record_hiz(encoder, fp)?,
+                Pass::TraceMirror => self.record_trace(encoder, fp, &plan)?,
+                Pass::Footprint => {
+                    let traced_distance = flags & params::FLAG_TRACED_DISTANCE != 0;
+                    let r = [
+                        ("depth_tex", inputs.depth),
+                        ("normal_tex", inputs.normal),
+                        ("material_tex", inputs.material),
+                        ("distance_tex", inputs.distances.unwrap_or(&fv.dummy)),
+                        ("traced_tex", if traced_distance { &fv.traced } else { &fv.dummy }),
+                        ("mirror_out", &fv.ellipse_mirror),
+                        ("background_out", &fv.ellipse_background),
+                    ];
+                    self.record(encoder, PipelineKey::Footprint, Uniforms::Frame, &r, fp.size)?;
+                }
+                Pass::FillPull => self.record_fill_pull(encoder, fp, fp.mirror(mirror))?,
+                Pass::FillPush => self.record_fill_push(encoder, fp)?,
+                Pass::BlurMirrorVertical => {
+                    self.record_blur(encoder, fp, BlurPass::Vertical, true, fp.mirror(mirror), &fv.temp)?;
+                }
+                Pass::BlurMirrorHorizontal => {
+                    self.record_blur(encoder, fp, BlurPass::Horizontal, true, &fv.temp, &fv.mirror_blurred)?;
+                    mirror = MirrorAt::Blurred;
+                }
+                Pass::BlurMirrorExact2d => {
+                    self.record_blur(encoder, fp, BlurPass::Exact2d, true, fp.mirror(mirror), &fv.mirror_blurred)?;
+                    mirror = MirrorAt::Blurred;
+                }
+                Pass::BlurBackgroundVertical => {
+                    let src = fp.background(background);
+                    self.record_blur(encoder, fp, BlurPass::Vertical, false, src, &fv.temp)?;
+                }
+                Pass::BlurBackgroundHorizontal | Pass::BlurBackgroundExact2d => {
+                    let (kind, src) = match step.pass {
+                        Pass::BlurBackgroundHorizontal => (BlurPass::Horizontal, &fv.temp),
+                        _ => (BlurPass::Exact2d, fp.background(background)),
+                    };
+                    let k = background_blurs % 2;
+                    self.record_blur(encoder, fp, kind, false, src, &fv.background[k])?;
+                    background = BackgroundAt::Blurred(k);
+                    background_blurs += 1;
+                }
+                Pass::GatherBounce => {
+                    let (Some([radiance_prev, mirror_next]), Some(aux)) = (fv.bounce.as_ref(), fv.aux.as_ref()) else {
+                        return Err(GpuError::DeviceLost("no bounce textures".into()));
+                    };
+                    let r = [
+                        ("radiance_tex", radiance_prev),
+                        ("traced_out", mirror_next),
+                        ("traced_in", &fv.traced),
+                        ("hit_in", &aux[0]),
+                        ("fallback_in", &aux[1]),
+                    ];
+                    self.record(encoder, PipelineKey::GatherBounce, Uniforms::Frame, &r, fp.size)?;
+                    mirror = MirrorAt::BounceNext;
+                }
+                Pass::Composite => {
+                    composited += 1;
+                    let last = composited == composites;
+                    let out = match (last, fv.bounce.as_ref()) {
+                        (true, _) => outputs.image,
+                        (false, Some([radiance_prev, _])) => radiance_prev,
+                        (false, None) => return Err(GpuError::DeviceLost("no bounce textures".into())),
+                    };
+                    let mut r = fp.composite_resources(background, fp.mirror(mirror), out);
+                    let layers = last && outputs.layers.is_some();
+                    if let (true, Some([d, s, t])) = (last, outputs.layers) {
+                        r.extend([("diffuse_out", d), ("specular_out", s), ("transmission_out", t)]);
+                    }
+                    self.record(encoder, PipelineKey::Composite { layers }, Uniforms::Frame, &r, fp.size)?;
+                }
+                other => return Err(GpuError::Shader(format!("the GPU pipeline has no pass {other:?}"))),
             }
-        };
-        run_fill(self, encoder, mirror_src);
-        let storage = self.precision.storage();
-        let f16_accumulator = self.precision == Precision::F16Arithmetic;
-        let exact = self.settings.kernel_mode == epbr_core::settings::KernelMode::Exact2d;
-        let blur_pair = |this: &mut Self,
-                         encoder: &mut wgpu::CommandEncoder,
-                         src: &wgpu::TextureView,
-                         dst: &wgpu::TextureView,
-                         ellipse: &wgpu::TextureView,
-                         bilateral: bool| {
-            // Vertical first: see epbr_core::reference::convolve. Only the mirror blur
-            // counts off-image taps as missing coverage (as the reference).
-            let edges_missing = bilateral && coverage_edges;
-            // Only the mirror blur fills holes (the background has no bilateral weights).
-            let fill = fill_textures.as_ref().filter(|_| bilateral);
-            let hole_fill = fill.is_some();
-            let (fill_view, fill_position_view) = fill.map_or((&dummy, &dummy), |f| (&f.1, &f.2));
-            let views = |src, dst| {
-                [
-                    (1, src),
-                    (2, ellipse),
-                    (3, inputs.depth),
-                    (4, inputs.normal),
-                    (5, dst),
-                    (6, fill_view),
-                    (7, fill_position_view),
-                    (8, inputs.irradiance),
-                    (9, inputs.material),
-                ]
-            };
-            if exact {
-                let g = this.bind("blur", &views(src, dst));
-                // f16 sums over (2R+1)² taps lose ~1e-2 (measured p99.9 8.8e-3 at R = 16):
-                // the exact kernel keeps f32 accumulators in every precision.
-                let key =
-                    PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, storage, f16_accumulator: false };
-                this.dispatch(encoder, key, "blur_exact_2d", &g, w, h);
-                return;
-            }
-            let g = this.bind("blur", &views(src, &temp));
-            let key = PipelineKey::Blur {
-                horizontal: false,
-                bilateral,
-                first: true,
-                edges_missing,
-                hole_fill,
-                storage,
-                f16_accumulator,
-            };
-            this.dispatch(encoder, key, "blur_vertical", &g, w, h);
-            let g = this.bind("blur", &views(&temp, dst));
-            let key = PipelineKey::Blur {
-                horizontal: true,
-                bilateral,
-                first: false,
-                edges_missing,
-                hole_fill,
-                storage,
-                f16_accumulator,
-            };
-            this.dispatch(encoder, key, "blur_horizontal", &g, w, h);
-        };
-        let background_src: &wgpu::TextureView =
-            inputs.background.or(inputs.radiance).or(environment.as_ref()).unwrap_or(&dummy);
-        let mut background_final = background_src;
-        for k in 0..plan.background_blurs {
-            blur_pair(self, encoder, background_final, &bg[k % 2], &ellipse_b, false);
-            background_final = &bg[k % 2];
-        }
-        let fill_view = match (&aux, flags & params::FLAG_PROBE_FILL != 0) {
-            (Some(a), true) => &a[2],
-            _ => &dummy,
-        };
-        fn composite_views<'v>(
-            common: &[(u32, &'v wgpu::TextureView)],
-            mirror: &'v wgpu::TextureView,
-            out: &'v wgpu::TextureView,
-        ) -> Vec<(u32, &'v wgpu::TextureView)> {
-            let mut v = common.to_vec();
-            v.extend([(6, mirror), (11, out)]);
-            v
-        }
-        let common_views: Vec<(u32, &wgpu::TextureView)> = vec![
-            (1, inputs.albedo),
-            (2, inputs.normal),
-            (3, inputs.depth),
-            (4, inputs.material),
-            (5, inputs.irradiance),
-            (7, background_final),
-            (8, inputs.background.unwrap_or(&dummy)),
-            (9, &lut),
-            (10, &burley),
-            (15, emission),
-            (16, fill_view),
-        ];
-        // Bounce b ≥ 2 re-gathers bounce b−1's composite at the traced hits (the geometry,
-        // and so the hits, do not change), then blurs and composites again.
-        let mut mirror_now: &wgpu::TextureView = mirror_src;
-        for b in 1..=plan.bounces {
-            if b > 1 {
-                let Some([radiance_prev, mirror_next]) = bounce.as_ref() else {
-                    return Err(GpuError::DeviceLost("no bounce textures".into()));
-                };
-                let Some(a) = aux.as_ref() else {
-                    return Err(GpuError::DeviceLost("no trace outputs".into()));
-                };
-                let g = self.bind(
-                    "gather_bounce",
-                    &[(3, radiance_prev), (4, mirror_next), (15, &traced), (16, &a[0]), (17, &a[1])],
-                );
-                self.dispatch(encoder, PipelineKey::GatherBounce, "gather_bounce", &g, w, h);
-                mirror_now = mirror_next;
-                run_fill(self, encoder, mirror_now);
-            }
-            let mirror_final: &wgpu::TextureView = if plan.blur_mirror {
-                blur_pair(self, encoder, mirror_now, &mirror_blurred, &ellipse_m, true);
-                &mirror_blurred
-            } else {
-                mirror_now
-            };
-            if b < plan.bounces {
-                let Some([radiance_prev, _]) = bounce.as_ref() else {
-                    return Err(GpuError::DeviceLost("no bounce textures".into()));
-                };
-                let g = self.bind("composite", &composite_views(&common_views, mirror_final, radiance_prev));
-                self.dispatch(encoder, PipelineKey::Composite { layers: false }, "composite", &g, w, h);
-                continue;
-            }
-            let mut views = composite_views(&common_views, mirror_final, outputs.image);
-            let layers = outputs.layers.is_some();
-            if let Some([d, s, t]) = outputs.layers {
-                views.extend([(12, d), (13, s), (14, t)]);
-            }
-            let g = self.bind(if layers { "composite_layers" } else { "composite" }, &views);
-            self.dispatch(encoder, PipelineKey::Composite { layers }, "composite", &g, w, h);
         }
         if let Some(t) = &self.timestamps {
             let n = self.dispatched.len().min(MAX_PASSES as usize) as u32 * 2;
@@ -1599,6 +1493,174 @@ impl Compositor {
             encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.readback, 0, n as u64 * 8);
         }
         Ok(())
+    }
+
+    /// `Pass::BuildHiz`: the min-depth pyramid, one dispatch per level. Level 0 covers the
+    /// padded power-of-two extent (padding = +∞).
+    fn record_hiz(&mut self, encoder: &mut wgpu::CommandEncoder, fp: &FramePass) -> Result<()> {
+        let Some(hiz) = fp.fv.hiz.as_ref() else {
+            return Err(GpuError::DeviceLost("no hi-z pyramid".into()));
+        };
+        let v0 = mip_view(hiz, 0);
+        let r = [("depth_tex", fp.inputs.depth), ("normal_tex", fp.inputs.normal), ("hiz_dst", &v0)];
+        self.record(encoder, PipelineKey::BuildHiz, Uniforms::Frame, &r, Size(hiz.width(), hiz.height()))?;
+        for l in 1..hiz.mip_level_count() {
+            let (src, dst) = (mip_view(hiz, l - 1), mip_view(hiz, l));
+            let size = Size((hiz.width() >> l).max(1), (hiz.height() >> l).max(1));
+            self.record(
+                encoder,
+                PipelineKey::BuildHizLevel,
+                Uniforms::Frame,
+                &[("hiz_src", &src), ("hiz_dst", &dst)],
+                size,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// `Pass::TraceMirror`: SSRT of the mirror direction over the given radiance, else the
+    /// diffuse estimate (a distance-only trace reads no radiance).
+    fn record_trace(&mut self, encoder: &mut wgpu::CommandEncoder, fp: &FramePass, plan: &Plan) -> Result<()> {
+        let (inputs, fv) = (fp.inputs, fp.fv);
+        let radiance = match (inputs.radiance, plan.trace_radiance) {
+            (Some(r), _) => r,
+            (None, false) => inputs.mirror.unwrap_or(&fv.dummy),
+            (None, true) => &fv.diffuse,
+        };
+        let Some(aux) = fv.aux.as_ref() else {
+            return Err(GpuError::DeviceLost("no trace outputs".into()));
+        };
+        let all_hiz = fv.hiz.as_ref().map(view);
+        let mut r = vec![
+            ("depth_tex", inputs.depth),
+            ("normal_tex", inputs.normal),
+            ("radiance_tex", radiance),
+            ("traced_out", &fv.traced),
+            ("irradiance_tex", inputs.irradiance),
+            ("probe_mips", &fv.probe[0]),
+            ("probe_distance_tex", &fv.probe[1]),
+            ("probe_prefiltered", &fv.probe[2]),
+            ("probe_irradiance", &fv.probe[3]),
+            ("hit_out", &aux[0]),
+            ("fallback_out", &aux[1]),
+            ("fill_out", &aux[2]),
+            ("material_tex", inputs.material),
+            ("albedo_tex", inputs.albedo),
+            ("lut_tex", &fv.lut),
+            ("burley_tex", &fv.burley),
+        ];
+        if let Some(all) = all_hiz.as_ref() {
+            r.push(("hiz_tex", all));
+        }
+        let key = PipelineKey::TraceMirror { hiz: all_hiz.is_some(), probe: ProbeVariant::of_flags(fp.flags) };
+        self.record(encoder, key, Uniforms::Frame, &r, fp.size)
+    }
+
+    /// `Pass::FillPull`: the farther-surface pyramid of `mirror`, one dispatch per level.
+    fn record_fill_pull(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        fp: &FramePass,
+        mirror: &wgpu::TextureView,
+    ) -> Result<()> {
+        let Some(fill) = fp.fv.fill.as_ref() else {
+            return Err(GpuError::DeviceLost("no hole-fill textures".into()));
+        };
+        let level_views = |l: u32| fill.chains.each_ref().map(|t| mip_view(t, l));
+        let [c0, p0, n0] = level_views(0);
+        let r = [
+            ("mirror_tex", mirror),
+            ("depth_tex", fp.inputs.depth),
+            ("normal_tex", fp.inputs.normal),
+            ("out_color", &c0),
+            ("out_position", &p0),
+            ("out_normal", &n0),
+        ];
+        let (cw, ch) = (fill.chains[0].width(), fill.chains[0].height());
+        self.record(encoder, PipelineKey::FillPullBase, Uniforms::Frame, &r, Size(cw, ch))?;
+        for l in 1..fill.chains[0].mip_level_count() {
+            let [cb, pb, nb] = level_views(l - 1);
+            let [cl, pl, nl] = level_views(l);
+            let r = [
+                ("pyramid_color", &cb),
+                ("pyramid_position", &pb),
+                ("pyramid_normal", &nb),
+                ("out_color", &cl),
+                ("out_position", &pl),
+                ("out_normal", &nl),
+            ];
+            let size = Size((cw >> l).max(1), (ch >> l).max(1));
+            self.record(encoder, PipelineKey::FillPull, Uniforms::Frame, &r, size)?;
+        }
+        Ok(())
+    }
+
+    /// `Pass::FillPush`: each pixel's estimate of the surface hidden behind it.
+    fn record_fill_push(&mut self, encoder: &mut wgpu::CommandEncoder, fp: &FramePass) -> Result<()> {
+        let Some(fill) = fp.fv.fill.as_ref() else {
+            return Err(GpuError::DeviceLost("no hole-fill textures".into()));
+        };
+        let [ca, pa, na] = fill.chains.each_ref().map(view);
+        let r = [
+            ("depth_tex", fp.inputs.depth),
+            ("pyramid_color", &ca),
+            ("pyramid_position", &pa),
+            ("pyramid_normal", &na),
+            ("out_color", &fill.fill),
+            ("out_position", &fill.fill_position),
+        ];
+        self.record(encoder, PipelineKey::FillPush, Uniforms::Frame, &r, fp.size)
+    }
+
+    /// One blur pass of the mirror (`bilateral`: depth/normal weights, coverage edges and
+    /// hole fill) or of the background layer, `src` → `dst`.
+    fn record_blur(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        fp: &FramePass,
+        kind: BlurPass,
+        bilateral: bool,
+        src: &wgpu::TextureView,
+        dst: &wgpu::TextureView,
+    ) -> Result<()> {
+        let fv = fp.fv;
+        // Only the mirror blur counts off-image taps as missing coverage (as the
+        // reference), and only it fills holes (the background has no bilateral weights).
+        let edges_missing = bilateral && fp.coverage_edges;
+        let fill = fv.fill.as_ref().filter(|_| bilateral);
+        let hole_fill = fill.is_some();
+        let (fill_view, fill_position_view) = fill.map_or((&fv.dummy, &fv.dummy), |f| (&f.fill, &f.fill_position));
+        let r = [
+            ("src_tex", src),
+            ("ellipse_tex", if bilateral { &fv.ellipse_mirror } else { &fv.ellipse_background }),
+            ("depth_tex", fp.inputs.depth),
+            ("normal_tex", fp.inputs.normal),
+            ("dst", dst),
+            ("fill_tex", fill_view),
+            ("fill_position_tex", fill_position_view),
+            ("irradiance_tex", fp.inputs.irradiance),
+            ("material_tex", fp.inputs.material),
+        ];
+        let storage = self.precision.storage();
+        let f16_accumulator = self.precision == Precision::F16Arithmetic;
+        let key = match kind {
+            // f16 sums over (2R+1)² taps lose ~1e-2 (measured p99.9 8.8e-3 at R = 16): the
+            // exact kernel keeps f32 accumulators in every precision.
+            BlurPass::Exact2d => {
+                PipelineKey::BlurExact { bilateral, edges_missing, hole_fill, storage, f16_accumulator: false }
+            }
+            BlurPass::Vertical | BlurPass::Horizontal => PipelineKey::Blur {
+                horizontal: matches!(kind, BlurPass::Horizontal),
+                bilateral,
+                // Vertical runs first: see epbr_core::reference::convolve.
+                first: matches!(kind, BlurPass::Vertical),
+                edges_missing,
+                hole_fill,
+                storage,
+                f16_accumulator,
+            },
+        };
+        self.record(encoder, key, Uniforms::Frame, &r, fp.size)
     }
 
     /// GPU time per pass of the last submitted frame (waits for the GPU). Empty when the

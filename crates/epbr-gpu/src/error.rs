@@ -44,6 +44,27 @@ pub enum GpuError {
     /// An input the plan needs was not given.
     #[error("missing input texture: {0}")]
     MissingInput(&'static str),
+    /// A shader could not be reflected, or a pass binds what its shader does not declare
+    /// (a defect of the pipeline, not of the input).
+    #[error("shader binding: {0}")]
+    Shader(String),
+    /// The GPU could not allocate what a frame needs.
+    #[error("the GPU is out of memory allocating {what} ({bytes} bytes): use a smaller image or f16 precision")]
+    OutOfMemory {
+        /// What was being allocated.
+        what: &'static str,
+        /// Bytes the compositor needed for it.
+        bytes: u64,
+    },
+    /// wgpu rejected an operation (caught by an error scope instead of the device's
+    /// uncaptured-error handler).
+    #[error("GPU validation failed during {during}: {message}")]
+    Validation {
+        /// The compositor operation.
+        during: &'static str,
+        /// What wgpu said.
+        message: String,
+    },
     /// A core error (settings, input).
     #[error(transparent)]
     Core(#[from] epbr_core::Error),

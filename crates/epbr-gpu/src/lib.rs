@@ -22,6 +22,7 @@ mod compositor;
 pub mod context;
 mod error;
 pub mod params;
+pub mod reflect;
 pub mod shaders;
 
 pub use compositor::{Compositor, Frame, FrameInputs, FrameOutputs, PassTiming, Precision, ProbeInput, ProbeLayout};
