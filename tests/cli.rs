@@ -452,3 +452,33 @@ fn multi_layer_exr_is_a_scene() {
     let info = epbr().args(["info", file.to_str().expect("utf8")]).output().expect("run");
     assert!(String::from_utf8_lossy(&info.stdout).contains("layer 'albedo'"));
 }
+
+/// A frame the GPU cannot hold (wider than the adapter's texture limit) fails with the
+/// limit named, a non-zero exit, no new file, and an existing output left as it was even
+/// with `--force`. Needs the GPU backend: without an adapter it fails the test under
+/// `EPBR_REQUIRE_GPU=1` (CI) and is skipped otherwise.
+#[test]
+fn gpu_limits_fail_cleanly_and_leave_nothing() {
+    let limit = match epbr_gpu::Context::headless() {
+        Ok(ctx) => ctx.device.limits().max_texture_dimension_2d,
+        Err(e) if std::env::var("EPBR_REQUIRE_GPU").is_ok_and(|v| v == "1") => panic!("EPBR_REQUIRE_GPU=1 but {e}"),
+        Err(e) => {
+            eprintln!("skipping: {e}");
+            return;
+        }
+    };
+    let tmp = tempfile::tempdir().expect("tmp");
+    let t = tmp.path();
+    let scene = epbr_core::synthetic::scene(limit as usize + 1, 1);
+    let dir = t.join("wide");
+    epbr_core::io::write_folder(&dir, &scene.camera, &scene.channels).expect("write folder");
+    let out = t.join("out.exr");
+    let o = out.to_str().expect("utf8");
+    let d = dir.to_str().expect("utf8");
+    let e = fails(&["composite", d, "-o", o, "--backend", "gpu"], t);
+    assert!(e.contains(&format!("image width is {}", limit + 1)) && e.contains(&limit.to_string()), "{e}");
+    std::fs::write(&out, b"keep me").expect("write");
+    let e = fails(&["composite", d, "-o", o, "--backend", "gpu", "--force"], t);
+    assert!(e.contains("limit"), "{e}");
+    assert_eq!(std::fs::read(&out).expect("read"), b"keep me", "a failed run must not touch the output");
+}

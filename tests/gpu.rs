@@ -785,3 +785,105 @@ fn probe_passes_match_reference() {
     println!("cube import: {exact}/{} texels exact", gpu.len());
     assert!(exact as f64 >= 0.99 * gpu.len() as f64, "{exact}/{} texels", gpu.len());
 }
+
+/// A lost device becomes `GpuError::DeviceLost` from every call of the headless context,
+/// including a frame prepared before the loss (whose encode then meets invalid resources:
+/// without the compositor's error scopes wgpu's default handler panicked there).
+#[test]
+fn a_lost_device_is_a_typed_error() {
+    if context().is_none() {
+        return;
+    }
+    let ctx = Context::headless().expect("a second device");
+    let scene = epbr_core::synthetic::scene(16, 12);
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    let prepared = epbr_gpu::context::PreparedFrame::new(&ctx, &scene).expect("upload");
+    prepared.run(&ctx, &mut compositor, true).expect("a frame before the loss");
+    ctx.device.destroy();
+    let lost = |r: Result<(), epbr_gpu::GpuError>, what: &str| match r {
+        Err(epbr_gpu::GpuError::DeviceLost(why)) => assert!(why.contains("Destroyed"), "{what}: {why}"),
+        other => panic!("{what}: {other:?}"),
+    };
+    lost(prepared.run(&ctx, &mut compositor, true).map(|_| ()), "a prepared frame");
+    lost(prepared.layers(&ctx).map(|_| ()), "its download");
+    lost(epbr_gpu::context::composite_with(&ctx, &mut compositor, &scene).map(|_| ()), "a new frame");
+    let mut fresh = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    lost(epbr_gpu::context::composite_with(&ctx, &mut fresh, &scene).map(|_| ()), "a new compositor");
+}
+
+/// What the adapter cannot hold is a typed error, not a panic: a frame wider than the
+/// device's texture limit, a readback larger than its buffer limit (a device asked for
+/// small limits reaches both with small inputs), and a probe whose mip chain is larger
+/// than one allocation may be (lavapipe allocates at most 2 GiB at once; a 4096² cube
+/// resamples to a 16384×8192 RGBA32F chain of 2.7 GiB).
+#[test]
+fn allocations_too_large_for_the_adapter_are_typed_errors() {
+    let Some(shared) = context() else { return };
+    let small = Context::headless_with_limits(|adapter| wgpu::Limits {
+        max_texture_dimension_2d: 64,
+        max_buffer_size: 32 * 1024,
+        max_storage_buffer_binding_size: 32 * 1024,
+        max_uniform_buffer_binding_size: 16 * 1024,
+        ..wgpu::Limits::default().using_resolution(adapter.clone())
+    })
+    .expect("a device with small limits");
+    let mut compositor =
+        epbr_gpu::Compositor::new(&small.device, &small.queue, Settings::default()).expect("compositor");
+    match epbr_gpu::context::composite_with(&small, &mut compositor, &epbr_core::synthetic::scene(96, 48)) {
+        Err(epbr_gpu::GpuError::LimitsExceeded { what, value: 96, limit: 64 }) => assert_eq!(what, "image width"),
+        other => panic!("96×48 on a 64-texel device: {:?}", other.map(|_| ())),
+    }
+    // 64×48 fits the textures; its 48 KiB readback does not fit 32 KiB buffers.
+    match epbr_gpu::context::composite_with(&small, &mut compositor, &epbr_core::synthetic::scene(64, 48)) {
+        Err(epbr_gpu::GpuError::LimitsExceeded { what, value, limit }) => {
+            assert_eq!((what, value, limit), ("readback buffer bytes", 64 * 16 * 48, 32 * 1024));
+        }
+        other => panic!("64×48 readback: {:?}", other.map(|_| ())),
+    }
+    // Still usable after both.
+    let fits = epbr_gpu::context::composite_with(&small, &mut compositor, &epbr_core::synthetic::scene(16, 12));
+    assert!(fits.is_ok(), "{:?}", fits.err());
+
+    let ctx = shared;
+    let cube = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("a 4096² cube probe"),
+        size: wgpu::Extent3d { width: 4096, height: 4096, depth_or_array_layers: 6 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::R16Float,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING,
+        view_formats: &[],
+    });
+    let cube_view = cube.create_view(&wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::Cube),
+        ..Default::default()
+    });
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    let result = compositor.set_probe(
+        &mut encoder,
+        &epbr_gpu::ProbeInput {
+            radiance: &cube_view,
+            distance: None,
+            max_distance: 0.0,
+            layout: epbr_gpu::ProbeLayout::Cube,
+            position: Vec3::ZERO,
+            to_world: glam::Mat3::IDENTITY,
+        },
+    );
+    match result {
+        Err(epbr_gpu::GpuError::OutOfMemory { what: "probe", bytes }) => {
+            assert!(bytes > 2 << 30, "{bytes}");
+            assert!(compositor.probe_textures().is_none(), "no probe is installed");
+            assert!(compositor.dispatched().is_empty(), "nothing was recorded");
+        }
+        // A GPU with more memory per allocation holds it.
+        Ok(()) if !ctx.software => {}
+        other => panic!("4096² cube probe on {}: {other:?}", ctx.adapter),
+    }
+    ctx.queue.submit([encoder.finish()]);
+    drop((cube_view, cube));
+    let after = epbr_gpu::context::composite_with(ctx, &mut compositor, &epbr_core::synthetic::scene(16, 12));
+    assert!(after.is_ok(), "the compositor works after a failed probe: {:?}", after.err());
+}

@@ -106,6 +106,8 @@ struct Measurement {
     scene: String,
     wall_ms: f64,
     gpu_ms: Option<f64>,
+    /// Standard error of the reported time (GPU where timed, else wall), ms.
+    ms_se: f64,
     passes: Vec<(String, f64)>,
     psnr_vs_reference: f64,
     psnr_vs_beauty: Option<f64>,
@@ -120,6 +122,8 @@ struct Summary {
     knob: &'static str,
     traced: bool,
     ms: f64,
+    /// Standard error of `ms` (the mean over scenes of per-scene medians), ms.
+    ms_se: f64,
     psnr_vs_reference: f64,
     psnr_vs_beauty: Option<f64>,
     flip_mean: Option<f32>,
@@ -156,66 +160,168 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// Median wall ms, median GPU ms (hardware adapters), median per-pass ms, the image.
-type Timing = (f64, Option<f64>, Vec<(String, f64)>, Vec<Vec3>);
+/// One variant's timing on one scene over its timed runs.
+struct Timing {
+    /// Median wall ms a frame.
+    wall_ms: f64,
+    /// Standard error of that median, ms (see [`median_error`]).
+    wall_se: f64,
+    /// Median GPU ms (hardware adapters' timestamps), with its standard error.
+    gpu_ms: Option<(f64, f64)>,
+    /// Median ms of each pass.
+    passes: Vec<(String, f64)>,
+    /// The image of the last run.
+    image: Vec<Vec3>,
+}
 
-/// Time `repeats` runs after a warm-up.
-fn measure(timer: &Timer, scene: &Scene, v: &Variant, repeats: usize) -> Result<Timing> {
-    match timer {
-        Timer::Cpu => {
-            let mut times = Vec::new();
-            let mut image = Vec::new();
-            let mut runs = repeats;
-            let mut k = 0;
-            while k <= runs {
+impl Timing {
+    /// The frame time the study reports (GPU time where the adapter times passes) and
+    /// its standard error.
+    fn ms(&self) -> (f64, f64) {
+        self.gpu_ms.unwrap_or((self.wall_ms, self.wall_se))
+    }
+}
+
+/// The standard error of the median of `runs` timings: 1.2533·σ/√n, with σ = 1.4826·MAD
+/// (the normal-consistent median absolute deviation, robust to the odd descheduled run).
+/// A single run gets 10 % of its value: it says nothing of its own spread.
+fn median_error(runs: &[f64]) -> f64 {
+    let mut v = runs.to_vec();
+    let m = median(&mut v);
+    if runs.len() < 2 {
+        return 0.1 * m;
+    }
+    let mut dev: Vec<f64> = runs.iter().map(|t| (t - m).abs()).collect();
+    let sigma = 1.4826 * median(&mut dev);
+    1.2533 * sigma / (runs.len() as f64).sqrt()
+}
+
+/// A variant set up on a scene, ready to run repeatedly.
+enum Runner {
+    Cpu { scene: Box<Scene>, settings: Box<Settings> },
+    Gpu { compositor: Box<epbr_gpu::Compositor>, frame: Box<epbr_gpu::context::PreparedFrame> },
+}
+
+/// What one run measured: wall ms, per-pass GPU ms.
+type Run = (f64, Vec<(&'static str, f64)>);
+
+impl Runner {
+    fn new(timer: &Timer, scene: &Scene, v: &Variant) -> Result<Self> {
+        Ok(match timer {
+            Timer::Cpu => Runner::Cpu { scene: Box::new(scene.clone()), settings: Box::new(v.settings) },
+            Timer::Gpu(ctx) => Runner::Gpu {
+                compositor: Box::new(epbr_gpu::Compositor::with_precision(
+                    &ctx.device,
+                    &ctx.queue,
+                    v.settings,
+                    v.precision,
+                )?),
+                frame: Box::new(epbr_gpu::context::PreparedFrame::new(ctx, scene)?),
+            },
+        })
+    }
+
+    /// One frame; the CPU runner returns its image, the GPU one leaves it on the device.
+    fn run(&mut self, timer: &Timer) -> Result<(Run, Option<Vec<Vec3>>)> {
+        match (self, timer) {
+            (Runner::Cpu { scene, settings }, _) => {
                 let t = Instant::now();
-                let out = epbr_core::reference::composite_scene(scene, &v.settings)?;
-                let ms = t.elapsed().as_secs_f64() * 1e3;
-                if k == 0 && ms > SLOW_MS {
-                    runs = 1;
-                }
-                if k > 0 {
-                    times.push(ms);
-                }
-                image = out.layers.image;
-                k += 1;
+                let out = epbr_core::reference::composite_scene(scene, settings)?;
+                Ok(((t.elapsed().as_secs_f64() * 1e3, Vec::new()), Some(out.layers.image)))
             }
-            Ok((median(&mut times), None, Vec::new(), image))
-        }
-        Timer::Gpu(ctx) => {
-            let mut compositor =
-                epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, v.settings, v.precision)?;
-            let frame = epbr_gpu::context::PreparedFrame::new(ctx, scene)?;
-            let mut walls = Vec::new();
-            let mut per_pass: BTreeMap<(usize, String), Vec<f64>> = BTreeMap::new();
-            let mut gpu_totals = Vec::new();
-            let mut runs = repeats;
-            for k in 0.. {
-                if k > runs {
-                    break;
-                }
-                let (wall, timings) = frame.run(ctx, &mut compositor, false)?;
-                if k == 0 {
-                    // Slow configurations (seconds a frame) are timed once after warm-up.
-                    if wall > SLOW_MS {
-                        runs = 1;
-                    }
-                    continue;
-                }
-                walls.push(wall);
-                if !timings.is_empty() {
-                    gpu_totals.push(timings.iter().map(|t| t.ms).sum());
-                }
-                for (i, t) in timings.iter().enumerate() {
-                    per_pass.entry((i, t.pass.to_string())).or_default().push(t.ms);
-                }
+            (Runner::Gpu { compositor, frame }, Timer::Gpu(ctx)) => {
+                let (wall, timings) = frame.run(ctx, compositor, false)?;
+                Ok(((wall, timings.iter().map(|t| (t.pass, t.ms)).collect()), None))
             }
-            let passes = per_pass.into_iter().map(|((_, n), mut v)| (n, median(&mut v))).collect();
-            // Software adapters' timestamps do not time passes: report wall time only.
-            let gpu = (!gpu_totals.is_empty() && !ctx.software).then(|| median(&mut gpu_totals));
-            Ok((median(&mut walls), gpu, passes, frame.layers(ctx)?.image))
+            (Runner::Gpu { .. }, Timer::Cpu) => bail!("a GPU runner needs the GPU timer"),
         }
     }
+
+    fn image(&self, timer: &Timer, last: Option<Vec<Vec3>>) -> Result<Vec<Vec3>> {
+        match (self, timer, last) {
+            (_, _, Some(image)) => Ok(image),
+            (Runner::Gpu { frame, .. }, Timer::Gpu(ctx), None) => Ok(frame.layers(ctx)?.image),
+            _ => bail!("no image was produced"),
+        }
+    }
+}
+
+/// Time every `(scene, variant)` job: one warm-up each, then `repeats` rounds in which
+/// every job runs once, in turn. Interleaving spreads the machine's drift (clocks,
+/// caches, other load) over all variants instead of charging it to whichever ran during
+/// it. A job whose warm-up is slower than [`SLOW_MS`] is timed once.
+fn measure_interleaved(timer: &Timer, jobs: &[(&Scene, &Variant)], repeats: usize) -> Result<Vec<Timing>> {
+    let mut runners = Vec::with_capacity(jobs.len());
+    let mut runs = Vec::with_capacity(jobs.len());
+    let mut last = Vec::with_capacity(jobs.len());
+    for (scene, v) in jobs {
+        let mut r = Runner::new(timer, scene, v)?;
+        let ((warm, _), image) = r.run(timer)?;
+        runs.push(if warm > SLOW_MS { 1 } else { repeats.max(1) });
+        last.push(image);
+        runners.push(r);
+    }
+    let mut walls: Vec<Vec<f64>> = vec![Vec::new(); jobs.len()];
+    let mut gpu_totals: Vec<Vec<f64>> = vec![Vec::new(); jobs.len()];
+    let mut per_pass: Vec<BTreeMap<(usize, String), Vec<f64>>> = vec![BTreeMap::new(); jobs.len()];
+    for round in 0..runs.iter().copied().max().unwrap_or(0) {
+        for (k, r) in runners.iter_mut().enumerate() {
+            if round >= runs[k] {
+                continue;
+            }
+            let ((wall, timings), image) = r.run(timer)?;
+            walls[k].push(wall);
+            if !timings.is_empty() {
+                gpu_totals[k].push(timings.iter().map(|t| t.1).sum());
+            }
+            for (i, (pass, ms)) in timings.iter().enumerate() {
+                per_pass[k].entry((i, pass.to_string())).or_default().push(*ms);
+            }
+            if image.is_some() {
+                last[k] = image;
+            }
+        }
+    }
+    let software = matches!(timer, Timer::Gpu(c) if c.software);
+    let mut out = Vec::with_capacity(jobs.len());
+    for (k, r) in runners.iter().enumerate() {
+        let passes = std::mem::take(&mut per_pass[k]).into_iter().map(|((_, n), mut v)| (n, median(&mut v))).collect();
+        // Software adapters' timestamps do not time passes: report wall time only.
+        let gpu = (!gpu_totals[k].is_empty() && !software)
+            .then(|| (median(&mut gpu_totals[k].clone()), median_error(&gpu_totals[k])));
+        out.push(Timing {
+            wall_ms: median(&mut walls[k].clone()),
+            wall_se: median_error(&walls[k]),
+            gpu_ms: gpu,
+            passes,
+            image: r.image(timer, last[k].take())?,
+        });
+    }
+    Ok(out)
+}
+
+/// Time one variant on one scene (see [`measure_interleaved`]).
+fn measure(timer: &Timer, scene: &Scene, v: &Variant, repeats: usize) -> Result<Timing> {
+    measure_interleaved(timer, &[(scene, v)], repeats)?.pop().ok_or_else(|| anyhow::anyhow!("no timing"))
+}
+
+/// The one exact reference every variant is scored against: each knob the study sweeps
+/// set past the largest value any variant uses (exact 2D kernel, f32 on the CPU, 128²
+/// split-sum tables of 8192 samples, 512 SSRT steps at a 1 px stride, 512 probe-march
+/// steps with 8 refinements, 4 bounces). No variant, the `reference` preset included,
+/// shares its settings, so none is on the front by construction.
+fn exact_reference() -> Settings {
+    let mut s = Quality::Reference.settings();
+    s.kernel_mode = KernelMode::Exact2d;
+    s.lut.size = 128;
+    s.lut.samples = 8192;
+    s.ssrt.max_steps = 512;
+    s.ssrt.stride_px = 1.0;
+    s.probe.march_steps = 512;
+    s.probe.refine_steps = 8;
+    s.ssrt.refine_steps = 8;
+    s.ssrt.bounces = 4;
+    s
 }
 
 /// Presets, then sweeps of one knob at a time around the balanced preset (f16 layers).
@@ -465,18 +571,19 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     let scenes = load_scenes(&scenes_dir, args.quick)?;
     eprintln!("bench on {}: {} scenes from {}", timer.adapter(), scenes.len(), scenes_dir.display());
 
-    // Exact CPU references (approximation error), given and traced mirror.
-    let reference = Quality::Reference.settings();
+    // One fixed exact CPU reference per scene (approximation error), given and traced.
+    let reference = exact_reference();
     let mut refs = Vec::new();
     for s in &scenes {
         let given = epbr_core::reference::composite_scene(&s.scene, &reference)?.layers.image;
         let traced = epbr_core::reference::composite_scene(&without_mirror(&s.scene), &reference)?.layers.image;
         refs.push((given, traced));
     }
+    eprintln!("  exact references done ({:.0} s)", started.elapsed().as_secs_f64());
 
     // f16 shader arithmetic only where the device has it (and only on the GPU).
     let has_f16 = matches!(&timer, Timer::Gpu(c) if c.device.features().contains(epbr_gpu::wgpu::Features::SHADER_F16));
-    let mut measurements = Vec::new();
+    let mut chosen = Vec::new();
     for v in variants(args.quick) {
         if args.quick
             && v.settings.kernel_mode == KernelMode::Exact2d
@@ -489,29 +596,46 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             eprintln!("  {:28} skipped: no SHADER_F16 on this device", v.label);
             continue;
         }
-        for (s, (ref_given, ref_traced)) in scenes.iter().zip(&refs) {
-            let mut scene = if v.traced { without_mirror(&s.scene) } else { s.scene.clone() };
-            v.probe.apply(&mut scene);
-            let (wall_ms, gpu_ms, passes, image) = measure(&timer, &scene, &v, repeats)?;
+        chosen.push(v);
+    }
+    // Per scene, every variant's runs are interleaved.
+    let mut by_scene = Vec::new();
+    for s in &scenes {
+        let inputs: Vec<Scene> = chosen
+            .iter()
+            .map(|v| {
+                let mut scene = if v.traced { without_mirror(&s.scene) } else { s.scene.clone() };
+                v.probe.apply(&mut scene);
+                scene
+            })
+            .collect();
+        let jobs: Vec<(&Scene, &Variant)> = inputs.iter().zip(&chosen).collect();
+        by_scene.push(measure_interleaved(&timer, &jobs, repeats)?);
+        eprintln!("  {:28} done ({:.0} s)", s.name, started.elapsed().as_secs_f64());
+    }
+    let mut measurements = Vec::new();
+    for (vi, v) in chosen.iter().enumerate() {
+        for ((s, (ref_given, ref_traced)), timings) in scenes.iter().zip(&refs).zip(&by_scene) {
+            let t = &timings[vi];
             let k = s.beauty.as_deref().map_or(1.0, tonemap_scale);
             let reference_image = if v.traced { ref_traced } else { ref_given };
-            let (w, h) = (scene.channels.width, scene.channels.height);
-            let flip = s.beauty.as_deref().map(|b| flip_tonemapped(&image, b, w, h));
+            let (w, h) = (s.scene.channels.width, s.scene.channels.height);
+            let flip = s.beauty.as_deref().map(|b| flip_tonemapped(&t.image, b, w, h));
             measurements.push(Measurement {
                 variant: v.label.clone(),
                 knob: v.knob,
                 traced: v.traced,
                 scene: s.name.clone(),
-                wall_ms,
-                gpu_ms,
-                passes,
-                psnr_vs_reference: tm_psnr(&image, reference_image, k),
-                psnr_vs_beauty: s.beauty.as_deref().map(|b| tm_psnr(&image, b, k)),
+                wall_ms: t.wall_ms,
+                gpu_ms: t.gpu_ms.map(|g| g.0),
+                ms_se: t.ms().1,
+                passes: t.passes.clone(),
+                psnr_vs_reference: tm_psnr(&t.image, reference_image, k),
+                psnr_vs_beauty: s.beauty.as_deref().map(|b| tm_psnr(&t.image, b, k)),
                 flip_mean: flip.map(|f| f.mean),
                 flip_p95: flip.map(|f| f.p95),
             });
         }
-        eprintln!("  {:28} done ({:.0} s)", v.label, started.elapsed().as_secs_f64());
     }
     let summaries = summarize(&measurements);
     let scaling = cost_scaling(
@@ -603,6 +727,7 @@ fn summarize(ms: &[Measurement]) -> Vec<Summary> {
                 knob: rows[0].knob,
                 traced: rows[0].traced,
                 ms: mean(&|m| m.gpu_ms.unwrap_or(m.wall_ms)),
+                ms_se: rows.iter().map(|m| m.ms_se * m.ms_se).sum::<f64>().sqrt() / n,
                 psnr_vs_reference: mean(&|m| m.psnr_vs_reference.min(100.0)),
                 psnr_vs_beauty: (!beauty.is_empty()).then(|| beauty.iter().sum::<f64>() / beauty.len() as f64),
                 flip_mean: (!flip.is_empty()).then(|| flip.iter().sum::<f32>() / flip.len() as f32),
@@ -612,18 +737,20 @@ fn summarize(ms: &[Measurement]) -> Vec<Summary> {
         .collect();
     // Pareto front over (time ↓, approximation PSNR vs the exact reference ↑), among
     // variants on the same input (traced SSRT variants solve a harder problem and form
-    // their own front). Timing noise of repeated runs is a few percent, so a variant is
-    // dominated only by one at most as slow and as accurate that is faster by more than
-    // 5% or more accurate by more than 0.05 dB.
+    // their own front). Times are medians of interleaved runs with a measured standard
+    // error: two times closer than twice their combined error are a tie. A variant is
+    // dominated by one that is no slower (or tied) and no less accurate, and is either
+    // faster beyond the tie or more accurate by more than 0.05 dB.
     let score = |s: &Summary| s.psnr_vs_reference;
     for i in 0..out.len() {
         let traced = out[i].traced;
         let dominated = out.iter().enumerate().any(|(j, o)| {
+            let tie = 2.0 * (o.ms_se * o.ms_se + out[i].ms_se * out[i].ms_se).sqrt();
             j != i
                 && o.traced == traced
-                && o.ms <= out[i].ms
+                && o.ms <= out[i].ms + tie
                 && score(o) >= score(&out[i])
-                && (o.ms < 0.95 * out[i].ms || score(o) > score(&out[i]) + 0.05)
+                && (o.ms < out[i].ms - tie || score(o) > score(&out[i]) + 0.05)
         });
         out[i].pareto = !dominated;
     }
@@ -662,9 +789,10 @@ fn cost_scaling(timer: &Timer, mps: Vec<f32>, repeats: usize) -> Result<Vec<Scal
             traced: false,
             probe: ProbeUse::Keep,
         };
-        let (wall, gpu, passes, _) = measure(timer, &scene, &v, repeats)?;
+        let t = measure(timer, &scene, &v, repeats)?;
         let real_mp = (w * h) as f64 / 1e6;
-        let ms = gpu.unwrap_or(wall);
+        let (ms, _) = t.ms();
+        let passes = t.passes;
         // Bytes: the compositor's own textures plus the uploaded inputs (9 Rgba32Float).
         let inputs = (w * h) as u64 * 16 * 9;
         let own = match timer {
@@ -727,10 +855,11 @@ fn roughness_bands(
     let mut count = [0usize; 4];
     let (mut t_sep, mut t_exact) = (0.0, 0.0);
     for (s, (r, _)) in scenes.iter().zip(refs) {
-        let (ws, gs, _, a) = measure(timer, &s.scene, &sep, repeats)?;
-        let (we, ge, _, b) = measure(timer, &s.scene, &exact, repeats)?;
-        t_sep += gs.unwrap_or(ws);
-        t_exact += ge.unwrap_or(we);
+        let mut timed = measure_interleaved(timer, &[(&s.scene, &sep), (&s.scene, &exact)], repeats)?.into_iter();
+        let (Some(ts), Some(te)) = (timed.next(), timed.next()) else { bail!("no timing") };
+        t_sep += ts.ms().0;
+        t_exact += te.ms().0;
+        let (a, b) = (ts.image, te.image);
         let k = s.beauty.as_deref().map_or(1.0, tonemap_scale);
         let (ta, tb, tr) = (tonemap(&a, k), tonemap(&b, k), tonemap(r, k));
         for i in 0..r.len() {
@@ -814,7 +943,7 @@ fn plot(path: &Path, summaries: &[Summary], adapter: &str) -> Result<()> {
     let err = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("plot: {e:?}");
     root.fill(&WHITE).map_err(err)?;
     let score = |s: &Summary| s.psnr_vs_reference;
-    // The reference preset is the yardstick itself (100 dB by definition): off the chart.
+    // A variant identical to the exact reference (none in the study) would be off the chart.
     let summaries: Vec<&Summary> = summaries.iter().filter(|s| s.psnr_vs_reference < 99.0).collect();
     let xs: Vec<f64> = summaries.iter().map(|s| s.ms.max(1e-3)).collect();
     let ys: Vec<f64> = summaries.iter().map(|s| score(s)).collect();
@@ -882,16 +1011,17 @@ fn markdown(
 ) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# epbr speed–accuracy report\n");
-    let _ = writeln!(s, "- adapter: **{adapter}**\n- machine: {}\n- scenes: {}\n- {} timed runs per point after one warm-up (median; one run where the warm-up took over a second){}\n- time: GPU timestamps summed over passes on a hardware adapter; wall time per frame (encode → GPU idle) on a software adapter such as lavapipe, whose timestamps do not time individual passes (per-pass columns are then its timestamps, for what they are worth)\n",
+    let _ = writeln!(s, "- adapter: **{adapter}**\n- machine: {}\n- scenes: {}\n- {} timed runs per point after one warm-up (median; one run where the warm-up took over a second), interleaved: per scene, every variant runs once per round; ± is the standard error of the median (1.2533·1.4826·MAD/√n), and two times closer than twice their combined error are a tie on the Pareto front{}\n- accuracy: against one fixed exact CPU reference per scene (exact 2D kernel, f32, 128² tables of 8192 samples, 512 SSRT and probe-march steps, 8 refinements, 4 bounces: every swept knob past its largest value in the study), the same for every variant\n- time: GPU timestamps summed over passes on a hardware adapter; wall time per frame (encode → GPU idle) on a software adapter such as lavapipe, whose timestamps do not time individual passes (per-pass columns are then its timestamps, for what they are worth)\n",
         machine(), scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "), repeats, if quick { "; **quick** study" } else { "" });
     let _ = writeln!(s, "## Presets and knobs (means over scenes)\n");
-    let _ = writeln!(s, "| variant | ms | PSNR vs exact CPU reference | PSNR vs beauty | FLIP mean | Pareto |\n|---|---|---|---|---|---|");
+    let _ = writeln!(s, "| variant | ms | ± ms | PSNR vs exact CPU reference | PSNR vs beauty | FLIP mean | Pareto |\n|---|---|---|---|---|---|---|");
     for m in summaries {
         let _ = writeln!(
             s,
-            "| {} | {:.3} | {:.2} | {} | {} | {} |",
+            "| {} | {:.3} | {:.3} | {:.2} | {} | {} | {} |",
             m.variant,
             m.ms,
+            m.ms_se,
             m.psnr_vs_reference,
             m.psnr_vs_beauty.map_or("—".into(), |v| format!("{v:.2}")),
             m.flip_mean.map_or("—".into(), |v| format!("{v:.4}")),
@@ -956,7 +1086,7 @@ fn markdown(
     for b in &bands.bands {
         let _ = writeln!(s, "| {} | {} | {:.2} | {:.2} |", b.band, b.pixels, b.separable_psnr, b.exact_psnr);
     }
-    let _ = writeln!(s, "\n(The exact CPU reference is the `reference` preset: exact 2D kernel, 64² tables.)\n\n## Against path tracing (balanced preset)\n\n| scene | path tracer spp / s | reference noise PSNR | ours PSNR | equal-error spp | path tracer s at that spp | ours ms | time ratio |\n|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "\n(The exact CPU reference: see the top of this report; the same for every row.)\n\n## Against path tracing (balanced preset)\n\n| scene | path tracer spp / s | reference noise PSNR | ours PSNR | equal-error spp | path tracer s at that spp | ours ms | time ratio |\n|---|---|---|---|---|---|---|---|");
     for p in pt {
         let _ = writeln!(
             s,
@@ -975,4 +1105,52 @@ fn markdown(
     let _ = writeln!(s, "\nNoise variance is taken as 1/spp (from the two half-sample renders); the path tracers' times (Mitsuba 3; Blender Cycles for studio) are on 2 CPU cores (render_log.json).\n\n## Stability\n\n{} cases of the extremes matrix (roughness × n·v × metallic × transparency × radiance): {} non-finite and {} negative output pixels, {} over the linear bound; white furnace maximum {:.5} (energy-conserving Lambert), {:.4} (default: Burley retro-reflection plus an unweighted coat).",
         stability.cases, stability.non_finite, stability.negative, stability.over_bound, stability.furnace_conserving, stability.furnace_default);
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(variant: &str, ms: f64, ms_se: f64, psnr: f64) -> Measurement {
+        Measurement {
+            variant: variant.into(),
+            knob: "taps",
+            traced: false,
+            scene: "s".into(),
+            wall_ms: ms,
+            gpu_ms: None,
+            ms_se,
+            passes: Vec::new(),
+            psnr_vs_reference: psnr,
+            psnr_vs_beauty: None,
+            flip_mean: None,
+            flip_p95: None,
+        }
+    }
+
+    #[test]
+    fn median_error_is_the_robust_standard_error() {
+        assert_eq!(median_error(&[10.0; 5]), 0.0);
+        // MAD of [8, 9, 10, 11, 12] is 1: 1.2533 · 1.4826 / √5.
+        let e = median_error(&[12.0, 8.0, 10.0, 9.0, 11.0]);
+        assert!((e - 1.2533 * 1.4826 / 5f64.sqrt()).abs() < 1e-9, "{e}");
+        // One descheduled run does not widen it.
+        assert!((median_error(&[12.0, 8.0, 10.0, 9.0, 11.0, 10.0, 500.0]) - e).abs() < 0.2);
+        assert_eq!(median_error(&[40.0]), 4.0, "a single run: 10 %");
+    }
+
+    /// Two runs of the same settings tie within their timing error and neither is
+    /// dominated; a variant faster beyond the tie and as accurate dominates; one more
+    /// accurate by 0.05 dB or less at a tied time does not.
+    #[test]
+    fn the_front_treats_timing_noise_as_a_tie() {
+        let same = summarize(&[row("preset balanced", 55.0, 2.0, 51.02), row("taps 16", 50.0, 2.0, 51.02)]);
+        assert!(same.iter().all(|s| s.pareto), "{:?}", same.iter().map(|s| s.pareto).collect::<Vec<_>>());
+        let faster = summarize(&[row("a", 55.0, 2.0, 51.0), row("b", 40.0, 2.0, 51.0)]);
+        assert_eq!(faster.iter().map(|s| s.pareto).collect::<Vec<_>>(), [false, true]);
+        let marginal = summarize(&[row("a", 55.0, 2.0, 51.0), row("b", 54.0, 2.0, 51.04)]);
+        assert!(marginal.iter().all(|s| s.pareto));
+        let better = summarize(&[row("a", 55.0, 2.0, 51.0), row("b", 56.0, 2.0, 51.5)]);
+        assert_eq!(better.iter().map(|s| s.pareto).collect::<Vec<_>>(), [false, true]);
+    }
 }

@@ -1019,6 +1019,19 @@ impl Compositor {
         if w > limit || h > limit {
             return Err(GpuError::LimitsExceeded { what: "probe width", value: w.max(h) as u64, limit: limit as u64 });
         }
+        // An allocation failure (a probe too large for the adapter) leaves the previous
+        // probe installed and the encoder untouched.
+        self.scoped("probe", |c| c.install_probe(encoder, probe, tag, w, h))
+    }
+
+    fn install_probe(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        probe: &ProbeInput,
+        tag: u64,
+        w: u32,
+        h: u32,
+    ) -> Result<()> {
         let mip_count = 32 - w.max(h).leading_zeros();
         let levels =
             epbr_core::reference::probe::probe_levels(w as usize, h as usize, self.settings.probe.prefilter_levels)
@@ -1036,6 +1049,7 @@ impl Compositor {
             })
         };
         let f32s = wgpu::TextureFormat::Rgba32Float;
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let mips = chain("epbr probe mips", f32s, mip_count, wgpu::TextureUsages::COPY_SRC);
         let distance = chain("epbr probe distance", wgpu::TextureFormat::R32Float, 1, wgpu::TextureUsages::empty());
         let prefiltered = chain(
@@ -1044,6 +1058,12 @@ impl Compositor {
             levels,
             wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC,
         );
+        let oom = pollster::block_on(oom.pop());
+        if oom.is_some() {
+            let texels = u64::from(w) * u64::from(h);
+            // Box mips and prefiltered levels (≤ 4/3 of level 0 each), the distance map.
+            return Err(GpuError::OutOfMemory { what: "probe", bytes: texels * 16 * 8 / 3 + texels * 4 });
+        }
         let mut flags = 0;
         if probe.distance.is_some() {
             flags |= params::FLAG_PROBE_DISTANCE;
@@ -1304,8 +1324,52 @@ impl Compositor {
             trace: tracing,
             bounce: plan.bounces > 1,
         };
-        self.ensure_intermediate(w, h, needs);
+        // Allocation failures surface here, before anything is recorded into the caller's
+        // encoder: an out-of-memory frame leaves the encoder untouched.
+        let allocated = self.scoped("frame intermediates", |c| {
+            c.ensure_intermediate(w, h, needs);
+            Ok(())
+        });
+        if allocated.is_err() {
+            self.intermediate = None;
+        }
+        allocated?;
+        self.scoped("encode", |c| c.encode_steps(encoder, frame, inputs, outputs, &plan, needs))
+    }
 
+    /// Run `f` inside wgpu error scopes: an allocation failure becomes
+    /// [`GpuError::OutOfMemory`] and a validation error [`GpuError::Validation`] (instead of
+    /// the device's uncaptured-error handler, which panics by default). A lost device makes
+    /// its resources invalid, so it surfaces as a validation error here; the headless
+    /// [`crate::Context`] reports it as [`GpuError::DeviceLost`].
+    fn scoped<T>(&mut self, during: &'static str, f: impl FnOnce(&mut Self) -> Result<T>) -> Result<T> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let result = f(self);
+        let validation = pollster::block_on(validation.pop());
+        let oom = pollster::block_on(oom.pop());
+        if oom.is_some() {
+            return Err(GpuError::OutOfMemory { what: during, bytes: self.allocated_bytes() });
+        }
+        if let Some(e) = validation {
+            return Err(GpuError::Validation { during, message: e.to_string() });
+        }
+        result
+    }
+
+    fn encode_steps(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        frame: &Frame,
+        inputs: &FrameInputs,
+        outputs: &FrameOutputs,
+        plan: &Plan,
+        needs: Needs,
+    ) -> Result<()> {
+        let (w, h) = (frame.width, frame.height);
+        let f = &frame.features;
+        let (needs_hiz, hole_fill) = (needs.hiz, needs.hole_fill);
+        let reads_probe = plan.trace_radiance || (plan.trace_distance_only && f.probe_distance_given);
         let mut flags = 0;
         if f.mirror_distance_given {
             flags |= params::FLAG_MIRROR_DISTANCE;
@@ -1414,7 +1478,7 @@ impl Compositor {
                     self.record(encoder, PipelineKey::EstimateRadiance, Uniforms::Frame, &r, fp.size)?;
                 }
                 Pass::BuildHiz => self.record_hiz(encoder, fp)?,
-                Pass::TraceMirror => self.record_trace(encoder, fp, &plan)?,
+                Pass::TraceMirror => self.record_trace(encoder, fp, plan)?,
                 Pass::Footprint => {
                     let traced_distance = flags & params::FLAG_TRACED_DISTANCE != 0;
                     let r = [

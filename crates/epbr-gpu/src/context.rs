@@ -20,6 +20,16 @@ pub struct Context {
     /// A CPU implementation (lavapipe, WARP): its timestamps do not time passes
     /// (llvmpipe runs a command buffer's passes as one batch), so time it by wall clock.
     pub software: bool,
+    events: std::sync::Arc<std::sync::Mutex<DeviceEvents>>,
+}
+
+/// What the headless device reported outside error scopes.
+#[derive(Default)]
+struct DeviceEvents {
+    /// Why the device was lost, once it is.
+    lost: Option<String>,
+    /// Errors wgpu raised outside the compositor's error scopes (an upload or readback).
+    errors: Vec<wgpu::Error>,
 }
 
 impl Context {
@@ -27,6 +37,12 @@ impl Context {
     /// `WGPU_ADAPTER_NAME`), with `TIMESTAMP_QUERY` and `SHADER_F16` when the adapter has them and the
     /// adapter's own texture-size limits.
     pub fn headless() -> Result<Self> {
+        Self::headless_with_limits(|adapter| wgpu::Limits::default().using_resolution(adapter.clone()))
+    }
+
+    /// As [`Context::headless`], with the device limits `limits(adapter's)` (a test can ask
+    /// for less than the adapter has, to reach its limits with small inputs).
+    pub fn headless_with_limits(limits: impl FnOnce(&wgpu::Limits) -> wgpu::Limits) -> Result<Self> {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
             power_preference: wgpu::PowerPreference::HighPerformance,
@@ -39,15 +55,51 @@ impl Context {
         let name = format!("{} ({:?}, {})", info.name, info.backend, info.driver);
         // Timestamps for per-pass timing; f16 shader arithmetic for Precision::F16Arithmetic.
         let features = adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16);
-        let limits = wgpu::Limits::default().using_resolution(adapter.limits());
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("epbr"),
             required_features: features,
-            required_limits: limits,
+            required_limits: limits(&adapter.limits()),
             ..Default::default()
         }))
         .map_err(|e| GpuError::RequestDevice { adapter: name.clone(), message: e.to_string() })?;
-        Ok(Self { device, queue, adapter: name, software: info.device_type == wgpu::DeviceType::Cpu })
+        // This device is ours: its loss and its uncaptured errors become typed errors of
+        // the next call, instead of wgpu's default handler (a panic).
+        let events = std::sync::Arc::new(std::sync::Mutex::new(DeviceEvents::default()));
+        let on_lost = events.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            if let Ok(mut e) = on_lost.lock() {
+                e.lost = Some(format!("{reason:?}: {message}"));
+            }
+        });
+        let on_error = events.clone();
+        device.on_uncaptured_error(std::sync::Arc::new(move |error| {
+            if let Ok(mut e) = on_error.lock() {
+                e.errors.push(error);
+            }
+        }));
+        Ok(Self { device, queue, adapter: name, software: info.device_type == wgpu::DeviceType::Cpu, events })
+    }
+
+    /// `result`, or the device's loss or first uncaptured error since the last call, as a
+    /// typed error: a lost device is [`GpuError::DeviceLost`] (whatever error its invalid
+    /// resources caused), an allocation failure [`GpuError::OutOfMemory`].
+    pub fn checked<T>(&self, during: &'static str, result: Result<T>) -> Result<T> {
+        // Device-lost callbacks run from poll.
+        let _ = self.device.poll(wgpu::PollType::Poll);
+        let Ok(mut events) = self.events.lock() else {
+            return Err(GpuError::DeviceLost("device event log poisoned".into()));
+        };
+        if let Some(why) = events.lost.clone() {
+            events.errors.clear();
+            return Err(GpuError::DeviceLost(why));
+        }
+        let first = events.errors.drain(..).next();
+        match (result, first) {
+            (Err(e), _) => Err(e),
+            (Ok(_), Some(wgpu::Error::OutOfMemory { .. })) => Err(GpuError::OutOfMemory { what: during, bytes: 0 }),
+            (Ok(_), Some(e)) => Err(GpuError::Validation { during, message: e.to_string() }),
+            (Ok(v), None) => Ok(v),
+        }
     }
 }
 
@@ -107,6 +159,10 @@ fn finite_distance(d: f32) -> f32 {
 impl GpuScene {
     /// Upload a normalized scene's channels as `Rgba32Float` textures.
     pub fn upload(ctx: &Context, scene: &Scene) -> Result<Self> {
+        ctx.checked("upload", Self::upload_unchecked(ctx, scene))
+    }
+
+    fn upload_unchecked(ctx: &Context, scene: &Scene) -> Result<Self> {
         let c = &scene.channels;
         let (w, h) = (c.width as u32, c.height as u32);
         let limit = ctx.device.limits().max_texture_dimension_2d;
@@ -146,6 +202,18 @@ impl GpuScene {
                     .collect();
                 textures.push(("distances", upload(ctx, "distances", w, h, &d)));
             }
+        }
+        let probe_limit = |p: &epbr_core::reference::probe::Probe| {
+            let (pw, ph) = (p.radiance.width as u32, p.radiance.height as u32);
+            match pw.max(ph) {
+                v if v > limit => {
+                    Err(GpuError::LimitsExceeded { what: "probe width", value: v as u64, limit: limit as u64 })
+                }
+                _ => Ok(()),
+            }
+        };
+        if let Some(p) = scene.probe.as_ref() {
+            probe_limit(p)?;
         }
         let probe = scene.probe.as_ref().map(|p| {
             let (pw, ph) = (p.radiance.width as u32, p.radiance.height as u32);
@@ -193,9 +261,9 @@ impl GpuScene {
             to_world: p.to_world,
         };
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        compositor.set_probe_tagged(&mut encoder, &input, p.tag)?;
+        ctx.checked("probe", compositor.set_probe_tagged(&mut encoder, &input, p.tag))?;
         ctx.queue.submit([encoder.finish()]);
-        Ok(())
+        ctx.checked("probe", Ok(()))
     }
 
     fn view(&self, name: &str) -> Option<wgpu::TextureView> {
@@ -225,11 +293,20 @@ pub fn download(ctx: &Context, texture: &wgpu::Texture) -> Result<Vec<Vec3>> {
 
 /// Read mip `level` of an `Rgba32Float` texture back to the CPU (rgb).
 pub fn download_level(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Result<Vec<Vec3>> {
+    ctx.checked("download", download_unchecked(ctx, texture, level))
+}
+
+fn download_unchecked(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Result<Vec<Vec3>> {
     let (w, h) = ((texture.width() >> level).max(1), (texture.height() >> level).max(1));
     let row = (w * 16).div_ceil(256) * 256;
+    let size = row as u64 * h as u64;
+    let limit = ctx.device.limits().max_buffer_size;
+    if size > limit {
+        return Err(GpuError::LimitsExceeded { what: "readback buffer bytes", value: size, limit });
+    }
     let buffer = ctx.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("epbr readback"),
-        size: row as u64 * h as u64,
+        size,
         usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
@@ -287,12 +364,17 @@ impl PreparedFrame {
     /// Upload `scene` and create image and layer outputs.
     pub fn new(ctx: &Context, scene: &Scene) -> Result<Self> {
         let gpu = GpuScene::upload(ctx, scene)?;
+        let prepared = Self::with_outputs(ctx, gpu);
+        ctx.checked("output textures", Ok(prepared))
+    }
+
+    fn with_outputs(ctx: &Context, gpu: GpuScene) -> Self {
         let (w, h) = (gpu.frame.width.max(1), gpu.frame.height.max(1));
         let views = INPUTS.iter().map(|n| gpu.view(n)).collect();
         let outputs: Vec<wgpu::Texture> =
             ["image", "diffuse", "specular", "transmission"].iter().map(|l| output_texture(ctx, l, w, h)).collect();
         let output_views = outputs.iter().map(|t| t.create_view(&Default::default())).collect();
-        Ok(Self { gpu, views, outputs, output_views })
+        Self { gpu, views, outputs, output_views }
     }
 
     /// The frame description.
@@ -303,6 +385,15 @@ impl PreparedFrame {
     /// Encode, submit and wait for one composite; returns the wall time in milliseconds
     /// (encode to GPU idle) and the per-pass GPU timings.
     pub fn run(&self, ctx: &Context, compositor: &mut Compositor, layers: bool) -> Result<(f64, Vec<PassTiming>)> {
+        ctx.checked("composite", self.run_unchecked(ctx, compositor, layers))
+    }
+
+    fn run_unchecked(
+        &self,
+        ctx: &Context,
+        compositor: &mut Compositor,
+        layers: bool,
+    ) -> Result<(f64, Vec<PassTiming>)> {
         if self.gpu.frame.width == 0 || self.gpu.frame.height == 0 {
             return Ok((0.0, Vec::new()));
         }
