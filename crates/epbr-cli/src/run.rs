@@ -4,7 +4,7 @@ use crate::edit::{self, Edit};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use epbr_core::bsdf::DiffuseModel;
-use epbr_core::io::{write_png, write_png_bytes, write_rgb_exr, FolderSource};
+use epbr_core::io::{write_multilayer_exr, write_png, write_png_bytes, write_rgb_exr, FolderSource, LayerPixels};
 use epbr_core::reference::Layers;
 use epbr_core::settings::{HoleFill, KernelMode, KernelShape, TransmissionLobe};
 use epbr_core::{ChannelSource, LoadOptions, LoadedScene, Settings};
@@ -258,8 +258,11 @@ pub struct CompositeArgs {
     /// Output format when OUT is a folder.
     #[arg(long, value_enum, default_value_t = Format::Exr)]
     pub format: Format,
-    /// Also write diffuse/specular/transmission EXR layers and a PNG contact sheet here.
-    #[arg(long)]
+    /// Also write the layers: to a folder (diffuse/specular/transmission EXRs and a PNG
+    /// contact sheet), or, for a path ending in .exr, one multi-layer EXR with the layers
+    /// diffuse, specular, transmission, emission and composite, as Blender's compositor
+    /// and Nuke show passes.
+    #[arg(long, value_name = "DIR|FILE.exr")]
     pub layers: Option<PathBuf>,
     /// Set a material channel: roughness=0.2, transparency=1, albedo=1,0.5,0 (repeatable).
     #[arg(long = "set", value_name = "NAME=VALUE")]
@@ -273,9 +276,13 @@ pub struct CompositeArgs {
     /// Refuse images larger than this many pixels (checked before allocating).
     #[arg(long, default_value_t = 1 << 28)]
     pub max_pixels: u64,
-    /// Refuse NaN/Inf input instead of sanitizing it.
+    /// Refuse NaN/Inf input instead of sanitizing it (folders and multi-layer EXRs).
     #[arg(long)]
     pub strict: bool,
+    /// The camera file (default: camera.json beside the channels: in the folder, or beside
+    /// the multi-layer EXR). Blender's tools/blender/epbr_passes.py writes one.
+    #[arg(long, value_name = "FILE")]
+    pub camera: Option<PathBuf>,
     /// Overwrite existing outputs.
     #[arg(long)]
     pub force: bool,
@@ -404,7 +411,7 @@ fn composite_one(
     quiet: bool,
 ) -> Result<()> {
     check_output(out, args.force)?;
-    let options = LoadOptions { max_pixels: args.max_pixels, strict: args.strict };
+    let options = LoadOptions { max_pixels: args.max_pixels, strict: args.strict, camera: args.camera.clone() };
     let mut loaded = load(input, &options, quiet)?;
     if args.no_probe {
         loaded.scene.probe = None;
@@ -427,8 +434,23 @@ fn composite_one(
     }
     let layers = engine.composite(&loaded.scene).with_context(|| format!("compositing {}", input.display()))?;
     write_image(out, w, h, &layers.image, args)?;
-    if let Some(dir) = &args.layers {
-        write_layers(dir, input, &loaded, &layers, args)?;
+    match &args.layers {
+        Some(file) if file.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr")) => {
+            check_output(file, args.force)?;
+            let c = &loaded.scene.channels;
+            let emission = c.emission.clone().unwrap_or_else(|| vec![Vec3::ZERO; c.len()]);
+            let passes = [
+                ("diffuse", LayerPixels::Rgb(&layers.diffuse)),
+                ("specular", LayerPixels::Rgb(&layers.specular)),
+                ("transmission", LayerPixels::Rgb(&layers.transmission)),
+                ("emission", LayerPixels::Rgb(&emission)),
+                ("composite", LayerPixels::Rgb(&layers.image)),
+            ];
+            write_multilayer_exr(file, w, h, &passes, args.half)
+                .with_context(|| format!("{}: cannot write the layers", file.display()))?;
+        }
+        Some(dir) => write_layers(dir, input, &loaded, &layers, args)?,
+        None => {}
     }
     Ok(())
 }
@@ -525,6 +547,11 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
     let edits = args.edits()?;
     if args.mask.is_some() && edits.is_empty() {
         bail!("--mask limits --set/--scale edits, but none was given");
+    }
+    let layers_file =
+        args.layers.as_ref().is_some_and(|l| l.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr")));
+    if layers_file && args.inputs.len() > 1 {
+        bail!("--layers FILE.exr takes one input; give a folder to --layers for several");
     }
     let precision = match args.precision {
         Some(PrecisionArg::F32) => epbr_gpu::Precision::F32,

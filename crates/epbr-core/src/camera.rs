@@ -9,6 +9,20 @@ pub fn focal_length_px(height: usize, fov_y: f32) -> f32 {
     (height.max(1) as f32 * 0.5) / (fov_y * 0.5).tan().max(1e-6)
 }
 
+/// What the irradiance channel holds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum IrradianceKind {
+    /// E/π of a white Lambertian (diffuse = albedo × irradiance, Mitsuba's and the shared
+    /// scenes' convention): the compositor applies its diffuse model (`settings.diffuse`).
+    #[default]
+    Lambert,
+    /// The material's own diffuse response per unit base colour, view dependence included
+    /// (Cycles' DiffDir + DiffInd, whose diffuse is DiffCol × (DiffDir + DiffInd)): the
+    /// compositor applies no diffuse model of its own (Lambert's factor 1).
+    Shaded,
+}
+
 /// Space the normal channel is expressed in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -44,6 +58,8 @@ pub struct Camera {
     pub normal_space: NormalSpace,
     /// Convention of the depth channel as read.
     pub depth: DepthKind,
+    /// What the irradiance channel holds.
+    pub irradiance: IrradianceKind,
 }
 
 impl Camera {
@@ -56,6 +72,7 @@ impl Camera {
             camera_to_world: Mat4::IDENTITY,
             normal_space: NormalSpace::Camera,
             depth: DepthKind::Distance,
+            irradiance: IrradianceKind::Lambert,
         }
     }
 

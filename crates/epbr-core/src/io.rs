@@ -4,7 +4,7 @@
 //! Written files go to a temporary name in the target folder and are renamed into place,
 //! so a failure never leaves a partial output behind.
 
-use crate::camera::{Camera, DepthKind, NormalSpace};
+use crate::camera::{Camera, DepthKind, IrradianceKind, NormalSpace};
 use crate::error::{Error, Result};
 use crate::scene::{ChannelOrigin, ChannelSource, Channels, LoadOptions, LoadedScene, Scene};
 use glam::{Mat4, Vec3, Vec4};
@@ -152,6 +152,8 @@ struct CameraJson {
     normal_space: NormalSpace,
     #[serde(default = "default_depth")]
     depth: DepthKind,
+    #[serde(default)]
+    irradiance: IrradianceKind,
 }
 
 fn default_normal_space() -> NormalSpace {
@@ -188,6 +190,7 @@ pub fn read_camera(path: &Path) -> Result<Camera> {
         camera_to_world,
         normal_space: c.normal_space,
         depth: c.depth,
+        irradiance: c.irradiance,
     })
 }
 
@@ -212,6 +215,147 @@ enum Data {
 }
 
 const RGB_CHANNELS: &[&str] = &["albedo", "normal", "irradiance", "mirror", "background", "radiance", "emission"];
+
+/// `--strict`: refuse NaN, and Inf except where +Inf means "nothing hit" / "escaped"
+/// (depth and distances).
+fn check_strict(path: &Path, canon: &str, data: &Data, options: &LoadOptions) -> Result<()> {
+    if !options.strict {
+        return Ok(());
+    }
+    let inf_ok = matches!(canon, "depth" | "mirror_distance" | "background_distance");
+    let bad = match data {
+        Data::Rgb(v) => v.iter().filter(|x| !x.is_finite()).count(),
+        Data::Scalar(v) => v.iter().filter(|x| x.is_nan() || !(inf_ok || x.is_finite())).count(),
+    } as u64;
+    if bad > 0 {
+        return Err(Error::NonFinite { path: path.to_path_buf(), count: bad });
+    }
+    Ok(())
+}
+
+/// The Cycles passes a Blender multi-layer EXR is read from (`<view layer>.<pass>.<channel>`),
+/// with the AOVs `tools/blender/epbr_passes.py` adds.
+pub const BLENDER_PASSES: &[&str] = &[
+    "Combined",
+    "Depth",
+    "Normal",
+    "DiffCol",
+    "DiffDir",
+    "DiffInd",
+    "Emit",
+    "Env",
+    "basecolor",
+    "roughness",
+    "metallic",
+    "transmission",
+];
+/// The passes a Blender file must have.
+const BLENDER_REQUIRED: &[&str] = &["basecolor", "Normal", "Depth", "roughness", "DiffDir", "DiffInd"];
+/// The view layer `epbr_passes.py` renders the background in (transmissive objects
+/// excluded): its Combined is A_bg, the radiance behind transparent surfaces.
+pub const BLENDER_BACKGROUND_LAYER: &str = "epbr_background";
+
+/// The view layer of a Blender multi-layer EXR that holds the ePBR passes: the one with
+/// the most of [`BLENDER_PASSES`] (other than the background layer), if any has DiffDir or
+/// basecolor.
+fn blender_view_layer(raw: &RawImage) -> Option<String> {
+    let mut counts: Vec<(String, usize)> = Vec::new();
+    for c in &raw.channels {
+        let Some((view_layer, pass)) = c.layer.rsplit_once('.') else { continue };
+        if view_layer == BLENDER_BACKGROUND_LAYER || !BLENDER_PASSES.contains(&pass) {
+            continue;
+        }
+        match counts.iter_mut().find(|(v, _)| v == view_layer) {
+            Some((_, n)) => *n += 1,
+            None => counts.push((view_layer.to_string(), 1)),
+        }
+    }
+    let has = |v: &str, pass: &str| raw.channels.iter().any(|c| c.layer == format!("{v}.{pass}"));
+    counts.sort_by(|a, b| b.1.cmp(&a.1));
+    counts.into_iter().map(|(v, _)| v).find(|v| has(v, "DiffDir") || has(v, "basecolor"))
+}
+
+/// Map a Blender multi-layer EXR: albedo = basecolor (AOV), irradiance = DiffDir + DiffInd
+/// (Cycles' diffuse is DiffCol × (DiffDir + DiffInd), and DiffCol = basecolor × (1 − M) ×
+/// (1 − T) for the Principled BSDF, so (1 − T)(1 − M)·A·E is Cycles' diffuse), normal =
+/// Normal, depth = Depth, roughness / metallic / transparency = the AOVs, emission = Emit,
+/// background = the `epbr_background` layer's Combined, else Env where no pixel is
+/// transparent. Combined of the main layer is the reference image and never an input.
+fn map_blender(
+    path: &Path,
+    raw: &RawImage,
+    view_layer: &str,
+    options: &LoadOptions,
+    origins: &mut Vec<ChannelOrigin>,
+    found: &mut Vec<(&'static str, PathBuf, Data)>,
+) -> Result<()> {
+    let pass = |layer: &str, pass: &str| -> Vec<&RawChannel> {
+        raw.channels.iter().filter(|c| c.layer == format!("{layer}.{pass}")).collect()
+    };
+    let missing: Vec<&str> = BLENDER_REQUIRED.iter().copied().filter(|p| pass(view_layer, p).is_empty()).collect();
+    if !missing.is_empty() {
+        let mut layers: Vec<&str> = raw.channels.iter().map(|c| c.layer.as_str()).collect();
+        layers.dedup();
+        return Err(Error::ChannelLayout {
+            path: path.to_path_buf(),
+            message: format!(
+                "Blender view layer '{view_layer}' lacks {} (expected {}; optional metallic, transmission, Emit, Env; found layers {}): render it with tools/blender/epbr_passes.py, which enables the passes and adds the AOVs",
+                missing.join(", "),
+                BLENDER_REQUIRED.join(", "),
+                layers.join(", ")
+            ),
+        });
+    }
+    let mut push = |canon: &'static str, what: String, data: Data| -> Result<()> {
+        check_strict(path, canon, &data, options)?;
+        let what = if what.contains("view layer") { what } else { format!("view layer '{view_layer}', {what}") };
+        origins.push(ChannelOrigin {
+            channel: canon,
+            origin: format!("{} (Blender {what})", path.display()),
+            defaulted: false,
+        });
+        found.push((canon, path.to_path_buf(), data));
+        Ok(())
+    };
+    let mut note = None;
+    push("albedo", "basecolor AOV".into(), Data::Rgb(pick_rgb(path, &pass(view_layer, "basecolor"), &mut note)?))?;
+    push("normal", "Normal".into(), Data::Rgb(pick_rgb(path, &pass(view_layer, "Normal"), &mut note)?))?;
+    push("depth", "Depth".into(), Data::Scalar(pick_scalar(path, &pass(view_layer, "Depth"), &mut note)?))?;
+    push(
+        "roughness",
+        "roughness AOV".into(),
+        Data::Scalar(pick_scalar(path, &pass(view_layer, "roughness"), &mut note)?),
+    )?;
+    let direct = pick_rgb(path, &pass(view_layer, "DiffDir"), &mut note)?;
+    let indirect = pick_rgb(path, &pass(view_layer, "DiffInd"), &mut note)?;
+    let irradiance = direct.iter().zip(&indirect).map(|(d, i)| *d + *i).collect();
+    push("irradiance", "DiffDir + DiffInd".into(), Data::Rgb(irradiance))?;
+    let mut transparent = false;
+    for (canon, aov) in [("metallic", "metallic"), ("transparency", "transmission")] {
+        let chs = pass(view_layer, aov);
+        if !chs.is_empty() {
+            let v = pick_scalar(path, &chs, &mut note)?;
+            transparent |= canon == "transparency" && v.iter().any(|t| *t > 0.0);
+            push(canon, format!("{aov} AOV"), Data::Scalar(v))?;
+        }
+    }
+    let emit = pass(view_layer, "Emit");
+    if !emit.is_empty() {
+        push("emission", "Emit".into(), Data::Rgb(pick_rgb(path, &emit, &mut note)?))?;
+    }
+    let background = pass(BLENDER_BACKGROUND_LAYER, "Combined");
+    let env = pass(view_layer, "Env");
+    if !background.is_empty() {
+        let what =
+            format!("view layer '{BLENDER_BACKGROUND_LAYER}', Combined: the scene without its transmissive objects");
+        push("background", what, Data::Rgb(pick_rgb(path, &background, &mut note)?))?;
+    } else if !env.is_empty() && !transparent {
+        // Nothing is transparent: the background is read only where nothing is hit, the
+        // world Env shows.
+        push("background", "Env: the world where nothing is hit".into(), Data::Rgb(pick_rgb(path, &env, &mut note)?))?;
+    }
+    Ok(())
+}
 
 impl ChannelSource for FolderSource {
     fn describe(&self) -> String {
@@ -241,12 +385,21 @@ impl ChannelSource for FolderSource {
             }
         };
         let camera_dir;
+        // The layers of a single multi-layer file, for messages.
+        let mut layers_found: Option<Vec<String>> = None;
         if meta.is_file() {
             // One multi-layer EXR: layers named after channels.
             camera_dir = self.path.parent().map(Path::to_path_buf).unwrap_or_default();
             let raw = read_exr(&self.path, options.max_pixels)?;
             check_size(&self.path, raw.width, raw.height)?;
-            for (canon, names) in CHANNEL_ALIASES {
+            let mut names: Vec<String> = raw.channels.iter().map(|c| c.layer.clone()).collect();
+            names.dedup();
+            layers_found = Some(names);
+            let blender = blender_view_layer(&raw);
+            if let Some(view_layer) = &blender {
+                map_blender(&self.path, &raw, view_layer, options, &mut origins, &mut found)?;
+            }
+            for (canon, names) in CHANNEL_ALIASES.iter().filter(|_| blender.is_none()) {
                 let layer = names.iter().find_map(|n| {
                     let chs: Vec<&RawChannel> =
                         raw.channels.iter().filter(|c| c.layer.eq_ignore_ascii_case(n)).collect();
@@ -259,6 +412,7 @@ impl ChannelSource for FolderSource {
                     } else {
                         Data::Scalar(pick_scalar(&self.path, &chs, &mut note)?)
                     };
+                    check_strict(&self.path, canon, &data, options)?;
                     let mut origin = format!("{} (layer '{name}')", self.path.display());
                     if let Some(n) = note {
                         origin = format!("{origin}: {n}");
@@ -290,17 +444,7 @@ impl ChannelSource for FolderSource {
                 } else {
                     Data::Scalar(pick_scalar(path, &chs, &mut note)?)
                 };
-                if options.strict {
-                    // +Inf is a legitimate "nothing hit" / "escaped" for depth and distances.
-                    let inf_ok = matches!(*canon, "depth" | "mirror_distance" | "background_distance");
-                    let bad = match &data {
-                        Data::Rgb(v) => v.iter().filter(|x| !x.is_finite()).count(),
-                        Data::Scalar(v) => v.iter().filter(|x| x.is_nan() || !(inf_ok || x.is_finite())).count(),
-                    } as u64;
-                    if bad > 0 {
-                        return Err(Error::NonFinite { path: path.clone(), count: bad });
-                    }
-                }
+                check_strict(path, canon, &data, options)?;
                 let mut origin = path.display().to_string();
                 if let Some(n) = note {
                     origin = format!("{origin}: {n}");
@@ -338,10 +482,19 @@ impl ChannelSource for FolderSource {
         let mirror_distance = take_scalar("mirror_distance");
         let background_distance = take_scalar("background_distance");
 
+        let layers_found = &layers_found;
         let missing = |channel: &'static str| Error::MissingChannel {
             dir: self.path.clone(),
             channel,
-            candidates: aliases(channel).iter().map(|a| format!("{a}.exr")).collect::<Vec<_>>().join(", "),
+            candidates: match layers_found {
+                // One file: layers, not file names, and what the file has.
+                Some(found) => format!(
+                    "layers {}; the file has {}",
+                    aliases(channel).join(", "),
+                    if found.is_empty() { "no layers".to_string() } else { found.join(", ") }
+                ),
+                None => aliases(channel).iter().map(|a| format!("{a}.exr")).collect::<Vec<_>>().join(", "),
+            },
         };
         let albedo = albedo.ok_or_else(|| missing("albedo"))?;
         let normal = normal.ok_or_else(|| missing("normal"))?;
@@ -381,14 +534,18 @@ impl ChannelSource for FolderSource {
             radiance,
             emission,
         };
-        let camera_path = camera_dir.join("camera.json");
+        let camera_path = options.camera.clone().unwrap_or_else(|| camera_dir.join("camera.json"));
         // Conventions are never guessed: renderers differ (Blender writes world-space
         // normals and planar z, others camera space and distance).
         if !camera_path.exists() {
-            return Err(Error::Camera {
-                path: camera_path,
-                message: "missing: write a camera.json beside the channels with fov_y_deg (vertical field of view, degrees), camera_to_world (row-major 4×4, column 3 = position, the camera looks down −Z with +Y up), normal_space (\"world\" or \"camera\") and depth (\"distance\" or \"z\"); see the README's \"Channel folders\"".into(),
-            });
+            let how = if options.camera.is_some() {
+                "the --camera file does not exist"
+            } else if layers_found.is_some() {
+                "missing beside the file: pass --camera FILE, or write a camera.json beside it (tools/blender/epbr_passes.py writes one from the scene camera) with fov_y_deg (vertical field of view, degrees), camera_to_world (row-major 4×4, column 3 = position, the camera looks down −Z with +Y up), normal_space (\"world\" or \"camera\") and depth (\"distance\" or \"z\"); see the README's \"Channel folders\""
+            } else {
+                "missing: write a camera.json beside the channels with fov_y_deg (vertical field of view, degrees), camera_to_world (row-major 4×4, column 3 = position, the camera looks down −Z with +Y up), normal_space (\"world\" or \"camera\") and depth (\"distance\" or \"z\"); see the README's \"Channel folders\""
+            };
+            return Err(Error::Camera { path: camera_path, message: how.into() });
         }
         let mut camera = read_camera(&camera_path)?;
         if (camera.width != 0 && camera.width != width) || (camera.height != 0 && camera.height != height) {
@@ -576,6 +733,81 @@ pub fn write_scalar_exr(path: &Path, width: usize, height: usize, channel: &str,
     })
 }
 
+/// The RGB of one layer of a multi-layer EXR (`layer` as in `ViewLayer.DiffCol`).
+pub fn read_layer_rgb(path: &Path, layer: &str, max_pixels: u64) -> Result<(usize, usize, Vec<Vec3>)> {
+    let raw = read_exr(path, max_pixels)?;
+    let chs: Vec<&RawChannel> = raw.channels.iter().filter(|c| c.layer == layer).collect();
+    if chs.is_empty() {
+        let mut layers: Vec<&str> = raw.channels.iter().map(|c| c.layer.as_str()).collect();
+        layers.dedup();
+        return Err(Error::ChannelLayout {
+            path: path.to_path_buf(),
+            message: format!("no layer '{layer}' (the file has {})", layers.join(", ")),
+        });
+    }
+    let mut note = None;
+    Ok((raw.width, raw.height, pick_rgb(path, &chs, &mut note)?))
+}
+
+/// The view layer of a Blender multi-layer EXR that holds the ePBR passes (see
+/// `tools/blender/epbr_passes.py`), `None` for other files.
+pub fn blender_view_layer_of(path: &Path, max_pixels: u64) -> Result<Option<String>> {
+    Ok(blender_view_layer(&read_exr(path, max_pixels)?))
+}
+
+/// One layer of a multi-layer EXR: RGB pixels, or one scalar channel.
+pub enum LayerPixels<'a> {
+    /// Written as `<layer>.R`, `<layer>.G`, `<layer>.B`.
+    Rgb(&'a [Vec3]),
+    /// Written as `<layer>.<channel>` (e.g. `Depth.Z`).
+    Scalar(&'a str, &'a [f32]),
+}
+
+/// Write one single-part EXR whose channels are `<layer>.<channel>`, the naming Blender's
+/// compositor and Nuke show as passes, atomically (f32, or f16 with `half`).
+pub fn write_multilayer_exr(
+    path: &Path,
+    width: usize,
+    height: usize,
+    layers: &[(&str, LayerPixels)],
+    half: bool,
+) -> Result<()> {
+    use exr::prelude::*;
+    let samples = |v: Vec<f32>| {
+        if half {
+            FlatSamples::F16(v.into_iter().map(f16::from_f32).collect())
+        } else {
+            FlatSamples::F32(v)
+        }
+    };
+    let mut channels = Vec::new();
+    for (name, pixels) in layers {
+        match pixels {
+            LayerPixels::Rgb(px) => {
+                for (c, k) in [("R", 0), ("G", 1), ("B", 2)] {
+                    let v: Vec<f32> = px.iter().map(|p| p[k]).collect();
+                    channels.push(AnyChannel::new(format!("{name}.{c}").as_str(), samples(v)));
+                }
+            }
+            LayerPixels::Scalar(c, v) => {
+                channels.push(AnyChannel::new(format!("{name}.{c}").as_str(), samples(v.to_vec())))
+            }
+        }
+    }
+    write_atomic(path, |tmp| {
+        let layer = Layer::new(
+            (width, height),
+            LayerAttributes::default(),
+            Encoding::FAST_LOSSLESS,
+            AnyChannels::sort(channels.into_iter().collect()),
+        );
+        Image::from_layer(layer)
+            .write()
+            .to_file(tmp)
+            .map_err(|e| crate::error::Error::Write { path: path.to_path_buf(), message: e.to_string() })
+    })
+}
+
 /// Write a radiance probe into a folder as `environment.exr`, `environment.json` and,
 /// with a distance map, `environment_distance.exr` (+∞ written as the 1e9 convention).
 pub fn write_probe(dir: &Path, probe: &crate::reference::probe::Probe) -> Result<()> {
@@ -646,6 +878,7 @@ pub fn write_folder(dir: &Path, camera: &Camera, channels: &Channels) -> Result<
         "camera_to_world": m,
         "normal_space": match camera.normal_space { NormalSpace::World => "world", NormalSpace::Camera => "camera" },
         "depth": match camera.depth { DepthKind::Distance => "distance", DepthKind::Z => "z" },
+        "irradiance": match camera.irradiance { IrradianceKind::Lambert => "lambert", IrradianceKind::Shaded => "shaded" },
     });
     let path = dir.join("camera.json");
     write_atomic(&path, |tmp| {

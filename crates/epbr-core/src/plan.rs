@@ -41,6 +41,9 @@ pub struct SceneFeatures {
     pub probe_given: bool,
     /// The probe has a distance map (parallax-corrected lookups; else at infinity).
     pub probe_distance_given: bool,
+    /// The irradiance holds the material's own diffuse response (Cycles' DiffDir +
+    /// DiffInd, `camera.json` `"irradiance": "shaded"`): no diffuse model is applied.
+    pub irradiance_shaded: bool,
 }
 
 impl SceneFeatures {
@@ -60,6 +63,7 @@ impl SceneFeatures {
             emission_given: c.emission.is_some(),
             probe_given: false,
             probe_distance_given: false,
+            irradiance_shaded: false,
         };
         for idx in 0..c.len() {
             if !c.is_surface(idx) {
@@ -81,6 +85,7 @@ impl SceneFeatures {
         let mut f = Self::from_channels(&scene.channels);
         f.probe_given = scene.probe.is_some();
         f.probe_distance_given = scene.probe.as_ref().is_some_and(|p| p.distance.is_some());
+        f.irradiance_shaded = scene.camera.irradiance == crate::camera::IrradianceKind::Shaded;
         f
     }
 }

@@ -123,6 +123,7 @@ pub struct Output {
 /// Composite a scene on the CPU, running only the passes its [`Plan`] schedules.
 pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Output> {
     settings.validate()?;
+    let settings = &settings.for_features(&SceneFeatures::of_scene(scene));
     let c = &scene.channels;
     let lut = SplitSumLut::cached(settings.lut);
     let plan = Plan::new(SceneFeatures::of_scene(scene), settings);

@@ -299,17 +299,20 @@ pub struct LoadedScene {
 }
 
 /// Options every channel source honours.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct LoadOptions {
     /// Refuse images with more pixels than this before allocating. Default 2²⁸ (268 M).
     pub max_pixels: u64,
     /// Refuse NaN/Inf input instead of sanitizing it.
     pub strict: bool,
+    /// The camera file; `None`: `camera.json` beside the channels (in the folder, or beside
+    /// the multi-layer EXR). Conventions are never guessed without one.
+    pub camera: Option<std::path::PathBuf>,
 }
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        Self { max_pixels: 1 << 28, strict: false }
+        Self { max_pixels: 1 << 28, strict: false, camera: None }
     }
 }
 

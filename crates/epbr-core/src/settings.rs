@@ -290,6 +290,17 @@ impl Default for Settings {
 }
 
 impl Settings {
+    /// The settings a scene with `features` is composited with: an irradiance that already
+    /// holds the material's diffuse response (`irradiance_shaded`) gets no diffuse model on
+    /// top (Lambert's factor 1), whatever `diffuse` says.
+    pub fn for_features(&self, features: &crate::plan::SceneFeatures) -> Self {
+        let mut s = *self;
+        if features.irradiance_shaded {
+            s.diffuse = DiffuseModel::Lambert;
+        }
+        s
+    }
+
     /// Check ranges; the error names the setting.
     pub fn validate(&self) -> crate::Result<()> {
         let bad = |what: &str| Err(crate::Error::InvalidSetting(what.to_string()));

@@ -1408,8 +1408,8 @@ impl Compositor {
                 _ => 0,
             };
         }
-        let mut p =
-            GpuParams::new(&self.settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
+        let settings = self.settings.for_features(f);
+        let mut p = GpuParams::new(&settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
         if let Some(pr) = probe {
             let pf = epbr_core::reference::probe::ProbeFrame::from_transforms(
                 frame.camera_to_world,
