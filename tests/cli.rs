@@ -482,3 +482,46 @@ fn gpu_limits_fail_cleanly_and_leave_nothing() {
     assert!(e.contains("limit"), "{e}");
     assert_eq!(std::fs::read(&out).expect("read"), b"keep me", "a failed run must not touch the output");
 }
+
+/// A Blender multi-layer EXR composites as it comes, and `--layers FILE.exr` writes the
+/// result back as one multi-layer EXR whose passes Blender's compositor and Nuke show:
+/// diffuse, specular, transmission, emission, background and composite, their sum.
+#[test]
+fn blender_multilayer_in_and_out() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/blender/channels.exr");
+    let out = tmp.path().join("out.exr");
+    let layers = tmp.path().join("layers.exr");
+    let status = epbr()
+        .args(["composite", fixture.to_str().expect("utf8"), "-o", out.to_str().expect("utf8"), "--backend", "cpu"])
+        .args(["--layers", layers.to_str().expect("utf8")])
+        .output()
+        .expect("run");
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let read = |p: &Path, layer: &str| epbr_core::io::read_layer_rgb(p, layer, 1 << 28).expect(layer).2;
+    let image = epbr_core::io::read_rgb_exr(&out, 1 << 28).expect("image").2;
+    let composite = read(&layers, "composite");
+    assert_eq!(composite, image);
+    let parts: Vec<Vec<glam::Vec3>> =
+        ["diffuse", "specular", "transmission", "emission", "background"].iter().map(|l| read(&layers, l)).collect();
+    let worst = (0..image.len())
+        .map(|i| (parts.iter().map(|p| p[i]).sum::<glam::Vec3>() - image[i]).abs().max_element())
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-4, "layers do not sum to the composite: {worst}");
+    // Several inputs cannot share one layers file.
+    let e = fails(
+        &[
+            "composite",
+            fixture.to_str().expect("utf8"),
+            fixture.to_str().expect("utf8"),
+            "-o",
+            tmp.path().join("many").to_str().expect("utf8"),
+        ]
+        .iter()
+        .copied()
+        .chain(["--layers", layers.to_str().expect("utf8"), "--backend", "cpu"])
+        .collect::<Vec<_>>(),
+        tmp.path(),
+    );
+    assert!(e.contains("--layers FILE.exr takes one input"), "{e}");
+}

@@ -123,3 +123,36 @@ fn layouts_are_reflected_from_every_entry_point() {
     assert_eq!(names, ["hiz_src", "hiz_dst"]);
     assert!(epbr_gpu::reflect::entry_point_bindings(&ssrt, "no_such_pass").is_err());
 }
+
+/// Each `reference/<shader>.rs` holds the CPU twins of `shaders/<shader>.wgsl`'s entry
+/// points in the shader's order (entry points without a twin of their own, such as
+/// `build_hiz_level`, whose levels `build_hiz` builds, are skipped).
+#[test]
+fn reference_twins_follow_the_shaders_order() {
+    let pairs = [
+        ("ssrt", epbr_gpu::shaders::SSRT, include_str!("../crates/epbr-core/src/reference/ssrt.rs")),
+        ("footprint", epbr_gpu::shaders::FOOTPRINT, include_str!("../crates/epbr-core/src/reference/footprint.rs")),
+        ("ggx_blur", epbr_gpu::shaders::GGX_BLUR, include_str!("../crates/epbr-core/src/reference/ggx_blur.rs")),
+        ("hole_fill", epbr_gpu::shaders::HOLE_FILL, include_str!("../crates/epbr-core/src/reference/hole_fill.rs")),
+        ("composite", epbr_gpu::shaders::COMPOSITE, include_str!("../crates/epbr-core/src/reference/composite.rs")),
+        ("probe", epbr_gpu::shaders::PROBE, include_str!("../crates/epbr-core/src/reference/probe.rs")),
+    ];
+    for (name, wgsl, rust) in pairs {
+        let entries: Vec<&str> = wgsl
+            .split("@compute")
+            .skip(1)
+            .filter_map(|s| s.split("fn ").nth(1).and_then(|f| f.split('(').next()))
+            .collect();
+        let position = |f: &str| rust.find(&format!("\npub fn {f}("));
+        let twins: Vec<(&str, usize)> = entries.iter().filter_map(|e| position(e).map(|p| (*e, p))).collect();
+        assert!(!twins.is_empty(), "{name}: no CPU twin of {entries:?}");
+        for w in twins.windows(2) {
+            assert!(
+                w[0].1 < w[1].1,
+                "{name}: {} comes before {} in the shader but not in reference/{name}.rs",
+                w[0].0,
+                w[1].0
+            );
+        }
+    }
+}

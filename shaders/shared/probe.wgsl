@@ -80,7 +80,8 @@ fn probe_inside(tex: texture_2d<f32>, x: vec3<f32>) -> bool {
 // distance within the SSRT thickness (else the ray passed behind a nearer surface and the
 // march goes on; a ray that ends hidden returns its first rejected crossing); t = a·s/(1 − s)
 // with s uniform up to t = a + max distance. Returns the local
-// lookup direction (xyz) and the travel distance (w, FAR when the ray escapes).
+// lookup direction (xyz) and the travel distance (w, FAR when the ray escapes: along r, or
+// along its end point where the probe sees a surface along r that the ray passed by).
 fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
     let escape = vec4<f32>(r, FAR);
     let max_distance = params.probe_origin.w;
@@ -137,6 +138,14 @@ fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
         s_prev = s;
     }
     if (was_inside) {
+        // In the open at the end: the sky along r, unless the probe sees a surface along r
+        // that the ray passed by; then the open sky where the ray ends.
+        if (probe_distance(tex, r) < FAR) {
+            let x_end = p + r * t_end;
+            if (dot(x_end, x_end) > 0.0) {
+                return vec4<f32>(normalize(x_end), FAR);
+            }
+        }
         return escape;
     }
     return hidden;

@@ -260,8 +260,8 @@ pub struct CompositeArgs {
     pub format: Format,
     /// Also write the layers: to a folder (diffuse/specular/transmission EXRs and a PNG
     /// contact sheet), or, for a path ending in .exr, one multi-layer EXR with the layers
-    /// diffuse, specular, transmission, emission and composite, as Blender's compositor
-    /// and Nuke show passes.
+    /// diffuse, specular, transmission, emission, background (what pixels without a
+    /// surface show) and composite, their sum, as Blender's compositor and Nuke show passes.
     #[arg(long, value_name = "DIR|FILE.exr")]
     pub layers: Option<PathBuf>,
     /// Set a material channel: roughness=0.2, transparency=1, albedo=1,0.5,0 (repeatable).
@@ -439,11 +439,16 @@ fn composite_one(
             check_output(file, args.force)?;
             let c = &loaded.scene.channels;
             let emission = c.emission.clone().unwrap_or_else(|| vec![Vec3::ZERO; c.len()]);
+            // What pixels without a surface show (the sky), so that the layers sum to the
+            // composite.
+            let background: Vec<Vec3> =
+                (0..c.len()).map(|i| if c.is_surface(i) { Vec3::ZERO } else { layers.image[i] }).collect();
             let passes = [
                 ("diffuse", LayerPixels::Rgb(&layers.diffuse)),
                 ("specular", LayerPixels::Rgb(&layers.specular)),
                 ("transmission", LayerPixels::Rgb(&layers.transmission)),
                 ("emission", LayerPixels::Rgb(&emission)),
+                ("background", LayerPixels::Rgb(&background)),
                 ("composite", LayerPixels::Rgb(&layers.image)),
             ];
             write_multilayer_exr(file, w, h, &passes, args.half)

@@ -271,7 +271,7 @@ fn blender_view_layer(raw: &RawImage) -> Option<String> {
         }
     }
     let has = |v: &str, pass: &str| raw.channels.iter().any(|c| c.layer == format!("{v}.{pass}"));
-    counts.sort_by(|a, b| b.1.cmp(&a.1));
+    counts.sort_by_key(|c| std::cmp::Reverse(c.1));
     counts.into_iter().map(|(v, _)| v).find(|v| has(v, "DiffDir") || has(v, "basecolor"))
 }
 

@@ -57,29 +57,41 @@ pub struct Layers {
     pub transmission: Vec<Vec3>,
 }
 
-/// The `estimate_radiance` pass: SSRT's first-bounce radiance when the folder has none —
-/// the composite without its specular term, with the background unblurred:
-/// (1−T)(1−M)·A·E·B_d + T·W_t·A_bg·A + emission, and the background (else the
-/// environment) where nothing was hit. Transparent pixels must carry what shows through them, or a mirror
-/// ray that meets a glass pane would return black.
-pub fn estimate_radiance(scene: &Scene, lut: &SplitSumLut, settings: &Settings) -> Vec<Vec3> {
+/// The `composite` pass: I = diffuse + specular + transmission + emission; pixels without
+/// a surface show the background (else the environment).
+pub fn composite(
+    scene: &Scene,
+    lut: &SplitSumLut,
+    settings: &Settings,
+    mirror: &[Vec3],
+    background: &[Vec3],
+) -> Layers {
     let c = &scene.channels;
-    (0..c.len())
+    let n = c.len();
+    let px: Vec<[Vec3; 4]> = (0..n)
         .into_par_iter()
         .map(|idx| {
-            let background = c.background.as_ref().map_or(settings.environment, |b| b[idx]);
             if !c.is_surface(idx) {
-                return background;
+                let sky = c.background.as_ref().map_or(settings.environment, |b| b[idx]);
+                return [sky, Vec3::ZERO, Vec3::ZERO, Vec3::ZERO];
             }
             let (i, j) = (idx % c.width, idx / c.width);
             let v = -scene.camera.ray_dir(i as f32, j as f32);
             let n_dot_v = clamp_cos(c.normal[idx].dot(v));
-            let e = lut.sample(n_dot_v, c.roughness[idx]);
-            diffuse_term(scene, settings, idx, &e)
-                + transmission_term(scene, lut, settings, idx, n_dot_v, &e, background)
-                + scene.emission(idx)
+            let t = c.transparency[idx];
+            let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
+            let a = c.albedo[idx];
+            let r = c.roughness[idx];
+            let e = lut.sample(n_dot_v, r);
+            let diffuse = diffuse_term(scene, settings, idx, &e);
+            let f0 = f0_from_metallic(a, m);
+            let specular = (f0 * e.a + Vec3::splat(e.b)) * mirror[idx];
+            let transmission = transmission_term(scene, lut, settings, idx, n_dot_v, &e, background[idx]);
+            [diffuse + specular + transmission + scene.emission(idx), diffuse, specular, transmission]
         })
-        .collect()
+        .collect();
+    let pick = |k: usize| px.iter().map(|p| p[k]).collect::<Vec<_>>();
+    Layers { image: pick(0), diffuse: pick(1), specular: pick(2), transmission: pick(3) }
 }
 
 /// T·W_t·A·background for pixel `idx`, W_t capped by 1 − E_s: what is not reflected
@@ -124,39 +136,27 @@ fn diffuse_term(scene: &Scene, settings: &Settings, idx: usize, e: &LutEntry) ->
     c.albedo[idx] * c.irradiance[idx] * ((1.0 - t) * (1.0 - m) * factor)
 }
 
-/// The `composite` pass: I = diffuse + specular + transmission + emission; pixels without
-/// a surface show the background (else the environment).
-pub fn composite(
-    scene: &Scene,
-    lut: &SplitSumLut,
-    settings: &Settings,
-    mirror: &[Vec3],
-    background: &[Vec3],
-) -> Layers {
+/// The `estimate_radiance` pass: SSRT's first-bounce radiance when the folder has none —
+/// the composite without its specular term, with the background unblurred:
+/// (1−T)(1−M)·A·E·B_d + T·W_t·A_bg·A + emission, and the background (else the
+/// environment) where nothing was hit. Transparent pixels must carry what shows through them, or a mirror
+/// ray that meets a glass pane would return black.
+pub fn estimate_radiance(scene: &Scene, lut: &SplitSumLut, settings: &Settings) -> Vec<Vec3> {
     let c = &scene.channels;
-    let n = c.len();
-    let px: Vec<[Vec3; 4]> = (0..n)
+    (0..c.len())
         .into_par_iter()
         .map(|idx| {
+            let background = c.background.as_ref().map_or(settings.environment, |b| b[idx]);
             if !c.is_surface(idx) {
-                let sky = c.background.as_ref().map_or(settings.environment, |b| b[idx]);
-                return [sky, Vec3::ZERO, Vec3::ZERO, Vec3::ZERO];
+                return background;
             }
             let (i, j) = (idx % c.width, idx / c.width);
             let v = -scene.camera.ray_dir(i as f32, j as f32);
             let n_dot_v = clamp_cos(c.normal[idx].dot(v));
-            let t = c.transparency[idx];
-            let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
-            let a = c.albedo[idx];
-            let r = c.roughness[idx];
-            let e = lut.sample(n_dot_v, r);
-            let diffuse = diffuse_term(scene, settings, idx, &e);
-            let f0 = f0_from_metallic(a, m);
-            let specular = (f0 * e.a + Vec3::splat(e.b)) * mirror[idx];
-            let transmission = transmission_term(scene, lut, settings, idx, n_dot_v, &e, background[idx]);
-            [diffuse + specular + transmission + scene.emission(idx), diffuse, specular, transmission]
+            let e = lut.sample(n_dot_v, c.roughness[idx]);
+            diffuse_term(scene, settings, idx, &e)
+                + transmission_term(scene, lut, settings, idx, n_dot_v, &e, background)
+                + scene.emission(idx)
         })
-        .collect();
-    let pick = |k: usize| px.iter().map(|p| p[k]).collect::<Vec<_>>();
-    Layers { image: pick(0), diffuse: pick(1), specular: pick(2), transmission: pick(3) }
+        .collect()
 }

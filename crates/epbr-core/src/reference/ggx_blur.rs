@@ -130,6 +130,18 @@ fn blur_axis(
     out
 }
 
+/// The `blur_vertical` pass: 1D blur along y with each pixel's kernel scale √C_yy.
+pub fn blur_vertical(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    fill: Option<&HoleFillImage>,
+    src: &[Vec4],
+    kernels: &[Ellipse],
+    settings: &Settings,
+) -> Vec<Vec4> {
+    blur_axis(scene, geometry, fill, src, kernels, settings, 1)
+}
+
 /// The `blur_horizontal` pass: 1D blur along x with each pixel's kernel scale √C_xx.
 /// `geometry` enables the bilateral weights (mirror layer); `None` gathers freely.
 pub fn blur_horizontal(
@@ -141,18 +153,6 @@ pub fn blur_horizontal(
     settings: &Settings,
 ) -> Vec<Vec4> {
     blur_axis(scene, geometry, fill, src, kernels, settings, 0)
-}
-
-/// The `blur_vertical` pass: 1D blur along y with each pixel's kernel scale √C_yy.
-pub fn blur_vertical(
-    scene: &Scene,
-    geometry: Option<&Geometry>,
-    fill: Option<&HoleFillImage>,
-    src: &[Vec4],
-    kernels: &[Ellipse],
-    settings: &Settings,
-) -> Vec<Vec4> {
-    blur_axis(scene, geometry, fill, src, kernels, settings, 1)
 }
 
 /// The exact, oriented, non-separable 2D convolution: every pixel within the radius,

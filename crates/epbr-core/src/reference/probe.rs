@@ -217,7 +217,8 @@ pub struct MarchParams {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ProbeHit {
     /// Local direction from the probe position to look the radiance up along: towards the
-    /// hit point (parallax-corrected), or the ray's own direction when it escapes.
+    /// hit point (parallax-corrected), or, when the ray escapes, its own direction (towards
+    /// its end point where the probe sees a surface along it).
     pub dir: Vec3,
     /// Travel distance from the ray's origin to the hit; +∞ when it escapes.
     pub distance: f32,
@@ -231,8 +232,9 @@ pub struct ProbeHit {
 /// bisected `refine` times; it is a hit where |x| ≤ (1 + thickness)·D(x), else the ray went
 /// behind a nearer surface and the march goes on until it comes out. A ray that ends still
 /// hidden returns its first rejected crossing; rays that end in the open (or a probe without
-/// distances) escape: looked up along r, at infinity. Mirrors `probe_march`
-/// in shared/probe.wgsl.
+/// distances) escape: looked up along r, at infinity, or, where the probe sees a surface
+/// along r that the ray passed by, along the ray's end point (the open sky it reached).
+/// Mirrors `probe_march` in shared/probe.wgsl.
 pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit {
     let escape = ProbeHit { dir: r, distance: f32::INFINITY };
     if probe.distance.is_none() || m.max_distance <= 0.0 || m.steps == 0 {
@@ -285,6 +287,12 @@ pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit
         s_prev = s;
     }
     if was_inside {
+        // In the open at the end: the sky at infinity along r, unless the probe sees a
+        // surface along r that the ray passed by (an area light, an object beside its
+        // path): then the sky where the ray ends, which is open (|x_end| ≥ max distance).
+        if probe.distance_along(r).is_finite() {
+            return ProbeHit { dir: (p + r * t_end).normalize_or(r), distance: f32::INFINITY };
+        }
         escape
     } else {
         hidden.unwrap_or(escape)
@@ -334,6 +342,35 @@ pub fn probe_levels(width: usize, height: usize, wanted: u32) -> usize {
     (wanted.max(1) as usize).min(mips as usize)
 }
 
+/// The `probe_import_cube` pass: a cube probe (six `size`×`size` faces, values per face
+/// row-major) resampled to a 4·size × 2·size equirect, nearest texel, sanitized as
+/// [`Probe::new`] does.
+pub fn probe_import_cube(faces: &[Vec<Vec3>; 6], size: usize) -> ProbeImage {
+    let (w, h) = (4 * size, 2 * size);
+    let texels = (0..w * h)
+        .map(|idx| {
+            let (i, j) = (idx % w, idx / w);
+            let d = equirect_dir((i as f32 + 0.5) / w as f32, (j as f32 + 0.5) / h as f32);
+            let (face, u, v) = cube_face_uv(d);
+            let x = ((u * size as f32).floor() as usize).min(size - 1);
+            let y = ((v * size as f32).floor() as usize).min(size - 1);
+            let t = faces[face][y * size + x];
+            Vec3::new(sanitize_radiance(t.x), sanitize_radiance(t.y), sanitize_radiance(t.z))
+        })
+        .collect();
+    ProbeImage { width: w, height: h, texels }
+}
+
+/// Trilinear lookup in the box mip chain at fractional level `lod`.
+fn sample_mips(mips: &[ProbeImage], dir: Vec3, lod: f32) -> Vec3 {
+    let top = mips.len() - 1;
+    let f = lod.clamp(0.0, top as f32);
+    let k0 = (f.floor() as usize).min(top);
+    let k1 = (k0 + 1).min(top);
+    let t = f - k0 as f32;
+    mips[k0].sample(dir) * (1.0 - t) + mips[k1].sample(dir) * t
+}
+
 /// The `probe_downsample` pass: mip k+1 texel (i, j) is the mean of the (up to four)
 /// texels (2i..2i+1, 2j..2j+1) of mip k that exist.
 pub fn probe_downsample(src: &ProbeImage) -> ProbeImage {
@@ -354,54 +391,6 @@ pub fn probe_downsample(src: &ProbeImage) -> ProbeImage {
         }
     }
     ProbeImage { width: w, height: h, texels }
-}
-
-/// Trilinear lookup in the box mip chain at fractional level `lod`.
-fn sample_mips(mips: &[ProbeImage], dir: Vec3, lod: f32) -> Vec3 {
-    let top = mips.len() - 1;
-    let f = lod.clamp(0.0, top as f32);
-    let k0 = (f.floor() as usize).min(top);
-    let k1 = (k0 + 1).min(top);
-    let t = f - k0 as f32;
-    mips[k0].sample(dir) * (1.0 - t) + mips[k1].sample(dir) * t
-}
-
-/// The `prefilter_probe` pass for one level of roughness `roughness`, at `width`×`height`:
-/// each texel's direction r is taken as normal and view (n = v = r, the split-sum's
-/// assumption), `samples` GGX half-vectors h (Hammersley) give l = reflect(−r, h), and
-/// the texel is Σ L(l)·(n·l) / Σ (n·l) (Karis 2013). Each sample reads the box mips at
-/// lod = ½·log₂(Ω_s/Ω_texel) + 1, Ω_s = 4/(N·D(h)) its solid angle (pdf = D/4 when
-/// n = v), Ω_texel = 4π/(W·H) (Křivánek & Colbert 2008), so few samples do not alias.
-pub fn prefilter_probe(mips: &[ProbeImage], roughness: f32, samples: u32, width: usize, height: usize) -> ProbeImage {
-    let alpha = alpha_from_roughness(roughness);
-    let lod_of = lod_for(mips, samples);
-    per_texel(width, height, |n, t, b| {
-        let n_samples = samples.max(1);
-        let mut sum = Vec3::ZERO;
-        let mut weight = 0.0;
-        for k in 0..n_samples {
-            let [u1, u2] = hammersley(k, n_samples);
-            // GGX-distributed half vector: cos²θ = (1 − u)/(1 + (α² − 1)u).
-            let cos2 = (1.0 - u1) / (1.0 + (alpha * alpha - 1.0) * u1);
-            let cos_h = cos2.max(0.0).sqrt();
-            let sin_h = (1.0 - cos2).max(0.0).sqrt();
-            let phi = 2.0 * PI * u2;
-            let h = t * (sin_h * phi.cos()) + b * (sin_h * phi.sin()) + n * cos_h;
-            let l = 2.0 * n.dot(h) * h - n;
-            let n_dot_l = n.dot(l);
-            if n_dot_l <= 0.0 {
-                continue;
-            }
-            // pdf = D/4 when n = v.
-            sum += sample_mips(mips, l, lod_of(ggx_d(cos_h, alpha) / 4.0)) * n_dot_l;
-            weight += n_dot_l;
-        }
-        if weight > 0.0 {
-            sum / weight
-        } else {
-            mips[0].sample(n)
-        }
-    })
 }
 
 /// Filtered importance sampling's mip for a sample of solid-angle pdf `pdf`:
@@ -450,21 +439,41 @@ pub fn build_pyramid(probe: &Probe, levels: u32, samples: u32) -> ProbePyramid {
     ProbePyramid { mips, prefiltered, irradiance }
 }
 
-/// The `irradiance_probe` pass: each texel's direction n, `samples` cosine-distributed
-/// directions l (Hammersley), the texel = (1/N)·Σ L(l) = E/π as the probe sees it. Samples
-/// read the box mips at lod = ½·log₂(Ω_s/Ω_texel) + 1 with Ω_s = π/(N·cos θ).
-pub fn irradiance_probe(mips: &[ProbeImage], samples: u32, width: usize, height: usize) -> ProbeImage {
+/// The `prefilter_probe` pass for one level of roughness `roughness`, at `width`×`height`:
+/// each texel's direction r is taken as normal and view (n = v = r, the split-sum's
+/// assumption), `samples` GGX half-vectors h (Hammersley) give l = reflect(−r, h), and
+/// the texel is Σ L(l)·(n·l) / Σ (n·l) (Karis 2013). Each sample reads the box mips at
+/// lod = ½·log₂(Ω_s/Ω_texel) + 1, Ω_s = 4/(N·D(h)) its solid angle (pdf = D/4 when
+/// n = v), Ω_texel = 4π/(W·H) (Křivánek & Colbert 2008), so few samples do not alias.
+pub fn prefilter_probe(mips: &[ProbeImage], roughness: f32, samples: u32, width: usize, height: usize) -> ProbeImage {
+    let alpha = alpha_from_roughness(roughness);
     let lod_of = lod_for(mips, samples);
     per_texel(width, height, |n, t, b| {
         let n_samples = samples.max(1);
         let mut sum = Vec3::ZERO;
+        let mut weight = 0.0;
         for k in 0..n_samples {
-            let l_local = crate::bsdf::sample_cosine_hemisphere(hammersley(k, n_samples));
-            let l = t * l_local.x + b * l_local.y + n * l_local.z;
-            // pdf = cos θ / π.
-            sum += sample_mips(mips, l, lod_of(l_local.z.max(1e-6) / PI));
+            let [u1, u2] = hammersley(k, n_samples);
+            // GGX-distributed half vector: cos²θ = (1 − u)/(1 + (α² − 1)u).
+            let cos2 = (1.0 - u1) / (1.0 + (alpha * alpha - 1.0) * u1);
+            let cos_h = cos2.max(0.0).sqrt();
+            let sin_h = (1.0 - cos2).max(0.0).sqrt();
+            let phi = 2.0 * PI * u2;
+            let h = t * (sin_h * phi.cos()) + b * (sin_h * phi.sin()) + n * cos_h;
+            let l = 2.0 * n.dot(h) * h - n;
+            let n_dot_l = n.dot(l);
+            if n_dot_l <= 0.0 {
+                continue;
+            }
+            // pdf = D/4 when n = v.
+            sum += sample_mips(mips, l, lod_of(ggx_d(cos_h, alpha) / 4.0)) * n_dot_l;
+            weight += n_dot_l;
         }
-        sum / n_samples as f32
+        if weight > 0.0 {
+            sum / weight
+        } else {
+            mips[0].sample(n)
+        }
     })
 }
 
@@ -535,23 +544,22 @@ pub fn cube_face_uv(d: Vec3) -> (usize, f32, f32) {
     (face, 0.5 * (sc / ma + 1.0), 0.5 * (tc / ma + 1.0))
 }
 
-/// The `probe_import_cube` pass: a cube probe (six `size`×`size` faces, values per face
-/// row-major) resampled to a 4·size × 2·size equirect, nearest texel, sanitized as
-/// [`Probe::new`] does.
-pub fn probe_import_cube(faces: &[Vec<Vec3>; 6], size: usize) -> ProbeImage {
-    let (w, h) = (4 * size, 2 * size);
-    let texels = (0..w * h)
-        .map(|idx| {
-            let (i, j) = (idx % w, idx / w);
-            let d = equirect_dir((i as f32 + 0.5) / w as f32, (j as f32 + 0.5) / h as f32);
-            let (face, u, v) = cube_face_uv(d);
-            let x = ((u * size as f32).floor() as usize).min(size - 1);
-            let y = ((v * size as f32).floor() as usize).min(size - 1);
-            let t = faces[face][y * size + x];
-            Vec3::new(sanitize_radiance(t.x), sanitize_radiance(t.y), sanitize_radiance(t.z))
-        })
-        .collect();
-    ProbeImage { width: w, height: h, texels }
+/// The `irradiance_probe` pass: each texel's direction n, `samples` cosine-distributed
+/// directions l (Hammersley), the texel = (1/N)·Σ L(l) = E/π as the probe sees it. Samples
+/// read the box mips at lod = ½·log₂(Ω_s/Ω_texel) + 1 with Ω_s = π/(N·cos θ).
+pub fn irradiance_probe(mips: &[ProbeImage], samples: u32, width: usize, height: usize) -> ProbeImage {
+    let lod_of = lod_for(mips, samples);
+    per_texel(width, height, |n, t, b| {
+        let n_samples = samples.max(1);
+        let mut sum = Vec3::ZERO;
+        for k in 0..n_samples {
+            let l_local = crate::bsdf::sample_cosine_hemisphere(hammersley(k, n_samples));
+            let l = t * l_local.x + b * l_local.y + n * l_local.z;
+            // pdf = cos θ / π.
+            sum += sample_mips(mips, l, lod_of(l_local.z.max(1e-6) / PI));
+        }
+        sum / n_samples as f32
+    })
 }
 
 /// A partial probe at infinity built from the frame's own sky: every pixel that hits

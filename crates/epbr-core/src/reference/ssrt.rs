@@ -259,21 +259,9 @@ pub fn reshade_hit(scene: &Scene, geometry: &Geometry, pl: &ProbeLookup, lut: &S
     weight * radiance
 }
 
-/// The `gather_bounce` pass: the next bounce's mirror radiance from the previous
-/// bounce's full composite `radiance`, at the hit pixels the trace found:
-/// conf·radiance[hit] + (1 − conf)·fallback (the fallback does not change between
-/// bounces).
-pub fn gather_bounce(traced: &Traced, radiance: &[Vec3]) -> Vec<Vec3> {
-    (0..traced.hit.len())
-        .into_par_iter()
-        .map(|idx| match traced.hit[idx] {
-            NO_HIT => traced.radiance[idx],
-            hit => {
-                let conf = traced.confidence[idx];
-                radiance[hit as usize] * conf + traced.fallback[idx] * (1.0 - conf)
-            }
-        })
-        .collect()
+/// The `build_hiz` pass: the min-depth pyramid SSRT's Hi-Z variant skips empty space with.
+pub fn build_hiz(scene: &Scene) -> HiZ {
+    build_hiz_from(scene, &Geometry::of(scene))
 }
 
 /// Planar (−z) depth of the surface at pixel `idx`; 0 where no surface.
@@ -293,9 +281,21 @@ pub struct HiZ {
     pub levels: Vec<(usize, usize, Vec<f32>)>,
 }
 
-/// The `build_hiz` pass: the min-depth pyramid SSRT's Hi-Z variant skips empty space with.
-pub fn build_hiz(scene: &Scene) -> HiZ {
-    build_hiz_from(scene, &Geometry::of(scene))
+/// The `gather_bounce` pass: the next bounce's mirror radiance from the previous
+/// bounce's full composite `radiance`, at the hit pixels the trace found:
+/// conf·radiance[hit] + (1 − conf)·fallback (the fallback does not change between
+/// bounces).
+pub fn gather_bounce(traced: &Traced, radiance: &[Vec3]) -> Vec<Vec3> {
+    (0..traced.hit.len())
+        .into_par_iter()
+        .map(|idx| match traced.hit[idx] {
+            NO_HIT => traced.radiance[idx],
+            hit => {
+                let conf = traced.confidence[idx];
+                radiance[hit as usize] * conf + traced.fallback[idx] * (1.0 - conf)
+            }
+        })
+        .collect()
 }
 
 /// [`build_hiz`] from geometry already at hand.
