@@ -32,6 +32,9 @@ struct Terms {
     emission: vec3<f32>,
     sky: bool,
     sky_value: vec3<f32>,
+    // Fraction of the pixel the surface covers (FLAG_COVERAGE, else 1); the rest shows
+    // sky_value.
+    coverage: f32,
 }
 
 fn sky_radiance(c: vec2<i32>) -> vec3<f32> {
@@ -61,6 +64,8 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     out.transmission = vec3<f32>(0.0);
     out.emission = vec3<f32>(0.0);
     out.sky = false;
+    out.coverage = 1.0;
+    out.sky_value = vec3<f32>(0.0);
     let d = textureLoad(depth_tex, c, 0).r;
     let n = textureLoad(normal_tex, c, 0).xyz;
     if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
@@ -71,6 +76,10 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     let v = -ray_dir(f32(c.x), f32(c.y));
     let n_dot_v = clamp_cos(dot(n, v));
     let material = textureLoad(material_tex, c, 0);
+    if (has_flag(FLAG_COVERAGE)) {
+        out.coverage = material.a;
+        out.sky_value = sky_radiance(c);
+    }
     let r = material.r;
     let t = material.b;
     let m = select(material.g, 0.0, t > 0.0);
@@ -116,15 +125,16 @@ fn composite(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let c = vec2<i32>(gid.xy);
     let s = terms(c, true);
-    var image = s.diffuse + s.specular + s.transmission + s.emission;
+    let cov = s.coverage;
+    var image = (s.diffuse + s.specular + s.transmission + s.emission) * cov + s.sky_value * (1.0 - cov);
     if (s.sky) {
         image = s.sky_value;
     }
     textureStore(image_out, c, vec4<f32>(image, 1.0));
     // #if LAYERS
-    textureStore(diffuse_out, c, vec4<f32>(s.diffuse, 1.0));
-    textureStore(specular_out, c, vec4<f32>(s.specular, 1.0));
-    textureStore(transmission_out, c, vec4<f32>(s.transmission, 1.0));
+    textureStore(diffuse_out, c, vec4<f32>(s.diffuse * cov, 1.0));
+    textureStore(specular_out, c, vec4<f32>(s.specular * cov, 1.0));
+    textureStore(transmission_out, c, vec4<f32>(s.transmission * cov, 1.0));
     // #endif
 }
 
@@ -135,5 +145,6 @@ fn estimate_radiance(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let c = vec2<i32>(gid.xy);
     let s = terms(c, false);
-    textureStore(image_out, c, vec4<f32>(select(s.diffuse + s.transmission + s.emission, s.sky_value, s.sky), 1.0));
+    let surface = (s.diffuse + s.transmission + s.emission) * s.coverage + textureLoad(background_tex, c, 0).rgb * (1.0 - s.coverage);
+    textureStore(image_out, c, vec4<f32>(select(surface, s.sky_value, s.sky), 1.0));
 }

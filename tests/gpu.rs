@@ -887,3 +887,41 @@ fn allocations_too_large_for_the_adapter_are_typed_errors() {
     let after = epbr_gpu::context::composite_with(ctx, &mut compositor, &epbr_core::synthetic::scene(16, 12));
     assert!(after.is_ok(), "the compositor works after a failed probe: {:?}", after.err());
 }
+
+/// A coverage channel (silhouettes against the sky) mixes each pixel's surface with what
+/// shows where nothing is hit, on the GPU as on the CPU: given mirror, traced, and with
+/// a shaded (Cycles) irradiance.
+#[test]
+fn coverage_matches_reference() {
+    let mut scene = epbr_core::synthetic::scene(64, 48);
+    let (w, h) = (scene.channels.width, scene.channels.height);
+    scene.channels.coverage = Some((0..w * h).map(|i| ((i % w) * 7 + (i / w) * 3) as f32 % 5.0 / 4.0).collect());
+    if let Some((max, _, p999, db)) = check("coverage", &scene, &Settings::default(), Precision::F32) {
+        eprintln!("coverage: max {max:.2e} p99.9 {p999:.2e} {db:.1} dB");
+    }
+    let mut traced = scene.clone();
+    traced.channels.mirror = None;
+    traced.channels.radiance = None;
+    traced.camera.irradiance = epbr_core::camera::IrradianceKind::Shaded;
+    if let Some((max, _, p999, db)) = check("coverage_traced_shaded", &traced, &Settings::default(), Precision::F32) {
+        eprintln!("coverage traced: max {max:.2e} p99.9 {p999:.2e} {db:.1} dB");
+    }
+    // The mix itself: a half-covered pixel is halfway between its surface and the sky.
+    let full = composite_scene(&scene_with_coverage(&scene, 1.0), &Settings::default()).expect("cpu").layers.image;
+    let half = composite_scene(&scene_with_coverage(&scene, 0.5), &Settings::default()).expect("cpu").layers.image;
+    let sky = scene.channels.background.as_ref().expect("background");
+    let i = (h / 2) * w + w / 2;
+    assert!(scene.channels.is_surface(i));
+    let expected = full[i] * 0.5 + sky[i] * 0.5;
+    assert!(
+        (half[i] - expected).abs().max_element() < 1e-4 * expected.max_element().max(1.0),
+        "{:?} vs {expected:?}",
+        half[i]
+    );
+}
+
+fn scene_with_coverage(scene: &Scene, coverage: f32) -> Scene {
+    let mut s = scene.clone();
+    s.channels.coverage = Some(vec![coverage; s.channels.len()]);
+    s
+}

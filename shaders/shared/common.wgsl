@@ -53,6 +53,7 @@ const FLAG_PROBE_DISTANCE: u32 = 2048u;    // ... parallax-corrected by its dist
 const FLAG_PROBE_FILL: u32 = 4096u;        // uncovered lobe parts take the prefiltered probe
 const FLAG_EMISSION: u32 = 8192u;          // an emission image is bound
 const FLAG_RESHADE: u32 = 16384u;          // SSRT hits are re-shaded for the ray's view
+const FLAG_COVERAGE: u32 = 32768u;         // material.a is the pixel's coverage
 
 const PI: f32 = 3.14159265358979;
 const ALPHA_MIN: f32 = 1e-3;

@@ -438,11 +438,20 @@ fn composite_one(
         Some(file) if file.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr")) => {
             check_output(file, args.force)?;
             let c = &loaded.scene.channels;
-            let emission = c.emission.clone().unwrap_or_else(|| vec![Vec3::ZERO; c.len()]);
-            // What pixels without a surface show (the sky), so that the layers sum to the
-            // composite.
-            let background: Vec<Vec3> =
-                (0..c.len()).map(|i| if c.is_surface(i) { Vec3::ZERO } else { layers.image[i] }).collect();
+            let coverage = |i: usize| c.coverage.as_ref().map_or(1.0, |v| v[i]);
+            let emission: Vec<Vec3> =
+                (0..c.len()).map(|i| c.emission.as_ref().map_or(Vec3::ZERO, |e| e[i]) * coverage(i)).collect();
+            // What shows where no surface is (the sky, and its share of partly covered
+            // pixels), so that the layers sum to the composite.
+            let background: Vec<Vec3> = (0..c.len())
+                .map(|i| {
+                    if !c.is_surface(i) {
+                        return layers.image[i];
+                    }
+                    let surface = layers.diffuse[i] + layers.specular[i] + layers.transmission[i] + emission[i];
+                    (layers.image[i] - surface).max(Vec3::ZERO)
+                })
+                .collect();
             let passes = [
                 ("diffuse", LayerPixels::Rgb(&layers.diffuse)),
                 ("specular", LayerPixels::Rgb(&layers.specular)),

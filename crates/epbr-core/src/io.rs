@@ -25,6 +25,7 @@ pub const CHANNEL_ALIASES: &[(&str, &[&str])] = &[
     ("background_distance", &["background_distance", "transmission_distance"]),
     ("radiance", &["radiance", "lit", "direct"]),
     ("emission", &["emission", "emit", "emissive"]),
+    ("coverage", &["coverage", "alpha"]),
 ];
 
 /// Aliases of a canonical channel name.
@@ -279,8 +280,10 @@ fn blender_view_layer(raw: &RawImage) -> Option<String> {
 /// (Cycles' diffuse is DiffCol × (DiffDir + DiffInd), and DiffCol = basecolor × (1 − M) ×
 /// (1 − T) for the Principled BSDF, so (1 − T)(1 − M)·A·E is Cycles' diffuse), normal =
 /// Normal, depth = Depth, roughness / metallic / transparency = the AOVs, emission = Emit,
-/// background = the `epbr_background` layer's Combined, else Env where no pixel is
-/// transparent. Combined of the main layer is the reference image and never an input.
+/// coverage = the basecolor AOV's alpha (the AOVs and Emit divided by it), background =
+/// the `epbr_background` layer's Combined, else Env where no pixel is transparent (and
+/// Env/(1 − coverage) where a pixel is partly covered). Combined of the main layer is the
+/// reference image and never an input.
 fn map_blender(
     path: &Path,
     raw: &RawImage,
@@ -318,14 +321,28 @@ fn map_blender(
         Ok(())
     };
     let mut note = None;
-    push("albedo", "basecolor AOV".into(), Data::Rgb(pick_rgb(path, &pass(view_layer, "basecolor"), &mut note)?))?;
+    // The box filter averages AOVs and Emit with the empty part of a pixel (zero); the AOV
+    // alpha is the fraction covered. Divided out, the channels hold the surface's own
+    // values and the coverage mixes in what shows behind (DiffDir and DiffInd are ratios
+    // to DiffCol, so the coverage cancels in them already).
+    let basecolor = pass(view_layer, "basecolor");
+    let coverage: Option<Vec<f32>> = basecolor
+        .iter()
+        .find(|c| c.name.eq_ignore_ascii_case("A"))
+        .map(|a| a.values.iter().map(|x| x.clamp(0.0, 1.0)).collect());
+    let unpremultiply = |i: usize| coverage.as_ref().map_or(1.0, |c| if c[i] > 0.0 { 1.0 / c[i] } else { 1.0 });
+    let scalar = |p: &str, note: &mut Option<String>| -> Result<Vec<f32>> {
+        let v = pick_scalar(path, &pass(view_layer, p), note)?;
+        Ok(v.iter().enumerate().map(|(i, x)| x * unpremultiply(i)).collect())
+    };
+    let rgb = |p: &str, note: &mut Option<String>| -> Result<Vec<Vec3>> {
+        let v = pick_rgb(path, &pass(view_layer, p), note)?;
+        Ok(v.iter().enumerate().map(|(i, x)| *x * unpremultiply(i)).collect())
+    };
+    push("albedo", "basecolor AOV".into(), Data::Rgb(rgb("basecolor", &mut note)?))?;
     push("normal", "Normal".into(), Data::Rgb(pick_rgb(path, &pass(view_layer, "Normal"), &mut note)?))?;
     push("depth", "Depth".into(), Data::Scalar(pick_scalar(path, &pass(view_layer, "Depth"), &mut note)?))?;
-    push(
-        "roughness",
-        "roughness AOV".into(),
-        Data::Scalar(pick_scalar(path, &pass(view_layer, "roughness"), &mut note)?),
-    )?;
+    push("roughness", "roughness AOV".into(), Data::Scalar(scalar("roughness", &mut note)?))?;
     let direct = pick_rgb(path, &pass(view_layer, "DiffDir"), &mut note)?;
     let indirect = pick_rgb(path, &pass(view_layer, "DiffInd"), &mut note)?;
     let irradiance = direct.iter().zip(&indirect).map(|(d, i)| *d + *i).collect();
@@ -334,25 +351,44 @@ fn map_blender(
     for (canon, aov) in [("metallic", "metallic"), ("transparency", "transmission")] {
         let chs = pass(view_layer, aov);
         if !chs.is_empty() {
-            let v = pick_scalar(path, &chs, &mut note)?;
+            let v = scalar(aov, &mut note)?;
             transparent |= canon == "transparency" && v.iter().any(|t| *t > 0.0);
             push(canon, format!("{aov} AOV"), Data::Scalar(v))?;
         }
     }
     let emit = pass(view_layer, "Emit");
     if !emit.is_empty() {
-        push("emission", "Emit".into(), Data::Rgb(pick_rgb(path, &emit, &mut note)?))?;
+        push("emission", "Emit".into(), Data::Rgb(rgb("Emit", &mut note)?))?;
+    }
+    if let Some(c) = &coverage {
+        push("coverage", "basecolor AOV alpha".into(), Data::Scalar(c.clone()))?;
     }
     let background = pass(BLENDER_BACKGROUND_LAYER, "Combined");
     let env = pass(view_layer, "Env");
+    // Env is the world's share of the pixel, (1 − coverage)·sky: where a pixel is partly
+    // covered, the sky behind it is Env/(1 − coverage).
+    let env_rgb = if env.is_empty() { None } else { Some(pick_rgb(path, &env, &mut note)?) };
+    let sky_behind = |bg: &mut [Vec3]| {
+        if let (Some(c), Some(e)) = (&coverage, &env_rgb) {
+            for i in 0..bg.len() {
+                if c[i] > 0.0 && c[i] < 1.0 {
+                    bg[i] = e[i] / (1.0 - c[i]);
+                }
+            }
+        }
+    };
     if !background.is_empty() {
         let what =
             format!("view layer '{BLENDER_BACKGROUND_LAYER}', Combined: the scene without its transmissive objects");
-        push("background", what, Data::Rgb(pick_rgb(path, &background, &mut note)?))?;
-    } else if !env.is_empty() && !transparent {
-        // Nothing is transparent: the background is read only where nothing is hit, the
-        // world Env shows.
-        push("background", "Env: the world where nothing is hit".into(), Data::Rgb(pick_rgb(path, &env, &mut note)?))?;
+        let mut bg = pick_rgb(path, &background, &mut note)?;
+        sky_behind(&mut bg);
+        push("background", what, Data::Rgb(bg))?;
+    } else if let Some(e) = env_rgb.as_ref().filter(|_| !transparent) {
+        // Nothing is transparent: the background is read only where nothing (or not all)
+        // is hit, where the world Env shows.
+        let mut bg = e.clone();
+        sky_behind(&mut bg);
+        push("background", "Env: the world where nothing is hit".into(), Data::Rgb(bg))?;
     }
     Ok(())
 }
@@ -481,6 +517,7 @@ impl ChannelSource for FolderSource {
         let transparency = take_scalar("transparency");
         let mirror_distance = take_scalar("mirror_distance");
         let background_distance = take_scalar("background_distance");
+        let coverage = take_scalar("coverage");
 
         let layers_found = &layers_found;
         let missing = |channel: &'static str| Error::MissingChannel {
@@ -533,6 +570,7 @@ impl ChannelSource for FolderSource {
             background_distance,
             radiance,
             emission,
+            coverage,
         };
         let camera_path = options.camera.clone().unwrap_or_else(|| camera_dir.join("camera.json"));
         // Conventions are never guessed: renderers differ (Blender writes world-space
@@ -851,6 +889,9 @@ pub fn write_folder(dir: &Path, camera: &Camera, channels: &Channels) -> Result<
         ("transparency", &channels.transparency),
     ] {
         write_scalar_exr(&dir.join(format!("{name}.exr")), w, h, "Y", v)?;
+    }
+    if let Some(c) = &channels.coverage {
+        write_scalar_exr(&dir.join("coverage.exr"), w, h, "Y", c)?;
     }
     for (name, img) in [
         ("mirror", &channels.mirror),

@@ -44,6 +44,8 @@ pub struct SceneFeatures {
     /// The irradiance holds the material's own diffuse response (Cycles' DiffDir +
     /// DiffInd, `camera.json` `"irradiance": "shaded"`): no diffuse model is applied.
     pub irradiance_shaded: bool,
+    /// A coverage channel is given (partly covered pixels mix in what shows behind).
+    pub coverage_given: bool,
 }
 
 impl SceneFeatures {
@@ -64,6 +66,7 @@ impl SceneFeatures {
             probe_given: false,
             probe_distance_given: false,
             irradiance_shaded: false,
+            coverage_given: c.coverage.is_some(),
         };
         for idx in 0..c.len() {
             if !c.is_surface(idx) {

@@ -52,6 +52,10 @@ pub struct Channels {
     /// Emitted radiance at the first hit (lights in view): added to the image and to what
     /// SSRT traces.
     pub emission: Option<Vec<Vec3>>,
+    /// Fraction of the pixel a surface covers, [0, 1] (silhouettes against the sky); the
+    /// other channels then hold the surface's own values, and the pixel composites to
+    /// coverage·surface + (1 − coverage)·what shows where nothing is hit. `None`: 1.
+    pub coverage: Option<Vec<f32>>,
 }
 
 /// What sanitizing changed, per channel: values that were NaN or ±Inf.
@@ -141,6 +145,7 @@ impl Channels {
             background_distance: None,
             radiance: None,
             emission: None,
+            coverage: None,
         }
     }
 
@@ -184,6 +189,9 @@ impl Channels {
         if let Some(e) = &self.emission {
             note("emission", count_non_finite_v(e));
         }
+        if let Some(c) = &self.coverage {
+            note("coverage", count_non_finite_f(c));
+        }
         if let Some(d) = &self.mirror_distance {
             note("mirror_distance", d.iter().filter(|x| x.is_nan()).count() as u64);
         }
@@ -196,6 +204,9 @@ impl Channels {
         self.albedo.iter_mut().for_each(|a| *a = unit3(*a));
         for x in self.roughness.iter_mut().chain(self.metallic.iter_mut()).chain(self.transparency.iter_mut()) {
             *x = sanitize_unit(*x);
+        }
+        if let Some(c) = &mut self.coverage {
+            c.iter_mut().for_each(|x| *x = sanitize_unit(*x));
         }
         self.irradiance.iter_mut().for_each(|e| *e = rad3(*e));
         for img in

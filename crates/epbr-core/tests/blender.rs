@@ -43,6 +43,7 @@ fn blender_multilayer_loads_with_every_channel_mapped() {
         ("irradiance", "DiffDir + DiffInd"),
         ("emission", "Emit"),
         ("background", "epbr_background"),
+        ("coverage", "basecolor AOV alpha"),
     ] {
         let o = origin(ch);
         assert!(!o.defaulted && o.origin.contains(pass), "{ch}: {}", o.origin);

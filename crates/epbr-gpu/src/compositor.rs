@@ -80,7 +80,8 @@ pub struct FrameInputs<'a> {
     pub normal: &'a wgpu::TextureView,
     /// Euclidean distance (r); 0 where nothing was hit.
     pub depth: &'a wgpu::TextureView,
-    /// (roughness, metallic, transparency, _).
+    /// (roughness, metallic, transparency, coverage): the alpha is read only when
+    /// `features.coverage_given` (the fraction of the pixel its surface covers).
     pub material: &'a wgpu::TextureView,
     /// Diffuse irradiance E (rgb).
     pub irradiance: &'a wgpu::TextureView,
@@ -1385,6 +1386,9 @@ impl Compositor {
         }
         if f.emission_given {
             flags |= params::FLAG_EMISSION;
+        }
+        if f.coverage_given {
+            flags |= params::FLAG_COVERAGE;
         }
         let probe =
             self.probe.as_ref().filter(|p| f.probe_given && reads_probe && (plan.trace_radiance || p.has_distance));

@@ -178,8 +178,12 @@ impl GpuScene {
             textures.push(("normal", upload(ctx, "normal", w, h, &rgb(&c.normal))));
             let depth: Vec<[f32; 4]> = c.depth.iter().map(|d| [*d, 0.0, 0.0, 0.0]).collect();
             textures.push(("depth", upload(ctx, "depth", w, h, &depth)));
-            let material: Vec<[f32; 4]> =
-                (0..c.len()).map(|i| [c.roughness[i], c.metallic[i], c.transparency[i], 0.0]).collect();
+            let material: Vec<[f32; 4]> = (0..c.len())
+                .map(|i| {
+                    let coverage = c.coverage.as_ref().map_or(1.0, |v| v[i]);
+                    [c.roughness[i], c.metallic[i], c.transparency[i], coverage]
+                })
+                .collect();
             textures.push(("material", upload(ctx, "material", w, h, &material)));
             textures.push(("irradiance", upload(ctx, "irradiance", w, h, &rgb(&c.irradiance))));
             for (name, img) in [

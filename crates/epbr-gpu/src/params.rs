@@ -34,6 +34,8 @@ pub const FLAG_PROBE_FILL: u32 = 4096;
 pub const FLAG_EMISSION: u32 = 8192;
 /// SSRT hits are re-shaded for the ray's view from the probe.
 pub const FLAG_RESHADE: u32 = 16384;
+/// The material texture's alpha is the pixel's coverage.
+pub const FLAG_COVERAGE: u32 = 32768;
 
 /// Every `FLAG_*` bit with its name: the test in tests/shaders.rs checks each against the
 /// constant of the same name in shaders/shared/common.wgsl.
@@ -52,6 +54,7 @@ pub const FLAGS: &[(&str, u32)] = &[
     ("FLAG_PROBE_DISTANCE", FLAG_PROBE_DISTANCE),
     ("FLAG_PROBE_FILL", FLAG_PROBE_FILL),
     ("FLAG_EMISSION", FLAG_EMISSION),
+    ("FLAG_COVERAGE", FLAG_COVERAGE),
     ("FLAG_RESHADE", FLAG_RESHADE),
 ];
 

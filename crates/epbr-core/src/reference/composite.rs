@@ -57,8 +57,9 @@ pub struct Layers {
     pub transmission: Vec<Vec3>,
 }
 
-/// The `composite` pass: I = diffuse + specular + transmission + emission; pixels without
-/// a surface show the background (else the environment).
+/// The `composite` pass: I = cov·(diffuse + specular + transmission + emission) +
+/// (1 − cov)·S, with the layers scaled by the coverage cov (1 without a coverage channel)
+/// and S what pixels without a surface show: the background (else the environment).
 pub fn composite(
     scene: &Scene,
     lut: &SplitSumLut,
@@ -87,7 +88,10 @@ pub fn composite(
             let f0 = f0_from_metallic(a, m);
             let specular = (f0 * e.a + Vec3::splat(e.b)) * mirror[idx];
             let transmission = transmission_term(scene, lut, settings, idx, n_dot_v, &e, background[idx]);
-            [diffuse + specular + transmission + scene.emission(idx), diffuse, specular, transmission]
+            let cov = c.coverage.as_ref().map_or(1.0, |v| v[idx]);
+            let sky = c.background.as_ref().map_or(settings.environment, |b| b[idx]);
+            let surface = diffuse + specular + transmission + scene.emission(idx);
+            [surface * cov + sky * (1.0 - cov), diffuse * cov, specular * cov, transmission * cov]
         })
         .collect();
     let pick = |k: usize| px.iter().map(|p| p[k]).collect::<Vec<_>>();
@@ -138,8 +142,8 @@ fn diffuse_term(scene: &Scene, settings: &Settings, idx: usize, e: &LutEntry) ->
 
 /// The `estimate_radiance` pass: SSRT's first-bounce radiance when the folder has none —
 /// the composite without its specular term, with the background unblurred:
-/// (1−T)(1−M)·A·E·B_d + T·W_t·A_bg·A + emission, and the background (else the
-/// environment) where nothing was hit. Transparent pixels must carry what shows through them, or a mirror
+/// cov·((1−T)(1−M)·A·E·B_d + T·W_t·A_bg·A + emission) + (1 − cov)·A_bg, and the
+/// background (else the environment) where nothing was hit. Transparent pixels must carry what shows through them, or a mirror
 /// ray that meets a glass pane would return black.
 pub fn estimate_radiance(scene: &Scene, lut: &SplitSumLut, settings: &Settings) -> Vec<Vec3> {
     let c = &scene.channels;
@@ -154,9 +158,11 @@ pub fn estimate_radiance(scene: &Scene, lut: &SplitSumLut, settings: &Settings) 
             let v = -scene.camera.ray_dir(i as f32, j as f32);
             let n_dot_v = clamp_cos(c.normal[idx].dot(v));
             let e = lut.sample(n_dot_v, c.roughness[idx]);
-            diffuse_term(scene, settings, idx, &e)
+            let surface = diffuse_term(scene, settings, idx, &e)
                 + transmission_term(scene, lut, settings, idx, n_dot_v, &e, background)
-                + scene.emission(idx)
+                + scene.emission(idx);
+            let cov = c.coverage.as_ref().map_or(1.0, |v| v[idx]);
+            surface * cov + background * (1.0 - cov)
         })
         .collect()
 }
