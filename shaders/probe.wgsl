@@ -32,6 +32,16 @@ fn sanitize_distance(x: f32) -> f32 {
     return select(x, FAR, x >= DISTANCE_ESCAPE);
 }
 
+// As reference::probe::sanitize_probe_distance: a negative value −d marks a thin surface
+// at d (an emitter plane), kept negative.
+fn sanitize_probe_distance(x: f32) -> f32 {
+    if (x < 0.0) {
+        let d = sanitize_distance(-x);
+        return select(-d, d, d >= FAR);
+    }
+    return sanitize_distance(x);
+}
+
 @compute @workgroup_size(8, 8, 1)
 fn probe_import(@builtin(global_invocation_id) gid: vec3<u32>) {
     let size = textureDimensions(radiance_out);
@@ -42,7 +52,7 @@ fn probe_import(@builtin(global_invocation_id) gid: vec3<u32>) {
     textureStore(radiance_out, c, vec4<f32>(sanitize_rgb(textureLoad(source_tex, c, 0).rgb), 1.0));
     var d = FAR;
     if (has_flag(FLAG_PROBE_DISTANCE)) {
-        d = sanitize_distance(textureLoad(source_distance_tex, c, 0).r);
+        d = sanitize_probe_distance(textureLoad(source_distance_tex, c, 0).r);
     }
     textureStore(distance_out, c, vec4<f32>(d, 0.0, 0.0, 0.0));
 }
@@ -60,7 +70,7 @@ fn probe_import_cube(@builtin(global_invocation_id) gid: vec3<u32>) {
     textureStore(radiance_out, c, vec4<f32>(sanitize_rgb(rgb), 1.0));
     var d = FAR;
     if (has_flag(FLAG_PROBE_DISTANCE)) {
-        d = sanitize_distance(textureSampleLevel(source_distance_cube, cube_sampler, dir, 0.0).r);
+        d = sanitize_probe_distance(textureSampleLevel(source_distance_cube, cube_sampler, dir, 0.0).r);
     }
     textureStore(distance_out, c, vec4<f32>(d, 0.0, 0.0, 0.0));
 }

@@ -296,6 +296,14 @@ fn traced_with_probe_matches_reference() {
     lit.channels.emission =
         Some((0..n).map(|i| if i % 96 < 8 { Vec3::new(5.0, 4.0, 3.0) } else { Vec3::ZERO }).collect());
     check_within("probe_emission_96x64", &lit, &base, Precision::F32, Some(3e-3));
+    // Thin surfaces (negative distances, hit only from the front) in a third of the map.
+    let mut thin = scene.clone();
+    if let Some(d) = thin.probe.as_mut().and_then(|p| p.distance.as_mut()) {
+        let negated = d.iter_mut().enumerate().filter(|(i, x)| i % 3 == 0 && x.is_finite() && **x > 0.0);
+        let count = negated.map(|(_, x)| *x = -*x).count();
+        assert!(count > 100, "{count} thin texels");
+    }
+    check_within("probe_thin_96x64", &thin, &base, Precision::F32, Some(3e-3));
     let odd = {
         let mut s = epbr_core::synthetic::scene(37, 23).with_probe(epbr_core::synthetic::probe(1, 1));
         s.channels.mirror = None;

@@ -60,15 +60,21 @@ fn probe_sample(tex: texture_2d<f32>, level: i32, dir: vec3<f32>) -> vec3<f32> {
     return probe_bilinear(tex, level, uv.x * size.x, uv.y * size.y);
 }
 
-// Nearest-texel distance along a local direction; FAR where the ray escapes
-// (Probe::distance_along).
-fn probe_distance(tex: texture_2d<f32>, dir: vec3<f32>) -> f32 {
+// Nearest-texel signed distance along a local direction: negative marks a thin surface;
+// FAR where the ray escapes (Probe::signed_distance_along).
+fn probe_signed_distance(tex: texture_2d<f32>, dir: vec3<f32>) -> f32 {
     let uv = equirect_uv(dir);
     let size = vec2<i32>(textureDimensions(tex, 0));
     let i = ((i32(floor(uv.x * f32(size.x))) % size.x) + size.x) % size.x;
     let j = clamp(i32(floor(uv.y * f32(size.y))), 0, size.y - 1);
     let d = textureLoad(tex, vec2<i32>(i, j), 0).r;
     return select(d, FAR, d >= DISTANCE_ESCAPE);
+}
+
+// Nearest-texel distance along a local direction; FAR where the ray escapes
+// (Probe::distance_along).
+fn probe_distance(tex: texture_2d<f32>, dir: vec3<f32>) -> f32 {
+    return abs(probe_signed_distance(tex, dir));
 }
 
 fn probe_inside(tex: texture_2d<f32>, x: vec3<f32>) -> bool {
@@ -126,10 +132,17 @@ fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
             if (dot(hit, hit) > 0.0) {
                 dir = normalize(hit);
             }
-            if (length(hit) <= (1.0 + params.ssrt_thickness) * probe_distance(tex, hit)) {
+            let d_hit = probe_signed_distance(tex, hit);
+            if (d_hit < 0.0) {
+                // A thin surface is hit only through its front (Probe::probe_march).
+                let before = p + r * (scale * lo / (1.0 - lo));
+                let d_before = probe_signed_distance(tex, before);
+                if (d_before < 0.0 && length(before) < -d_before) {
+                    return vec4<f32>(dir, t);
+                }
+            } else if (length(hit) <= (1.0 + params.ssrt_thickness) * d_hit) {
                 return vec4<f32>(dir, t);
-            }
-            if (!has_hidden) {
+            } else if (!has_hidden) {
                 hidden = vec4<f32>(dir, t);
                 has_hidden = true;
             }

@@ -16,7 +16,8 @@ With --probe also the radiance probe epbr uses for mirror rays that leave the sc
   environment.exr, environment_distance.exr, environment.json
                     an equirectangular panorama rendered at the camera position (Combined
                     and Position); its frame (position, to_world) is measured from the
-                    Position pass, not assumed from Blender's panorama convention.
+                    Position pass, not assumed from Blender's panorama convention; area
+                    lights have negative distances (thin surfaces, hit only from the front).
 
 Cycles' diffuse is DiffCol × (DiffDir + DiffInd) and, for the Principled BSDF, DiffCol =
 basecolor × (1 − metallic) × (1 − transmission): epbr takes basecolor as albedo and
@@ -231,8 +232,11 @@ def equirect_dir(u, v):
 
 def light_distances(scene, origin, dirs, distance, hit):
     """Where a probe ray meets a camera-visible area light before any surface, its distance
-    to the light (rectangle, square, disk or ellipse in the light's local XY plane)."""
+    to the light (rectangle, square, disk or ellipse in the light's local XY plane), and a
+    mask of those texels: a light is a plane with nothing behind its front, which the
+    distance map marks with a negative distance (a thin surface, hit only from the front)."""
     count = 0
+    thin = np.zeros(distance.shape, dtype=bool)
     for o in scene.objects:
         if o.type != "LIGHT" or o.data.type != "AREA" or not o.visible_glossy:
             continue
@@ -253,8 +257,9 @@ def light_distances(scene, origin, dirs, distance, hit):
         nearer = np.isfinite(t) & (t > 0) & inside & (~hit | (t < distance))
         distance = np.where(nearer, t, distance)
         hit = hit | nearer
+        thin = (thin & ~nearer) | nearer
         count += int(nearer.sum())
-    return distance, hit, count
+    return distance, hit, thin, count
 
 
 def render_probe(scene, view_layer, cam_object, out, width, report):
@@ -333,9 +338,9 @@ def render_probe(scene, view_layer, cam_object, out, width, report):
                        "frame_residual_deg_p99": float(np.percentile(residual, 99))}
     # Lights write no Position: their distance is measured against their own shape.
     dirs = equirect_dir(u, v) @ rot.T
-    distance, hit, light_texels = light_distances(scene, origin, dirs, distance, hit)
+    distance, hit, thin, light_texels = light_distances(scene, origin, dirs, distance, hit)
     report["probe"]["light_texels"] = light_texels
-    dist = np.where(hit, distance, ESCAPED).astype(np.float32)
+    dist = np.where(hit, np.where(thin, -distance, distance), ESCAPED).astype(np.float32)
     write_exr(os.path.join(out, "environment.exr"), radiance)
     write_exr(os.path.join(out, "environment_distance.exr"), np.repeat(dist[:, :, None], 3, axis=2))
     with open(os.path.join(out, "environment.json"), "w") as f:

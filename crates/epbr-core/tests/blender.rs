@@ -201,3 +201,27 @@ fn strict_applies_to_multilayer_files() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The fixture's probe marks its area light thin (negative distances), and that brings
+/// the composite closer to Cycles' Combined than the same light as a solid surface
+/// (measured 23.52 against 21.6 dB; the bound leaves room for the CPU's thread count).
+#[test]
+fn the_fixtures_thin_light_beats_a_solid_one_against_combined() {
+    let loaded = FolderSource::new(fixture()).load(&LoadOptions::default()).expect("loads");
+    let combined = layer("Combined");
+    let probe = loaded.scene.probe.as_ref().expect("probe");
+    let thin = probe.distance.as_ref().expect("distance map").iter().filter(|d| **d < 0.0).count();
+    assert!(thin >= 4, "{thin} thin texels");
+    let s = Settings::default();
+    let as_is = epbr_core::reference::composite_scene(&loaded.scene, &s).expect("composites");
+    let mut solid = loaded.scene.clone();
+    if let Some(d) = solid.probe.as_mut().and_then(|p| p.distance.as_mut()) {
+        d.iter_mut().for_each(|x| *x = x.abs());
+    }
+    let solid = epbr_core::reference::composite_scene(&solid, &s).expect("composites");
+    let (a, b) = (
+        epbr_core::metrics::psnr_tonemapped(&as_is.layers.image, &combined),
+        epbr_core::metrics::psnr_tonemapped(&solid.layers.image, &combined),
+    );
+    assert!(a > 23.0 && a > b + 1.0, "thin {a:.2} dB, solid {b:.2} dB");
+}

@@ -389,3 +389,46 @@ fn hostile_probes_stay_finite() {
         }
     }
 }
+
+/// A thin surface in the distance map (negative distance: an emitter plane) is hit only
+/// through its front. A ray passing just behind its silhouette, within the thickness rule
+/// that makes a solid surface there a hit, passes beside it and escapes.
+#[test]
+fn thin_probe_surfaces_are_hit_only_from_the_front() {
+    let (w, h) = (256usize, 128usize);
+    let disk = |signed: f32| {
+        let mut d = vec![f32::INFINITY; w * h];
+        for j in 0..h {
+            for i in 0..w {
+                let dir =
+                    epbr_core::reference::probe::equirect_dir((i as f32 + 0.5) / w as f32, (j as f32 + 0.5) / h as f32);
+                if dir.dot(Vec3::X) > 10f32.to_radians().cos() {
+                    d[j * w + i] = signed;
+                }
+            }
+        }
+        Probe::new(w, h, vec![Vec3::splat(0.5); w * h], Some(d), Vec3::ZERO, glam::Mat3::IDENTITY).0
+    };
+    let (thin, solid) = (disk(-2.0), disk(2.0));
+    assert_eq!(thin.max_distance(), 2.0);
+    assert_eq!(thin.distance_along(Vec3::X), 2.0);
+    assert!(thin.signed_distance_along(Vec3::X) < 0.0 && solid.signed_distance_along(Vec3::X) > 0.0);
+    let m = march_params(&solid, 256);
+    // Through the front: both hit, at the plane x = 2.
+    let p = Vec3::new(0.0, 0.0, -1.0);
+    let r = (Vec3::new(2.0, 0.0, 0.0) - p).normalize();
+    for probe in [&thin, &solid] {
+        let hit = probe_march(probe, &m, p, r);
+        assert!((hit.distance - 5f32.sqrt()).abs() < 0.05, "frontal: {}", hit.distance);
+    }
+    // Behind the silhouette, 1 % behind the plane: a hit on the solid disk, none on the thin one.
+    let p = Vec3::new(2.02, 0.0, -1.0);
+    let r = Vec3::Z;
+    assert!(probe_march(&solid, &m, p, r).distance.is_finite(), "solid surfaces have thickness");
+    let passed = probe_march(&thin, &m, p, r);
+    assert!(passed.distance.is_infinite(), "thin: {}", passed.distance);
+    // Negative distances survive sanitizing and writing; -∞ and -1e9 escape.
+    assert_eq!(epbr_core::reference::probe::sanitize_probe_distance(-3.0), -3.0);
+    assert_eq!(epbr_core::reference::probe::sanitize_probe_distance(-2e9), f32::INFINITY);
+    assert_eq!(epbr_core::reference::probe::sanitize_probe_distance(f32::NAN), 0.0);
+}

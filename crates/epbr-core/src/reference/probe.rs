@@ -127,7 +127,7 @@ impl Probe {
             } else {
                 for x in d.iter_mut() {
                     report.distance += x.is_nan() as u64;
-                    *x = sanitize_distance(*x);
+                    *x = sanitize_probe_distance(*x);
                 }
             }
         }
@@ -141,19 +141,25 @@ impl Probe {
 
     /// Largest finite distance in the map (0 without one).
     pub fn max_distance(&self) -> f32 {
-        self.distance.as_ref().map_or(0.0, |d| d.iter().copied().filter(|x| x.is_finite()).fold(0.0, f32::max))
+        self.distance.as_ref().map_or(0.0, |d| d.iter().map(|x| x.abs()).filter(|x| x.is_finite()).fold(0.0, f32::max))
     }
 
-    /// Nearest-texel distance along a local direction (+∞ where the ray escapes). Nearest,
-    /// not bilinear: a box-filtered silhouette texel already blends two surfaces, and
-    /// interpolating it further would invent surfaces between them.
-    pub fn distance_along(&self, dir: Vec3) -> f32 {
+    /// The distance map's texel along a local direction, signed: negative marks a thin
+    /// surface (see [`sanitize_probe_distance`]); +∞ where the ray escapes.
+    pub fn signed_distance_along(&self, dir: Vec3) -> f32 {
         let Some(d) = &self.distance else { return f32::INFINITY };
         let (w, h) = (self.radiance.width, self.radiance.height);
         let (u, v) = equirect_uv(dir);
         let i = ((u * w as f32).floor() as i64).rem_euclid(w as i64) as usize;
         let j = ((v * h as f32).floor() as i64).clamp(0, h as i64 - 1) as usize;
         d[j * w + i]
+    }
+
+    /// Nearest-texel distance along a local direction (+∞ where the ray escapes). Nearest,
+    /// not bilinear: a box-filtered silhouette texel already blends two surfaces, and
+    /// interpolating it further would invent surfaces between them.
+    pub fn distance_along(&self, dir: Vec3) -> f32 {
+        self.signed_distance_along(dir).abs()
     }
 
     /// Angle of one texel's diagonal, radians: crossings closer than this to the ray's
@@ -224,13 +230,31 @@ pub struct ProbeHit {
     pub distance: f32,
 }
 
+/// Sanitize a probe distance: as [`sanitize_distance`], except that a negative value −d
+/// marks a thin surface at d (an emitter plane, as `tools/blender/epbr_passes.py` writes
+/// for area lights): the march's thickness rule does not apply to it.
+pub fn sanitize_probe_distance(x: f32) -> f32 {
+    if x < 0.0 {
+        let d = sanitize_distance(-x);
+        if d.is_finite() {
+            -d
+        } else {
+            d
+        }
+    } else {
+        sanitize_distance(x)
+    }
+}
+
 /// The distance-impostor march of a ray from local point `p` along unit local direction
 /// `r`: the first t where |p + t·r| reaches the probe's distance in the direction of
 /// p + t·r. Steps are uniform in s with t = a·s/(1 − s), a = |p| (the direction seen from
 /// the probe sweeps nearly uniformly in angle), up to t = a + max_distance, beyond which no
 /// crossing is possible. A crossing (from inside the probe's visible space to outside) is
 /// bisected `refine` times; it is a hit where |x| ≤ (1 + thickness)·D(x), else the ray went
-/// behind a nearer surface and the march goes on until it comes out. A ray that ends still
+/// behind a nearer surface and the march goes on until it comes out. A thin surface
+/// (negative distance) is hit only through its front: the point before the crossing lies
+/// in front of it in its own texels; a ray that went behind its silhouette passed beside it. A ray that ends still
 /// hidden returns its first rejected crossing; rays that end in the open (or a probe without
 /// distances) escape: looked up along r, at infinity, or, where the probe sees a surface
 /// along r that the ray passed by, along the ray's end point (the open sky it reached).
@@ -278,10 +302,21 @@ pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit
             let t = t_of(hi);
             let hit = p + r * t;
             let found = ProbeHit { dir: hit.normalize_or(r), distance: t };
-            if hit.length() <= (1.0 + m.thickness) * probe.distance_along(hit) {
+            let d_hit = probe.signed_distance_along(hit);
+            if d_hit < 0.0 {
+                // A thin surface (an emitter plane) has no depth: only a ray that passes
+                // through it from the front hits it; one that went behind its silhouette
+                // passed beside it.
+                let before = p + r * t_of(lo);
+                let d_before = probe.signed_distance_along(before);
+                if d_before < 0.0 && before.length() < -d_before {
+                    return found;
+                }
+            } else if hit.length() <= (1.0 + m.thickness) * d_hit {
                 return found;
+            } else {
+                hidden = hidden.or(Some(found));
             }
-            hidden = hidden.or(Some(found));
         }
         was_inside = now_inside;
         s_prev = s;
