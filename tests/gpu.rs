@@ -169,6 +169,18 @@ fn setting_variants_match_reference() {
             Settings { coverage_fill: epbr_core::settings::CoverageFill::Renormalize, coverage_edges: false, ..base },
         ),
         ("pull_push", Settings { hole_fill: HoleFill::PullPush, ..base }),
+        ("tail", Settings { tail_levels: 8, ..base }),
+        ("tail_gaussian", Settings { tail_levels: 8, kernel_shape: KernelShape::Gaussian, ..base }),
+        ("tail_capped", Settings { tail_levels: 3, max_radius_px: 6.0, ..base }),
+        (
+            "tail_exact_2d",
+            Settings {
+                tail_levels: 8,
+                kernel_mode: epbr_core::settings::KernelMode::Exact2d,
+                max_radius_px: 16.0,
+                ..base
+            },
+        ),
         (
             "pull_push_exact_2d",
             Settings {

@@ -121,6 +121,11 @@ pub enum Pass {
     /// The exact 2D kernel over the mirror layer (`kernel_mode = exact-2d`, in place of the
     /// separable pair).
     BlurMirrorExact2d,
+    /// The multi-scale pyramid of the mirror layer the lobe's tail is gathered from (one
+    /// dispatch per level on the GPU: `tail_pull_base`, `tail_pull`).
+    TailPull,
+    /// The mirror lobe beyond the core, from the pyramid, combined with the core.
+    BlurMirrorTail,
     /// Vertical blur of the background layer (one pair per transmission blur).
     BlurBackgroundVertical,
     /// Horizontal blur of the background layer.
@@ -212,11 +217,20 @@ impl Plan {
                 add(Pass::FillPull, fill_why.clone());
                 add(Pass::FillPush, fill_why);
             }
+            if blur_mirror && settings.tail_levels > 0 {
+                add(
+                    Pass::TailPull,
+                    format!("tail_levels = {}: the lobe beyond the core ({why})", settings.tail_levels),
+                );
+            }
             if blur_mirror && exact {
                 add(Pass::BlurMirrorExact2d, why.to_string());
             } else if blur_mirror {
                 add(Pass::BlurMirrorVertical, why.to_string());
                 add(Pass::BlurMirrorHorizontal, why.to_string());
+            }
+            if blur_mirror && settings.tail_levels > 0 {
+                add(Pass::BlurMirrorTail, format!("tail_levels = {}: the lobe beyond the core", settings.tail_levels));
             }
         };
         blur_mirror_steps(&mut add, &format!("roughness up to {:.3} > {:.3}", features.max_roughness, rmin));

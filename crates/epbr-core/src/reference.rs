@@ -28,12 +28,14 @@ pub mod ggx_blur;
 pub mod hole_fill;
 pub mod probe;
 pub mod ssrt;
+pub mod tail;
 
 pub use composite::*;
 pub use footprint::*;
 pub use ggx_blur::*;
 pub use hole_fill::*;
 pub use ssrt::*;
+pub use tail::{blur_tail, tail_pull, TailPyramid};
 
 /// Per-pixel camera-space geometry for the bilateral weights.
 #[derive(Clone, Debug)]
@@ -164,7 +166,11 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
         let fill = plan
             .runs(Pass::FillPush)
             .then(|| fill_push(scene, &fill_pull(scene, &geometry, mirror, settings), settings));
-        let blurred = convolve(scene, Some(&geometry), fill.as_ref(), &src, &k, settings);
+        let mut blurred = convolve(scene, Some(&geometry), fill.as_ref(), &src, &k, settings);
+        if plan.runs(Pass::BlurMirrorTail) {
+            let pyramid = tail_pull(scene, Some(&geometry), &src, settings);
+            blurred = blur_tail(scene, Some(&geometry), &pyramid, &src, &blurred, &k, settings);
+        }
         fill_uncovered(scene, &blurred, settings, probe_fill)
     };
     let mut blurred_background = background_src;

@@ -224,6 +224,16 @@ pub struct Settings {
     /// Largest kernel radius, pixels. Range 1–1024; default 64. Caps cost at grazing
     /// and for distant reflections.
     pub max_radius_px: f32,
+    /// Levels of the multi-scale pyramid the mirror lobe's tail beyond the separable core
+    /// (`radius_scale`, `max_radius_px`) is gathered from, in rings of 8 taps at
+    /// coarser levels (`reference::tail`): the kernel then integrates the lobe's full
+    /// energy, with no cap short of the frame. 0 turns it off (the core is renormalized:
+    /// its missing mass, 10 % at `radius_scale` 3 and more where `max_radius_px` cuts a
+    /// wide lobe, goes into the core). Range 0–16; default 0. Cost: one pyramid pass per
+    /// level and one tail pass per mirror blur, ≤ 8 taps per ring, rings ≈ log₂ of the
+    /// lobe's reach over the core radius.
+    #[serde(default)]
+    pub tail_levels: u32,
     /// What fills the uncovered part of a reflection lobe. Default lobe-weighted
     /// irradiance: +0.07 to +0.74 dB over renormalizing on all four shared scenes, where
     /// the plain irradiance fill loses 1.1 dB under a sun. Cost: none (the coverage rides
@@ -273,6 +283,7 @@ impl Default for Settings {
             taps: 16,
             radius_scale: 3.0,
             max_radius_px: 64.0,
+            tail_levels: 0,
             coverage_fill: CoverageFill::LobeIrradiance,
             hole_fill: HoleFill::Off,
             coverage_edges: true,
@@ -304,6 +315,9 @@ impl Settings {
     /// Check ranges; the error names the setting.
     pub fn validate(&self) -> crate::Result<()> {
         let bad = |what: &str| Err(crate::Error::InvalidSetting(what.to_string()));
+        if self.tail_levels > 16 {
+            return bad("tail_levels must be in 0..=16");
+        }
         if !(1..=256).contains(&self.taps) {
             return bad("taps must be in 1..=256");
         }

@@ -209,6 +209,13 @@ enum PipelineKey {
     Composite {
         layers: bool,
     },
+    TailPullBase,
+    TailPull,
+    BlurTail {
+        exact: bool,
+        edges_missing: bool,
+        storage: StorageFormat,
+    },
     EstimateRadiance,
     GatherBounce,
     ProbeImport,
@@ -234,6 +241,9 @@ impl PipelineKey {
             PipelineKey::Blur { horizontal: false, .. } => "blur_vertical",
             PipelineKey::BlurExact { .. } => "blur_exact_2d",
             PipelineKey::Composite { .. } => "composite",
+            PipelineKey::TailPullBase => "tail_pull_base",
+            PipelineKey::TailPull => "tail_pull",
+            PipelineKey::BlurTail { .. } => "blur_tail",
             PipelineKey::EstimateRadiance => "estimate_radiance",
             PipelineKey::GatherBounce => "gather_bounce",
             PipelineKey::ProbeImport => "probe_import",
@@ -260,6 +270,8 @@ impl PipelineKey {
             PipelineKey::BlurExact { bilateral: true, .. } => Pass::BlurMirrorExact2d,
             PipelineKey::BlurExact { bilateral: false, .. } => Pass::BlurBackgroundExact2d,
             PipelineKey::Composite { .. } => Pass::Composite,
+            PipelineKey::TailPullBase | PipelineKey::TailPull => Pass::TailPull,
+            PipelineKey::BlurTail { .. } => Pass::BlurMirrorTail,
             PipelineKey::EstimateRadiance => Pass::EstimateRadiance,
             PipelineKey::GatherBounce => Pass::GatherBounce,
             PipelineKey::ProbeDownsample => Pass::ProbeDownsample,
@@ -283,6 +295,8 @@ impl PipelineKey {
                 shaders::source(shaders::COMPOSITE, StorageFormat::Rgba32Float, layers)
             }
             PipelineKey::EstimateRadiance => f32_source(shaders::COMPOSITE),
+            PipelineKey::TailPullBase | PipelineKey::TailPull => f32_source(shaders::TAIL),
+            PipelineKey::BlurTail { storage, .. } => shaders::source(shaders::TAIL, storage, false),
             PipelineKey::ProbeImport
             | PipelineKey::ProbeImportCube
             | PipelineKey::ProbeDownsample
@@ -313,6 +327,9 @@ impl PipelineKey {
             ],
             PipelineKey::TraceMirror { probe, .. } => {
                 vec![("PROBE", b(probe.probe)), ("RESHADE", b(probe.reshade)), ("PROBE_FILL", b(probe.fill))]
+            }
+            PipelineKey::BlurTail { exact, edges_missing, storage } => {
+                vec![("STORE_MAX", store_max(storage)), ("EXACT_CORE", b(exact)), ("EDGES_MISSING", b(edges_missing))]
             }
             _ => Vec::new(),
         }
@@ -358,6 +375,8 @@ struct Intermediate {
     trace_aux: Option<[wgpu::Texture; 3]>,
     /// (previous bounce's composite, next bounce's mirror) for `gather_bounce`.
     bounce: Option<[wgpu::Texture; 2]>,
+    /// The tail's pyramid (colour, position, normal; mip m = level m + 1) and its output.
+    tail: Option<([wgpu::Texture; 3], wgpu::Texture)>,
 }
 
 /// Pull-push hole filling: the farther-surface pyramid (mip m = level m+1) and the
@@ -378,6 +397,7 @@ struct Needs {
     hole_fill: bool,
     trace: bool,
     bounce: bool,
+    tail: bool,
 }
 
 const MAX_PASSES: u32 = 64;
@@ -476,6 +496,8 @@ struct FrameViews {
     aux: Option<[wgpu::TextureView; 3]>,
     /// (previous bounce's composite, next bounce's mirror).
     bounce: Option<[wgpu::TextureView; 2]>,
+    /// The tail's pyramid chains and the tail pass's output.
+    tail: Option<([wgpu::Texture; 3], wgpu::TextureView)>,
     /// The probe's (mips, distance, prefiltered, irradiance), or unused bindings.
     probe: [wgpu::TextureView; 4],
     lut: wgpu::TextureView,
@@ -494,6 +516,8 @@ enum MirrorAt {
     BounceNext,
     /// The blurred mirror.
     Blurred,
+    /// The blurred mirror with its tail.
+    Tail,
 }
 
 /// Where the background layer that the next pass reads is.
@@ -529,6 +553,7 @@ impl<'a> FramePass<'a> {
             MirrorAt::Traced => &self.fv.traced,
             MirrorAt::BounceNext => self.fv.bounce.as_ref().map_or(&self.fv.dummy, |b| &b[1]),
             MirrorAt::Blurred => &self.fv.mirror_blurred,
+            MirrorAt::Tail => self.fv.tail.as_ref().map_or(&self.fv.dummy, |t| &t.1),
         }
     }
 
@@ -745,6 +770,11 @@ impl Compositor {
             total += i.trace_aux.as_ref().map_or(0, |_| px * 16 * 3) + i.bounce.as_ref().map_or(0, |_| px * 16 * 2);
             // The Hi-Z chain: 4 bytes a texel, 4/3 of level 0 over all mips.
             total += i.hiz.as_ref().map_or(0, |t| t.width() as u64 * t.height() as u64 * 4 * 4 / 3);
+            // The tail: three RGBA32F chains of level 1 and below, its output layer.
+            total += i.tail.as_ref().map_or(0, |(c, _)| {
+                let (w, h) = (c[0].width() as u64, c[0].height() as u64);
+                w * h * 16 * 3 * 4 / 3 + px * inter
+            });
             // Pull-push: three RGBA32F chains and two full-resolution RGBA32F images.
             total += i.hole_fill.as_ref().map_or(0, |f| {
                 let (w, h) = (f.pyramid_color.width() as u64, f.pyramid_color.height() as u64);
@@ -805,6 +835,7 @@ impl Compositor {
             hole_fill: needs_hole_fill,
             trace: needs_trace,
             bounce: needs_bounce,
+            tail: needs_tail,
         } = needs;
         let fresh = match &self.intermediate {
             Some(i) => i.width != width || i.height != height || i.precision != self.precision,
@@ -831,6 +862,7 @@ impl Compositor {
                 hole_fill: None,
                 trace_aux: None,
                 bounce: None,
+                tail: None,
             });
         }
         if needs_trace {
@@ -875,6 +907,43 @@ impl Compositor {
                     fill: float_texture(&self.device, "epbr hole fill", width, height, f32s),
                     fill_position: float_texture(&self.device, "epbr hole fill position", width, height, f32s),
                 });
+            }
+        }
+        if needs_tail {
+            let levels =
+                epbr_core::reference::tail::tail_levels(width as usize, height as usize, &self.settings) as u32;
+            let precision = self.precision.texture_format();
+            let stale = self.intermediate.as_ref().is_some_and(|i| {
+                i.tail.as_ref().is_some_and(|(chains, _)| chains[0].mip_level_count() != levels.max(1))
+            });
+            if let Some(i) = self.intermediate.as_mut().filter(|i| i.tail.is_none() || stale) {
+                // Level 1 over the power-of-two padded extent: mip m holds cells of
+                // 2^(m+1) pixels (as epbr_core::reference::tail_pull).
+                let (pw, ph) = (width.next_power_of_two(), height.next_power_of_two());
+                let chain = |label: &str| {
+                    self.device.create_texture(&wgpu::TextureDescriptor {
+                        label: Some(label),
+                        size: wgpu::Extent3d {
+                            width: (pw / 2).max(1),
+                            height: (ph / 2).max(1),
+                            depth_or_array_layers: 1,
+                        },
+                        mip_level_count: levels.max(1),
+                        sample_count: 1,
+                        dimension: wgpu::TextureDimension::D2,
+                        format: wgpu::TextureFormat::Rgba32Float,
+                        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
+                        view_formats: &[],
+                    })
+                };
+                i.tail = Some((
+                    [
+                        chain("epbr tail pyramid colour"),
+                        chain("epbr tail pyramid position"),
+                        chain("epbr tail pyramid normal"),
+                    ],
+                    float_texture(&self.device, "epbr mirror with its tail", width, height, precision),
+                ));
             }
         }
         if needs_hiz {
@@ -1324,6 +1393,7 @@ impl Compositor {
             hole_fill,
             trace: tracing,
             bounce: plan.bounces > 1,
+            tail: plan.runs(Pass::TailPull),
         };
         // Allocation failures surface here, before anything is recorded into the caller's
         // encoder: an out-of-memory frame leaves the encoder untouched.
@@ -1454,6 +1524,7 @@ impl Compositor {
             },
             aux: inter.trace_aux.as_ref().map(|a| a.each_ref().map(view)),
             bounce: if plan.bounces > 1 { inter.bounce.as_ref().map(|b| b.each_ref().map(view)) } else { None },
+            tail: if needs.tail { inter.tail.as_ref().map(|(c, out)| (c.clone(), view(out))) } else { None },
             probe: probe_views,
             lut: view(&self.lut_texture),
             burley: view(&self.burley_texture),
@@ -1467,6 +1538,8 @@ impl Compositor {
             _ => MirrorAt::Traced,
         };
         let mut background = BackgroundAt::Source;
+        // The mirror layer the tail's pyramid was pulled from (the blur's source).
+        let mut tail_source = mirror;
         let mut background_blurs = 0;
         let composites = plan.steps.iter().filter(|s| s.pass == Pass::Composite).count();
         let mut composited = 0;
@@ -1497,6 +1570,14 @@ impl Compositor {
                     self.record(encoder, PipelineKey::Footprint, Uniforms::Frame, &r, fp.size)?;
                 }
                 Pass::FillPull => self.record_fill_pull(encoder, fp, fp.mirror(mirror))?,
+                Pass::TailPull => {
+                    tail_source = mirror;
+                    self.record_tail_pull(encoder, fp, fp.mirror(mirror))?;
+                }
+                Pass::BlurMirrorTail => {
+                    self.record_blur_tail(encoder, fp, fp.mirror(tail_source), fp.mirror(mirror))?;
+                    mirror = MirrorAt::Tail;
+                }
                 Pass::FillPush => self.record_fill_push(encoder, fp)?,
                 Pass::BlurMirrorVertical => {
                     self.record_blur(encoder, fp, BlurPass::Vertical, true, fp.mirror(mirror), &fv.temp)?;
@@ -1661,6 +1742,79 @@ impl Compositor {
             self.record(encoder, PipelineKey::FillPull, Uniforms::Frame, &r, size)?;
         }
         Ok(())
+    }
+
+    /// `Pass::TailPull`: the tail's pyramid of `mirror` and the geometry, one dispatch per
+    /// level.
+    fn record_tail_pull(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        fp: &FramePass,
+        mirror: &wgpu::TextureView,
+    ) -> Result<()> {
+        let Some((chains, _)) = fp.fv.tail.as_ref() else {
+            return Err(GpuError::DeviceLost("no tail textures".into()));
+        };
+        let levels = chains[0].mip_level_count();
+        let level_views = |l: u32| chains.each_ref().map(|t| mip_view(t, l));
+        let [c0, p0, n0] = level_views(0);
+        let r = [
+            ("src_tex", mirror),
+            ("depth_tex", fp.inputs.depth),
+            ("normal_tex", fp.inputs.normal),
+            ("out_color", &c0),
+            ("out_position", &p0),
+            ("out_normal", &n0),
+        ];
+        let (cw, ch) = (chains[0].width(), chains[0].height());
+        self.record(encoder, PipelineKey::TailPullBase, Uniforms::Frame, &r, Size(cw, ch))?;
+        for l in 1..levels {
+            let [cb, pb, nb] = level_views(l - 1);
+            let [cl, pl, nl] = level_views(l);
+            let r = [
+                ("pyramid_color", &cb),
+                ("pyramid_position", &pb),
+                ("pyramid_normal", &nb),
+                ("out_color", &cl),
+                ("out_position", &pl),
+                ("out_normal", &nl),
+            ];
+            let size = Size((cw >> l).max(1), (ch >> l).max(1));
+            self.record(encoder, PipelineKey::TailPull, Uniforms::Frame, &r, size)?;
+        }
+        Ok(())
+    }
+
+    /// `Pass::BlurMirrorTail`: the core (`core`) combined with the tail gathered from the
+    /// pyramid of `src`.
+    fn record_blur_tail(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        fp: &FramePass,
+        src: &wgpu::TextureView,
+        core: &wgpu::TextureView,
+    ) -> Result<()> {
+        let Some((chains, out)) = fp.fv.tail.as_ref() else {
+            return Err(GpuError::DeviceLost("no tail textures".into()));
+        };
+        let [pc, pp, pn] = chains.each_ref().map(view);
+        let r = [
+            ("src_tex", src),
+            ("depth_tex", fp.inputs.depth),
+            ("normal_tex", fp.inputs.normal),
+            ("pyramid_color", &pc),
+            ("pyramid_position", &pp),
+            ("pyramid_normal", &pn),
+            ("core_tex", core),
+            ("ellipse_tex", &fp.fv.ellipse_mirror),
+            ("dst", out),
+        ];
+        let key = PipelineKey::BlurTail {
+            exact: self.settings.kernel_mode == epbr_core::settings::KernelMode::Exact2d,
+            edges_missing: fp.coverage_edges,
+            storage: self.precision.storage(),
+        };
+        self.record(encoder, key, Uniforms::Frame, &r, fp.size)
     }
 
     /// `Pass::FillPush`: each pixel's estimate of the surface hidden behind it.

@@ -17,6 +17,8 @@ pub const LUT_SHARED: &str = include_str!("../../../shaders/shared/lut.wgsl");
 pub const PROBE_SHARED: &str = include_str!("../../../shaders/shared/probe.wgsl");
 /// The `probe_import`, `probe_import_cube`, `probe_downsample` and `prefilter_probe` passes.
 pub const PROBE: &str = include_str!("../../../shaders/probe.wgsl");
+/// The `tail_pull_base` / `tail_pull` / `blur_tail` passes (the lobe's tail, multi-scale).
+pub const TAIL: &str = include_str!("../../../shaders/tail.wgsl");
 /// The `fill_pull_base` / `fill_pull` / `fill_push` passes (pull-push hole filling).
 pub const HOLE_FILL: &str = include_str!("../../../shaders/hole_fill.wgsl");
 
@@ -68,7 +70,11 @@ fn substitute(src: &str, from: &str, to: &str) -> String {
 /// The full source of a pass: common code + the pass with variants resolved.
 pub fn source(pass: &str, storage: StorageFormat, layers: bool) -> String {
     let resolved = resolve_layers(pass, layers);
-    let body = if pass == GGX_BLUR { substitute(&resolved, "{{STORAGE_FORMAT}}", storage.wgsl()) } else { resolved };
+    let body = if pass == GGX_BLUR || pass == TAIL {
+        substitute(&resolved, "{{STORAGE_FORMAT}}", storage.wgsl())
+    } else {
+        resolved
+    };
     let lut = if pass == SSRT || pass == COMPOSITE { LUT_SHARED } else { "" };
     let probe = if pass == SSRT || pass == PROBE { PROBE_SHARED } else { "" };
     format!("{COMMON}\n{lut}\n{probe}\n{body}")
@@ -92,6 +98,9 @@ pub fn all_variants() -> Vec<(String, String)> {
         v.push((format!("ggx_blur/{}", s.wgsl()), source(GGX_BLUR, s, false)));
     }
     v.push(("ggx_blur/f16-accumulator".into(), source_f16_accumulator(GGX_BLUR, StorageFormat::Rgba16Float)));
+    for s in [StorageFormat::Rgba32Float, StorageFormat::Rgba16Float] {
+        v.push((format!("tail/{}", s.wgsl()), source(TAIL, s, false)));
+    }
     for layers in [false, true] {
         v.push((format!("composite/layers={layers}"), source(COMPOSITE, StorageFormat::Rgba32Float, layers)));
     }

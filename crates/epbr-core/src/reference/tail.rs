@@ -1,0 +1,318 @@
+//! CPU twin of `shaders/tail.wgsl`: `tail_pull` (the multi-scale pyramid of a layer and
+//! its geometry) and `blur_tail` (the lobe beyond the separable core, gathered from it).
+//!
+//! # The energy-complete kernel
+//! The separable pair gathers the lobe within R = min(radius_scale·c, max_radius_px) per
+//! axis and renormalizes. The GGX marginal keeps m(U) = U/√(1 + U²) of its mass within
+//! U = R/c, so the core holds m_core = m(U_x)·m(U_y) of the 2D lobe (0.9 at U = 3; far less
+//! where the 64 px cap cuts a wide lobe), and the rest, 1 − m_core, is the tail. The 2D
+//! GGX profile (1 + q)⁻² keeps F(ρ) = ρ²/(1 + ρ²) within Mahalanobis radius ρ, so the tail
+//! starts at ρ₀ with F(ρ₀) = m_core, and ring k covers [ρ₀·2ᵏ, ρ₀·2ᵏ⁺¹] with mass
+//! F(ρ_{k+1}) − F(ρ_k) (the last ring reaches infinity). Each ring is sampled by
+//! [`TAIL_TAPS`] taps at Mahalanobis radius √2·ρ_k (the ring's median radius, exact for the
+//! last ring's mass as well), offset Δ = ρ·L·(cos θ, sin θ) with C = L·Lᵀ: the ellipse's
+//! tilt is followed. A tap reads the pyramid level whose cells are about the ring's width
+//! along the ellipse's minor axis, 2^ℓ ≤ ρ_k·c_min, so the cost per pixel grows with the
+//! number of rings (log₂ of the lobe's reach), not with its area.
+//!
+//! The pyramid holds, per cell of 2^ℓ × 2^ℓ pixels (power-of-two padded; padding is empty),
+//! the means of (s·rgb, s), (s·x, s) and (s·n, s) with s = 1 on a surface pixel (every
+//! pixel for the background layer): a tap takes rgb = Σ s·rgb / Σ s, weight mass·s̄·bilateral
+//! against the cell's mean position and normal (with bilateral weights), or mass·ā.
+//! Off-image taps count as missing coverage with `coverage_edges`, as in the core, so the
+//! coverage fill accounts for the lobe's part beyond the frame.
+
+use super::*;
+use crate::kernel::GAUSSIAN_KAPPA;
+use crate::settings::KernelShape;
+
+/// Taps per ring of the tail.
+pub const TAIL_TAPS: usize = 8;
+/// Most rings of the tail (a lobe reaching 2¹⁶ core radii is beyond any frame).
+pub const TAIL_MAX_RINGS: usize = 16;
+
+/// The multi-scale pyramid of one layer: `levels[ℓ − 1]` is level ℓ ≥ 1, of
+/// `(width >> (ℓ − 1), height >> (ℓ − 1))` cells over the power-of-two padded frame
+/// (`width` = padded width / 2), holding (colour, position, normal) means.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TailPyramid {
+    /// Level 1's width (half the padded frame width).
+    pub width: usize,
+    /// Level 1's height.
+    pub height: usize,
+    /// Levels 1, 2, …: (s·a·rgb, s·a), (s·x, s), (s·n, s) means per cell.
+    pub levels: Vec<[Vec<Vec4>; 3]>,
+}
+
+/// Number of pyramid levels above full resolution for a frame: `settings.tail_levels`,
+/// at most until one cell covers the padded frame.
+pub fn tail_levels(width: usize, height: usize, settings: &Settings) -> usize {
+    let p = width.max(height).max(1).next_power_of_two();
+    (settings.tail_levels as usize).min((p.trailing_zeros() as usize).max(1))
+}
+
+/// Level 0 of the pyramid at pixel `idx`: (s·a·rgb, s·a), (s·x, s), (s·n, s).
+#[inline]
+fn level0(src: &[Vec4], geometry: Option<&Geometry>, scene: &Scene, idx: usize) -> [Vec4; 3] {
+    let c = &scene.channels;
+    // The layer's own alpha is not read (a traced mirror's holds hit distances): the
+    // pyramid's coverage is the surface's, as the core's first pass takes it.
+    let s = if c.is_surface(idx) || geometry.is_none() { 1.0 } else { 0.0 };
+    let a = s;
+    let (x, n) = match geometry {
+        Some(g) => (g.position[idx], g.normal[idx]),
+        None => (Vec3::ZERO, Vec3::ZERO),
+    };
+    [(src[idx].truncate() * a).extend(a), (x * s).extend(s), (n * s).extend(s)]
+}
+
+/// The `tail_pull` passes: the pyramid of `src` (rgb with coverage in alpha) and, for a
+/// bilateral gather, its geometry; each level the 2×2 mean of the one below (level 1 from
+/// the full-resolution pixels, padding empty). Without geometry every pixel counts as
+/// surface (the background layer is radiance along view rays).
+pub fn tail_pull(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec4], settings: &Settings) -> TailPyramid {
+    let c = &scene.channels;
+    let (w, h) = (c.width, c.height);
+    let levels = tail_levels(w, h, settings);
+    let (pw, ph) = (w.max(1).next_power_of_two(), h.max(1).next_power_of_two());
+    let mut out = TailPyramid { width: (pw / 2).max(1), height: (ph / 2).max(1), levels: Vec::new() };
+    let mut below: Option<(usize, usize, [Vec<Vec4>; 3])> = None;
+    for l in 1..=levels {
+        let (lw, lh) = ((pw >> l).max(1), (ph >> l).max(1));
+        let mut level = [vec![Vec4::ZERO; lw * lh], vec![Vec4::ZERO; lw * lh], vec![Vec4::ZERO; lw * lh]];
+        for j in 0..lh {
+            for i in 0..lw {
+                let mut sum = [Vec4::ZERO; 3];
+                for (di, dj) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    let (ci, cj) = (2 * i + di, 2 * j + dj);
+                    let child = match &below {
+                        None if ci < w && cj < h => level0(src, geometry, scene, cj * w + ci),
+                        None => [Vec4::ZERO; 3],
+                        Some((bw, bh, b)) if ci < *bw && cj < *bh => {
+                            let k = cj * bw + ci;
+                            [b[0][k], b[1][k], b[2][k]]
+                        }
+                        Some(_) => [Vec4::ZERO; 3],
+                    };
+                    for q in 0..3 {
+                        sum[q] += child[q];
+                    }
+                }
+                for q in 0..3 {
+                    level[q][j * lw + i] = sum[q] * 0.25;
+                }
+            }
+        }
+        out.levels.push(level.clone());
+        below = Some((lw, lh, level));
+    }
+    out
+}
+
+/// Mass fraction of the 1D GGX (or Gaussian) marginal within ±u.
+#[inline]
+pub fn marginal_mass(shape: KernelShape, u: f32) -> f32 {
+    match shape {
+        KernelShape::Ggx => u / (1.0 + u * u).sqrt(),
+        KernelShape::Gaussian => erf(u / (GAUSSIAN_KAPPA * std::f32::consts::SQRT_2)),
+    }
+}
+
+/// Mass fraction of the 2D profile within Mahalanobis radius ρ: ρ²/(1 + ρ²) (GGX) or
+/// 1 − exp(−ρ²/(2κ²)) (Gaussian).
+#[inline]
+pub fn disk_mass(shape: KernelShape, rho: f32) -> f32 {
+    match shape {
+        KernelShape::Ggx => {
+            if rho.is_infinite() {
+                1.0
+            } else {
+                rho * rho / (1.0 + rho * rho)
+            }
+        }
+        KernelShape::Gaussian => 1.0 - (-rho * rho / (2.0 * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA)).exp(),
+    }
+}
+
+/// Mahalanobis radius holding `mass` of the 2D profile (the inverse of [`disk_mass`]).
+#[inline]
+pub fn disk_radius(shape: KernelShape, mass: f32) -> f32 {
+    let m = mass.clamp(0.0, 1.0 - 1e-7);
+    match shape {
+        KernelShape::Ggx => (m / (1.0 - m)).sqrt(),
+        KernelShape::Gaussian => GAUSSIAN_KAPPA * (-2.0 * (1.0 - m).ln()).sqrt(),
+    }
+}
+
+/// erf, Abramowitz–Stegun 7.1.26 (|error| < 1.5e-7).
+#[inline]
+fn erf(x: f32) -> f32 {
+    let t = 1.0 / (1.0 + 0.327_591_1 * x.abs());
+    let y = 1.0
+        - (((((1.061_405_4 * t - 1.453_152_1) * t) + 1.421_413_7) * t - 0.284_496_74) * t + 0.254_829_6)
+            * t
+            * (-x * x).exp();
+    y.copysign(x)
+}
+
+/// The core's share of the lobe for a pixel's ellipse (1 for a point kernel). Separable:
+/// m(R_x/c_x)·m(R_y/c_y), each axis cut where the core passes cut it. Exact 2D: the sum of
+/// its taps' weights over the profile's integral, π·√det C (GGX) or 2πκ²·√det C (Gaussian).
+pub fn core_mass(k: &Ellipse, settings: &Settings) -> f32 {
+    let (rx, ry) = (radius_px(k.scale_x(), settings), radius_px(k.scale_y(), settings));
+    match settings.kernel_mode {
+        KernelMode::Separable => {
+            let axis = |c: f32, r: f32| {
+                if r < 0.5 || c <= 0.0 {
+                    1.0
+                } else {
+                    marginal_mass(settings.kernel_shape, r / c)
+                }
+            };
+            axis(k.scale_x(), rx) * axis(k.scale_y(), ry)
+        }
+        KernelMode::Exact2d => {
+            let det = k.xx * k.yy - k.xy * k.xy;
+            if (rx < 0.5 && ry < 0.5) || det <= 1e-12 {
+                return 1.0;
+            }
+            let (rx, ry) = (rx.floor() as i32, ry.floor() as i32);
+            let mut sum = 0.0f64;
+            for dy in -ry..=ry {
+                for dx in -rx..=rx {
+                    sum += weight_2d(settings.kernel_shape, k.mahalanobis2(Vec2::new(dx as f32, dy as f32))) as f64;
+                }
+            }
+            let integral = match settings.kernel_shape {
+                KernelShape::Ggx => std::f64::consts::PI,
+                KernelShape::Gaussian => 2.0 * std::f64::consts::PI * (GAUSSIAN_KAPPA * GAUSSIAN_KAPPA) as f64,
+            } * (det as f64).sqrt();
+            (sum / integral).min(1.0) as f32
+        }
+    }
+}
+
+/// One tap of the tail: pixel offset, pyramid level, mass.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TailTap {
+    /// Offset from the centre, pixels.
+    pub offset: Vec2,
+    /// Pyramid level read (0 = full resolution).
+    pub level: usize,
+    /// Share of the lobe's mass.
+    pub mass: f32,
+}
+
+/// The taps of a pixel's tail (see the module docs); empty when the core holds the lobe.
+/// `reach` is the frame's diagonal in pixels: rings beyond it are off the image, and their
+/// mass goes to the last ring that reaches it.
+pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, shape: KernelShape) -> Vec<TailTap> {
+    let mut taps = Vec::new();
+    if m_core >= 1.0 - 1e-6 || k.xx <= 0.0 || k.yy <= 0.0 {
+        return taps;
+    }
+    // C = L·Lᵀ (Cholesky); c_min = √(smallest eigenvalue).
+    let l00 = k.xx.sqrt();
+    let l10 = k.xy / l00;
+    let l11 = (k.yy - l10 * l10).max(0.0).sqrt();
+    let half_trace = 0.5 * (k.xx + k.yy);
+    let disc = (0.25 * (k.xx - k.yy) * (k.xx - k.yy) + k.xy * k.xy).sqrt();
+    let c_min = (half_trace - disc).max(0.0).sqrt();
+    let rho0 = disk_radius(shape, m_core);
+    for ring in 0..TAIL_MAX_RINGS {
+        let lo = rho0 * (1u32 << ring) as f32;
+        // The last ring (reaching past the frame, or the last allowed) takes all the
+        // mass beyond its inner radius.
+        let last = ring + 1 == TAIL_MAX_RINGS || lo * 2.0 * c_min > reach;
+        let hi = if last { f32::INFINITY } else { 2.0 * lo };
+        let mass = disk_mass(shape, hi) - disk_mass(shape, lo);
+        let rho = std::f32::consts::SQRT_2 * lo;
+        let cell = (lo * c_min).max(1.0);
+        let level = (cell.log2().floor() as usize).min(levels);
+        for t in 0..TAIL_TAPS {
+            let theta = std::f32::consts::TAU * (t as f32 + 0.5 * (ring % 2) as f32) / TAIL_TAPS as f32;
+            let (s, c) = theta.sin_cos();
+            let offset = Vec2::new(l00 * c, l10 * c + l11 * s) * rho;
+            taps.push(TailTap { offset, level, mass: mass / TAIL_TAPS as f32 });
+        }
+        if last {
+            break;
+        }
+    }
+    taps
+}
+
+/// The `blur_tail` pass: the core (`core`, the separable pair's output: rgb normalized over
+/// the core's taps, alpha its coverage) combined with the tail gathered from `pyramid`
+/// (level 0: `src` and the geometry):
+/// rgb = (m_core·a_core·rgb_core + Σ w·rgb) / (m_core·a_core + Σ w),
+/// alpha = (m_core·a_core + Σ w) / (m_core + Σ mass of the taps that count).
+pub fn blur_tail(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    pyramid: &TailPyramid,
+    src: &[Vec4],
+    core: &[Vec4],
+    kernels: &[Ellipse],
+    settings: &Settings,
+) -> Vec<Vec4> {
+    let c = &scene.channels;
+    let (w, h) = (c.width, c.height);
+    let reach = ((w * w + h * h) as f32).sqrt();
+    let levels = pyramid.levels.len();
+    let mut out = core.to_vec();
+    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
+        for (i, px) in row.iter_mut().enumerate() {
+            let idx = j * w + i;
+            let k = kernels[idx];
+            let m_core = core_mass(&k, settings);
+            let taps = tail_taps(&k, m_core, levels, reach, settings.kernel_shape);
+            if taps.is_empty() || (geometry.is_some() && !c.is_surface(idx)) {
+                continue;
+            }
+            let core_weight = m_core * core[idx].w;
+            let mut sum = core[idx].truncate() * core_weight;
+            let mut wsum = core_weight;
+            let mut wall = m_core;
+            for tap in taps {
+                let x = i as f32 + 0.5 + tap.offset.x;
+                let y = j as f32 + 0.5 + tap.offset.y;
+                if x < 0.0 || y < 0.0 || x >= w as f32 || y >= h as f32 {
+                    if settings.coverage_edges {
+                        wall += tap.mass;
+                    }
+                    continue;
+                }
+                wall += tap.mass;
+                let (ti, tj) = (x as usize, y as usize);
+                let [colour, position, normal] = if tap.level == 0 {
+                    level0(src, geometry, scene, tj * w + ti)
+                } else {
+                    let lw = (pyramid.width >> (tap.level - 1)).max(1);
+                    let cell = (tj >> tap.level) * lw + (ti >> tap.level);
+                    let l = &pyramid.levels[tap.level - 1];
+                    [l[0][cell], l[1][cell], l[2][cell]]
+                };
+                if colour.w <= 0.0 {
+                    continue;
+                }
+                let mut weight = tap.mass * colour.w;
+                if let Some(g) = geometry {
+                    if position.w <= 0.0 {
+                        continue;
+                    }
+                    let x_mean = position.truncate() / position.w;
+                    let n_mean = normal.truncate().normalize_or_zero();
+                    let facing = g.normal[idx].dot(n_mean).max(0.0);
+                    weight *= g.plane_weight(idx, x_mean, settings) * facing.powf(settings.normal_power);
+                }
+                sum += colour.truncate() / colour.w * weight;
+                wsum += weight;
+            }
+            if wsum > 0.0 && wall > 0.0 {
+                *px = (sum / wsum).extend(wsum / wall);
+            }
+        }
+    });
+    out
+}

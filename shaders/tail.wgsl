@@ -1,0 +1,267 @@
+// Passes `tail_pull_base`, `tail_pull` (the multi-scale pyramid of the mirror layer and its
+// geometry) and `blur_tail` (the lobe beyond the separable core, gathered from it in rings
+// of TAIL_TAPS taps at coarser levels). Mirrors epbr_core::reference::tail, whose module
+// docs derive the ring masses and radii.
+// {{STORAGE_FORMAT}} is replaced by the intermediate layers' format.
+
+// The core is the exact 2D kernel (its mass is summed over its taps), else the separable pair.
+override EXACT_CORE: bool = false;
+// Off-image taps count as missing coverage (Settings::coverage_edges).
+override EDGES_MISSING: bool = false;
+override STORE_MAX: f32 = 65504.0;
+
+const TAIL_TAPS: u32 = 8u;
+const TAIL_MAX_RINGS: u32 = 16u;
+
+@group(0) @binding(1) var src_tex: texture_2d<f32>;           // the layer before the blur
+@group(0) @binding(2) var depth_tex: texture_2d<f32>;
+@group(0) @binding(3) var normal_tex: texture_2d<f32>;
+@group(0) @binding(4) var pyramid_color: texture_2d<f32>;     // level L−1 (pull) or all levels (tail)
+@group(0) @binding(5) var pyramid_position: texture_2d<f32>;
+@group(0) @binding(6) var pyramid_normal: texture_2d<f32>;
+@group(0) @binding(7) var out_color: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(8) var out_position: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(9) var out_normal: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(10) var core_tex: texture_2d<f32>;         // the core's result
+@group(0) @binding(11) var ellipse_tex: texture_2d<f32>;
+@group(0) @binding(12) var dst: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
+
+struct Cell {
+    color: vec4<f32>,
+    position: vec4<f32>,
+    normal: vec4<f32>,
+}
+
+// Level 0 at pixel p: (s·rgb, s), (s·x, s), (s·n, s); s = 1 on a surface (tail::level0).
+fn level0(p: vec2<i32>) -> Cell {
+    if (!in_image(p)) {
+        return Cell(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    }
+    let d = textureLoad(depth_tex, p, 0).r;
+    let n = textureLoad(normal_tex, p, 0).xyz;
+    if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
+        return Cell(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    }
+    let x = ray_dir(f32(p.x), f32(p.y)) * d;
+    return Cell(vec4<f32>(textureLoad(src_tex, p, 0).rgb, 1.0), vec4<f32>(x, 1.0), vec4<f32>(n, 1.0));
+}
+
+fn store_cell(c: vec2<i32>, cell: Cell) {
+    textureStore(out_color, c, cell.color);
+    textureStore(out_position, c, cell.position);
+    textureStore(out_normal, c, cell.normal);
+}
+
+// Level 1 from the full-resolution pixels (tail::tail_pull).
+@compute @workgroup_size(8, 8, 1)
+fn tail_pull_base(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let size = textureDimensions(out_color);
+    if (gid.x >= size.x || gid.y >= size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    var sum = Cell(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    for (var k = 0; k < 4; k = k + 1) {
+        let child = level0(2 * c + vec2<i32>(k % 2, k / 2));
+        sum = Cell(sum.color + child.color, sum.position + child.position, sum.normal + child.normal);
+    }
+    store_cell(c, Cell(sum.color * 0.25, sum.position * 0.25, sum.normal * 0.25));
+}
+
+// Level L from level L − 1 (tail::tail_pull).
+@compute @workgroup_size(8, 8, 1)
+fn tail_pull(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let size = textureDimensions(out_color);
+    if (gid.x >= size.x || gid.y >= size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let below = vec2<i32>(textureDimensions(pyramid_color, 0));
+    var sum = Cell(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    for (var k = 0; k < 4; k = k + 1) {
+        let p = 2 * c + vec2<i32>(k % 2, k / 2);
+        if (p.x < below.x && p.y < below.y) {
+            sum.color = sum.color + textureLoad(pyramid_color, p, 0);
+            sum.position = sum.position + textureLoad(pyramid_position, p, 0);
+            sum.normal = sum.normal + textureLoad(pyramid_normal, p, 0);
+        }
+    }
+    store_cell(c, Cell(sum.color * 0.25, sum.position * 0.25, sum.normal * 0.25));
+}
+
+fn radius_px(c: f32) -> f32 {
+    return min(params.radius_scale * c, params.max_radius_px);
+}
+
+fn weight_2d(q: f32) -> f32 {
+    if (params.kernel_shape == 0u) {
+        return exp(-q / (2.0 * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA));
+    }
+    let t = 1.0 / (1.0 + q);
+    return t * t;
+}
+
+// Δᵀ C⁻¹ Δ (non-degenerate C: the exact core's mass is summed only where det > 1e-12).
+fn mahalanobis2(e: vec4<f32>, d: vec2<f32>) -> f32 {
+    let det = e.x * e.z - e.y * e.y;
+    return (e.z * d.x * d.x - 2.0 * e.y * d.x * d.y + e.x * d.y * d.y) / det;
+}
+
+// erf, Abramowitz–Stegun 7.1.26 (tail::erf).
+fn erf(x: f32) -> f32 {
+    let t = 1.0 / (1.0 + 0.3275911 * abs(x));
+    let y = 1.0 - (((((1.0614054 * t - 1.4531521) * t) + 1.4214137) * t - 0.28449674) * t + 0.2548296) * t * exp(-x * x);
+    return select(-y, y, x >= 0.0);
+}
+
+fn marginal_mass(u: f32) -> f32 {
+    if (params.kernel_shape == 0u) {
+        return erf(u / (GAUSSIAN_KAPPA * 1.41421356));
+    }
+    return u / sqrt(1.0 + u * u);
+}
+
+fn disk_mass(rho: f32) -> f32 {
+    if (rho >= FAR) {
+        return 1.0;
+    }
+    if (params.kernel_shape == 0u) {
+        return 1.0 - exp(-rho * rho / (2.0 * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA));
+    }
+    return rho * rho / (1.0 + rho * rho);
+}
+
+fn disk_radius(mass: f32) -> f32 {
+    let m = clamp(mass, 0.0, 1.0 - 1e-7);
+    if (params.kernel_shape == 0u) {
+        return GAUSSIAN_KAPPA * sqrt(-2.0 * log(1.0 - m));
+    }
+    return sqrt(m / (1.0 - m));
+}
+
+// The core's share of the lobe (tail::core_mass).
+fn core_mass(e: vec4<f32>) -> f32 {
+    let cx = sqrt(max(e.x, 0.0));
+    let cy = sqrt(max(e.z, 0.0));
+    let rx = radius_px(cx);
+    let ry = radius_px(cy);
+    if (EXACT_CORE) {
+        let det = e.x * e.z - e.y * e.y;
+        if ((rx < 0.5 && ry < 0.5) || det <= 1e-12) {
+            return 1.0;
+        }
+        let ix = i32(floor(rx));
+        let iy = i32(floor(ry));
+        var sum = 0.0;
+        for (var dy = -iy; dy <= iy; dy = dy + 1) {
+            for (var dx = -ix; dx <= ix; dx = dx + 1) {
+                sum = sum + weight_2d(mahalanobis2(e, vec2<f32>(f32(dx), f32(dy))));
+            }
+        }
+        var integral = PI;
+        if (params.kernel_shape == 0u) {
+            integral = 2.0 * PI * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA;
+        }
+        return min(sum / (integral * sqrt(det)), 1.0);
+    }
+    var mx = 1.0;
+    if (!(rx < 0.5 || cx <= 0.0)) {
+        mx = marginal_mass(rx / cx);
+    }
+    var my = 1.0;
+    if (!(ry < 0.5 || cy <= 0.0)) {
+        my = marginal_mass(ry / cy);
+    }
+    return mx * my;
+}
+
+fn store(c: vec2<i32>, v: vec4<f32>) {
+    textureStore(dst, c, min(v, vec4<f32>(STORE_MAX)));
+}
+
+// The core combined with the rings of the tail (tail::blur_tail, tail::tail_taps).
+@compute @workgroup_size(8, 8, 1)
+fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let core = textureLoad(core_tex, c, 0);
+    let e = textureLoad(ellipse_tex, c, 0);
+    let m_core = core_mass(e);
+    let d = textureLoad(depth_tex, c, 0).r;
+    let n = textureLoad(normal_tex, c, 0).xyz;
+    if (m_core >= 1.0 - 1e-6 || e.x <= 0.0 || e.z <= 0.0 || !(d > 0.0) || all(n == vec3<f32>(0.0))) {
+        store(c, core);
+        return;
+    }
+    let p = ray_dir(f32(c.x), f32(c.y)) * d;
+    let levels = i32(textureNumLevels(pyramid_color));
+    let reach = sqrt(f32(params.size.x * params.size.x + params.size.y * params.size.y));
+    let l00 = sqrt(e.x);
+    let l10 = e.y / l00;
+    let l11 = sqrt(max(e.z - l10 * l10, 0.0));
+    let half_trace = 0.5 * (e.x + e.z);
+    let disc = sqrt(0.25 * (e.x - e.z) * (e.x - e.z) + e.y * e.y);
+    let c_min = sqrt(max(half_trace - disc, 0.0));
+    let rho0 = disk_radius(m_core);
+    let core_weight = m_core * core.a;
+    var sum = core.rgb * core_weight;
+    var wsum = core_weight;
+    var wall = m_core;
+    for (var ring = 0u; ring < TAIL_MAX_RINGS; ring = ring + 1u) {
+        let lo = rho0 * f32(1u << ring);
+        let last = ring + 1u == TAIL_MAX_RINGS || lo * 2.0 * c_min > reach;
+        var hi = 2.0 * lo;
+        if (last) {
+            hi = FAR;
+        }
+        let mass = (disk_mass(hi) - disk_mass(lo)) / f32(TAIL_TAPS);
+        let rho = 1.41421356 * lo;
+        let cell = max(lo * c_min, 1.0);
+        let level = min(i32(floor(log2(cell))), levels);
+        for (var t = 0u; t < TAIL_TAPS; t = t + 1u) {
+            let theta = 6.28318531 * (f32(t) + 0.5 * f32(ring % 2u)) / f32(TAIL_TAPS);
+            let offset = vec2<f32>(l00 * cos(theta), l10 * cos(theta) + l11 * sin(theta)) * rho;
+            let x = f32(c.x) + 0.5 + offset.x;
+            let y = f32(c.y) + 0.5 + offset.y;
+            if (x < 0.0 || y < 0.0 || x >= f32(params.size.x) || y >= f32(params.size.y)) {
+                if (EDGES_MISSING) {
+                    wall = wall + mass;
+                }
+                continue;
+            }
+            wall = wall + mass;
+            let tp = vec2<i32>(i32(x), i32(y));
+            var cellv: Cell;
+            if (level == 0) {
+                cellv = level0(tp);
+            } else {
+                let lc = tp >> vec2<u32>(u32(level));
+                let mip = level - 1;
+                cellv = Cell(textureLoad(pyramid_color, lc, mip), textureLoad(pyramid_position, lc, mip), textureLoad(pyramid_normal, lc, mip));
+            }
+            if (cellv.color.a <= 0.0 || cellv.position.w <= 0.0) {
+                continue;
+            }
+            let x_mean = cellv.position.xyz / cellv.position.w;
+            var n_mean = vec3<f32>(0.0);
+            if (dot(cellv.normal.xyz, cellv.normal.xyz) > 0.0) {
+                n_mean = normalize(cellv.normal.xyz);
+            }
+            let plane = dot(n, x_mean - p) / (params.depth_tolerance * d);
+            let facing = max(dot(n, n_mean), 0.0);
+            let w = mass * cellv.color.a * exp(-plane * plane) * pow(facing, params.normal_power);
+            sum = sum + cellv.color.rgb / cellv.color.a * w;
+            wsum = wsum + w;
+        }
+        if (last) {
+            break;
+        }
+    }
+    if (wsum > 0.0 && wall > 0.0) {
+        store(c, vec4<f32>(sum / wsum, wsum / wall));
+    } else {
+        store(c, core);
+    }
+}
