@@ -117,7 +117,7 @@ fn footprint(@builtin(global_invocation_id) gid: vec3<u32>) {
     let material = textureLoad(material_tex, c, 0);
     let roughness = material.r;
     let alpha = alpha_from_roughness(roughness);
-    let c_max = params.max_radius_px / params.radius_scale;
+    let c_max = params.footprint_max_px / params.radius_scale;
 
     var d_m = params.fallback_far;
     if (has_flag(FLAG_MIRROR_DISTANCE)) {

@@ -11,7 +11,10 @@ override EDGES_MISSING: bool = false;
 override STORE_MAX: f32 = 65504.0;
 
 const TAIL_TAPS: u32 = 8u;
-const TAIL_MAX_RINGS: u32 = 16u;
+const TAIL_MAX_RINGS: u32 = 24u;
+const SQRT2: f32 = 1.41421356;
+// A ring [ρ, √2·ρ] is sampled at its geometric middle 2^¼·ρ.
+const RING_MID: f32 = 1.1892071;
 
 @group(0) @binding(1) var src_tex: texture_2d<f32>;           // the layer before the blur
 @group(0) @binding(2) var depth_tex: texture_2d<f32>;
@@ -210,16 +213,17 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
     var wsum = core_weight;
     var wall = m_core;
     for (var ring = 0u; ring < TAIL_MAX_RINGS; ring = ring + 1u) {
-        let lo = rho0 * f32(1u << ring);
-        let last = ring + 1u == TAIL_MAX_RINGS || lo * 2.0 * c_min > reach;
-        var hi = 2.0 * lo;
+        let lo = rho0 * pow(SQRT2, f32(ring));
+        let last = ring + 1u == TAIL_MAX_RINGS || lo * SQRT2 * c_min > reach;
+        var hi = SQRT2 * lo;
+        var rho = RING_MID * lo;
         if (last) {
             hi = FAR;
+            rho = SQRT2 * lo;
         }
         let mass = (disk_mass(hi) - disk_mass(lo)) / f32(TAIL_TAPS);
-        let rho = 1.41421356 * lo;
-        let cell = max(lo * c_min, 1.0);
-        let level = min(i32(floor(log2(cell))), levels);
+        let spacing = max(6.28318531 / f32(TAIL_TAPS) * rho * c_min, 1.0);
+        let level = min(i32(ceil(log2(spacing))), levels);
         for (var t = 0u; t < TAIL_TAPS; t = t + 1u) {
             let theta = 6.28318531 * (f32(t) + 0.5 * f32(ring % 2u)) / f32(TAIL_TAPS);
             let offset = vec2<f32>(l00 * cos(theta), l10 * cos(theta) + l11 * sin(theta)) * rho;

@@ -459,16 +459,28 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let mut opaque = epbr_core::synthetic::scene(32, 24);
     opaque.channels.transparency.iter_mut().for_each(|t| *t = 0.0);
     let out = epbr_gpu::composite_scene(ctx, &opaque, &Settings::default(), Precision::F32).expect("gpu");
-    assert_eq!(out.dispatched, vec!["footprint", "blur_vertical", "blur_horizontal", "composite"]);
+    // The tail's pyramid: 32×24 pads to 32×32, 5 levels (one base pull, four more).
+    let tail_pull = ["tail_pull_base", "tail_pull", "tail_pull", "tail_pull", "tail_pull"];
+    let mirror_blur = |v: &mut Vec<&str>| {
+        v.extend(tail_pull);
+        v.extend(["blur_vertical", "blur_horizontal", "blur_tail"]);
+    };
+    let mut expected = vec!["footprint"];
+    mirror_blur(&mut expected);
+    expected.push("composite");
+    assert_eq!(out.dispatched, expected);
+    let untailed = Settings { tail_levels: 0, ..Settings::default() };
+    let out = epbr_gpu::composite_scene(ctx, &opaque, &untailed, Precision::F32).expect("gpu");
+    assert_eq!(out.dispatched, vec!["footprint", "blur_vertical", "blur_horizontal", "composite"], "tail off");
 
     let glass = epbr_core::synthetic::scene(32, 24);
     let out = epbr_gpu::composite_scene(ctx, &glass, &Settings::default(), Precision::F32).expect("gpu");
-    assert_eq!(out.dispatched.len(), 6, "{:?}", out.dispatched);
+    assert_eq!(out.dispatched.len(), 12, "{:?}", out.dispatched);
     assert!(!out.dispatched.contains(&"trace_mirror"), "mirror is given: no SSRT");
 
     let double = Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..Settings::default() };
     let out = epbr_gpu::composite_scene(ctx, &glass, &double, Precision::F32).expect("gpu");
-    assert_eq!(out.dispatched.len(), 8, "{:?}", out.dispatched);
+    assert_eq!(out.dispatched.len(), 14, "{:?}", out.dispatched);
 
     // Pull-push: one pull per pyramid level (32×24 pads to 32×32: 5 levels, the first from
     // the image), one push. Dispatches are named after their entry points.
@@ -477,7 +489,9 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let mut expected = vec!["footprint"];
     expected.push("fill_pull_base");
     expected.extend(["fill_pull"; 4]);
-    expected.extend(["fill_push", "blur_vertical", "blur_horizontal", "composite"]);
+    expected.push("fill_push");
+    mirror_blur(&mut expected);
+    expected.push("composite");
     assert_eq!(out.dispatched, expected);
 
     let mut smooth = opaque.clone();
@@ -512,9 +526,13 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
         let mut s = Settings::default();
         s.ssrt.bounces = bounces;
         let out = epbr_gpu::composite_scene(ctx, &with_probe, &s, Precision::F32).expect("gpu");
-        let mut expected = vec!["trace_mirror", "footprint", "blur_vertical", "blur_horizontal", "composite"];
+        let mut expected = vec!["trace_mirror", "footprint"];
+        mirror_blur(&mut expected);
+        expected.push("composite");
         for _ in 1..bounces {
-            expected.extend(["gather_bounce", "blur_vertical", "blur_horizontal", "composite"]);
+            expected.push("gather_bounce");
+            mirror_blur(&mut expected);
+            expected.push("composite");
         }
         assert_eq!(out.dispatched, expected, "{bounces} bounces");
     }
@@ -563,7 +581,7 @@ fn dispatches_follow_the_plan_step_by_step() {
         let mut recorded: Vec<Pass> = Vec::new();
         for (k, p) in compositor.dispatched_passes().iter().enumerate() {
             let p = p.unwrap_or_else(|| panic!("{label}: dispatch {} has no plan step", compositor.dispatched()[k]));
-            let chain = matches!(p, Pass::BuildHiz | Pass::FillPull);
+            let chain = matches!(p, Pass::BuildHiz | Pass::FillPull | Pass::TailPull);
             if !(chain && recorded.last() == Some(&p)) {
                 recorded.push(p);
             }

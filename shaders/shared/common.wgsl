@@ -33,9 +33,9 @@ struct Params {
     probe_start_cos: f32,
     probe_levels: u32,
     probe_samples: u32,
+    footprint_max_px: f32,      // footprints are regularized to this radius
     pad0: u32,
     pad1: u32,
-    pad2: u32,
 }
 
 const FLAG_MIRROR_DISTANCE: u32 = 1u;      // distances.r is given

@@ -114,7 +114,7 @@ pub fn weight_1d(shape: KernelShape, u: f32) -> f32 {
 /// Kernel radius in pixels along an axis of scale `c`.
 #[inline]
 pub fn radius_px(c: f32, settings: &Settings) -> f32 {
-    (settings.radius_scale * c).min(settings.max_radius_px)
+    (settings.radius_scale * c).min(settings.core_max_radius_px())
 }
 
 /// Per-pixel kernels for the mirror (reflection) and background (transmission) layers.
@@ -205,7 +205,7 @@ pub fn footprint(
 ) -> Vec<Footprint> {
     let c = &scene.channels;
     let (w, h) = (c.width, c.height);
-    let c_max = settings.max_radius_px / settings.radius_scale;
+    let c_max = settings.footprint_max_px(w, h) / settings.radius_scale;
     let mut out = vec![Footprint::default(); w * h];
     out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
         for (i, fp) in row.iter_mut().enumerate() {

@@ -229,9 +229,11 @@ pub struct Settings {
     /// coarser levels (`reference::tail`): the kernel then integrates the lobe's full
     /// energy, with no cap short of the frame. 0 turns it off (the core is renormalized:
     /// its missing mass, 10 % at `radius_scale` 3 and more where `max_radius_px` cuts a
-    /// wide lobe, goes into the core). Range 0–16; default 0. Cost: one pyramid pass per
-    /// level and one tail pass per mirror blur, ≤ 8 taps per ring, rings ≈ log₂ of the
-    /// lobe's reach over the core radius.
+    /// wide lobe, goes into the core, and footprints are capped at `max_radius_px`).
+    /// Range 0–16; default 8 (cells up to 256 px). Cost: one pyramid pass per level and
+    /// one tail pass per mirror blur, 8 taps per ring, rings ≈ 2·log₂ of the lobe's reach
+    /// over the core radius. Measured: +0.66 / +0.42 / +0.06 / +0.10 dB on hall / table /
+    /// shopfront / studio (given mirror), FLIP better on all four.
     #[serde(default)]
     pub tail_levels: u32,
     /// What fills the uncovered part of a reflection lobe. Default lobe-weighted
@@ -283,7 +285,7 @@ impl Default for Settings {
             taps: 16,
             radius_scale: 3.0,
             max_radius_px: 64.0,
-            tail_levels: 0,
+            tail_levels: 8,
             coverage_fill: CoverageFill::LobeIrradiance,
             hole_fill: HoleFill::Off,
             coverage_edges: true,
@@ -301,6 +303,29 @@ impl Default for Settings {
 }
 
 impl Settings {
+    /// The core kernel's largest radius, px: `max_radius_px`; with the tail
+    /// (`tail_levels` > 0) also at most `taps`, so that the core reads full resolution
+    /// (stride 1) and the rest of the lobe is the tail's, from prefiltered levels.
+    pub fn core_max_radius_px(&self) -> f32 {
+        if self.tail_levels > 0 {
+            self.max_radius_px.min(self.taps as f32)
+        } else {
+            self.max_radius_px
+        }
+    }
+
+    /// The radius, px, that a pixel's footprint is regularized to where the screen-space
+    /// Jacobian is singular (C = (JᵀS⁻¹J + I·radius_scale²/cap²)⁻¹): `max_radius_px`, or with
+    /// the tail 64 frame diagonals: no cap short of the frame (a lobe far wider than the
+    /// frame is flat across it, and its in-frame share of energy falls as 1/c² up to there).
+    pub fn footprint_max_px(&self, width: usize, height: usize) -> f32 {
+        if self.tail_levels > 0 {
+            (64.0 * ((width * width + height * height) as f32).sqrt()).max(self.max_radius_px)
+        } else {
+            self.max_radius_px
+        }
+    }
+
     /// The settings a scene with `features` is composited with: an irradiance that already
     /// holds the material's diffuse response (`irradiance_shaded`) gets no diffuse model on
     /// top (Lambert's factor 1), whatever `diffuse` says.

@@ -89,8 +89,10 @@ fn push_finds_the_hidden_wall_plane_behind_the_box() {
 
 #[test]
 fn pull_push_recovers_the_reflection_a_box_hides() {
+    // The fill serves the core's taps; the tail's rings reject occluders without filling
+    // (with the tail on, the gain near the box is 36 % instead of more than half).
     for coverage_fill in [CoverageFill::LobeIrradiance, CoverageFill::Renormalize] {
-        let off = Settings { coverage_fill, ..Settings::default() };
+        let off = Settings { coverage_fill, tail_levels: 0, ..Settings::default() };
         let on = Settings { hole_fill: HoleFill::PullPush, ..off };
         let (e_off, e_on) = (mean_rel_error(&off), mean_rel_error(&on));
         println!("{coverage_fill:?}: mean relative error near the box {e_off:.4} off, {e_on:.4} pull-push");

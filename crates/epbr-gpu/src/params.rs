@@ -120,8 +120,10 @@ pub struct GpuParams {
     pub probe_levels: u32,
     /// GGX samples per prefiltered texel.
     pub probe_samples: u32,
+    /// The radius, px, footprints are regularized to (`Settings::footprint_max_px`).
+    pub footprint_max_px: f32,
     /// Padding to 16 bytes.
-    pub pad: [u32; 3],
+    pub pad: [u32; 2],
 }
 
 /// Byte offset of every field of [`GpuParams`], by name (the test in tests/shaders.rs
@@ -157,6 +159,7 @@ pub fn field_offsets() -> Vec<(&'static str, usize)> {
         ("probe_start_cos", std::mem::offset_of!(GpuParams, probe_start_cos)),
         ("probe_levels", std::mem::offset_of!(GpuParams, probe_levels)),
         ("probe_samples", std::mem::offset_of!(GpuParams, probe_samples)),
+        ("footprint_max_px", std::mem::offset_of!(GpuParams, footprint_max_px)),
         ("pad", std::mem::offset_of!(GpuParams, pad)),
     ]
 }
@@ -197,7 +200,7 @@ impl GpuParams {
                 _ => 1,
             },
             radius_scale: settings.radius_scale,
-            max_radius_px: settings.max_radius_px,
+            max_radius_px: settings.core_max_radius_px(),
             depth_tolerance: settings.depth_tolerance,
             normal_power: settings.normal_power,
             fallback_far: settings.fallback_distance_scale * max_depth,
@@ -219,7 +222,8 @@ impl GpuParams {
             probe_start_cos: 1.0,
             probe_levels: settings.probe.prefilter_levels,
             probe_samples: settings.probe.prefilter_samples,
-            pad: [0; 3],
+            footprint_max_px: settings.footprint_max_px(width as usize, height as usize),
+            pad: [0; 2],
         }
     }
 

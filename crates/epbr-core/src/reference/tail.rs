@@ -7,13 +7,19 @@
 //! U = R/c, so the core holds m_core = m(U_x)·m(U_y) of the 2D lobe (0.9 at U = 3; far less
 //! where the 64 px cap cuts a wide lobe), and the rest, 1 − m_core, is the tail. The 2D
 //! GGX profile (1 + q)⁻² keeps F(ρ) = ρ²/(1 + ρ²) within Mahalanobis radius ρ, so the tail
-//! starts at ρ₀ with F(ρ₀) = m_core, and ring k covers [ρ₀·2ᵏ, ρ₀·2ᵏ⁺¹] with mass
-//! F(ρ_{k+1}) − F(ρ_k) (the last ring reaches infinity). Each ring is sampled by
-//! [`TAIL_TAPS`] taps at Mahalanobis radius √2·ρ_k (the ring's median radius, exact for the
-//! last ring's mass as well), offset Δ = ρ·L·(cos θ, sin θ) with C = L·Lᵀ: the ellipse's
-//! tilt is followed. A tap reads the pyramid level whose cells are about the ring's width
-//! along the ellipse's minor axis, 2^ℓ ≤ ρ_k·c_min, so the cost per pixel grows with the
-//! number of rings (log₂ of the lobe's reach), not with its area.
+//! starts at ρ₀ with F(ρ₀) = m_core, and ring k covers [ρ₀·√2ᵏ, ρ₀·√2ᵏ⁺¹] with mass
+//! F(ρ_{k+1}) − F(ρ_k); the last ring (reaching past the frame's diagonal) takes all the
+//! mass beyond its inner radius. Each ring is sampled by [`TAIL_TAPS`] taps at Mahalanobis
+//! radius 2^¼·ρ_k (the last at √2·ρ_k, the median radius of the mass beyond ρ_k), offset
+//! Δ = ρ·L·(cos θ, sin θ) with C = L·Lᵀ: the ellipse's tilt is followed. A tap reads the
+//! pyramid level whose cells are at least as wide as the taps' spacing along the ring
+//! (2π·ρ·c_min/taps), so that each tap averages its share of the ring and a small bright
+//! source is neither missed nor counted twice on average. The cost per pixel grows with
+//! the number of rings (2·log₂ of the lobe's reach over the core), not with its area.
+//!
+//! With the tail the core is cut at `taps` pixels as well (stride 1: the core reads full
+//! resolution), and footprints are no longer capped at `max_radius_px`
+//! (`Settings::footprint_max_px`).
 //!
 //! The pyramid holds, per cell of 2^ℓ × 2^ℓ pixels (power-of-two padded; padding is empty),
 //! the means of (s·rgb, s), (s·x, s) and (s·n, s) with s = 1 on a surface pixel (every
@@ -28,8 +34,10 @@ use crate::settings::KernelShape;
 
 /// Taps per ring of the tail.
 pub const TAIL_TAPS: usize = 8;
-/// Most rings of the tail (a lobe reaching 2¹⁶ core radii is beyond any frame).
-pub const TAIL_MAX_RINGS: usize = 16;
+/// Most rings of the tail (a lobe reaching 2¹² core radii is beyond any frame).
+pub const TAIL_MAX_RINGS: usize = 24;
+/// A ring [ρ, √2·ρ] is sampled at its geometric middle 2^¼·ρ.
+const RING_MID: f32 = 1.189_207_1;
 
 /// The multi-scale pyramid of one layer: `levels[ℓ − 1]` is level ℓ ≥ 1, of
 /// `(width >> (ℓ − 1), height >> (ℓ − 1))` cells over the power-of-two padded frame
@@ -220,15 +228,20 @@ pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, shape: Ker
     let c_min = (half_trace - disc).max(0.0).sqrt();
     let rho0 = disk_radius(shape, m_core);
     for ring in 0..TAIL_MAX_RINGS {
-        let lo = rho0 * (1u32 << ring) as f32;
+        let lo = rho0 * std::f32::consts::SQRT_2.powi(ring as i32);
         // The last ring (reaching past the frame, or the last allowed) takes all the
-        // mass beyond its inner radius.
-        let last = ring + 1 == TAIL_MAX_RINGS || lo * 2.0 * c_min > reach;
-        let hi = if last { f32::INFINITY } else { 2.0 * lo };
+        // mass beyond its inner radius, at that mass's median radius √(1 + 2ρ²) ≈ √2·ρ.
+        let last = ring + 1 == TAIL_MAX_RINGS || lo * std::f32::consts::SQRT_2 * c_min > reach;
+        let (hi, rho) = if last {
+            (f32::INFINITY, std::f32::consts::SQRT_2 * lo)
+        } else {
+            (std::f32::consts::SQRT_2 * lo, RING_MID * lo)
+        };
         let mass = disk_mass(shape, hi) - disk_mass(shape, lo);
-        let rho = std::f32::consts::SQRT_2 * lo;
-        let cell = (lo * c_min).max(1.0);
-        let level = (cell.log2().floor() as usize).min(levels);
+        // Cells as wide as the taps' spacing along the ring (2π·ρ·c_min / taps), or wider:
+        // every tap averages its share of the ring.
+        let spacing = (std::f32::consts::TAU / TAIL_TAPS as f32 * rho * c_min).max(1.0);
+        let level = (spacing.log2().ceil() as usize).min(levels);
         for t in 0..TAIL_TAPS {
             let theta = std::f32::consts::TAU * (t as f32 + 0.5 * (ring % 2) as f32) / TAIL_TAPS as f32;
             let (s, c) = theta.sin_cos();

@@ -1,0 +1,132 @@
+//! A rough plane reflecting a small bright emitter, against direct numerical integration
+//! of the GGX BRDF over the emitter: no path tracer needed. The plane faces the camera at
+//! distance 1; the emitter is a disk of radiance 1 in the plane z = 1 behind the camera,
+//! whose mirror image is a disk of 4 px radius in the frame's centre. The mirror channel
+//! is given exactly (1 where the mirror ray meets the disk) with its travel distances, so
+//! what is measured is the kernel: the composite's specular layer against
+//! ∫ f_r(ω_i, ω_o)·L·(n·ω_i) dω_i over the disk, per pixel (the profile) and summed over
+//! the frame (the energy). f = 750 px makes the footprint f·2α·d_m/(d_v + d_m) = 1000·α
+//! px: 2.5 px at roughness 0.05, 1000 px at roughness 1. Off-frame lobe parts have no
+//! emitter, so the coverage fill takes them as zero radiance (irradiance 0, irradiance
+//! fill).
+
+use epbr_core::bsdf::specular_brdf;
+use epbr_core::camera::Camera;
+use epbr_core::scene::Channels;
+use epbr_core::settings::CoverageFill;
+use epbr_core::{Scene, Settings};
+use glam::Vec3;
+
+const SIZE: usize = 160;
+const FOCAL: f32 = 750.0;
+const EMITTER_Z: f32 = 1.0;
+
+/// The emitter's radius: a mirror image of 4 px radius on the plane (lateral scale
+/// z_e + 2 from the plane at z = −1 to the emitter plane, through the mirror).
+fn emitter_radius() -> f32 {
+    4.0 / FOCAL * (EMITTER_Z + 2.0)
+}
+
+fn scene(roughness: f32) -> Scene {
+    let fov = 2.0 * (SIZE as f32 * 0.5 / FOCAL).atan().to_degrees();
+    let camera = Camera::looking_down_z(SIZE, SIZE, fov);
+    let mut c = Channels::uniform(SIZE, SIZE, Vec3::ZERO, roughness, 1.0);
+    c.irradiance = vec![Vec3::ZERO; c.len()];
+    let mut mirror = vec![Vec3::ZERO; c.len()];
+    let mut distance = vec![0.0; c.len()];
+    for j in 0..SIZE {
+        for i in 0..SIZE {
+            let d = camera.ray_dir(i as f32, j as f32);
+            let p = d / -d.z; // on the plane z = −1
+            let idx = j * SIZE + i;
+            c.depth[idx] = p.length();
+            let lateral = Vec3::new(p.x, p.y, 0.0).length() * (EMITTER_Z + 2.0);
+            mirror[idx] = if lateral < emitter_radius() { Vec3::ONE } else { Vec3::ZERO };
+            distance[idx] = (EMITTER_Z + 1.0) * p.length();
+        }
+    }
+    c.mirror = Some(mirror);
+    c.mirror_distance = Some(distance);
+    Scene::new(camera, c).0
+}
+
+/// Per pixel, over the disk (a polar grid of 24 × 48 cells): the BRDF integral
+/// ∫ f_r·L·(n·ω_i) dω_i, and the split-sum's own reading of it, (A·F0 + B)(n·v, r) ×
+/// ∫ L·D(h)(n·h)/(4 v·h) dω_i (the normalized GGX lobe: what the kernel K stands for). The
+/// second isolates the kernel; the first adds the split-sum's error (at roughness 1 the
+/// BRDF near the mirror direction is far above the table's directional average).
+fn truth(scene: &Scene, settings: &Settings, roughness: f32) -> (Vec<f32>, Vec<f32>) {
+    let alpha = epbr_core::bsdf::alpha_from_roughness(roughness);
+    let lut = epbr_core::lut::SplitSumLut::cached(settings.lut);
+    let n = Vec3::Z;
+    let (rings, segments) = (24, 48);
+    let re = emitter_radius();
+    let mut cells = Vec::new();
+    for a in 0..rings {
+        let (r0, r1) = (re * a as f32 / rings as f32, re * (a + 1) as f32 / rings as f32);
+        let area = std::f32::consts::PI * (r1 * r1 - r0 * r0) / segments as f32;
+        for b in 0..segments {
+            let phi = std::f32::consts::TAU * (b as f32 + 0.5) / segments as f32;
+            let r = 0.5 * (r0 + r1);
+            cells.push((Vec3::new(r * phi.cos(), r * phi.sin(), EMITTER_Z), area));
+        }
+    }
+    (0..SIZE * SIZE)
+        .map(|idx| {
+            let (i, j) = (idx % SIZE, idx / SIZE);
+            let d = scene.camera.ray_dir(i as f32, j as f32);
+            let p = d / -d.z;
+            let v = -d;
+            let (mut brdf, mut lobe) = (0.0f32, 0.0f32);
+            for (q, area) in &cells {
+                let to = *q - p;
+                let dist2 = to.length_squared();
+                let l = to / dist2.sqrt();
+                let d_omega = area * l.z.abs() / dist2;
+                brdf += specular_brdf(n, v, l, Vec3::splat(0.04), alpha, settings.lut.masking).x
+                    * n.dot(l).max(0.0)
+                    * d_omega;
+                let h = (v + l).normalize();
+                lobe += epbr_core::bsdf::ggx_d(n.dot(h), alpha) * n.dot(h) / (4.0 * v.dot(h)) * d_omega;
+            }
+            let e = lut.sample(n.dot(v), roughness);
+            (brdf, (e.a * 0.04 + e.b) * lobe)
+        })
+        .unzip()
+}
+
+/// (energy ratio − 1, profile error) of the specular layer against the split-sum
+/// truth (the kernel's error), and the energy ratio − 1 against the BRDF integral.
+/// Energy: Σ ours / Σ truth − 1 over the frame; profile: max |ours − truth| / max truth.
+fn errors(roughness: f32, settings: &Settings) -> (f32, f32, f32) {
+    let s = scene(roughness);
+    let out = epbr_core::reference::composite_scene(&s, settings).expect("composites");
+    let ours: Vec<f32> = out.layers.specular.iter().map(|p| p.x).collect();
+    let (brdf, t) = truth(&s, settings, roughness);
+    let sum = |v: &[f32]| v.iter().map(|x| *x as f64).sum::<f64>();
+    let peak = t.iter().copied().fold(0.0f32, f32::max);
+    let profile = ours.iter().zip(&t).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max) / peak;
+    ((sum(&ours) / sum(&t) - 1.0) as f32, profile, (sum(&ours) / sum(&brdf) - 1.0) as f32)
+}
+
+fn settings(tail: bool) -> Settings {
+    Settings { tail_levels: if tail { 8 } else { 0 }, coverage_fill: CoverageFill::Irradiance, ..Settings::default() }
+}
+
+/// Stated tolerances, by roughness (footprint 1000·α px), on the kernel's error against
+/// the split-sum truth; the BRDF integral's energy is reported beside it.
+#[test]
+fn the_energy_complete_kernel_integrates_the_emitter() {
+    let cases = [(0.05, 0.05, 0.1), (0.1, 0.05, 0.25), (0.2, 0.05, 0.6), (0.5, 0.15, 2.0), (1.0, 0.35, 2.5)];
+    let mut report = String::new();
+    for (roughness, energy_tol, profile_tol) in cases {
+        let (energy, profile, brdf) = errors(roughness, &settings(true));
+        let (energy_cut, profile_cut, brdf_cut) = errors(roughness, &settings(false));
+        report += &format!(
+            "r {roughness}: footprint {:.0} px | tail: energy {energy:+.3}, profile {profile:.3}, vs BRDF {brdf:+.3} | core only: energy {energy_cut:+.3}, profile {profile_cut:.3}, vs BRDF {brdf_cut:+.3}\n",
+            1000.0 * epbr_core::bsdf::alpha_from_roughness(roughness)
+        );
+        assert!(energy.abs() <= energy_tol && profile <= profile_tol, "{report}");
+    }
+    eprintln!("{report}");
+}
