@@ -13,6 +13,8 @@ override STORE_MAX: f32 = 65504.0;
 const TAIL_TAPS: u32 = 8u;
 const TAIL_MAX_RINGS: u32 = 24u;
 const SQRT2: f32 = 1.41421356;
+// The ring with less than this mass beyond it is the last (tail::TAIL_LAST_MASS).
+const TAIL_LAST_MASS: f32 = 0.01;
 // A ring [ρ, √2·ρ] is sampled at its geometric middle 2^¼·ρ.
 const RING_MID: f32 = 1.1892071;
 
@@ -214,7 +216,8 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
     var wall = m_core;
     for (var ring = 0u; ring < TAIL_MAX_RINGS; ring = ring + 1u) {
         let lo = rho0 * pow(SQRT2, f32(ring));
-        let last = ring + 1u == TAIL_MAX_RINGS || lo * SQRT2 * c_min > reach;
+        let outer = SQRT2 * lo;
+        let last = ring + 1u == TAIL_MAX_RINGS || outer * c_min > reach || 1.0 - disk_mass(outer) < TAIL_LAST_MASS;
         var hi = SQRT2 * lo;
         var rho = RING_MID * lo;
         if (last) {

@@ -41,6 +41,8 @@ fn entry_points_are_the_reference_pass_names() {
         "probe_downsample",
         "prefilter_probe",
         "irradiance_probe",
+        "tail_pull",
+        "blur_tail",
     ] {
         assert!(names.iter().any(|n| n == pass), "no entry point {pass}");
     }
@@ -136,6 +138,7 @@ fn reference_twins_follow_the_shaders_order() {
         ("hole_fill", epbr_gpu::shaders::HOLE_FILL, include_str!("../crates/epbr-core/src/reference/hole_fill.rs")),
         ("composite", epbr_gpu::shaders::COMPOSITE, include_str!("../crates/epbr-core/src/reference/composite.rs")),
         ("probe", epbr_gpu::shaders::PROBE, include_str!("../crates/epbr-core/src/reference/probe.rs")),
+        ("tail", epbr_gpu::shaders::TAIL, include_str!("../crates/epbr-core/src/reference/tail.rs")),
     ];
     for (name, wgsl, rust) in pairs {
         let entries: Vec<&str> = wgsl

@@ -50,6 +50,8 @@ impl Quality {
                 s.lut.samples = 256;
                 s.ssrt.bounces = 1;
                 s.probe.march_steps = 16;
+                // The core alone: the tail costs ×3 a frame on lavapipe (trade study).
+                s.tail_levels = 0;
             }
             Quality::Balanced => {}
             Quality::Reference => {

@@ -37,6 +37,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("irradiance-fill", Settings { coverage_fill: epbr_core::settings::CoverageFill::Irradiance, ..base }),
         ("edges-renormalized", Settings { coverage_edges: false, ..base }),
         ("exact2d", Settings { kernel_mode: KernelMode::Exact2d, ..base }),
+        ("tail-off", Settings { tail_levels: 0, ..base }),
         ("pull-push", Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..base }),
         (
             "pull-push-renormalize",

@@ -1,8 +1,8 @@
 //! The CPU reference compositor: one module per shader, `reference/<shader>.rs` for
 //! `shaders/<shader>.wgsl`, one function per entry point with the shader's names
 //! (`ssrt`: `trace_mirror`, `build_hiz`, `gather_bounce`; `footprint`; `ggx_blur`:
-//! `blur_vertical`, `blur_horizontal`, `blur_exact_2d`; `hole_fill`; `composite`;
-//! `probe`), re-exported here. This module holds what they share (`Geometry`) and the
+//! `blur_vertical`, `blur_horizontal`, `blur_exact_2d`; `hole_fill`; `tail`: `tail_pull`,
+//! `blur_tail`; `composite`; `probe`), re-exported here. This module holds what they share (`Geometry`) and the
 //! orchestration (`convolve`, `composite_scene`). It is the oracle the GPU tests compare
 //! against.
 //!

@@ -36,6 +36,9 @@ use crate::settings::KernelShape;
 pub const TAIL_TAPS: usize = 8;
 /// Most rings of the tail (a lobe reaching 2¹² core radii is beyond any frame).
 pub const TAIL_MAX_RINGS: usize = 24;
+/// The ring whose remaining mass beyond it falls under this is the last (it takes that
+/// mass too): 1 % of the lobe, so rings stop at ρ ≈ 10 (GGX) however wide the footprint.
+pub const TAIL_LAST_MASS: f32 = 0.01;
 /// A ring [ρ, √2·ρ] is sampled at its geometric middle 2^¼·ρ.
 const RING_MID: f32 = 1.189_207_1;
 
@@ -231,7 +234,9 @@ pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, shape: Ker
         let lo = rho0 * std::f32::consts::SQRT_2.powi(ring as i32);
         // The last ring (reaching past the frame, or the last allowed) takes all the
         // mass beyond its inner radius, at that mass's median radius √(1 + 2ρ²) ≈ √2·ρ.
-        let last = ring + 1 == TAIL_MAX_RINGS || lo * std::f32::consts::SQRT_2 * c_min > reach;
+        let outer = std::f32::consts::SQRT_2 * lo;
+        let last =
+            ring + 1 == TAIL_MAX_RINGS || outer * c_min > reach || 1.0 - disk_mass(shape, outer) < TAIL_LAST_MASS;
         let (hi, rho) = if last {
             (f32::INFINITY, std::f32::consts::SQRT_2 * lo)
         } else {
