@@ -168,7 +168,7 @@ fn blur(gid: vec3<u32>, axis: vec2<i32>) {
     let centre = textureLoad(src_tex, c, 0);
     let e = textureLoad(ellipse_tex, c, 0);
     let scale = sqrt(max(select(e.z, e.x, axis.x == 1), 0.0));
-    let radius = min(params.radius_scale * scale, params.max_radius_px);
+    let radius = radius_px(scale);
     if (radius < 0.5 || scale <= 0.0) {
         store(c, vec4<f32>(centre.rgb, select(centre.a, 1.0, FIRST_PASS)));
         return;
@@ -206,35 +206,6 @@ fn blur_horizontal(@builtin(global_invocation_id) gid: vec3<u32>) {
     blur(gid, vec2<i32>(1, 0));
 }
 
-fn weight_2d(q: f32) -> f32 {
-    if (params.kernel_shape == 0u) {
-        return exp(-q / (2.0 * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA));
-    }
-    let t = 1.0 / (1.0 + q);
-    return t * t;
-}
-
-// Δᵀ C⁻¹ Δ, as epbr_core::kernel::Ellipse::mahalanobis2 (degenerate C: axis scales).
-fn mahalanobis2(e: vec4<f32>, d: vec2<f32>) -> f32 {
-    let det = e.x * e.z - e.y * e.y;
-    if (det <= 1e-12) {
-        var qx = 0.0;
-        if (e.x > 1e-12) {
-            qx = d.x * d.x / e.x;
-        } else if (d.x != 0.0) {
-            qx = FAR;
-        }
-        var qy = 0.0;
-        if (e.z > 1e-12) {
-            qy = d.y * d.y / e.z;
-        } else if (d.y != 0.0) {
-            qy = FAR;
-        }
-        return qx + qy;
-    }
-    return (e.z * d.x * d.x - 2.0 * e.y * d.x * d.y + e.x * d.y * d.y) / det;
-}
-
 // Pass `blur_exact_2d`: the exact, oriented 2D kernel over every pixel within the
 // radius ((2R+1)² taps). Mirrors epbr_core::reference::blur_exact_2d.
 @compute @workgroup_size(8, 8, 1)
@@ -245,8 +216,8 @@ fn blur_exact_2d(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = vec2<i32>(gid.xy);
     let centre = textureLoad(src_tex, c, 0);
     let e = textureLoad(ellipse_tex, c, 0);
-    let rxf = min(params.radius_scale * sqrt(max(e.x, 0.0)), params.max_radius_px);
-    let ryf = min(params.radius_scale * sqrt(max(e.z, 0.0)), params.max_radius_px);
+    let rxf = radius_px(sqrt(max(e.x, 0.0)));
+    let ryf = radius_px(sqrt(max(e.z, 0.0)));
     if (rxf < 0.5 && ryf < 0.5) {
         store(c, vec4<f32>(centre.rgb, 1.0));
         return;

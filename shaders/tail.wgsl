@@ -94,24 +94,6 @@ fn tail_pull(@builtin(global_invocation_id) gid: vec3<u32>) {
     store_cell(c, Cell(sum.color * 0.25, sum.position * 0.25, sum.normal * 0.25));
 }
 
-fn radius_px(c: f32) -> f32 {
-    return min(params.radius_scale * c, params.max_radius_px);
-}
-
-fn weight_2d(q: f32) -> f32 {
-    if (params.kernel_shape == 0u) {
-        return exp(-q / (2.0 * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA));
-    }
-    let t = 1.0 / (1.0 + q);
-    return t * t;
-}
-
-// Δᵀ C⁻¹ Δ (non-degenerate C: the exact core's mass is summed only where det > 1e-12).
-fn mahalanobis2(e: vec4<f32>, d: vec2<f32>) -> f32 {
-    let det = e.x * e.z - e.y * e.y;
-    return (e.z * d.x * d.x - 2.0 * e.y * d.x * d.y + e.x * d.y * d.y) / det;
-}
-
 // erf, Abramowitz–Stegun 7.1.26 (tail::erf).
 fn erf(x: f32) -> f32 {
     let t = 1.0 / (1.0 + 0.3275911 * abs(x));

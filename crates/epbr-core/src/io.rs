@@ -47,6 +47,15 @@ struct RawImage {
     channels: Vec<RawChannel>,
 }
 
+impl RawImage {
+    /// The layers' names, in file order (a layer's channels are adjacent).
+    fn layer_names(&self) -> Vec<&str> {
+        let mut names: Vec<&str> = self.channels.iter().map(|c| c.layer.as_str()).collect();
+        names.dedup();
+        names
+    }
+}
+
 fn exr_error(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::Exr { path: path.to_path_buf(), message: e.to_string() }
 }
@@ -297,8 +306,7 @@ fn map_blender(
     };
     let missing: Vec<&str> = BLENDER_REQUIRED.iter().copied().filter(|p| pass(view_layer, p).is_empty()).collect();
     if !missing.is_empty() {
-        let mut layers: Vec<&str> = raw.channels.iter().map(|c| c.layer.as_str()).collect();
-        layers.dedup();
+        let layers = raw.layer_names();
         return Err(Error::ChannelLayout {
             path: path.to_path_buf(),
             message: format!(
@@ -428,9 +436,7 @@ impl ChannelSource for FolderSource {
             camera_dir = self.path.parent().map(Path::to_path_buf).unwrap_or_default();
             let raw = read_exr(&self.path, options.max_pixels)?;
             check_size(&self.path, raw.width, raw.height)?;
-            let mut names: Vec<String> = raw.channels.iter().map(|c| c.layer.clone()).collect();
-            names.dedup();
-            layers_found = Some(names);
+            layers_found = Some(raw.layer_names().into_iter().map(str::to_string).collect());
             let blender = blender_view_layer(&raw);
             if let Some(view_layer) = &blender {
                 map_blender(&self.path, &raw, view_layer, options, &mut origins, &mut found)?;
@@ -576,14 +582,15 @@ impl ChannelSource for FolderSource {
         // Conventions are never guessed: renderers differ (Blender writes world-space
         // normals and planar z, others camera space and distance).
         if !camera_path.exists() {
+            const FIELDS: &str = "with fov_y_deg (vertical field of view, degrees), camera_to_world (row-major 4×4, column 3 = position, the camera looks down −Z with +Y up), normal_space (\"world\" or \"camera\") and depth (\"distance\" or \"z\"); see the README's \"Channel folders\"";
             let how = if options.camera.is_some() {
-                "the --camera file does not exist"
+                "the --camera file does not exist".to_string()
             } else if layers_found.is_some() {
-                "missing beside the file: pass --camera FILE, or write a camera.json beside it (tools/blender/epbr_passes.py writes one from the scene camera) with fov_y_deg (vertical field of view, degrees), camera_to_world (row-major 4×4, column 3 = position, the camera looks down −Z with +Y up), normal_space (\"world\" or \"camera\") and depth (\"distance\" or \"z\"); see the README's \"Channel folders\""
+                format!("missing beside the file: pass --camera FILE, or write a camera.json beside it (tools/blender/epbr_passes.py writes one from the scene camera) {FIELDS}")
             } else {
-                "missing: write a camera.json beside the channels with fov_y_deg (vertical field of view, degrees), camera_to_world (row-major 4×4, column 3 = position, the camera looks down −Z with +Y up), normal_space (\"world\" or \"camera\") and depth (\"distance\" or \"z\"); see the README's \"Channel folders\""
+                format!("missing: write a camera.json beside the channels {FIELDS}")
             };
-            return Err(Error::Camera { path: camera_path, message: how.into() });
+            return Err(Error::Camera { path: camera_path, message: how });
         }
         let mut camera = read_camera(&camera_path)?;
         if (camera.width != 0 && camera.width != width) || (camera.height != 0 && camera.height != height) {
@@ -776,8 +783,7 @@ pub fn read_layer_rgb(path: &Path, layer: &str, max_pixels: u64) -> Result<(usiz
     let raw = read_exr(path, max_pixels)?;
     let chs: Vec<&RawChannel> = raw.channels.iter().filter(|c| c.layer == layer).collect();
     if chs.is_empty() {
-        let mut layers: Vec<&str> = raw.channels.iter().map(|c| c.layer.as_str()).collect();
-        layers.dedup();
+        let layers = raw.layer_names();
         return Err(Error::ChannelLayout {
             path: path.to_path_buf(),
             message: format!("no layer '{layer}' (the file has {})", layers.join(", ")),

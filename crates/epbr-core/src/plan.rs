@@ -266,6 +266,12 @@ impl Plan {
         Plan { features, trace_radiance, trace_distance_only, blur_mirror, background_blurs, bounces, steps }
     }
 
+    /// Whether the frame reads the radiance probe: a radiance trace does, and a
+    /// distance-only trace for the probe's distance map.
+    pub fn reads_probe(&self) -> bool {
+        self.trace_radiance || (self.trace_distance_only && self.features.probe_distance_given)
+    }
+
     /// Whether `pass` is scheduled.
     pub fn runs(&self, pass: Pass) -> bool {
         self.steps.iter().any(|s| s.pass == pass)

@@ -125,14 +125,14 @@ pub struct Output {
 /// Composite a scene on the CPU, running only the passes its [`Plan`] schedules.
 pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Output> {
     settings.validate()?;
-    let settings = &settings.for_features(&SceneFeatures::of_scene(scene));
+    let features = SceneFeatures::of_scene(scene);
+    let settings = &settings.for_features(&features);
     let c = &scene.channels;
     let lut = SplitSumLut::cached(settings.lut);
-    let plan = Plan::new(SceneFeatures::of_scene(scene), settings);
+    let plan = Plan::new(features, settings);
     let geometry = Geometry::of(scene);
     // A radiance trace reads the probe; a distance-only trace only its distance map.
-    let f = &plan.features;
-    let reads_probe = plan.trace_radiance || (plan.trace_distance_only && f.probe_distance_given);
+    let reads_probe = plan.reads_probe();
     let probe = if reads_probe { ProbeLookup::with_pyramid(scene, settings, plan.trace_radiance) } else { None };
     let traced = if plan.trace_radiance || plan.trace_distance_only {
         let radiance = match &c.radiance {

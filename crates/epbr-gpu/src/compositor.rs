@@ -382,9 +382,8 @@ struct Intermediate {
 /// Pull-push hole filling: the farther-surface pyramid (mip m = level m+1) and the
 /// per-pixel fill.
 struct HoleFillTextures {
-    pyramid_color: wgpu::Texture,
-    pyramid_position: wgpu::Texture,
-    pyramid_normal: wgpu::Texture,
+    /// Colour, position, normal.
+    pyramid: [wgpu::Texture; 3],
     fill: wgpu::Texture,
     fill_position: wgpu::Texture,
 }
@@ -430,6 +429,25 @@ pub struct Compositor {
     dummy_r32: wgpu::Texture,
     dummy_cube: wgpu::Texture,
     nearest: wgpu::Sampler,
+}
+
+/// The three RGBA32F mip chains (colour, position, normal) of a pyramid over the
+/// power-of-two padded frame: level 1 at mip 0, so mip m holds cells of 2^(m+1) pixels (as
+/// epbr_core::reference::fill_pull and tail_pull). `what` names them for debuggers.
+fn pyramid_chains(device: &wgpu::Device, what: &str, width: u32, height: u32, levels: u32) -> [wgpu::Texture; 3] {
+    let (pw, ph) = (width.next_power_of_two(), height.next_power_of_two());
+    ["colour", "position", "normal"].map(|part| {
+        device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(&format!("epbr {what} pyramid {part}")),
+            size: wgpu::Extent3d { width: (pw / 2).max(1), height: (ph / 2).max(1), depth_or_array_layers: 1 },
+            mip_level_count: levels.max(1),
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
+            view_formats: &[],
+        })
+    })
 }
 
 fn float_texture(device: &wgpu::Device, label: &str, w: u32, h: u32, format: wgpu::TextureFormat) -> wgpu::Texture {
@@ -777,7 +795,7 @@ impl Compositor {
             });
             // Pull-push: three RGBA32F chains and two full-resolution RGBA32F images.
             total += i.hole_fill.as_ref().map_or(0, |f| {
-                let (w, h) = (f.pyramid_color.width() as u64, f.pyramid_color.height() as u64);
+                let (w, h) = (f.pyramid[0].width() as u64, f.pyramid[0].height() as u64);
                 w * h * 16 * 3 * 4 / 3 + px * 16 * 2
             });
         }
@@ -879,69 +897,22 @@ impl Compositor {
         }
         if needs_hole_fill {
             if let Some(i) = self.intermediate.as_mut().filter(|i| i.hole_fill.is_none()) {
-                // Level 1 over the power-of-two padded extent: mip m holds cells of
-                // 2^(m+1) pixels (as epbr_core::reference::fill_pull).
-                let (pw, ph) = (width.next_power_of_two(), height.next_power_of_two());
                 let levels = epbr_core::reference::fill_levels(width as usize, height as usize, &self.settings) as u32;
-                let chain = |label: &str| {
-                    self.device.create_texture(&wgpu::TextureDescriptor {
-                        label: Some(label),
-                        size: wgpu::Extent3d {
-                            width: (pw / 2).max(1),
-                            height: (ph / 2).max(1),
-                            depth_or_array_layers: 1,
-                        },
-                        mip_level_count: levels,
-                        sample_count: 1,
-                        dimension: wgpu::TextureDimension::D2,
-                        format: wgpu::TextureFormat::Rgba32Float,
-                        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
-                        view_formats: &[],
-                    })
-                };
                 let f32s = wgpu::TextureFormat::Rgba32Float;
                 i.hole_fill = Some(HoleFillTextures {
-                    pyramid_color: chain("epbr fill pyramid colour"),
-                    pyramid_position: chain("epbr fill pyramid position"),
-                    pyramid_normal: chain("epbr fill pyramid normal"),
+                    pyramid: pyramid_chains(&self.device, "fill", width, height, levels),
                     fill: float_texture(&self.device, "epbr hole fill", width, height, f32s),
                     fill_position: float_texture(&self.device, "epbr hole fill position", width, height, f32s),
                 });
             }
         }
         if needs_tail {
-            let levels =
-                epbr_core::reference::tail::tail_levels(width as usize, height as usize, &self.settings) as u32;
-            let precision = self.precision.texture_format();
-            let stale = self.intermediate.as_ref().is_some_and(|i| {
-                i.tail.as_ref().is_some_and(|(chains, _)| chains[0].mip_level_count() != levels.max(1))
-            });
-            if let Some(i) = self.intermediate.as_mut().filter(|i| i.tail.is_none() || stale) {
-                // Level 1 over the power-of-two padded extent: mip m holds cells of
-                // 2^(m+1) pixels (as epbr_core::reference::tail_pull).
-                let (pw, ph) = (width.next_power_of_two(), height.next_power_of_two());
-                let chain = |label: &str| {
-                    self.device.create_texture(&wgpu::TextureDescriptor {
-                        label: Some(label),
-                        size: wgpu::Extent3d {
-                            width: (pw / 2).max(1),
-                            height: (ph / 2).max(1),
-                            depth_or_array_layers: 1,
-                        },
-                        mip_level_count: levels.max(1),
-                        sample_count: 1,
-                        dimension: wgpu::TextureDimension::D2,
-                        format: wgpu::TextureFormat::Rgba32Float,
-                        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
-                        view_formats: &[],
-                    })
-                };
+            if let Some(i) = self.intermediate.as_mut().filter(|i| i.tail.is_none()) {
+                let levels =
+                    epbr_core::reference::tail::tail_levels(width as usize, height as usize, &self.settings) as u32;
+                let precision = self.precision.texture_format();
                 i.tail = Some((
-                    [
-                        chain("epbr tail pyramid colour"),
-                        chain("epbr tail pyramid position"),
-                        chain("epbr tail pyramid normal"),
-                    ],
+                    pyramid_chains(&self.device, "tail", width, height, levels),
                     float_texture(&self.device, "epbr mirror with its tail", width, height, precision),
                 ));
             }
@@ -1378,7 +1349,7 @@ impl Compositor {
         }
         // The probe is read by a radiance trace, and by a distance-only trace for its
         // distance map.
-        let reads_probe = plan.trace_radiance || (plan.trace_distance_only && f.probe_distance_given);
+        let reads_probe = plan.reads_probe();
         if f.probe_given && self.probe.is_none() && reads_probe {
             return Err(GpuError::MissingInput("probe (features say it is given: call Compositor::set_probe)"));
         }
@@ -1440,7 +1411,7 @@ impl Compositor {
         let (w, h) = (frame.width, frame.height);
         let f = &frame.features;
         let (needs_hiz, hole_fill) = (needs.hiz, needs.hole_fill);
-        let reads_probe = plan.trace_radiance || (plan.trace_distance_only && f.probe_distance_given);
+        let reads_probe = plan.reads_probe();
         let mut flags = 0;
         if f.mirror_distance_given {
             flags |= params::FLAG_MIRROR_DISTANCE;
@@ -1515,7 +1486,7 @@ impl Compositor {
             hiz: if needs_hiz { inter.hiz.clone() } else { None },
             fill: if hole_fill {
                 inter.hole_fill.as_ref().map(|f| FillViews {
-                    chains: [f.pyramid_color.clone(), f.pyramid_position.clone(), f.pyramid_normal.clone()],
+                    chains: f.pyramid.clone(),
                     fill: view(&f.fill),
                     fill_position: view(&f.fill_position),
                 })
@@ -1715,19 +1686,35 @@ impl Compositor {
         let Some(fill) = fp.fv.fill.as_ref() else {
             return Err(GpuError::DeviceLost("no hole-fill textures".into()));
         };
-        let level_views = |l: u32| fill.chains.each_ref().map(|t| mip_view(t, l));
+        let (base, level) = (PipelineKey::FillPullBase, PipelineKey::FillPull);
+        self.record_pull(encoder, fp, &fill.chains, ("mirror_tex", mirror), base, level)
+    }
+
+    /// A pyramid's pull: `base` builds level 1 from the full-resolution `source` (bound
+    /// under its WGSL name) and the geometry, `level` each further level from the one
+    /// below, one dispatch per level (hole_fill.wgsl and tail.wgsl share the bindings).
+    fn record_pull(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        fp: &FramePass,
+        chains: &[wgpu::Texture; 3],
+        source: (&str, &wgpu::TextureView),
+        base: PipelineKey,
+        level: PipelineKey,
+    ) -> Result<()> {
+        let level_views = |l: u32| chains.each_ref().map(|t| mip_view(t, l));
         let [c0, p0, n0] = level_views(0);
         let r = [
-            ("mirror_tex", mirror),
+            source,
             ("depth_tex", fp.inputs.depth),
             ("normal_tex", fp.inputs.normal),
             ("out_color", &c0),
             ("out_position", &p0),
             ("out_normal", &n0),
         ];
-        let (cw, ch) = (fill.chains[0].width(), fill.chains[0].height());
-        self.record(encoder, PipelineKey::FillPullBase, Uniforms::Frame, &r, Size(cw, ch))?;
-        for l in 1..fill.chains[0].mip_level_count() {
+        let (cw, ch) = (chains[0].width(), chains[0].height());
+        self.record(encoder, base, Uniforms::Frame, &r, Size(cw, ch))?;
+        for l in 1..chains[0].mip_level_count() {
             let [cb, pb, nb] = level_views(l - 1);
             let [cl, pl, nl] = level_views(l);
             let r = [
@@ -1739,7 +1726,7 @@ impl Compositor {
                 ("out_normal", &nl),
             ];
             let size = Size((cw >> l).max(1), (ch >> l).max(1));
-            self.record(encoder, PipelineKey::FillPull, Uniforms::Frame, &r, size)?;
+            self.record(encoder, level, Uniforms::Frame, &r, size)?;
         }
         Ok(())
     }
@@ -1755,34 +1742,8 @@ impl Compositor {
         let Some((chains, _)) = fp.fv.tail.as_ref() else {
             return Err(GpuError::DeviceLost("no tail textures".into()));
         };
-        let levels = chains[0].mip_level_count();
-        let level_views = |l: u32| chains.each_ref().map(|t| mip_view(t, l));
-        let [c0, p0, n0] = level_views(0);
-        let r = [
-            ("src_tex", mirror),
-            ("depth_tex", fp.inputs.depth),
-            ("normal_tex", fp.inputs.normal),
-            ("out_color", &c0),
-            ("out_position", &p0),
-            ("out_normal", &n0),
-        ];
-        let (cw, ch) = (chains[0].width(), chains[0].height());
-        self.record(encoder, PipelineKey::TailPullBase, Uniforms::Frame, &r, Size(cw, ch))?;
-        for l in 1..levels {
-            let [cb, pb, nb] = level_views(l - 1);
-            let [cl, pl, nl] = level_views(l);
-            let r = [
-                ("pyramid_color", &cb),
-                ("pyramid_position", &pb),
-                ("pyramid_normal", &nb),
-                ("out_color", &cl),
-                ("out_position", &pl),
-                ("out_normal", &nl),
-            ];
-            let size = Size((cw >> l).max(1), (ch >> l).max(1));
-            self.record(encoder, PipelineKey::TailPull, Uniforms::Frame, &r, size)?;
-        }
-        Ok(())
+        let (base, level) = (PipelineKey::TailPullBase, PipelineKey::TailPull);
+        self.record_pull(encoder, fp, chains, ("src_tex", mirror), base, level)
     }
 
     /// `Pass::BlurMirrorTail`: the core (`core`) combined with the tail gathered from the

@@ -403,8 +403,7 @@ impl PreparedFrame {
         }
         // The probe is read only by traced frames: prepare it only for them.
         let plan = epbr_core::plan::Plan::new(self.gpu.frame.features, compositor.settings());
-        let f = &self.gpu.frame.features;
-        if plan.trace_radiance || (plan.trace_distance_only && f.probe_distance_given) {
+        if plan.reads_probe() {
             self.gpu.install_probe(ctx, compositor)?;
         }
         let v = |k: usize| self.views[k].as_ref();

@@ -13,6 +13,8 @@ pub const COMPOSITE: &str = include_str!("../../../shaders/composite.wgsl");
 pub const SSRT: &str = include_str!("../../../shaders/ssrt.wgsl");
 /// The split-sum table lookup shared by the passes that read the tables.
 pub const LUT_SHARED: &str = include_str!("../../../shaders/shared/lut.wgsl");
+/// The kernel profile shared by the blurs and the tail.
+pub const KERNEL_SHARED: &str = include_str!("../../../shaders/shared/kernel.wgsl");
 /// Probe lookups shared by the passes that read the radiance probe.
 pub const PROBE_SHARED: &str = include_str!("../../../shaders/shared/probe.wgsl");
 /// The `probe_import`, `probe_import_cube`, `probe_downsample` and `prefilter_probe` passes.
@@ -77,7 +79,8 @@ pub fn source(pass: &str, storage: StorageFormat, layers: bool) -> String {
     };
     let lut = if pass == SSRT || pass == COMPOSITE { LUT_SHARED } else { "" };
     let probe = if pass == SSRT || pass == PROBE { PROBE_SHARED } else { "" };
-    format!("{COMMON}\n{lut}\n{probe}\n{body}")
+    let kernel = if pass == GGX_BLUR || pass == TAIL { KERNEL_SHARED } else { "" };
+    format!("{COMMON}\n{lut}\n{probe}\n{kernel}\n{body}")
 }
 
 /// The blur passes with f16 accumulators (`Precision::F16Arithmetic`): `enable f16;`

@@ -214,13 +214,14 @@ pub struct TailTap {
     pub mass: f32,
 }
 
-/// The taps of a pixel's tail (see the module docs); empty when the core holds the lobe.
-/// `reach` is the frame's diagonal in pixels: rings beyond it are off the image, and their
-/// mass goes to the last ring that reaches it.
-pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, shape: KernelShape) -> Vec<TailTap> {
-    let mut taps = Vec::new();
+/// The taps of a pixel's tail (see the module docs), into `taps` (cleared first: one
+/// buffer serves a row of pixels); none when the core holds the lobe. `reach` is the
+/// frame's diagonal in pixels: rings beyond it are off the image, and their mass goes to
+/// the last ring that reaches it.
+pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, shape: KernelShape, taps: &mut Vec<TailTap>) {
+    taps.clear();
     if m_core >= 1.0 - 1e-6 || k.xx <= 0.0 || k.yy <= 0.0 {
-        return taps;
+        return;
     }
     // C = L·Lᵀ (Cholesky); c_min = √(smallest eigenvalue).
     let l00 = k.xx.sqrt();
@@ -257,7 +258,6 @@ pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, shape: Ker
             break;
         }
     }
-    taps
 }
 
 /// The `blur_tail` pass: the core (`core`, the separable pair's output: rgb normalized over
@@ -280,19 +280,23 @@ pub fn blur_tail(
     let levels = pyramid.levels.len();
     let mut out = core.to_vec();
     out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
+        let mut taps = Vec::with_capacity(TAIL_TAPS * TAIL_MAX_RINGS);
         for (i, px) in row.iter_mut().enumerate() {
             let idx = j * w + i;
+            if geometry.is_some() && !c.is_surface(idx) {
+                continue;
+            }
             let k = kernels[idx];
             let m_core = core_mass(&k, settings);
-            let taps = tail_taps(&k, m_core, levels, reach, settings.kernel_shape);
-            if taps.is_empty() || (geometry.is_some() && !c.is_surface(idx)) {
+            tail_taps(&k, m_core, levels, reach, settings.kernel_shape, &mut taps);
+            if taps.is_empty() {
                 continue;
             }
             let core_weight = m_core * core[idx].w;
             let mut sum = core[idx].truncate() * core_weight;
             let mut wsum = core_weight;
             let mut wall = m_core;
-            for tap in taps {
+            for tap in &taps {
                 let x = i as f32 + 0.5 + tap.offset.x;
                 let y = j as f32 + 0.5 + tap.offset.y;
                 if x < 0.0 || y < 0.0 || x >= w as f32 || y >= h as f32 {
