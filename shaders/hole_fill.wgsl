@@ -147,7 +147,8 @@ fn hidden_surface(c: vec2<i32>, d: f32) -> Hidden {
     let levels = i32(textureNumLevels(pyramid_color));
     for (var m = 0; m < levels; m = m + 1) {
         let scale = f32(2 << u32(m));
-        let extent = vec2<i32>(textureDimensions(pyramid_color, m));
+        // Computed, not queried (lavapipe answers textureDimensions with a runtime level wrongly).
+        let extent = max(vec2<i32>(textureDimensions(pyramid_color, 0)) >> vec2<u32>(u32(m)), vec2<i32>(1));
         let uv = (vec2<f32>(c) + 0.5) / scale - 0.5;
         let base = floor(uv);
         let f = uv - base;

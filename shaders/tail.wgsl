@@ -8,15 +8,19 @@
 override EXACT_CORE: bool = false;
 // Off-image taps count as missing coverage (Settings::coverage_edges).
 override EDGES_MISSING: bool = false;
+// Depth/normal weights against the cells' mean geometry (the mirror layer); off for the
+// background layer, radiance along view rays, where every pixel counts.
+override BILATERAL: bool = true;
 override STORE_MAX: f32 = 65504.0;
 
 const TAIL_TAPS: u32 = 8u;
 const TAIL_MAX_RINGS: u32 = 24u;
 const SQRT2: f32 = 1.41421356;
+// cos = sin of the angle between a ring's taps (2π/8), and (cos, sin) of half of it.
+const RING_STEP: f32 = 0.70710678;
+const RING_HALF_STEP: vec2<f32> = vec2<f32>(0.9238795, 0.38268343);
 // The ring with less than this mass beyond it is the last (tail::TAIL_LAST_MASS).
 const TAIL_LAST_MASS: f32 = 0.01;
-// A ring [ρ, √2·ρ] is sampled at its geometric middle 2^¼·ρ.
-const RING_MID: f32 = 1.1892071;
 
 @group(0) @binding(1) var src_tex: texture_2d<f32>;           // the layer before the blur
 @group(0) @binding(2) var depth_tex: texture_2d<f32>;
@@ -41,6 +45,9 @@ struct Cell {
 fn level0(p: vec2<i32>) -> Cell {
     if (!in_image(p)) {
         return Cell(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    }
+    if (!BILATERAL) {
+        return Cell(vec4<f32>(textureLoad(src_tex, p, 0).rgb, 1.0), vec4<f32>(0.0), vec4<f32>(0.0));
     }
     let d = textureLoad(depth_tex, p, 0).r;
     let n = textureLoad(normal_tex, p, 0).xyz;
@@ -166,6 +173,51 @@ fn store(c: vec2<i32>, v: vec4<f32>) {
     textureStore(dst, c, min(v, vec4<f32>(STORE_MAX)));
 }
 
+// The ring ratio from ρ₀ to ρ_end in at most `max_rings` rings (tail::ring_ratio).
+fn ring_ratio(rho0: f32, rho_end: f32, max_rings: u32) -> f32 {
+    let span = rho_end / max(rho0, 1e-12);
+    if (log(span) > f32(max_rings) * log(SQRT2)) {
+        return pow(span, 1.0 / f32(max_rings));
+    }
+    return SQRT2;
+}
+
+// One cell of level `level` (0: full resolution); empty outside the level.
+fn read_cell(level: i32, cell: vec2<i32>, dims: vec2<i32>) -> Cell {
+    if (cell.x < 0 || cell.y < 0 || cell.x >= dims.x || cell.y >= dims.y) {
+        return Cell(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    }
+    if (level == 0) {
+        return level0(cell);
+    }
+    let mip = level - 1;
+    if (!BILATERAL) {
+        return Cell(textureLoad(pyramid_color, cell, mip), vec4<f32>(0.0), vec4<f32>(0.0));
+    }
+    return Cell(textureLoad(pyramid_color, cell, mip), textureLoad(pyramid_position, cell, mip), textureLoad(pyramid_normal, cell, mip));
+}
+
+// Bilinear read of level `level` at pixel position xy (tail::read_bilinear).
+fn read_bilinear(level: i32, xy: vec2<f32>) -> Cell {
+    var dims = vec2<i32>(params.size);
+    if (level > 0) {
+        // Mip m is max(1, mip 0 >> m): lavapipe's textureDimensions with a runtime level
+        // returned sizes that rejected every cell of a chain of more than 2 mips.
+        dims = max(vec2<i32>(textureDimensions(pyramid_color, 0)) >> vec2<u32>(u32(level - 1)), vec2<i32>(1));
+    }
+    let uv = xy / f32(1u << u32(level)) - 0.5;
+    let base = floor(uv);
+    let f = uv - base;
+    let b = vec2<i32>(base);
+    let w = array<f32, 4>((1.0 - f.x) * (1.0 - f.y), f.x * (1.0 - f.y), (1.0 - f.x) * f.y, f.x * f.y);
+    var out = Cell(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    for (var k = 0; k < 4; k = k + 1) {
+        let cell = read_cell(level, b + vec2<i32>(k % 2, k / 2), dims);
+        out = Cell(out.color + cell.color * w[k], out.position + cell.position * w[k], out.normal + cell.normal * w[k]);
+    }
+    return out;
+}
+
 // The core combined with the rings of the tail (tail::blur_tail, tail::tail_taps).
 @compute @workgroup_size(8, 8, 1)
 fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -176,11 +228,19 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
     let core = textureLoad(core_tex, c, 0);
     let e = textureLoad(ellipse_tex, c, 0);
     let m_core = core_mass(e);
-    let d = textureLoad(depth_tex, c, 0).r;
-    let n = textureLoad(normal_tex, c, 0).xyz;
-    if (m_core >= 1.0 - 1e-6 || e.x <= 0.0 || e.z <= 0.0 || !(d > 0.0) || all(n == vec3<f32>(0.0))) {
+    if (m_core >= 1.0 - 1e-6 || e.x <= 0.0 || e.z <= 0.0) {
         store(c, core);
         return;
+    }
+    var d = 1.0;
+    var n = vec3<f32>(0.0);
+    if (BILATERAL) {
+        d = textureLoad(depth_tex, c, 0).r;
+        n = textureLoad(normal_tex, c, 0).xyz;
+        if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
+            store(c, core);
+            return;
+        }
     }
     let p = ray_dir(f32(c.x), f32(c.y)) * d;
     let levels = i32(textureNumLevels(pyramid_color));
@@ -192,26 +252,39 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
     let disc = sqrt(0.25 * (e.x - e.z) * (e.x - e.z) + e.y * e.y);
     let c_min = sqrt(max(half_trace - disc, 0.0));
     let rho0 = disk_radius(m_core);
+    let rho_end = min(disk_radius(1.0 - TAIL_LAST_MASS), reach / max(c_min, 1e-12));
+    let max_rings = clamp(params.tail_rings, 1u, TAIL_MAX_RINGS);
+    let q = ring_ratio(rho0, rho_end, max_rings);
     let core_weight = m_core * core.a;
     var sum = core.rgb * core_weight;
     var wsum = core_weight;
     var wall = m_core;
-    for (var ring = 0u; ring < TAIL_MAX_RINGS; ring = ring + 1u) {
-        let lo = rho0 * pow(SQRT2, f32(ring));
-        let outer = SQRT2 * lo;
-        let last = ring + 1u == TAIL_MAX_RINGS || outer * c_min > reach || 1.0 - disk_mass(outer) < TAIL_LAST_MASS;
-        var hi = SQRT2 * lo;
-        var rho = RING_MID * lo;
+    var lo = rho0;
+    for (var ring = 0u; ring < max_rings; ring = ring + 1u) {
+        let outer = q * lo;
+        let last = ring + 1u == max_rings || outer * c_min > reach || 1.0 - disk_mass(outer) < TAIL_LAST_MASS;
+        var hi = outer;
         if (last) {
             hi = FAR;
-            rho = SQRT2 * lo;
         }
-        let mass = (disk_mass(hi) - disk_mass(lo)) / f32(TAIL_TAPS);
-        let spacing = max(6.28318531 / f32(TAIL_TAPS) * rho * c_min, 1.0);
-        let level = min(i32(ceil(log2(spacing))), levels);
+        let mass_lo = disk_mass(lo);
+        let mass_hi = disk_mass(hi);
+        let rho = disk_radius(0.5 * (mass_lo + mass_hi));
+        let along = 6.28318531 / f32(TAIL_TAPS) * rho * c_min;
+        var across = 0.0;
+        if (!last) {
+            across = (hi - lo) * c_min;
+        }
+        let spacing = max(max(along, across), 1.0);
+        let level = min(i32(round(log2(spacing))), levels);
+        let mass = (mass_hi - mass_lo) / f32(TAIL_TAPS);
+        var dir = vec2<f32>(1.0, 0.0);
+        if (ring % 2u == 1u) {
+            dir = RING_HALF_STEP;
+        }
         for (var t = 0u; t < TAIL_TAPS; t = t + 1u) {
-            let theta = 6.28318531 * (f32(t) + 0.5 * f32(ring % 2u)) / f32(TAIL_TAPS);
-            let offset = vec2<f32>(l00 * cos(theta), l10 * cos(theta) + l11 * sin(theta)) * rho;
+            let offset = vec2<f32>(l00 * dir.x, l10 * dir.x + l11 * dir.y) * rho;
+            dir = vec2<f32>(dir.x * RING_STEP - dir.y * RING_STEP, dir.y * RING_STEP + dir.x * RING_STEP);
             let x = f32(c.x) + 0.5 + offset.x;
             let y = f32(c.y) + 0.5 + offset.y;
             if (x < 0.0 || y < 0.0 || x >= f32(params.size.x) || y >= f32(params.size.y)) {
@@ -221,32 +294,31 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
                 continue;
             }
             wall = wall + mass;
-            let tp = vec2<i32>(i32(x), i32(y));
-            var cellv: Cell;
-            if (level == 0) {
-                cellv = level0(tp);
-            } else {
-                let lc = tp >> vec2<u32>(u32(level));
-                let mip = level - 1;
-                cellv = Cell(textureLoad(pyramid_color, lc, mip), textureLoad(pyramid_position, lc, mip), textureLoad(pyramid_normal, lc, mip));
-            }
-            if (cellv.color.a <= 0.0 || cellv.position.w <= 0.0) {
+            let cellv = read_bilinear(level, vec2<f32>(x, y));
+            if (cellv.color.a <= 0.0) {
                 continue;
             }
-            let x_mean = cellv.position.xyz / cellv.position.w;
-            var n_mean = vec3<f32>(0.0);
-            if (dot(cellv.normal.xyz, cellv.normal.xyz) > 0.0) {
-                n_mean = normalize(cellv.normal.xyz);
+            var w = mass * cellv.color.a;
+            if (BILATERAL) {
+                if (cellv.position.w <= 0.0) {
+                    continue;
+                }
+                let x_mean = cellv.position.xyz / cellv.position.w;
+                var n_mean = vec3<f32>(0.0);
+                if (dot(cellv.normal.xyz, cellv.normal.xyz) > 0.0) {
+                    n_mean = normalize(cellv.normal.xyz);
+                }
+                let plane = dot(n, x_mean - p) / (params.depth_tolerance * d);
+                let facing = max(dot(n, n_mean), 0.0);
+                w = w * exp(-plane * plane) * pow(facing, params.normal_power);
             }
-            let plane = dot(n, x_mean - p) / (params.depth_tolerance * d);
-            let facing = max(dot(n, n_mean), 0.0);
-            let w = mass * cellv.color.a * exp(-plane * plane) * pow(facing, params.normal_power);
             sum = sum + cellv.color.rgb / cellv.color.a * w;
             wsum = wsum + w;
         }
         if (last) {
             break;
         }
+        lo = outer;
     }
     if (wsum > 0.0 && wall > 0.0) {
         store(c, vec4<f32>(sum / wsum, wsum / wall));

@@ -475,12 +475,25 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
 
     let glass = epbr_core::synthetic::scene(32, 24);
     let out = epbr_gpu::composite_scene(ctx, &glass, &Settings::default(), Precision::F32).expect("gpu");
-    assert_eq!(out.dispatched.len(), 12, "{:?}", out.dispatched);
+    // The mirror blur with its tail, then the background's blur with its own.
+    let mut expected = vec!["footprint"];
+    mirror_blur(&mut expected);
+    mirror_blur(&mut expected);
+    expected.push("composite");
+    assert_eq!(out.dispatched, expected);
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    epbr_gpu::context::composite_with(ctx, &mut compositor, &glass).expect("gpu");
+    let passes = |p: Pass| compositor.dispatched_passes().iter().filter(|q| **q == Some(p)).count();
+    assert_eq!((passes(Pass::TailPullBackground), passes(Pass::BlurBackgroundTail)), (5, 1));
     assert!(!out.dispatched.contains(&"trace_mirror"), "mirror is given: no SSRT");
 
     let double = Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..Settings::default() };
     let out = epbr_gpu::composite_scene(ctx, &glass, &double, Precision::F32).expect("gpu");
-    assert_eq!(out.dispatched.len(), 14, "{:?}", out.dispatched);
+    // Two transmission blurs, each with its tail.
+    let mut expected = vec!["footprint"];
+    (0..3).for_each(|_| mirror_blur(&mut expected));
+    expected.push("composite");
+    assert_eq!(out.dispatched, expected);
 
     // Pull-push: one pull per pyramid level (32×24 pads to 32×32: 5 levels, the first from
     // the image), one push. Dispatches are named after their entry points.
@@ -581,7 +594,7 @@ fn dispatches_follow_the_plan_step_by_step() {
         let mut recorded: Vec<Pass> = Vec::new();
         for (k, p) in compositor.dispatched_passes().iter().enumerate() {
             let p = p.unwrap_or_else(|| panic!("{label}: dispatch {} has no plan step", compositor.dispatched()[k]));
-            let chain = matches!(p, Pass::BuildHiz | Pass::FillPull | Pass::TailPull);
+            let chain = matches!(p, Pass::BuildHiz | Pass::FillPull | Pass::TailPull | Pass::TailPullBackground);
             if !(chain && recorded.last() == Some(&p)) {
                 recorded.push(p);
             }

@@ -34,8 +34,8 @@ struct Params {
     probe_levels: u32,
     probe_samples: u32,
     footprint_max_px: f32,      // footprints are regularized to this radius
+    tail_rings: u32,            // most rings of the lobe's tail
     pad0: u32,
-    pad1: u32,
 }
 
 const FLAG_MIRROR_DISTANCE: u32 = 1u;      // distances.r is given

@@ -325,6 +325,7 @@ fn exact_reference() -> Settings {
     // The exact 2D core out to 64 px (3c), the rest of the lobe from the deepest pyramid.
     s.taps = 64;
     s.tail_levels = 16;
+    s.tail_rings = epbr_core::reference::tail::TAIL_MAX_RINGS as u32;
     s
 }
 
@@ -361,6 +362,8 @@ fn variants(quick: bool) -> Vec<Variant> {
     // default), against the core alone, truncated at 3c and 64 px and renormalized.
     out.push(v("tail off (truncated kernel)".into(), "tail", Settings { tail_levels: 0, ..base }));
     out.push(v("tail 4 levels".into(), "tail", Settings { tail_levels: 4, ..base }));
+    out.push(v("tail 4 rings".into(), "tail", Settings { tail_rings: 4, ..base }));
+    out.push(v("tail 16 rings".into(), "tail", Settings { tail_rings: 16, ..base }));
     out.push(v("shape gaussian".into(), "shape", Settings { kernel_shape: KernelShape::Gaussian, ..base }));
     out.push(v(
         "hole fill pull-push".into(),
@@ -1019,7 +1022,7 @@ fn markdown(
 ) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# epbr speed–accuracy report\n");
-    let _ = writeln!(s, "- adapter: **{adapter}**\n- machine: {}\n- scenes: {}\n- {} timed runs per point after one warm-up (median; one run where the warm-up took over a second), interleaved: per scene, every variant runs once per round; ± is the standard error of the median (1.2533·1.4826·MAD/√n), and two times closer than twice their combined error are a tie on the Pareto front{}\n- accuracy: against one fixed exact CPU reference per scene (exact 2D kernel out to 64 px and the lobe's tail beyond it from 16 pyramid levels, f32, 128² tables of 8192 samples, 512 SSRT and probe-march steps, 8 refinements, 4 bounces: every swept knob past its largest value in the study), the same for every variant\n- time: GPU timestamps summed over passes on a hardware adapter; wall time per frame (encode → GPU idle) on a software adapter such as lavapipe, whose timestamps do not time individual passes (per-pass columns are then its timestamps, for what they are worth)\n",
+    let _ = writeln!(s, "- adapter: **{adapter}**\n- machine: {}\n- scenes: {}\n- {} timed runs per point after one warm-up (median; one run where the warm-up took over a second), interleaved: per scene, every variant runs once per round; ± is the standard error of the median (1.2533·1.4826·MAD/√n), and two times closer than twice their combined error are a tie on the Pareto front{}\n- accuracy: against one fixed exact CPU reference per scene (exact 2D kernel out to 64 px and the lobe's tail beyond it from 16 pyramid levels in up to 24 rings, f32, 128² tables of 8192 samples, 512 SSRT and probe-march steps, 8 refinements, 4 bounces: every swept knob past its largest value in the study), the same for every variant\n- time: GPU timestamps summed over passes on a hardware adapter; wall time per frame (encode → GPU idle) on a software adapter such as lavapipe, whose timestamps do not time individual passes (per-pass columns are then its timestamps, for what they are worth)\n",
         machine(), scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "), repeats, if quick { "; **quick** study" } else { "" });
     let _ = writeln!(s, "## Presets and knobs (means over scenes)\n");
     let _ = writeln!(s, "| variant | ms | ± ms | PSNR vs exact CPU reference | PSNR vs beauty | FLIP mean | Pareto |\n|---|---|---|---|---|---|---|");

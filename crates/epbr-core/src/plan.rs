@@ -132,6 +132,11 @@ pub enum Pass {
     BlurBackgroundHorizontal,
     /// The exact 2D kernel over the background layer.
     BlurBackgroundExact2d,
+    /// The multi-scale pyramid of the background layer its blur's tail is gathered from
+    /// (one per transmission blur; one dispatch per level on the GPU).
+    TailPullBackground,
+    /// The background lobe beyond the core, from its pyramid, combined with the core.
+    BlurBackgroundTail,
     /// Layer compositing.
     Composite,
     /// A further light bounce: the previous composite re-gathered at the traced hits
@@ -242,11 +247,24 @@ impl Plan {
                 k + 1,
                 background_blurs
             );
+            let tail = settings.tail_levels > 0;
+            if tail {
+                add(
+                    Pass::TailPullBackground,
+                    format!("tail_levels = {}: the lobe beyond the core ({why})", settings.tail_levels),
+                );
+            }
             if exact {
-                add(Pass::BlurBackgroundExact2d, why);
+                add(Pass::BlurBackgroundExact2d, why.clone());
             } else {
                 add(Pass::BlurBackgroundVertical, why.clone());
-                add(Pass::BlurBackgroundHorizontal, why);
+                add(Pass::BlurBackgroundHorizontal, why.clone());
+            }
+            if tail {
+                add(
+                    Pass::BlurBackgroundTail,
+                    format!("tail_levels = {}: the lobe beyond the core ({why})", settings.tail_levels),
+                );
             }
         }
         add(Pass::Composite, "always".into());

@@ -179,7 +179,12 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
         let free = Settings { coverage_fill: CoverageFill::Renormalize, coverage_edges: false, ..*settings };
         for _ in 0..plan.background_blurs {
             let src: Vec<Vec4> = blurred_background.iter().map(|m| m.extend(1.0)).collect();
-            blurred_background = convolve(scene, None, None, &src, &k, &free).iter().map(|v| v.truncate()).collect();
+            let mut blurred = convolve(scene, None, None, &src, &k, &free);
+            if plan.runs(Pass::BlurBackgroundTail) {
+                let pyramid = tail_pull(scene, None, &src, &free);
+                blurred = blur_tail(scene, None, &pyramid, &src, &blurred, &k, &free);
+            }
+            blurred_background = blurred.iter().map(|v| v.truncate()).collect();
         }
     }
     let mut layers = composite(scene, &lut, settings, &blur_mirror(&mirror), &blurred_background);

@@ -224,18 +224,26 @@ pub struct Settings {
     /// Largest kernel radius, pixels. Range 1–1024; default 64. Caps cost at grazing
     /// and for distant reflections.
     pub max_radius_px: f32,
-    /// Levels of the multi-scale pyramid the mirror lobe's tail beyond the separable core
-    /// (`radius_scale`, `max_radius_px`) is gathered from, in rings of 8 taps at
-    /// coarser levels (`reference::tail`): the kernel then integrates the lobe's full
-    /// energy, with no cap short of the frame. 0 turns it off (the core is renormalized:
-    /// its missing mass, 10 % at `radius_scale` 3 and more where `max_radius_px` cuts a
-    /// wide lobe, goes into the core, and footprints are capped at `max_radius_px`).
-    /// Range 0–16; default 8 (cells up to 256 px). Cost: one pyramid pass per level and
-    /// one tail pass per mirror blur, 8 taps per ring, rings ≈ 2·log₂ of the lobe's reach
-    /// over the core radius. Measured: +0.66 / +0.42 / +0.06 / +0.10 dB on hall / table /
-    /// shopfront / studio (given mirror), FLIP better on all four.
+    /// Levels of the multi-scale pyramids the lobes' tails beyond the core (`radius_scale`,
+    /// and `taps` pixels) are gathered from, for the mirror and the background layer, in
+    /// rings of 8 bilinear taps at coarser levels (`reference::tail`): the kernel then
+    /// integrates the lobe's full energy, with no cap short of the frame. 0 turns it off
+    /// (the core is renormalized: its missing mass, 10 % at `radius_scale` 3 and more where
+    /// `max_radius_px` cuts a wide lobe, goes into the core, and footprints are capped at
+    /// `max_radius_px`). Range 0–16; default 8 (cells up to 256 px). Cost: one pyramid pass
+    /// per level and one tail pass per blur, at most `tail_rings` rings of 8 taps per pixel.
+    /// Measured (docs/accuracy.md, given mirror): better PSNR and FLIP on all four shared
+    /// scenes.
     #[serde(default)]
     pub tail_levels: u32,
+    /// Most rings of the tail. Rings of ratio √2 span the lobe from the core out to where
+    /// 1 % of its mass is left (ρ ≈ 10) or the frame ends; where that takes more rings
+    /// (lobes far wider than `taps`: ≈ 2·log₂ of the frame's diagonal over `taps`), their
+    /// ratio widens so that this many cover the same span, and each reads a coarser level.
+    /// The cost per pixel is then bounded (8 taps a ring, bilinear reads) however wide the
+    /// lobe and however large the frame. Range 1–24; default 8.
+    #[serde(default = "default_tail_rings")]
+    pub tail_rings: u32,
     /// What fills the uncovered part of a reflection lobe. Default lobe-weighted
     /// irradiance: +0.07 to +0.74 dB over renormalizing on all four shared scenes, where
     /// the plain irradiance fill loses 1.1 dB under a sun. Cost: none (the coverage rides
@@ -286,6 +294,7 @@ impl Default for Settings {
             radius_scale: 3.0,
             max_radius_px: 64.0,
             tail_levels: 8,
+            tail_rings: default_tail_rings(),
             coverage_fill: CoverageFill::LobeIrradiance,
             hole_fill: HoleFill::Off,
             coverage_edges: true,
@@ -300,6 +309,11 @@ impl Default for Settings {
             lut: LutSettings::default(),
         }
     }
+}
+
+/// Default of [`Settings::tail_rings`] (also for settings files written before it).
+fn default_tail_rings() -> u32 {
+    8
 }
 
 impl Settings {
@@ -342,6 +356,9 @@ impl Settings {
         let bad = |what: &str| Err(crate::Error::InvalidSetting(what.to_string()));
         if self.tail_levels > 16 {
             return bad("tail_levels must be in 0..=16");
+        }
+        if !(1..=crate::reference::tail::TAIL_MAX_RINGS as u32).contains(&self.tail_rings) {
+            return bad("tail_rings must be in 1..=24");
         }
         if !(1..=256).contains(&self.taps) {
             return bad("taps must be in 1..=256");

@@ -117,7 +117,7 @@ fn settings(tail: bool) -> Settings {
 /// the split-sum truth; the BRDF integral's energy is reported beside it.
 #[test]
 fn the_energy_complete_kernel_integrates_the_emitter() {
-    let cases = [(0.05, 0.05, 0.1), (0.1, 0.05, 0.25), (0.2, 0.05, 0.6), (0.5, 0.15, 2.0), (1.0, 0.35, 2.5)];
+    let cases = [(0.05, 0.05, 0.1), (0.1, 0.05, 0.25), (0.2, 0.05, 0.35), (0.5, 0.08, 0.9), (1.0, 0.16, 1.0)];
     let mut report = String::new();
     for (roughness, energy_tol, profile_tol) in cases {
         let (energy, profile, brdf) = errors(roughness, &settings(true));
@@ -129,4 +129,35 @@ fn the_energy_complete_kernel_integrates_the_emitter() {
         assert!(energy.abs() <= energy_tol && profile <= profile_tol, "{report}");
     }
     eprintln!("{report}");
+}
+
+/// The tail's cost is bounded and its mass complete, whatever the footprint: at most
+/// `tail_rings` rings of 8 taps, and the taps' masses sum to 1 − m_core (the last ring
+/// takes the rest), for footprints from 1 px to 10⁵ px, round and elongated, on a 4K frame.
+#[test]
+fn the_tail_has_bounded_rings_and_all_the_mass() {
+    use epbr_core::kernel::Ellipse;
+    use epbr_core::reference::tail::{core_mass, tail_taps, TAIL_TAPS};
+    let reach = (3840.0f32 * 3840.0 + 2160.0 * 2160.0).sqrt();
+    let mut taps = Vec::new();
+    for rings in [1, 4, 8, 24] {
+        let settings = Settings { tail_rings: rings, ..Settings::default() };
+        let mut most = 0;
+        for c in [1.0f32, 3.0, 10.0, 100.0, 1e3, 1e4, 1e5] {
+            for (aspect, xy) in [(1.0, 0.0), (8.0, 0.3)] {
+                let k = Ellipse { xx: c * c * aspect, xy: xy * c * c, yy: c * c / aspect };
+                let m_core = core_mass(&k, &settings);
+                tail_taps(&k, m_core, 12, reach, settings.kernel_shape, rings as usize, &mut taps);
+                assert!(taps.len() <= TAIL_TAPS * rings as usize, "c {c}: {} taps", taps.len());
+                let mass: f32 = taps.iter().map(|t| t.mass).sum();
+                if !taps.is_empty() {
+                    assert!((mass + m_core - 1.0).abs() < 1e-4, "c {c}, {rings} rings: mass {mass} + core {m_core}");
+                }
+                most = most.max(taps.len() / TAIL_TAPS);
+            }
+        }
+        // The widest lobes use every ring they are allowed (√2 rings from a 16 px core to
+        // ρ ≈ 10 or the 4K frame's diagonal take 20: 24 are never needed).
+        assert_eq!(most, (rings as usize).min(20), "{rings} rings allowed");
+    }
 }

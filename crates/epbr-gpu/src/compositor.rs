@@ -209,9 +209,14 @@ enum PipelineKey {
     Composite {
         layers: bool,
     },
-    TailPullBase,
-    TailPull,
+    TailPullBase {
+        bilateral: bool,
+    },
+    TailPull {
+        bilateral: bool,
+    },
     BlurTail {
+        bilateral: bool,
         exact: bool,
         edges_missing: bool,
         storage: StorageFormat,
@@ -241,8 +246,8 @@ impl PipelineKey {
             PipelineKey::Blur { horizontal: false, .. } => "blur_vertical",
             PipelineKey::BlurExact { .. } => "blur_exact_2d",
             PipelineKey::Composite { .. } => "composite",
-            PipelineKey::TailPullBase => "tail_pull_base",
-            PipelineKey::TailPull => "tail_pull",
+            PipelineKey::TailPullBase { .. } => "tail_pull_base",
+            PipelineKey::TailPull { .. } => "tail_pull",
             PipelineKey::BlurTail { .. } => "blur_tail",
             PipelineKey::EstimateRadiance => "estimate_radiance",
             PipelineKey::GatherBounce => "gather_bounce",
@@ -270,8 +275,12 @@ impl PipelineKey {
             PipelineKey::BlurExact { bilateral: true, .. } => Pass::BlurMirrorExact2d,
             PipelineKey::BlurExact { bilateral: false, .. } => Pass::BlurBackgroundExact2d,
             PipelineKey::Composite { .. } => Pass::Composite,
-            PipelineKey::TailPullBase | PipelineKey::TailPull => Pass::TailPull,
-            PipelineKey::BlurTail { .. } => Pass::BlurMirrorTail,
+            PipelineKey::TailPullBase { bilateral: true } | PipelineKey::TailPull { bilateral: true } => Pass::TailPull,
+            PipelineKey::TailPullBase { bilateral: false } | PipelineKey::TailPull { bilateral: false } => {
+                Pass::TailPullBackground
+            }
+            PipelineKey::BlurTail { bilateral: true, .. } => Pass::BlurMirrorTail,
+            PipelineKey::BlurTail { bilateral: false, .. } => Pass::BlurBackgroundTail,
             PipelineKey::EstimateRadiance => Pass::EstimateRadiance,
             PipelineKey::GatherBounce => Pass::GatherBounce,
             PipelineKey::ProbeDownsample => Pass::ProbeDownsample,
@@ -295,7 +304,7 @@ impl PipelineKey {
                 shaders::source(shaders::COMPOSITE, StorageFormat::Rgba32Float, layers)
             }
             PipelineKey::EstimateRadiance => f32_source(shaders::COMPOSITE),
-            PipelineKey::TailPullBase | PipelineKey::TailPull => f32_source(shaders::TAIL),
+            PipelineKey::TailPullBase { .. } | PipelineKey::TailPull { .. } => f32_source(shaders::TAIL),
             PipelineKey::BlurTail { storage, .. } => shaders::source(shaders::TAIL, storage, false),
             PipelineKey::ProbeImport
             | PipelineKey::ProbeImportCube
@@ -328,8 +337,14 @@ impl PipelineKey {
             PipelineKey::TraceMirror { probe, .. } => {
                 vec![("PROBE", b(probe.probe)), ("RESHADE", b(probe.reshade)), ("PROBE_FILL", b(probe.fill))]
             }
-            PipelineKey::BlurTail { exact, edges_missing, storage } => {
-                vec![("STORE_MAX", store_max(storage)), ("EXACT_CORE", b(exact)), ("EDGES_MISSING", b(edges_missing))]
+            PipelineKey::BlurTail { bilateral, exact, edges_missing, storage } => vec![
+                ("STORE_MAX", store_max(storage)),
+                ("BILATERAL", b(bilateral)),
+                ("EXACT_CORE", b(exact)),
+                ("EDGES_MISSING", b(edges_missing)),
+            ],
+            PipelineKey::TailPullBase { bilateral } | PipelineKey::TailPull { bilateral } => {
+                vec![("BILATERAL", b(bilateral))]
             }
             _ => Vec::new(),
         }
@@ -368,6 +383,9 @@ struct Intermediate {
     mirror_blurred: wgpu::Texture,
     background_a: wgpu::Texture,
     background_b: wgpu::Texture,
+    /// The third background buffer, for the background's tail (its source, its core and
+    /// its output are three textures).
+    background_c: Option<wgpu::Texture>,
     environment: Option<wgpu::Texture>,
     hiz: Option<wgpu::Texture>,
     hole_fill: Option<HoleFillTextures>,
@@ -397,6 +415,7 @@ struct Needs {
     trace: bool,
     bounce: bool,
     tail: bool,
+    background_tail: bool,
 }
 
 const MAX_PASSES: u32 = 64;
@@ -506,7 +525,7 @@ struct FrameViews {
     ellipse_background: wgpu::TextureView,
     temp: wgpu::TextureView,
     mirror_blurred: wgpu::TextureView,
-    background: [wgpu::TextureView; 2],
+    background: [wgpu::TextureView; 3],
     environment: Option<wgpu::TextureView>,
     hiz: Option<wgpu::Texture>,
     fill: Option<FillViews>,
@@ -539,7 +558,7 @@ enum MirrorAt {
 }
 
 /// Where the background layer that the next pass reads is.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, PartialEq)]
 enum BackgroundAt {
     /// Unblurred: the given background, else the radiance, else the environment.
     Source,
@@ -854,6 +873,7 @@ impl Compositor {
             trace: needs_trace,
             bounce: needs_bounce,
             tail: needs_tail,
+            background_tail: needs_background_tail,
         } = needs;
         let fresh = match &self.intermediate {
             Some(i) => i.width != width || i.height != height || i.precision != self.precision,
@@ -875,6 +895,7 @@ impl Compositor {
                 mirror_blurred: float_texture(d, "epbr blurred mirror", width, height, inter),
                 background_a: float_texture(d, "epbr blurred background a", width, height, inter),
                 background_b: float_texture(d, "epbr blurred background b", width, height, inter),
+                background_c: None,
                 environment: None,
                 hiz: None,
                 hole_fill: None,
@@ -915,6 +936,12 @@ impl Compositor {
                     pyramid_chains(&self.device, "tail", width, height, levels),
                     float_texture(&self.device, "epbr mirror with its tail", width, height, precision),
                 ));
+            }
+        }
+        if needs_background_tail {
+            if let Some(i) = self.intermediate.as_mut().filter(|i| i.background_c.is_none()) {
+                let format = self.precision.texture_format();
+                i.background_c = Some(float_texture(&self.device, "epbr blurred background c", width, height, format));
             }
         }
         if needs_hiz {
@@ -1364,7 +1391,8 @@ impl Compositor {
             hole_fill,
             trace: tracing,
             bounce: plan.bounces > 1,
-            tail: plan.runs(Pass::TailPull),
+            tail: plan.runs(Pass::TailPull) || plan.runs(Pass::TailPullBackground),
+            background_tail: plan.runs(Pass::BlurBackgroundTail),
         };
         // Allocation failures surface here, before anything is recorded into the caller's
         // encoder: an out-of-memory frame leaves the encoder untouched.
@@ -1481,7 +1509,11 @@ impl Compositor {
             ellipse_background: view(&inter.ellipse_background),
             temp: view(&inter.temp),
             mirror_blurred: view(&inter.mirror_blurred),
-            background: [view(&inter.background_a), view(&inter.background_b)],
+            background: [
+                view(&inter.background_a),
+                view(&inter.background_b),
+                view(inter.background_c.as_ref().unwrap_or(&self.dummy)),
+            ],
             environment: inter.environment.as_ref().map(view),
             hiz: if needs_hiz { inter.hiz.clone() } else { None },
             fill: if hole_fill {
@@ -1511,7 +1543,11 @@ impl Compositor {
         let mut background = BackgroundAt::Source;
         // The mirror layer the tail's pyramid was pulled from (the blur's source).
         let mut tail_source = mirror;
-        let mut background_blurs = 0;
+        let mut background_tail_source = background;
+        // The first background buffer that is not `at` (the blur's source), nor `also`.
+        let free_slot = |at: BackgroundAt, also: Option<usize>| {
+            (0..3).find(|&k| at != BackgroundAt::Blurred(k) && also != Some(k)).unwrap_or(0)
+        };
         let composites = plan.steps.iter().filter(|s| s.pass == Pass::Composite).count();
         let mut composited = 0;
         for step in &plan.steps {
@@ -1543,11 +1579,28 @@ impl Compositor {
                 Pass::FillPull => self.record_fill_pull(encoder, fp, fp.mirror(mirror))?,
                 Pass::TailPull => {
                     tail_source = mirror;
-                    self.record_tail_pull(encoder, fp, fp.mirror(mirror))?;
+                    self.record_tail_pull(encoder, fp, true, fp.mirror(mirror))?;
                 }
                 Pass::BlurMirrorTail => {
-                    self.record_blur_tail(encoder, fp, fp.mirror(tail_source), fp.mirror(mirror))?;
+                    let Some((_, out)) = fp.fv.tail.as_ref() else {
+                        return Err(GpuError::DeviceLost("no tail textures".into()));
+                    };
+                    let (src, core) = (fp.mirror(tail_source), fp.mirror(mirror));
+                    self.record_blur_tail(encoder, fp, true, src, core, out)?;
                     mirror = MirrorAt::Tail;
+                }
+                Pass::TailPullBackground => {
+                    background_tail_source = background;
+                    self.record_tail_pull(encoder, fp, false, fp.background(background))?;
+                }
+                Pass::BlurBackgroundTail => {
+                    let BackgroundAt::Blurred(core) = background else {
+                        return Err(GpuError::Shader("the background's tail runs after its core".into()));
+                    };
+                    let k = free_slot(background_tail_source, Some(core));
+                    let (src, core) = (fp.background(background_tail_source), fp.background(background));
+                    self.record_blur_tail(encoder, fp, false, src, core, &fv.background[k])?;
+                    background = BackgroundAt::Blurred(k);
                 }
                 Pass::FillPush => self.record_fill_push(encoder, fp)?,
                 Pass::BlurMirrorVertical => {
@@ -1570,10 +1623,9 @@ impl Compositor {
                         Pass::BlurBackgroundHorizontal => (BlurPass::Horizontal, &fv.temp),
                         _ => (BlurPass::Exact2d, fp.background(background)),
                     };
-                    let k = background_blurs % 2;
+                    let k = free_slot(background, None);
                     self.record_blur(encoder, fp, kind, false, src, &fv.background[k])?;
                     background = BackgroundAt::Blurred(k);
-                    background_blurs += 1;
                 }
                 Pass::GatherBounce => {
                     let (Some([radiance_prev, mirror_next]), Some(aux)) = (fv.bounce.as_ref(), fv.aux.as_ref()) else {
@@ -1731,34 +1783,38 @@ impl Compositor {
         Ok(())
     }
 
-    /// `Pass::TailPull`: the tail's pyramid of `mirror` and the geometry, one dispatch per
-    /// level.
+    /// `Pass::TailPull` (`bilateral`: the mirror layer and the geometry) or
+    /// `Pass::TailPullBackground`: the tail's pyramid of `layer`, one dispatch per level.
     fn record_tail_pull(
         &mut self,
         encoder: &mut wgpu::CommandEncoder,
         fp: &FramePass,
-        mirror: &wgpu::TextureView,
+        bilateral: bool,
+        layer: &wgpu::TextureView,
     ) -> Result<()> {
         let Some((chains, _)) = fp.fv.tail.as_ref() else {
             return Err(GpuError::DeviceLost("no tail textures".into()));
         };
-        let (base, level) = (PipelineKey::TailPullBase, PipelineKey::TailPull);
-        self.record_pull(encoder, fp, chains, ("src_tex", mirror), base, level)
+        let (base, level) = (PipelineKey::TailPullBase { bilateral }, PipelineKey::TailPull { bilateral });
+        self.record_pull(encoder, fp, chains, ("src_tex", layer), base, level)
     }
 
-    /// `Pass::BlurMirrorTail`: the core (`core`) combined with the tail gathered from the
-    /// pyramid of `src`.
+    /// `Pass::BlurMirrorTail` (`bilateral`) or `Pass::BlurBackgroundTail`: the core
+    /// (`core`) combined with the tail gathered from the pyramid of `src`, into `dst`.
     fn record_blur_tail(
         &mut self,
         encoder: &mut wgpu::CommandEncoder,
         fp: &FramePass,
+        bilateral: bool,
         src: &wgpu::TextureView,
         core: &wgpu::TextureView,
+        dst: &wgpu::TextureView,
     ) -> Result<()> {
-        let Some((chains, out)) = fp.fv.tail.as_ref() else {
+        let Some((chains, _)) = fp.fv.tail.as_ref() else {
             return Err(GpuError::DeviceLost("no tail textures".into()));
         };
         let [pc, pp, pn] = chains.each_ref().map(view);
+        let ellipse = if bilateral { &fp.fv.ellipse_mirror } else { &fp.fv.ellipse_background };
         let r = [
             ("src_tex", src),
             ("depth_tex", fp.inputs.depth),
@@ -1767,12 +1823,14 @@ impl Compositor {
             ("pyramid_position", &pp),
             ("pyramid_normal", &pn),
             ("core_tex", core),
-            ("ellipse_tex", &fp.fv.ellipse_mirror),
-            ("dst", out),
+            ("ellipse_tex", ellipse),
+            ("dst", dst),
         ];
         let key = PipelineKey::BlurTail {
+            bilateral,
             exact: self.settings.kernel_mode == epbr_core::settings::KernelMode::Exact2d,
-            edges_missing: fp.coverage_edges,
+            // Only the mirror counts off-image taps as missing (as its core does).
+            edges_missing: bilateral && fp.coverage_edges,
             storage: self.precision.storage(),
         };
         self.record(encoder, key, Uniforms::Frame, &r, fp.size)

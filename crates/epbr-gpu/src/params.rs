@@ -122,8 +122,10 @@ pub struct GpuParams {
     pub probe_samples: u32,
     /// The radius, px, footprints are regularized to (`Settings::footprint_max_px`).
     pub footprint_max_px: f32,
+    /// Most rings of the lobe's tail (`Settings::tail_rings`).
+    pub tail_rings: u32,
     /// Padding to 16 bytes.
-    pub pad: [u32; 2],
+    pub pad: [u32; 1],
 }
 
 /// Byte offset of every field of [`GpuParams`], by name (the test in tests/shaders.rs
@@ -160,6 +162,7 @@ pub fn field_offsets() -> Vec<(&'static str, usize)> {
         ("probe_levels", std::mem::offset_of!(GpuParams, probe_levels)),
         ("probe_samples", std::mem::offset_of!(GpuParams, probe_samples)),
         ("footprint_max_px", std::mem::offset_of!(GpuParams, footprint_max_px)),
+        ("tail_rings", std::mem::offset_of!(GpuParams, tail_rings)),
         ("pad", std::mem::offset_of!(GpuParams, pad)),
     ]
 }
@@ -223,7 +226,8 @@ impl GpuParams {
             probe_levels: settings.probe.prefilter_levels,
             probe_samples: settings.probe.prefilter_samples,
             footprint_max_px: settings.footprint_max_px(width as usize, height as usize),
-            pad: [0; 2],
+            tail_rings: settings.tail_rings,
+            pad: [0; 1],
         }
     }
 

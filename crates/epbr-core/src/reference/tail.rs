@@ -7,24 +7,31 @@
 //! U = R/c, so the core holds m_core = m(U_x)·m(U_y) of the 2D lobe (0.9 at U = 3; far less
 //! where the 64 px cap cuts a wide lobe), and the rest, 1 − m_core, is the tail. The 2D
 //! GGX profile (1 + q)⁻² keeps F(ρ) = ρ²/(1 + ρ²) within Mahalanobis radius ρ, so the tail
-//! starts at ρ₀ with F(ρ₀) = m_core, and ring k covers [ρ₀·√2ᵏ, ρ₀·√2ᵏ⁺¹] with mass
-//! F(ρ_{k+1}) − F(ρ_k); the last ring (reaching past the frame's diagonal) takes all the
-//! mass beyond its inner radius. Each ring is sampled by [`TAIL_TAPS`] taps at Mahalanobis
-//! radius 2^¼·ρ_k (the last at √2·ρ_k, the median radius of the mass beyond ρ_k), offset
-//! Δ = ρ·L·(cos θ, sin θ) with C = L·Lᵀ: the ellipse's tilt is followed. A tap reads the
-//! pyramid level whose cells are at least as wide as the taps' spacing along the ring
-//! (2π·ρ·c_min/taps), so that each tap averages its share of the ring and a small bright
-//! source is neither missed nor counted twice on average. The cost per pixel grows with
-//! the number of rings (2·log₂ of the lobe's reach over the core), not with its area.
+//! starts at ρ₀ with F(ρ₀) = m_core and ends at ρ_end = min(ρ₉₉ ≈ 9.95, frame diagonal /
+//! c_min), where 1 % of the mass is left or the frame ends. Ring k covers [ρ₀·qᵏ, ρ₀·qᵏ⁺¹]
+//! with mass F(ρ_{k+1}) − F(ρ_k); the last ring takes all the mass beyond its inner
+//! radius. The ratio q is √2, or (ρ_end/ρ₀)^(1/N) where √2 would take more than
+//! N = `Settings::tail_rings` rings: the cost per pixel is bounded by N rings of
+//! [`TAIL_TAPS`] taps however wide the lobe and however large the frame (wider rings read
+//! coarser levels). Each ring is sampled at its mass median, F⁻¹((F(ρ_k) + F(ρ_{k+1}))/2)
+//! (√(1 + 2ρ²) for the last), by taps at Δ = ρ·L·(cos θ, sin θ) with C = L·Lᵀ: the
+//! ellipse's tilt is followed. A tap reads, bilinearly, the pyramid level whose cells are
+//! as wide as the taps' spacing along the ring (2π·ρ·c_min/taps) or across it (the ring's
+//! width), to the nearest power of two, so that each tap averages its share of the ring;
+//! bilinear reads (not the nearest cell) keep a small bright source from jumping between
+//! taps as the pixel moves (the emitter test: profile error at roughness 0.5, 1.57 → 0.69
+//! of the peak).
 //!
 //! With the tail the core is cut at `taps` pixels as well (stride 1: the core reads full
 //! resolution), and footprints are no longer capped at `max_radius_px`
-//! (`Settings::footprint_max_px`).
+//! (`Settings::footprint_max_px`). Both layers have a tail: the mirror's with bilateral
+//! weights and coverage (`Pass::BlurMirrorTail`), and the background's, radiance along view
+//! rays, with every pixel counted (`Pass::BlurBackgroundTail`, after each of its blurs).
 //!
 //! The pyramid holds, per cell of 2^ℓ × 2^ℓ pixels (power-of-two padded; padding is empty),
 //! the means of (s·rgb, s), (s·x, s) and (s·n, s) with s = 1 on a surface pixel (every
 //! pixel for the background layer): a tap takes rgb = Σ s·rgb / Σ s, weight mass·s̄·bilateral
-//! against the cell's mean position and normal (with bilateral weights), or mass·ā.
+//! against the cell's mean position and normal (with bilateral weights), or mass·s̄.
 //! Off-image taps count as missing coverage with `coverage_edges`, as in the core, so the
 //! coverage fill accounts for the lobe's part beyond the frame.
 
@@ -39,8 +46,6 @@ pub const TAIL_MAX_RINGS: usize = 24;
 /// The ring whose remaining mass beyond it falls under this is the last (it takes that
 /// mass too): 1 % of the lobe, so rings stop at ρ ≈ 10 (GGX) however wide the footprint.
 pub const TAIL_LAST_MASS: f32 = 0.01;
-/// A ring [ρ, √2·ρ] is sampled at its geometric middle 2^¼·ρ.
-const RING_MID: f32 = 1.189_207_1;
 
 /// The multi-scale pyramid of one layer: `levels[ℓ − 1]` is level ℓ ≥ 1, of
 /// `(width >> (ℓ − 1), height >> (ℓ − 1))` cells over the power-of-two padded frame
@@ -214,15 +219,37 @@ pub struct TailTap {
     pub mass: f32,
 }
 
+/// The ring ratio for a tail from ρ₀ to ρ_end in at most `max_rings` rings: √2, or wider
+/// where √2 would take more rings (the span is then covered in `max_rings`).
+#[inline]
+pub fn ring_ratio(rho0: f32, rho_end: f32, max_rings: usize) -> f32 {
+    let span = rho_end / rho0.max(1e-12);
+    let q = std::f32::consts::SQRT_2;
+    if span.ln() > max_rings as f32 * q.ln() {
+        span.powf(1.0 / max_rings as f32)
+    } else {
+        q
+    }
+}
+
 /// The taps of a pixel's tail (see the module docs), into `taps` (cleared first: one
 /// buffer serves a row of pixels); none when the core holds the lobe. `reach` is the
 /// frame's diagonal in pixels: rings beyond it are off the image, and their mass goes to
-/// the last ring that reaches it.
-pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, shape: KernelShape, taps: &mut Vec<TailTap>) {
+/// the last ring that reaches it. At most `max_rings` rings (`Settings::tail_rings`).
+pub fn tail_taps(
+    k: &Ellipse,
+    m_core: f32,
+    levels: usize,
+    reach: f32,
+    shape: KernelShape,
+    max_rings: usize,
+    taps: &mut Vec<TailTap>,
+) {
     taps.clear();
     if m_core >= 1.0 - 1e-6 || k.xx <= 0.0 || k.yy <= 0.0 {
         return;
     }
+    let max_rings = max_rings.clamp(1, TAIL_MAX_RINGS);
     // C = L·Lᵀ (Cholesky); c_min = √(smallest eigenvalue).
     let l00 = k.xx.sqrt();
     let l10 = k.xy / l00;
@@ -231,33 +258,88 @@ pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, shape: Ker
     let disc = (0.25 * (k.xx - k.yy) * (k.xx - k.yy) + k.xy * k.xy).sqrt();
     let c_min = (half_trace - disc).max(0.0).sqrt();
     let rho0 = disk_radius(shape, m_core);
-    for ring in 0..TAIL_MAX_RINGS {
-        let lo = rho0 * std::f32::consts::SQRT_2.powi(ring as i32);
+    let rho_end = disk_radius(shape, 1.0 - TAIL_LAST_MASS).min(reach / c_min.max(1e-12));
+    let q = ring_ratio(rho0, rho_end, max_rings);
+    let mut lo = rho0;
+    for ring in 0..max_rings {
         // The last ring (reaching past the frame, or the last allowed) takes all the
-        // mass beyond its inner radius, at that mass's median radius √(1 + 2ρ²) ≈ √2·ρ.
-        let outer = std::f32::consts::SQRT_2 * lo;
-        let last =
-            ring + 1 == TAIL_MAX_RINGS || outer * c_min > reach || 1.0 - disk_mass(shape, outer) < TAIL_LAST_MASS;
-        let (hi, rho) = if last {
-            (f32::INFINITY, std::f32::consts::SQRT_2 * lo)
-        } else {
-            (std::f32::consts::SQRT_2 * lo, RING_MID * lo)
-        };
-        let mass = disk_mass(shape, hi) - disk_mass(shape, lo);
-        // Cells as wide as the taps' spacing along the ring (2π·ρ·c_min / taps), or wider:
-        // every tap averages its share of the ring.
-        let spacing = (std::f32::consts::TAU / TAIL_TAPS as f32 * rho * c_min).max(1.0);
-        let level = (spacing.log2().ceil() as usize).min(levels);
-        for t in 0..TAIL_TAPS {
-            let theta = std::f32::consts::TAU * (t as f32 + 0.5 * (ring % 2) as f32) / TAIL_TAPS as f32;
-            let (s, c) = theta.sin_cos();
-            let offset = Vec2::new(l00 * c, l10 * c + l11 * s) * rho;
-            taps.push(TailTap { offset, level, mass: mass / TAIL_TAPS as f32 });
+        // mass beyond its inner radius.
+        let outer = q * lo;
+        let last = ring + 1 == max_rings || outer * c_min > reach || 1.0 - disk_mass(shape, outer) < TAIL_LAST_MASS;
+        let hi = if last { f32::INFINITY } else { outer };
+        let (mass_lo, mass_hi) = (disk_mass(shape, lo), disk_mass(shape, hi));
+        // Sampled at the ring's mass median (√(1 + 2ρ²) for GGX's last ring).
+        let rho = disk_radius(shape, 0.5 * (mass_lo + mass_hi));
+        // Cells as wide as the taps' spacing along the ring (2π·ρ·c_min / taps) or across
+        // it (the ring's width), to the nearest power of two: read bilinearly, every tap
+        // averages its share of the ring.
+        let along = std::f32::consts::TAU / TAIL_TAPS as f32 * rho * c_min;
+        let across = if last { 0.0 } else { (hi - lo) * c_min };
+        let spacing = along.max(across).max(1.0);
+        let level = (spacing.log2().round() as usize).min(levels);
+        let mass = (mass_hi - mass_lo) / TAIL_TAPS as f32;
+        // Angles 2π·(t + ½·(ring mod 2))/taps by rotation (the shader's recurrence).
+        let (mut cos, mut sin) = if ring % 2 == 1 { (RING_HALF_STEP.0, RING_HALF_STEP.1) } else { (1.0, 0.0) };
+        for _ in 0..TAIL_TAPS {
+            let offset = Vec2::new(l00 * cos, l10 * cos + l11 * sin) * rho;
+            taps.push(TailTap { offset, level, mass });
+            (cos, sin) = (cos * RING_STEP - sin * RING_STEP, sin * RING_STEP + cos * RING_STEP);
         }
         if last {
             break;
         }
+        lo = outer;
     }
+}
+
+/// cos = sin of the angle between a ring's taps, 2π/8.
+const RING_STEP: f32 = std::f32::consts::FRAC_1_SQRT_2;
+/// (cos, sin) of half that angle: odd rings are turned by it.
+const RING_HALF_STEP: (f32, f32) = (0.923_879_5, 0.382_683_43);
+
+/// Bilinear read of pyramid level `level` (0: full resolution) at pixel position (x, y):
+/// cells outside the level are empty. The cells hold premultiplied means, so their blend
+/// is the mean over the blended footprint.
+fn read_bilinear(
+    src: &[Vec4],
+    geometry: Option<&Geometry>,
+    scene: &Scene,
+    pyramid: &TailPyramid,
+    level: usize,
+    x: f32,
+    y: f32,
+) -> [Vec4; 3] {
+    let (w, h) = (scene.channels.width, scene.channels.height);
+    let (lw, lh) = if level == 0 {
+        (w, h)
+    } else {
+        ((pyramid.width >> (level - 1)).max(1), (pyramid.height >> (level - 1)).max(1))
+    };
+    let scale = (1u32 << level) as f32;
+    let (u, v) = (x / scale - 0.5, y / scale - 0.5);
+    let (i0, j0) = (u.floor(), v.floor());
+    let (fx, fy) = (u - i0, v - j0);
+    let (i0, j0) = (i0 as i64, j0 as i64);
+    let mut out = [Vec4::ZERO; 3];
+    for (di, dj, weight) in
+        [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
+    {
+        let (ci, cj) = (i0 + di, j0 + dj);
+        if ci < 0 || cj < 0 || ci >= lw as i64 || cj >= lh as i64 {
+            continue;
+        }
+        let cell = if level == 0 {
+            level0(src, geometry, scene, cj as usize * w + ci as usize)
+        } else {
+            let l = &pyramid.levels[level - 1];
+            let k = cj as usize * lw + ci as usize;
+            [l[0][k], l[1][k], l[2][k]]
+        };
+        for (o, c) in out.iter_mut().zip(cell) {
+            *o += c * weight;
+        }
+    }
+    out
 }
 
 /// The `blur_tail` pass: the core (`core`, the separable pair's output: rgb normalized over
@@ -288,7 +370,7 @@ pub fn blur_tail(
             }
             let k = kernels[idx];
             let m_core = core_mass(&k, settings);
-            tail_taps(&k, m_core, levels, reach, settings.kernel_shape, &mut taps);
+            tail_taps(&k, m_core, levels, reach, settings.kernel_shape, settings.tail_rings as usize, &mut taps);
             if taps.is_empty() {
                 continue;
             }
@@ -306,15 +388,7 @@ pub fn blur_tail(
                     continue;
                 }
                 wall += tap.mass;
-                let (ti, tj) = (x as usize, y as usize);
-                let [colour, position, normal] = if tap.level == 0 {
-                    level0(src, geometry, scene, tj * w + ti)
-                } else {
-                    let lw = (pyramid.width >> (tap.level - 1)).max(1);
-                    let cell = (tj >> tap.level) * lw + (ti >> tap.level);
-                    let l = &pyramid.levels[tap.level - 1];
-                    [l[0][cell], l[1][cell], l[2][cell]]
-                };
+                let [colour, position, normal] = read_bilinear(src, geometry, scene, pyramid, tap.level, x, y);
                 if colour.w <= 0.0 {
                     continue;
                 }
