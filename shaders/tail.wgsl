@@ -11,6 +11,8 @@ override EDGES_MISSING: bool = false;
 // Depth/normal weights against the cells' mean geometry (the mirror layer); off for the
 // background layer, radiance along view rays, where every pixel counts.
 override BILATERAL: bool = true;
+// Taps read four cells bilinearly, else the one cell under them (Settings::tail_reads).
+override BILINEAR: bool = true;
 override STORE_MAX: f32 = 65504.0;
 
 const TAIL_TAPS: u32 = 8u;
@@ -197,14 +199,19 @@ fn read_cell(level: i32, cell: vec2<i32>, dims: vec2<i32>) -> Cell {
     return Cell(textureLoad(pyramid_color, cell, mip), textureLoad(pyramid_position, cell, mip), textureLoad(pyramid_normal, cell, mip));
 }
 
+// Cells of level `level` (0: the image). Mip m is max(1, mip 0 >> m): lavapipe's
+// textureDimensions with a runtime level returned sizes that rejected every cell of a
+// chain of more than 2 mips.
+fn level_size(level: i32) -> vec2<i32> {
+    if (level == 0) {
+        return vec2<i32>(params.size);
+    }
+    return max(vec2<i32>(textureDimensions(pyramid_color, 0)) >> vec2<u32>(u32(level - 1)), vec2<i32>(1));
+}
+
 // Bilinear read of level `level` at pixel position xy (tail::read_bilinear).
 fn read_bilinear(level: i32, xy: vec2<f32>) -> Cell {
-    var dims = vec2<i32>(params.size);
-    if (level > 0) {
-        // Mip m is max(1, mip 0 >> m): lavapipe's textureDimensions with a runtime level
-        // returned sizes that rejected every cell of a chain of more than 2 mips.
-        dims = max(vec2<i32>(textureDimensions(pyramid_color, 0)) >> vec2<u32>(u32(level - 1)), vec2<i32>(1));
-    }
+    let dims = level_size(level);
     let uv = xy / f32(1u << u32(level)) - 0.5;
     let base = floor(uv);
     let f = uv - base;
@@ -276,7 +283,11 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
             across = (hi - lo) * c_min;
         }
         let spacing = max(max(along, across), 1.0);
-        let level = min(i32(round(log2(spacing))), levels);
+        var level = i32(ceil(log2(spacing)));
+        if (BILINEAR) {
+            level = i32(round(log2(spacing)));
+        }
+        level = min(level, levels);
         let mass = (mass_hi - mass_lo) / f32(TAIL_TAPS);
         var dir = vec2<f32>(1.0, 0.0);
         if (ring % 2u == 1u) {
@@ -294,7 +305,12 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
                 continue;
             }
             wall = wall + mass;
-            let cellv = read_bilinear(level, vec2<f32>(x, y));
+            var cellv: Cell;
+            if (BILINEAR) {
+                cellv = read_bilinear(level, vec2<f32>(x, y));
+            } else {
+                cellv = read_cell(level, vec2<i32>(i32(x), i32(y)) >> vec2<u32>(u32(level)), level_size(level));
+            }
             if (cellv.color.a <= 0.0) {
                 continue;
             }

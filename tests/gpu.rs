@@ -172,6 +172,8 @@ fn setting_variants_match_reference() {
         ("tail", Settings { tail_levels: 8, ..base }),
         ("tail_gaussian", Settings { tail_levels: 8, kernel_shape: KernelShape::Gaussian, ..base }),
         ("tail_capped", Settings { tail_levels: 3, max_radius_px: 6.0, ..base }),
+        ("tail_nearest", Settings { tail_levels: 8, tail_reads: epbr_core::settings::TailReads::Nearest, ..base }),
+        ("tail_two_rings", Settings { tail_levels: 8, tail_rings: 2, ..base }),
         (
             "tail_exact_2d",
             Settings {

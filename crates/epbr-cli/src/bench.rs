@@ -362,8 +362,14 @@ fn variants(quick: bool) -> Vec<Variant> {
     // default), against the core alone, truncated at 3c and 64 px and renormalized.
     out.push(v("tail off (truncated kernel)".into(), "tail", Settings { tail_levels: 0, ..base }));
     out.push(v("tail 4 levels".into(), "tail", Settings { tail_levels: 4, ..base }));
-    out.push(v("tail 4 rings".into(), "tail", Settings { tail_rings: 4, ..base }));
+    out.push(v("tail 2 rings".into(), "tail", Settings { tail_rings: 2, ..base }));
+    out.push(v("tail 8 rings".into(), "tail", Settings { tail_rings: 8, ..base }));
     out.push(v("tail 16 rings".into(), "tail", Settings { tail_rings: 16, ..base }));
+    out.push(v(
+        "tail nearest reads".into(),
+        "tail",
+        Settings { tail_reads: epbr_core::settings::TailReads::Nearest, ..base },
+    ));
     out.push(v("shape gaussian".into(), "shape", Settings { kernel_shape: KernelShape::Gaussian, ..base }));
     out.push(v(
         "hole fill pull-push".into(),

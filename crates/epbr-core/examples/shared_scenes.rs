@@ -38,6 +38,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("edges-renormalized", Settings { coverage_edges: false, ..base }),
         ("exact2d", Settings { kernel_mode: KernelMode::Exact2d, ..base }),
         ("tail-off", Settings { tail_levels: 0, ..base }),
+        ("tail-nearest", Settings { tail_reads: epbr_core::settings::TailReads::Nearest, ..base }),
+        ("tail-8-rings", Settings { tail_rings: 8, ..base }),
         ("pull-push", Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..base }),
         (
             "pull-push-renormalize",

@@ -80,6 +80,22 @@ pub enum CoverageFill {
     LobeIrradiance,
 }
 
+/// How a tap of the lobe's tail reads its pyramid level (`Settings::tail_reads`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum TailReads {
+    /// Bilinear between the four nearest cells of the level nearest to the taps' spacing:
+    /// as the pixel moves, a small bright source passes smoothly from tap to tap. Four
+    /// cells a tap.
+    Bilinear,
+    /// The one cell under the tap, from the level whose cells are at least as wide as the
+    /// taps' spacing (no source falls between taps): a quarter of the reads, but a small
+    /// source is seen by one tap or two as the pixel moves, and the highlight's flanks
+    /// come out blocky.
+    Nearest,
+}
+
 /// Hole filling of the mirror layer before it is blurred. Where a nearer object hides part
 /// of a glossy surface, the surface's own mirror image has a hole exactly where its
 /// blurred reflection needs data; the bilateral weights reject those taps, and
@@ -238,12 +254,20 @@ pub struct Settings {
     pub tail_levels: u32,
     /// Most rings of the tail. Rings of ratio √2 span the lobe from the core out to where
     /// 1 % of its mass is left (ρ ≈ 10) or the frame ends; where that takes more rings
-    /// (lobes far wider than `taps`: ≈ 2·log₂ of the frame's diagonal over `taps`), their
-    /// ratio widens so that this many cover the same span, and each reads a coarser level.
-    /// The cost per pixel is then bounded (8 taps a ring, bilinear reads) however wide the
-    /// lobe and however large the frame. Range 1–24; default 8.
+    /// (≈ 2·log₂ of the lobe's reach over the core: up to 20 on a 4K frame), their ratio
+    /// widens so that this many cover the same span, and each reads a coarser level. The
+    /// cost per pixel is then bounded (8 bilinear taps a ring) however wide the lobe and
+    /// however large the frame. Range 1–24; default 4: on the analytic emitter test
+    /// (`tests/kernel_energy.rs`) 4 rings hold the energy within −3.7 % / +0.2 % at
+    /// footprints of 250 / 1000 px (8 rings: +5.3 % / +12.5 %), profile 0.67 / 0.87 of
+    /// the peak (8: 0.69 / 0.80); 2 rings lose half the energy there.
     #[serde(default = "default_tail_rings")]
     pub tail_rings: u32,
+    /// How the tail's taps read the pyramid: bilinear (default) or the nearest cell. Cost:
+    /// bilinear reads four cells a tap. Measured: the emitter test's profile error, and time
+    /// and PSNR in the trade study (`tail nearest`).
+    #[serde(default = "default_tail_reads")]
+    pub tail_reads: TailReads,
     /// What fills the uncovered part of a reflection lobe. Default lobe-weighted
     /// irradiance: +0.07 to +0.74 dB over renormalizing on all four shared scenes, where
     /// the plain irradiance fill loses 1.1 dB under a sun. Cost: none (the coverage rides
@@ -295,6 +319,7 @@ impl Default for Settings {
             max_radius_px: 64.0,
             tail_levels: 8,
             tail_rings: default_tail_rings(),
+            tail_reads: default_tail_reads(),
             coverage_fill: CoverageFill::LobeIrradiance,
             hole_fill: HoleFill::Off,
             coverage_edges: true,
@@ -313,7 +338,12 @@ impl Default for Settings {
 
 /// Default of [`Settings::tail_rings`] (also for settings files written before it).
 fn default_tail_rings() -> u32 {
-    8
+    4
+}
+
+/// Default of [`Settings::tail_reads`].
+fn default_tail_reads() -> TailReads {
+    TailReads::Bilinear
 }
 
 impl Settings {

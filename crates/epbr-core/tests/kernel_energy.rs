@@ -13,7 +13,7 @@
 use epbr_core::bsdf::specular_brdf;
 use epbr_core::camera::Camera;
 use epbr_core::scene::Channels;
-use epbr_core::settings::CoverageFill;
+use epbr_core::settings::{CoverageFill, TailReads};
 use epbr_core::{Scene, Settings};
 use glam::Vec3;
 
@@ -122,11 +122,17 @@ fn the_energy_complete_kernel_integrates_the_emitter() {
     for (roughness, energy_tol, profile_tol) in cases {
         let (energy, profile, brdf) = errors(roughness, &settings(true));
         let (energy_cut, profile_cut, brdf_cut) = errors(roughness, &settings(false));
+        let nearest = Settings { tail_reads: TailReads::Nearest, ..settings(true) };
+        let (energy_nearest, profile_nearest, _) = errors(roughness, &nearest);
         report += &format!(
-            "r {roughness}: footprint {:.0} px | tail: energy {energy:+.3}, profile {profile:.3}, vs BRDF {brdf:+.3} | core only: energy {energy_cut:+.3}, profile {profile_cut:.3}, vs BRDF {brdf_cut:+.3}\n",
+            "r {roughness}: footprint {:.0} px | tail: energy {energy:+.3}, profile {profile:.3}, vs BRDF {brdf:+.3} | nearest reads: energy {energy_nearest:+.3}, profile {profile_nearest:.3} | core only: energy {energy_cut:+.3}, profile {profile_cut:.3}, vs BRDF {brdf_cut:+.3}\n",
             1000.0 * epbr_core::bsdf::alpha_from_roughness(roughness)
         );
         assert!(energy.abs() <= energy_tol && profile <= profile_tol, "{report}");
+        // Where the tail matters, bilinear reads beat the nearest cell's blocks.
+        if roughness >= 0.2 {
+            assert!(profile < 0.8 * profile_nearest, "{report}");
+        }
     }
     eprintln!("{report}");
 }
@@ -147,7 +153,7 @@ fn the_tail_has_bounded_rings_and_all_the_mass() {
             for (aspect, xy) in [(1.0, 0.0), (8.0, 0.3)] {
                 let k = Ellipse { xx: c * c * aspect, xy: xy * c * c, yy: c * c / aspect };
                 let m_core = core_mass(&k, &settings);
-                tail_taps(&k, m_core, 12, reach, settings.kernel_shape, rings as usize, &mut taps);
+                tail_taps(&k, m_core, 12, reach, settings.kernel_shape, rings as usize, settings.tail_reads, &mut taps);
                 assert!(taps.len() <= TAIL_TAPS * rings as usize, "c {c}: {} taps", taps.len());
                 let mass: f32 = taps.iter().map(|t| t.mass).sum();
                 if !taps.is_empty() {

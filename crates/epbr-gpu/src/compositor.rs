@@ -217,6 +217,7 @@ enum PipelineKey {
     },
     BlurTail {
         bilateral: bool,
+        bilinear: bool,
         exact: bool,
         edges_missing: bool,
         storage: StorageFormat,
@@ -337,9 +338,10 @@ impl PipelineKey {
             PipelineKey::TraceMirror { probe, .. } => {
                 vec![("PROBE", b(probe.probe)), ("RESHADE", b(probe.reshade)), ("PROBE_FILL", b(probe.fill))]
             }
-            PipelineKey::BlurTail { bilateral, exact, edges_missing, storage } => vec![
+            PipelineKey::BlurTail { bilateral, bilinear, exact, edges_missing, storage } => vec![
                 ("STORE_MAX", store_max(storage)),
                 ("BILATERAL", b(bilateral)),
+                ("BILINEAR", b(bilinear)),
                 ("EXACT_CORE", b(exact)),
                 ("EDGES_MISSING", b(edges_missing)),
             ],
@@ -1828,6 +1830,7 @@ impl Compositor {
         ];
         let key = PipelineKey::BlurTail {
             bilateral,
+            bilinear: self.settings.tail_reads == epbr_core::settings::TailReads::Bilinear,
             exact: self.settings.kernel_mode == epbr_core::settings::KernelMode::Exact2d,
             // Only the mirror counts off-image taps as missing (as its core does).
             edges_missing: bilateral && fp.coverage_edges,

@@ -37,7 +37,7 @@
 
 use super::*;
 use crate::kernel::GAUSSIAN_KAPPA;
-use crate::settings::KernelShape;
+use crate::settings::{KernelShape, TailReads};
 
 /// Taps per ring of the tail.
 pub const TAIL_TAPS: usize = 8;
@@ -236,6 +236,7 @@ pub fn ring_ratio(rho0: f32, rho_end: f32, max_rings: usize) -> f32 {
 /// buffer serves a row of pixels); none when the core holds the lobe. `reach` is the
 /// frame's diagonal in pixels: rings beyond it are off the image, and their mass goes to
 /// the last ring that reaches it. At most `max_rings` rings (`Settings::tail_rings`).
+#[allow(clippy::too_many_arguments)]
 pub fn tail_taps(
     k: &Ellipse,
     m_core: f32,
@@ -243,6 +244,7 @@ pub fn tail_taps(
     reach: f32,
     shape: KernelShape,
     max_rings: usize,
+    reads: TailReads,
     taps: &mut Vec<TailTap>,
 ) {
     taps.clear();
@@ -276,7 +278,13 @@ pub fn tail_taps(
         let along = std::f32::consts::TAU / TAIL_TAPS as f32 * rho * c_min;
         let across = if last { 0.0 } else { (hi - lo) * c_min };
         let spacing = along.max(across).max(1.0);
-        let level = (spacing.log2().round() as usize).min(levels);
+        // Bilinear reads reach half a cell beyond the nearest level's cells; the nearest
+        // cell must itself be as wide as the spacing.
+        let level = match reads {
+            TailReads::Bilinear => spacing.log2().round(),
+            TailReads::Nearest => spacing.log2().ceil(),
+        };
+        let level = (level as usize).min(levels);
         let mass = (mass_hi - mass_lo) / TAIL_TAPS as f32;
         // Angles 2π·(t + ½·(ring mod 2))/taps by rotation (the shader's recurrence).
         let (mut cos, mut sin) = if ring % 2 == 1 { (RING_HALF_STEP.0, RING_HALF_STEP.1) } else { (1.0, 0.0) };
@@ -296,6 +304,27 @@ pub fn tail_taps(
 const RING_STEP: f32 = std::f32::consts::FRAC_1_SQRT_2;
 /// (cos, sin) of half that angle: odd rings are turned by it.
 const RING_HALF_STEP: (f32, f32) = (0.923_879_5, 0.382_683_43);
+
+/// The cell of pyramid level `level` (0: full resolution) under pixel position (x, y),
+/// inside the image.
+fn read_nearest(
+    src: &[Vec4],
+    geometry: Option<&Geometry>,
+    scene: &Scene,
+    pyramid: &TailPyramid,
+    level: usize,
+    x: f32,
+    y: f32,
+) -> [Vec4; 3] {
+    let (ti, tj) = (x as usize, y as usize);
+    if level == 0 {
+        return level0(src, geometry, scene, tj * scene.channels.width + ti);
+    }
+    let lw = (pyramid.width >> (level - 1)).max(1);
+    let cell = (tj >> level) * lw + (ti >> level);
+    let l = &pyramid.levels[level - 1];
+    [l[0][cell], l[1][cell], l[2][cell]]
+}
 
 /// Bilinear read of pyramid level `level` (0: full resolution) at pixel position (x, y):
 /// cells outside the level are empty. The cells hold premultiplied means, so their blend
@@ -370,7 +399,8 @@ pub fn blur_tail(
             }
             let k = kernels[idx];
             let m_core = core_mass(&k, settings);
-            tail_taps(&k, m_core, levels, reach, settings.kernel_shape, settings.tail_rings as usize, &mut taps);
+            let (shape, rings, reads) = (settings.kernel_shape, settings.tail_rings as usize, settings.tail_reads);
+            tail_taps(&k, m_core, levels, reach, shape, rings, reads, &mut taps);
             if taps.is_empty() {
                 continue;
             }
@@ -388,7 +418,10 @@ pub fn blur_tail(
                     continue;
                 }
                 wall += tap.mass;
-                let [colour, position, normal] = read_bilinear(src, geometry, scene, pyramid, tap.level, x, y);
+                let [colour, position, normal] = match settings.tail_reads {
+                    TailReads::Bilinear => read_bilinear(src, geometry, scene, pyramid, tap.level, x, y),
+                    TailReads::Nearest => read_nearest(src, geometry, scene, pyramid, tap.level, x, y),
+                };
                 if colour.w <= 0.0 {
                     continue;
                 }
