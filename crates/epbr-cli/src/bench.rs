@@ -1087,9 +1087,9 @@ fn markdown(
     if let (Some(first), Some(last)) = (scaling.first(), scaling.last()) {
         let ratio = last.ms_per_megapixel / first.ms_per_megapixel.max(1e-9);
         let verdict = if (0.85..=1.15).contains(&ratio) {
-            "linear within 15%: per-pixel work dominates, and the kernels' extra taps at higher resolution are absorbed by the stride (a lobe wider than `taps` pixels is sampled with a stride, so taps per pixel stop growing) and the `max_radius_px` cap"
+            "linear within 15%: per-pixel work dominates, and the kernels' taps per pixel are bounded however wide the footprint grows with the frame: the core reads at most `taps` pixels a side (cut there with the tail, strided without it) and the tail at most `tail_rings` rings of 8 taps"
         } else if ratio > 1.0 {
-            "super-linear: the kernel's footprint in pixels grows with the focal length in pixels (∝ image height), so until a lobe reaches `taps` pixels (then it is strided) or `max_radius_px` (then capped) larger frames pay more taps per pixel, and larger working sets fall out of cache"
+            "super-linear: the kernel's footprint in pixels grows with the focal length in pixels (∝ image height), so until a lobe reaches `taps` pixels (then it is cut or strided) and, with the tail, `tail_rings` rings, larger frames pay more taps per pixel, and larger working sets fall out of cache"
         } else {
             "sub-linear: fixed per-pass overhead (dispatch, bind groups, submission) weighs most at small sizes"
         };

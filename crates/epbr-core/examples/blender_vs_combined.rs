@@ -4,7 +4,7 @@
 //! (tonemapped PSNR and FLIP), with the compositing time (CPU reference).
 //!
 //! ```text
-//! cargo run --release -p epbr-core --features flip --example blender_vs_combined -- OUT/channels.exr
+//! cargo run --release -p epbr-core --features flip --example blender_vs_combined -- OUT/channels.exr [--no-tail]
 //! ```
 
 use epbr_core::io::{blender_view_layer_of, read_layer_rgb, write_folder, write_probe, FolderSource};
@@ -18,7 +18,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let options = LoadOptions::default();
     let view_layer = blender_view_layer_of(&path, options.max_pixels)?.ok_or("not a Blender multi-layer EXR")?;
     let (w, h, combined) = read_layer_rgb(&path, &format!("{view_layer}.Combined"), options.max_pixels)?;
-    let settings = Settings::default();
+    // `--no-tail`: the truncated kernel (tail_levels 0), for the README's comparison.
+    let no_tail = std::env::args().nth(2).is_some_and(|a| a == "--no-tail");
+    let settings =
+        Settings { tail_levels: if no_tail { 0 } else { Settings::default().tail_levels }, ..Settings::default() };
 
     let loaded = FolderSource::new(&path).load(&options)?;
     let start = Instant::now();
