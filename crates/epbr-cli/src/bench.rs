@@ -676,6 +676,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     for sd in &scenes {
         probe_prep.push((sd.name.clone(), probe_preparation_ms(&timer, &without_mirror(&sd.scene), &base)?));
     }
+    let pass_profiles = pass_profiles(&timer, &scenes, repeats)?;
 
     let report = serde_json::json!({
         "adapter": timer.adapter(),
@@ -690,6 +691,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         "path_tracing": path_tracing,
         "stability": stability,
         "probe_preparation_ms": probe_prep,
+        "pass_profiles": pass_profiles,
         "seconds": started.elapsed().as_secs_f64(),
     });
     std::fs::write(args.output.join("report.json"), serde_json::to_string_pretty(&report)?)?;
@@ -706,7 +708,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         args.quick,
         repeats,
     );
-    let md = md + &screen_space_section(&measurements, &probe_prep);
+    let md = md + &screen_space_section(&measurements, &probe_prep) + &pass_profile_section(&pass_profiles);
     std::fs::write(args.output.join("report.md"), md)?;
     eprintln!("wrote {} in {:.0} s", args.output.display(), started.elapsed().as_secs_f64());
     Ok(ExitCode::SUCCESS)
@@ -1170,4 +1172,103 @@ mod tests {
         let better = summarize(&[row("a", 55.0, 2.0, 51.0), row("b", 56.0, 2.0, 51.5)]);
         assert_eq!(better.iter().map(|s| s.pareto).collect::<Vec<_>>(), [false, true]);
     }
+}
+
+/// Where a balanced frame's time goes on one scene, by entry point (prefix differences).
+#[derive(Serialize)]
+struct PassProfile {
+    scene: String,
+    /// Median wall ms of the whole frame and of an empty one (submission alone).
+    frame_ms: f64,
+    empty_ms: f64,
+    /// (entry point, summed ms over its dispatches, dispatches).
+    passes: Vec<(String, f64, usize)>,
+}
+
+/// On a software adapter, whose timestamps do not time passes: the balanced frame cut
+/// after each of its k dispatches (`Compositor::set_dispatch_limit`), every cut timed in
+/// `repeats` interleaved rounds; a dispatch's time is the difference of consecutive cuts'
+/// medians, summed per entry point. Nothing on hardware adapters (their timestamps time
+/// every pass in the per-scene table) or without a GPU.
+fn pass_profiles(timer: &Timer, scenes: &[SceneData], repeats: usize) -> Result<Vec<PassProfile>> {
+    let Timer::Gpu(ctx) = timer else { return Ok(Vec::new()) };
+    if !ctx.software {
+        return Ok(Vec::new());
+    }
+    let base = Quality::Balanced.settings();
+    let mut out = Vec::new();
+    for sd in scenes {
+        let mut compositor = epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, base, Quality::Balanced.precision())?;
+        let frame = epbr_gpu::context::PreparedFrame::new(ctx, &sd.scene)?;
+        frame.run(ctx, &mut compositor, false)?;
+        let names: Vec<&'static str> = compositor.dispatched().to_vec();
+        let mut runs: Vec<Vec<f64>> = vec![Vec::new(); names.len() + 1];
+        for _ in 0..repeats.max(1) {
+            for (k, r) in runs.iter_mut().enumerate() {
+                compositor.set_dispatch_limit(Some(k));
+                r.push(frame.run(ctx, &mut compositor, false)?.0);
+            }
+        }
+        compositor.set_dispatch_limit(None);
+        let medians: Vec<f64> = runs.iter_mut().map(|r| median(r)).collect();
+        let mut passes: Vec<(String, f64, usize)> = Vec::new();
+        for (k, name) in names.iter().enumerate() {
+            let ms = medians[k + 1] - medians[k];
+            match passes.iter_mut().find(|p| p.0 == *name) {
+                Some(p) => {
+                    p.1 += ms;
+                    p.2 += 1;
+                }
+                None => passes.push((name.to_string(), ms, 1)),
+            }
+        }
+        out.push(PassProfile {
+            scene: sd.name.clone(),
+            frame_ms: medians[names.len()],
+            empty_ms: medians[0],
+            passes,
+        });
+    }
+    Ok(out)
+}
+
+fn pass_profile_section(profiles: &[PassProfile]) -> String {
+    let mut s = String::new();
+    if profiles.is_empty() {
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "\n## Where a balanced frame goes on this software adapter (ms, prefix differences)\n"
+    );
+    let mut names: Vec<String> = Vec::new();
+    for p in profiles {
+        for (n, _, _) in &p.passes {
+            if !names.contains(n) {
+                names.push(n.clone());
+            }
+        }
+    }
+    let _ = writeln!(s, "| entry point | {} |", profiles.iter().map(|p| p.scene.as_str()).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(s, "|---|{}", "---|".repeat(profiles.len()));
+    for n in &names {
+        let cells: Vec<String> = profiles
+            .iter()
+            .map(|p| match p.passes.iter().find(|q| &q.0 == n) {
+                Some((_, ms, count)) => {
+                    let share = 100.0 * ms / (p.frame_ms - p.empty_ms).max(1e-9);
+                    format!("{ms:.1} ({share:.0} %, {count}×)")
+                }
+                None => "—".into(),
+            })
+            .collect();
+        let _ = writeln!(s, "| {n} | {} |", cells.join(" | "));
+    }
+    let totals: Vec<String> = profiles.iter().map(|p| format!("{:.1} (empty {:.1})", p.frame_ms, p.empty_ms)).collect();
+    let _ = writeln!(s, "| whole frame | {} |", totals.join(" | "));
+    let _ = writeln!(
+        s,
+        "\nThe frame is recorded up to its k-th dispatch (`Compositor::set_dispatch_limit`) for every k, each cut timed in interleaved rounds; a dispatch's time is the difference of consecutive cuts' medians (so it can read slightly negative), summed per entry point (× dispatches). The share is of the frame less an empty one (submission and wait)."
+    );
+    s
 }

@@ -445,6 +445,8 @@ pub struct Compositor {
     timestamps: Option<Timestamps>,
     dispatched: Vec<&'static str>,
     dispatched_passes: Vec<Option<Pass>>,
+    /// Record only this many dispatches a frame (`set_dispatch_limit`).
+    dispatch_limit: Option<usize>,
     probe: Option<ProbeTextures>,
     probe_params: wgpu::Buffer,
     dummy_r32: wgpu::Texture,
@@ -749,6 +751,7 @@ impl Compositor {
             timestamps,
             dispatched: Vec::new(),
             dispatched_passes: Vec::new(),
+            dispatch_limit: None,
             probe: None,
             probe_params: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("epbr probe params"),
@@ -777,6 +780,14 @@ impl Compositor {
     /// The settings in use.
     pub fn settings(&self) -> &Settings {
         &self.settings
+    }
+
+    /// Record only the first `limit` dispatches of each frame (`None`, the default: all).
+    /// For profiling where timestamps do not time passes (software adapters): the wall
+    /// time of a frame cut after pass k, less that of one cut after pass k − 1, is pass
+    /// k's (`epbr bench`). A cut frame's outputs are incomplete.
+    pub fn set_dispatch_limit(&mut self, limit: Option<usize>) {
+        self.dispatch_limit = limit;
     }
 
     /// The passes dispatched by the last [`Compositor::encode`], in order.
@@ -996,6 +1007,9 @@ impl Compositor {
         resources: &[(&str, &wgpu::TextureView)],
         Size(w, h): Size,
     ) -> Result<()> {
+        if self.dispatch_limit.is_some_and(|limit| self.dispatched.len() >= limit) {
+            return Ok(());
+        }
         self.pipeline(key)?;
         let built = &self.pipelines[&key];
         let entry = key.entry();
