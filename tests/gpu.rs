@@ -978,3 +978,25 @@ fn scene_with_coverage(scene: &Scene, coverage: f32) -> Scene {
     s.channels.coverage = Some(vec![coverage; s.channels.len()]);
     s
 }
+
+/// The profiling cut (`Compositor::set_dispatch_limit`) records a prefix of the pass
+/// table, and lifting it records the whole frame again.
+#[test]
+fn a_dispatch_limit_records_a_prefix_of_the_frame() {
+    let Some(ctx) = context() else { return };
+    let scene = epbr_core::synthetic::scene(32, 24);
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    epbr_gpu::context::composite_with(ctx, &mut compositor, &scene).expect("gpu");
+    let full = compositor.dispatched().to_vec();
+    assert!(full.len() > 3, "{full:?}");
+    for limit in [0, 3, full.len() - 1] {
+        compositor.set_dispatch_limit(Some(limit));
+        epbr_gpu::context::composite_with(ctx, &mut compositor, &scene).expect("gpu");
+        assert_eq!(compositor.dispatched(), &full[..limit], "limit {limit}");
+    }
+    compositor.set_dispatch_limit(None);
+    let out = epbr_gpu::context::composite_with(ctx, &mut compositor, &scene).expect("gpu");
+    assert_eq!(out.dispatched, full);
+    let cpu = composite_scene(&scene, &Settings::default()).expect("cpu");
+    assert!(psnr(&out.layers.image, &cpu.layers.image) > 100.0, "the whole frame again after the cut");
+}

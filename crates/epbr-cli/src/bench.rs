@@ -1198,7 +1198,8 @@ fn pass_profiles(timer: &Timer, scenes: &[SceneData], repeats: usize) -> Result<
     let base = Quality::Balanced.settings();
     let mut out = Vec::new();
     for sd in scenes {
-        let mut compositor = epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, base, Quality::Balanced.precision())?;
+        let mut compositor =
+            epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, base, Quality::Balanced.precision())?;
         let frame = epbr_gpu::context::PreparedFrame::new(ctx, &sd.scene)?;
         frame.run(ctx, &mut compositor, false)?;
         let names: Vec<&'static str> = compositor.dispatched().to_vec();
@@ -1222,12 +1223,7 @@ fn pass_profiles(timer: &Timer, scenes: &[SceneData], repeats: usize) -> Result<
                 None => passes.push((name.to_string(), ms, 1)),
             }
         }
-        out.push(PassProfile {
-            scene: sd.name.clone(),
-            frame_ms: medians[names.len()],
-            empty_ms: medians[0],
-            passes,
-        });
+        out.push(PassProfile { scene: sd.name.clone(), frame_ms: medians[names.len()], empty_ms: medians[0], passes });
     }
     Ok(out)
 }
@@ -1237,10 +1233,7 @@ fn pass_profile_section(profiles: &[PassProfile]) -> String {
     if profiles.is_empty() {
         return s;
     }
-    let _ = writeln!(
-        s,
-        "\n## Where a balanced frame goes on this software adapter (ms, prefix differences)\n"
-    );
+    let _ = writeln!(s, "\n## Where a balanced frame goes on this software adapter (ms, prefix differences)\n");
     let mut names: Vec<String> = Vec::new();
     for p in profiles {
         for (n, _, _) in &p.passes {
@@ -1249,7 +1242,8 @@ fn pass_profile_section(profiles: &[PassProfile]) -> String {
             }
         }
     }
-    let _ = writeln!(s, "| entry point | {} |", profiles.iter().map(|p| p.scene.as_str()).collect::<Vec<_>>().join(" | "));
+    let _ =
+        writeln!(s, "| entry point | {} |", profiles.iter().map(|p| p.scene.as_str()).collect::<Vec<_>>().join(" | "));
     let _ = writeln!(s, "|---|{}", "---|".repeat(profiles.len()));
     for n in &names {
         let cells: Vec<String> = profiles
