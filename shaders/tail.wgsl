@@ -1,6 +1,6 @@
-// Passes `tail_pull_base`, `tail_pull` (the multi-scale pyramid of the mirror layer and its
-// geometry) and `blur_tail` (the lobe beyond the separable core, gathered from it in rings
-// of TAIL_TAPS taps at coarser levels). Mirrors epbr_core::reference::tail, whose module
+// Passes `tail_pull_base`, `tail_pull` (the multi-scale pyramid of a layer, and for the
+// mirror its geometry) and `blur_tail` (the lobe beyond the core, gathered from it in at
+// most `params.tail_rings` rings of TAIL_TAPS taps at coarser levels). Mirrors epbr_core::reference::tail, whose module
 // docs derive the ring masses and radii.
 // {{STORAGE_FORMAT}} is replaced by the intermediate layers' format.
 
