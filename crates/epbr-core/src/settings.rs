@@ -248,8 +248,8 @@ pub struct Settings {
     /// `max_radius_px` cuts a wide lobe, goes into the core, and footprints are capped at
     /// `max_radius_px`). Range 0–16; default 8 (cells up to 256 px). Cost: one pyramid pass
     /// per level and one tail pass per blur, at most `tail_rings` rings of 8 taps per pixel.
-    /// Measured (docs/accuracy.md, given mirror): better PSNR and FLIP on all four shared
-    /// scenes.
+    /// Measured (docs/accuracy.md, given mirror): PSNR +2.65 / +0.43 / +0.03 / +0.07 dB on
+    /// hall / table / shopfront / studio; FLIP better on three, +0.0009 on shopfront.
     #[serde(default)]
     pub tail_levels: u32,
     /// Most rings of the tail. Rings of ratio √2 span the lobe from the core out to where
