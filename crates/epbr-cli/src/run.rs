@@ -13,8 +13,11 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// Quality presets: documented bundles of settings, chosen on the Pareto front of the
-/// trade study (docs/bench).
+/// Quality presets: documented bundles of settings, checked against the Pareto front of
+/// the trade study (docs/bench: `draft` and `reference` are on it; `balanced` is dominated
+/// by `taps 2` against the exact reference, because a smaller separable core leaves more
+/// of the lobe to the tail, which follows the ellipse's tilt, while against the
+/// path-traced beauty 16 taps are +0.24 dB).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Quality {
     /// 6 taps a side, Gaussian profile, 24 SSRT steps of 4 px, 16² tables, one bounce,
