@@ -463,12 +463,12 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let out = epbr_gpu::composite_scene(ctx, &opaque, &Settings::default(), Precision::F32).expect("gpu");
     // The tail's pyramid: 32×24 pads to 32×32, 5 levels (one base pull, four more).
     let tail_pull = ["tail_pull_base", "tail_pull", "tail_pull", "tail_pull", "tail_pull"];
-    let mirror_blur = |v: &mut Vec<&str>| {
+    let tailed_blur = |v: &mut Vec<&str>| {
         v.extend(tail_pull);
         v.extend(["blur_vertical", "blur_horizontal", "blur_tail"]);
     };
     let mut expected = vec!["footprint"];
-    mirror_blur(&mut expected);
+    tailed_blur(&mut expected);
     expected.push("composite");
     assert_eq!(out.dispatched, expected);
     let untailed = Settings { tail_levels: 0, ..Settings::default() };
@@ -479,8 +479,8 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let out = epbr_gpu::composite_scene(ctx, &glass, &Settings::default(), Precision::F32).expect("gpu");
     // The mirror blur with its tail, then the background's blur with its own.
     let mut expected = vec!["footprint"];
-    mirror_blur(&mut expected);
-    mirror_blur(&mut expected);
+    tailed_blur(&mut expected);
+    tailed_blur(&mut expected);
     expected.push("composite");
     assert_eq!(out.dispatched, expected);
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
@@ -493,7 +493,7 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let out = epbr_gpu::composite_scene(ctx, &glass, &double, Precision::F32).expect("gpu");
     // Two transmission blurs, each with its tail.
     let mut expected = vec!["footprint"];
-    (0..3).for_each(|_| mirror_blur(&mut expected));
+    (0..3).for_each(|_| tailed_blur(&mut expected));
     expected.push("composite");
     assert_eq!(out.dispatched, expected);
 
@@ -505,7 +505,7 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     expected.push("fill_pull_base");
     expected.extend(["fill_pull"; 4]);
     expected.push("fill_push");
-    mirror_blur(&mut expected);
+    tailed_blur(&mut expected);
     expected.push("composite");
     assert_eq!(out.dispatched, expected);
 
@@ -542,11 +542,11 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
         s.ssrt.bounces = bounces;
         let out = epbr_gpu::composite_scene(ctx, &with_probe, &s, Precision::F32).expect("gpu");
         let mut expected = vec!["trace_mirror", "footprint"];
-        mirror_blur(&mut expected);
+        tailed_blur(&mut expected);
         expected.push("composite");
         for _ in 1..bounces {
             expected.push("gather_bounce");
-            mirror_blur(&mut expected);
+            tailed_blur(&mut expected);
             expected.push("composite");
         }
         assert_eq!(out.dispatched, expected, "{bounces} bounces");
@@ -815,18 +815,8 @@ fn probe_passes_match_reference() {
         wgpu::util::TextureDataOrder::LayerMajor,
         bytemuck::cast_slice(&data),
     );
-    let cube_view = cube.create_view(&wgpu::TextureViewDescriptor {
-        dimension: Some(wgpu::TextureViewDimension::Cube),
-        ..Default::default()
-    });
-    let input = epbr_gpu::ProbeInput {
-        radiance: &cube_view,
-        distance: None,
-        max_distance: 0.0,
-        layout: epbr_gpu::ProbeLayout::Cube,
-        position: Vec3::ZERO,
-        to_world: glam::Mat3::IDENTITY,
-    };
+    let cube_view = as_cube_view(&cube);
+    let input = cube_at_origin(&cube_view);
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
     compositor.set_probe(&mut encoder, &input).expect("cube probe");
     ctx.queue.submit([encoder.finish()]);
@@ -908,23 +898,10 @@ fn allocations_too_large_for_the_adapter_are_typed_errors() {
         usage: wgpu::TextureUsages::TEXTURE_BINDING,
         view_formats: &[],
     });
-    let cube_view = cube.create_view(&wgpu::TextureViewDescriptor {
-        dimension: Some(wgpu::TextureViewDimension::Cube),
-        ..Default::default()
-    });
+    let cube_view = as_cube_view(&cube);
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
-    let result = compositor.set_probe(
-        &mut encoder,
-        &epbr_gpu::ProbeInput {
-            radiance: &cube_view,
-            distance: None,
-            max_distance: 0.0,
-            layout: epbr_gpu::ProbeLayout::Cube,
-            position: Vec3::ZERO,
-            to_world: glam::Mat3::IDENTITY,
-        },
-    );
+    let result = compositor.set_probe(&mut encoder, &cube_at_origin(&cube_view));
     match result {
         Err(epbr_gpu::GpuError::OutOfMemory { what: "probe", bytes }) => {
             assert!(bytes > 2 << 30, "{bytes}");
@@ -999,4 +976,24 @@ fn a_dispatch_limit_records_a_prefix_of_the_frame() {
     assert_eq!(out.dispatched, full);
     let cpu = composite_scene(&scene, &Settings::default()).expect("cpu");
     assert!(psnr(&out.layers.image, &cpu.layers.image) > 100.0, "the whole frame again after the cut");
+}
+
+/// A cube view of a six-layer texture.
+fn as_cube_view(cube: &wgpu::Texture) -> wgpu::TextureView {
+    cube.create_view(&wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::Cube),
+        ..Default::default()
+    })
+}
+
+/// A cube probe without distances at the world origin, axes aligned.
+fn cube_at_origin(radiance: &wgpu::TextureView) -> epbr_gpu::ProbeInput<'_> {
+    epbr_gpu::ProbeInput {
+        radiance,
+        distance: None,
+        max_distance: 0.0,
+        layout: epbr_gpu::ProbeLayout::Cube,
+        position: Vec3::ZERO,
+        to_world: glam::Mat3::IDENTITY,
+    }
 }

@@ -215,6 +215,8 @@ impl Plan {
         }
         let hole_fill = blur_mirror && settings.hole_fill == crate::settings::HoleFill::PullPush;
         let exact = settings.kernel_mode == crate::settings::KernelMode::Exact2d;
+        let tail = settings.tail_levels > 0;
+        let tail_why = |why: &str| format!("tail_levels = {}: the lobe beyond the core ({why})", settings.tail_levels);
         // The mirror blur, with its hole fill: once per bounce.
         let blur_mirror_steps = |add: &mut dyn FnMut(Pass, String), why: &str| {
             if hole_fill {
@@ -222,11 +224,8 @@ impl Plan {
                 add(Pass::FillPull, fill_why.clone());
                 add(Pass::FillPush, fill_why);
             }
-            if blur_mirror && settings.tail_levels > 0 {
-                add(
-                    Pass::TailPull,
-                    format!("tail_levels = {}: the lobe beyond the core ({why})", settings.tail_levels),
-                );
+            if blur_mirror && tail {
+                add(Pass::TailPull, tail_why(why));
             }
             if blur_mirror && exact {
                 add(Pass::BlurMirrorExact2d, why.to_string());
@@ -234,7 +233,7 @@ impl Plan {
                 add(Pass::BlurMirrorVertical, why.to_string());
                 add(Pass::BlurMirrorHorizontal, why.to_string());
             }
-            if blur_mirror && settings.tail_levels > 0 {
+            if blur_mirror && tail {
                 add(Pass::BlurMirrorTail, format!("tail_levels = {}: the lobe beyond the core", settings.tail_levels));
             }
         };
@@ -247,12 +246,8 @@ impl Plan {
                 k + 1,
                 background_blurs
             );
-            let tail = settings.tail_levels > 0;
             if tail {
-                add(
-                    Pass::TailPullBackground,
-                    format!("tail_levels = {}: the lobe beyond the core ({why})", settings.tail_levels),
-                );
+                add(Pass::TailPullBackground, tail_why(&why));
             }
             if exact {
                 add(Pass::BlurBackgroundExact2d, why.clone());
@@ -261,10 +256,7 @@ impl Plan {
                 add(Pass::BlurBackgroundHorizontal, why.clone());
             }
             if tail {
-                add(
-                    Pass::BlurBackgroundTail,
-                    format!("tail_levels = {}: the lobe beyond the core ({why})", settings.tail_levels),
-                );
+                add(Pass::BlurBackgroundTail, tail_why(&why));
             }
         }
         add(Pass::Composite, "always".into());

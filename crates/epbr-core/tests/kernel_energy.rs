@@ -153,7 +153,7 @@ fn the_tail_has_bounded_rings_and_all_the_mass() {
             for (aspect, xy) in [(1.0, 0.0), (8.0, 0.3)] {
                 let k = Ellipse { xx: c * c * aspect, xy: xy * c * c, yy: c * c / aspect };
                 let m_core = core_mass(&k, &settings);
-                tail_taps(&k, m_core, 12, reach, settings.kernel_shape, rings as usize, settings.tail_reads, &mut taps);
+                tail_taps(&k, m_core, 12, reach, &settings, &mut taps);
                 assert!(taps.len() <= TAIL_TAPS * rings as usize, "c {c}: {} taps", taps.len());
                 let mass: f32 = taps.iter().map(|t| t.mass).sum();
                 if !taps.is_empty() {

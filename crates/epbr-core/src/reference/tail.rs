@@ -235,23 +235,15 @@ pub fn ring_ratio(rho0: f32, rho_end: f32, max_rings: usize) -> f32 {
 /// The taps of a pixel's tail (see the module docs), into `taps` (cleared first: one
 /// buffer serves a row of pixels); none when the core holds the lobe. `reach` is the
 /// frame's diagonal in pixels: rings beyond it are off the image, and their mass goes to
-/// the last ring that reaches it. At most `max_rings` rings (`Settings::tail_rings`).
-#[allow(clippy::too_many_arguments)]
-pub fn tail_taps(
-    k: &Ellipse,
-    m_core: f32,
-    levels: usize,
-    reach: f32,
-    shape: KernelShape,
-    max_rings: usize,
-    reads: TailReads,
-    taps: &mut Vec<TailTap>,
-) {
+/// the last ring that reaches it. At most `settings.tail_rings` rings, read as
+/// `settings.tail_reads` says (the level they read depends on it).
+pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, settings: &Settings, taps: &mut Vec<TailTap>) {
     taps.clear();
     if m_core >= 1.0 - 1e-6 || k.xx <= 0.0 || k.yy <= 0.0 {
         return;
     }
-    let max_rings = max_rings.clamp(1, TAIL_MAX_RINGS);
+    let shape = settings.kernel_shape;
+    let max_rings = (settings.tail_rings as usize).clamp(1, TAIL_MAX_RINGS);
     // C = L·Lᵀ (Cholesky); c_min = √(smallest eigenvalue).
     let l00 = k.xx.sqrt();
     let l10 = k.xy / l00;
@@ -280,7 +272,7 @@ pub fn tail_taps(
         let spacing = along.max(across).max(1.0);
         // Bilinear reads reach half a cell beyond the nearest level's cells; the nearest
         // cell must itself be as wide as the spacing.
-        let level = match reads {
+        let level = match settings.tail_reads {
             TailReads::Bilinear => spacing.log2().round(),
             TailReads::Nearest => spacing.log2().ceil(),
         };
@@ -305,70 +297,66 @@ const RING_STEP: f32 = std::f32::consts::FRAC_1_SQRT_2;
 /// (cos, sin) of half that angle: odd rings are turned by it.
 const RING_HALF_STEP: (f32, f32) = (0.923_879_5, 0.382_683_43);
 
-/// The cell of pyramid level `level` (0: full resolution) under pixel position (x, y),
-/// inside the image.
-fn read_nearest(
-    src: &[Vec4],
-    geometry: Option<&Geometry>,
-    scene: &Scene,
-    pyramid: &TailPyramid,
+/// One level of the tail's pyramid as its taps read it (`tail.wgsl`'s `level_size`,
+/// `read_cell`, `read_bilinear`): level 0 is the full-resolution layer and its geometry.
+struct TailLevel<'a> {
+    src: &'a [Vec4],
+    geometry: Option<&'a Geometry>,
+    scene: &'a Scene,
+    pyramid: &'a TailPyramid,
     level: usize,
-    x: f32,
-    y: f32,
-) -> [Vec4; 3] {
-    let (ti, tj) = (x as usize, y as usize);
-    if level == 0 {
-        return level0(src, geometry, scene, tj * scene.channels.width + ti);
-    }
-    let lw = (pyramid.width >> (level - 1)).max(1);
-    let cell = (tj >> level) * lw + (ti >> level);
-    let l = &pyramid.levels[level - 1];
-    [l[0][cell], l[1][cell], l[2][cell]]
 }
 
-/// Bilinear read of pyramid level `level` (0: full resolution) at pixel position (x, y):
-/// cells outside the level are empty. The cells hold premultiplied means, so their blend
-/// is the mean over the blended footprint.
-fn read_bilinear(
-    src: &[Vec4],
-    geometry: Option<&Geometry>,
-    scene: &Scene,
-    pyramid: &TailPyramid,
-    level: usize,
-    x: f32,
-    y: f32,
-) -> [Vec4; 3] {
-    let (w, h) = (scene.channels.width, scene.channels.height);
-    let (lw, lh) = if level == 0 {
-        (w, h)
-    } else {
-        ((pyramid.width >> (level - 1)).max(1), (pyramid.height >> (level - 1)).max(1))
-    };
-    let scale = (1u32 << level) as f32;
-    let (u, v) = (x / scale - 0.5, y / scale - 0.5);
-    let (i0, j0) = (u.floor(), v.floor());
-    let (fx, fy) = (u - i0, v - j0);
-    let (i0, j0) = (i0 as i64, j0 as i64);
-    let mut out = [Vec4::ZERO; 3];
-    for (di, dj, weight) in
-        [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
-    {
-        let (ci, cj) = (i0 + di, j0 + dj);
-        if ci < 0 || cj < 0 || ci >= lw as i64 || cj >= lh as i64 {
-            continue;
-        }
-        let cell = if level == 0 {
-            level0(src, geometry, scene, cj as usize * w + ci as usize)
-        } else {
-            let l = &pyramid.levels[level - 1];
-            let k = cj as usize * lw + ci as usize;
-            [l[0][k], l[1][k], l[2][k]]
-        };
-        for (o, c) in out.iter_mut().zip(cell) {
-            *o += c * weight;
+impl TailLevel<'_> {
+    /// Cells across and down (the image at level 0).
+    fn size(&self) -> (usize, usize) {
+        match self.level {
+            0 => (self.scene.channels.width, self.scene.channels.height),
+            l => ((self.pyramid.width >> (l - 1)).max(1), (self.pyramid.height >> (l - 1)).max(1)),
         }
     }
-    out
+
+    /// Cell (i, j), inside the level.
+    fn cell(&self, i: usize, j: usize) -> [Vec4; 3] {
+        let k = j * self.size().0 + i;
+        match self.level {
+            0 => level0(self.src, self.geometry, self.scene, k),
+            l => {
+                let l = &self.pyramid.levels[l - 1];
+                [l[0][k], l[1][k], l[2][k]]
+            }
+        }
+    }
+
+    /// The cell under pixel position (x, y), inside the image.
+    fn nearest(&self, x: f32, y: f32) -> [Vec4; 3] {
+        self.cell((x as usize) >> self.level, (y as usize) >> self.level)
+    }
+
+    /// Bilinear read at pixel position (x, y): cells outside the level are empty. The
+    /// cells hold premultiplied means, so their blend is the mean over the blended
+    /// footprint.
+    fn bilinear(&self, x: f32, y: f32) -> [Vec4; 3] {
+        let (lw, lh) = self.size();
+        let scale = (1u32 << self.level) as f32;
+        let (u, v) = (x / scale - 0.5, y / scale - 0.5);
+        let (i0, j0) = (u.floor(), v.floor());
+        let (fx, fy) = (u - i0, v - j0);
+        let (i0, j0) = (i0 as i64, j0 as i64);
+        let mut out = [Vec4::ZERO; 3];
+        for (di, dj, weight) in
+            [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
+        {
+            let (ci, cj) = (i0 + di, j0 + dj);
+            if ci < 0 || cj < 0 || ci >= lw as i64 || cj >= lh as i64 {
+                continue;
+            }
+            for (o, c) in out.iter_mut().zip(self.cell(ci as usize, cj as usize)) {
+                *o += c * weight;
+            }
+        }
+        out
+    }
 }
 
 /// The `blur_tail` pass: the core (`core`, the separable pair's output: rgb normalized over
@@ -399,8 +387,7 @@ pub fn blur_tail(
             }
             let k = kernels[idx];
             let m_core = core_mass(&k, settings);
-            let (shape, rings, reads) = (settings.kernel_shape, settings.tail_rings as usize, settings.tail_reads);
-            tail_taps(&k, m_core, levels, reach, shape, rings, reads, &mut taps);
+            tail_taps(&k, m_core, levels, reach, settings, &mut taps);
             if taps.is_empty() {
                 continue;
             }
@@ -418,9 +405,10 @@ pub fn blur_tail(
                     continue;
                 }
                 wall += tap.mass;
+                let level = TailLevel { src, geometry, scene, pyramid, level: tap.level };
                 let [colour, position, normal] = match settings.tail_reads {
-                    TailReads::Bilinear => read_bilinear(src, geometry, scene, pyramid, tap.level, x, y),
-                    TailReads::Nearest => read_nearest(src, geometry, scene, pyramid, tap.level, x, y),
+                    TailReads::Bilinear => level.bilinear(x, y),
+                    TailReads::Nearest => level.nearest(x, y),
                 };
                 if colour.w <= 0.0 {
                     continue;
