@@ -1,6 +1,6 @@
 //! Per-pass micro benchmarks (criterion): the CPU reference passes on the synthetic
 //! scene, the split-sum table generation, and the full GPU composite where an adapter
-//! exists. `cargo bench -p epbr-gpu`; the trade study is `epbr bench`.
+//! exists. `cargo bench -p epbr-gpu`; the trade study is `epbr-bench`.
 
 #![allow(missing_docs)] // criterion_group!/criterion_main! generate undocumented items
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};

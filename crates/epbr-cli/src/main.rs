@@ -3,7 +3,6 @@
 //! Exit codes: 0 success; 1 an input, output or compositing error (the message names the
 //! file and the problem; in a batch, any failed item); 2 a usage error.
 
-mod bench;
 mod edit;
 mod info;
 mod run;
@@ -22,19 +21,16 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Composite channel folders into images.
-    Composite(run::CompositeArgs),
+    Composite(Box<run::CompositeArgs>),
     /// Describe what a folder holds and which passes its scene needs.
     Info(info::InfoArgs),
-    /// Measure the speed–accuracy trade: presets, knob sweeps, scaling, stability.
-    Bench(bench::BenchArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Composite(args) => run::composite(args),
+        Command::Composite(args) => run::composite(*args),
         Command::Info(args) => info::info(args),
-        Command::Bench(args) => bench::bench(args),
     };
     match result {
         Ok(code) => code,

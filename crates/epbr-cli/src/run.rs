@@ -6,70 +6,12 @@ use clap::{Args, ValueEnum};
 use epbr_core::bsdf::DiffuseModel;
 use epbr_core::io::{write_multilayer_exr, write_png, write_png_bytes, write_rgb_exr, FolderSource, LayerPixels};
 use epbr_core::reference::Layers;
-use epbr_core::settings::{HoleFill, KernelMode, KernelShape, TransmissionLobe};
+use epbr_core::settings::{HoleFill, KernelMode, KernelShape, Preset, TransmissionLobe};
 use epbr_core::{ChannelSource, LoadOptions, LoadedScene, Settings};
 use glam::Vec3;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-
-/// Quality presets: documented bundles of settings, checked against the Pareto front of
-/// the trade study (docs/bench: `draft` and `reference` are on it; `balanced` is dominated
-/// by `taps 2` against the exact reference, because a smaller separable core leaves more
-/// of the lobe to the tail, which follows the ellipse's tilt, while against the
-/// path-traced beauty 16 taps are +0.24 dB).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Quality {
-    /// 6 taps a side, Gaussian profile, 24 SSRT steps of 4 px, 16² tables, one bounce,
-    /// 16 probe-march steps, f16 layers.
-    Draft,
-    /// 16 taps a side, GGX profile, 64 SSRT steps of 2 px, 32² tables, f16 layers
-    /// (default; f16 matched f32 to 0.01 dB and was faster).
-    Balanced,
-    /// Exact 2D kernel, GGX profile, 256 SSRT steps of 1 px, 64² tables × 4096 samples,
-    /// 3 bounces, 256 probe-march steps, f32 layers.
-    Reference,
-}
-
-impl Quality {
-    /// The GPU intermediate precision of this preset.
-    pub fn precision(self) -> epbr_gpu::Precision {
-        match self {
-            Quality::Reference => epbr_gpu::Precision::F32,
-            _ => epbr_gpu::Precision::F16,
-        }
-    }
-
-    /// The settings of this preset.
-    pub fn settings(self) -> Settings {
-        let mut s = Settings::default();
-        match self {
-            Quality::Draft => {
-                s.taps = 6;
-                s.kernel_shape = KernelShape::Gaussian;
-                s.ssrt.max_steps = 24;
-                s.ssrt.stride_px = 4.0;
-                s.lut.size = 16;
-                s.lut.samples = 256;
-                s.ssrt.bounces = 1;
-                s.probe.march_steps = 16;
-                // The core alone: the tail costs ×3 a frame on lavapipe (trade study).
-                s.tail_levels = 0;
-            }
-            Quality::Balanced => {}
-            Quality::Reference => {
-                s.kernel_mode = KernelMode::Exact2d;
-                s.ssrt.max_steps = 256;
-                s.ssrt.stride_px = 1.0;
-                s.lut.size = 64;
-                s.lut.samples = 4096;
-                s.ssrt.bounces = 3;
-                s.probe.march_steps = 256;
-            }
-        }
-        s
-    }
-}
 
 /// Which implementation composites.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -78,17 +20,6 @@ pub enum Backend {
     Gpu,
     /// The CPU reference (rayon).
     Cpu,
-}
-
-/// Precision of the GPU's intermediate layers.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum PrecisionArg {
-    /// 32-bit float.
-    F32,
-    /// 16-bit float (clamped at 65504).
-    F16,
-    /// 16-bit float layers and f16 sums in the separable blurs (needs SHADER_F16).
-    F16Arithmetic,
 }
 
 /// The compositing engine of one run: a GPU compositor reused across items, or the CPU.
@@ -140,42 +71,6 @@ impl Engine {
     }
 }
 
-/// Kernel profile on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ShapeArg {
-    /// Gaussian with the GGX median radius.
-    Gaussian,
-    /// Heavy-tailed GGX slope profile.
-    Ggx,
-}
-
-/// Hole filling on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum HoleFillArg {
-    /// Rejected taps are left to the coverage fill (default).
-    Off,
-    /// Pull-push extrapolation of occluded glossy surfaces.
-    PullPush,
-}
-
-/// Diffuse model on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum DiffuseArg {
-    /// Lambert (the paper).
-    Lambert,
-    /// Burley/Disney with retro-reflection (renderers' principled BSDFs).
-    Burley,
-}
-
-/// Transmission lobe on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum LobeArg {
-    /// One lobe, roughness × (0.65η − 0.35).
-    Disney,
-    /// The paper's kernel applied twice.
-    Double,
-}
-
 /// Output format when OUT is a folder.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Format {
@@ -208,10 +103,10 @@ pub struct CompositeArgs {
     /// Precision of GPU intermediate layers (default: the preset's; f16 values clamp at
     /// 65504 in the blurred layers).
     #[arg(long, value_enum)]
-    pub precision: Option<PrecisionArg>,
+    pub precision: Option<epbr_gpu::Precision>,
     /// Settings preset; individual knobs below override it.
-    #[arg(long, value_enum, default_value_t = Quality::Balanced)]
-    pub quality: Quality,
+    #[arg(long, value_enum, default_value_t = Preset::Balanced)]
+    pub quality: Preset,
     /// Taps per side of each separable blur pass (1–256).
     #[arg(long)]
     pub taps: Option<u32>,
@@ -225,16 +120,16 @@ pub struct CompositeArgs {
     /// (pull-push; costs log2(size) small passes, one full-resolution pass and 2
     /// full-resolution RGBA32F images).
     #[arg(long, value_enum)]
-    pub hole_fill: Option<HoleFillArg>,
+    pub hole_fill: Option<HoleFill>,
     /// Kernel profile.
     #[arg(long, value_enum)]
-    pub kernel_shape: Option<ShapeArg>,
+    pub kernel_shape: Option<KernelShape>,
     /// Diffuse model.
     #[arg(long, value_enum)]
-    pub diffuse: Option<DiffuseArg>,
+    pub diffuse: Option<DiffuseModel>,
     /// Transmission lobe model.
     #[arg(long, value_enum)]
-    pub transmission_lobe: Option<LobeArg>,
+    pub transmission_lobe: Option<TransmissionLobe>,
     /// Constant environment radiance for rays leaving the screen (without a probe) and
     /// for empty pixels without a background: R,G,B.
     #[arg(long, value_parser = parse_rgb)]
@@ -317,28 +212,16 @@ impl CompositeArgs {
             s.kernel_mode = KernelMode::Exact2d;
         }
         if let Some(f) = self.hole_fill {
-            s.hole_fill = match f {
-                HoleFillArg::Off => HoleFill::Off,
-                HoleFillArg::PullPush => HoleFill::PullPush,
-            };
+            s.hole_fill = f;
         }
         if let Some(k) = self.kernel_shape {
-            s.kernel_shape = match k {
-                ShapeArg::Gaussian => KernelShape::Gaussian,
-                ShapeArg::Ggx => KernelShape::Ggx,
-            };
+            s.kernel_shape = k;
         }
         if let Some(d) = self.diffuse {
-            s.diffuse = match d {
-                DiffuseArg::Lambert => DiffuseModel::Lambert,
-                DiffuseArg::Burley => DiffuseModel::Burley,
-            };
+            s.diffuse = d;
         }
         if let Some(l) = self.transmission_lobe {
-            s.transmission_lobe = match l {
-                LobeArg::Disney => TransmissionLobe::DisneyThin,
-                LobeArg::Double => TransmissionLobe::DoubleInterface,
-            };
+            s.transmission_lobe = l;
         }
         if let Some(e) = self.environment {
             s.environment = e;
@@ -544,20 +427,43 @@ fn label_tiles<'a>(
     cols: usize,
     names: impl Iterator<Item = &'a str>,
 ) {
-    use plotters::prelude::*;
+    use ab_glyph::{point, Font, FontRef, PxScale, ScaleFont};
     if tile.0 < 64 || tile.1 < 24 {
         return;
     }
-    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
-    let root = BitMapBackend::with_buffer(bytes, (sheet.0 as u32, sheet.1 as u32)).into_drawing_area();
-    let size = (tile.1 / 16).clamp(10, 18) as i32;
+    let Ok(font) = FontRef::try_from_slice(dejavu::sans::regular()) else { return };
+    let size = (tile.1 / 16).clamp(10, 18);
+    let scale = PxScale::from(size as f32);
+    let scaled = font.as_scaled(scale);
     for (t, name) in names.enumerate() {
-        let (x, y) = (((t % cols) * tile.0) as i32, ((t / cols) * tile.1) as i32);
-        let width = (name.chars().count() as i32 * size * 6 / 10 + 8).min(tile.0 as i32);
-        let _ = root.draw(&Rectangle::new([(x, y), (x + width, y + size + 6)], BLACK.mix(0.6).filled()));
-        let _ = root.draw(&Text::new(name.to_string(), (x + 4, y + 3), ("sans-serif", size).into_font().color(&WHITE)));
+        let (x0, y0) = ((t % cols) * tile.0, (t / cols) * tile.1);
+        let width = (name.chars().count() * size * 6 / 10 + 8).min(tile.0);
+        let (x1, y1) = ((x0 + width).min(sheet.0), (y0 + size + 6).min(sheet.1));
+        for y in y0..y1 {
+            for v in &mut bytes[(y * sheet.0 + x0) * 3..(y * sheet.0 + x1) * 3] {
+                *v = (f32::from(*v) * 0.4).round() as u8;
+            }
+        }
+        let mut caret = x0 as f32 + 4.0;
+        let baseline = y0 as f32 + 3.0 + scaled.ascent();
+        for ch in name.chars() {
+            let id = scaled.glyph_id(ch);
+            let glyph = id.with_scale_and_position(scale, point(caret, baseline));
+            caret += scaled.h_advance(id);
+            let Some(outline) = font.outline_glyph(glyph) else { continue };
+            let bounds = outline.px_bounds();
+            outline.draw(|gx, gy, coverage| {
+                let (x, y) = (bounds.min.x as i64 + i64::from(gx), bounds.min.y as i64 + i64::from(gy));
+                if x < x0 as i64 || x >= x1 as i64 || y < y0 as i64 || y >= y1 as i64 {
+                    return;
+                }
+                let at = (y as usize * sheet.0 + x as usize) * 3;
+                for v in &mut bytes[at..at + 3] {
+                    *v = (f32::from(*v) + (255.0 - f32::from(*v)) * coverage.clamp(0.0, 1.0)).round() as u8;
+                }
+            });
+        }
     }
-    let _ = root.present();
 }
 
 /// Run `epbr composite`.
@@ -572,12 +478,7 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
     if layers_file && args.inputs.len() > 1 {
         bail!("--layers FILE.exr takes one input; give a folder to --layers for several");
     }
-    let precision = match args.precision {
-        Some(PrecisionArg::F32) => epbr_gpu::Precision::F32,
-        Some(PrecisionArg::F16) => epbr_gpu::Precision::F16,
-        Some(PrecisionArg::F16Arithmetic) => epbr_gpu::Precision::F16Arithmetic,
-        None => args.quality.precision(),
-    };
+    let precision = args.precision.unwrap_or(epbr_gpu::Precision::of_preset(args.quality));
     if args.inputs.len() == 1 {
         // Check the output before opening a device: a bad path fails fast.
         check_output(&args.output, args.force)?;

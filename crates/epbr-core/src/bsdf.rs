@@ -131,6 +131,7 @@ pub fn f0_from_metallic(albedo: Vec3, metallic: f32) -> Vec3 {
 }
 
 /// Diffuse model.
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum DiffuseModel {

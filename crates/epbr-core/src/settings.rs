@@ -5,6 +5,7 @@ use crate::lut::LutSettings;
 use glam::Vec3;
 
 /// Shape of the screen-space filter K.
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum KernelShape {
@@ -18,6 +19,7 @@ pub enum KernelShape {
 }
 
 /// How the 2D kernel is applied.
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum KernelMode {
@@ -30,14 +32,17 @@ pub enum KernelMode {
 }
 
 /// The transmission lobe of the thin surface.
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum TransmissionLobe {
     /// The paper: K with the surface roughness applied twice (two rough interfaces).
     /// Two more blur passes.
+    #[cfg_attr(feature = "clap", value(name = "double", alias = "double-interface"))]
     DoubleInterface,
     /// Disney's thin surface (Burley 2015; Mitsuba `principledthin`, Blender): one lobe
     /// with roughness scaled by (0.65·η − 0.35) = 0.625 at η = 1.5. One blur.
+    #[cfg_attr(feature = "clap", value(name = "disney", alias = "disney-thin"))]
     DisneyThin,
 }
 
@@ -62,6 +67,7 @@ impl TransmissionLobe {
 /// What fills the part of a reflection lobe that finds no data on the pixel's own surface
 /// (taps on other surfaces, on empty pixels, or, with [`Settings::coverage_edges`], off
 /// the image). The blur carries the covered fraction a of the kernel's weight in alpha.
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum CoverageFill {
@@ -81,6 +87,7 @@ pub enum CoverageFill {
 }
 
 /// How a tap of the lobe's tail reads its pyramid level (`Settings::tail_reads`).
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 #[non_exhaustive]
@@ -101,6 +108,7 @@ pub enum TailReads {
 /// blurred reflection needs data; the bilateral weights reject those taps, and
 /// [`CoverageFill`] then guesses the missing lobe part. Pull-push instead extrapolates
 /// the hidden surface into the hole.
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum HoleFill {
@@ -421,5 +429,63 @@ impl Settings {
             return bad("environment must be finite");
         }
         Ok(())
+    }
+}
+
+/// Quality presets: documented bundles of settings, checked against the Pareto front of
+/// the trade study (`docs/benchmarks.md`: `draft` and `reference` are on it; `balanced` is
+/// dominated by `taps 2` against the exact reference, because a smaller separable core
+/// leaves more of the lobe to the tail, which follows the ellipse's tilt, while against
+/// the path-traced beauty 16 taps are +0.24 dB).
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// 6 taps a side, Gaussian profile, 24 SSRT steps of 4 px, 16² tables, one bounce,
+    /// 16 probe-march steps, no tail, f16 layers.
+    Draft,
+    /// 16 taps a side, GGX profile, 64 SSRT steps of 2 px, 32² tables, f16 layers
+    /// (default; f16 matched f32 to 0.01 dB and was faster).
+    #[default]
+    Balanced,
+    /// Exact 2D kernel, GGX profile, 256 SSRT steps of 1 px, 64² tables × 4096 samples,
+    /// 3 bounces, 256 probe-march steps, f32 layers.
+    Reference,
+}
+
+impl Preset {
+    /// Whether the GPU keeps this preset's intermediate layers in f16.
+    pub fn f16_layers(self) -> bool {
+        self != Preset::Reference
+    }
+
+    /// The settings of this preset.
+    pub fn settings(self) -> Settings {
+        let mut s = Settings::default();
+        match self {
+            Preset::Draft => {
+                s.taps = 6;
+                s.kernel_shape = KernelShape::Gaussian;
+                s.ssrt.max_steps = 24;
+                s.ssrt.stride_px = 4.0;
+                s.lut.size = 16;
+                s.lut.samples = 256;
+                s.ssrt.bounces = 1;
+                s.probe.march_steps = 16;
+                // The core alone: the tail costs ×3 a frame on lavapipe (trade study).
+                s.tail_levels = 0;
+            }
+            Preset::Balanced => {}
+            Preset::Reference => {
+                s.kernel_mode = KernelMode::Exact2d;
+                s.ssrt.max_steps = 256;
+                s.ssrt.stride_px = 1.0;
+                s.lut.size = 64;
+                s.lut.samples = 4096;
+                s.ssrt.bounces = 3;
+                s.probe.march_steps = 256;
+            }
+        }
+        s
     }
 }

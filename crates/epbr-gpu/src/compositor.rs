@@ -13,6 +13,7 @@ use std::sync::Arc;
 use wgpu::util::DeviceExt;
 
 /// Precision of intermediate layers (blurred mirror and background).
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize)]
 pub enum Precision {
     /// 32-bit float intermediates. Default.
@@ -31,6 +32,15 @@ pub enum Precision {
 }
 
 impl Precision {
+    /// The intermediate precision of a settings preset.
+    pub fn of_preset(preset: epbr_core::settings::Preset) -> Self {
+        if preset.f16_layers() {
+            Precision::F16
+        } else {
+            Precision::F32
+        }
+    }
+
     fn storage(self) -> StorageFormat {
         match self {
             Precision::F32 => StorageFormat::Rgba32Float,
@@ -785,7 +795,7 @@ impl Compositor {
     /// Record only the first `limit` dispatches of each frame (`None`, the default: all).
     /// For profiling where timestamps do not time passes (software adapters): the wall
     /// time of a frame cut after pass k, less that of one cut after pass k − 1, is pass
-    /// k's (`epbr bench`). A cut frame's outputs are incomplete.
+    /// k's (`epbr-bench`). A cut frame's outputs are incomplete.
     pub fn set_dispatch_limit(&mut self, limit: Option<usize>) {
         self.dispatch_limit = limit;
     }

@@ -1,4 +1,4 @@
-//! `epbr bench`: the speed–accuracy trade study.
+//! `epbr-bench`: the speed–accuracy trade study.
 //!
 //! For every preset and a sweep of each knob it measures time (GPU timestamps per pass,
 //! wall time per frame: median of repeated runs after a warm-up) and error against the
@@ -7,12 +7,12 @@
 //! separable and exact kernels per roughness band, relates the error to Mitsuba's
 //! samples per pixel, and summarizes the stability matrix.
 
-use crate::run::{Backend, Quality};
+use crate::Backend;
 use anyhow::{bail, Context as _, Result};
-use clap::Args;
+use clap::Parser;
 use epbr_core::io::{read_rgb_exr, FolderSource};
 use epbr_core::metrics::{flip_tonemapped, psnr, tonemap, tonemap_scale};
-use epbr_core::settings::{KernelMode, KernelShape};
+use epbr_core::settings::{KernelMode, KernelShape, Preset};
 use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
 use epbr_gpu::Precision;
 use glam::Vec3;
@@ -23,11 +23,12 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
-/// Arguments of `epbr bench`.
-#[derive(Args, Debug)]
+/// Arguments of `epbr-bench`.
+#[derive(Parser, Debug)]
+#[command(name = "epbr-bench", version, about = "Measure the speed–accuracy trade of epbr: presets, knob sweeps, scaling, stability.")]
 #[command(after_help = "Examples:
-  epbr bench --quick -o report/
-  epbr bench --scenes ../shared/scenes -o docs/bench/cpu-lavapipe
+  epbr-bench --quick -o report/
+  epbr-bench --scenes ../shared/scenes -o docs/bench/cpu-lavapipe
 
 Writes REPORT_DIR/report.md, report.json and pareto.png.")]
 pub struct BenchArgs {
@@ -312,7 +313,7 @@ fn measure(timer: &Timer, scene: &Scene, v: &Variant, repeats: usize) -> Result<
 /// 4 bounces). No variant, the `reference` preset included,
 /// shares its settings, so none is on the front by construction.
 fn exact_reference() -> Settings {
-    let mut s = Quality::Reference.settings();
+    let mut s = Preset::Reference.settings();
     s.kernel_mode = KernelMode::Exact2d;
     s.lut.size = 128;
     s.lut.samples = 8192;
@@ -339,19 +340,19 @@ fn variants(quick: bool) -> Vec<Variant> {
         traced: false,
         probe: ProbeUse::Keep,
     };
-    let base = Quality::Balanced.settings();
-    let preset = |q: Quality, label: &str| Variant {
+    let base = Preset::Balanced.settings();
+    let preset = |q: Preset, label: &str| Variant {
         label: label.into(),
         knob: "preset",
         settings: q.settings(),
-        precision: q.precision(),
+        precision: Precision::of_preset(q),
         traced: false,
         probe: ProbeUse::Keep,
     };
     let mut out = vec![
-        preset(Quality::Draft, "preset draft"),
-        preset(Quality::Balanced, "preset balanced"),
-        preset(Quality::Reference, "preset reference"),
+        preset(Preset::Draft, "preset draft"),
+        preset(Preset::Balanced, "preset balanced"),
+        preset(Preset::Reference, "preset reference"),
     ];
     let taps: &[u32] = if quick { &[4, 16] } else { &[2, 4, 8, 16, 32] };
     for &t in taps {
@@ -560,7 +561,7 @@ fn without_mirror(scene: &Scene) -> Scene {
     s
 }
 
-/// Run `epbr bench`.
+/// Run `epbr-bench`.
 pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     let started = Instant::now();
     let scenes_dir = args.scenes.clone().unwrap_or_else(|| {
@@ -671,7 +672,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     let bands = roughness_bands(&scenes, &refs, &timer, repeats.min(3))?;
     let path_tracing = path_tracing_equivalence(&scenes, &measurements);
     let stability = epbr_core::stability::run_matrix(&[Settings::default()]);
-    let base = Quality::Balanced.settings();
+    let base = Preset::Balanced.settings();
     let mut probe_prep = Vec::new();
     for sd in &scenes {
         probe_prep.push((sd.name.clone(), probe_preparation_ms(&timer, &without_mirror(&sd.scene), &base)?));
@@ -1195,11 +1196,11 @@ fn pass_profiles(timer: &Timer, scenes: &[SceneData], repeats: usize) -> Result<
     if !ctx.software {
         return Ok(Vec::new());
     }
-    let base = Quality::Balanced.settings();
+    let base = Preset::Balanced.settings();
     let mut out = Vec::new();
     for sd in scenes {
         let mut compositor =
-            epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, base, Quality::Balanced.precision())?;
+            epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, base, Precision::of_preset(Preset::Balanced))?;
         let frame = epbr_gpu::context::PreparedFrame::new(ctx, &sd.scene)?;
         frame.run(ctx, &mut compositor, false)?;
         let names: Vec<&'static str> = compositor.dispatched().to_vec();
