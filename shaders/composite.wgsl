@@ -5,6 +5,8 @@
 // epbr_core::reference::estimate_radiance) writes the composite without its specular
 // term, background unblurred: SSRT's radiance when the folder has none.
 // {{LAYERS}} blocks are compiled only in the variant that writes the layers.
+// #import shared/common.wgsl
+// #import shared/lut.wgsl
 
 @group(0) @binding(1) var albedo_tex: texture_2d<f32>;
 @group(0) @binding(2) var normal_tex: texture_2d<f32>;

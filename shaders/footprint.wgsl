@@ -1,5 +1,6 @@
 // Pass `footprint`: per-pixel kernel ellipses C (px²) of the reflection and transmission
 // lobes. Mirrors epbr_core::kernel::footprint; see its docs for the derivation.
+// #import shared/common.wgsl
 
 @group(0) @binding(1) var depth_tex: texture_2d<f32>;
 @group(0) @binding(2) var normal_tex: texture_2d<f32>;

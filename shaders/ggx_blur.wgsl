@@ -10,6 +10,8 @@
 // Σ w·v ≤ ½·65504 never overflows (one extra ALU-only loop over the profile). The exact
 // pass supports it too but is built with f32 accumulators: f16 sums over (2R+1)² taps
 // lose ~1e-2.
+// #import shared/common.wgsl
+// #import shared/kernel.wgsl
 alias acc = f32;
 // Set with acc = f16 (the pipeline constant mirrors the source variant).
 override F16_ACCUMULATOR: bool = false;

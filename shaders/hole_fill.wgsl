@@ -6,6 +6,7 @@
 // (those on that surface's tangent plane, by the blur's bilateral weight), so a nearer
 // occluder gives way to the surface it hides. The push gives every pixel the finest
 // level's bilinear estimate of a surface its view ray meets behind it.
+// #import shared/common.wgsl
 
 @group(0) @binding(1) var mirror_tex: texture_2d<f32>;
 @group(0) @binding(2) var depth_tex: texture_2d<f32>;

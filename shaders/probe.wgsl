@@ -4,6 +4,8 @@
 // nearest texel: probe_import_cube), `probe_downsample` (box mip k → k+1),
 // `prefilter_probe` (one GGX-prefiltered level), `irradiance_probe` (the probe's own
 // cosine-weighted irradiance, which normalizes the prefiltered fill).
+// #import shared/common.wgsl
+// #import shared/probe.wgsl
 
 @group(0) @binding(1) var source_tex: texture_2d<f32>;            // caller's radiance / mip k
 @group(0) @binding(2) var source_distance_tex: texture_2d<f32>;   // caller's distance map

@@ -9,6 +9,9 @@
 // and confidence (hit_out), the fallback (fallback_out) and, with FLAG_PROBE_FILL, the
 // prefiltered probe at the pixel's roughness (fill_out). Entry point `gather_bounce`
 // (epbr_core::reference::gather_bounce) re-gathers a further bounce at those hits.
+// #import shared/common.wgsl
+// #import shared/lut.wgsl
+// #import shared/probe.wgsl
 
 // Pipeline variants (specialized at pipeline creation, so a frame that does not read the
 // probe does not carry its code: CPU drivers such as lavapipe run both sides of a branch

@@ -3,6 +3,8 @@
 // most `params.tail_rings` rings of TAIL_TAPS taps at coarser levels). Mirrors epbr_core::reference::tail, whose module
 // docs derive the ring masses and radii.
 // {{STORAGE_FORMAT}} is replaced by the intermediate layers' format.
+// #import shared/common.wgsl
+// #import shared/kernel.wgsl
 
 // The core is the exact 2D kernel (its mass is summed over its taps), else the separable pair.
 override EXACT_CORE: bool = false;
@@ -15,14 +17,7 @@ override BILATERAL: bool = true;
 override BILINEAR: bool = true;
 override STORE_MAX: f32 = 65504.0;
 
-const TAIL_TAPS: u32 = 8u;
-const TAIL_MAX_RINGS: u32 = 24u;
 const SQRT2: f32 = 1.41421356;
-// cos = sin of the angle between a ring's taps (2π/8), and (cos, sin) of half of it.
-const RING_STEP: f32 = 0.70710678;
-const RING_HALF_STEP: vec2<f32> = vec2<f32>(0.9238795, 0.38268343);
-// The ring with less than this mass beyond it is the last (tail::TAIL_LAST_MASS).
-const TAIL_LAST_MASS: f32 = 0.01;
 
 @group(0) @binding(1) var src_tex: texture_2d<f32>;           // the layer before the blur
 @group(0) @binding(2) var depth_tex: texture_2d<f32>;

@@ -48,45 +48,71 @@ fn entry_points_are_the_reference_pass_names() {
     }
 }
 
+/// `shaders/shared/interface.wgsl` is what `params.rs` generates: the uniform block, the
+/// flags and the shared constants have one definition, in Rust. `EPBR_BLESS=1` rewrites
+/// the file.
 #[test]
-fn params_block_matches_wgsl_size() {
-    let src =
-        epbr_gpu::shaders::source(epbr_gpu::shaders::FOOTPRINT, epbr_gpu::shaders::StorageFormat::Rgba32Float, false);
-    let module = naga::front::wgsl::parse_str(&src).expect("parses");
-    let ty = module.types.iter().find(|(_, t)| t.name.as_deref() == Some("Params")).expect("Params struct").1;
-    let size = ty.inner.size(module.to_ctx());
-    assert_eq!(size as usize, std::mem::size_of::<epbr_gpu::params::GpuParams>());
+fn interface_wgsl_is_generated() {
+    let generated = epbr_gpu::params::interface_wgsl();
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shaders/shared/interface.wgsl");
+    if std::env::var("EPBR_BLESS").is_ok_and(|v| v == "1") {
+        std::fs::write(path, &generated).expect("write interface.wgsl");
+    }
+    assert_eq!(
+        epbr_gpu::shaders::INTERFACE,
+        generated,
+        "shaders/shared/interface.wgsl is stale: EPBR_BLESS=1 cargo test -p epbr-gpu --test shaders"
+    );
+    // No shader declares what the interface defines.
+    let mut names: Vec<&str> = epbr_gpu::params::FLAGS.iter().map(|f| f.0).collect();
+    let shared = epbr_gpu::params::shared_constants();
+    names.extend(shared.iter().map(|c| c.0));
+    for (file, src) in epbr_gpu::shaders::files().into_iter().filter(|(f, _)| *f != "shared/interface.wgsl") {
+        for name in &names {
+            assert!(!src.contains(&format!("const {name}:")), "{file} declares {name}, which interface.wgsl defines");
+        }
+        assert!(!src.contains("struct Params"), "{file} declares Params");
+    }
 }
 
-/// Rust and WGSL agree on the uniform block field by field, and on every flag bit.
+/// Rust and WGSL agree on the uniform block field by field: naga's layout of the generated
+/// struct has Rust's offsets and size.
 #[test]
-fn params_fields_and_flags_match_wgsl() {
+fn params_fields_match_wgsl_layout() {
     let src =
         epbr_gpu::shaders::source(epbr_gpu::shaders::FOOTPRINT, epbr_gpu::shaders::StorageFormat::Rgba32Float, false);
     let module = naga::front::wgsl::parse_str(&src).expect("parses");
     let ty = module.types.iter().find(|(_, t)| t.name.as_deref() == Some("Params")).expect("Params struct").1;
+    assert_eq!(ty.inner.size(module.to_ctx()) as usize, std::mem::size_of::<epbr_gpu::params::GpuParams>());
     let naga::TypeInner::Struct { members, .. } = &ty.inner else { panic!("Params is not a struct") };
-    let rust = epbr_gpu::params::field_offsets();
-    for (name, offset) in &rust {
-        let wgsl_name = if *name == "pad" { "pad0" } else { name };
-        let m = members
-            .iter()
-            .find(|m| m.name.as_deref() == Some(wgsl_name))
-            .unwrap_or_else(|| panic!("WGSL Params has no member {wgsl_name}"));
+    let rust = epbr_gpu::params::GpuParams::FIELDS;
+    assert_eq!(members.len(), rust.len());
+    for (m, (name, _, offset, _)) in members.iter().zip(rust) {
+        assert_eq!(m.name.as_deref(), Some(*name));
         assert_eq!(m.offset as usize, *offset, "offset of {name}");
     }
-    // Every WGSL member is a Rust field (or part of the padding).
-    for m in members {
-        let n = m.name.as_deref().unwrap_or("");
-        assert!(n.starts_with("pad") || rust.iter().any(|(r, _)| *r == n), "Rust GpuParams lacks {n}");
+}
+
+/// Each pass names the shared files it needs; every import resolves, and a module holds
+/// each shared file once.
+#[test]
+fn every_pass_declares_its_imports() {
+    for (file, src) in epbr_gpu::shaders::files() {
+        let imports = epbr_gpu::shaders::imports(src);
+        if !["shared/common.wgsl", "shared/interface.wgsl"].contains(&file) {
+            assert!(imports.contains(&"shared/common.wgsl"), "{file} does not import shared/common.wgsl");
+        }
+        if file == "shared/interface.wgsl" {
+            continue;
+        }
+        let full = epbr_gpu::shaders::source(src, epbr_gpu::shaders::StorageFormat::Rgba32Float, false);
+        assert_eq!(full.matches("struct Params {").count(), 1, "{file}");
     }
-    let common = epbr_gpu::shaders::COMMON;
-    for (name, value) in epbr_gpu::params::FLAGS {
-        let decl = format!("const {name}: u32 = {value}u;");
-        assert!(common.contains(&decl), "common.wgsl lacks `{decl}`");
+    // The storage switch is in the files that write intermediate layers, and resolves.
+    for pass in [epbr_gpu::shaders::GGX_BLUR, epbr_gpu::shaders::TAIL] {
+        let f16 = epbr_gpu::shaders::source(pass, epbr_gpu::shaders::StorageFormat::Rgba16Float, false);
+        assert!(f16.contains("texture_storage_2d<rgba16float, write>") && !f16.contains("{{STORAGE_FORMAT}}"));
     }
-    let declared = common.matches("const FLAG_").count();
-    assert_eq!(declared, epbr_gpu::params::FLAGS.len(), "common.wgsl declares flags Rust does not have");
 }
 
 /// Every entry point's bind-group layout is reflected from its WGSL (the only place the

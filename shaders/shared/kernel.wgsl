@@ -1,6 +1,7 @@
 // The kernel profile shared by the blurs (ggx_blur.wgsl) and the tail (tail.wgsl), as
 // epbr_core::kernel::{weight_2d, Ellipse::mahalanobis2}. The ellipse texel is
 // (C_xx, C_xy, C_yy, _).
+// #import shared/common.wgsl
 
 // The core kernel's radius, px, along an axis of scale c (epbr_core::kernel::radius_px;
 // params.max_radius_px is Settings::core_max_radius_px).

@@ -1,6 +1,7 @@
 // The split-sum tables (A, B, W_t two interfaces, W_t single; Burley), bilinear over
-// (n·v, roughness) as epbr_core::lut::SplitSumLut::sample. Prepended to the passes that
+// (n·v, roughness) as epbr_core::lut::SplitSumLut::sample. Imported by the passes that
 // declare `lut_tex` and `burley_tex` (composite.wgsl, ssrt.wgsl).
+// #import shared/common.wgsl
 
 struct Lut {
     a: f32,

@@ -1,6 +1,7 @@
 // Radiance-probe lookups: equirect mapping, bilinear and nearest reads, the
 // distance-impostor march. Mirrors epbr_core::reference::probe. Prepended after
 // common.wgsl to the passes that read the probe (ssrt.wgsl, probe.wgsl).
+// #import shared/common.wgsl
 
 // (u, v) of a local direction: u = 0.5 + atan2(l.x, −l.z)/(2π), v = acos(l.y)/π.
 fn equirect_uv(dir: vec3<f32>) -> vec2<f32> {

@@ -25,7 +25,11 @@ use std::time::Instant;
 
 /// Arguments of `epbr-bench`.
 #[derive(Parser, Debug)]
-#[command(name = "epbr-bench", version, about = "Measure the speed–accuracy trade of epbr: presets, knob sweeps, scaling, stability.")]
+#[command(
+    name = "epbr-bench",
+    version,
+    about = "Measure the speed–accuracy trade of epbr: presets, knob sweeps, scaling, stability."
+)]
 #[command(after_help = "Examples:
   epbr-bench --quick -o report/
   epbr-bench --scenes ../shared/scenes -o docs/bench/cpu-lavapipe
@@ -1199,8 +1203,12 @@ fn pass_profiles(timer: &Timer, scenes: &[SceneData], repeats: usize) -> Result<
     let base = Preset::Balanced.settings();
     let mut out = Vec::new();
     for sd in scenes {
-        let mut compositor =
-            epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, base, Precision::of_preset(Preset::Balanced))?;
+        let mut compositor = epbr_gpu::Compositor::with_precision(
+            &ctx.device,
+            &ctx.queue,
+            base,
+            Precision::of_preset(Preset::Balanced),
+        )?;
         let frame = epbr_gpu::context::PreparedFrame::new(ctx, &sd.scene)?;
         frame.run(ctx, &mut compositor, false)?;
         let names: Vec<&'static str> = compositor.dispatched().to_vec();

@@ -3,7 +3,7 @@
 
 use crate::bsdf::ALPHA_MIN;
 use crate::scene::Channels;
-use crate::settings::Settings;
+use crate::settings::{CoverageFill, Settings};
 
 /// Roughness at and below which α is clamped to [`ALPHA_MIN`]: such lobes are narrower
 /// than 0.05 px at any sane focal length, so no blur is needed.
@@ -94,8 +94,8 @@ impl SceneFeatures {
 }
 
 /// A compositor pass. The names are the shader entry points and the `reference` functions.
+/// Exhaustive on purpose: a new pass does not compile until every backend records it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
-#[non_exhaustive]
 pub enum Pass {
     /// Box mip chain of the radiance probe (one dispatch per mip on the GPU).
     ProbeDownsample,
@@ -168,6 +168,18 @@ pub struct Plan {
     pub background_blurs: usize,
     /// Light bounces through the traced mirror (1 when the mirror is given).
     pub bounces: usize,
+    /// The frame reads the radiance probe: a radiance trace does, and a distance-only
+    /// trace for the probe's distance map.
+    pub reads_probe: bool,
+    /// Traced hits are re-shaded for the ray's view from the probe (a radiance trace with a
+    /// probe, `probe.reshade_hits`, and no radiance image: a given one is already lit).
+    pub reshade_hits: bool,
+    /// Lobe parts the screen has no data for take the GGX-prefiltered probe (a radiance
+    /// trace with a probe and `probe.prefilter_levels` > 1).
+    pub probe_fill: bool,
+    /// What fills the uncovered part of the mirror layer's lobe ([`CoverageFill`]); the
+    /// background layer always renormalizes. `Renormalize` when the mirror is not blurred.
+    pub coverage_fill: CoverageFill,
     /// The scheduled passes.
     pub steps: Vec<Step>,
 }
@@ -190,8 +202,12 @@ impl Plan {
         };
         let mut steps = Vec::new();
         let mut add = |pass, reason: String| steps.push(Step { pass, reason });
-        let prefilter = trace_radiance && features.probe_given && settings.probe.prefilter_levels > 1;
-        if prefilter {
+        let reads_probe = trace_radiance || (trace_distance_only && features.probe_distance_given);
+        let probe_fill = trace_radiance && features.probe_given && settings.probe.prefilter_levels > 1;
+        let reshade_hits =
+            trace_radiance && features.probe_given && !features.radiance_given && settings.probe.reshade_hits;
+        let coverage_fill = if blur_mirror { settings.coverage_fill } else { CoverageFill::Renormalize };
+        if probe_fill {
             let why = format!(
                 "traced mirror with a probe: GGX-prefiltered probe ({} levels) fills lobe parts off screen",
                 settings.probe.prefilter_levels
@@ -265,21 +281,31 @@ impl Plan {
         // it is planned whenever the mirror is traced without a probe, and never when it is
         // given. With a probe and re-shaded hits, the hits' specular comes from the probe,
         // which holds all light transport: no further bounce.
-        let reshaded = features.probe_given && !features.radiance_given && settings.probe.reshade_hits;
-        let bounces = if trace_radiance && !reshaded { settings.ssrt.bounces.max(1) as usize } else { 1 };
+        let bounces = if trace_radiance && !reshade_hits { settings.ssrt.bounces.max(1) as usize } else { 1 };
         for b in 2..=bounces {
             let why = format!("ssrt.bounces = {bounces}: bounce {b} sees the specular term of the pixels hits land on");
             add(Pass::GatherBounce, why.clone());
             blur_mirror_steps(&mut add, &why);
             add(Pass::Composite, why);
         }
-        Plan { features, trace_radiance, trace_distance_only, blur_mirror, background_blurs, bounces, steps }
+        Plan {
+            features,
+            trace_radiance,
+            trace_distance_only,
+            blur_mirror,
+            background_blurs,
+            bounces,
+            reads_probe,
+            reshade_hits,
+            probe_fill,
+            coverage_fill,
+            steps,
+        }
     }
 
-    /// Whether the frame reads the radiance probe: a radiance trace does, and a
-    /// distance-only trace for the probe's distance map.
-    pub fn reads_probe(&self) -> bool {
-        self.trace_radiance || (self.trace_distance_only && self.features.probe_distance_given)
+    /// The plan of a scene (its features from its channels and probe) under `settings`.
+    pub fn of_scene(scene: &crate::Scene, settings: &Settings) -> Self {
+        Self::new(SceneFeatures::of_scene(scene), settings)
     }
 
     /// Whether `pass` is scheduled.

@@ -131,9 +131,7 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     let lut = SplitSumLut::cached(settings.lut);
     let plan = Plan::new(features, settings);
     let geometry = Geometry::of(scene);
-    // A radiance trace reads the probe; a distance-only trace only its distance map.
-    let reads_probe = plan.reads_probe();
-    let probe = if reads_probe { ProbeLookup::with_pyramid(scene, settings, plan.trace_radiance) } else { None };
+    let probe = if plan.reads_probe { ProbeLookup::for_plan(scene, settings, &plan) } else { None };
     let traced = if plan.trace_radiance || plan.trace_distance_only {
         let radiance = match &c.radiance {
             Some(r) => r.clone(),
@@ -171,7 +169,7 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
             let pyramid = tail_pull(scene, Some(&geometry), &src, settings);
             blurred = blur_tail(scene, Some(&geometry), &pyramid, &src, &blurred, &k, settings);
         }
-        fill_uncovered(scene, &blurred, settings, probe_fill)
+        fill_uncovered(scene, &blurred, &Settings { coverage_fill: plan.coverage_fill, ..*settings }, probe_fill)
     };
     let mut blurred_background = background_src;
     if plan.background_blurs > 0 {

@@ -1,8 +1,8 @@
 //! A headless device for the CLI and tests, and helpers that upload CPU channels and
 //! download results. Engines use [`crate::Compositor`] on their own device instead.
 
-use crate::compositor::{Compositor, Frame, FrameInputs, FrameOutputs, PassTiming, Precision};
 use crate::error::{GpuError, Result};
+use crate::{Compositor, Frame, FrameInputs, FrameOutputs, PassTiming, Precision};
 use epbr_core::plan::SceneFeatures;
 use epbr_core::reference::Layers;
 use epbr_core::{Scene, Settings};
@@ -256,11 +256,11 @@ impl GpuScene {
         }
         let radiance = p.radiance.create_view(&Default::default());
         let distance = p.distance.as_ref().map(|d| d.create_view(&Default::default()));
-        let input = crate::compositor::ProbeInput {
+        let input = crate::ProbeInput {
             radiance: &radiance,
             distance: distance.as_ref(),
             max_distance: p.max_distance,
-            layout: crate::compositor::ProbeLayout::Equirect,
+            layout: crate::ProbeLayout::Equirect,
             position: p.position,
             to_world: p.to_world,
         };
@@ -403,7 +403,7 @@ impl PreparedFrame {
         }
         // The probe is read only by traced frames: prepare it only for them.
         let plan = epbr_core::plan::Plan::new(self.gpu.frame.features, compositor.settings());
-        if plan.reads_probe() {
+        if plan.reads_probe {
             self.gpu.install_probe(ctx, compositor)?;
         }
         let v = |k: usize| self.views[k].as_ref();

@@ -21,13 +21,19 @@
 mod compositor;
 pub mod context;
 mod error;
+mod frame;
 pub mod params;
+mod passes;
+mod probe;
 pub mod reflect;
+mod resources;
 pub mod shaders;
 
-pub use compositor::{Compositor, Frame, FrameInputs, FrameOutputs, PassTiming, Precision, ProbeInput, ProbeLayout};
+pub use compositor::Compositor;
 pub use context::{composite_scene, Context, GpuOutput};
 pub use error::{GpuError, Result};
+pub use frame::{Frame, FrameInputs, FrameOutputs, PassTiming, Precision};
+pub use probe::{ProbeInput, ProbeLayout};
 /// The wgpu this crate is built against (30.0.2): name its types through this re-export to
 /// stay on the same version.
 pub use wgpu;

@@ -1,170 +1,215 @@
-//! The uniform block every pass reads.
+//! The Rust↔WGSL interface, defined once here: the uniform block every pass reads, the
+//! flag bits, and the constants shared with the CPU reference; `shaders/shared/interface.wgsl`
+//! is generated from them ([`interface_wgsl`]).
 
 use bytemuck::{Pod, Zeroable};
 use epbr_core::bsdf::{DiffuseModel, ThinSlab};
 use epbr_core::settings::{KernelShape, Settings};
 
-/// `distances.r` holds mirror travel distances.
-pub const FLAG_MIRROR_DISTANCE: u32 = 1;
-/// `distances.g` holds background distances.
-pub const FLAG_BACKGROUND_DISTANCE: u32 = 2;
-/// The traced texture's alpha holds SSRT hit distances.
-pub const FLAG_TRACED_DISTANCE: u32 = 4;
-/// Burley diffuse.
-pub const FLAG_BURLEY: u32 = 8;
-/// Diffuse weighted by 1 − E_spec.
-pub const FLAG_ENERGY_CONSERVATION: u32 = 16;
-/// Single-interface thin slab.
-pub const FLAG_SINGLE_INTERFACE: u32 = 32;
-/// A background image is bound for empty pixels.
-pub const FLAG_BACKGROUND_GIVEN: u32 = 64;
-/// The blurred mirror's alpha is coverage; fill the rest with irradiance.
-pub const FLAG_FILL_IRRADIANCE: u32 = 128;
-/// The fill of uncovered lobe parts is weighted by sin²(2·atan α).
-pub const FLAG_FILL_LOBE: u32 = 512;
-/// SSRT misses return the pixel's irradiance.
-pub const FLAG_MISS_IRRADIANCE: u32 = 256;
-/// Misses read the radiance probe.
-pub const FLAG_PROBE: u32 = 1024;
-/// The probe has a distance map (parallax-corrected lookups).
-pub const FLAG_PROBE_DISTANCE: u32 = 2048;
-/// Uncovered lobe parts take the prefiltered probe (`fill_out` / binding 16 of composite).
-pub const FLAG_PROBE_FILL: u32 = 4096;
-/// An emission image is bound.
-pub const FLAG_EMISSION: u32 = 8192;
-/// SSRT hits are re-shaded for the ray's view from the probe.
-pub const FLAG_RESHADE: u32 = 16384;
-/// The material texture's alpha is the pixel's coverage.
-pub const FLAG_COVERAGE: u32 = 32768;
-
-/// Every `FLAG_*` bit with its name: the test in tests/shaders.rs checks each against the
-/// constant of the same name in shaders/shared/common.wgsl.
-pub const FLAGS: &[(&str, u32)] = &[
-    ("FLAG_MIRROR_DISTANCE", FLAG_MIRROR_DISTANCE),
-    ("FLAG_BACKGROUND_DISTANCE", FLAG_BACKGROUND_DISTANCE),
-    ("FLAG_TRACED_DISTANCE", FLAG_TRACED_DISTANCE),
-    ("FLAG_BURLEY", FLAG_BURLEY),
-    ("FLAG_ENERGY_CONSERVATION", FLAG_ENERGY_CONSERVATION),
-    ("FLAG_SINGLE_INTERFACE", FLAG_SINGLE_INTERFACE),
-    ("FLAG_BACKGROUND_GIVEN", FLAG_BACKGROUND_GIVEN),
-    ("FLAG_FILL_IRRADIANCE", FLAG_FILL_IRRADIANCE),
-    ("FLAG_FILL_LOBE", FLAG_FILL_LOBE),
-    ("FLAG_MISS_IRRADIANCE", FLAG_MISS_IRRADIANCE),
-    ("FLAG_PROBE", FLAG_PROBE),
-    ("FLAG_PROBE_DISTANCE", FLAG_PROBE_DISTANCE),
-    ("FLAG_PROBE_FILL", FLAG_PROBE_FILL),
-    ("FLAG_EMISSION", FLAG_EMISSION),
-    ("FLAG_COVERAGE", FLAG_COVERAGE),
-    ("FLAG_RESHADE", FLAG_RESHADE),
-];
-
-/// Frame parameters. Keep in sync with `struct Params` in shaders/shared/common.wgsl.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuParams {
-    /// Width, height in pixels.
-    pub size: [u32; 2],
-    /// Focal length in pixels.
-    pub focal_px: f32,
-    /// Farthest surface distance in the frame.
-    pub max_depth: f32,
-    /// Environment radiance (rgb, a unused).
-    pub environment: [f32; 4],
-    /// Taps per side of a separable pass.
-    pub taps: u32,
-    /// 0 Gaussian, 1 GGX.
-    pub kernel_shape: u32,
-    /// Radius in units of the lobe scale.
-    pub radius_scale: f32,
-    /// Largest radius, px.
-    pub max_radius_px: f32,
-    /// Bilateral plane tolerance.
-    pub depth_tolerance: f32,
-    /// Bilateral normal exponent.
-    pub normal_power: f32,
-    /// Travel distance where nothing is known.
-    pub fallback_far: f32,
-    /// Background distance as a multiple of view distance.
-    pub background_fallback: f32,
-    /// Transmission roughness / surface roughness.
-    pub transmission_roughness_scale: f32,
-    /// `FLAG_*` bits.
-    pub flags: u32,
-    /// Split-sum table size.
-    pub lut_size: u32,
-    /// SSRT steps.
-    pub ssrt_max_steps: u32,
-    /// SSRT stride, px.
-    pub ssrt_stride: f32,
-    /// SSRT thickness, fraction of depth.
-    pub ssrt_thickness: f32,
-    /// SSRT bisection steps.
-    pub ssrt_refine: u32,
-    /// SSRT longest ray in units of max depth.
-    pub ssrt_max_distance_scale: f32,
-    /// Camera → probe rotation, column 0 (w unused).
-    pub probe_x: [f32; 4],
-    /// Column 1.
-    pub probe_y: [f32; 4],
-    /// Column 2.
-    pub probe_z: [f32; 4],
-    /// Camera centre in probe space (xyz); w: largest finite probe distance.
-    pub probe_origin: [f32; 4],
-    /// Probe march steps.
-    pub probe_steps: u32,
-    /// Probe march bisection steps.
-    pub probe_refine: u32,
-    /// Cosine of one probe texel's diagonal (crossings nearer the start are ignored).
-    pub probe_start_cos: f32,
-    /// Prefiltered probe levels.
-    pub probe_levels: u32,
-    /// GGX samples per prefiltered texel.
-    pub probe_samples: u32,
-    /// The radius, px, footprints are regularized to (`Settings::footprint_max_px`).
-    pub footprint_max_px: f32,
-    /// Most rings of the lobe's tail (`Settings::tail_rings`).
-    pub tail_rings: u32,
-    /// Padding to 16 bytes.
-    pub pad: [u32; 1],
+/// Defines the `FLAG_*` bits once: Rust constants, and [`FLAGS`] (name, bit, meaning) from
+/// which the WGSL constants are generated.
+macro_rules! flags {
+    ($($(#[doc = $doc:literal])+ $name:ident = $bit:expr;)+) => {
+        $($(#[doc = $doc])+ pub const $name: u32 = $bit;)+
+        /// Every `FLAG_*` bit: (name, value, meaning), in declaration order.
+        pub const FLAGS: &[(&str, u32, &str)] = &[$((stringify!($name), $name, concat!($($doc),+))),+];
+    };
 }
 
-/// Byte offset of every field of [`GpuParams`], by name (the test in tests/shaders.rs
-/// checks each against the WGSL `Params` member of that name; `pad` is WGSL's `pad0`).
-pub fn field_offsets() -> Vec<(&'static str, usize)> {
+flags! {
+    /// `distances.r` holds mirror travel distances.
+    FLAG_MIRROR_DISTANCE = 1;
+    /// `distances.g` holds background distances.
+    FLAG_BACKGROUND_DISTANCE = 2;
+    /// The traced texture's alpha holds SSRT hit distances.
+    FLAG_TRACED_DISTANCE = 4;
+    /// Burley diffuse.
+    FLAG_BURLEY = 8;
+    /// Diffuse weighted by 1 − E_spec.
+    FLAG_ENERGY_CONSERVATION = 16;
+    /// Single-interface thin slab.
+    FLAG_SINGLE_INTERFACE = 32;
+    /// A background image is bound for empty pixels.
+    FLAG_BACKGROUND_GIVEN = 64;
+    /// The blurred mirror's alpha is coverage; fill the rest with irradiance.
+    FLAG_FILL_IRRADIANCE = 128;
+    /// SSRT misses return the pixel's irradiance.
+    FLAG_MISS_IRRADIANCE = 256;
+    /// The fill of uncovered lobe parts is weighted by sin²(2·atan α).
+    FLAG_FILL_LOBE = 512;
+    /// Misses read the radiance probe.
+    FLAG_PROBE = 1024;
+    /// The probe has a distance map (parallax-corrected lookups).
+    FLAG_PROBE_DISTANCE = 2048;
+    /// Uncovered lobe parts take the prefiltered probe.
+    FLAG_PROBE_FILL = 4096;
+    /// An emission image is bound.
+    FLAG_EMISSION = 8192;
+    /// SSRT hits are re-shaded for the ray's view from the probe.
+    FLAG_RESHADE = 16384;
+    /// The material texture's alpha is the pixel's coverage.
+    FLAG_COVERAGE = 32768;
+}
+
+/// Defines the uniform block once: the Rust struct, and [`GpuParams::FIELDS`] (name, WGSL
+/// type, byte offset, meaning) from which the WGSL `struct Params` is generated.
+macro_rules! gpu_params {
+    ($(#[$meta:meta])* pub struct $name:ident { $($(#[doc = $doc:literal])+ $field:ident: $ty:ty => $wgsl:literal,)+ }) => {
+        $(#[$meta])*
+        pub struct $name { $($(#[doc = $doc])+ pub $field: $ty,)+ }
+        impl $name {
+            /// Every field: (name, WGSL type, byte offset, meaning), in order.
+            pub const FIELDS: &'static [(&'static str, &'static str, usize, &'static str)] =
+                &[$((stringify!($field), $wgsl, std::mem::offset_of!($name, $field), concat!($($doc),+))),+];
+        }
+    };
+}
+
+gpu_params! {
+    /// Frame parameters: the uniform block every pass reads (WGSL `Params`, generated).
+    #[repr(C)]
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+    pub struct GpuParams {
+        /// Width, height in pixels.
+        size: [u32; 2] => "vec2<u32>",
+        /// Focal length in pixels.
+        focal_px: f32 => "f32",
+        /// Farthest surface distance in the frame.
+        max_depth: f32 => "f32",
+        /// Environment radiance (rgb, a unused).
+        environment: [f32; 4] => "vec4<f32>",
+        /// Taps per side of a separable pass.
+        taps: u32 => "u32",
+        /// 0 Gaussian, 1 GGX.
+        kernel_shape: u32 => "u32",
+        /// Radius in units of the lobe scale.
+        radius_scale: f32 => "f32",
+        /// Largest radius, px.
+        max_radius_px: f32 => "f32",
+        /// Bilateral plane tolerance.
+        depth_tolerance: f32 => "f32",
+        /// Bilateral normal exponent.
+        normal_power: f32 => "f32",
+        /// Travel distance where nothing is known.
+        fallback_far: f32 => "f32",
+        /// Background distance as a multiple of view distance.
+        background_fallback: f32 => "f32",
+        /// Transmission roughness / surface roughness.
+        transmission_roughness_scale: f32 => "f32",
+        /// `FLAG_*` bits.
+        flags: u32 => "u32",
+        /// Split-sum table size.
+        lut_size: u32 => "u32",
+        /// SSRT steps.
+        ssrt_max_steps: u32 => "u32",
+        /// SSRT stride, px.
+        ssrt_stride: f32 => "f32",
+        /// SSRT thickness, fraction of depth.
+        ssrt_thickness: f32 => "f32",
+        /// SSRT bisection steps.
+        ssrt_refine: u32 => "u32",
+        /// SSRT longest ray in units of max depth.
+        ssrt_max_distance_scale: f32 => "f32",
+        /// Camera → probe rotation, column 0 (w unused): local = mat3(probe_x, probe_y,
+        /// probe_z)·x + probe_origin.xyz.
+        probe_x: [f32; 4] => "vec4<f32>",
+        /// Column 1.
+        probe_y: [f32; 4] => "vec4<f32>",
+        /// Column 2.
+        probe_z: [f32; 4] => "vec4<f32>",
+        /// Camera centre in probe space (xyz); w: largest finite probe distance.
+        probe_origin: [f32; 4] => "vec4<f32>",
+        /// Probe march steps.
+        probe_steps: u32 => "u32",
+        /// Probe march bisection steps.
+        probe_refine: u32 => "u32",
+        /// Cosine of one probe texel's diagonal (crossings nearer the start are ignored).
+        probe_start_cos: f32 => "f32",
+        /// Prefiltered probe levels.
+        probe_levels: u32 => "u32",
+        /// GGX samples per prefiltered texel.
+        probe_samples: u32 => "u32",
+        /// The radius, px, footprints are regularized to (`Settings::footprint_max_px`).
+        footprint_max_px: f32 => "f32",
+        /// Most rings of the lobe's tail (`Settings::tail_rings`).
+        tail_rings: u32 => "u32",
+        /// Padding to 16 bytes.
+        pad: u32 => "u32",
+    }
+}
+
+/// A constant the CPU reference and the shaders share, as WGSL writes it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SharedConstant {
+    /// An `f32`.
+    F32(f32),
+    /// A `u32`.
+    U32(u32),
+    /// A `vec2<f32>`.
+    Vec2(f32, f32),
+}
+
+/// The constants the shaders share with the CPU reference, defined in `epbr_core`:
+/// (name, value, where the Rust one lives).
+pub fn shared_constants() -> Vec<(&'static str, SharedConstant, &'static str)> {
+    use epbr_core::reference::tail;
+    use SharedConstant::{Vec2, F32, U32};
     vec![
-        ("size", std::mem::offset_of!(GpuParams, size)),
-        ("focal_px", std::mem::offset_of!(GpuParams, focal_px)),
-        ("max_depth", std::mem::offset_of!(GpuParams, max_depth)),
-        ("environment", std::mem::offset_of!(GpuParams, environment)),
-        ("taps", std::mem::offset_of!(GpuParams, taps)),
-        ("kernel_shape", std::mem::offset_of!(GpuParams, kernel_shape)),
-        ("radius_scale", std::mem::offset_of!(GpuParams, radius_scale)),
-        ("max_radius_px", std::mem::offset_of!(GpuParams, max_radius_px)),
-        ("depth_tolerance", std::mem::offset_of!(GpuParams, depth_tolerance)),
-        ("normal_power", std::mem::offset_of!(GpuParams, normal_power)),
-        ("fallback_far", std::mem::offset_of!(GpuParams, fallback_far)),
-        ("background_fallback", std::mem::offset_of!(GpuParams, background_fallback)),
-        ("transmission_roughness_scale", std::mem::offset_of!(GpuParams, transmission_roughness_scale)),
-        ("flags", std::mem::offset_of!(GpuParams, flags)),
-        ("lut_size", std::mem::offset_of!(GpuParams, lut_size)),
-        ("ssrt_max_steps", std::mem::offset_of!(GpuParams, ssrt_max_steps)),
-        ("ssrt_stride", std::mem::offset_of!(GpuParams, ssrt_stride)),
-        ("ssrt_thickness", std::mem::offset_of!(GpuParams, ssrt_thickness)),
-        ("ssrt_refine", std::mem::offset_of!(GpuParams, ssrt_refine)),
-        ("ssrt_max_distance_scale", std::mem::offset_of!(GpuParams, ssrt_max_distance_scale)),
-        ("probe_x", std::mem::offset_of!(GpuParams, probe_x)),
-        ("probe_y", std::mem::offset_of!(GpuParams, probe_y)),
-        ("probe_z", std::mem::offset_of!(GpuParams, probe_z)),
-        ("probe_origin", std::mem::offset_of!(GpuParams, probe_origin)),
-        ("probe_steps", std::mem::offset_of!(GpuParams, probe_steps)),
-        ("probe_refine", std::mem::offset_of!(GpuParams, probe_refine)),
-        ("probe_start_cos", std::mem::offset_of!(GpuParams, probe_start_cos)),
-        ("probe_levels", std::mem::offset_of!(GpuParams, probe_levels)),
-        ("probe_samples", std::mem::offset_of!(GpuParams, probe_samples)),
-        ("footprint_max_px", std::mem::offset_of!(GpuParams, footprint_max_px)),
-        ("tail_rings", std::mem::offset_of!(GpuParams, tail_rings)),
-        ("pad", std::mem::offset_of!(GpuParams, pad)),
+        ("ALPHA_MIN", F32(epbr_core::bsdf::ALPHA_MIN), "epbr_core::bsdf::ALPHA_MIN"),
+        ("COS_MIN", F32(epbr_core::bsdf::COS_MIN), "epbr_core::bsdf::COS_MIN"),
+        ("DIELECTRIC_F0", F32(epbr_core::bsdf::DIELECTRIC_F0), "epbr_core::bsdf::DIELECTRIC_F0"),
+        ("DISTANCE_ESCAPE", F32(epbr_core::scene::DISTANCE_ESCAPE), "epbr_core::scene::DISTANCE_ESCAPE"),
+        ("GAUSSIAN_KAPPA", F32(epbr_core::kernel::GAUSSIAN_KAPPA), "epbr_core::kernel::GAUSSIAN_KAPPA"),
+        ("TAIL_TAPS", U32(tail::TAIL_TAPS as u32), "epbr_core::reference::tail::TAIL_TAPS"),
+        ("TAIL_MAX_RINGS", U32(tail::TAIL_MAX_RINGS as u32), "epbr_core::reference::tail::TAIL_MAX_RINGS"),
+        ("TAIL_LAST_MASS", F32(tail::TAIL_LAST_MASS), "epbr_core::reference::tail::TAIL_LAST_MASS"),
+        ("RING_STEP", F32(tail::RING_STEP), "epbr_core::reference::tail::RING_STEP"),
+        (
+            "RING_HALF_STEP",
+            Vec2(tail::RING_HALF_STEP.0, tail::RING_HALF_STEP.1),
+            "epbr_core::reference::tail::RING_HALF_STEP",
+        ),
     ]
+}
+
+/// An `f32` as a WGSL literal that parses to the same value (Rust's shortest round-trip
+/// decimal, with a decimal point).
+fn wgsl_f32(v: f32) -> String {
+    let s = format!("{v:?}");
+    if s.contains('.') || s.contains('e') {
+        s
+    } else {
+        format!("{s}.0")
+    }
+}
+
+/// `shaders/shared/interface.wgsl`: the uniform block, the flag bits and the shared
+/// constants, generated from their Rust definitions (the test `interface_wgsl_is_generated`
+/// checks the committed file; `EPBR_BLESS=1 cargo test -p epbr-gpu --test shaders`
+/// rewrites it).
+pub fn interface_wgsl() -> String {
+    let mut out = String::from(
+        "// Generated from crates/epbr-gpu/src/params.rs by `epbr_gpu::params::interface_wgsl`: do not edit.\n\
+         // The uniform block, the FLAG_* bits and the constants the shaders share with the CPU reference.\n\n\
+         struct Params {\n",
+    );
+    for (name, ty, offset, doc) in GpuParams::FIELDS {
+        out += &format!("    {name}: {ty}, // @{offset}: {}\n", doc.trim());
+    }
+    out += "}\n\n";
+    for (name, bit, doc) in FLAGS {
+        out += &format!("const {name}: u32 = {bit}u; // {}\n", doc.trim());
+    }
+    out += "\n";
+    for (name, value, rust) in shared_constants() {
+        let (ty, v) = match value {
+            SharedConstant::F32(v) => ("f32", wgsl_f32(v)),
+            SharedConstant::U32(v) => ("u32", format!("{v}u")),
+            SharedConstant::Vec2(x, y) => ("vec2<f32>", format!("vec2<f32>({}, {})", wgsl_f32(x), wgsl_f32(y))),
+        };
+        out += &format!("const {name}: {ty} = {v}; // {rust}\n");
+    }
+    out
 }
 
 impl GpuParams {
@@ -227,7 +272,7 @@ impl GpuParams {
             probe_samples: settings.probe.prefilter_samples,
             footprint_max_px: settings.footprint_max_px(width as usize, height as usize),
             tail_rings: settings.tail_rings,
-            pad: [0; 1],
+            pad: 0,
         }
     }
 
@@ -255,5 +300,14 @@ mod tests {
     fn size_matches_wgsl_layout() {
         // 8 + 4 + 4 + 16 + 16 × 4 + 4 × 16 + 8 × 4 bytes, a multiple of 16.
         assert_eq!(std::mem::size_of::<super::GpuParams>(), 192);
+    }
+
+    #[test]
+    fn wgsl_literals_round_trip() {
+        for v in [1e-3f32, 1e-4, 0.04, 1e9, 0.849_321_8, std::f32::consts::FRAC_1_SQRT_2, 0.01, 2.0] {
+            let s = super::wgsl_f32(v);
+            assert!(s.contains('.') || s.contains('e'), "{s}");
+            assert_eq!(s.parse::<f32>().ok(), Some(v), "{s}");
+        }
     }
 }

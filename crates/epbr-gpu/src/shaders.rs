@@ -1,8 +1,12 @@
-//! WGSL sources: one file per pass in `shaders/`, with `shaders/shared/common.wgsl`
-//! prepended, and the two variant switches resolved.
+//! WGSL sources: one file per pass in `shaders/`, shared code in `shaders/shared/`. Each
+//! file names the shared files it needs with `// #import shared/<file>.wgsl` lines, which
+//! are resolved here (depth first, each file once, before the file that imports it), and
+//! the variant switches (`{{STORAGE_FORMAT}}`, `// #if LAYERS`) are resolved per pipeline.
 
-/// Shared code prepended to every pass.
+/// Frame parameters' binding, camera rays and BSDF helpers (imported by every pass).
 pub const COMMON: &str = include_str!("../../../shaders/shared/common.wgsl");
+/// The uniform block, flag bits and shared constants, generated from `params.rs`.
+pub const INTERFACE: &str = include_str!("../../../shaders/shared/interface.wgsl");
 /// The `footprint` pass.
 pub const FOOTPRINT: &str = include_str!("../../../shaders/footprint.wgsl");
 /// The `blur_vertical` / `blur_horizontal` passes.
@@ -69,18 +73,67 @@ fn substitute(src: &str, from: &str, to: &str) -> String {
     src.replace(from, to)
 }
 
-/// The full source of a pass: common code + the pass with variants resolved.
+/// Every WGSL file by its path under `shaders/`: the passes, then the shared files.
+pub fn files() -> [(&'static str, &'static str); 12] {
+    [
+        ("composite.wgsl", COMPOSITE),
+        ("footprint.wgsl", FOOTPRINT),
+        ("ggx_blur.wgsl", GGX_BLUR),
+        ("hole_fill.wgsl", HOLE_FILL),
+        ("probe.wgsl", PROBE),
+        ("ssrt.wgsl", SSRT),
+        ("tail.wgsl", TAIL),
+        ("shared/common.wgsl", COMMON),
+        ("shared/interface.wgsl", INTERFACE),
+        ("shared/lut.wgsl", LUT_SHARED),
+        ("shared/kernel.wgsl", KERNEL_SHARED),
+        ("shared/probe.wgsl", PROBE_SHARED),
+    ]
+}
+
+/// The shared file `shared/<name>.wgsl`, for `// #import` lines.
+fn shared_file(path: &str) -> Option<&'static str> {
+    Some(match path {
+        "shared/common.wgsl" => COMMON,
+        "shared/interface.wgsl" => INTERFACE,
+        "shared/lut.wgsl" => LUT_SHARED,
+        "shared/kernel.wgsl" => KERNEL_SHARED,
+        "shared/probe.wgsl" => PROBE_SHARED,
+        _ => return None,
+    })
+}
+
+/// The `// #import` paths of a file, in order.
+pub fn imports(src: &str) -> Vec<&str> {
+    src.lines().filter_map(|l| l.trim().strip_prefix("// #import ")).map(str::trim).collect()
+}
+
+/// `src` after the shared files it imports (recursively, each once), into `out`.
+fn append_with_imports(src: &str, seen: &mut Vec<String>, out: &mut String) {
+    for path in imports(src) {
+        let Some(file) = shared_file(path) else {
+            panic!("shader imports `{path}`, which is not a shared file");
+        };
+        if !seen.iter().any(|p| p == path) {
+            seen.push(path.to_string());
+            append_with_imports(file, seen, out);
+        }
+    }
+    out.push_str(src);
+    out.push('\n');
+}
+
+/// The full source of a pass: its imports, then the pass with variants resolved.
 pub fn source(pass: &str, storage: StorageFormat, layers: bool) -> String {
     let resolved = resolve_layers(pass, layers);
-    let body = if pass == GGX_BLUR || pass == TAIL {
+    let body = if resolved.contains("{{STORAGE_FORMAT}}") {
         substitute(&resolved, "{{STORAGE_FORMAT}}", storage.wgsl())
     } else {
         resolved
     };
-    let lut = if pass == SSRT || pass == COMPOSITE { LUT_SHARED } else { "" };
-    let probe = if pass == SSRT || pass == PROBE { PROBE_SHARED } else { "" };
-    let kernel = if pass == GGX_BLUR || pass == TAIL { KERNEL_SHARED } else { "" };
-    format!("{COMMON}\n{lut}\n{probe}\n{kernel}\n{body}")
+    let mut out = String::new();
+    append_with_imports(&body, &mut Vec::new(), &mut out);
+    out
 }
 
 /// The blur passes with f16 accumulators (`Precision::F16Arithmetic`): `enable f16;`

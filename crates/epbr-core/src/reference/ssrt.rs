@@ -86,20 +86,25 @@ pub struct ProbeLookup<'a> {
     pub frame: ProbeFrame,
     /// The distance-impostor march.
     pub march: MarchParams,
-    /// Box mips and prefiltered levels; `None` when `probe.prefilter_levels` = 1.
+    /// Box mips and prefiltered levels; `None` without [`Plan::probe_fill`].
     pub pyramid: Option<ProbePyramid>,
+    /// Hits are re-shaded for the ray's view from the probe ([`Plan::reshade_hits`]).
+    pub reshade: bool,
 }
 
 impl<'a> ProbeLookup<'a> {
-    /// The lookup for the scene's probe (`None` without one). Builds the pyramid
-    /// (`probe_downsample`, `prefilter_probe`, `irradiance_probe`) when prefiltering is on.
+    /// The lookup for the scene's probe (`None` without one) as a radiance trace of the
+    /// scene reads it, whether or not its mirror is given ([`ProbeLookup::for_plan`]).
     pub fn new(scene: &'a Scene, settings: &Settings) -> Option<Self> {
-        Self::with_pyramid(scene, settings, true)
+        let traced = SceneFeatures { mirror_given: false, ..SceneFeatures::of_scene(scene) };
+        Self::for_plan(scene, settings, &Plan::new(traced, settings))
     }
 
-    /// As [`ProbeLookup::new`]; `pyramid` = false skips the pyramid (a trace for travel
-    /// distances only reads the distance map).
-    pub fn with_pyramid(scene: &'a Scene, settings: &Settings, pyramid: bool) -> Option<Self> {
+    /// The lookup for the scene's probe as `plan` reads it: the pyramid
+    /// (`probe_downsample`, `prefilter_probe`, `irradiance_probe`) only with
+    /// [`Plan::probe_fill`] (a trace for travel distances only reads the distance map),
+    /// re-shaded hits with [`Plan::reshade_hits`].
+    pub fn for_plan(scene: &'a Scene, settings: &Settings, plan: &Plan) -> Option<Self> {
         let probe = scene.probe.as_ref()?;
         let p = &settings.probe;
         let march = MarchParams {
@@ -109,9 +114,8 @@ impl<'a> ProbeLookup<'a> {
             start_cos: probe.texel_angle().min(std::f32::consts::PI).cos(),
             thickness: settings.ssrt.thickness,
         };
-        let pyramid = (pyramid && p.prefilter_levels > 1)
-            .then(|| probe::build_pyramid(probe, p.prefilter_levels, p.prefilter_samples));
-        Some(Self { probe, frame: ProbeFrame::new(probe, &scene.camera), march, pyramid })
+        let pyramid = plan.probe_fill.then(|| probe::build_pyramid(probe, p.prefilter_levels, p.prefilter_samples));
+        Some(Self { probe, frame: ProbeFrame::new(probe, &scene.camera), march, pyramid, reshade: plan.reshade_hits })
     }
 
     /// The parallax march of a camera-space ray from surface point `p` (normal `n`, offset
@@ -149,8 +153,7 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
     let geometry = Geometry::of(scene);
     let hiz = settings.ssrt.hiz.then(|| build_hiz_from(scene, &geometry));
     let with_fill = probe.is_some_and(|p| p.pyramid.is_some());
-    // Hits are re-shaded from the probe unless SSRT traces a given radiance.exr.
-    let reshade = probe.filter(|_| settings.probe.reshade_hits && c.radiance.is_none());
+    let reshade = probe.filter(|p| p.reshade);
     let lut = SplitSumLut::cached(settings.lut);
     type Row = (Vec<Vec3>, Vec<f32>, Vec<f32>, Vec<u32>, Vec<Vec3>, Vec<Vec3>);
     let rows: Vec<Row> = (0..h)

@@ -293,9 +293,9 @@ pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, settings: 
 }
 
 /// cos = sin of the angle between a ring's taps, 2π/8.
-const RING_STEP: f32 = std::f32::consts::FRAC_1_SQRT_2;
+pub const RING_STEP: f32 = std::f32::consts::FRAC_1_SQRT_2;
 /// (cos, sin) of half that angle: odd rings are turned by it.
-const RING_HALF_STEP: (f32, f32) = (0.923_879_5, 0.382_683_43);
+pub const RING_HALF_STEP: (f32, f32) = (0.923_879_5, 0.382_683_43);
 
 /// One level of the tail's pyramid as its taps read it (`tail.wgsl`'s `level_size`,
 /// `read_cell`, `read_bilinear`): level 0 is the full-resolution layer and its geometry.

@@ -1,0 +1,119 @@
+//! What a frame is: its size and camera, the caller's input and output textures, the
+//! precision of the compositor's own layers.
+
+use crate::shaders::StorageFormat;
+use epbr_core::plan::SceneFeatures;
+
+/// Precision of intermediate layers (blurred mirror and background).
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize)]
+pub enum Precision {
+    /// 32-bit float intermediates. Default.
+    #[default]
+    F32,
+    /// 16-bit float intermediates: half the memory traffic of the blur passes; values are
+    /// clamped to 65504 (f16's largest finite) before each store, so HDR input saturates
+    /// instead of overflowing; relative rounding error 2⁻¹¹ per pass.
+    F16,
+    /// As [`Precision::F16`], and the separable blur passes also accumulate in f16 (WGSL `f16`,
+    /// device feature `SHADER_F16`; [`Compositor::with_precision`] returns
+    /// [`GpuError::MissingFeature`] without it). Profile weights are normalized to sum to
+    /// ½ so the sums cannot overflow; each tap adds up to 2⁻¹¹ relative rounding. The
+    /// exact 2D kernel keeps f32 accumulators (f16 sums over its (2R+1)² taps lose 1e-2).
+    F16Arithmetic,
+}
+
+impl Precision {
+    /// The intermediate precision of a settings preset.
+    pub fn of_preset(preset: epbr_core::settings::Preset) -> Self {
+        if preset.f16_layers() {
+            Precision::F16
+        } else {
+            Precision::F32
+        }
+    }
+
+    pub(crate) fn storage(self) -> StorageFormat {
+        match self {
+            Precision::F32 => StorageFormat::Rgba32Float,
+            Precision::F16 | Precision::F16Arithmetic => StorageFormat::Rgba16Float,
+        }
+    }
+    pub(crate) fn texture_format(self) -> wgpu::TextureFormat {
+        match self {
+            Precision::F32 => wgpu::TextureFormat::Rgba32Float,
+            Precision::F16 | Precision::F16Arithmetic => wgpu::TextureFormat::Rgba16Float,
+        }
+    }
+}
+
+/// What the compositor needs to know of a frame besides its textures.
+#[derive(Clone, Copy, Debug)]
+pub struct Frame {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Vertical field of view, radians.
+    pub fov_y: f32,
+    /// Farthest surface distance in the frame (an engine passes its scene extent): scales
+    /// SSRT rays and the fallback travel distance.
+    pub max_depth: f32,
+    /// What the scene contains: selects the passes (see [`epbr_core::plan`]).
+    pub features: SceneFeatures,
+    /// Camera-to-world transform (column 3 = position): places the radiance probe of
+    /// [`Compositor::set_probe`] relative to the camera.
+    pub camera_to_world: glam::Mat4,
+}
+
+impl Frame {
+    /// Focal length in pixels, as [`epbr_core::Camera::focal_px`].
+    pub fn focal_px(&self) -> f32 {
+        epbr_core::camera::focal_length_px(self.height as usize, self.fov_y)
+    }
+}
+
+/// The caller's input textures.
+#[derive(Clone, Copy)]
+pub struct FrameInputs<'a> {
+    /// Albedo A (rgb).
+    pub albedo: &'a wgpu::TextureView,
+    /// Unit camera-space normal (xyz); zero where nothing was hit.
+    pub normal: &'a wgpu::TextureView,
+    /// Euclidean distance (r); 0 where nothing was hit.
+    pub depth: &'a wgpu::TextureView,
+    /// (roughness, metallic, transparency, coverage): the alpha is read only when
+    /// `features.coverage_given` (the fraction of the pixel its surface covers).
+    pub material: &'a wgpu::TextureView,
+    /// Diffuse irradiance E (rgb).
+    pub irradiance: &'a wgpu::TextureView,
+    /// Mirror reflectance A_mr (rgb); `None` → traced (needs `features.mirror_given = false`).
+    pub mirror: Option<&'a wgpu::TextureView>,
+    /// Background radiance A_bg (rgb).
+    pub background: Option<&'a wgpu::TextureView>,
+    /// (mirror distance, background distance, _, _); which are valid is told by
+    /// `features.mirror_distance_given` / `background_distance_given`.
+    pub distances: Option<&'a wgpu::TextureView>,
+    /// Radiance image to trace over.
+    pub radiance: Option<&'a wgpu::TextureView>,
+    /// Emitted radiance (rgb), added to the image and to what SSRT traces.
+    pub emission: Option<&'a wgpu::TextureView>,
+}
+
+/// The caller's output textures (`Rgba32Float`, `STORAGE_BINDING`).
+#[derive(Clone, Copy)]
+pub struct FrameOutputs<'a> {
+    /// The composited image.
+    pub image: &'a wgpu::TextureView,
+    /// Diffuse, specular and transmission layers, when wanted.
+    pub layers: Option<[&'a wgpu::TextureView; 3]>,
+}
+
+/// GPU time of one pass of the last frame.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct PassTiming {
+    /// Pass name (the shader entry point).
+    pub pass: &'static str,
+    /// Milliseconds between the pass's begin and end timestamps.
+    pub ms: f64,
+}

@@ -1,0 +1,100 @@
+//! `shaders/ggx_blur.wgsl`: the blur's core, the separable pair (`blur_vertical`,
+//! `blur_horizontal`) or the exact 2D kernel (`blur_exact_2d`), over the mirror layer
+//! (bilateral) or the background layer.
+
+use super::{flag, hole_fill, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Uniforms};
+use crate::error::Result;
+use crate::frame::Precision;
+use crate::resources::view;
+use crate::shaders::{self, StorageFormat};
+use epbr_core::plan::Pass;
+
+/// Which blur entry point.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(crate) enum Direction {
+    Vertical,
+    Horizontal,
+    Exact2d,
+}
+
+/// A blur pipeline: `bilateral` for the mirror layer (depth/normal weights, coverage edges,
+/// hole fill), else the background layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(crate) struct Key {
+    direction: Direction,
+    bilateral: bool,
+    edges_missing: bool,
+    hole_fill: bool,
+    storage: StorageFormat,
+    f16_accumulator: bool,
+}
+
+impl Key {
+    pub fn describe(self) -> PassDesc {
+        let Key { direction, bilateral, edges_missing, hole_fill, storage, f16_accumulator } = self;
+        let (entry, pass) = match (direction, bilateral) {
+            (Direction::Vertical, true) => ("blur_vertical", Pass::BlurMirrorVertical),
+            (Direction::Horizontal, true) => ("blur_horizontal", Pass::BlurMirrorHorizontal),
+            (Direction::Exact2d, true) => ("blur_exact_2d", Pass::BlurMirrorExact2d),
+            (Direction::Vertical, false) => ("blur_vertical", Pass::BlurBackgroundVertical),
+            (Direction::Horizontal, false) => ("blur_horizontal", Pass::BlurBackgroundHorizontal),
+            (Direction::Exact2d, false) => ("blur_exact_2d", Pass::BlurBackgroundExact2d),
+        };
+        PassDesc {
+            entry,
+            pass: Some(pass),
+            module: Module { storage, f16_accumulator, ..Module::f32(shaders::GGX_BLUR) },
+            constants: vec![
+                ("STORE_MAX", store_max(storage)),
+                ("BILATERAL", flag(bilateral)),
+                // Vertical runs first: see epbr_core::reference::convolve.
+                ("FIRST_PASS", flag(direction != Direction::Horizontal)),
+                ("EDGES_MISSING", flag(edges_missing)),
+                ("HOLE_FILL", flag(hole_fill)),
+                ("F16_ACCUMULATOR", flag(f16_accumulator)),
+            ],
+        }
+    }
+}
+
+/// One blur pass of the mirror (`bilateral`: depth/normal weights, coverage edges and,
+/// with `fill`, hole fill) or of the background layer, `src` → `dst`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn record(
+    rec: &mut Recorder,
+    encoder: &mut wgpu::CommandEncoder,
+    fp: &FramePass,
+    direction: Direction,
+    bilateral: bool,
+    fill: Option<&hole_fill::Textures>,
+    src: &wgpu::TextureView,
+    dst: &wgpu::TextureView,
+) -> Result<()> {
+    let fv = fp.fv;
+    // Only the mirror blur fills holes (the background has no bilateral weights).
+    let fill = fill.filter(|_| bilateral).map(|f| (view(&f.fill), view(&f.fill_position)));
+    let hole_fill = fill.is_some();
+    let (fill_view, fill_position_view) = fill.as_ref().map_or((&fv.dummy, &fv.dummy), |(a, b)| (a, b));
+    let r = [
+        ("src_tex", src),
+        ("ellipse_tex", if bilateral { &fv.ellipse_mirror } else { &fv.ellipse_background }),
+        ("depth_tex", fp.inputs.depth),
+        ("normal_tex", fp.inputs.normal),
+        ("dst", dst),
+        ("fill_tex", fill_view),
+        ("fill_position_tex", fill_position_view),
+        ("irradiance_tex", fp.inputs.irradiance),
+        ("material_tex", fp.inputs.material),
+    ];
+    let key = Key {
+        direction,
+        bilateral,
+        edges_missing: fp.edges_missing(bilateral),
+        hole_fill,
+        storage: fp.precision.storage(),
+        // f16 sums over (2R+1)² taps lose ~1e-2 (measured p99.9 8.8e-3 at R = 16): the
+        // exact kernel keeps f32 accumulators in every precision.
+        f16_accumulator: fp.precision == Precision::F16Arithmetic && direction != Direction::Exact2d,
+    };
+    rec.record(encoder, PipelineKey::Blur(key), Uniforms::Frame, &r, fp.size)
+}

@@ -1,0 +1,394 @@
+//! The GPU passes, one module per shader (`shaders/<shader>.wgsl`), each owning its
+//! pipeline keys, the textures only it uses and its record functions. This module holds
+//! what they share: the pipeline key table, the recorder that builds pipelines on first use
+//! and dispatches them, and what every pass of one frame reads.
+
+pub(crate) mod composite;
+pub(crate) mod footprint;
+pub(crate) mod ggx_blur;
+pub(crate) mod hole_fill;
+pub(crate) mod probe;
+pub(crate) mod ssrt;
+pub(crate) mod tail;
+
+use crate::error::{GpuError, Result};
+use crate::frame::{FrameInputs, Precision};
+use crate::reflect;
+use crate::resources::FrameViews;
+use crate::shaders::{self, StorageFormat};
+use epbr_core::plan::Pass;
+use epbr_core::Settings;
+use std::collections::HashMap;
+
+/// The most dispatches a frame times (two timestamps each).
+pub(crate) const MAX_PASSES: u32 = 64;
+
+/// One pipeline specialization: which pass module, with its variant switches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(crate) enum PipelineKey {
+    Ssrt(ssrt::Key),
+    Footprint,
+    HoleFill(hole_fill::Key),
+    Blur(ggx_blur::Key),
+    Tail(tail::Key),
+    Composite(composite::Key),
+    Probe(probe::Key),
+}
+
+/// The shader module a pipeline is built from: a pass file with its variants resolved.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Module {
+    /// The pass's WGSL (`shaders::*`).
+    pub pass: &'static str,
+    /// Storage format of the layers it writes.
+    pub storage: StorageFormat,
+    /// Keep the `// #if LAYERS` blocks.
+    pub layers: bool,
+    /// f16 accumulators (`Precision::F16Arithmetic`).
+    pub f16_accumulator: bool,
+}
+
+impl Module {
+    /// A pass with f32 storage and no layer outputs.
+    pub fn f32(pass: &'static str) -> Self {
+        Self { pass, storage: StorageFormat::Rgba32Float, layers: false, f16_accumulator: false }
+    }
+
+    /// The full WGSL source.
+    pub fn source(self) -> String {
+        if self.f16_accumulator {
+            shaders::source_f16_accumulator(self.pass, self.storage)
+        } else {
+            shaders::source(self.pass, self.storage, self.layers)
+        }
+    }
+}
+
+/// What a pipeline key stands for: the one table the passes fill in.
+pub(crate) struct PassDesc {
+    /// The WGSL entry point: also the dispatch's name and the timestamp's.
+    pub entry: &'static str,
+    /// The plan step this dispatch belongs to (`None`: the probe's import, recorded by
+    /// `set_probe` and not planned per frame).
+    pub pass: Option<Pass>,
+    /// The shader module.
+    pub module: Module,
+    /// The WGSL override values of this specialization.
+    pub constants: Vec<(&'static str, f64)>,
+}
+
+impl PipelineKey {
+    /// The pass module's description of this key.
+    pub fn describe(self) -> PassDesc {
+        match self {
+            PipelineKey::Ssrt(k) => k.describe(),
+            PipelineKey::Footprint => footprint::describe(),
+            PipelineKey::HoleFill(k) => k.describe(),
+            PipelineKey::Blur(k) => k.describe(),
+            PipelineKey::Tail(k) => k.describe(),
+            PipelineKey::Composite(k) => k.describe(),
+            PipelineKey::Probe(k) => k.describe(),
+        }
+    }
+}
+
+/// A WGSL boolean override value.
+pub(crate) fn flag(v: bool) -> f64 {
+    f64::from(u8::from(v))
+}
+
+/// The largest value a pass stores into a layer of `storage` (WGSL override `STORE_MAX`):
+/// f16's largest finite for f16 layers, else f32's (no clamp, as the CPU reference).
+pub(crate) fn store_max(storage: StorageFormat) -> f64 {
+    match storage {
+        StorageFormat::Rgba16Float => 65504.0,
+        StorageFormat::Rgba32Float => f64::from(f32::MAX),
+    }
+}
+
+/// A built pipeline with the bind-group layout reflected from its entry point.
+struct Built {
+    pipeline: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+    bindings: reflect::EntryBindings,
+}
+
+/// Which uniform block a pass reads.
+#[derive(Clone, Copy)]
+pub(crate) enum Uniforms {
+    /// The frame's parameters.
+    Frame,
+    /// The probe's (`set_probe`).
+    Probe,
+}
+
+/// The GPU work size of a pass (one invocation per texel of a `width × height` target).
+#[derive(Clone, Copy)]
+pub(crate) struct Size(pub u32, pub u32);
+
+/// Per-pass GPU timestamps.
+pub(crate) struct Timestamps {
+    pub query_set: wgpu::QuerySet,
+    pub resolve: wgpu::Buffer,
+    pub readback: wgpu::Buffer,
+    pub period_ns: f32,
+}
+
+impl Timestamps {
+    /// Query slots for [`MAX_PASSES`] passes, where the device has `TIMESTAMP_QUERY`.
+    pub fn new(device: &wgpu::Device, queue: &wgpu::Queue) -> Option<Self> {
+        device.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| {
+            let count = MAX_PASSES * 2;
+            let buffer = |label, usage| {
+                device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(label),
+                    size: count as u64 * 8,
+                    usage,
+                    mapped_at_creation: false,
+                })
+            };
+            Timestamps {
+                query_set: device.create_query_set(&wgpu::QuerySetDescriptor {
+                    label: Some("epbr pass timestamps"),
+                    ty: wgpu::QueryType::Timestamp,
+                    count,
+                }),
+                resolve: buffer(
+                    "epbr timestamp resolve",
+                    wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                ),
+                readback: buffer(
+                    "epbr timestamp readback",
+                    wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                ),
+                period_ns: queue.get_timestamp_period(),
+            }
+        })
+    }
+}
+
+/// Builds pipelines on first use and records dispatches, keeping the list of what it
+/// dispatched (names, plan steps) and, where the device has them, timestamps.
+pub(crate) struct Recorder {
+    device: wgpu::Device,
+    pipelines: HashMap<PipelineKey, Built>,
+    /// The frame's uniform block.
+    pub params: wgpu::Buffer,
+    /// The probe's uniform block.
+    pub probe_params: wgpu::Buffer,
+    nearest: wgpu::Sampler,
+    /// `None` while the probe is recorded (`set_probe` passes are not timed: `encode`
+    /// reuses the query slots).
+    pub timestamps: Option<Timestamps>,
+    /// Entry points dispatched since the last `clear`.
+    pub dispatched: Vec<&'static str>,
+    /// Their plan steps.
+    pub dispatched_passes: Vec<Option<Pass>>,
+    /// Record only this many dispatches a frame (`Compositor::set_dispatch_limit`).
+    pub dispatch_limit: Option<usize>,
+}
+
+impl Recorder {
+    /// A recorder with no pipelines built yet.
+    pub fn new(device: &wgpu::Device, queue: &wgpu::Queue, params_size: u64) -> Self {
+        let uniform = |label| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: params_size,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        };
+        Self {
+            device: device.clone(),
+            pipelines: HashMap::new(),
+            params: uniform("epbr params"),
+            probe_params: uniform("epbr probe params"),
+            nearest: device.create_sampler(&wgpu::SamplerDescriptor {
+                label: Some("epbr probe cube sampler"),
+                ..Default::default()
+            }),
+            timestamps: Timestamps::new(device, queue),
+            dispatched: Vec::new(),
+            dispatched_passes: Vec::new(),
+            dispatch_limit: None,
+        }
+    }
+
+    /// Number of pipelines built so far.
+    pub fn pipelines_built(&self) -> usize {
+        self.pipelines.len()
+    }
+
+    /// Forget what was dispatched (a new frame or probe).
+    pub fn clear(&mut self) {
+        self.dispatched.clear();
+        self.dispatched_passes.clear();
+    }
+
+    /// The pipeline of `key`, built on first use with the bind-group layout that naga
+    /// reflects from its entry point.
+    fn pipeline(&mut self, key: PipelineKey, desc: &PassDesc) -> Result<&Built> {
+        if !self.pipelines.contains_key(&key) {
+            let (src, entry) = (desc.module.source(), desc.entry);
+            let bindings = reflect::entry_point_bindings(&src, entry)?;
+            let entries: Vec<_> = bindings.used.iter().map(reflect::Binding::layout_entry).collect();
+            let layout = self
+                .device
+                .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(entry), entries: &entries });
+            let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(entry),
+                source: wgpu::ShaderSource::Wgsl(src.into()),
+            });
+            let pipeline_layout = self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(entry),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
+            let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&pipeline_layout),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &desc.constants,
+                    ..Default::default()
+                },
+                cache: None,
+            });
+            self.pipelines.insert(key, Built { pipeline, layout, bindings });
+        }
+        Ok(&self.pipelines[&key])
+    }
+
+    /// Record one pass: the pipeline of `key`, its bindings by WGSL name (uniform blocks
+    /// and samplers are bound implicitly), one invocation per texel of `size`. A name the
+    /// module does not declare, or a binding the entry point uses and `resources` lacks,
+    /// is an error (a defect of the pass table, caught by the dispatch tests).
+    pub fn record(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        key: PipelineKey,
+        uniforms: Uniforms,
+        resources: &[(&str, &wgpu::TextureView)],
+        Size(w, h): Size,
+    ) -> Result<()> {
+        if self.dispatch_limit.is_some_and(|limit| self.dispatched.len() >= limit) {
+            return Ok(());
+        }
+        let desc = key.describe();
+        let entry = desc.entry;
+        self.pipeline(key, &desc)?;
+        let built = &self.pipelines[&key];
+        if let Some((name, _)) = resources.iter().find(|(n, _)| !built.bindings.declared.iter().any(|d| d == n)) {
+            return Err(GpuError::Shader(format!("{entry}: the module declares no binding `{name}`")));
+        }
+        let buffer = match uniforms {
+            Uniforms::Frame => &self.params,
+            Uniforms::Probe => &self.probe_params,
+        };
+        let mut entries = Vec::with_capacity(built.bindings.used.len());
+        for b in &built.bindings.used {
+            let resource = match b.kind {
+                reflect::BindingKind::Uniform { .. } => buffer.as_entire_binding(),
+                reflect::BindingKind::Sampler => wgpu::BindingResource::Sampler(&self.nearest),
+                reflect::BindingKind::Texture { .. } | reflect::BindingKind::StorageTexture { .. } => {
+                    match resources.iter().find(|(n, _)| *n == b.name) {
+                        Some((_, v)) => wgpu::BindingResource::TextureView(v),
+                        None => return Err(GpuError::Shader(format!("{entry}: nothing bound to `{}`", b.name))),
+                    }
+                }
+            };
+            entries.push(wgpu::BindGroupEntry { binding: b.binding, resource });
+        }
+        let group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(entry),
+            layout: &built.layout,
+            entries: &entries,
+        });
+        let index = self.dispatched.len() as u32;
+        let timestamp_writes =
+            self.timestamps.as_ref().filter(|_| index < MAX_PASSES).map(|t| wgpu::ComputePassTimestampWrites {
+                query_set: &t.query_set,
+                beginning_of_pass_write_index: Some(2 * index),
+                end_of_pass_write_index: Some(2 * index + 1),
+            });
+        let mut pass =
+            encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(entry), timestamp_writes });
+        pass.set_pipeline(&built.pipeline);
+        pass.set_bind_group(0, &group, &[]);
+        pass.dispatch_workgroups(w.div_ceil(8), h.div_ceil(8), 1);
+        drop(pass);
+        self.dispatched.push(entry);
+        self.dispatched_passes.push(desc.pass);
+        Ok(())
+    }
+}
+
+/// Where the mirror layer that the next pass reads is.
+#[derive(Clone)]
+pub(crate) enum MirrorAt {
+    /// The caller's `mirror` texture.
+    Input,
+    /// The traced mirror.
+    Traced,
+    /// The mirror gathered for the next bounce.
+    BounceNext(wgpu::TextureView),
+    /// The blurred mirror.
+    Blurred,
+    /// The blurred mirror with its tail.
+    Tail(wgpu::TextureView),
+}
+
+/// Where the background layer that the next pass reads is.
+#[derive(Clone, Copy, PartialEq)]
+pub(crate) enum BackgroundAt {
+    /// Unblurred: the given background, else the radiance, else the environment.
+    Source,
+    /// Blurred into `FrameViews::background[k]`.
+    Blurred(usize),
+}
+
+/// What every pass of one frame reads.
+pub(crate) struct FramePass<'a> {
+    pub inputs: &'a FrameInputs<'a>,
+    pub fv: &'a FrameViews,
+    pub size: Size,
+    pub flags: u32,
+    pub settings: &'a Settings,
+    pub precision: Precision,
+    /// The split-sum table.
+    pub lut: wgpu::TextureView,
+    /// Burley's diffuse table.
+    pub burley: wgpu::TextureView,
+}
+
+impl<'a> FramePass<'a> {
+    /// The mirror layer at `at`.
+    pub fn mirror<'b>(&'b self, at: &'b MirrorAt) -> &'b wgpu::TextureView {
+        match at {
+            MirrorAt::Input => self.inputs.mirror.unwrap_or(&self.fv.dummy),
+            MirrorAt::Traced => &self.fv.traced,
+            MirrorAt::BounceNext(v) | MirrorAt::Tail(v) => v,
+            MirrorAt::Blurred => &self.fv.mirror_blurred,
+        }
+    }
+
+    /// The background layer at `at`.
+    pub fn background(&self, at: BackgroundAt) -> &'a wgpu::TextureView {
+        match at {
+            BackgroundAt::Source => self
+                .inputs
+                .background
+                .or(self.inputs.radiance)
+                .or(self.fv.environment.as_ref())
+                .unwrap_or(&self.fv.dummy),
+            BackgroundAt::Blurred(k) => &self.fv.background[k],
+        }
+    }
+
+    /// Only the mirror layer counts off-image taps as missing coverage (as the reference).
+    pub fn edges_missing(&self, bilateral: bool) -> bool {
+        bilateral && self.settings.coverage_edges
+    }
+}

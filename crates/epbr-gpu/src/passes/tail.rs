@@ -1,0 +1,115 @@
+//! `shaders/tail.wgsl`: the lobe's tail beyond the blur's core, gathered from a
+//! multi-scale pyramid (`tail_pull_base`, `tail_pull`, `blur_tail`).
+
+use super::{flag, hole_fill, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Uniforms};
+use crate::error::Result;
+use crate::frame::Precision;
+use crate::resources::{float_texture, pyramid_chains, view};
+use crate::shaders::{self, StorageFormat};
+use epbr_core::plan::Pass;
+use epbr_core::settings::{KernelMode, TailReads};
+use epbr_core::Settings;
+
+/// The pipelines of `tail.wgsl`; `bilateral`: the mirror layer (depth/normal weights),
+/// else the background.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(crate) enum Key {
+    TailPullBase { bilateral: bool },
+    TailPull { bilateral: bool },
+    BlurTail { bilateral: bool, bilinear: bool, exact: bool, edges_missing: bool, storage: StorageFormat },
+}
+
+impl Key {
+    pub fn describe(self) -> PassDesc {
+        let pull = |bilateral| if bilateral { Pass::TailPull } else { Pass::TailPullBackground };
+        match self {
+            Key::TailPullBase { bilateral } | Key::TailPull { bilateral } => PassDesc {
+                entry: if matches!(self, Key::TailPullBase { .. }) { "tail_pull_base" } else { "tail_pull" },
+                pass: Some(pull(bilateral)),
+                module: Module::f32(shaders::TAIL),
+                constants: vec![("BILATERAL", flag(bilateral))],
+            },
+            Key::BlurTail { bilateral, bilinear, exact, edges_missing, storage } => PassDesc {
+                entry: "blur_tail",
+                pass: Some(if bilateral { Pass::BlurMirrorTail } else { Pass::BlurBackgroundTail }),
+                module: Module { storage, ..Module::f32(shaders::TAIL) },
+                constants: vec![
+                    ("STORE_MAX", store_max(storage)),
+                    ("BILATERAL", flag(bilateral)),
+                    ("BILINEAR", flag(bilinear)),
+                    ("EXACT_CORE", flag(exact)),
+                    ("EDGES_MISSING", flag(edges_missing)),
+                ],
+            },
+        }
+    }
+}
+
+/// The tail's pyramid (colour, position, normal; mip m = level m + 1) and the mirror
+/// layer with its tail.
+#[derive(Clone)]
+pub(crate) struct Textures {
+    pub chains: [wgpu::Texture; 3],
+    pub output: wgpu::Texture,
+}
+
+impl Textures {
+    pub fn new(device: &wgpu::Device, width: u32, height: u32, settings: &Settings, precision: Precision) -> Self {
+        let levels = epbr_core::reference::tail::tail_levels(width as usize, height as usize, settings) as u32;
+        Self {
+            chains: pyramid_chains(device, "tail", width, height, levels),
+            output: float_texture(device, "epbr mirror with its tail", width, height, precision.texture_format()),
+        }
+    }
+}
+
+/// `Pass::TailPull` (`bilateral`: the mirror layer and the geometry) or
+/// `Pass::TailPullBackground`: the tail's pyramid of `layer`, one dispatch per level.
+pub(crate) fn record_tail_pull(
+    rec: &mut Recorder,
+    encoder: &mut wgpu::CommandEncoder,
+    fp: &FramePass,
+    tail: &Textures,
+    bilateral: bool,
+    layer: &wgpu::TextureView,
+) -> Result<()> {
+    let base = PipelineKey::Tail(Key::TailPullBase { bilateral });
+    let level = PipelineKey::Tail(Key::TailPull { bilateral });
+    hole_fill::record_pull(rec, encoder, fp, &tail.chains, ("src_tex", layer), base, level)
+}
+
+/// `Pass::BlurMirrorTail` (`bilateral`) or `Pass::BlurBackgroundTail`: the core
+/// (`core`) combined with the tail gathered from the pyramid of `src`, into `dst`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn record_blur_tail(
+    rec: &mut Recorder,
+    encoder: &mut wgpu::CommandEncoder,
+    fp: &FramePass,
+    tail: &Textures,
+    bilateral: bool,
+    src: &wgpu::TextureView,
+    core: &wgpu::TextureView,
+    dst: &wgpu::TextureView,
+) -> Result<()> {
+    let [pc, pp, pn] = tail.chains.each_ref().map(view);
+    let ellipse = if bilateral { &fp.fv.ellipse_mirror } else { &fp.fv.ellipse_background };
+    let r = [
+        ("src_tex", src),
+        ("depth_tex", fp.inputs.depth),
+        ("normal_tex", fp.inputs.normal),
+        ("pyramid_color", &pc),
+        ("pyramid_position", &pp),
+        ("pyramid_normal", &pn),
+        ("core_tex", core),
+        ("ellipse_tex", ellipse),
+        ("dst", dst),
+    ];
+    let key = Key::BlurTail {
+        bilateral,
+        bilinear: fp.settings.tail_reads == TailReads::Bilinear,
+        exact: fp.settings.kernel_mode == KernelMode::Exact2d,
+        edges_missing: fp.edges_missing(bilateral),
+        storage: fp.precision.storage(),
+    };
+    rec.record(encoder, PipelineKey::Tail(key), Uniforms::Frame, &r, fp.size)
+}
