@@ -412,19 +412,13 @@ fn extremes_matrix_is_finite_on_gpu() {
     let mut dist = vec![0.0f32; 8 * 4];
     dist[7] = f32::NAN;
     dist[9] = 1e9;
-    let hostile = epbr_core::reference::probe::Probe::new(8, 4, rad, Some(dist), Vec3::ZERO, glam::Mat3::IDENTITY).0;
+    let hostile = epbr_core::probe::Probe::new(8, 4, rad, Some(dist), Vec3::ZERO, glam::Mat3::IDENTITY).0;
     let mut traced = scene.clone().with_probe(hostile);
     traced.channels.mirror = None;
     traced.channels.mirror_distance = None;
-    let one = epbr_core::reference::probe::Probe::new(
-        1,
-        1,
-        vec![Vec3::splat(1e30)],
-        Some(vec![0.0]),
-        Vec3::ZERO,
-        glam::Mat3::IDENTITY,
-    )
-    .0;
+    let one =
+        epbr_core::probe::Probe::new(1, 1, vec![Vec3::splat(1e30)], Some(vec![0.0]), Vec3::ZERO, glam::Mat3::IDENTITY)
+            .0;
     let traced_1x1 = traced.clone().with_probe(one);
     let mut scenes = vec![("given", &scene); runs.len()];
     runs.push((Precision::F32, Settings::default()));
@@ -762,7 +756,8 @@ fn unusable_textures_are_typed_errors() {
 /// (`probe_import_cube`) against its CPU twin.
 #[test]
 fn probe_passes_match_reference() {
-    use epbr_core::reference::probe::{build_pyramid, cube_texel_dir, probe_import_cube};
+    use epbr_core::probe::cube_texel_dir;
+    use epbr_core::reference::probe::{build_pyramid, probe_import_cube};
     use wgpu::util::DeviceExt;
     let Some(ctx) = context() else { return };
     let mut settings = Settings::default();

@@ -152,9 +152,18 @@ fn layouts_are_reflected_from_every_entry_point() {
     assert!(epbr_gpu::reflect::entry_point_bindings(&ssrt, "no_such_pass").is_err());
 }
 
-/// Each `reference/<shader>.rs` holds the CPU twins of `shaders/<shader>.wgsl`'s entry
-/// points in the shader's order (entry points without a twin of their own, such as
-/// `build_hiz_level`, whose levels `build_hiz` builds, are skipped).
+/// Entry points without a same-named CPU twin, and where the CPU does their work.
+const TWIN_EXEMPTIONS: &[(&str, &str)] = &[
+    ("build_hiz_level", "ssrt: one level of the pyramid reference::build_hiz builds whole"),
+    ("trace_mirror_hiz", "ssrt: reference::trace_mirror with ssrt.hiz (one function, two pipelines)"),
+    ("fill_pull_base", "hole_fill: level 1 of reference::fill_pull"),
+    ("tail_pull_base", "tail: level 1 of reference::tail_pull"),
+    ("probe_import", "probe: epbr_core::probe::Probe::new (the sanitizing import)"),
+];
+
+/// Each `reference/<shader>.rs` holds a CPU twin of every entry point of
+/// `shaders/<shader>.wgsl`, same name, in the shader's order, or the entry point is a
+/// listed exemption (which must name an entry point without a twin).
 #[test]
 fn reference_twins_follow_the_shaders_order() {
     let pairs = [
@@ -166,15 +175,26 @@ fn reference_twins_follow_the_shaders_order() {
         ("probe", epbr_gpu::shaders::PROBE, include_str!("../crates/epbr-core/src/reference/probe.rs")),
         ("tail", epbr_gpu::shaders::TAIL, include_str!("../crates/epbr-core/src/reference/tail.rs")),
     ];
+    assert_eq!(pairs.len(), epbr_gpu::shaders::files().iter().filter(|(f, _)| !f.starts_with("shared/")).count());
+    let mut exempted = Vec::new();
     for (name, wgsl, rust) in pairs {
         let entries: Vec<&str> = wgsl
             .split("@compute")
             .skip(1)
             .filter_map(|s| s.split("fn ").nth(1).and_then(|f| f.split('(').next()))
             .collect();
+        assert!(!entries.is_empty(), "{name}.wgsl has no entry point");
         let position = |f: &str| rust.find(&format!("\npub fn {f}("));
-        let twins: Vec<(&str, usize)> = entries.iter().filter_map(|e| position(e).map(|p| (*e, p))).collect();
-        assert!(!twins.is_empty(), "{name}: no CPU twin of {entries:?}");
+        let mut twins = Vec::new();
+        for e in &entries {
+            let exemption = TWIN_EXEMPTIONS.iter().find(|(x, _)| x == e);
+            match (position(e), exemption) {
+                (Some(p), None) => twins.push((*e, p)),
+                (None, Some(_)) => exempted.push(*e),
+                (Some(_), Some(_)) => panic!("{name}: {e} has a twin and an exemption"),
+                (None, None) => panic!("{name}: entry point {e} has no `pub fn {e}` in reference/{name}.rs"),
+            }
+        }
         for w in twins.windows(2) {
             assert!(
                 w[0].1 < w[1].1,
@@ -183,5 +203,8 @@ fn reference_twins_follow_the_shaders_order() {
                 w[1].0
             );
         }
+    }
+    for (e, _) in TWIN_EXEMPTIONS {
+        assert!(exempted.contains(e), "exemption {e} names no entry point without a twin");
     }
 }

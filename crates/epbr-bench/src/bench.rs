@@ -330,7 +330,7 @@ fn exact_reference() -> Settings {
     // The exact 2D core out to 64 px (3c), the rest of the lobe from the deepest pyramid.
     s.taps = 64;
     s.tail_levels = 16;
-    s.tail_rings = epbr_core::reference::tail::TAIL_MAX_RINGS as u32;
+    s.tail_rings = epbr_core::pyramid::TAIL_MAX_RINGS as u32;
     s
 }
 

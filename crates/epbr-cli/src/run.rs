@@ -310,7 +310,7 @@ fn composite_one(
         // does not show.
         let mut plain = loaded.scene.clone();
         plain.probe = None;
-        loaded.scene.probe = epbr_core::reference::probe::sky_probe(&plain, Some(env));
+        loaded.scene.probe = epbr_core::scene::sky_probe(&plain, Some(env));
     }
     let (w, h) = (loaded.scene.channels.width, loaded.scene.channels.height);
     if !edits.is_empty() {

@@ -140,10 +140,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 no_probe.clone(),
                 s,
             ));
-            if let Some(p) = epbr_core::reference::probe::sky_probe(&no_probe, None) {
+            if let Some(p) = epbr_core::scene::sky_probe(&no_probe, None) {
                 variants.push(("traced, probe from sky pixels (default)".into(), no_probe.clone().with_probe(p), base));
             }
-            if let Some(p) = epbr_core::reference::probe::sky_probe(&no_probe, Some(sky)) {
+            if let Some(p) = epbr_core::scene::sky_probe(&no_probe, Some(sky)) {
                 variants.push(("traced, sky pixels + constant".into(), no_probe.with_probe(p), base));
             }
         }

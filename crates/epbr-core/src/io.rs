@@ -615,7 +615,7 @@ impl ChannelSource for FolderSource {
             }
             origins.push(ChannelOrigin { channel: "environment", origin, defaulted: false });
             scene = scene.with_probe(probe);
-        } else if let Some(probe) = crate::reference::probe::sky_probe(&scene, None) {
+        } else if let Some(probe) = crate::scene::sky_probe(&scene, None) {
             // No probe: the frame's own sky is a partial probe at infinity.
             let origin = format!(
                 "no environment.exr: {}x{} probe at infinity from the {} sky pixels' {} (the rest extrapolated)",
@@ -651,7 +651,7 @@ fn identity3() -> [[f32; 3]; 3] {
 pub fn read_probe(
     dir: &Path,
     options: &LoadOptions,
-) -> Result<Option<(crate::reference::probe::Probe, crate::reference::probe::ProbeSanitized, String)>> {
+) -> Result<Option<(crate::probe::Probe, crate::probe::ProbeSanitized, String)>> {
     let exr_path = dir.join("environment.exr");
     if !exr_path.is_file() {
         return Ok(None);
@@ -705,8 +705,7 @@ pub fn read_probe(
         None => format!("{} (at infinity: no environment_distance.exr)", exr_path.display()),
     };
     let position = Vec3::from_array(j.position);
-    let (probe, report) =
-        crate::reference::probe::Probe::new(raw.width, raw.height, radiance, distance, position, to_world);
+    let (probe, report) = crate::probe::Probe::new(raw.width, raw.height, radiance, distance, position, to_world);
     Ok(Some((probe, report, origin)))
 }
 
@@ -854,7 +853,7 @@ pub fn write_multilayer_exr(
 
 /// Write a radiance probe into a folder as `environment.exr`, `environment.json` and,
 /// with a distance map, `environment_distance.exr` (+∞ written as the 1e9 convention).
-pub fn write_probe(dir: &Path, probe: &crate::reference::probe::Probe) -> Result<()> {
+pub fn write_probe(dir: &Path, probe: &crate::probe::Probe) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
     let (w, h) = (probe.radiance.width, probe.radiance.height);
     write_rgb_exr(&dir.join("environment.exr"), w, h, &probe.radiance.texels, false)?;

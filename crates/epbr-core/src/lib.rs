@@ -14,6 +14,7 @@ pub mod error;
 #[cfg(feature = "io")]
 pub mod io;
 pub mod lut;
+pub mod sanitize;
 pub mod scene;
 
 pub use camera::Camera;
@@ -23,6 +24,8 @@ pub mod kernel;
 #[cfg(feature = "io")]
 pub mod metrics;
 pub mod plan;
+pub mod probe;
+pub mod pyramid;
 pub mod reference;
 pub mod settings;
 

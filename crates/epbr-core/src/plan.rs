@@ -83,6 +83,17 @@ impl SceneFeatures {
         f
     }
 
+    /// The settings a scene with these features is composited with: an irradiance that
+    /// already holds the material's diffuse response (`irradiance_shaded`) gets no diffuse
+    /// model on top (Lambert's factor 1), whatever `diffuse` says.
+    pub fn settings(&self, settings: &Settings) -> Settings {
+        let mut s = *settings;
+        if self.irradiance_shaded {
+            s.diffuse = crate::bsdf::DiffuseModel::Lambert;
+        }
+        s
+    }
+
     /// Derive the features of a scene: its channels and its probe.
     pub fn of_scene(scene: &crate::Scene) -> Self {
         let mut f = Self::from_channels(&scene.channels);

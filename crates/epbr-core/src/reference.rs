@@ -16,10 +16,11 @@ use crate::bsdf::{clamp_cos, f0_from_metallic, mirror_direction, DiffuseModel, D
 use crate::kernel::{self, radius_px, weight_1d, weight_2d, Ellipse, Footprint};
 use crate::lut::{LutEntry, SplitSumLut};
 use crate::plan::{Pass, Plan, SceneFeatures};
+use crate::probe::{MarchParams, Probe, ProbeFrame, ProbePyramid};
 use crate::scene::Scene;
 use crate::settings::{CoverageFill, KernelMode, MissFallback, Settings, SsrtSettings};
 use glam::{Vec2, Vec3, Vec4};
-use probe::{probe_march, MarchParams, Probe, ProbeFrame, ProbePyramid};
+use probe::probe_march;
 use rayon::prelude::*;
 
 pub mod composite;
@@ -126,7 +127,7 @@ pub struct Output {
 pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Output> {
     settings.validate()?;
     let features = SceneFeatures::of_scene(scene);
-    let settings = &settings.for_features(&features);
+    let settings = &features.settings(settings);
     let c = &scene.channels;
     let lut = SplitSumLut::cached(settings.lut);
     let plan = Plan::new(features, settings);

@@ -5,14 +5,10 @@
 
 use crate::camera::{Camera, DepthKind, NormalSpace};
 use crate::error::Result;
-use glam::Vec3;
-
-/// Largest radiance kept: +Inf and values above become 1e30 (finite in f32 even after
-/// the kernel's weighted sums and the composite's three terms).
-pub const RADIANCE_MAX: f32 = 1e30;
-
-/// Distances at or above this mean "escaped": the renderer's 1e9 convention.
-pub const DISTANCE_ESCAPE: f32 = 1e9;
+use crate::probe::{equirect_uv, Probe};
+pub use crate::sanitize::{sanitize_distance, sanitize_radiance, sanitize_unit, DISTANCE_ESCAPE, RADIANCE_MAX};
+use glam::{Mat3, Vec3};
+use std::f32::consts::PI;
 
 /// All channels of one frame, at image resolution, row-major from the top row.
 ///
@@ -71,39 +67,6 @@ impl SanitizeReport {
     /// Total non-finite values replaced.
     pub fn total_non_finite(&self) -> u64 {
         self.non_finite.iter().map(|(_, n)| n).sum()
-    }
-}
-
-/// Sanitize a factor in [0,1]: NaN → 0, ±Inf → clamp (+Inf → 1, −Inf → 0).
-#[inline]
-pub fn sanitize_unit(x: f32) -> f32 {
-    if x.is_nan() {
-        0.0
-    } else {
-        x.clamp(0.0, 1.0)
-    }
-}
-
-/// Sanitize radiance: NaN and −Inf → 0, negatives → 0, +Inf and > 1e30 → 1e30.
-#[inline]
-pub fn sanitize_radiance(x: f32) -> f32 {
-    if x.is_nan() {
-        0.0
-    } else {
-        x.clamp(0.0, RADIANCE_MAX)
-    }
-}
-
-/// Sanitize a distance: NaN → 0 (contact: no blur, the conservative choice), negatives →
-/// 0, ≥ 1e9 or +Inf → +Inf (escaped).
-#[inline]
-pub fn sanitize_distance(x: f32) -> f32 {
-    if x.is_nan() || x <= 0.0 {
-        0.0
-    } else if x >= DISTANCE_ESCAPE {
-        f32::INFINITY
-    } else {
-        x
     }
 }
 
@@ -264,7 +227,7 @@ pub struct Scene {
     /// The channels.
     pub channels: Channels,
     /// The radiance probe for rays that leave the screen (`environment.*`), if any.
-    pub probe: Option<crate::reference::probe::Probe>,
+    pub probe: Option<Probe>,
 }
 
 impl Scene {
@@ -275,7 +238,7 @@ impl Scene {
     }
 
     /// The same scene with a radiance probe.
-    pub fn with_probe(mut self, probe: crate::reference::probe::Probe) -> Self {
+    pub fn with_probe(mut self, probe: Probe) -> Self {
         self.probe = Some(probe);
         self
     }
@@ -334,4 +297,80 @@ pub trait ChannelSource {
     fn describe(&self) -> String;
     /// Produce the normalized scene.
     fn load(&self, options: &LoadOptions) -> Result<LoadedScene>;
+}
+
+/// A partial probe at infinity built from the frame's own sky: every pixel that hits
+/// nothing shows the radiance arriving along its view ray from infinitely far away
+/// (`background`, else `radiance`, at that pixel), which is exactly what a probe at the
+/// camera holds in that direction. The pixels are averaged into an equirect of
+/// 2π·f/2 × π·f/2 texels (two screen pixels a texel, at most 2048 wide), in world axes,
+/// at the camera position. Directions the frame does not show take `fill` when given (an
+/// `--environment` colour), else a pull-push extrapolation of the sky that is shown (each
+/// empty texel takes the coverage-weighted mean of the finest 2ᵏ×2ᵏ block around it that
+/// holds sky). `None` without sky pixels or without a radiance for them.
+pub fn sky_probe(scene: &Scene, fill: Option<Vec3>) -> Option<Probe> {
+    let c = &scene.channels;
+    let source = c.background.as_ref().or(c.radiance.as_ref())?;
+    let cam = &scene.camera;
+    let width = ((PI * cam.focal_px()).round() as usize).clamp(16, 2048);
+    let height = (width / 2).max(8);
+    let rotation = Mat3::from_mat4(cam.camera_to_world);
+    let mut sum = vec![Vec3::ZERO; width * height];
+    let mut count = vec![0.0f32; width * height];
+    let mut any = false;
+    for j in 0..c.height {
+        for i in 0..c.width {
+            let idx = j * c.width + i;
+            if c.is_surface(idx) {
+                continue;
+            }
+            let d = rotation * cam.ray_dir(i as f32, j as f32);
+            let (u, v) = equirect_uv(d);
+            let x = ((u * width as f32).floor() as i64).rem_euclid(width as i64) as usize;
+            let y = ((v * height as f32).floor() as i64).clamp(0, height as i64 - 1) as usize;
+            sum[y * width + x] += source[idx];
+            count[y * width + x] += 1.0;
+            any = true;
+        }
+    }
+    if !any {
+        return None;
+    }
+    // Pull: coverage pyramid of (sum, count) over 2×2 blocks (u wraps, so widths stay even
+    // until the top); push: empty texels take their finest non-empty ancestor's mean.
+    let mut levels = vec![(width, height, sum.clone(), count.clone())];
+    while let Some((w, h, s, n)) = levels.last().filter(|(w, h, _, _)| *w > 1 || *h > 1) {
+        let (nw, nh) = ((w / 2).max(1), (h / 2).max(1));
+        let mut ns = vec![Vec3::ZERO; nw * nh];
+        let mut nn = vec![0.0f32; nw * nh];
+        for y in 0..*h {
+            for x in 0..*w {
+                let k = (y / 2).min(nh - 1) * nw + (x / 2).min(nw - 1);
+                ns[k] += s[y * w + x];
+                nn[k] += n[y * w + x];
+            }
+        }
+        levels.push((nw, nh, ns, nn));
+    }
+    let texels = (0..width * height)
+        .map(|k| {
+            if count[k] > 0.0 {
+                return sum[k] / count[k];
+            }
+            if let Some(f) = fill {
+                return f;
+            }
+            let (mut x, mut y) = (k % width, k / width);
+            for (w, h, s, n) in &levels[1..] {
+                x = (x / 2).min(w - 1);
+                y = (y / 2).min(h - 1);
+                if n[y * w + x] > 0.0 {
+                    return s[y * w + x] / n[y * w + x];
+                }
+            }
+            Vec3::ZERO
+        })
+        .collect();
+    let position = cam.camera_to_world.w_axis.truncate();
+    Some(Probe::new(width, height, texels, None, position, Mat3::IDENTITY).0)
 }

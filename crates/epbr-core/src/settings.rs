@@ -378,24 +378,13 @@ impl Settings {
         }
     }
 
-    /// The settings a scene with `features` is composited with: an irradiance that already
-    /// holds the material's diffuse response (`irradiance_shaded`) gets no diffuse model on
-    /// top (Lambert's factor 1), whatever `diffuse` says.
-    pub fn for_features(&self, features: &crate::plan::SceneFeatures) -> Self {
-        let mut s = *self;
-        if features.irradiance_shaded {
-            s.diffuse = DiffuseModel::Lambert;
-        }
-        s
-    }
-
     /// Check ranges; the error names the setting.
     pub fn validate(&self) -> crate::Result<()> {
         let bad = |what: &str| Err(crate::Error::InvalidSetting(what.to_string()));
         if self.tail_levels > 16 {
             return bad("tail_levels must be in 0..=16");
         }
-        if !(1..=crate::reference::tail::TAIL_MAX_RINGS as u32).contains(&self.tail_rings) {
+        if !(1..=crate::pyramid::TAIL_MAX_RINGS as u32).contains(&self.tail_rings) {
             return bad("tail_rings must be in 1..=24");
         }
         if !(1..=256).contains(&self.taps) {

@@ -149,8 +149,8 @@ pub fn scene(width: usize, height: usize) -> Scene {
 /// The procedural environment as a radiance probe at the synthetic camera (the origin):
 /// `width`×`height` equirect, each texel sampled at its centre, with the distance to the
 /// ground plane y = −1 (+∞ above the horizon).
-pub fn probe(width: usize, height: usize) -> crate::reference::probe::Probe {
-    use crate::reference::probe::{equirect_dir, Probe};
+pub fn probe(width: usize, height: usize) -> crate::probe::Probe {
+    use crate::probe::{equirect_dir, Probe};
     let mut radiance = Vec::with_capacity(width * height);
     let mut distance = Vec::with_capacity(width * height);
     for j in 0..height {

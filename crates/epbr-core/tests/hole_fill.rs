@@ -159,10 +159,10 @@ fn pull_push_stays_finite_on_hdr_and_degenerate_input() {
 
 #[test]
 fn pyramid_depth_stops_at_the_largest_kernel_reach() {
-    use epbr_core::reference::fill_levels;
+    use epbr_core::pyramid::fill_levels;
     let s = Settings::default(); // max_radius_px = 64: cells up to 128 px
-    assert_eq!(fill_levels(3840, 2160, &s), 7);
-    assert_eq!(fill_levels(32, 24, &s), 5, "32 px padded: 5 levels to 1×1");
-    assert_eq!(fill_levels(1, 1, &s), 1);
-    assert_eq!(fill_levels(3840, 2160, &Settings { max_radius_px: 8.0, ..s }), 4);
+    assert_eq!(fill_levels(3840, 2160, s.max_radius_px), 7);
+    assert_eq!(fill_levels(32, 24, s.max_radius_px), 5, "32 px padded: 5 levels to 1×1");
+    assert_eq!(fill_levels(1, 1, s.max_radius_px), 1);
+    assert_eq!(fill_levels(3840, 2160, 8.0), 4);
 }

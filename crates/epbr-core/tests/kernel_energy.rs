@@ -143,7 +143,8 @@ fn the_energy_complete_kernel_integrates_the_emitter() {
 #[test]
 fn the_tail_has_bounded_rings_and_all_the_mass() {
     use epbr_core::kernel::Ellipse;
-    use epbr_core::reference::tail::{core_mass, tail_taps, TAIL_TAPS};
+    use epbr_core::pyramid::TAIL_TAPS;
+    use epbr_core::reference::tail::{core_mass, tail_taps};
     let reach = (3840.0f32 * 3840.0 + 2160.0 * 2160.0).sqrt();
     let mut taps = Vec::new();
     for rings in [1, 4, 8, 24] {

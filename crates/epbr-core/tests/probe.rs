@@ -4,10 +4,10 @@
 
 use epbr_core::io::{read_rgb_exr, FolderSource};
 use epbr_core::plan::{Pass, Plan, SceneFeatures};
-use epbr_core::reference::probe::{
-    build_pyramid, equirect_dir, equirect_uv, probe_march, sky_probe, MarchParams, Probe, ProbeFrame,
-};
+use epbr_core::probe::{equirect_dir, equirect_uv, MarchParams, Probe, ProbeFrame};
+use epbr_core::reference::probe::{build_pyramid, probe_march};
 use epbr_core::reference::{composite_scene, MissSource, NO_HIT};
+use epbr_core::scene::sky_probe;
 use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
 use glam::{Mat3, Vec3};
 use std::path::Path;
@@ -166,7 +166,7 @@ fn prefiltering_preserves_a_constant_probe_and_widens_with_roughness() {
     texels[16 * 64 + 32] = Vec3::splat(1000.0);
     let spot = Probe::new(64, 32, texels, None, Vec3::ZERO, Mat3::IDENTITY).0;
     let pyr = build_pyramid(&spot, 6, 256);
-    let spread = |img: &epbr_core::reference::probe::ProbeImage| {
+    let spread = |img: &epbr_core::probe::ProbeImage| {
         let peak = img.texels.iter().map(|t| t.x).fold(0.0, f32::max);
         img.texels.iter().filter(|t| t.x > 0.1 * peak).count() as f32 / img.texels.len() as f32
     };
@@ -400,8 +400,7 @@ fn thin_probe_surfaces_are_hit_only_from_the_front() {
         let mut d = vec![f32::INFINITY; w * h];
         for j in 0..h {
             for i in 0..w {
-                let dir =
-                    epbr_core::reference::probe::equirect_dir((i as f32 + 0.5) / w as f32, (j as f32 + 0.5) / h as f32);
+                let dir = epbr_core::probe::equirect_dir((i as f32 + 0.5) / w as f32, (j as f32 + 0.5) / h as f32);
                 if dir.dot(Vec3::X) > 10f32.to_radians().cos() {
                     d[j * w + i] = signed;
                 }
@@ -428,7 +427,7 @@ fn thin_probe_surfaces_are_hit_only_from_the_front() {
     let passed = probe_march(&thin, &m, p, r);
     assert!(passed.distance.is_infinite(), "thin: {}", passed.distance);
     // Negative distances survive sanitizing and writing; -∞ and -1e9 escape.
-    assert_eq!(epbr_core::reference::probe::sanitize_probe_distance(-3.0), -3.0);
-    assert_eq!(epbr_core::reference::probe::sanitize_probe_distance(-2e9), f32::INFINITY);
-    assert_eq!(epbr_core::reference::probe::sanitize_probe_distance(f32::NAN), 0.0);
+    assert_eq!(epbr_core::probe::sanitize_probe_distance(-3.0), -3.0);
+    assert_eq!(epbr_core::probe::sanitize_probe_distance(-2e9), f32::INFINITY);
+    assert_eq!(epbr_core::probe::sanitize_probe_distance(f32::NAN), 0.0);
 }

@@ -90,7 +90,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let cube_texels: Vec<[f32; 4]> = (0..6)
         .flat_map(|f| (0..face * face).map(move |k| (f, k)))
         .map(|(f, k)| {
-            let d = epbr_core::reference::probe::cube_texel_dir(f, k % face, k / face, face);
+            let d = epbr_core::probe::cube_texel_dir(f, k % face, k / face, face);
             let v = env.radiance.sample(d);
             [v.x, v.y, v.z, 1.0]
         })

@@ -353,14 +353,10 @@ impl Compositor {
             .as_ref()
             .filter(|p| f.probe_given && plan.reads_probe && (plan.trace_radiance || p.has_distance));
         let flags = self.frame_flags(plan, inputs, probe);
-        let settings = self.settings.for_features(f);
+        let settings = f.settings(&self.settings);
         let mut p = GpuParams::new(&settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
         if let Some(pr) = probe {
-            let pf = epbr_core::reference::probe::ProbeFrame::from_transforms(
-                frame.camera_to_world,
-                pr.position,
-                pr.to_world,
-            );
+            let pf = epbr_core::probe::ProbeFrame::from_transforms(frame.camera_to_world, pr.position, pr.to_world);
             p = p.with_probe(&pf, pr.max_distance, pr.start_cos);
             p.probe_levels = pr.prefiltered.mip_level_count();
         }

@@ -207,7 +207,7 @@ impl GpuScene {
                 textures.push(("distances", upload(ctx, "distances", w, h, &d)));
             }
         }
-        let probe_limit = |p: &epbr_core::reference::probe::Probe| {
+        let probe_limit = |p: &epbr_core::probe::Probe| {
             let (pw, ph) = (p.radiance.width as u32, p.radiance.height as u32);
             match pw.max(ph) {
                 v if v > limit => {

@@ -152,23 +152,19 @@ pub enum SharedConstant {
 /// The constants the shaders share with the CPU reference, defined in `epbr_core`:
 /// (name, value, where the Rust one lives).
 pub fn shared_constants() -> Vec<(&'static str, SharedConstant, &'static str)> {
-    use epbr_core::reference::tail;
+    use epbr_core::pyramid as tail;
     use SharedConstant::{Vec2, F32, U32};
     vec![
         ("ALPHA_MIN", F32(epbr_core::bsdf::ALPHA_MIN), "epbr_core::bsdf::ALPHA_MIN"),
         ("COS_MIN", F32(epbr_core::bsdf::COS_MIN), "epbr_core::bsdf::COS_MIN"),
         ("DIELECTRIC_F0", F32(epbr_core::bsdf::DIELECTRIC_F0), "epbr_core::bsdf::DIELECTRIC_F0"),
-        ("DISTANCE_ESCAPE", F32(epbr_core::scene::DISTANCE_ESCAPE), "epbr_core::scene::DISTANCE_ESCAPE"),
+        ("DISTANCE_ESCAPE", F32(epbr_core::sanitize::DISTANCE_ESCAPE), "epbr_core::sanitize::DISTANCE_ESCAPE"),
         ("GAUSSIAN_KAPPA", F32(epbr_core::kernel::GAUSSIAN_KAPPA), "epbr_core::kernel::GAUSSIAN_KAPPA"),
-        ("TAIL_TAPS", U32(tail::TAIL_TAPS as u32), "epbr_core::reference::tail::TAIL_TAPS"),
-        ("TAIL_MAX_RINGS", U32(tail::TAIL_MAX_RINGS as u32), "epbr_core::reference::tail::TAIL_MAX_RINGS"),
-        ("TAIL_LAST_MASS", F32(tail::TAIL_LAST_MASS), "epbr_core::reference::tail::TAIL_LAST_MASS"),
-        ("RING_STEP", F32(tail::RING_STEP), "epbr_core::reference::tail::RING_STEP"),
-        (
-            "RING_HALF_STEP",
-            Vec2(tail::RING_HALF_STEP.0, tail::RING_HALF_STEP.1),
-            "epbr_core::reference::tail::RING_HALF_STEP",
-        ),
+        ("TAIL_TAPS", U32(tail::TAIL_TAPS as u32), "epbr_core::pyramid::TAIL_TAPS"),
+        ("TAIL_MAX_RINGS", U32(tail::TAIL_MAX_RINGS as u32), "epbr_core::pyramid::TAIL_MAX_RINGS"),
+        ("TAIL_LAST_MASS", F32(tail::TAIL_LAST_MASS), "epbr_core::pyramid::TAIL_LAST_MASS"),
+        ("RING_STEP", F32(tail::RING_STEP), "epbr_core::pyramid::RING_STEP"),
+        ("RING_HALF_STEP", Vec2(tail::RING_HALF_STEP.0, tail::RING_HALF_STEP.1), "epbr_core::pyramid::RING_HALF_STEP"),
     ]
 }
 
@@ -278,12 +274,7 @@ impl GpuParams {
 
     /// Set the probe's frame and march limits (from [`epbr_core::reference::ProbeLookup`]'s
     /// parts, or an engine's own probe).
-    pub fn with_probe(
-        mut self,
-        frame: &epbr_core::reference::probe::ProbeFrame,
-        max_distance: f32,
-        start_cos: f32,
-    ) -> Self {
+    pub fn with_probe(mut self, frame: &epbr_core::probe::ProbeFrame, max_distance: f32, start_cos: f32) -> Self {
         let m = frame.rotation;
         self.probe_x = m.x_axis.extend(0.0).to_array();
         self.probe_y = m.y_axis.extend(0.0).to_array();

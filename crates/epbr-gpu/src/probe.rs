@@ -111,8 +111,7 @@ impl Compositor {
     ) -> Result<()> {
         let mip_count = 32 - w.max(h).leading_zeros();
         let levels =
-            epbr_core::reference::probe::probe_levels(w as usize, h as usize, self.settings.probe.prefilter_levels)
-                as u32;
+            epbr_core::pyramid::probe_levels(w as usize, h as usize, self.settings.probe.prefilter_levels) as u32;
         let chain = |label: &str, format, mips, usage| {
             self.device.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
@@ -148,7 +147,7 @@ impl Compositor {
         let p = GpuParams::new(&self.settings, w, h, 1.0, 0.0, flags, self.lut.settings.size);
         self.queue.write_buffer(&self.recorder.probe_params, 0, bytemuck::bytes_of(&p));
         self.recorder.clear();
-        let irradiance_mip = (epbr_core::reference::probe::IRRADIANCE_MIP as u32).min(mip_count - 1);
+        let irradiance_mip = (epbr_core::probe::IRRADIANCE_MIP as u32).min(mip_count - 1);
         let (iw, ih) = ((w >> irradiance_mip).max(1), (h >> irradiance_mip).max(1));
         let irradiance = self.device.create_texture(&wgpu::TextureDescriptor {
             label: Some("epbr probe irradiance"),

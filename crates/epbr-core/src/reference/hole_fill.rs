@@ -2,6 +2,7 @@
 //! `fill_pull` build the farther-surface pyramid, `fill_push` reads it).
 
 use super::*;
+use crate::pyramid::fill_levels;
 
 /// One level of the farther-surface pyramid of [`fill_pull`].
 #[derive(Clone, Debug)]
@@ -35,16 +36,6 @@ pub struct HoleFillImage {
     pub color: Vec<Vec4>,
     /// Its camera-space position at this pixel.
     pub position: Vec<Vec3>,
-}
-
-/// Number of pyramid levels above the image: log₂ of the padded extent, at most
-/// ⌈log₂ max_radius_px⌉ + 1, at least 1. A fill at pixel q is only gathered by pixels
-/// within a kernel radius of q, so the hidden surface's visible part lies within
-/// `max_radius_px` of it: cells of twice that size bring in nothing a blur can use.
-pub fn fill_levels(width: usize, height: usize, settings: &Settings) -> usize {
-    let p = width.max(height).max(1).next_power_of_two();
-    let reach = settings.max_radius_px.max(1.0).log2().ceil() as usize + 1;
-    (p.trailing_zeros() as usize).min(reach).max(1)
 }
 
 /// Merge up to four children (colour with coverage, position, normal) into one cell:
@@ -81,7 +72,7 @@ fn merge(children: &[(Vec4, Vec3, Vec3)], settings: &Settings) -> (Vec4, Vec3, V
 pub fn fill_pull(scene: &Scene, geometry: &Geometry, mirror: &[Vec3], settings: &Settings) -> FillPyramid {
     let c = &scene.channels;
     let (w, h) = (c.width, c.height);
-    let levels = fill_levels(w, h, settings);
+    let levels = fill_levels(w, h, settings.max_radius_px);
     let (pw, ph) = (w.max(1).next_power_of_two(), h.max(1).next_power_of_two());
     let mut out: Vec<FillLevel> = Vec::with_capacity(levels);
     for l in 1..=levels {

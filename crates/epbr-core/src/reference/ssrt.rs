@@ -120,7 +120,7 @@ impl<'a> ProbeLookup<'a> {
 
     /// The parallax march of a camera-space ray from surface point `p` (normal `n`, offset
     /// off the surface as every traced ray is) along `r`.
-    pub fn march_from(&self, p: Vec3, n: Vec3, r: Vec3) -> probe::ProbeHit {
+    pub fn march_from(&self, p: Vec3, n: Vec3, r: Vec3) -> crate::probe::ProbeHit {
         probe_march(self.probe, &self.march, self.frame.point(ray_origin(p, n)), self.frame.rotation * r)
     }
 }

@@ -37,15 +37,8 @@
 
 use super::*;
 use crate::kernel::GAUSSIAN_KAPPA;
+use crate::pyramid::{tail_levels, RING_HALF_STEP, RING_STEP, TAIL_LAST_MASS, TAIL_MAX_RINGS, TAIL_TAPS};
 use crate::settings::{KernelShape, TailReads};
-
-/// Taps per ring of the tail.
-pub const TAIL_TAPS: usize = 8;
-/// Most rings of the tail (a lobe reaching 2¹² core radii is beyond any frame).
-pub const TAIL_MAX_RINGS: usize = 24;
-/// The ring whose remaining mass beyond it falls under this is the last (it takes that
-/// mass too): 1 % of the lobe, so rings stop at ρ ≈ 10 (GGX) however wide the footprint.
-pub const TAIL_LAST_MASS: f32 = 0.01;
 
 /// The multi-scale pyramid of one layer: `levels[ℓ − 1]` is level ℓ ≥ 1, of
 /// `(width >> (ℓ − 1), height >> (ℓ − 1))` cells over the power-of-two padded frame
@@ -58,13 +51,6 @@ pub struct TailPyramid {
     pub height: usize,
     /// Levels 1, 2, …: (s·a·rgb, s·a), (s·x, s), (s·n, s) means per cell.
     pub levels: Vec<[Vec<Vec4>; 3]>,
-}
-
-/// Number of pyramid levels above full resolution for a frame: `settings.tail_levels`,
-/// at most until one cell covers the padded frame.
-pub fn tail_levels(width: usize, height: usize, settings: &Settings) -> usize {
-    let p = width.max(height).max(1).next_power_of_two();
-    (settings.tail_levels as usize).min((p.trailing_zeros() as usize).max(1))
 }
 
 /// Level 0 of the pyramid at pixel `idx`: (s·a·rgb, s·a), (s·x, s), (s·n, s).
@@ -89,7 +75,7 @@ fn level0(src: &[Vec4], geometry: Option<&Geometry>, scene: &Scene, idx: usize) 
 pub fn tail_pull(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec4], settings: &Settings) -> TailPyramid {
     let c = &scene.channels;
     let (w, h) = (c.width, c.height);
-    let levels = tail_levels(w, h, settings);
+    let levels = tail_levels(w, h, settings.tail_levels);
     let (pw, ph) = (w.max(1).next_power_of_two(), h.max(1).next_power_of_two());
     let mut out = TailPyramid { width: (pw / 2).max(1), height: (ph / 2).max(1), levels: Vec::new() };
     let mut below: Option<(usize, usize, [Vec<Vec4>; 3])> = None;
@@ -291,11 +277,6 @@ pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, settings: 
         lo = outer;
     }
 }
-
-/// cos = sin of the angle between a ring's taps, 2π/8.
-pub const RING_STEP: f32 = std::f32::consts::FRAC_1_SQRT_2;
-/// (cos, sin) of half that angle: odd rings are turned by it.
-pub const RING_HALF_STEP: (f32, f32) = (0.923_879_5, 0.382_683_43);
 
 /// One level of the tail's pyramid as its taps read it (`tail.wgsl`'s `level_size`,
 /// `read_cell`, `read_bilinear`): level 0 is the full-resolution layer and its geometry.

@@ -38,7 +38,7 @@ pub(crate) struct Textures {
 
 impl Textures {
     pub fn new(device: &wgpu::Device, width: u32, height: u32, settings: &Settings) -> Self {
-        let levels = epbr_core::reference::fill_levels(width as usize, height as usize, settings) as u32;
+        let levels = epbr_core::pyramid::fill_levels(width as usize, height as usize, settings.max_radius_px) as u32;
         let f32s = wgpu::TextureFormat::Rgba32Float;
         Self {
             chains: pyramid_chains(device, "fill", width, height, levels),

@@ -55,7 +55,7 @@ pub(crate) struct Textures {
 
 impl Textures {
     pub fn new(device: &wgpu::Device, width: u32, height: u32, settings: &Settings, precision: Precision) -> Self {
-        let levels = epbr_core::reference::tail::tail_levels(width as usize, height as usize, settings) as u32;
+        let levels = epbr_core::pyramid::tail_levels(width as usize, height as usize, settings.tail_levels) as u32;
         Self {
             chains: pyramid_chains(device, "tail", width, height, levels),
             output: float_texture(device, "epbr mirror with its tail", width, height, precision.texture_format()),
