@@ -18,7 +18,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let options = LoadOptions::default();
     let view_layer = blender_view_layer_of(&path, options.max_pixels)?.ok_or("not a Blender multi-layer EXR")?;
     let (w, h, combined) = read_layer_rgb(&path, &format!("{view_layer}.Combined"), options.max_pixels)?;
-    // `--no-tail`: the truncated kernel (tail_levels 0), for the README's comparison.
+    // `--no-tail`: the truncated kernel (tail_levels 0), for the comparison in docs/blender.md.
     let no_tail = std::env::args().nth(2).is_some_and(|a| a == "--no-tail");
     let settings =
         Settings { tail_levels: if no_tail { 0 } else { Settings::default().tail_levels }, ..Settings::default() };

@@ -582,7 +582,7 @@ impl ChannelSource for FolderSource {
         // Conventions are never guessed: renderers differ (Blender writes world-space
         // normals and planar z, others camera space and distance).
         if !camera_path.exists() {
-            const FIELDS: &str = "with fov_y_deg (vertical field of view, degrees), camera_to_world (row-major 4×4, column 3 = position, the camera looks down −Z with +Y up), normal_space (\"world\" or \"camera\") and depth (\"distance\" or \"z\"); see the README's \"Channel folders\"";
+            const FIELDS: &str = "with fov_y_deg (vertical field of view, degrees), camera_to_world (row-major 4×4, column 3 = position, the camera looks down −Z with +Y up), normal_space (\"world\" or \"camera\") and depth (\"distance\" or \"z\"); see docs/channels.md";
             let how = if options.camera.is_some() {
                 "the --camera file does not exist".to_string()
             } else if layers_found.is_some() {
