@@ -1,0 +1,168 @@
+//! Blender multilayer EXRs: Cycles' passes and the AOVs of `tools/blender/epbr_passes.py`
+//! mapped to channels.
+
+use super::*;
+
+/// The Cycles passes a Blender multi-layer EXR is read from (`<view layer>.<pass>.<channel>`),
+/// with the AOVs `tools/blender/epbr_passes.py` adds.
+pub const BLENDER_PASSES: &[&str] = &[
+    "Combined",
+    "Depth",
+    "Normal",
+    "DiffCol",
+    "DiffDir",
+    "DiffInd",
+    "Emit",
+    "Env",
+    "basecolor",
+    "roughness",
+    "metallic",
+    "transmission",
+];
+/// The passes a Blender file must have.
+pub(crate) const BLENDER_REQUIRED: &[&str] = &["basecolor", "Normal", "Depth", "roughness", "DiffDir", "DiffInd"];
+/// The view layer `epbr_passes.py` renders the background in (transmissive objects
+/// excluded): its Combined is A_bg, the radiance behind transparent surfaces.
+pub const BLENDER_BACKGROUND_LAYER: &str = "epbr_background";
+
+/// The view layer of a Blender multi-layer EXR that holds the ePBR passes: the one with
+/// the most of [`BLENDER_PASSES`] (other than the background layer), if any has DiffDir or
+/// basecolor.
+pub(crate) fn blender_view_layer(raw: &RawImage) -> Option<String> {
+    let mut counts: Vec<(String, usize)> = Vec::new();
+    for c in &raw.channels {
+        let Some((view_layer, pass)) = c.layer.rsplit_once('.') else { continue };
+        if view_layer == BLENDER_BACKGROUND_LAYER || !BLENDER_PASSES.contains(&pass) {
+            continue;
+        }
+        match counts.iter_mut().find(|(v, _)| v == view_layer) {
+            Some((_, n)) => *n += 1,
+            None => counts.push((view_layer.to_string(), 1)),
+        }
+    }
+    let has = |v: &str, pass: &str| raw.channels.iter().any(|c| c.layer == format!("{v}.{pass}"));
+    counts.sort_by_key(|c| std::cmp::Reverse(c.1));
+    counts.into_iter().map(|(v, _)| v).find(|v| has(v, "DiffDir") || has(v, "basecolor"))
+}
+
+/// Map a Blender multi-layer EXR: albedo = basecolor (AOV), irradiance = DiffDir + DiffInd
+/// (Cycles' diffuse is DiffCol × (DiffDir + DiffInd), and DiffCol = basecolor × (1 − M) ×
+/// (1 − T) for the Principled BSDF, so (1 − T)(1 − M)·A·E is Cycles' diffuse), normal =
+/// Normal, depth = Depth, roughness / metallic / transparency = the AOVs, emission = Emit,
+/// coverage = the basecolor AOV's alpha (the AOVs and Emit divided by it), background =
+/// the `epbr_background` layer's Combined, else Env where no pixel is transparent (and
+/// Env/(1 − coverage) where a pixel is partly covered). Combined of the main layer is the
+/// reference image and never an input.
+pub(crate) fn map_blender(
+    path: &Path,
+    raw: &RawImage,
+    view_layer: &str,
+    options: &LoadOptions,
+    origins: &mut Vec<ChannelOrigin>,
+    found: &mut Vec<(&'static str, PathBuf, Data)>,
+) -> Result<()> {
+    let pass = |layer: &str, pass: &str| -> Vec<&RawChannel> {
+        raw.channels.iter().filter(|c| c.layer == format!("{layer}.{pass}")).collect()
+    };
+    let missing: Vec<&str> = BLENDER_REQUIRED.iter().copied().filter(|p| pass(view_layer, p).is_empty()).collect();
+    if !missing.is_empty() {
+        let layers = raw.layer_names();
+        return Err(Error::ChannelLayout {
+            path: path.to_path_buf(),
+            message: format!(
+                "Blender view layer '{view_layer}' lacks {} (expected {}; optional metallic, transmission, Emit, Env; found layers {}): render it with tools/blender/epbr_passes.py, which enables the passes and adds the AOVs",
+                missing.join(", "),
+                BLENDER_REQUIRED.join(", "),
+                layers.join(", ")
+            ),
+        });
+    }
+    let mut push = |canon: &'static str, what: String, data: Data| -> Result<()> {
+        check_strict(path, canon, &data, options)?;
+        let what = if what.contains("view layer") { what } else { format!("view layer '{view_layer}', {what}") };
+        origins.push(ChannelOrigin {
+            channel: canon,
+            origin: format!("{} (Blender {what})", path.display()),
+            defaulted: false,
+        });
+        found.push((canon, path.to_path_buf(), data));
+        Ok(())
+    };
+    let mut note = None;
+    // The box filter averages AOVs and Emit with the empty part of a pixel (zero); the AOV
+    // alpha is the fraction covered. Divided out, the channels hold the surface's own
+    // values and the coverage mixes in what shows behind (DiffDir and DiffInd are ratios
+    // to DiffCol, so the coverage cancels in them already).
+    let basecolor = pass(view_layer, "basecolor");
+    let coverage: Option<Vec<f32>> = basecolor
+        .iter()
+        .find(|c| c.name.eq_ignore_ascii_case("A"))
+        .map(|a| a.values.iter().map(|x| x.clamp(0.0, 1.0)).collect());
+    let unpremultiply = |i: usize| coverage.as_ref().map_or(1.0, |c| if c[i] > 0.0 { 1.0 / c[i] } else { 1.0 });
+    let scalar = |p: &str, note: &mut Option<String>| -> Result<Vec<f32>> {
+        let v = pick_scalar(path, &pass(view_layer, p), note)?;
+        Ok(v.iter().enumerate().map(|(i, x)| x * unpremultiply(i)).collect())
+    };
+    let rgb = |p: &str, note: &mut Option<String>| -> Result<Vec<Vec3>> {
+        let v = pick_rgb(path, &pass(view_layer, p), note)?;
+        Ok(v.iter().enumerate().map(|(i, x)| *x * unpremultiply(i)).collect())
+    };
+    push("albedo", "basecolor AOV".into(), Data::Rgb(rgb("basecolor", &mut note)?))?;
+    push("normal", "Normal".into(), Data::Rgb(pick_rgb(path, &pass(view_layer, "Normal"), &mut note)?))?;
+    push("depth", "Depth".into(), Data::Scalar(pick_scalar(path, &pass(view_layer, "Depth"), &mut note)?))?;
+    push("roughness", "roughness AOV".into(), Data::Scalar(scalar("roughness", &mut note)?))?;
+    let direct = pick_rgb(path, &pass(view_layer, "DiffDir"), &mut note)?;
+    let indirect = pick_rgb(path, &pass(view_layer, "DiffInd"), &mut note)?;
+    let irradiance = direct.iter().zip(&indirect).map(|(d, i)| *d + *i).collect();
+    push("irradiance", "DiffDir + DiffInd".into(), Data::Rgb(irradiance))?;
+    let mut transparent = false;
+    for (canon, aov) in [("metallic", "metallic"), ("transparency", "transmission")] {
+        let chs = pass(view_layer, aov);
+        if !chs.is_empty() {
+            let v = scalar(aov, &mut note)?;
+            transparent |= canon == "transparency" && v.iter().any(|t| *t > 0.0);
+            push(canon, format!("{aov} AOV"), Data::Scalar(v))?;
+        }
+    }
+    let emit = pass(view_layer, "Emit");
+    if !emit.is_empty() {
+        push("emission", "Emit".into(), Data::Rgb(rgb("Emit", &mut note)?))?;
+    }
+    if let Some(c) = &coverage {
+        push("coverage", "basecolor AOV alpha".into(), Data::Scalar(c.clone()))?;
+    }
+    let background = pass(BLENDER_BACKGROUND_LAYER, "Combined");
+    let env = pass(view_layer, "Env");
+    // Env is the world's share of the pixel, (1 − coverage)·sky: where a pixel is partly
+    // covered, the sky behind it is Env/(1 − coverage).
+    let env_rgb = if env.is_empty() { None } else { Some(pick_rgb(path, &env, &mut note)?) };
+    let sky_behind = |bg: &mut [Vec3]| {
+        if let (Some(c), Some(e)) = (&coverage, &env_rgb) {
+            for i in 0..bg.len() {
+                if c[i] > 0.0 && c[i] < 1.0 {
+                    bg[i] = e[i] / (1.0 - c[i]);
+                }
+            }
+        }
+    };
+    if !background.is_empty() {
+        let what =
+            format!("view layer '{BLENDER_BACKGROUND_LAYER}', Combined: the scene without its transmissive objects");
+        let mut bg = pick_rgb(path, &background, &mut note)?;
+        sky_behind(&mut bg);
+        push("background", what, Data::Rgb(bg))?;
+    } else if let Some(e) = env_rgb.as_ref().filter(|_| !transparent) {
+        // Nothing is transparent: the background is read only where nothing (or not all)
+        // is hit, where the world Env shows.
+        let mut bg = e.clone();
+        sky_behind(&mut bg);
+        push("background", "Env: the world where nothing is hit".into(), Data::Rgb(bg))?;
+    }
+    Ok(())
+}
+
+/// The view layer of a Blender multi-layer EXR that holds the ePBR passes (see
+/// `tools/blender/epbr_passes.py`), `None` for other files.
+pub fn blender_view_layer_of(path: &Path, max_pixels: u64) -> Result<Option<String>> {
+    Ok(blender_view_layer(&read_exr(path, max_pixels)?))
+}
