@@ -2,33 +2,16 @@
 //! the distance-impostor march against analytic geometry, prefiltering invariants, the
 //! sky probe, light bounces, emission, the plan, and hostile probes.
 
-use epbr_core::io::{read_rgb_exr, FolderSource};
+#[path = "../../../tests/common/mod.rs"]
+mod common;
+
 use epbr_core::plan::{Pass, Plan, SceneFeatures};
 use epbr_core::probe::{equirect_dir, equirect_uv, MarchParams, Probe, ProbeFrame};
 use epbr_core::reference::probe::{build_pyramid, probe_march};
 use epbr_core::reference::{composite_scene, MissSource, NO_HIT};
 use epbr_core::scene::sky_probe;
-use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
+use epbr_core::{Scene, Settings};
 use glam::{Mat3, Vec3};
-use std::path::Path;
-
-/// A shared scene, or `None` with a message; with `EPBR_REQUIRE_SHARED=1` (CI) a missing
-/// `../shared` fails instead.
-fn shared(name: &str) -> Option<(Scene, Vec<Vec3>)> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenes").join(name);
-    if !dir.is_dir() {
-        assert!(
-            std::env::var("EPBR_REQUIRE_SHARED").map_or(true, |v| v != "1"),
-            "EPBR_REQUIRE_SHARED=1 but {} is missing",
-            dir.display()
-        );
-        eprintln!("{}: not present, skipped", dir.display());
-        return None;
-    }
-    let scene = FolderSource::new(&dir).load(&LoadOptions::default()).expect("load").scene;
-    let (_, _, beauty) = read_rgb_exr(&dir.join("beauty.exr"), 1 << 28).expect("beauty");
-    Some((scene, beauty))
-}
 
 fn march_params(probe: &Probe, steps: u32) -> MarchParams {
     MarchParams {
@@ -76,7 +59,7 @@ fn equirect_mapping_round_trips() {
 #[test]
 fn shared_probes_agree_with_the_camera() {
     for name in ["hall", "shopfront", "table"] {
-        let Some((scene, beauty)) = shared(name) else { continue };
+        let Some((scene, beauty)) = common::shared_scene_with_beauty(name) else { continue };
         let probe = scene.probe.as_ref().expect("environment.exr");
         let frame = ProbeFrame::new(probe, &scene.camera);
         let c = &scene.channels;

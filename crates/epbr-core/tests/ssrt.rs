@@ -2,13 +2,14 @@
 //! scenes: where SSRT reports an on-screen hit, its hit distance and radiance are
 //! compared with `mirror_distance.exr` and `mirror.exr`.
 
-use epbr_core::io::FolderSource;
+#[path = "../../../tests/common/mod.rs"]
+mod common;
+
 use epbr_core::lut::SplitSumLut;
 use epbr_core::metrics::luminance;
 use epbr_core::reference::{estimate_radiance, trace_mirror};
 use epbr_core::settings::SsrtSettings;
-use epbr_core::{ChannelSource, LoadOptions, Settings};
-use std::path::Path;
+use epbr_core::Settings;
 
 struct Report {
     hit_fraction: f64,
@@ -17,17 +18,7 @@ struct Report {
 }
 
 fn evaluate(name: &str, ssrt: SsrtSettings) -> Option<Report> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenes").join(name);
-    if !dir.is_dir() {
-        assert!(
-            std::env::var("EPBR_REQUIRE_SHARED").map_or(true, |v| v != "1"),
-            "EPBR_REQUIRE_SHARED=1 but {} is missing",
-            dir.display()
-        );
-        eprintln!("{}: not present, skipped", dir.display());
-        return None;
-    }
-    let scene = FolderSource::new(&dir).load(&LoadOptions::default()).expect("load").scene;
+    let scene = common::shared_scene(name)?;
     let c = &scene.channels;
     let settings = Settings { ssrt, ..Settings::default() };
     let lut = SplitSumLut::cached(settings.lut);

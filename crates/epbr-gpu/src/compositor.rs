@@ -337,6 +337,35 @@ impl Compositor {
         flags
     }
 
+    /// The installed probe, where the frame reads it (a distance-only trace reads only the
+    /// probe's distance map).
+    fn frame_probe(&self, frame: &Frame, plan: &Plan) -> Option<&ProbeTextures> {
+        let f = &frame.features;
+        self.probe.as_ref().filter(|p| f.probe_given && plan.reads_probe && (plan.trace_radiance || p.has_distance))
+    }
+
+    /// Write the frame's uniform block (settings, flags, the probe's frame); returns the
+    /// flags and the probe's views (mips, distance, prefiltered, irradiance, or unused
+    /// bindings).
+    fn write_params(&self, frame: &Frame, inputs: &FrameInputs, plan: &Plan) -> (u32, [wgpu::TextureView; 4]) {
+        let probe = self.frame_probe(frame, plan);
+        let flags = self.frame_flags(plan, inputs, probe);
+        let settings = frame.features.settings(&self.settings);
+        let (w, h) = (frame.width, frame.height);
+        let mut p = GpuParams::new(&settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
+        if let Some(pr) = probe {
+            let pf = epbr_core::probe::ProbeFrame::from_transforms(frame.camera_to_world, pr.position, pr.to_world);
+            p = p.with_probe(&pf, pr.max_distance, pr.start_cos);
+            p.probe_levels = pr.prefiltered.mip_level_count();
+        }
+        self.queue.write_buffer(&self.recorder.params, 0, bytemuck::bytes_of(&p));
+        let views = match probe {
+            Some(pr) => [view(&pr.mips), view(&pr.distance), view(&pr.prefiltered), view(&pr.irradiance)],
+            None => [view(&self.dummy), view(&self.dummy_r32), view(&self.dummy), view(&self.dummy)],
+        };
+        (flags, views)
+    }
+
     fn encode_steps(
         &mut self,
         encoder: &mut wgpu::CommandEncoder,
@@ -346,25 +375,8 @@ impl Compositor {
         plan: &Plan,
     ) -> Result<()> {
         let (w, h) = (frame.width, frame.height);
-        let f = &frame.features;
-        // A distance-only trace reads only the probe's distance map.
-        let probe = self
-            .probe
-            .as_ref()
-            .filter(|p| f.probe_given && plan.reads_probe && (plan.trace_radiance || p.has_distance));
-        let flags = self.frame_flags(plan, inputs, probe);
-        let settings = f.settings(&self.settings);
-        let mut p = GpuParams::new(&settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
-        if let Some(pr) = probe {
-            let pf = epbr_core::probe::ProbeFrame::from_transforms(frame.camera_to_world, pr.position, pr.to_world);
-            p = p.with_probe(&pf, pr.max_distance, pr.start_cos);
-            p.probe_levels = pr.prefiltered.mip_level_count();
-        }
-        self.queue.write_buffer(&self.recorder.params, 0, bytemuck::bytes_of(&p));
-        let probe_views = match probe {
-            Some(pr) => [view(&pr.mips), view(&pr.distance), view(&pr.prefiltered), view(&pr.irradiance)],
-            None => [view(&self.dummy), view(&self.dummy_r32), view(&self.dummy), view(&self.dummy)],
-        };
+        let (flags, probe_views) = self.write_params(frame, inputs, plan);
+        let probe_bound = self.frame_probe(frame, plan).is_some();
         let textures = match self.textures.as_mut() {
             Some(t) => t,
             None => self.textures.insert(FrameTextures::new(
@@ -491,7 +503,7 @@ impl Compositor {
                     let previous = (!last).then(|| view(&textures.bounce().radiance));
                     let out = previous.as_ref().unwrap_or(outputs.image);
                     let probe_fill =
-                        if plan.probe_fill && probe.is_some() { Some(view(&textures.trace().fill)) } else { None };
+                        if plan.probe_fill && probe_bound { Some(view(&textures.trace().fill)) } else { None };
                     let probe_fill = probe_fill.as_ref().unwrap_or(&fv.dummy);
                     let layers = outputs.layers.filter(|_| last);
                     let background = fp.background(background);

@@ -167,13 +167,13 @@ const TWIN_EXEMPTIONS: &[(&str, &str)] = &[
 #[test]
 fn reference_twins_follow_the_shaders_order() {
     let pairs = [
-        ("ssrt", epbr_gpu::shaders::SSRT, include_str!("../crates/epbr-core/src/reference/ssrt.rs")),
-        ("footprint", epbr_gpu::shaders::FOOTPRINT, include_str!("../crates/epbr-core/src/reference/footprint.rs")),
-        ("ggx_blur", epbr_gpu::shaders::GGX_BLUR, include_str!("../crates/epbr-core/src/reference/ggx_blur.rs")),
-        ("hole_fill", epbr_gpu::shaders::HOLE_FILL, include_str!("../crates/epbr-core/src/reference/hole_fill.rs")),
-        ("composite", epbr_gpu::shaders::COMPOSITE, include_str!("../crates/epbr-core/src/reference/composite.rs")),
-        ("probe", epbr_gpu::shaders::PROBE, include_str!("../crates/epbr-core/src/reference/probe.rs")),
-        ("tail", epbr_gpu::shaders::TAIL, include_str!("../crates/epbr-core/src/reference/tail.rs")),
+        ("ssrt", epbr_gpu::shaders::SSRT, include_str!("../../epbr-core/src/reference/ssrt.rs")),
+        ("footprint", epbr_gpu::shaders::FOOTPRINT, include_str!("../../epbr-core/src/reference/footprint.rs")),
+        ("ggx_blur", epbr_gpu::shaders::GGX_BLUR, include_str!("../../epbr-core/src/reference/ggx_blur.rs")),
+        ("hole_fill", epbr_gpu::shaders::HOLE_FILL, include_str!("../../epbr-core/src/reference/hole_fill.rs")),
+        ("composite", epbr_gpu::shaders::COMPOSITE, include_str!("../../epbr-core/src/reference/composite.rs")),
+        ("probe", epbr_gpu::shaders::PROBE, include_str!("../../epbr-core/src/reference/probe.rs")),
+        ("tail", epbr_gpu::shaders::TAIL, include_str!("../../epbr-core/src/reference/tail.rs")),
     ];
     assert_eq!(pairs.len(), epbr_gpu::shaders::files().iter().filter(|(f, _)| !f.starts_with("shared/")).count());
     let mut exempted = Vec::new();

@@ -4,6 +4,9 @@
 //! otherwise they skip with a reason. On a mismatch the GPU image, the CPU image and a
 //! ×16 difference image are written to `target/test-output/`.
 
+#[path = "../../../tests/common/mod.rs"]
+mod common;
+
 use epbr_core::io::FolderSource;
 use epbr_core::metrics::psnr;
 use epbr_core::plan::Pass;
@@ -12,7 +15,7 @@ use epbr_core::settings::{HoleFill, KernelShape, TransmissionLobe};
 use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
 use epbr_gpu::{Context, Precision};
 use glam::Vec3;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::OnceLock;
 
 fn context() -> Option<&'static Context> {
@@ -34,7 +37,7 @@ fn context() -> Option<&'static Context> {
 }
 
 fn output_dir() -> PathBuf {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/test-output");
+    let d = common::repo("target/test-output");
     let _ = std::fs::create_dir_all(&d);
     d
 }
@@ -326,24 +329,10 @@ fn traced_with_probe_matches_reference() {
     check_within("probe_1x1_37x23", &odd, &base, Precision::F32, Some(3e-3));
 }
 
-fn shared_scene(name: &str) -> Option<Scene> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenes").join(name);
-    if !dir.is_dir() {
-        assert!(
-            std::env::var("EPBR_REQUIRE_SHARED").map_or(true, |v| v != "1"),
-            "EPBR_REQUIRE_SHARED=1 but {} is missing",
-            dir.display()
-        );
-        eprintln!("{}: not present, scene skipped", dir.display());
-        return None;
-    }
-    Some(FolderSource::new(&dir).load(&LoadOptions::default()).expect("load shared scene").scene)
-}
-
 #[test]
 fn shared_scenes_match_reference() {
     for name in ["hall", "table", "shopfront", "studio"] {
-        if let Some(scene) = shared_scene(name) {
+        if let Some(scene) = common::shared_scene(name) {
             check(name, &scene, &Settings::default(), Precision::F32);
             // The screen-space path: no mirror channel, the probe where the scene has one.
             let mut traced = scene.clone();
@@ -353,10 +342,8 @@ fn shared_scenes_match_reference() {
         }
     }
     // The bundled example is always present.
-    let scene = FolderSource::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/shopfront"))
-        .load(&LoadOptions::default())
-        .expect("assets")
-        .scene;
+    let scene =
+        FolderSource::new(common::repo("assets/shopfront")).load(&LoadOptions::default()).expect("assets").scene;
     check("assets_shopfront", &scene, &Settings::default(), Precision::F32);
     let pull_push = Settings { hole_fill: HoleFill::PullPush, ..Settings::default() };
     check("assets_shopfront_pull_push", &scene, &pull_push, Precision::F32);

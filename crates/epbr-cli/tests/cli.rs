@@ -1,6 +1,9 @@
 //! The `epbr` command line: it composites, and bad input gets a clear error naming the
 //! file and the problem, a non-zero exit, and no output file, not even a partial one.
 
+#[path = "../../../tests/common/mod.rs"]
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -489,7 +492,7 @@ fn gpu_limits_fail_cleanly_and_leave_nothing() {
 #[test]
 fn blender_multilayer_in_and_out() {
     let tmp = tempfile::tempdir().expect("tmp");
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/blender/channels.exr");
+    let fixture = common::repo("tests/fixtures/blender/channels.exr");
     let out = tmp.path().join("out.exr");
     let layers = tmp.path().join("layers.exr");
     let status = epbr()
