@@ -1,5 +1,6 @@
 //! Material edits: `--set name=value`, `--scale name=factor`, limited by `--mask`.
 
+use crate::usage::usage_bail;
 use anyhow::{bail, Context, Result};
 use epbr_core::Channels;
 use glam::Vec3;
@@ -16,24 +17,37 @@ pub enum Edit {
 
 const EDITABLE: &[&str] = &["roughness", "metallic", "transparency", "albedo", "irradiance"];
 
-/// Parse `name=v` or `name=r,g,b`.
-pub fn parse_assignment(text: &str) -> Result<(String, Vec3)> {
-    let (name, value) = text.split_once('=').with_context(|| format!("'{text}': expected NAME=VALUE"))?;
+/// Parse `name=v` or `name=r,g,b` (`scale`: a factor). Values must lie in the channel's
+/// range — [0, 1] for roughness, metallic, transparency and albedo, [0, 1e30] for
+/// irradiance — and factors must be finite and ≥ 0: a bad value is a usage error, never
+/// clamped in silence.
+pub fn parse_assignment(text: &str, scale: bool) -> Result<(String, Vec3)> {
+    let Some((name, value)) = text.split_once('=') else { usage_bail!("'{text}': expected NAME=VALUE") };
     let name = name.trim().to_ascii_lowercase();
     if !EDITABLE.contains(&name.as_str()) {
-        bail!("'{name}' cannot be edited (one of {})", EDITABLE.join(", "));
+        usage_bail!("'{name}' cannot be edited (one of {})", EDITABLE.join(", "));
     }
-    let parts: Vec<f32> = value
-        .split(',')
-        .map(|p| p.trim().parse::<f32>().with_context(|| format!("'{text}': '{p}' is not a number")))
-        .collect::<Result<_>>()?;
+    let mut parts = Vec::new();
+    for p in value.split(',') {
+        match p.trim().parse::<f32>() {
+            Ok(x) => parts.push(x),
+            Err(_) => usage_bail!("'{text}': '{p}' is not a number"),
+        }
+    }
     let v = match parts.as_slice() {
         [x] => Vec3::splat(*x),
         [r, g, b] => Vec3::new(*r, *g, *b),
-        _ => bail!("'{text}': give one value or three (r,g,b)"),
+        _ => usage_bail!("'{text}': give one value or three (r,g,b)"),
     };
     if !v.is_finite() {
-        bail!("'{text}': value must be finite");
+        usage_bail!("'{text}': value must be finite");
+    }
+    let max = if name == "irradiance" { epbr_core::sanitize::RADIANCE_MAX } else { 1.0 };
+    if scale && v.min_element() < 0.0 {
+        usage_bail!("'{text}': a factor must be ≥ 0");
+    }
+    if !scale && (v.min_element() < 0.0 || v.max_element() > max) {
+        usage_bail!("'{text}': {name} must lie in [0, {max}]");
     }
     Ok((name, v))
 }
@@ -67,7 +81,8 @@ pub fn apply(channels: &mut Channels, edits: &[Edit], mask: Option<&[f32]>) {
             if clamp {
                 y.clamp(Vec3::ZERO, Vec3::ONE)
             } else {
-                y.max(Vec3::ZERO)
+                // A factor may push radiance past the sanitizer's largest value.
+                y.clamp(Vec3::ZERO, Vec3::splat(epbr_core::sanitize::RADIANCE_MAX))
             }
         };
         match name {
@@ -87,11 +102,13 @@ mod tests {
 
     #[test]
     fn parse_and_apply() {
-        assert_eq!(parse_assignment("roughness=0.2").expect("ok"), ("roughness".into(), Vec3::splat(0.2)));
-        assert_eq!(parse_assignment("albedo=1,0.5,0").expect("ok").1, Vec3::new(1.0, 0.5, 0.0));
-        assert!(parse_assignment("depth=1").is_err());
-        assert!(parse_assignment("roughness").is_err());
-        assert!(parse_assignment("roughness=x").is_err());
+        assert_eq!(parse_assignment("roughness=0.2", false).expect("ok"), ("roughness".into(), Vec3::splat(0.2)));
+        assert_eq!(parse_assignment("albedo=1,0.5,0", false).expect("ok").1, Vec3::new(1.0, 0.5, 0.0));
+        assert_eq!(parse_assignment("roughness=3", true).expect("a factor").1, Vec3::splat(3.0));
+        for bad in ["depth=1", "roughness", "roughness=x", "roughness=3", "albedo=-1", "irradiance=3e38"] {
+            assert!(parse_assignment(bad, false).is_err(), "{bad}");
+        }
+        assert!(parse_assignment("roughness=-1", true).is_err());
         let mut c = Channels::uniform(2, 1, Vec3::splat(0.5), 0.4, 1.0);
         apply(&mut c, &[Edit::Scale("roughness".into(), Vec3::splat(0.5))], Some(&[1.0, 0.0]));
         assert_eq!(c.roughness, vec![0.2, 0.4]);

@@ -19,6 +19,18 @@ pub struct InfoArgs {
     /// Print JSON for scripts.
     #[arg(long)]
     pub json: bool,
+    /// The camera file (default: camera.json beside the channels).
+    #[arg(long, value_name = "FILE")]
+    pub camera: Option<PathBuf>,
+    /// Refuse images larger than this many pixels (checked before allocating).
+    #[arg(long, default_value_t = 1 << 28)]
+    pub max_pixels: u64,
+    /// Refuse NaN/Inf and out-of-range input instead of sanitizing it.
+    #[arg(long)]
+    pub strict: bool,
+    /// The Blender view layer of a multilayer EXR to read.
+    #[arg(long, value_name = "NAME")]
+    pub view_layer: Option<String>,
 }
 
 fn range_f(v: &[f32]) -> [f32; 2] {
@@ -31,7 +43,13 @@ fn range_v(v: &[Vec3]) -> [f32; 2] {
 
 /// Run `epbr info`.
 pub fn info(args: InfoArgs) -> Result<ExitCode> {
-    let loaded = crate::run::load(&args.input, &LoadOptions::default(), true)?;
+    let options = LoadOptions {
+        max_pixels: args.max_pixels,
+        strict: args.strict,
+        camera: args.camera.clone(),
+        view_layer: args.view_layer.clone(),
+    };
+    let loaded = crate::run::load(&args.input, &options, true)?;
     let c = &loaded.scene.channels;
     let features = SceneFeatures::of_scene(&loaded.scene);
     let settings = Settings::default();
@@ -85,6 +103,11 @@ pub fn info(args: InfoArgs) -> Result<ExitCode> {
     println!(
         "NaN/Inf values: {nf}{}",
         if nf > 0 { format!(" {:?}", loaded.sanitized.non_finite) } else { String::new() }
+    );
+    let clamped: u64 = loaded.sanitized.out_of_range.iter().map(|(_, n)| n).sum();
+    println!(
+        "values outside their channel's range, clamped: {clamped}{}",
+        if clamped > 0 { format!(" {:?}", loaded.sanitized.out_of_range) } else { String::new() }
     );
     println!(
         "surface pixels {}, empty pixels {}, transparent pixels {}, max roughness {:.3}",

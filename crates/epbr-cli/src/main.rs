@@ -5,7 +5,9 @@
 
 mod edit;
 mod info;
+mod output;
 mod run;
+mod usage;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -26,8 +28,32 @@ enum Command {
     Info(info::InfoArgs),
 }
 
+/// Mesa's Vulkan drivers print "XDG_RUNTIME_DIR is invalid or not set" twice on every
+/// headless run without a session (CI, ssh, containers). Give them a private runtime
+/// folder before any device is opened, so that stderr holds only what epbr says.
+fn private_runtime_dir() {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+        let usable = std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir());
+        if usable {
+            return;
+        }
+        // One folder per user, as /run/user/<uid> would be.
+        let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
+        let dir = std::env::temp_dir().join(format!("epbr-runtime-{uid}"));
+        if std::fs::DirBuilder::new().mode(0o700).create(&dir).is_ok()
+            || std::fs::metadata(&dir).is_ok_and(|m| m.is_dir() && m.permissions().mode() & 0o777 == 0o700)
+        {
+            // Before any other thread exists: nothing reads the environment concurrently.
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    private_runtime_dir();
     let result = match cli.command {
         Command::Composite(args) => run::composite(*args),
         Command::Info(args) => info::info(args),
@@ -39,7 +65,12 @@ fn main() -> ExitCode {
             for cause in err.chain().skip(1) {
                 eprintln!("  caused by: {cause}");
             }
-            ExitCode::from(1)
+            // A usage error (a bad argument, found before any I/O) exits 2, as clap's own.
+            if err.chain().any(|e| e.downcast_ref::<usage::UsageError>().is_some()) {
+                ExitCode::from(2)
+            } else {
+                ExitCode::from(1)
+            }
         }
     }
 }

@@ -1,6 +1,8 @@
 //! `epbr composite`.
 
 use crate::edit::{self, Edit};
+use crate::output::{self, Transaction};
+use crate::usage::usage_bail;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use epbr_core::bsdf::DiffuseModel;
@@ -132,7 +134,7 @@ pub struct CompositeArgs {
     pub transmission_lobe: Option<TransmissionLobe>,
     /// Constant environment radiance for rays leaving the screen (without a probe) and
     /// for empty pixels without a background: R,G,B.
-    #[arg(long, value_parser = parse_rgb)]
+    #[arg(long, value_parser = parse_rgb, allow_hyphen_values = true)]
     pub environment: Option<Vec3>,
     /// Light bounces through the traced mirror (1–8; default 2): each further bounce
     /// re-gathers the previous composite at the traced hits.
@@ -176,14 +178,19 @@ pub struct CompositeArgs {
     /// Refuse images larger than this many pixels (checked before allocating).
     #[arg(long, default_value_t = 1 << 28)]
     pub max_pixels: u64,
-    /// Refuse NaN/Inf input instead of sanitizing it (folders and multi-layer EXRs).
+    /// Refuse NaN/Inf and out-of-range input instead of sanitizing it (folders and
+    /// multi-layer EXRs).
     #[arg(long)]
     pub strict: bool,
     /// The camera file (default: camera.json beside the channels: in the folder, or beside
     /// the multi-layer EXR). Blender's tools/blender/epbr_passes.py writes one.
     #[arg(long, value_name = "FILE")]
     pub camera: Option<PathBuf>,
-    /// Overwrite existing outputs.
+    /// The Blender view layer of a multilayer EXR to read (default: the one holding the
+    /// ePBR passes; a file with two is refused).
+    #[arg(long, value_name = "NAME")]
+    pub view_layer: Option<String>,
+    /// Overwrite existing outputs (regular files only, never an input).
     #[arg(long)]
     pub force: bool,
 }
@@ -191,11 +198,15 @@ pub struct CompositeArgs {
 fn parse_rgb(s: &str) -> Result<Vec3, String> {
     let v: Vec<f32> =
         s.split(',').map(|p| p.trim().parse::<f32>().map_err(|e| format!("'{p}': {e}"))).collect::<Result<_, _>>()?;
-    match v.as_slice() {
-        [x] => Ok(Vec3::splat(*x)),
-        [r, g, b] => Ok(Vec3::new(*r, *g, *b)),
-        _ => Err("give one value or R,G,B".into()),
+    let rgb = match v.as_slice() {
+        [x] => Vec3::splat(*x),
+        [r, g, b] => Vec3::new(*r, *g, *b),
+        _ => return Err("give one value or R,G,B".into()),
+    };
+    if !rgb.is_finite() || rgb.min_element() < 0.0 || rgb.max_element() > epbr_core::sanitize::RADIANCE_MAX {
+        return Err(format!("radiance must be finite and in [0, {}]", epbr_core::sanitize::RADIANCE_MAX));
     }
+    Ok(rgb)
 }
 
 impl CompositeArgs {
@@ -236,18 +247,20 @@ impl CompositeArgs {
         if let Some(n) = self.prefilter_levels {
             s.probe.prefilter_levels = n;
         }
-        s.validate().context("settings")?;
+        if let Err(e) = s.validate() {
+            usage_bail!("{e}");
+        }
         Ok(s)
     }
 
     fn edits(&self) -> Result<Vec<Edit>> {
         let mut edits = Vec::new();
         for s in &self.set {
-            let (n, v) = edit::parse_assignment(s).context("--set")?;
+            let (n, v) = edit::parse_assignment(s, false).context("--set")?;
             edits.push(Edit::Set(n, v));
         }
         for s in &self.scale {
-            let (n, v) = edit::parse_assignment(s).context("--scale")?;
+            let (n, v) = edit::parse_assignment(s, true).context("--scale")?;
             edits.push(Edit::Scale(n, v));
         }
         Ok(edits)
@@ -264,29 +277,65 @@ pub fn load(input: &Path, options: &LoadOptions, quiet: bool) -> Result<LoadedSc
         for (name, n) in &loaded.sanitized.non_finite {
             eprintln!("{}: {name}: {n} NaN/Inf values sanitized (see --strict)", input.display());
         }
+        for (name, n) in &loaded.sanitized.out_of_range {
+            eprintln!(
+                "{}: {name}: {n} values outside the channel's range clamped into it (see --strict)",
+                input.display()
+            );
+        }
     }
     Ok(loaded)
 }
 
-fn check_output(path: &Path, force: bool) -> Result<()> {
-    if path.exists() && !force {
-        bail!("{}: already exists (use --force to overwrite)", path.display());
+/// An image's format, from its target's extension (`.exr` or `.png`).
+fn image_format(path: &Path) -> Result<Format> {
+    match path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).as_deref() {
+        Some("png") => Ok(Format::Png),
+        Some("exr") => Ok(Format::Exr),
+        _ => usage_bail!("{}: output must end in .exr or .png", path.display()),
     }
-    let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    if !parent.is_dir() {
-        bail!("{}: output folder {} does not exist", path.display(), parent.display());
+}
+
+/// Pixels as `--half` writes them: values above f16's largest finite (65504) become
+/// 65504, and how many were is said on stderr (never +Inf in the file).
+fn for_half<'a>(px: &'a [Vec3], what: &Path, args: &CompositeArgs) -> std::borrow::Cow<'a, [Vec3]> {
+    const F16_MAX: f32 = 65504.0;
+    let over = px.iter().map(|p| p.to_array().iter().filter(|c| **c > F16_MAX).count()).sum::<usize>();
+    if !args.half || over == 0 {
+        return std::borrow::Cow::Borrowed(px);
+    }
+    eprintln!("{}: {over} values above 65504 written as 65504 (f16's largest finite; --half)", what.display());
+    std::borrow::Cow::Owned(px.iter().map(|p| p.min(Vec3::splat(F16_MAX))).collect())
+}
+
+/// Write an image to `tmp` in the format of its target `path`.
+fn write_image(path: &Path, tmp: &Path, w: usize, h: usize, px: &[Vec3], args: &CompositeArgs) -> Result<()> {
+    match image_format(path)? {
+        Format::Png => write_png(tmp, w, h, px, args.exposure)?,
+        Format::Exr => write_rgb_exr(tmp, w, h, &for_half(px, path, args), args.half)?,
     }
     Ok(())
 }
 
-fn write_image(path: &Path, w: usize, h: usize, px: &[Vec3], args: &CompositeArgs) -> Result<()> {
-    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
-    match ext.as_deref() {
-        Some("png") => write_png(path, w, h, px, args.exposure)?,
-        Some("exr") => write_rgb_exr(path, w, h, px, args.half)?,
-        _ => bail!("{}: output must end in .exr or .png", path.display()),
+/// The layer files `--layers` writes for `input`, beside the image.
+fn layer_outputs(input: &Path, args: &CompositeArgs) -> Vec<PathBuf> {
+    match &args.layers {
+        Some(file) if is_exr(file) => vec![file.clone()],
+        Some(dir) => {
+            let name = stem(input);
+            let mut v: Vec<PathBuf> = LAYER_FILES.iter().map(|layer| dir.join(format!("{name}_{layer}.exr"))).collect();
+            v.push(dir.join(format!("{name}_contact_sheet.png")));
+            v
+        }
+        None => Vec::new(),
     }
-    Ok(())
+}
+
+/// The per-layer EXRs of `--layers DIR`.
+const LAYER_FILES: [&str; 3] = ["diffuse", "specular", "transmission"];
+
+fn is_exr(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr"))
 }
 
 /// Composite one input to `out`.
@@ -298,8 +347,12 @@ fn composite_one(
     edits: &[Edit],
     quiet: bool,
 ) -> Result<()> {
-    check_output(out, args.force)?;
-    let options = LoadOptions { max_pixels: args.max_pixels, strict: args.strict, camera: args.camera.clone() };
+    let options = LoadOptions {
+        max_pixels: args.max_pixels,
+        strict: args.strict,
+        camera: args.camera.clone(),
+        view_layer: args.view_layer.clone(),
+    };
     let mut loaded = load(input, &options, quiet)?;
     if args.no_probe {
         loaded.scene.probe = None;
@@ -321,10 +374,11 @@ fn composite_one(
         edit::apply(&mut loaded.scene.channels, edits, mask.as_deref());
     }
     let layers = engine.composite(&loaded.scene).with_context(|| format!("compositing {}", input.display()))?;
-    write_image(out, w, h, &layers.image, args)?;
+    // Every output is staged, then all are committed: a failure leaves none of them.
+    let mut tx = Transaction::new(args.force);
+    tx.write(out, |tmp| write_image(out, tmp, w, h, &layers.image, args))?;
     match &args.layers {
-        Some(file) if file.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr")) => {
-            check_output(file, args.force)?;
+        Some(file) if is_exr(file) => {
             let c = &loaded.scene.channels;
             let coverage = |i: usize| c.coverage.as_ref().map_or(1.0, |v| v[i]);
             let emission: Vec<Vec3> =
@@ -340,41 +394,56 @@ fn composite_one(
                     (layers.image[i] - surface).max(Vec3::ZERO)
                 })
                 .collect();
+            let half = |px| for_half(px, file, args);
+            let (d, s, t, e, b, i) = (
+                half(&layers.diffuse),
+                half(&layers.specular),
+                half(&layers.transmission),
+                half(&emission),
+                half(&background),
+                half(&layers.image),
+            );
             let passes = [
-                ("diffuse", LayerPixels::Rgb(&layers.diffuse)),
-                ("specular", LayerPixels::Rgb(&layers.specular)),
-                ("transmission", LayerPixels::Rgb(&layers.transmission)),
-                ("emission", LayerPixels::Rgb(&emission)),
-                ("background", LayerPixels::Rgb(&background)),
-                ("composite", LayerPixels::Rgb(&layers.image)),
+                ("diffuse", LayerPixels::Rgb(&d)),
+                ("specular", LayerPixels::Rgb(&s)),
+                ("transmission", LayerPixels::Rgb(&t)),
+                ("emission", LayerPixels::Rgb(&e)),
+                ("background", LayerPixels::Rgb(&b)),
+                ("composite", LayerPixels::Rgb(&i)),
             ];
-            write_multilayer_exr(file, w, h, &passes, args.half)
-                .with_context(|| format!("{}: cannot write the layers", file.display()))?;
+            tx.write(file, |tmp| {
+                write_multilayer_exr(tmp, w, h, &passes, args.half)
+                    .with_context(|| format!("{}: cannot write the layers", file.display()))
+            })?;
         }
-        Some(dir) => write_layers(dir, input, &loaded, &layers, args)?,
+        Some(dir) => write_layers(&mut tx, dir, input, &loaded, &layers, args)?,
         None => {}
     }
-    Ok(())
+    tx.commit()
 }
 
+/// The name an input's outputs take: a folder's whole name (`hall.v1` stays `hall.v1`),
+/// a file's stem.
 fn stem(input: &Path) -> String {
-    input.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "scene".into())
+    let name = if input.is_dir() { input.file_name() } else { input.file_stem() };
+    name.map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "scene".into())
 }
 
 /// Layers as EXR plus a PNG contact sheet of inputs and layers.
-fn write_layers(dir: &Path, input: &Path, loaded: &LoadedScene, layers: &Layers, args: &CompositeArgs) -> Result<()> {
-    if !dir.is_dir() {
-        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create layers folder", dir.display()))?;
-    }
+fn write_layers(
+    tx: &mut Transaction,
+    dir: &Path,
+    input: &Path,
+    loaded: &LoadedScene,
+    layers: &Layers,
+    args: &CompositeArgs,
+) -> Result<()> {
+    tx.folder(dir)?;
     let c = &loaded.scene.channels;
     let (w, h) = (c.width, c.height);
-    let name = stem(input);
-    for (layer, px) in
-        [("diffuse", &layers.diffuse), ("specular", &layers.specular), ("transmission", &layers.transmission)]
-    {
-        let path = dir.join(format!("{name}_{layer}.exr"));
-        check_output(&path, args.force)?;
-        write_rgb_exr(&path, w, h, px, args.half)?;
+    let paths = layer_outputs(input, args);
+    for (path, px) in paths.iter().zip([&layers.diffuse, &layers.specular, &layers.transmission]) {
+        tx.write(path, |tmp| Ok(write_rgb_exr(tmp, w, h, &for_half(px, path, args), args.half)?))?;
     }
     let k = epbr_core::metrics::tonemap_scale(&layers.image);
     let grey = |v: &[f32]| v.iter().map(|x| Vec3::splat(*x)).collect::<Vec<_>>();
@@ -412,10 +481,8 @@ fn write_layers(dir: &Path, input: &Path, loaded: &LoadedScene, layers: &Layers,
         }
     }
     label_tiles(&mut bytes, (sw, sh), (w, h), cols, tiles.iter().map(|t| t.0));
-    let sheet = dir.join(format!("{name}_contact_sheet.png"));
-    check_output(&sheet, args.force)?;
-    write_png_bytes(&sheet, sw, sh, bytes)?;
-    Ok(())
+    let sheet = &paths[LAYER_FILES.len()];
+    tx.write(sheet, |tmp| Ok(write_png_bytes(tmp, sw, sh, bytes)?))
 }
 
 /// Write each tile's name in its top-left corner (white on a dark box). Labels are
@@ -471,31 +538,51 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
     let settings = args.settings()?;
     let edits = args.edits()?;
     if args.mask.is_some() && edits.is_empty() {
-        bail!("--mask limits --set/--scale edits, but none was given");
+        usage_bail!("--mask limits --set/--scale edits, but none was given");
+    }
+    if !args.exposure.is_finite() {
+        usage_bail!("--exposure {}: must be a finite number of stops", args.exposure);
     }
     let layers_file =
         args.layers.as_ref().is_some_and(|l| l.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr")));
     if layers_file && args.inputs.len() > 1 {
-        bail!("--layers FILE.exr takes one input; give a folder to --layers for several");
+        usage_bail!("--layers FILE.exr takes one input; give a folder to --layers for several");
     }
     let precision = args.precision.unwrap_or(epbr_gpu::Precision::of_preset(args.quality));
-    if args.inputs.len() == 1 {
-        // Check the output before opening a device: a bad path fails fast.
-        check_output(&args.output, args.force)?;
-    }
-    let mut engine = Engine::open(args.backend, settings, precision)?;
-    if args.inputs.len() == 1 {
-        composite_one(&args.inputs[0], &args.output, &args, &mut engine, &edits, false)?;
-        eprintln!("wrote {}", args.output.display());
-        return Ok(ExitCode::SUCCESS);
-    }
-    if !args.output.is_dir() {
-        bail!("{}: with several inputs OUT must be an existing folder", args.output.display());
-    }
+    // A folder OUT (several inputs, an existing folder, or a name ending in '/') takes one
+    // image per input; else OUT is the one image.
+    let to_folder = args.inputs.len() > 1
+        || args.output.is_dir()
+        || args.output.as_os_str().to_string_lossy().ends_with(std::path::MAIN_SEPARATOR);
     let ext = match args.format {
         Format::Exr => "exr",
         Format::Png => "png",
     };
+    let items: Vec<(PathBuf, PathBuf)> = if to_folder {
+        if !args.output.is_dir() {
+            bail!("{}: with several inputs OUT must be an existing folder", args.output.display());
+        }
+        args.inputs.iter().map(|i| (i.clone(), args.output.join(format!("{}.{ext}", stem(i))))).collect()
+    } else {
+        image_format(&args.output)?;
+        vec![(args.inputs[0].clone(), args.output.clone())]
+    };
+    // Every output of the run is checked before a device is opened or an input read.
+    let mut outputs = Vec::new();
+    for (input, out) in &items {
+        outputs.push(out.clone());
+        outputs.extend(layer_outputs(input, &args));
+    }
+    let folders: Vec<PathBuf> = args.layers.iter().filter(|l| !is_exr(l)).cloned().collect();
+    let inputs = output::input_files(&args.inputs, args.camera.as_deref());
+    output::check_all(&outputs, &folders, &inputs, args.force)?;
+    output::remove_staging_on_signals();
+    let mut engine = Engine::open(args.backend, settings, precision)?;
+    if !to_folder {
+        composite_one(&items[0].0, &items[0].1, &args, &mut engine, &edits, false)?;
+        eprintln!("wrote {}", args.output.display());
+        return Ok(ExitCode::SUCCESS);
+    }
     let bar = if std::io::stderr().is_terminal() {
         let b = indicatif::ProgressBar::new(args.inputs.len() as u64);
         b.set_style(
@@ -507,12 +594,11 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
         None
     };
     let mut failed = Vec::new();
-    for input in &args.inputs {
+    for (input, out) in &items {
         if let Some(b) = &bar {
             b.set_message(input.display().to_string());
         }
-        let out = args.output.join(format!("{}.{ext}", stem(input)));
-        if let Err(e) = composite_one(input, &out, &args, &mut engine, &edits, bar.is_some()) {
+        if let Err(e) = composite_one(input, out, &args, &mut engine, &edits, bar.is_some()) {
             let msg = format!("{e:#}");
             match &bar {
                 Some(b) => b.println(format!("failed: {msg}")),

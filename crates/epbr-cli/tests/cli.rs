@@ -19,15 +19,21 @@ fn scene_folder(dir: &Path) -> PathBuf {
     path
 }
 
-/// Run and expect failure; returns stderr. Asserts no file appeared in `out_dir`
-/// besides those listed in `before`.
+/// Run and expect failure with exit code 1; returns stderr. Asserts no file appeared in
+/// `out_dir`.
 fn fails(args: &[&str], out_dir: &Path) -> String {
+    fails_with(1, args, out_dir)
+}
+
+/// Run and expect failure with exit code `code` (1: input/output, 2: usage); returns
+/// stderr. Asserts no file appeared in `out_dir`.
+fn fails_with(code: i32, args: &[&str], out_dir: &Path) -> String {
     let before: Vec<_> =
         std::fs::read_dir(out_dir).map(|d| d.filter_map(|e| e.ok()).map(|e| e.path()).collect()).unwrap_or_default();
     let out = epbr().args(args).output().expect("run epbr");
     let stderr = String::from_utf8_lossy(&out.stderr).to_string();
     assert!(!out.status.success(), "expected failure for {args:?}, stderr: {stderr}");
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert_eq!(out.status.code(), Some(code), "{stderr}");
     let after: Vec<_> =
         std::fs::read_dir(out_dir).map(|d| d.filter_map(|e| e.ok()).map(|e| e.path()).collect()).unwrap_or_default();
     assert_eq!(before.len(), after.len(), "output left behind: {after:?}");
@@ -443,7 +449,7 @@ fn multi_layer_exr_is_a_scene() {
     }
     std::fs::write(
         tmp.path().join("camera.json"),
-        r#"{"fov_y_deg": 45, "camera_to_world": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]], "normal_space": "camera"}"#,
+        r#"{"fov_y_deg": 45, "camera_to_world": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]], "normal_space": "camera", "depth": "distance"}"#,
     )
     .expect("camera");
     let out = tmp.path().join("out.exr");
@@ -511,8 +517,9 @@ fn blender_multilayer_in_and_out() {
         .map(|i| (parts.iter().map(|p| p[i]).sum::<glam::Vec3>() - image[i]).abs().max_element())
         .fold(0.0f32, f32::max);
     assert!(worst < 1e-4, "layers do not sum to the composite: {worst}");
-    // Several inputs cannot share one layers file.
-    let e = fails(
+    // Several inputs cannot share one layers file: a usage error.
+    let e = fails_with(
+        2,
         &[
             "composite",
             fixture.to_str().expect("utf8"),

@@ -81,8 +81,8 @@ fn mutate(bytes: &[u8], json: bool, rng: &mut Rng) -> Vec<u8> {
 /// Run the loaders that read `file` (relative to the work folder); the outcome class (Ok,
 /// or each error's message with digits and paths dropped).
 fn run_loaders(work: &Path, file: &Path) -> String {
-    let options = LoadOptions { max_pixels: 1 << 16, strict: false, camera: None };
-    let strict = LoadOptions { max_pixels: 1 << 16, strict: true, camera: None };
+    let options = LoadOptions { max_pixels: 1 << 16, strict: false, camera: None, view_layer: None };
+    let strict = LoadOptions { max_pixels: 1 << 16, strict: true, camera: None, view_layer: None };
     let class = |r: Result<(), String>| match r {
         Ok(()) => "ok".to_string(),
         Err(e) => {

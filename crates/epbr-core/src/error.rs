@@ -68,6 +68,23 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// `environment.json` (the probe's description) is missing fields or malformed.
+    #[error("{path}: malformed probe description: {message}")]
+    Probe {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// Two files (or layers, or view layers) could each be one channel: nothing is
+    /// picked in silence.
+    #[error("{path}: {what}")]
+    Ambiguous {
+        /// The folder or file.
+        path: PathBuf,
+        /// What is ambiguous, naming the candidates.
+        what: String,
+    },
     /// A required channel has no file.
     #[error("{dir}: no '{channel}' channel (looked for {candidates})")]
     MissingChannel {
@@ -83,6 +100,16 @@ pub enum Error {
     NonFinite {
         /// The file.
         path: PathBuf,
+        /// How many values.
+        count: u64,
+    },
+    /// Values outside a channel's range where strict mode forbids clamping them.
+    #[error("{path}: {count} {channel} values outside the channel's range (strict mode refuses them)")]
+    OutOfRange {
+        /// The folder or file.
+        path: PathBuf,
+        /// The channel.
+        channel: &'static str,
         /// How many values.
         count: u64,
     },

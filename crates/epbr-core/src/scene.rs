@@ -59,6 +59,9 @@ pub struct Channels {
 pub struct SanitizeReport {
     /// (channel name, count of non-finite values replaced).
     pub non_finite: Vec<(&'static str, u64)>,
+    /// (channel name, count of finite values outside the channel's range, clamped into
+    /// it: factors to [0, 1], radiance to [0, 1e30]).
+    pub out_of_range: Vec<(&'static str, u64)>,
     /// Pixels that are not surfaces (depth 0/non-finite or zero normal).
     pub sky_pixels: u64,
 }
@@ -160,6 +163,35 @@ impl Channels {
         }
         if let Some(d) = &self.background_distance {
             note("background_distance", d.iter().filter(|x| x.is_nan()).count() as u64);
+        }
+        let factor_out = |x: f32| x.is_finite() && !(0.0..=1.0).contains(&x);
+        let radiance_out = |x: f32| x.is_finite() && !(0.0..=RADIANCE_MAX).contains(&x);
+        let count3 = |v: &[Vec3], out: &dyn Fn(f32) -> bool| {
+            v.iter().map(|p| p.to_array().iter().filter(|c| out(**c)).count() as u64).sum::<u64>()
+        };
+        let count1 = |v: &[f32]| v.iter().filter(|x| factor_out(**x)).count() as u64;
+        let mut clamped = |name: &'static str, n: u64| {
+            if n > 0 {
+                report.out_of_range.push((name, n));
+            }
+        };
+        clamped("albedo", count3(&self.albedo, &factor_out));
+        clamped("roughness", count1(&self.roughness));
+        clamped("metallic", count1(&self.metallic));
+        clamped("transparency", count1(&self.transparency));
+        if let Some(c) = &self.coverage {
+            clamped("coverage", count1(c));
+        }
+        clamped("irradiance", count3(&self.irradiance, &radiance_out));
+        for (name, img) in [
+            ("mirror", &self.mirror),
+            ("background", &self.background),
+            ("radiance", &self.radiance),
+            ("emission", &self.emission),
+        ] {
+            if let Some(v) = img {
+                clamped(name, count3(v, &radiance_out));
+            }
         }
 
         let unit3 = |v: Vec3| Vec3::new(sanitize_unit(v.x), sanitize_unit(v.y), sanitize_unit(v.z));
@@ -282,11 +314,14 @@ pub struct LoadOptions {
     /// The camera file; `None`: `camera.json` beside the channels (in the folder, or beside
     /// the multi-layer EXR). Conventions are never guessed without one.
     pub camera: Option<std::path::PathBuf>,
+    /// The Blender view layer to read from a multilayer EXR; `None`: the one that holds
+    /// the ePBR passes (a file with two such layers is refused rather than guessed).
+    pub view_layer: Option<String>,
 }
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        Self { max_pixels: 1 << 28, strict: false, camera: None }
+        Self { max_pixels: 1 << 28, strict: false, camera: None, view_layer: None }
     }
 }
 

@@ -21,8 +21,8 @@ fn copy_dir(from: &Path, to: &Path) {
 
 /// Every loader that reads `work/file`; Err(message) for the first that panics.
 fn loaders_do_not_panic(work: &Path, file: &Path) -> Result<usize, String> {
-    let options = LoadOptions { max_pixels: 1 << 16, strict: false, camera: None };
-    let strict = LoadOptions { max_pixels: 1 << 16, strict: true, camera: None };
+    let options = LoadOptions { max_pixels: 1 << 16, strict: false, camera: None, view_layer: None };
+    let strict = LoadOptions { max_pixels: 1 << 16, strict: true, camera: None, view_layer: None };
     let mut typed_errors = 0;
     let mut run = |what: &str, f: &dyn Fn() -> bool| -> Result<(), String> {
         match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {

@@ -94,7 +94,8 @@ impl Compositor {
         };
         let limit = self.device.limits().max_texture_dimension_2d;
         if w > limit || h > limit {
-            return Err(GpuError::LimitsExceeded { what: "probe width", value: w.max(h) as u64, limit: limit as u64 });
+            let (what, value) = if w > limit { ("probe width", w) } else { ("probe height", h) };
+            return Err(GpuError::LimitsExceeded { what, value: value as u64, limit: limit as u64 });
         }
         // An allocation failure (a probe too large for the adapter) leaves the previous
         // probe installed and the encoder untouched.

@@ -25,10 +25,37 @@ pub(crate) const BLENDER_REQUIRED: &[&str] = &["basecolor", "Normal", "Depth", "
 /// excluded): its Combined is A_bg, the radiance behind transparent surfaces.
 pub const BLENDER_BACKGROUND_LAYER: &str = "epbr_background";
 
-/// The view layer of a Blender multi-layer EXR that holds the ePBR passes: the one with
-/// the most of [`BLENDER_PASSES`] (other than the background layer), if any has DiffDir or
-/// basecolor.
-pub(crate) fn blender_view_layer(raw: &RawImage) -> Option<String> {
+/// The view layer of a Blender multi-layer EXR that holds the ePBR passes: `wanted`, else
+/// the one with the most of [`BLENDER_PASSES`] (other than the background layer), if any
+/// has DiffDir or basecolor. Two view layers with every required pass are refused (name
+/// one with `wanted`), as is a `wanted` layer the file lacks.
+pub(crate) fn blender_view_layer(path: &Path, raw: &RawImage, wanted: Option<&str>) -> Result<Option<String>> {
+    let candidates = blender_view_layers(raw);
+    let has = |v: &str, pass: &str| raw.channels.iter().any(|c| c.layer == format!("{v}.{pass}"));
+    if let Some(w) = wanted {
+        if candidates.iter().any(|c| c == w) {
+            return Ok(Some(w.to_string()));
+        }
+        return Err(Error::Ambiguous {
+            path: path.to_path_buf(),
+            what: format!("no Blender view layer '{w}' with ePBR passes (found {})", short_list(&candidates)),
+        });
+    }
+    let complete: Vec<&String> = candidates.iter().filter(|v| BLENDER_REQUIRED.iter().all(|p| has(v, p))).collect();
+    if complete.len() > 1 {
+        return Err(Error::Ambiguous {
+            path: path.to_path_buf(),
+            what: format!(
+                "view layers {} each hold every ePBR pass: choose one with --view-layer",
+                short_list(&complete)
+            ),
+        });
+    }
+    Ok(candidates.into_iter().next())
+}
+
+/// The view layers that hold ePBR passes, most passes first.
+fn blender_view_layers(raw: &RawImage) -> Vec<String> {
     let mut counts: Vec<(String, usize)> = Vec::new();
     for c in &raw.channels {
         let Some((view_layer, pass)) = c.layer.rsplit_once('.') else { continue };
@@ -42,7 +69,7 @@ pub(crate) fn blender_view_layer(raw: &RawImage) -> Option<String> {
     }
     let has = |v: &str, pass: &str| raw.channels.iter().any(|c| c.layer == format!("{v}.{pass}"));
     counts.sort_by_key(|c| std::cmp::Reverse(c.1));
-    counts.into_iter().map(|(v, _)| v).find(|v| has(v, "DiffDir") || has(v, "basecolor"))
+    counts.into_iter().map(|(v, _)| v).filter(|v| has(v, "DiffDir") || has(v, "basecolor")).collect()
 }
 
 /// Map a Blender multi-layer EXR: albedo = basecolor (AOV), irradiance = DiffDir + DiffInd
@@ -73,7 +100,7 @@ pub(crate) fn map_blender(
                 "Blender view layer '{view_layer}' lacks {} (expected {}; optional metallic, transmission, Emit, Env; found layers {}): render it with tools/blender/epbr_passes.py, which enables the passes and adds the AOVs",
                 missing.join(", "),
                 BLENDER_REQUIRED.join(", "),
-                layers.join(", ")
+                short_list(&layers)
             ),
         });
     }
@@ -164,5 +191,5 @@ pub(crate) fn map_blender(
 /// The view layer of a Blender multi-layer EXR that holds the ePBR passes (see
 /// `tools/blender/epbr_passes.py`), `None` for other files.
 pub fn blender_view_layer_of(path: &Path, max_pixels: u64) -> Result<Option<String>> {
-    Ok(blender_view_layer(&read_exr(path, max_pixels)?))
+    blender_view_layer(path, &read_exr(path, max_pixels)?, None)
 }

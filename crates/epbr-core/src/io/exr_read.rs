@@ -40,6 +40,26 @@ pub(crate) fn read_exr(path: &Path, max_pixels: u64) -> Result<RawImage> {
         if pixels > max_pixels {
             return Err(Error::TooLarge { path: path.to_path_buf(), width: w, height: h, pixels, max: max_pixels });
         }
+        // Channels are full frames: a data window that is not the display window (a crop
+        // or an offset) would be composited misaligned.
+        let display = header.shared_attributes.display_window;
+        let (position, layer) = (header.own_attributes.layer_position, header.layer_size);
+        if position != display.position || layer != display.size {
+            return Err(Error::ChannelLayout {
+                path: path.to_path_buf(),
+                message: format!(
+                    "data window {}x{} at ({}, {}) is not the display window {}x{} at ({}, {}): epbr reads full-frame channels only",
+                    layer.width(),
+                    layer.height(),
+                    position.x(),
+                    position.y(),
+                    display.size.width(),
+                    display.size.height(),
+                    display.position.x(),
+                    display.position.y()
+                ),
+            });
+        }
         size.get_or_insert((w, h));
     }
     let image = exr::prelude::read_all_flat_layers_from_file(path).map_err(|e| exr_error(path, e))?;
@@ -75,8 +95,19 @@ pub(crate) fn read_exr(path: &Path, max_pixels: u64) -> Result<RawImage> {
     Ok(RawImage { width, height, channels })
 }
 
+/// Names for a message: the first 16, then how many more (a file of thousands of
+/// channels gets a line, not kilobytes).
+pub(crate) fn short_list<S: AsRef<str>>(names: &[S]) -> String {
+    let shown: Vec<&str> = names.iter().take(16).map(AsRef::as_ref).collect();
+    match names.len() {
+        n if n > 16 => format!("{} and {} more", shown.join(", "), n - 16),
+        _ => shown.join(", "),
+    }
+}
+
+/// The channels' names for a message.
 pub(crate) fn channel_names(chs: &[&RawChannel]) -> String {
-    chs.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ")
+    short_list(&chs.iter().map(|c| c.name.as_str()).collect::<Vec<_>>())
 }
 
 /// Pick an RGB triple from the channels of one layer: R,G,B or X,Y,Z (any order in the
@@ -113,10 +144,18 @@ pub(crate) fn pick_scalar(path: &Path, chs: &[&RawChannel], note: &mut Option<St
     if chs.len() == 1 {
         return Ok(chs[0].values.clone());
     }
-    let pick = ["Y", "R", "Z", "A"]
-        .iter()
-        .find_map(|n| chs.iter().find(|c| c.name.eq_ignore_ascii_case(n)))
-        .unwrap_or(&chs[0]);
+    let Some(pick) = ["Y", "R", "Z", "A"].iter().find_map(|n| chs.iter().find(|c| c.name.eq_ignore_ascii_case(n)))
+    else {
+        // Which of several unnamed channels is meant is not guessed.
+        return Err(Error::ChannelLayout {
+            path: path.to_path_buf(),
+            message: format!(
+                "{} channels ({}) where one is expected, and none is Y, R, Z or A",
+                chs.len(),
+                channel_names(chs)
+            ),
+        });
+    };
     *note = Some(format!("channel '{}' of {} used", pick.name, chs.len()));
     Ok(pick.values.clone())
 }

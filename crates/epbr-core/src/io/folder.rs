@@ -32,10 +32,11 @@ pub(crate) fn check_strict(path: &Path, canon: &str, data: &Data, options: &Load
     if !options.strict {
         return Ok(());
     }
+    // +Inf means "nothing hit" / "escaped" there; −Inf means nothing.
     let inf_ok = matches!(canon, "depth" | "mirror_distance" | "background_distance");
     let bad = match data {
         Data::Rgb(v) => v.iter().filter(|x| !x.is_finite()).count(),
-        Data::Scalar(v) => v.iter().filter(|x| x.is_nan() || !(inf_ok || x.is_finite())).count(),
+        Data::Scalar(v) => v.iter().filter(|x| !(x.is_finite() || (inf_ok && **x == f32::INFINITY))).count(),
     } as u64;
     if bad > 0 {
         return Err(Error::NonFinite { path: path.to_path_buf(), count: bad });
@@ -136,15 +137,22 @@ impl FolderSource {
             let raw = read_exr(&self.path, options.max_pixels)?;
             g.check_size(&self.path, raw.width, raw.height)?;
             g.layers_found = Some(raw.layer_names().into_iter().map(str::to_string).collect());
-            let blender = blender_view_layer(&raw);
+            let blender = blender_view_layer(&self.path, &raw, options.view_layer.as_deref())?;
             if let Some(view_layer) = &blender {
                 map_blender(&self.path, &raw, view_layer, options, &mut g.origins, &mut g.found)?;
             }
             for (canon, names) in CHANNEL_ALIASES.iter().filter(|_| blender.is_none()) {
-                let layer = names.iter().find_map(|n| {
-                    let chs: Vec<&RawChannel> =
-                        raw.channels.iter().filter(|c| c.layer.eq_ignore_ascii_case(n)).collect();
-                    (!chs.is_empty()).then_some((n, chs))
+                let layers: Vec<&str> =
+                    raw.layer_names().into_iter().filter(|l| names.iter().any(|n| l.eq_ignore_ascii_case(n))).collect();
+                if layers.len() > 1 {
+                    return Err(Error::Ambiguous {
+                        path: self.path.clone(),
+                        what: format!("layers {} could each be the '{canon}' channel", layers.join(" and ")),
+                    });
+                }
+                let layer = layers.first().map(|l| {
+                    let chs: Vec<&RawChannel> = raw.channels.iter().filter(|c| c.layer == *l).collect();
+                    (*l, chs)
                 });
                 if let Some((name, chs)) = layer {
                     let origin = format!("{} (layer '{name}')", self.path.display());
@@ -160,10 +168,21 @@ impl FolderSource {
                 .collect();
             files.sort();
             for (canon, names) in CHANNEL_ALIASES {
-                let hit = names.iter().find_map(|n| {
-                    files.iter().find(|p| p.file_stem().is_some_and(|s| s.to_string_lossy().eq_ignore_ascii_case(n)))
-                });
-                let Some(path) = hit else { continue };
+                let hits: Vec<&PathBuf> = files
+                    .iter()
+                    .filter(|p| {
+                        p.file_stem().is_some_and(|s| names.iter().any(|n| s.to_string_lossy().eq_ignore_ascii_case(n)))
+                    })
+                    .collect();
+                if hits.len() > 1 {
+                    let names: Vec<String> =
+                        hits.iter().filter_map(|p| p.file_name()).map(|n| n.to_string_lossy().to_string()).collect();
+                    return Err(Error::Ambiguous {
+                        path: self.path.clone(),
+                        what: format!("{} could each be the '{canon}' channel", names.join(" and ")),
+                    });
+                }
+                let Some(path) = hits.first().copied() else { continue };
                 let raw = read_exr(path, options.max_pixels)?;
                 g.check_size(path, raw.width, raw.height)?;
                 let chs: Vec<&RawChannel> = raw.channels.iter().collect();
@@ -199,7 +218,7 @@ impl FolderSource {
                 Some(found) => format!(
                     "layers {}; the file has {}",
                     aliases(channel).join(", "),
-                    if found.is_empty() { "no layers".to_string() } else { found.join(", ") }
+                    if found.is_empty() { "no layers".to_string() } else { short_list(found) }
                 ),
                 None => aliases(channel).iter().map(|a| format!("{a}.exr")).collect::<Vec<_>>().join(", "),
             },
@@ -292,6 +311,9 @@ impl ChannelSource for FolderSource {
             });
         }
         let (mut scene, mut sanitized) = Scene::new(camera, channels);
+        if let (true, Some((channel, count))) = (options.strict, sanitized.out_of_range.first()) {
+            return Err(Error::OutOfRange { path: self.path.clone(), channel, count: *count });
+        }
         if let Some((probe, report, origin)) = read_probe(&g.camera_dir, options)? {
             if report.radiance > 0 {
                 sanitized.non_finite.push(("environment", report.radiance));

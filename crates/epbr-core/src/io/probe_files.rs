@@ -29,8 +29,8 @@ pub fn read_probe(
         return Ok(None);
     }
     let json_path = dir.join("environment.json");
-    let text = std::fs::read_to_string(&json_path).map_err(|source| Error::Io { path: json_path.clone(), source })?;
-    let bad = |message: String| Error::Camera { path: json_path.clone(), message };
+    let text = read_json_text(&json_path)?;
+    let bad = |message: String| Error::Probe { path: json_path.clone(), message };
     let j: ProbeJson = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
     if !j.projection.eq_ignore_ascii_case("equirect") {
         return Err(bad(format!("projection '{}' is not supported (only \"equirect\")", j.projection)));
@@ -40,6 +40,12 @@ pub fn read_probe(
     }
     let rows = j.to_world.map(Vec3::from_array);
     let to_world = glam::Mat3::from_cols(rows[0], rows[1], rows[2]).transpose();
+    if !is_regular(to_world) {
+        return Err(bad(format!(
+            "to_world is singular (determinant {:e}): its columns must be the probe's axes in world space",
+            to_world.determinant()
+        )));
+    }
     let raw = read_exr(&exr_path, options.max_pixels)?;
     let chs: Vec<&RawChannel> = raw.channels.iter().collect();
     let mut note = None;
