@@ -979,3 +979,51 @@ fn cube_at_origin(radiance: &wgpu::TextureView) -> epbr_gpu::ProbeInput<'_> {
         to_world: glam::Mat3::IDENTITY,
     }
 }
+
+/// The project's Blender fixture with its probe (a thin area light in the distance map),
+/// GPU against the CPU reference, in f32. The probe march decides hits on nearest-texel
+/// distance lookups, so a ray that grazes a texel edge of the light's silhouette can be
+/// decided the other way by the last bits of the GPU's trigonometry, and the light is 28×
+/// the sky: a few pixels differ a lot (the blur spreads them over their neighbours), the
+/// rest agree to rounding. Stated tolerance: at most 2 % of pixels differ by more than 1e-2
+/// of the peak, the median pixel agrees to 1e-5 relative (a systematic difference would
+/// move it), and without the probe the frame passes the strict parity check.
+#[test]
+fn blender_fixture_with_its_probe_matches_reference() {
+    let Some(ctx) = context() else { return };
+    let loaded = FolderSource::new(common::repo("tests/fixtures/blender/channels.exr"))
+        .load(&LoadOptions::default())
+        .expect("fixture");
+    let scene = loaded.scene;
+    assert!(scene.probe.as_ref().is_some_and(|p| p.distance.is_some()), "the fixture has a probe with distances");
+    for preset in [epbr_core::settings::Preset::Draft, epbr_core::settings::Preset::Balanced] {
+        let settings = preset.settings();
+        let gpu = epbr_gpu::composite_scene(ctx, &scene, &settings, Precision::F32).expect("gpu");
+        let cpu = composite_scene(&scene, &settings).expect("cpu");
+        let peak = cpu.layers.image.iter().map(|p| p.max_element()).fold(1e-6f32, f32::max);
+        let abs: Vec<f32> =
+            gpu.layers.image.iter().zip(&cpu.layers.image).map(|(g, c)| (*g - *c).abs().max_element() / peak).collect();
+        let share = |bound: f32| abs.iter().filter(|d| **d > bound).count() as f64 / abs.len() as f64;
+        let differing = share(1e-2);
+        let mut rel: Vec<f32> = gpu
+            .layers
+            .image
+            .iter()
+            .zip(&cpu.layers.image)
+            .map(|(g, c)| ((*g - *c).abs() / (c.abs() + Vec3::splat(1e-3 * peak))).max_element())
+            .collect();
+        rel.sort_by(f32::total_cmp);
+        let median = rel[rel.len() / 2];
+        println!(
+            "blender fixture {preset:?}: {:.2} % / {:.2} % of pixels differ by > 1e-3 / 1e-2 of the peak, max {:.3}, median rel {median:.1e}",
+            100.0 * share(1e-3),
+            100.0 * differing,
+            abs.iter().copied().fold(0.0f32, f32::max)
+        );
+        assert!(differing <= 0.02, "{preset:?}: {:.2} % of pixels differ", 100.0 * differing);
+        assert!(median <= 1e-5, "{preset:?}: median relative error {median:.1e}");
+    }
+    let mut without = scene.clone();
+    without.probe = None;
+    check("blender_fixture_without_probe", &without, &Settings::default(), Precision::F32);
+}
