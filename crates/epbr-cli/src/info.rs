@@ -23,7 +23,7 @@ pub struct InfoArgs {
     #[arg(long, value_name = "FILE")]
     pub camera: Option<PathBuf>,
     /// Refuse images larger than this many pixels (checked before allocating).
-    #[arg(long, default_value_t = 1 << 28)]
+    #[arg(long, default_value_t = 1 << 26)]
     pub max_pixels: u64,
     /// Refuse NaN/Inf and out-of-range input instead of sanitizing it.
     #[arg(long)]

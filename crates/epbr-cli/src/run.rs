@@ -175,8 +175,9 @@ pub struct CompositeArgs {
     /// Limit edits to a mask image (grey levels are weights), same size as the scene.
     #[arg(long)]
     pub mask: Option<PathBuf>,
-    /// Refuse images larger than this many pixels (checked before allocating).
-    #[arg(long, default_value_t = 1 << 28)]
+    /// Refuse images larger than this many pixels, and files holding more than 16 values a
+    /// pixel at that size (checked from the headers, before decoding).
+    #[arg(long, default_value_t = 1 << 26)]
     pub max_pixels: u64,
     /// Refuse NaN/Inf and out-of-range input instead of sanitizing it (folders and
     /// multi-layer EXRs).

@@ -395,6 +395,26 @@ const CASES: &[Case] = &[
             composite(&d, &t.join("out.exr"), &[])
         },
     },
+    // D1: what a file would decode to is checked from its header, before decoding.
+    Case {
+        name: "a file of 40 channels under a small pixel limit",
+        code: 1,
+        needles: &["roughness.exr", "40 channels", "values"],
+        setup: |t| {
+            use exr::prelude::*;
+            let d = scene(t, "scene");
+            let chs = AnyChannels::sort(
+                (0..40)
+                    .map(|k| AnyChannel::new(format!("c{k:02}").as_str(), FlatSamples::F32(vec![0.5; 192])))
+                    .collect(),
+            );
+            Image::from_layer(Layer::new((16, 12), LayerAttributes::default(), Encoding::UNCOMPRESSED, chs))
+                .write()
+                .to_file(d.join("roughness.exr"))
+                .expect("write");
+            composite(&d, &t.join("out.exr"), &["--max-pixels", "200"])
+        },
+    },
     // D8: a channel whose data window is offset is refused, not composited misaligned.
     Case {
         name: "an offset data window",

@@ -60,6 +60,23 @@ pub enum Error {
         /// The limit.
         max: u64,
     },
+    /// The header's channels hold more values than the pixel limit allows (every channel
+    /// is decoded); refused before decoding.
+    #[error("{path}: {channels} channels of {width}x{height} are {samples} values, more than the limit of {max} (16 a pixel at the pixel limit; raise the pixel limit to accept it)")]
+    TooMuchData {
+        /// The file.
+        path: PathBuf,
+        /// Channels in the file.
+        channels: usize,
+        /// Width.
+        width: usize,
+        /// Height.
+        height: usize,
+        /// channels·width·height.
+        samples: u64,
+        /// The limit.
+        max: u64,
+    },
     /// `camera.json` is missing fields or malformed.
     #[error("{path}: malformed camera description: {message}")]
     Camera {

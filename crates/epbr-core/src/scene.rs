@@ -307,7 +307,9 @@ pub struct LoadedScene {
 /// Options every channel source honours.
 #[derive(Clone, Debug)]
 pub struct LoadOptions {
-    /// Refuse images with more pixels than this before allocating. Default 2²⁸ (268 M).
+    /// Refuse images with more pixels than this before allocating, and files whose
+    /// channels hold more than 16 values per allowed pixel (every channel of a file is
+    /// decoded). Default 2²⁶ (67 M pixels, 8192×8192; at most 4 GiB of decoded f32 a file).
     pub max_pixels: u64,
     /// Refuse NaN/Inf input instead of sanitizing it.
     pub strict: bool,
@@ -321,7 +323,7 @@ pub struct LoadOptions {
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        Self { max_pixels: 1 << 28, strict: false, camera: None, view_layer: None }
+        Self { max_pixels: 1 << 26, strict: false, camera: None, view_layer: None }
     }
 }
 

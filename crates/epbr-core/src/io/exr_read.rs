@@ -34,6 +34,25 @@ pub(crate) fn exr_error(path: &Path, e: impl std::fmt::Display) -> Error {
 pub(crate) fn read_exr(path: &Path, max_pixels: u64) -> Result<RawImage> {
     let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| exr_error(path, e))?;
     let mut size = None;
+    let (mut channels, mut samples) = (0usize, 0u64);
+    for header in &meta.headers {
+        let n = header.channels.list.len();
+        channels += n;
+        samples =
+            samples.saturating_add(n as u64 * header.layer_size.width() as u64 * header.layer_size.height() as u64);
+    }
+    let max_samples = max_pixels.saturating_mul(16);
+    if samples > max_samples {
+        let (w, h) = meta.headers.first().map_or((0, 0), |h| (h.layer_size.width(), h.layer_size.height()));
+        return Err(Error::TooMuchData {
+            path: path.to_path_buf(),
+            channels,
+            width: w,
+            height: h,
+            samples,
+            max: max_samples,
+        });
+    }
     for header in &meta.headers {
         let (w, h) = (header.layer_size.width(), header.layer_size.height());
         let pixels = w as u64 * h as u64;
