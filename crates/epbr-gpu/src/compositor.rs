@@ -190,13 +190,14 @@ impl Compositor {
             ("background", inputs.background),
             ("distances", inputs.distances),
             ("radiance", inputs.radiance),
+            ("emission", inputs.emission),
         ] {
             if let Some(v) = v {
                 named.push((name, v));
             }
         }
-        for (name, v) in named {
-            let t = v.texture();
+        for (name, v) in &named {
+            let (name, t) = (*name, v.texture());
             check_size(name, t)?;
             if !t.usage().contains(wgpu::TextureUsages::TEXTURE_BINDING) {
                 return Err(GpuError::InvalidTexture { name, reason: "lacks TEXTURE_BINDING usage".into() });
@@ -215,8 +216,8 @@ impl Compositor {
         if let Some([d, s, t]) = outputs.layers {
             outs.extend([("diffuse layer", d), ("specular layer", s), ("transmission layer", t)]);
         }
-        for (name, v) in outs {
-            let t = v.texture();
+        for (name, v) in &outs {
+            let (name, t) = (*name, v.texture());
             check_size(name, t)?;
             if t.format() != wgpu::TextureFormat::Rgba32Float {
                 return Err(GpuError::InvalidTexture {
@@ -227,6 +228,23 @@ impl Compositor {
             if !t.usage().contains(wgpu::TextureUsages::STORAGE_BINDING) {
                 return Err(GpuError::InvalidTexture { name, reason: "lacks STORAGE_BINDING usage".into() });
             }
+            // A texture read and written by one pass is a usage conflict wgpu would only
+            // report when the caller's encoder is finished.
+            let also = named.iter().chain(&outs).find(|(other, v)| *other != name && v.texture() == t);
+            if let Some((other, _)) = also {
+                return Err(GpuError::InvalidTexture { name, reason: format!("is also the {other} texture") });
+            }
+        }
+        Ok(())
+    }
+
+    /// Check the frame's numbers before anything is recorded.
+    fn validate_frame(frame: &Frame) -> Result<()> {
+        if !(frame.fov_y.is_finite() && frame.fov_y > 0.0 && frame.fov_y < std::f32::consts::PI) {
+            return Err(GpuError::InvalidFrame(format!("fov_y {} must be in (0, π) radians", frame.fov_y)));
+        }
+        if !(frame.max_depth.is_finite() && frame.max_depth >= 0.0) {
+            return Err(GpuError::InvalidFrame(format!("max_depth {} must be finite and ≥ 0", frame.max_depth)));
         }
         Ok(())
     }
@@ -251,6 +269,7 @@ impl Compositor {
         if w == 0 || h == 0 {
             return Ok(());
         }
+        Self::validate_frame(frame)?;
         Self::validate_textures(frame, inputs, outputs)?;
         let plan = Plan::new(frame.features, &self.settings);
         let f = &frame.features;

@@ -41,6 +41,10 @@ pub enum GpuError {
         /// What is wrong with it.
         reason: String,
     },
+    /// A `Frame` field out of range (a non-finite or non-positive field of view, a
+    /// negative or non-finite scene extent).
+    #[error("invalid frame: {0}")]
+    InvalidFrame(String),
     /// An input the plan needs was not given.
     #[error("missing input texture: {0}")]
     MissingInput(&'static str),

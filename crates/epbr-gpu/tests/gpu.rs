@@ -728,7 +728,40 @@ fn unusable_textures_are_typed_errors() {
         &epbr_gpu::FrameOutputs { image: &out_bad, layers: None },
     );
     assert!(matches!(r, Err(epbr_gpu::GpuError::InvalidTexture { name: "image", .. })), "{:?}", r.err());
-    // Rgba16Float inputs are fine: the same frame encodes.
+    // The same texture as an input and the output: refused before anything is recorded
+    // (wgpu would report the usage conflict only when the caller's encoder is finished).
+    let both = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: None,
+        size: wgpu::Extent3d { width: 8, height: 6, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
+        view_formats: &[],
+    });
+    let both_view = both.create_view(&Default::default());
+    let mut aliased = inputs(&good);
+    aliased.irradiance = &both_view;
+    let r =
+        compositor.encode(&mut encoder, &frame, &aliased, &epbr_gpu::FrameOutputs { image: &both_view, layers: None });
+    assert!(
+        matches!(&r, Err(epbr_gpu::GpuError::InvalidTexture { name: "image", reason }) if reason.contains("irradiance")),
+        "{:?}",
+        r.err()
+    );
+    // A NaN field of view and a negative scene extent.
+    for bad in [epbr_gpu::Frame { fov_y: f32::NAN, ..frame }, epbr_gpu::Frame { max_depth: -1.0, ..frame }] {
+        let r = compositor.encode(
+            &mut encoder,
+            &bad,
+            &inputs(&good),
+            &epbr_gpu::FrameOutputs { image: &out_ok, layers: None },
+        );
+        assert!(matches!(r, Err(epbr_gpu::GpuError::InvalidFrame(_))), "{:?}", r.err());
+    }
+    // Rgba16Float inputs are fine: the same frame encodes, and after every refusal above
+    // the caller's encoder still finishes and submits.
     let r = compositor.encode(
         &mut encoder,
         &frame,
@@ -736,6 +769,7 @@ fn unusable_textures_are_typed_errors() {
         &epbr_gpu::FrameOutputs { image: &out_ok, layers: None },
     );
     assert!(r.is_ok(), "{:?}", r.err());
+    ctx.queue.submit([encoder.finish()]);
 }
 
 /// The probe passes (`probe_import`, `probe_downsample`, `prefilter_probe`,
