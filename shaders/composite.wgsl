@@ -4,7 +4,8 @@
 // Mirrors epbr_core::reference::composite. Entry point `estimate_radiance` (mirrors
 // epbr_core::reference::estimate_radiance) writes the composite without its specular
 // term, background unblurred: SSRT's radiance when the folder has none.
-// {{LAYERS}} blocks are compiled only in the variant that writes the layers.
+// {{LAYERS}} blocks are compiled only in the variant that writes the layers;
+// {{STORAGE_FORMAT}} is the outputs' format (the caller's: rgba32float or rgba16float).
 // #import shared/common.wgsl
 // #import shared/lut.wgsl
 
@@ -18,13 +19,13 @@
 @group(0) @binding(8) var sky_tex: texture_2d<f32>;            // unblurred background
 @group(0) @binding(9) var lut_tex: texture_2d<f32>;            // A, B, W_t two, W_t single
 @group(0) @binding(10) var burley_tex: texture_2d<f32>;
-@group(0) @binding(11) var image_out: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(11) var image_out: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
 @group(0) @binding(15) var emission_tex: texture_2d<f32>;       // FLAG_EMISSION
 @group(0) @binding(16) var probe_fill_tex: texture_2d<f32>;     // FLAG_PROBE_FILL
 // #if LAYERS
-@group(0) @binding(12) var diffuse_out: texture_storage_2d<rgba32float, write>;
-@group(0) @binding(13) var specular_out: texture_storage_2d<rgba32float, write>;
-@group(0) @binding(14) var transmission_out: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(12) var diffuse_out: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
+@group(0) @binding(13) var specular_out: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
+@group(0) @binding(14) var transmission_out: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
 // #endif
 
 struct Terms {
@@ -132,12 +133,23 @@ fn composite(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (s.sky) {
         image = s.sky_value;
     }
-    textureStore(image_out, c, vec4<f32>(image, 1.0));
+    textureStore(image_out, c, vec4<f32>(stored(image), 1.0));
     // #if LAYERS
-    textureStore(diffuse_out, c, vec4<f32>(s.diffuse * cov, 1.0));
-    textureStore(specular_out, c, vec4<f32>(s.specular * cov, 1.0));
-    textureStore(transmission_out, c, vec4<f32>(s.transmission * cov, 1.0));
+    textureStore(diffuse_out, c, vec4<f32>(stored(s.diffuse * cov), 1.0));
+    textureStore(specular_out, c, vec4<f32>(stored(s.specular * cov), 1.0));
+    textureStore(transmission_out, c, vec4<f32>(stored(s.transmission * cov), 1.0));
     // #endif
+}
+
+// The largest value the outputs hold: f16's largest finite for an Rgba16Float output
+// (the caller's), else no clamp.
+override STORE_MAX: f32 = 65504.0;
+
+fn stored(v: vec3<f32>) -> vec3<f32> {
+    if (STORE_MAX < 65505.0) {
+        return min(v, vec3<f32>(STORE_MAX));
+    }
+    return v;
 }
 
 @compute @workgroup_size(8, 8, 1)

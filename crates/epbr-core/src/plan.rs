@@ -49,6 +49,34 @@ pub struct SceneFeatures {
 }
 
 impl SceneFeatures {
+    /// The safe statement for a frame of `pixels` pixels whose contents an engine does not
+    /// count: every pixel may be a surface, be transparent and be fully rough, nothing is
+    /// given but the channels every frame has. Every pass a frame could need is planned
+    /// (correct, at the cost of the passes the frame turns out not to need); narrow it
+    /// with what the engine knows — `transparent_pixels = 0` for a scene without glass
+    /// (no background blur), `max_roughness` from its materials (no mirror blur below
+    /// √ALPHA_MIN), `probe_given` when it installs a probe, `mirror_given` when it has
+    /// a mirror image (no trace). What selects which pass is [`Plan::new`].
+    pub fn conservative(pixels: u64) -> Self {
+        SceneFeatures {
+            surface_pixels: pixels,
+            sky_pixels: pixels,
+            transparent_pixels: pixels,
+            max_roughness: 1.0,
+            max_transparent_roughness: 1.0,
+            mirror_given: false,
+            mirror_distance_given: false,
+            background_distance_given: false,
+            background_given: false,
+            radiance_given: false,
+            emission_given: false,
+            probe_given: false,
+            probe_distance_given: false,
+            irradiance_shaded: false,
+            coverage_given: false,
+        }
+    }
+
     /// Derive the features from normalized channels.
     pub fn from_channels(c: &Channels) -> Self {
         let mut f = SceneFeatures {

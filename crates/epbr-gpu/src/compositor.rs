@@ -216,13 +216,23 @@ impl Compositor {
         if let Some([d, s, t]) = outputs.layers {
             outs.extend([("diffuse layer", d), ("specular layer", s), ("transmission layer", t)]);
         }
+        let image_format = outputs.image.texture().format();
         for (name, v) in &outs {
             let (name, t) = (*name, v.texture());
             check_size(name, t)?;
-            if t.format() != wgpu::TextureFormat::Rgba32Float {
+            if !matches!(t.format(), wgpu::TextureFormat::Rgba32Float | wgpu::TextureFormat::Rgba16Float) {
                 return Err(GpuError::InvalidTexture {
                     name,
-                    reason: format!("format {:?}, expected Rgba32Float", t.format()),
+                    reason: format!("format {:?}, expected Rgba32Float or Rgba16Float", t.format()),
+                });
+            }
+            if t.format() != image_format {
+                return Err(GpuError::InvalidTexture {
+                    name,
+                    reason: format!(
+                        "format {:?}, the image's is {image_format:?}: outputs share one format",
+                        t.format()
+                    ),
                 });
             }
             if !t.usage().contains(wgpu::TextureUsages::STORAGE_BINDING) {
@@ -247,6 +257,59 @@ impl Compositor {
             return Err(GpuError::InvalidFrame(format!("max_depth {} must be finite and ≥ 0", frame.max_depth)));
         }
         Ok(())
+    }
+
+    /// Build, ahead of the first frame, the pipelines a frame with `features` will need
+    /// (a pipeline is otherwise built the first time a frame's plan asks for it: the first
+    /// frame, or the first to show glass, then takes the compile time). It records an 8×8
+    /// frame with those features into a scratch encoder that is never submitted. For
+    /// frames that read a probe, call it after [`Compositor::set_probe`]: the trace is
+    /// specialized by the installed probe; `layers`: frames will ask for the diffuse,
+    /// specular and transmission layers. Returns the number of pipelines built so far.
+    pub fn prepare(&mut self, features: &epbr_core::plan::SceneFeatures, fov_y: f32, layers: bool) -> Result<usize> {
+        let (w, h) = (8, 8);
+        let input = |format| {
+            self.device.create_texture(&wgpu::TextureDescriptor {
+                label: Some("epbr prepare input"),
+                size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::STORAGE_BINDING,
+                view_formats: &[],
+            })
+        };
+        let textures: Vec<wgpu::Texture> = (0..5).map(|_| input(wgpu::TextureFormat::Rgba32Float)).collect();
+        let [v, o, d, s, t] = [0, 1, 2, 3, 4].map(|k| view(&textures[k]));
+        let f = features;
+        let inputs = FrameInputs {
+            albedo: &v,
+            normal: &v,
+            depth: &v,
+            material: &v,
+            irradiance: &v,
+            mirror: f.mirror_given.then_some(&v),
+            background: f.background_given.then_some(&v),
+            distances: (f.mirror_distance_given || f.background_distance_given).then_some(&v),
+            radiance: f.radiance_given.then_some(&v),
+            emission: f.emission_given.then_some(&v),
+        };
+        let frame = Frame {
+            width: w,
+            height: h,
+            fov_y,
+            max_depth: 1.0,
+            features: *features,
+            camera_to_world: glam::Mat4::IDENTITY,
+        };
+        let mut scratch =
+            self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("epbr prepare") });
+        let outputs = FrameOutputs { image: &o, layers: layers.then_some([&d, &s, &t]) };
+        self.encode(&mut scratch, &frame, &inputs, &outputs)?;
+        drop(scratch);
+        self.recorder.clear();
+        Ok(self.pipelines_built())
     }
 
     /// Record the passes of one frame into `encoder`. Only the passes the frame's plan

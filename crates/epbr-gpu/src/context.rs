@@ -300,9 +300,24 @@ pub fn download_level(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Res
     ctx.checked("download", download_unchecked(ctx, texture, level))
 }
 
+/// An IEEE half's value.
+fn f16_bits(h: u16) -> f32 {
+    let sign = if h & 0x8000 != 0 { -1.0 } else { 1.0 };
+    let exponent = i32::from((h >> 10) & 0x1f);
+    let mantissa = f32::from(h & 0x3ff);
+    sign * match exponent {
+        0 => mantissa * 2f32.powi(-24),
+        31 if mantissa == 0.0 => f32::INFINITY,
+        31 => f32::NAN,
+        e => (1.0 + mantissa / 1024.0) * 2f32.powi(e - 15),
+    }
+}
+
 fn download_unchecked(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Result<Vec<Vec3>> {
     let (w, h) = ((texture.width() >> level).max(1), (texture.height() >> level).max(1));
-    let row = (w * 16).div_ceil(256) * 256;
+    let half = texture.format() == wgpu::TextureFormat::Rgba16Float;
+    let texel = if half { 8 } else { 16 };
+    let row = (w * texel).div_ceil(256) * 256;
     let size = row as u64 * h as u64;
     let limit = ctx.device.limits().max_buffer_size;
     if size > limit {
@@ -334,8 +349,14 @@ fn download_unchecked(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Res
     let data = slice.get_mapped_range().map_err(|e| GpuError::DeviceLost(e.to_string()))?;
     let mut out = Vec::with_capacity((w * h) as usize);
     for j in 0..h as usize {
-        let px: &[f32] = bytemuck::cast_slice(&data[j * row as usize..j * row as usize + w as usize * 16]);
-        out.extend(px.chunks_exact(4).map(|p| Vec3::new(p[0], p[1], p[2])));
+        let bytes = &data[j * row as usize..j * row as usize + (w * texel) as usize];
+        if half {
+            let px: &[u16] = bytemuck::cast_slice(bytes);
+            out.extend(px.chunks_exact(4).map(|p| Vec3::new(f16_bits(p[0]), f16_bits(p[1]), f16_bits(p[2]))));
+        } else {
+            let px: &[f32] = bytemuck::cast_slice(bytes);
+            out.extend(px.chunks_exact(4).map(|p| Vec3::new(p[0], p[1], p[2])));
+        }
     }
     drop(data);
     buffer.unmap();
@@ -386,6 +407,12 @@ impl PreparedFrame {
         &self.gpu.frame
     }
 
+    /// The frame description (size, camera, features) the frame is encoded with: state
+    /// other features here as an engine would.
+    pub fn frame_mut(&mut self) -> &mut Frame {
+        &mut self.gpu.frame
+    }
+
     /// Encode, submit and wait for one composite; returns the wall time in milliseconds
     /// (encode to GPU idle) and the per-pass GPU timings.
     pub fn run(&self, ctx: &Context, compositor: &mut Compositor, layers: bool) -> Result<(f64, Vec<PassTiming>)> {
@@ -401,6 +428,27 @@ impl PreparedFrame {
         if self.gpu.frame.width == 0 || self.gpu.frame.height == 0 {
             return Ok((0.0, Vec::new()));
         }
+        let ov = &self.output_views;
+        let outputs = FrameOutputs { image: &ov[0], layers: layers.then(|| [&ov[1], &ov[2], &ov[3]]) };
+        let start = std::time::Instant::now();
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        self.encode_into(ctx, &mut encoder, compositor, &outputs)?;
+        ctx.queue.submit([encoder.finish()]);
+        ctx.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::DeviceLost(e.to_string()))?;
+        let wall = start.elapsed().as_secs_f64() * 1e3;
+        Ok((wall, compositor.read_timings()?))
+    }
+
+    /// Record the frame into `encoder` (an engine's, shared with its own passes) with the
+    /// caller's `outputs`; installs the scene's probe first (submitted on its own) when the
+    /// frame reads it.
+    pub fn encode_into(
+        &self,
+        ctx: &Context,
+        encoder: &mut wgpu::CommandEncoder,
+        compositor: &mut Compositor,
+        outputs: &FrameOutputs,
+    ) -> Result<()> {
         // The probe is read only by traced frames: prepare it only for them.
         let plan = epbr_core::plan::Plan::new(self.gpu.frame.features, compositor.settings());
         if plan.reads_probe {
@@ -420,15 +468,7 @@ impl PreparedFrame {
             radiance: v(8),
             emission: v(9),
         };
-        let ov = &self.output_views;
-        let outputs = FrameOutputs { image: &ov[0], layers: layers.then(|| [&ov[1], &ov[2], &ov[3]]) };
-        let start = std::time::Instant::now();
-        let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        compositor.encode(&mut encoder, &self.gpu.frame, &inputs, &outputs)?;
-        ctx.queue.submit([encoder.finish()]);
-        ctx.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::DeviceLost(e.to_string()))?;
-        let wall = start.elapsed().as_secs_f64() * 1e3;
-        Ok((wall, compositor.read_timings()?))
+        compositor.encode(encoder, &self.gpu.frame, &inputs, outputs)
     }
 
     /// Download the image and layers of the last run.

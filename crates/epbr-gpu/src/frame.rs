@@ -16,8 +16,8 @@ pub enum Precision {
     /// instead of overflowing; relative rounding error 2⁻¹¹ per pass.
     F16,
     /// As [`Precision::F16`], and the separable blur passes also accumulate in f16 (WGSL `f16`,
-    /// device feature `SHADER_F16`; [`Compositor::with_precision`] returns
-    /// [`GpuError::MissingFeature`] without it). Profile weights are normalized to sum to
+    /// device feature `SHADER_F16`; [`crate::Compositor::with_precision`] returns
+    /// [`crate::GpuError::MissingFeature`] without it). Profile weights are normalized to sum to
     /// ½ so the sums cannot overflow; each tap adds up to 2⁻¹¹ relative rounding. The
     /// exact 2D kernel keeps f32 accumulators (f16 sums over its (2R+1)² taps lose 1e-2).
     F16Arithmetic,
@@ -54,15 +54,19 @@ pub struct Frame {
     pub width: u32,
     /// Height in pixels.
     pub height: u32,
-    /// Vertical field of view, radians.
+    /// Vertical field of view, radians, in (0, π) (else [`crate::GpuError::InvalidFrame`]).
     pub fov_y: f32,
-    /// Farthest surface distance in the frame (an engine passes its scene extent): scales
-    /// SSRT rays and the fallback travel distance.
+    /// Farthest surface distance in the frame, scene units (an engine passes its scene
+    /// extent): scales SSRT rays and the fallback travel distance. Finite, ≥ 0.
     pub max_depth: f32,
-    /// What the scene contains: selects the passes (see [`epbr_core::plan`]).
+    /// What the frame contains: selects the passes ([`epbr_core::plan::Plan::new`]).
+    /// An engine that does not count pixels states [`SceneFeatures::conservative`] and
+    /// narrows it with what it knows (no glass, its materials' largest roughness, a
+    /// probe); an understated feature gives a wrong image, an overstated one only costs
+    /// passes.
     pub features: SceneFeatures,
     /// Camera-to-world transform (column 3 = position): places the radiance probe of
-    /// [`Compositor::set_probe`] relative to the camera.
+    /// [`crate::Compositor::set_probe`] relative to the camera.
     pub camera_to_world: glam::Mat4,
 }
 
@@ -73,23 +77,36 @@ impl Frame {
     }
 }
 
-/// The caller's input textures.
+/// The caller's input textures: views read with `textureLoad` as unfilterable floats, so
+/// any float format with `TEXTURE_BINDING` (`Rgba32Float`, `Rgba16Float`, `R32Float`,
+/// `Rgba8Unorm`, an sRGB format, which reads linear), at least the frame's size. No view
+/// may also be an output. Radiance is in the scene's own units (what the probe and the
+/// environment hold); the frame must fit the precision's range (f16 layers hold 65504).
 #[derive(Clone, Copy)]
 pub struct FrameInputs<'a> {
-    /// Albedo A (rgb).
+    /// Albedo A (rgb, linear, [0, 1]): the base colour.
     pub albedo: &'a wgpu::TextureView,
-    /// Unit camera-space normal (xyz); zero where nothing was hit.
+    /// Unit normal in camera space (xyz; the camera looks down −Z, +Y up, +X right);
+    /// zero where nothing was hit.
     pub normal: &'a wgpu::TextureView,
-    /// Euclidean distance (r); 0 where nothing was hit.
+    /// Euclidean distance from the camera centre to the surface (r), scene units; 0 where
+    /// nothing was hit. (Not a hardware depth buffer: convert z/w with the projection.)
     pub depth: &'a wgpu::TextureView,
-    /// (roughness, metallic, transparency, coverage): the alpha is read only when
+    /// (roughness, metallic, transparency, coverage), each in [0, 1]: perceptual roughness
+    /// (α = r²), metallic, specular transmission weight; the alpha is read only with
     /// `features.coverage_given` (the fraction of the pixel its surface covers).
     pub material: &'a wgpu::TextureView,
-    /// Diffuse irradiance E (rgb).
+    /// Diffuse irradiance E (rgb) scaled so that diffuse = albedo × E: E/π of a white
+    /// Lambertian. The diffuse model (Burley by default) goes on top unless
+    /// `features.irradiance_shaded` says E already holds the material's own response.
     pub irradiance: &'a wgpu::TextureView,
-    /// Mirror reflectance A_mr (rgb); `None` → traced (needs `features.mirror_given = false`).
+    /// Mirror radiance A_mr (rgb): what arrives along reflect(−v, n); `None` → traced
+    /// (needs `features.mirror_given = false`).
     pub mirror: Option<&'a wgpu::TextureView>,
-    /// Background radiance A_bg (rgb).
+    /// Background radiance A_bg (rgb): what lies behind transparent surfaces along the
+    /// view ray. Glass needs it (without it, `radiance`, else the environment, shows
+    /// through). Pixels that hit nothing show it too, else `Settings::environment` (not
+    /// the probe).
     pub background: Option<&'a wgpu::TextureView>,
     /// (mirror distance, background distance, _, _); which are valid is told by
     /// `features.mirror_distance_given` / `background_distance_given`.
@@ -100,7 +117,9 @@ pub struct FrameInputs<'a> {
     pub emission: Option<&'a wgpu::TextureView>,
 }
 
-/// The caller's output textures (`Rgba32Float`, `STORAGE_BINDING`).
+/// The caller's output textures: `Rgba32Float` or `Rgba16Float` (all of one format; an f16
+/// output holds values up to 65504, larger ones are written as 65504), with
+/// `STORAGE_BINDING`. Alpha is written 1.
 #[derive(Clone, Copy)]
 pub struct FrameOutputs<'a> {
     /// The composited image.
@@ -109,7 +128,8 @@ pub struct FrameOutputs<'a> {
     pub layers: Option<[&'a wgpu::TextureView; 3]>,
 }
 
-/// GPU time of one pass of the last frame.
+/// GPU time of one pass of the last frame. On software adapters (lavapipe) timestamps do
+/// not time passes: their sum is far below the frame's wall time.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct PassTiming {
     /// Pass name (the shader entry point).

@@ -9,8 +9,13 @@ use crate::passes::{self, Size};
 /// A radiance probe on the caller's device, for mirror rays that leave the screen.
 #[derive(Clone, Copy)]
 pub struct ProbeInput<'a> {
-    /// Radiance: an equirect 2D view (layout in `shared/README.md`) or a cube view
-    /// (`TextureViewDimension::Cube`, faces +X, −X, +Y, −Y, +Z, −Z in the probe's frame).
+    /// Radiance, in the frame's units: an equirect 2D view of a one-layer texture, or a
+    /// cube view (`TextureViewDimension::Cube` of a 6-layer texture). Equirect layout, in
+    /// the probe's frame: a local direction l is at u = 0.5 + atan2(l.x, −l.z)/(2π),
+    /// v = acos(l.y)/π, texel (i, j) covering [i/W, (i+1)/W) × [j/H, (j+1)/H), row 0 at
+    /// +y. Cube faces are +X, −X, +Y, −Y, +Z, −Z in the probe's frame with Vulkan's (and
+    /// wgpu's) orientation: on face +X columns run toward −Z and rows toward −Y
+    /// (`epbr_core::probe::cube_texel_dir` gives every texel's direction).
     pub radiance: &'a wgpu::TextureView,
     /// Distance from `position` to the first surface (r), the same kind of view; ≥ 1e9 =
     /// escapes. `None` puts the probe at infinity.
@@ -71,6 +76,18 @@ impl Compositor {
                 return Err(GpuError::InvalidTexture {
                     name,
                     reason: format!("format {:?} is not a float format", t.format()),
+                });
+            }
+            // A view's dimension cannot be read back: a cube view declared as equirect
+            // (or the reverse) would invalidate the caller's encoder when bound, so the
+            // texture's layers must say which it is.
+            if probe.layout == ProbeLayout::Equirect && t.depth_or_array_layers() != 1 {
+                return Err(GpuError::InvalidTexture {
+                    name,
+                    reason: format!(
+                        "an equirect probe is a 2D texture of one layer, this one has {} (a cube? use ProbeLayout::Cube)",
+                        t.depth_or_array_layers()
+                    ),
                 });
             }
             if probe.layout == ProbeLayout::Cube && t.depth_or_array_layers() < 6 {

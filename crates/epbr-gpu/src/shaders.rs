@@ -158,7 +158,9 @@ pub fn all_variants() -> Vec<(String, String)> {
         v.push((format!("tail/{}", s.wgsl()), source(TAIL, s, false)));
     }
     for layers in [false, true] {
-        v.push((format!("composite/layers={layers}"), source(COMPOSITE, StorageFormat::Rgba32Float, layers)));
+        for s in [StorageFormat::Rgba32Float, StorageFormat::Rgba16Float] {
+            v.push((format!("composite/layers={layers}/{}", s.wgsl()), source(COMPOSITE, s, layers)));
+        }
     }
     v
 }

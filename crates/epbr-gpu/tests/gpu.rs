@@ -1061,3 +1061,108 @@ fn blender_fixture_with_its_probe_matches_reference() {
     without.probe = None;
     check("blender_fixture_without_probe", &without, &Settings::default(), Precision::F32);
 }
+
+/// An engine that states the conservative features (it counts no pixels) gets the image
+/// the exact features give, and `prepare` builds every pipeline before the first frame.
+#[test]
+fn conservative_features_are_safe_and_prepare_builds_the_pipelines() {
+    let Some(ctx) = context() else { return };
+    // No glass: the exact plan blurs no background, the conservative one does.
+    let mut scene = epbr_core::synthetic::scene(48, 32);
+    scene.channels.mirror = None;
+    scene.channels.mirror_distance = None;
+    scene.channels.transparency.iter_mut().for_each(|t| *t = 0.0);
+    let settings = Settings::default();
+    let exact = epbr_gpu::composite_scene(ctx, &scene, &settings, Precision::F32).expect("exact features");
+    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("prepare frame");
+    let given = prepared.frame_mut().features;
+    let stated = epbr_gpu::SceneFeatures {
+        background_given: given.background_given,
+        radiance_given: given.radiance_given,
+        background_distance_given: given.background_distance_given,
+        ..epbr_gpu::SceneFeatures::conservative(48 * 32)
+    };
+    prepared.frame_mut().features = stated;
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, settings).expect("compositor");
+    let built = compositor.prepare(&stated, scene.camera.fov_y, true).expect("prepare");
+    assert!(built > 0);
+    prepared.run(ctx, &mut compositor, true).expect("frame");
+    assert_eq!(compositor.pipelines_built(), built, "the frame built pipelines prepare did not");
+    assert!(compositor.dispatched().len() > exact.dispatched.len(), "the conservative plan runs more passes");
+    let image = prepared.layers(ctx).expect("layers").image;
+    let (max, _, _, db) = compare(&image, &exact.layers.image);
+    println!("conservative against exact features: {db:.1} dB, max rel {max:.1e}");
+    assert!(db >= 70.0, "{db:.1} dB");
+}
+
+/// A cube view declared as an equirect probe is refused before anything is recorded: the
+/// caller's encoder still finishes and submits.
+#[test]
+fn a_cube_declared_as_equirect_is_refused_and_records_nothing() {
+    let Some(ctx) = context() else { return };
+    let cube = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("a cube"),
+        size: wgpu::Extent3d { width: 8, height: 8, depth_or_array_layers: 6 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba16Float,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING,
+        view_formats: &[],
+    });
+    let view = as_cube_view(&cube);
+    let probe = epbr_gpu::ProbeInput { layout: epbr_gpu::ProbeLayout::Equirect, ..cube_at_origin(&view) };
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    let r = compositor.set_probe(&mut encoder, &probe);
+    assert!(
+        matches!(&r, Err(epbr_gpu::GpuError::InvalidTexture { reason, .. }) if reason.contains("ProbeLayout::Cube")),
+        "{:?}",
+        r.err()
+    );
+    assert!(compositor.dispatched().is_empty());
+    ctx.queue.submit([encoder.finish()]);
+    // Declared as what it is, the same cube installs.
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    compositor.set_probe(&mut encoder, &cube_at_origin(&view)).expect("the cube as a cube");
+    ctx.queue.submit([encoder.finish()]);
+}
+
+/// An engine's Rgba16Float output: the same image as Rgba32Float to f16's rounding
+/// (2⁻¹¹ relative), values above 65504 written as 65504, never +Inf.
+#[test]
+fn rgba16float_outputs_hold_the_image_to_f16_rounding() {
+    let Some(ctx) = context() else { return };
+    let mut scene = epbr_core::synthetic::scene(24, 16);
+    // A row lit beyond f16's range.
+    scene.channels.irradiance[24 * 8..24 * 9].iter_mut().for_each(|e| *e = Vec3::splat(1e7));
+    let prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("frame");
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    prepared.run(ctx, &mut compositor, false).expect("f32 frame");
+    let f32_image = prepared.layers(ctx).expect("layers").image;
+    let out = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("f16 output"),
+        size: wgpu::Extent3d { width: 24, height: 16, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba16Float,
+        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
+        view_formats: &[],
+    });
+    let out_view = out.create_view(&Default::default());
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    prepared
+        .encode_into(ctx, &mut encoder, &mut compositor, &epbr_gpu::FrameOutputs { image: &out_view, layers: None })
+        .expect("f16 frame");
+    ctx.queue.submit([encoder.finish()]);
+    let f16_image = epbr_gpu::context::download(ctx, &out).expect("download");
+    let mut worst = 0.0f32;
+    for (h, f) in f16_image.iter().zip(&f32_image) {
+        assert!(h.is_finite() && h.max_element() <= 65504.0, "{h:?}");
+        let expect = f.min(Vec3::splat(65504.0));
+        worst = worst.max(((*h - expect).abs() / expect.abs().max(Vec3::splat(1e-4))).max_element());
+    }
+    assert!(worst <= 1.0 / 1024.0, "worst relative difference {worst:.2e}");
+    assert!(f16_image.iter().any(|p| p.max_element() == 65504.0), "the highlight saturates");
+}

@@ -1,17 +1,19 @@
 //! `shaders/composite.wgsl`: the layers summed into the image (`composite`), and the
 //! diffuse estimate SSRT traces without a radiance image (`estimate_radiance`).
 
-use super::{FramePass, Module, PassDesc, PipelineKey, Recorder, Uniforms};
+use super::{store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Uniforms};
 use crate::error::Result;
-use crate::shaders;
+use crate::shaders::{self, StorageFormat};
 use epbr_core::plan::Pass;
 
 /// The pipelines of `composite.wgsl`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub(crate) enum Key {
-    /// `layers`: also write the diffuse, specular and transmission layers.
+    /// `layers`: also write the diffuse, specular and transmission layers; `output`: the
+    /// format of the textures it writes.
     Composite {
         layers: bool,
+        output: StorageFormat,
     },
     EstimateRadiance,
 }
@@ -19,11 +21,11 @@ pub(crate) enum Key {
 impl Key {
     pub fn describe(self) -> PassDesc {
         match self {
-            Key::Composite { layers } => PassDesc {
+            Key::Composite { layers, output } => PassDesc {
                 entry: "composite",
                 pass: Some(Pass::Composite),
-                module: Module { layers, ..Module::f32(shaders::COMPOSITE) },
-                constants: Vec::new(),
+                module: Module { layers, storage: output, ..Module::f32(shaders::COMPOSITE) },
+                constants: vec![("STORE_MAX", store_max(output))],
             },
             Key::EstimateRadiance => PassDesc {
                 entry: "estimate_radiance",
@@ -90,6 +92,10 @@ pub(crate) fn record(
     if let Some([d, s, t]) = layers {
         r.extend([("diffuse_out", d), ("specular_out", s), ("transmission_out", t)]);
     }
-    let key = Key::Composite { layers: layers.is_some() };
+    let output = match out.texture().format() {
+        wgpu::TextureFormat::Rgba16Float => StorageFormat::Rgba16Float,
+        _ => StorageFormat::Rgba32Float,
+    };
+    let key = Key::Composite { layers: layers.is_some(), output };
     rec.record(encoder, PipelineKey::Composite(key), Uniforms::Frame, &r, fp.size)
 }
