@@ -78,7 +78,7 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     }
     let v = -ray_dir(f32(c.x), f32(c.y));
     let n_dot_v = clamp_cos(dot(n, v));
-    let material = textureLoad(material_tex, c, 0);
+    let material = unpack_material(textureLoad(material_tex, c, 0));
     if (has_flag(FLAG_COVERAGE)) {
         out.coverage = material.a;
         out.sky_value = sky_radiance(c);

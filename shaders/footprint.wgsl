@@ -115,7 +115,7 @@ fn footprint(@builtin(global_invocation_id) gid: vec3<u32>) {
     let r0 = mirror_direction(n, v);
     let drx = mirror_derivative(c, vec2<i32>(1, 0), p, n, r0, d_v, planar_x);
     let dry = mirror_derivative(c, vec2<i32>(0, 1), p, n, r0, d_v, planar_y);
-    let material = textureLoad(material_tex, c, 0);
+    let material = unpack_material(textureLoad(material_tex, c, 0));
     let roughness = material.r;
     let alpha = alpha_from_roughness(roughness);
     let c_max = params.footprint_max_px / params.radius_scale;

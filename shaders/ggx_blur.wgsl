@@ -70,7 +70,7 @@ fn centre_of(c: vec2<i32>) -> Centre {
     var ew = 0.0;
     if (HOLE_FILL) {
         e = textureLoad(irradiance_tex, c, 0).rgb;
-        ew = uncovered_irradiance_weight(textureLoad(material_tex, c, 0).r);
+        ew = uncovered_irradiance_weight(unpack_material(textureLoad(material_tex, c, 0)).r);
     }
     return Centre(c, ray_dir(f32(c.x), f32(c.y)) * d, textureLoad(normal_tex, c, 0).xyz, d, e, ew);
 }

@@ -160,7 +160,7 @@ fn probe_fallback(c: vec2<i32>, ray: ScreenRay, faded: bool) -> ScreenRay {
     }
     if (PROBE_FILL) {
         let rotation = mat3x3<f32>(params.probe_x.xyz, params.probe_y.xyz, params.probe_z.xyz);
-        let lobe = probe_rough(probe_prefiltered, hit.xyz, textureLoad(material_tex, c, 0).r);
+        let lobe = probe_rough(probe_prefiltered, hit.xyz, unpack_material(textureLoad(material_tex, c, 0)).r);
         let predicted = probe_sample(probe_irradiance, 0, rotation * ray.normal);
         out.fill = normalized_fill(lobe, textureLoad(irradiance_tex, c, 0).rgb, predicted);
     }
@@ -200,7 +200,7 @@ fn reshade_hit(q: vec2<i32>, r: vec3<f32>) -> vec3<f32> {
     if (n_dot_v <= 0.0) {
         return vec3<f32>(0.0);
     }
-    let material = textureLoad(material_tex, q, 0);
+    let material = unpack_material(textureLoad(material_tex, q, 0));
     let roughness = material.r;
     let metallic = select(material.g, 0.0, material.b > 0.0);
     let lut = sample_lut(clamp_cos(n_dot_v), roughness);

@@ -8,6 +8,13 @@ const FAR: f32 = 1e30;
 
 @group(0) @binding(0) var<uniform> params: Params;
 
+// (roughness, metallic, transparency, coverage) from a texel of the caller's material
+// texture, packed as `params.material_channels` says.
+fn unpack_material(m: vec4<f32>) -> vec4<f32> {
+    let k = params.material_channels;
+    return vec4<f32>(m[k.x], m[k.y], m[k.z], m[k.w]);
+}
+
 fn has_flag(f: u32) -> bool {
     return (params.flags & f) != 0u;
 }

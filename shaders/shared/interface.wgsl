@@ -34,6 +34,7 @@ struct Params {
     footprint_max_px: f32, // @180: The radius, px, footprints are regularized to (`Settings::footprint_max_px`).
     tail_rings: u32, // @184: Most rings of the lobe's tail (`Settings::tail_rings`).
     pad: u32, // @188: Padding to 16 bytes.
+    material_channels: vec4<u32>, // @192: Which channel of the material texture holds roughness, metallic, transparency and coverage (0 = r … 3 = a).
 }
 
 const FLAG_MIRROR_DISTANCE: u32 = 1u; // `distances.r` holds mirror travel distances.

@@ -161,6 +161,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 normal: &normal_v,
                 depth: &depth_v,
                 material: &material_v,
+                material_channels: epbr_gpu::MaterialChannels::RGBA,
                 irradiance: &irradiance_v,
                 mirror: None,
                 background: Some(&background_v),

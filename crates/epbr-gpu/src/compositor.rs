@@ -216,6 +216,12 @@ impl Compositor {
         if let Some([d, s, t]) = outputs.layers {
             outs.extend([("diffuse layer", d), ("specular layer", s), ("transmission layer", t)]);
         }
+        if inputs.material_channels.indices().is_none() {
+            return Err(GpuError::InvalidTexture {
+                name: "material",
+                reason: format!("material_channels {:?} name a channel beyond 0–3", inputs.material_channels),
+            });
+        }
         let image_format = outputs.image.texture().format();
         for (name, v) in &outs {
             let (name, t) = (*name, v.texture());
@@ -288,6 +294,7 @@ impl Compositor {
             normal: &v,
             depth: &v,
             material: &v,
+            material_channels: crate::MaterialChannels::RGBA,
             irradiance: &v,
             mirror: f.mirror_given.then_some(&v),
             background: f.background_given.then_some(&v),
@@ -435,6 +442,7 @@ impl Compositor {
         let settings = frame.features.settings(&self.settings);
         let (w, h) = (frame.width, frame.height);
         let mut p = GpuParams::new(&settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
+        p.material_channels = inputs.material_channels.indices().unwrap_or([0, 1, 2, 3]);
         if let Some(pr) = probe {
             let pf = epbr_core::probe::ProbeFrame::from_transforms(frame.camera_to_world, pr.position, pr.to_world);
             p = p.with_probe(&pf, pr.max_distance, pr.start_cos);

@@ -368,6 +368,7 @@ fn download_unchecked(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Res
 pub struct PreparedFrame {
     gpu: GpuScene,
     views: Vec<Option<wgpu::TextureView>>,
+    material_channels: crate::MaterialChannels,
     outputs: Vec<wgpu::Texture>,
     output_views: Vec<wgpu::TextureView>,
 }
@@ -399,12 +400,19 @@ impl PreparedFrame {
         let outputs: Vec<wgpu::Texture> =
             ["image", "diffuse", "specular", "transmission"].iter().map(|l| output_texture(ctx, l, w, h)).collect();
         let output_views = outputs.iter().map(|t| t.create_view(&Default::default())).collect();
-        Self { gpu, views, outputs, output_views }
+        Self { gpu, views, material_channels: crate::MaterialChannels::RGBA, outputs, output_views }
     }
 
     /// The frame description.
     pub fn frame(&self) -> &Frame {
         &self.gpu.frame
+    }
+
+    /// Read the material from `view`, packed as `channels` say (an engine's own packing),
+    /// instead of the uploaded (roughness, metallic, transparency, coverage) texture.
+    pub fn set_material(&mut self, view: wgpu::TextureView, channels: crate::MaterialChannels) {
+        self.views[3] = Some(view);
+        self.material_channels = channels;
     }
 
     /// The frame description (size, camera, features) the frame is encoded with: state
@@ -461,6 +469,7 @@ impl PreparedFrame {
             normal: need(1)?,
             depth: need(2)?,
             material: need(3)?,
+            material_channels: self.material_channels,
             irradiance: need(4)?,
             mirror: v(5),
             background: v(6),

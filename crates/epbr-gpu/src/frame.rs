@@ -92,10 +92,13 @@ pub struct FrameInputs<'a> {
     /// Euclidean distance from the camera centre to the surface (r), scene units; 0 where
     /// nothing was hit. (Not a hardware depth buffer: convert z/w with the projection.)
     pub depth: &'a wgpu::TextureView,
-    /// (roughness, metallic, transparency, coverage), each in [0, 1]: perceptual roughness
-    /// (α = r²), metallic, specular transmission weight; the alpha is read only with
-    /// `features.coverage_given` (the fraction of the pixel its surface covers).
+    /// Roughness, metallic, transparency and coverage, each in [0, 1], in the channels
+    /// `material_channels` names: perceptual roughness (α = r²), metallic, specular
+    /// transmission weight; coverage (the fraction of the pixel its surface covers) is read
+    /// only with `features.coverage_given`.
     pub material: &'a wgpu::TextureView,
+    /// Which channel of `material` holds each value: an engine's own packing.
+    pub material_channels: MaterialChannels,
     /// Diffuse irradiance E (rgb) scaled so that diffuse = albedo × E: E/π of a white
     /// Lambertian. The diffuse model (Burley by default) goes on top unless
     /// `features.irradiance_shaded` says E already holds the material's own response.
@@ -115,6 +118,37 @@ pub struct FrameInputs<'a> {
     pub radiance: Option<&'a wgpu::TextureView>,
     /// Emitted radiance (rgb), added to the image and to what SSRT traces.
     pub emission: Option<&'a wgpu::TextureView>,
+}
+
+/// Which channel (0 = r, 1 = g, 2 = b, 3 = a) of the material texture holds each value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MaterialChannels {
+    /// Perceptual roughness.
+    pub roughness: u8,
+    /// Metallic.
+    pub metallic: u8,
+    /// Transparency (specular transmission weight).
+    pub transparency: u8,
+    /// Coverage (read only with `features.coverage_given`).
+    pub coverage: u8,
+}
+
+impl MaterialChannels {
+    /// (roughness, metallic, transparency, coverage) in (r, g, b, a): the channel folders'
+    /// packing.
+    pub const RGBA: Self = Self { roughness: 0, metallic: 1, transparency: 2, coverage: 3 };
+
+    /// The channel indices, or `None` if one is not 0–3.
+    pub(crate) fn indices(self) -> Option<[u32; 4]> {
+        let k = [self.roughness, self.metallic, self.transparency, self.coverage];
+        k.iter().all(|c| *c < 4).then(|| k.map(u32::from))
+    }
+}
+
+impl Default for MaterialChannels {
+    fn default() -> Self {
+        Self::RGBA
+    }
 }
 
 /// The caller's output textures: `Rgba32Float` or `Rgba16Float` (all of one format; an f16

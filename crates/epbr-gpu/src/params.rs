@@ -135,6 +135,9 @@ gpu_params! {
         tail_rings: u32 => "u32",
         /// Padding to 16 bytes.
         pad: u32 => "u32",
+        /// Which channel of the material texture holds roughness, metallic, transparency
+        /// and coverage (0 = r … 3 = a).
+        material_channels: [u32; 4] => "vec4<u32>",
     }
 }
 
@@ -269,6 +272,7 @@ impl GpuParams {
             footprint_max_px: settings.footprint_max_px(width as usize, height as usize),
             tail_rings: settings.tail_rings,
             pad: 0,
+            material_channels: [0, 1, 2, 3],
         }
     }
 
@@ -289,8 +293,8 @@ impl GpuParams {
 mod tests {
     #[test]
     fn size_matches_wgsl_layout() {
-        // 8 + 4 + 4 + 16 + 16 × 4 + 4 × 16 + 8 × 4 bytes, a multiple of 16.
-        assert_eq!(std::mem::size_of::<super::GpuParams>(), 192);
+        // 8 + 4 + 4 + 16 + 16 × 4 + 4 × 16 + 8 × 4 + 16 bytes, a multiple of 16.
+        assert_eq!(std::mem::size_of::<super::GpuParams>(), 208);
     }
 
     #[test]

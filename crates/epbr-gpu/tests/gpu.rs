@@ -657,6 +657,7 @@ fn too_large_frames_are_refused() {
         normal: &v,
         depth: &v,
         material: &v,
+        material_channels: epbr_gpu::MaterialChannels::RGBA,
         irradiance: &v,
         mirror: Some(&v),
         background: None,
@@ -705,6 +706,7 @@ fn unusable_textures_are_typed_errors() {
         normal: &good,
         depth: &good,
         material: &good,
+        material_channels: epbr_gpu::MaterialChannels::RGBA,
         irradiance: &good,
         mirror: Some(&good),
         background: Some(&good),
@@ -1165,4 +1167,42 @@ fn rgba16float_outputs_hold_the_image_to_f16_rounding() {
     }
     assert!(worst <= 1.0 / 1024.0, "worst relative difference {worst:.2e}");
     assert!(f16_image.iter().any(|p| p.max_element() == 65504.0), "the highlight saturates");
+}
+
+/// An engine's own material packing — (metallic, transparency, coverage, roughness) in
+/// (r, g, b, a) — read through `MaterialChannels` gives the image of the channel folders'
+/// packing, bit for bit; a channel beyond `a` is a typed error.
+#[test]
+fn an_engines_material_packing_is_read_as_declared() {
+    use wgpu::util::DeviceExt;
+    let Some(ctx) = context() else { return };
+    let scene = epbr_core::synthetic::scene(24, 16);
+    let reference = epbr_gpu::composite_scene(ctx, &scene, &Settings::default(), Precision::F32).expect("rgba");
+    let c = &scene.channels;
+    let texels: Vec<[f32; 4]> = (0..c.len()).map(|i| [c.metallic[i], c.transparency[i], 1.0, c.roughness[i]]).collect();
+    let packed = ctx.device.create_texture_with_data(
+        &ctx.queue,
+        &wgpu::TextureDescriptor {
+            label: Some("engine material"),
+            size: wgpu::Extent3d { width: 24, height: 16, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING,
+            view_formats: &[],
+        },
+        wgpu::util::TextureDataOrder::LayerMajor,
+        bytemuck::cast_slice(&texels),
+    );
+    let channels = epbr_gpu::MaterialChannels { roughness: 3, metallic: 0, transparency: 1, coverage: 2 };
+    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("frame");
+    prepared.set_material(packed.create_view(&Default::default()), channels);
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    prepared.run(ctx, &mut compositor, false).expect("packed");
+    assert_eq!(prepared.layers(ctx).expect("layers").image, reference.layers.image);
+    prepared
+        .set_material(packed.create_view(&Default::default()), epbr_gpu::MaterialChannels { roughness: 4, ..channels });
+    let r = prepared.run(ctx, &mut compositor, false);
+    assert!(matches!(r, Err(epbr_gpu::GpuError::InvalidTexture { name: "material", .. })), "{:?}", r.err());
 }
