@@ -35,6 +35,8 @@ struct Params {
     tail_rings: u32, // @184: Most rings of the lobe's tail (`Settings::tail_rings`).
     pad: u32, // @188: Padding to 16 bytes.
     material_channels: vec4<u32>, // @192: Which channel of the material texture holds roughness, metallic, transparency and coverage (0 = r … 3 = a).
+    clip_to_view: mat4x4<f32>, // @208: Clip space → camera space (the inverse projection), for a hardware depth buffer.
+    depth_clear: vec4<f32>, // @272: x: the value the hardware depth buffer was cleared to (nothing hit); yzw unused.
 }
 
 const FLAG_MIRROR_DISTANCE: u32 = 1u; // `distances.r` holds mirror travel distances.

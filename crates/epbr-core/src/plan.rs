@@ -46,6 +46,9 @@ pub struct SceneFeatures {
     pub irradiance_shaded: bool,
     /// A coverage channel is given (partly covered pixels mix in what shows behind).
     pub coverage_given: bool,
+    /// The depth is an engine's hardware depth buffer (z/w), turned into distances first
+    /// (`Pass::LinearizeDepth`); channel folders always hold distances.
+    pub hardware_depth: bool,
 }
 
 impl SceneFeatures {
@@ -74,6 +77,7 @@ impl SceneFeatures {
             probe_distance_given: false,
             irradiance_shaded: false,
             coverage_given: false,
+            hardware_depth: false,
         }
     }
 
@@ -95,6 +99,7 @@ impl SceneFeatures {
             probe_distance_given: false,
             irradiance_shaded: false,
             coverage_given: c.coverage.is_some(),
+            hardware_depth: false,
         };
         for idx in 0..c.len() {
             if !c.is_surface(idx) {
@@ -136,6 +141,9 @@ impl SceneFeatures {
 /// Exhaustive on purpose: a new pass does not compile until every backend records it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 pub enum Pass {
+    /// An engine's hardware depth buffer to the distances every other pass reads
+    /// (`depth.wgsl`'s `linearize_depth`).
+    LinearizeDepth,
     /// Box mip chain of the radiance probe (one dispatch per mip on the GPU).
     ProbeDownsample,
     /// GGX-prefiltered probe levels (one dispatch per level on the GPU).
@@ -241,6 +249,9 @@ impl Plan {
         };
         let mut steps = Vec::new();
         let mut add = |pass, reason: String| steps.push(Step { pass, reason });
+        if features.hardware_depth {
+            add(Pass::LinearizeDepth, "the depth is a hardware depth buffer: distances through the projection".into());
+        }
         let reads_probe = trace_radiance || (trace_distance_only && features.probe_distance_given);
         let probe_fill = trace_radiance && features.probe_given && settings.probe.prefilter_levels > 1;
         let reshade_hits =

@@ -24,6 +24,7 @@ use probe::probe_march;
 use rayon::prelude::*;
 
 pub mod composite;
+pub mod depth;
 pub mod footprint;
 pub mod ggx_blur;
 pub mod hole_fill;

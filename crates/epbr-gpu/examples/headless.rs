@@ -5,10 +5,14 @@
 //!
 //! Here the "engine" is a headless wgpu device whose G-buffer textures are filled from
 //! the synthetic scene; in an engine they are the render targets of your G-buffer pass.
+//! It shows what an engine has: a hardware depth buffer (z/w of its projection), its own
+//! material packing, an Rgba16Float output, features it states without counting pixels,
+//! and one encoder per frame shared with its own passes.
 
-use epbr_core::plan::SceneFeatures;
-use epbr_core::Settings;
-use epbr_gpu::{Compositor, Frame, FrameInputs, FrameOutputs, ProbeInput, ProbeLayout};
+use epbr_gpu::{
+    Compositor, Frame, FrameInputs, FrameOutputs, HardwareDepth, MaterialChannels, ProbeInput, ProbeLayout,
+    SceneFeatures, Settings,
+};
 use wgpu::util::DeviceExt;
 
 fn gbuffer_texture(
@@ -46,24 +50,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     println!("adapter: {}", adapter.get_info().name);
 
-    // 2. Your G-buffer. Normals in camera space, depth as Euclidean distance,
-    //    material = (roughness, metallic, transparency, _).
+    // 2. Your G-buffer. Normals in camera space; depth as your depth pass left it (z/w of
+    //    your projection, here a standard one cleared to 1); material packed your way,
+    //    here (metallic, roughness, transparency, _).
     let (w, h) = (640u32, 360u32);
     let scene = epbr_core::synthetic::scene(w as usize, h as usize);
     let c = &scene.channels;
     let rgb = |v: &[glam::Vec3]| v.iter().map(|p| [p.x, p.y, p.z, 1.0]).collect::<Vec<_>>();
     let albedo = gbuffer_texture(&device, &queue, "albedo", w, h, &rgb(&c.albedo));
     let normal = gbuffer_texture(&device, &queue, "normal", w, h, &rgb(&c.normal));
-    let depth = gbuffer_texture(
-        &device,
-        &queue,
-        "depth",
-        w,
-        h,
-        &c.depth.iter().map(|d| [*d, 0.0, 0.0, 0.0]).collect::<Vec<_>>(),
-    );
+    let projection = glam::Mat4::perspective_rh(scene.camera.fov_y, w as f32 / h as f32, 0.1, 100.0);
+    let hardware_z: Vec<[f32; 4]> = (0..c.len())
+        .map(|idx| {
+            if c.depth[idx] <= 0.0 {
+                return [1.0, 0.0, 0.0, 0.0];
+            }
+            let p = scene.camera.ray_dir((idx % w as usize) as f32, (idx / w as usize) as f32) * c.depth[idx];
+            let q = projection * p.extend(1.0);
+            [q.z / q.w, 0.0, 0.0, 0.0]
+        })
+        .collect();
+    let depth = gbuffer_texture(&device, &queue, "depth", w, h, &hardware_z);
     let material_texels: Vec<[f32; 4]> =
-        (0..c.len()).map(|i| [c.roughness[i], c.metallic[i], c.transparency[i], 0.0]).collect();
+        (0..c.len()).map(|i| [c.metallic[i], c.roughness[i], c.transparency[i], 0.0]).collect();
     let material = gbuffer_texture(&device, &queue, "material", w, h, &material_texels);
     let irradiance = gbuffer_texture(&device, &queue, "irradiance", w, h, &rgb(&c.irradiance));
     let background = gbuffer_texture(&device, &queue, "background", w, h, &rgb(c.background.as_deref().unwrap_or(&[])));
@@ -75,7 +84,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         mip_level_count: 1,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba32Float,
+        format: wgpu::TextureFormat::Rgba16Float,
         usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
         view_formats: &[],
     });
@@ -115,15 +124,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ..Default::default()
     });
 
-    // 4. What the frame contains: an engine knows its materials, so it states them
-    //    (here derived from the CPU channels). No mirror image: it is traced, and rays that
-    //    leave the screen read the probe.
-    let mut features = SceneFeatures::from_channels(c);
-    features.mirror_given = false;
-    features.mirror_distance_given = false;
-    features.background_distance_given = false;
-    features.probe_given = true;
-    features.probe_distance_given = false;
+    // 4. What the frame contains, as an engine knows it without counting pixels: the safe
+    //    statement, narrowed by what it knows (a background and a lit radiance image are
+    //    given, rays that leave the screen read the probe). No mirror image: it is traced.
+    let features = SceneFeatures {
+        background_given: true,
+        radiance_given: true,
+        probe_given: true,
+        ..SceneFeatures::conservative(u64::from(w * h))
+    };
     let frame = Frame {
         width: w,
         height: h,
@@ -131,6 +140,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         max_depth: 10.0,
         features,
         camera_to_world: scene.camera.camera_to_world,
+        hardware_depth: Some(HardwareDepth { clip_to_view: projection.inverse(), clear: 1.0 }),
     };
 
     // 5. Once: the compositor on your device, and the probe (again whenever it changes).
@@ -150,6 +160,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     queue.submit([encoder.finish()]);
     println!("probe prepared: passes {:?}", compositor.dispatched());
+    // Build the pipelines these frames need now, not in the first frame.
+    let started = std::time::Instant::now();
+    let pipelines = compositor.prepare(&frame, wgpu::TextureFormat::Rgba16Float, false)?;
+    println!("{pipelines} pipelines built in {:.0} ms", started.elapsed().as_secs_f64() * 1e3);
     for frame_index in 0..3 {
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
         // ... your G-buffer and lighting passes ...
@@ -161,7 +175,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 normal: &normal_v,
                 depth: &depth_v,
                 material: &material_v,
-                material_channels: epbr_gpu::MaterialChannels::RGBA,
+                material_channels: MaterialChannels { roughness: 1, metallic: 0, transparency: 2, coverage: 3 },
                 irradiance: &irradiance_v,
                 mirror: None,
                 background: Some(&background_v),

@@ -202,8 +202,11 @@ impl Compositor {
             if !t.usage().contains(wgpu::TextureUsages::TEXTURE_BINDING) {
                 return Err(GpuError::InvalidTexture { name, reason: "lacks TEXTURE_BINDING usage".into() });
             }
+            // A hardware depth buffer is read as unfilterable float, as WebGPU allows.
+            let depth_buffer = name == "depth" && frame.hardware_depth.is_some();
             match t.format().sample_type(None, None) {
                 Some(wgpu::TextureSampleType::Float { .. }) => {}
+                Some(wgpu::TextureSampleType::Depth) if depth_buffer => {}
                 other => {
                     return Err(GpuError::InvalidTexture {
                         name,
@@ -262,21 +265,29 @@ impl Compositor {
         if !(frame.max_depth.is_finite() && frame.max_depth >= 0.0) {
             return Err(GpuError::InvalidFrame(format!("max_depth {} must be finite and ≥ 0", frame.max_depth)));
         }
+        if let Some(hd) = frame.hardware_depth {
+            if !hd.clip_to_view.is_finite() || hd.clip_to_view.determinant().abs() < 1e-30 || !hd.clear.is_finite() {
+                return Err(GpuError::InvalidFrame(
+                    "hardware_depth: clip_to_view must be a finite, regular matrix".into(),
+                ));
+            }
+        }
         Ok(())
     }
 
-    /// Build, ahead of the first frame, the pipelines a frame with `features` will need
-    /// (a pipeline is otherwise built the first time a frame's plan asks for it: the first
+    /// Build, ahead of the first frame, the pipelines frames like `frame` will need (a
+    /// pipeline is otherwise built the first time a frame's plan asks for it: the first
     /// frame, or the first to show glass, then takes the compile time). It records an 8×8
-    /// frame with those features into a scratch encoder that is never submitted. For
-    /// frames that read a probe, call it after [`Compositor::set_probe`]: the trace is
-    /// specialized by the installed probe; `layers`: frames will ask for the diffuse,
-    /// specular and transmission layers. Returns the number of pipelines built so far.
-    pub fn prepare(&mut self, features: &epbr_core::plan::SceneFeatures, fov_y: f32, layers: bool) -> Result<usize> {
+    /// frame with `frame`'s features, depth input and field of view into a scratch encoder
+    /// that is never submitted, writing `output`-format images (`Rgba32Float` or
+    /// `Rgba16Float`) and, with `layers`, the layers. For frames that read a probe, call it
+    /// after [`Compositor::set_probe`]: the trace is specialized by the installed probe.
+    /// Returns the number of pipelines built so far.
+    pub fn prepare(&mut self, frame: &Frame, output: wgpu::TextureFormat, layers: bool) -> Result<usize> {
         let (w, h) = (8, 8);
-        let input = |format| {
+        let texture = |format| {
             self.device.create_texture(&wgpu::TextureDescriptor {
-                label: Some("epbr prepare input"),
+                label: Some("epbr prepare"),
                 size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
                 mip_level_count: 1,
                 sample_count: 1,
@@ -286,9 +297,11 @@ impl Compositor {
                 view_formats: &[],
             })
         };
-        let textures: Vec<wgpu::Texture> = (0..5).map(|_| input(wgpu::TextureFormat::Rgba32Float)).collect();
-        let [v, o, d, s, t] = [0, 1, 2, 3, 4].map(|k| view(&textures[k]));
-        let f = features;
+        let input = texture(wgpu::TextureFormat::Rgba32Float);
+        let outs: Vec<wgpu::Texture> = (0..4).map(|_| texture(output)).collect();
+        let v = view(&input);
+        let [o, d, s, t] = [0, 1, 2, 3].map(|k| view(&outs[k]));
+        let f = &frame.features;
         let inputs = FrameInputs {
             albedo: &v,
             normal: &v,
@@ -302,18 +315,11 @@ impl Compositor {
             radiance: f.radiance_given.then_some(&v),
             emission: f.emission_given.then_some(&v),
         };
-        let frame = Frame {
-            width: w,
-            height: h,
-            fov_y,
-            max_depth: 1.0,
-            features: *features,
-            camera_to_world: glam::Mat4::IDENTITY,
-        };
+        let small = Frame { width: w, height: h, max_depth: 1.0, ..*frame };
         let mut scratch =
             self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("epbr prepare") });
         let outputs = FrameOutputs { image: &o, layers: layers.then_some([&d, &s, &t]) };
-        self.encode(&mut scratch, &frame, &inputs, &outputs)?;
+        self.encode(&mut scratch, &small, &inputs, &outputs)?;
         drop(scratch);
         self.recorder.clear();
         Ok(self.pipelines_built())
@@ -328,6 +334,15 @@ impl Compositor {
         inputs: &FrameInputs,
         outputs: &FrameOutputs,
     ) -> Result<()> {
+        // The plan learns from the frame whether the depth is a hardware depth buffer.
+        let stated = Frame {
+            features: epbr_core::plan::SceneFeatures {
+                hardware_depth: frame.hardware_depth.is_some(),
+                ..frame.features
+            },
+            ..*frame
+        };
+        let frame = &stated;
         let limit = self.device.limits().max_texture_dimension_2d;
         for (what, v) in [("image width", frame.width), ("image height", frame.height)] {
             if v > limit {
@@ -443,6 +458,10 @@ impl Compositor {
         let (w, h) = (frame.width, frame.height);
         let mut p = GpuParams::new(&settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
         p.material_channels = inputs.material_channels.indices().unwrap_or([0, 1, 2, 3]);
+        if let Some(hd) = frame.hardware_depth {
+            p.clip_to_view = hd.clip_to_view.to_cols_array_2d();
+            p.depth_clear = [hd.clear, 0.0, 0.0, 0.0];
+        }
         if let Some(pr) = probe {
             let pf = epbr_core::probe::ProbeFrame::from_transforms(frame.camera_to_world, pr.position, pr.to_world);
             p = p.with_probe(&pf, pr.max_distance, pr.start_cos);
@@ -479,8 +498,11 @@ impl Compositor {
             )),
         };
         let fv = textures.views(&self.dummy);
+        // From a hardware depth buffer, every pass after the first reads distances.
+        let distances = plan.runs(Pass::LinearizeDepth).then(|| view(&textures.linear_depth()));
+        let linear_inputs = distances.as_ref().map(|d| FrameInputs { depth: d, ..*inputs });
         let fp = FramePass {
-            inputs,
+            inputs: linear_inputs.as_ref().unwrap_or(inputs),
             fv: &fv,
             size: Size(w, h),
             flags,
@@ -512,6 +534,11 @@ impl Compositor {
             match step.pass {
                 // Recorded by `set_probe`, once per probe.
                 Pass::ProbeDownsample | Pass::PrefilterProbe => {}
+                Pass::LinearizeDepth => {
+                    if let Some(d) = &distances {
+                        passes::depth::record(rec, encoder, &fp, inputs.depth, d)?;
+                    }
+                }
                 Pass::EstimateRadiance => {
                     passes::composite::record_estimate_radiance(rec, encoder, &fp, fp.background(BackgroundAt::Source))?
                 }

@@ -243,6 +243,7 @@ impl GpuScene {
             max_depth,
             features: SceneFeatures::of_scene(scene),
             camera_to_world: scene.camera.camera_to_world,
+            hardware_depth: None,
         };
         Ok(Self { frame, textures, probe })
     }
@@ -406,6 +407,12 @@ impl PreparedFrame {
     /// The frame description.
     pub fn frame(&self) -> &Frame {
         &self.gpu.frame
+    }
+
+    /// Read the depth from `view` (with [`Frame::hardware_depth`], an engine's depth
+    /// buffer) instead of the uploaded distances.
+    pub fn set_depth(&mut self, view: wgpu::TextureView) {
+        self.views[2] = Some(view);
     }
 
     /// Read the material from `view`, packed as `channels` say (an engine's own packing),

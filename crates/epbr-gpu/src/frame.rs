@@ -68,6 +68,22 @@ pub struct Frame {
     /// Camera-to-world transform (column 3 = position): places the radiance probe of
     /// [`crate::Compositor::set_probe`] relative to the camera.
     pub camera_to_world: glam::Mat4,
+    /// `Some`: [`FrameInputs::depth`] is the engine's hardware depth buffer (`Depth32Float`
+    /// or any float format holding z/w), turned into distances first (one
+    /// `linearize_depth` pass, 4 bytes a pixel); `None`: it holds distances.
+    pub hardware_depth: Option<HardwareDepth>,
+}
+
+/// How to read an engine's hardware depth buffer.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HardwareDepth {
+    /// Clip space → camera space: the inverse of the projection the depth was rendered
+    /// with (wgpu's clip space: z/w in [0, 1], y up; reversed Z and infinite far planes
+    /// work, as the inverse maps them).
+    pub clip_to_view: glam::Mat4,
+    /// The value the buffer was cleared to, where nothing was drawn: 1 for a standard
+    /// projection, 0 for reversed Z.
+    pub clear: f32,
 }
 
 impl Frame {
@@ -90,7 +106,7 @@ pub struct FrameInputs<'a> {
     /// zero where nothing was hit.
     pub normal: &'a wgpu::TextureView,
     /// Euclidean distance from the camera centre to the surface (r), scene units; 0 where
-    /// nothing was hit. (Not a hardware depth buffer: convert z/w with the projection.)
+    /// nothing was hit. With [`Frame::hardware_depth`], the hardware depth buffer instead.
     pub depth: &'a wgpu::TextureView,
     /// Roughness, metallic, transparency and coverage, each in [0, 1], in the channels
     /// `material_channels` names: perceptual roughness (α = r²), metallic, specular

@@ -138,6 +138,10 @@ gpu_params! {
         /// Which channel of the material texture holds roughness, metallic, transparency
         /// and coverage (0 = r … 3 = a).
         material_channels: [u32; 4] => "vec4<u32>",
+        /// Clip space → camera space (the inverse projection), for a hardware depth buffer.
+        clip_to_view: [[f32; 4]; 4] => "mat4x4<f32>",
+        /// x: the value the hardware depth buffer was cleared to (nothing hit); yzw unused.
+        depth_clear: [f32; 4] => "vec4<f32>",
     }
 }
 
@@ -273,6 +277,8 @@ impl GpuParams {
             tail_rings: settings.tail_rings,
             pad: 0,
             material_channels: [0, 1, 2, 3],
+            clip_to_view: glam::Mat4::IDENTITY.to_cols_array_2d(),
+            depth_clear: [1.0, 0.0, 0.0, 0.0],
         }
     }
 
@@ -293,8 +299,8 @@ impl GpuParams {
 mod tests {
     #[test]
     fn size_matches_wgsl_layout() {
-        // 8 + 4 + 4 + 16 + 16 × 4 + 4 × 16 + 8 × 4 + 16 bytes, a multiple of 16.
-        assert_eq!(std::mem::size_of::<super::GpuParams>(), 208);
+        // 8 + 4 + 4 + 16 + 16 × 4 + 4 × 16 + 8 × 4 + 16 + 64 + 16 bytes, a multiple of 16.
+        assert_eq!(std::mem::size_of::<super::GpuParams>(), 288);
     }
 
     #[test]

@@ -85,6 +85,7 @@ pub(crate) struct Needs {
     pub bounce: bool,
     pub tail: bool,
     pub background_tail: bool,
+    pub linear_depth: bool,
 }
 
 impl Needs {
@@ -99,6 +100,7 @@ impl Needs {
             bounce: plan.bounces > 1,
             tail: plan.runs(Pass::TailPull) || plan.runs(Pass::TailPullBackground),
             background_tail: plan.runs(Pass::BlurBackgroundTail),
+            linear_depth: plan.runs(Pass::LinearizeDepth),
         }
     }
 }
@@ -129,6 +131,8 @@ pub(crate) struct FrameTextures {
     pub trace: Option<ssrt::TraceTextures>,
     bounce: Option<ssrt::BounceTextures>,
     tail: Option<tail::Textures>,
+    /// Distances from an engine's hardware depth buffer.
+    linear_depth: Option<wgpu::Texture>,
 }
 
 impl FrameTextures {
@@ -166,6 +170,7 @@ impl FrameTextures {
             trace: None,
             bounce: None,
             tail: None,
+            linear_depth: None,
         }
     }
 
@@ -194,6 +199,9 @@ impl FrameTextures {
         if needs.environment {
             self.environment();
         }
+        if needs.linear_depth {
+            self.linear_depth();
+        }
     }
 
     /// The trace's auxiliary outputs.
@@ -218,6 +226,12 @@ impl FrameTextures {
     pub fn tail(&mut self) -> tail::Textures {
         let (d, w, h, s, p) = (&self.device, self.width, self.height, &self.settings, self.precision);
         self.tail.get_or_insert_with(|| tail::Textures::new(d, w, h, s, p)).clone()
+    }
+
+    /// Distances from an engine's hardware depth buffer.
+    pub fn linear_depth(&mut self) -> wgpu::Texture {
+        let (d, w, h) = (&self.device, self.width, self.height);
+        self.linear_depth.get_or_insert_with(|| crate::passes::depth::texture(d, w, h)).clone()
     }
 
     /// The min-depth pyramid.
@@ -281,6 +295,7 @@ impl FrameTextures {
         total += self.tail.as_ref().map_or(0, |t| pyramid_bytes(&t.chains) + px * inter);
         // Pull-push: three RGBA32F chains and two full-resolution RGBA32F images.
         total += self.hole_fill.as_ref().map_or(0, |f| pyramid_bytes(&f.chains) + px * 16 * 2);
+        total += self.linear_depth.as_ref().map_or(0, |_| px * 4);
         total
     }
 }

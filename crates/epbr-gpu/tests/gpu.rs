@@ -640,6 +640,7 @@ fn too_large_frames_are_refused() {
             1.0,
         )),
         camera_to_world: glam::Mat4::IDENTITY,
+        hardware_depth: None,
     };
     let t = ctx.device.create_texture(&wgpu::TextureDescriptor {
         label: None,
@@ -681,6 +682,7 @@ fn unusable_textures_are_typed_errors() {
         max_depth: 10.0,
         features: epbr_core::plan::SceneFeatures::from_channels(&scene.channels),
         camera_to_world: glam::Mat4::IDENTITY,
+        hardware_depth: None,
     };
     let texture = |w: u32, h: u32, format: wgpu::TextureFormat, usage: wgpu::TextureUsages| {
         ctx.device
@@ -1086,7 +1088,7 @@ fn conservative_features_are_safe_and_prepare_builds_the_pipelines() {
     };
     prepared.frame_mut().features = stated;
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, settings).expect("compositor");
-    let built = compositor.prepare(&stated, scene.camera.fov_y, true).expect("prepare");
+    let built = compositor.prepare(prepared.frame(), wgpu::TextureFormat::Rgba32Float, true).expect("prepare");
     assert!(built > 0);
     prepared.run(ctx, &mut compositor, true).expect("frame");
     assert_eq!(compositor.pipelines_built(), built, "the frame built pipelines prepare did not");
@@ -1205,4 +1207,260 @@ fn an_engines_material_packing_is_read_as_declared() {
         .set_material(packed.create_view(&Default::default()), epbr_gpu::MaterialChannels { roughness: 4, ..channels });
     let r = prepared.run(ctx, &mut compositor, false);
     assert!(matches!(r, Err(epbr_gpu::GpuError::InvalidTexture { name: "material", .. })), "{:?}", r.err());
+}
+
+/// An engine's hardware depth (z/w of its projection, standard or reversed Z with an
+/// infinite far plane) gives the image the distances give; the CPU twin inverts the same
+/// projection to 1e-4; a `Depth32Float` buffer binds as it is.
+#[test]
+fn hardware_depth_buffers_give_the_image_distances_give() {
+    use epbr_core::reference::depth::linearize_depth;
+    use wgpu::util::DeviceExt;
+    let Some(ctx) = context() else { return };
+    let scene = epbr_core::synthetic::scene(32, 24);
+    let c = &scene.channels;
+    let (w, h) = (32u32, 24u32);
+    let exact = epbr_gpu::composite_scene(ctx, &scene, &Settings::default(), Precision::F32).expect("distances");
+    let aspect = w as f32 / h as f32;
+    for (name, projection, clear) in [
+        ("standard", glam::Mat4::perspective_rh(scene.camera.fov_y, aspect, 0.1, 100.0), 1.0f32),
+        ("reversed, infinite", glam::Mat4::perspective_infinite_reverse_rh(scene.camera.fov_y, aspect, 0.1), 0.0),
+    ] {
+        let z: Vec<f32> = (0..c.len())
+            .map(|idx| {
+                if c.depth[idx] <= 0.0 {
+                    return clear;
+                }
+                let (i, j) = ((idx % w as usize) as f32, (idx / w as usize) as f32);
+                let p = scene.camera.ray_dir(i, j) * c.depth[idx];
+                let q = projection * p.extend(1.0);
+                q.z / q.w
+            })
+            .collect();
+        let back = linearize_depth(&z, w as usize, h as usize, projection.inverse(), clear);
+        for (b, d) in back.iter().zip(&c.depth) {
+            assert!((b - d).abs() <= 1e-4 * d.max(1.0), "{name}: CPU twin {b} against {d}");
+        }
+        let texels: Vec<[f32; 4]> = z.iter().map(|z| [*z, 0.0, 0.0, 0.0]).collect();
+        let hardware = ctx.device.create_texture_with_data(
+            &ctx.queue,
+            &wgpu::TextureDescriptor {
+                label: Some("hardware depth (z/w)"),
+                size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: wgpu::TextureFormat::Rgba32Float,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            },
+            wgpu::util::TextureDataOrder::LayerMajor,
+            bytemuck::cast_slice(&texels),
+        );
+        let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("frame");
+        prepared.set_depth(hardware.create_view(&Default::default()));
+        prepared.frame_mut().hardware_depth =
+            Some(epbr_gpu::HardwareDepth { clip_to_view: projection.inverse(), clear });
+        let mut compositor =
+            epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+        prepared.run(ctx, &mut compositor, false).expect("hardware depth frame");
+        assert_eq!(compositor.dispatched()[0], "linearize_depth");
+        let image = prepared.layers(ctx).expect("layers").image;
+        let (max, _, p999, db) = compare(&image, &exact.layers.image);
+        println!("hardware depth, {name}: {db:.1} dB against distances, max rel {max:.1e}, p99.9 {p999:.1e}");
+        assert!(db >= 70.0 && p999 <= 1e-3, "{name}: {db:.1} dB, p99.9 {p999:.1e}");
+    }
+    // A real Depth32Float buffer, cleared to 1 (nothing drawn): every pixel is sky.
+    let depth = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("a depth buffer"),
+        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Depth32Float,
+        usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+        view_formats: &[],
+    });
+    let depth_view = depth.create_view(&Default::default());
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    drop(encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some("clear depth"),
+        color_attachments: &[],
+        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+            view: &depth_view,
+            depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
+            stencil_ops: None,
+        }),
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    }));
+    ctx.queue.submit([encoder.finish()]);
+    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("frame");
+    prepared.set_depth(depth_view);
+    let projection = glam::Mat4::perspective_rh(scene.camera.fov_y, aspect, 0.1, 100.0);
+    prepared.frame_mut().hardware_depth =
+        Some(epbr_gpu::HardwareDepth { clip_to_view: projection.inverse(), clear: 1.0 });
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    prepared.run(ctx, &mut compositor, false).expect("Depth32Float frame");
+    let sky = {
+        let mut s = scene.clone();
+        s.channels.depth.iter_mut().for_each(|d| *d = 0.0);
+        s.channels.normal.iter_mut().for_each(|n| *n = Vec3::ZERO);
+        epbr_gpu::composite_scene(ctx, &s, &Settings::default(), Precision::F32).expect("sky")
+    };
+    let (_, _, _, db) = compare(&prepared.layers(ctx).expect("layers").image, &sky.layers.image);
+    assert!(db >= 70.0, "a cleared Depth32Float buffer: {db:.1} dB against an all-sky frame");
+}
+
+/// The Compositor driven as an engine drives it: its own device, a hardware depth buffer
+/// (z/w), its own material packing, an Rgba16Float output, the features it can state
+/// without counting pixels, pipelines prepared ahead, and one encoder per frame shared
+/// with its own passes before and after. The frame equals the channel-folder composite
+/// to f16's rounding.
+#[test]
+fn an_engine_frame_end_to_end() {
+    use wgpu::util::DeviceExt;
+    if context().is_none() {
+        return;
+    }
+    let engine = Context::headless().expect("the engine's own device");
+    let (device, queue) = (&engine.device, &engine.queue);
+    // What an engine's G-buffer holds: no travel distances, no separate radiance image.
+    let mut scene = epbr_core::synthetic::scene(40, 24);
+    scene.channels.mirror_distance = None;
+    scene.channels.background_distance = None;
+    scene.channels.radiance = None;
+    scene.channels.emission = None;
+    scene.channels.coverage = None;
+    let c = &scene.channels;
+    let (w, h) = (40u32, 24u32);
+    let reference =
+        epbr_gpu::composite_scene(&engine, &scene, &Settings::default(), Precision::F32).expect("reference");
+    let texture = |label, format, texels: &[[f32; 4]]| {
+        device.create_texture_with_data(
+            queue,
+            &wgpu::TextureDescriptor {
+                label: Some(label),
+                size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            },
+            wgpu::util::TextureDataOrder::LayerMajor,
+            bytemuck::cast_slice(texels),
+        )
+    };
+    let rgb = |v: &[Vec3]| v.iter().map(|p| [p.x, p.y, p.z, 1.0]).collect::<Vec<_>>();
+    let projection = glam::Mat4::perspective_infinite_reverse_rh(scene.camera.fov_y, w as f32 / h as f32, 0.05);
+    let z: Vec<[f32; 4]> = (0..c.len())
+        .map(|idx| {
+            if c.depth[idx] <= 0.0 {
+                return [0.0; 4];
+            }
+            let p = scene.camera.ray_dir((idx % w as usize) as f32, (idx / w as usize) as f32) * c.depth[idx];
+            let q = projection * p.extend(1.0);
+            [q.z / q.w, 0.0, 0.0, 0.0]
+        })
+        .collect();
+    let packed: Vec<[f32; 4]> = (0..c.len()).map(|i| [c.transparency[i], 0.0, c.roughness[i], c.metallic[i]]).collect();
+    let f16 = wgpu::TextureFormat::Rgba16Float;
+    let f32s = wgpu::TextureFormat::Rgba32Float;
+    let albedo = texture("albedo", f32s, &rgb(&c.albedo));
+    let normal = texture("normal", f32s, &rgb(&c.normal));
+    let depth = texture("depth", wgpu::TextureFormat::Rgba32Float, &z);
+    let material = texture("material", f32s, &packed);
+    let irradiance = texture("irradiance", f32s, &rgb(&c.irradiance));
+    let mirror = texture("mirror", f32s, &rgb(c.mirror.as_deref().expect("mirror")));
+    let background = texture("background", f32s, &rgb(c.background.as_deref().expect("background")));
+    let output = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("the engine's HDR target"),
+        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: f16,
+        usage: wgpu::TextureUsages::STORAGE_BINDING
+            | wgpu::TextureUsages::COPY_SRC
+            | wgpu::TextureUsages::RENDER_ATTACHMENT,
+        view_formats: &[],
+    });
+    let copy = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("the engine's next pass"),
+        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: f16,
+        usage: wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC,
+        view_formats: &[],
+    });
+    let v = |t: &wgpu::Texture| t.create_view(&Default::default());
+    let (albedo, normal, depth, material, irradiance, mirror, background, out) =
+        (v(&albedo), v(&normal), v(&depth), v(&material), v(&irradiance), v(&mirror), v(&background), v(&output));
+    let features = epbr_gpu::SceneFeatures {
+        mirror_given: true,
+        background_given: true,
+        ..epbr_gpu::SceneFeatures::conservative(u64::from(w * h))
+    };
+    let frame = epbr_gpu::Frame {
+        width: w,
+        height: h,
+        fov_y: scene.camera.fov_y,
+        max_depth: c.depth.iter().copied().fold(0.0, f32::max),
+        features,
+        camera_to_world: scene.camera.camera_to_world,
+        hardware_depth: Some(epbr_gpu::HardwareDepth { clip_to_view: projection.inverse(), clear: 0.0 }),
+    };
+    let mut compositor = epbr_gpu::Compositor::new(device, queue, Settings::default()).expect("compositor");
+    let prepared = compositor.prepare(&frame, f16, false).expect("prepare");
+    let mut encoder = device.create_command_encoder(&Default::default());
+    // The engine's own pass before: clear its target.
+    drop(encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some("engine clear"),
+        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+            view: &out,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations { load: wgpu::LoadOp::Clear(wgpu::Color::RED), store: wgpu::StoreOp::Store },
+        })],
+        depth_stencil_attachment: None,
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    }));
+    let inputs = epbr_gpu::FrameInputs {
+        albedo: &albedo,
+        normal: &normal,
+        depth: &depth,
+        material: &material,
+        material_channels: epbr_gpu::MaterialChannels { roughness: 2, metallic: 3, transparency: 0, coverage: 1 },
+        irradiance: &irradiance,
+        mirror: Some(&mirror),
+        background: Some(&background),
+        distances: None,
+        radiance: None,
+        emission: None,
+    };
+    compositor
+        .encode(&mut encoder, &frame, &inputs, &epbr_gpu::FrameOutputs { image: &out, layers: None })
+        .expect("encode");
+    // The engine's own pass after: copy the composite on.
+    encoder.copy_texture_to_texture(
+        output.as_image_copy(),
+        copy.as_image_copy(),
+        wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+    );
+    queue.submit([encoder.finish()]);
+    assert_eq!(compositor.pipelines_built(), prepared, "the frame built no pipeline of its own");
+    let image = epbr_gpu::context::download(&engine, &copy).expect("download");
+    let mut worst = 0.0f32;
+    for (g, r) in image.iter().zip(&reference.layers.image) {
+        worst = worst.max(((*g - *r).abs() / (r.abs() + Vec3::splat(1e-3))).max_element());
+    }
+    println!("engine frame against the channel-folder composite: worst relative {worst:.1e}");
+    assert!(worst <= 2e-3, "worst relative difference {worst:.1e}");
 }

@@ -28,6 +28,7 @@ fn entry_points_are_the_reference_pass_names() {
     for pass in [
         "trace_mirror",
         "footprint",
+        "linearize_depth",
         "blur_horizontal",
         "blur_vertical",
         "blur_exact_2d",
@@ -168,6 +169,7 @@ const TWIN_EXEMPTIONS: &[(&str, &str)] = &[
 fn reference_twins_follow_the_shaders_order() {
     let pairs = [
         ("ssrt", epbr_gpu::shaders::SSRT, include_str!("../../epbr-core/src/reference/ssrt.rs")),
+        ("depth", epbr_gpu::shaders::DEPTH, include_str!("../../epbr-core/src/reference/depth.rs")),
         ("footprint", epbr_gpu::shaders::FOOTPRINT, include_str!("../../epbr-core/src/reference/footprint.rs")),
         ("ggx_blur", epbr_gpu::shaders::GGX_BLUR, include_str!("../../epbr-core/src/reference/ggx_blur.rs")),
         ("hole_fill", epbr_gpu::shaders::HOLE_FILL, include_str!("../../epbr-core/src/reference/hole_fill.rs")),

@@ -4,6 +4,7 @@
 //! and dispatches them, and what every pass of one frame reads.
 
 pub(crate) mod composite;
+pub(crate) mod depth;
 pub(crate) mod footprint;
 pub(crate) mod ggx_blur;
 pub(crate) mod hole_fill;
@@ -27,6 +28,7 @@ pub(crate) const MAX_PASSES: u32 = 64;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub(crate) enum PipelineKey {
     Ssrt(ssrt::Key),
+    Depth,
     Footprint,
     HoleFill(hole_fill::Key),
     Blur(ggx_blur::Key),
@@ -82,6 +84,7 @@ impl PipelineKey {
     pub fn describe(self) -> PassDesc {
         match self {
             PipelineKey::Ssrt(k) => k.describe(),
+            PipelineKey::Depth => depth::describe(),
             PipelineKey::Footprint => footprint::describe(),
             PipelineKey::HoleFill(k) => k.describe(),
             PipelineKey::Blur(k) => k.describe(),
