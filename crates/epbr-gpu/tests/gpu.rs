@@ -999,6 +999,26 @@ fn a_dispatch_limit_records_a_prefix_of_the_frame() {
 }
 
 /// A cube view of a six-layer texture.
+/// A one-layer, one-mip 2D texture of `w × h`.
+fn plain_texture(
+    device: &wgpu::Device,
+    label: &str,
+    (w, h): (u32, u32),
+    format: wgpu::TextureFormat,
+    usage: wgpu::TextureUsages,
+) -> wgpu::Texture {
+    device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage,
+        view_formats: &[],
+    })
+}
+
 fn as_cube_view(cube: &wgpu::Texture) -> wgpu::TextureView {
     cube.create_view(&wgpu::TextureViewDescriptor {
         dimension: Some(wgpu::TextureViewDimension::Cube),
@@ -1144,16 +1164,13 @@ fn rgba16float_outputs_hold_the_image_to_f16_rounding() {
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     prepared.run(ctx, &mut compositor, false).expect("f32 frame");
     let f32_image = prepared.layers(ctx).expect("layers").image;
-    let out = ctx.device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("f16 output"),
-        size: wgpu::Extent3d { width: 24, height: 16, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba16Float,
-        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
-        view_formats: &[],
-    });
+    let out = plain_texture(
+        &ctx.device,
+        "f16 output",
+        (24, 16),
+        wgpu::TextureFormat::Rgba16Float,
+        wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
+    );
     let out_view = out.create_view(&Default::default());
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
     prepared
@@ -1271,16 +1288,13 @@ fn hardware_depth_buffers_give_the_image_distances_give() {
         assert!(db >= 70.0 && p999 <= 1e-3, "{name}: {db:.1} dB, p99.9 {p999:.1e}");
     }
     // A real Depth32Float buffer, cleared to 1 (nothing drawn): every pixel is sky.
-    let depth = ctx.device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("a depth buffer"),
-        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Depth32Float,
-        usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
-        view_formats: &[],
-    });
+    let depth = plain_texture(
+        &ctx.device,
+        "a depth buffer",
+        (w, h),
+        wgpu::TextureFormat::Depth32Float,
+        wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+    );
     let depth_view = depth.create_view(&Default::default());
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
     drop(encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -1376,28 +1390,20 @@ fn an_engine_frame_end_to_end() {
     let irradiance = texture("irradiance", f32s, &rgb(&c.irradiance));
     let mirror = texture("mirror", f32s, &rgb(c.mirror.as_deref().expect("mirror")));
     let background = texture("background", f32s, &rgb(c.background.as_deref().expect("background")));
-    let output = device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("the engine's HDR target"),
-        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: f16,
-        usage: wgpu::TextureUsages::STORAGE_BINDING
-            | wgpu::TextureUsages::COPY_SRC
-            | wgpu::TextureUsages::RENDER_ATTACHMENT,
-        view_formats: &[],
-    });
-    let copy = device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("the engine's next pass"),
-        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: f16,
-        usage: wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC,
-        view_formats: &[],
-    });
+    let output = plain_texture(
+        device,
+        "the engine's HDR target",
+        (w, h),
+        f16,
+        wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC | wgpu::TextureUsages::RENDER_ATTACHMENT,
+    );
+    let copy = plain_texture(
+        device,
+        "the engine's next pass",
+        (w, h),
+        f16,
+        wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC,
+    );
     let v = |t: &wgpu::Texture| t.create_view(&Default::default());
     let (albedo, normal, depth, material, irradiance, mirror, background, out) =
         (v(&albedo), v(&normal), v(&depth), v(&material), v(&irradiance), v(&mirror), v(&background), v(&output));
