@@ -642,16 +642,13 @@ fn too_large_frames_are_refused() {
         camera_to_world: glam::Mat4::IDENTITY,
         hardware_depth: None,
     };
-    let t = ctx.device.create_texture(&wgpu::TextureDescriptor {
-        label: None,
-        size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba32Float,
-        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::STORAGE_BINDING,
-        view_formats: &[],
-    });
+    let t = plain_texture(
+        &ctx.device,
+        "test texture",
+        (1, 1),
+        wgpu::TextureFormat::Rgba32Float,
+        wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::STORAGE_BINDING,
+    );
     let v = t.create_view(&Default::default());
     let inputs = epbr_gpu::FrameInputs {
         albedo: &v,
@@ -734,16 +731,13 @@ fn unusable_textures_are_typed_errors() {
     assert!(matches!(r, Err(epbr_gpu::GpuError::InvalidTexture { name: "image", .. })), "{:?}", r.err());
     // The same texture as an input and the output: refused before anything is recorded
     // (wgpu would report the usage conflict only when the caller's encoder is finished).
-    let both = ctx.device.create_texture(&wgpu::TextureDescriptor {
-        label: None,
-        size: wgpu::Extent3d { width: 8, height: 6, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba32Float,
-        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
-        view_formats: &[],
-    });
+    let both = plain_texture(
+        &ctx.device,
+        "test texture",
+        (8, 6),
+        wgpu::TextureFormat::Rgba32Float,
+        wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
+    );
     let both_view = both.create_view(&Default::default());
     let mut aliased = inputs(&good);
     aliased.irradiance = &both_view;
