@@ -285,20 +285,9 @@ impl Compositor {
     /// Returns the number of pipelines built so far.
     pub fn prepare(&mut self, frame: &Frame, output: wgpu::TextureFormat, layers: bool) -> Result<usize> {
         let (w, h) = (8, 8);
-        let texture = |format| {
-            self.device.create_texture(&wgpu::TextureDescriptor {
-                label: Some("epbr prepare"),
-                size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format,
-                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::STORAGE_BINDING,
-                view_formats: &[],
-            })
-        };
-        let input = texture(wgpu::TextureFormat::Rgba32Float);
-        let outs: Vec<wgpu::Texture> = (0..4).map(|_| texture(output)).collect();
+        let input = float_texture(&self.device, "epbr prepare input", w, h, wgpu::TextureFormat::Rgba32Float);
+        let outs: Vec<wgpu::Texture> =
+            (0..4).map(|_| float_texture(&self.device, "epbr prepare output", w, h, output)).collect();
         let v = view(&input);
         let [o, d, s, t] = [0, 1, 2, 3].map(|k| view(&outs[k]));
         let f = &frame.features;
@@ -379,13 +368,7 @@ impl Compositor {
         // Allocation failures surface here, before anything is recorded into the caller's
         // encoder: an out-of-memory frame leaves the encoder untouched.
         let allocated = self.scoped("frame intermediates", |c| {
-            let fresh = c.textures.as_ref().is_none_or(|t| t.width != w || t.height != h || t.precision != c.precision);
-            if fresh {
-                c.textures = Some(FrameTextures::new(&c.device, &c.queue, &c.settings, w, h, c.precision));
-            }
-            if let Some(t) = c.textures.as_mut() {
-                t.prepare(needs);
-            }
+            FrameTextures::fit(&mut c.textures, &c.device, &c.queue, &c.settings, w, h, c.precision).prepare(needs);
             Ok(())
         });
         if allocated.is_err() {
@@ -485,18 +468,8 @@ impl Compositor {
     ) -> Result<()> {
         let (w, h) = (frame.width, frame.height);
         let (flags, probe_views) = self.write_params(frame, inputs, plan);
-        let probe_bound = self.frame_probe(frame, plan).is_some();
-        let textures = match self.textures.as_mut() {
-            Some(t) => t,
-            None => self.textures.insert(FrameTextures::new(
-                &self.device,
-                &self.queue,
-                &self.settings,
-                w,
-                h,
-                self.precision,
-            )),
-        };
+        let textures =
+            FrameTextures::fit(&mut self.textures, &self.device, &self.queue, &self.settings, w, h, self.precision);
         let fv = textures.views(&self.dummy);
         // From a hardware depth buffer, every pass after the first reads distances.
         let distances = plan.runs(Pass::LinearizeDepth).then(|| view(&textures.linear_depth()));
@@ -619,8 +592,7 @@ impl Compositor {
                     let last = composited == composites;
                     let previous = (!last).then(|| view(&textures.bounce().radiance));
                     let out = previous.as_ref().unwrap_or(outputs.image);
-                    let probe_fill =
-                        if plan.probe_fill && probe_bound { Some(view(&textures.trace().fill)) } else { None };
+                    let probe_fill = (flags & params::FLAG_PROBE_FILL != 0).then(|| view(&textures.trace().fill));
                     let probe_fill = probe_fill.as_ref().unwrap_or(&fv.dummy);
                     let layers = outputs.layers.filter(|_| last);
                     let background = fp.background(background);

@@ -137,7 +137,8 @@ fn rgba32_desc(label: &str, w: u32, h: u32, usage: wgpu::TextureUsages) -> wgpu:
     }
 }
 
-fn upload(ctx: &Context, label: &'static str, w: u32, h: u32, data: &[[f32; 4]]) -> wgpu::Texture {
+/// A `w`×`h` `Rgba32Float` texture holding `data` (row-major from the top row).
+pub fn upload(ctx: &Context, label: &'static str, w: u32, h: u32, data: &[[f32; 4]]) -> wgpu::Texture {
     let usage = wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST;
     ctx.device.create_texture_with_data(
         &ctx.queue,
@@ -301,19 +302,6 @@ pub fn download_level(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Res
     ctx.checked("download", download_unchecked(ctx, texture, level))
 }
 
-/// An IEEE half's value.
-fn f16_bits(h: u16) -> f32 {
-    let sign = if h & 0x8000 != 0 { -1.0 } else { 1.0 };
-    let exponent = i32::from((h >> 10) & 0x1f);
-    let mantissa = f32::from(h & 0x3ff);
-    sign * match exponent {
-        0 => mantissa * 2f32.powi(-24),
-        31 if mantissa == 0.0 => f32::INFINITY,
-        31 => f32::NAN,
-        e => (1.0 + mantissa / 1024.0) * 2f32.powi(e - 15),
-    }
-}
-
 fn download_unchecked(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Result<Vec<Vec3>> {
     let (w, h) = ((texture.width() >> level).max(1), (texture.height() >> level).max(1));
     let half = texture.format() == wgpu::TextureFormat::Rgba16Float;
@@ -353,7 +341,8 @@ fn download_unchecked(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Res
         let bytes = &data[j * row as usize..j * row as usize + (w * texel) as usize];
         if half {
             let px: &[u16] = bytemuck::cast_slice(bytes);
-            out.extend(px.chunks_exact(4).map(|p| Vec3::new(f16_bits(p[0]), f16_bits(p[1]), f16_bits(p[2]))));
+            let f = |bits: u16| half::f16::from_bits(bits).to_f32();
+            out.extend(px.chunks_exact(4).map(|p| Vec3::new(f(p[0]), f(p[1]), f(p[2]))));
         } else {
             let px: &[f32] = bytemuck::cast_slice(bytes);
             out.extend(px.chunks_exact(4).map(|p| Vec3::new(p[0], p[1], p[2])));
@@ -443,6 +432,8 @@ impl PreparedFrame {
         if self.gpu.frame.width == 0 || self.gpu.frame.height == 0 {
             return Ok((0.0, Vec::new()));
         }
+        // The probe is installed (once) outside the timed frame.
+        self.install_probe_if_read(ctx, compositor)?;
         let ov = &self.output_views;
         let outputs = FrameOutputs { image: &ov[0], layers: layers.then(|| [&ov[1], &ov[2], &ov[3]]) };
         let start = std::time::Instant::now();
@@ -452,6 +443,16 @@ impl PreparedFrame {
         ctx.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::DeviceLost(e.to_string()))?;
         let wall = start.elapsed().as_secs_f64() * 1e3;
         Ok((wall, compositor.read_timings()?))
+    }
+
+    /// Install the scene's probe (a no-op when it is installed already), for frames that
+    /// read it: only traced frames do.
+    fn install_probe_if_read(&self, ctx: &Context, compositor: &mut Compositor) -> Result<()> {
+        let plan = epbr_core::plan::Plan::new(self.gpu.frame.features, compositor.settings());
+        if plan.reads_probe {
+            self.gpu.install_probe(ctx, compositor)?;
+        }
+        Ok(())
     }
 
     /// Record the frame into `encoder` (an engine's, shared with its own passes) with the
@@ -464,11 +465,7 @@ impl PreparedFrame {
         compositor: &mut Compositor,
         outputs: &FrameOutputs,
     ) -> Result<()> {
-        // The probe is read only by traced frames: prepare it only for them.
-        let plan = epbr_core::plan::Plan::new(self.gpu.frame.features, compositor.settings());
-        if plan.reads_probe {
-            self.gpu.install_probe(ctx, compositor)?;
-        }
+        self.install_probe_if_read(ctx, compositor)?;
         let v = |k: usize| self.views[k].as_ref();
         let need = |k: usize| v(k).ok_or(GpuError::MissingInput(INPUTS[k]));
         let inputs = FrameInputs {

@@ -174,6 +174,23 @@ impl FrameTextures {
         }
     }
 
+    /// The textures in `slot`, made anew when they are missing or of another size or
+    /// precision than the frame's.
+    pub fn fit<'s>(
+        slot: &'s mut Option<FrameTextures>,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        settings: &Settings,
+        width: u32,
+        height: u32,
+        precision: Precision,
+    ) -> &'s mut FrameTextures {
+        if slot.as_ref().is_some_and(|t| t.width != width || t.height != height || t.precision != precision) {
+            *slot = None;
+        }
+        slot.get_or_insert_with(|| FrameTextures::new(device, queue, settings, width, height, precision))
+    }
+
     /// Allocate every group `needs` names (so that an allocation failure surfaces before
     /// anything is recorded). The getters below return the group (cheap handles),
     /// allocating it if a frame's pass asks for one `prepare` did not.

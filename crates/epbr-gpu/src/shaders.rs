@@ -128,12 +128,9 @@ fn append_with_imports(src: &str, seen: &mut Vec<String>, out: &mut String) {
 
 /// The full source of a pass: its imports, then the pass with variants resolved.
 pub fn source(pass: &str, storage: StorageFormat, layers: bool) -> String {
-    let resolved = resolve_layers(pass, layers);
-    let body = if resolved.contains("{{STORAGE_FORMAT}}") {
-        substitute(&resolved, "{{STORAGE_FORMAT}}", storage.wgsl())
-    } else {
-        resolved
-    };
+    // The passes that write intermediate layers name their format `{{STORAGE_FORMAT}}`
+    // (checked by the shader tests); the others have none to replace.
+    let body = resolve_layers(pass, layers).replace("{{STORAGE_FORMAT}}", storage.wgsl());
     let mut out = String::new();
     append_with_imports(&body, &mut Vec::new(), &mut out);
     out

@@ -1187,27 +1187,12 @@ fn rgba16float_outputs_hold_the_image_to_f16_rounding() {
 /// packing, bit for bit; a channel beyond `a` is a typed error.
 #[test]
 fn an_engines_material_packing_is_read_as_declared() {
-    use wgpu::util::DeviceExt;
     let Some(ctx) = context() else { return };
     let scene = epbr_core::synthetic::scene(24, 16);
     let reference = epbr_gpu::composite_scene(ctx, &scene, &Settings::default(), Precision::F32).expect("rgba");
     let c = &scene.channels;
     let texels: Vec<[f32; 4]> = (0..c.len()).map(|i| [c.metallic[i], c.transparency[i], 1.0, c.roughness[i]]).collect();
-    let packed = ctx.device.create_texture_with_data(
-        &ctx.queue,
-        &wgpu::TextureDescriptor {
-            label: Some("engine material"),
-            size: wgpu::Extent3d { width: 24, height: 16, depth_or_array_layers: 1 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Float,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING,
-            view_formats: &[],
-        },
-        wgpu::util::TextureDataOrder::LayerMajor,
-        bytemuck::cast_slice(&texels),
-    );
+    let packed = epbr_gpu::context::upload(ctx, "engine material", 24, 16, &texels);
     let channels = epbr_gpu::MaterialChannels { roughness: 3, metallic: 0, transparency: 1, coverage: 2 };
     let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("frame");
     prepared.set_material(packed.create_view(&Default::default()), channels);
@@ -1226,7 +1211,6 @@ fn an_engines_material_packing_is_read_as_declared() {
 #[test]
 fn hardware_depth_buffers_give_the_image_distances_give() {
     use epbr_core::reference::depth::linearize_depth;
-    use wgpu::util::DeviceExt;
     let Some(ctx) = context() else { return };
     let scene = epbr_core::synthetic::scene(32, 24);
     let c = &scene.channels;
@@ -1253,21 +1237,7 @@ fn hardware_depth_buffers_give_the_image_distances_give() {
             assert!((b - d).abs() <= 1e-4 * d.max(1.0), "{name}: CPU twin {b} against {d}");
         }
         let texels: Vec<[f32; 4]> = z.iter().map(|z| [*z, 0.0, 0.0, 0.0]).collect();
-        let hardware = ctx.device.create_texture_with_data(
-            &ctx.queue,
-            &wgpu::TextureDescriptor {
-                label: Some("hardware depth (z/w)"),
-                size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format: wgpu::TextureFormat::Rgba32Float,
-                usage: wgpu::TextureUsages::TEXTURE_BINDING,
-                view_formats: &[],
-            },
-            wgpu::util::TextureDataOrder::LayerMajor,
-            bytemuck::cast_slice(&texels),
-        );
+        let hardware = epbr_gpu::context::upload(ctx, "hardware depth (z/w)", w, h, &texels);
         let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("frame");
         prepared.set_depth(hardware.create_view(&Default::default()));
         prepared.frame_mut().hardware_depth =
@@ -1328,7 +1298,6 @@ fn hardware_depth_buffers_give_the_image_distances_give() {
 /// to f16's rounding.
 #[test]
 fn an_engine_frame_end_to_end() {
-    use wgpu::util::DeviceExt;
     if context().is_none() {
         return;
     }
@@ -1345,23 +1314,7 @@ fn an_engine_frame_end_to_end() {
     let (w, h) = (40u32, 24u32);
     let reference =
         epbr_gpu::composite_scene(&engine, &scene, &Settings::default(), Precision::F32).expect("reference");
-    let texture = |label, format, texels: &[[f32; 4]]| {
-        device.create_texture_with_data(
-            queue,
-            &wgpu::TextureDescriptor {
-                label: Some(label),
-                size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format,
-                usage: wgpu::TextureUsages::TEXTURE_BINDING,
-                view_formats: &[],
-            },
-            wgpu::util::TextureDataOrder::LayerMajor,
-            bytemuck::cast_slice(texels),
-        )
-    };
+    let texture = |label, texels: &[[f32; 4]]| epbr_gpu::context::upload(&engine, label, w, h, texels);
     let rgb = |v: &[Vec3]| v.iter().map(|p| [p.x, p.y, p.z, 1.0]).collect::<Vec<_>>();
     let projection = glam::Mat4::perspective_infinite_reverse_rh(scene.camera.fov_y, w as f32 / h as f32, 0.05);
     let z: Vec<[f32; 4]> = (0..c.len())
@@ -1376,14 +1329,13 @@ fn an_engine_frame_end_to_end() {
         .collect();
     let packed: Vec<[f32; 4]> = (0..c.len()).map(|i| [c.transparency[i], 0.0, c.roughness[i], c.metallic[i]]).collect();
     let f16 = wgpu::TextureFormat::Rgba16Float;
-    let f32s = wgpu::TextureFormat::Rgba32Float;
-    let albedo = texture("albedo", f32s, &rgb(&c.albedo));
-    let normal = texture("normal", f32s, &rgb(&c.normal));
-    let depth = texture("depth", wgpu::TextureFormat::Rgba32Float, &z);
-    let material = texture("material", f32s, &packed);
-    let irradiance = texture("irradiance", f32s, &rgb(&c.irradiance));
-    let mirror = texture("mirror", f32s, &rgb(c.mirror.as_deref().expect("mirror")));
-    let background = texture("background", f32s, &rgb(c.background.as_deref().expect("background")));
+    let albedo = texture("albedo", &rgb(&c.albedo));
+    let normal = texture("normal", &rgb(&c.normal));
+    let depth = texture("depth", &z);
+    let material = texture("material", &packed);
+    let irradiance = texture("irradiance", &rgb(&c.irradiance));
+    let mirror = texture("mirror", &rgb(c.mirror.as_deref().expect("mirror")));
+    let background = texture("background", &rgb(c.background.as_deref().expect("background")));
     let output = plain_texture(
         device,
         "the engine's HDR target",

@@ -114,6 +114,9 @@ struct Built {
     pipeline: wgpu::ComputePipeline,
     layout: wgpu::BindGroupLayout,
     bindings: reflect::EntryBindings,
+    /// The key's entry point and plan step (from its [`PassDesc`]).
+    entry: &'static str,
+    pass: Option<Pass>,
 }
 
 /// Which uniform block a pass reads.
@@ -229,10 +232,11 @@ impl Recorder {
         self.dispatched_passes.clear();
     }
 
-    /// The pipeline of `key`, built on first use with the bind-group layout that naga
-    /// reflects from its entry point.
-    fn pipeline(&mut self, key: PipelineKey, desc: &PassDesc) -> Result<&Built> {
+    /// The pipeline of `key`, built on first use (the only time the key is described)
+    /// with the bind-group layout that naga reflects from its entry point.
+    fn pipeline(&mut self, key: PipelineKey) -> Result<&Built> {
         if !self.pipelines.contains_key(&key) {
+            let desc = key.describe();
             let (src, entry) = (desc.module.source(), desc.entry);
             let bindings = reflect::entry_point_bindings(&src, entry)?;
             let entries: Vec<_> = bindings.used.iter().map(reflect::Binding::layout_entry).collect();
@@ -259,7 +263,7 @@ impl Recorder {
                 },
                 cache: None,
             });
-            self.pipelines.insert(key, Built { pipeline, layout, bindings });
+            self.pipelines.insert(key, Built { pipeline, layout, bindings, entry, pass: desc.pass });
         }
         Ok(&self.pipelines[&key])
     }
@@ -279,10 +283,9 @@ impl Recorder {
         if self.dispatch_limit.is_some_and(|limit| self.dispatched.len() >= limit) {
             return Ok(());
         }
-        let desc = key.describe();
-        let entry = desc.entry;
-        self.pipeline(key, &desc)?;
+        self.pipeline(key)?;
         let built = &self.pipelines[&key];
+        let entry = built.entry;
         if let Some((name, _)) = resources.iter().find(|(n, _)| !built.bindings.declared.iter().any(|d| d == n)) {
             return Err(GpuError::Shader(format!("{entry}: the module declares no binding `{name}`")));
         }
@@ -323,7 +326,7 @@ impl Recorder {
         pass.dispatch_workgroups(w.div_ceil(8), h.div_ceil(8), 1);
         drop(pass);
         self.dispatched.push(entry);
-        self.dispatched_passes.push(desc.pass);
+        self.dispatched_passes.push(built.pass);
         Ok(())
     }
 }
