@@ -3,7 +3,7 @@
 use anyhow::Result;
 use clap::Args;
 use epbr_core::plan::{Plan, SceneFeatures};
-use epbr_core::{LoadOptions, Settings};
+use epbr_core::Settings;
 use glam::Vec3;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -19,18 +19,9 @@ pub struct InfoArgs {
     /// Print JSON for scripts.
     #[arg(long)]
     pub json: bool,
-    /// The camera file (default: camera.json beside the channels).
-    #[arg(long, value_name = "FILE")]
-    pub camera: Option<PathBuf>,
-    /// Refuse images larger than this many pixels (checked before allocating).
-    #[arg(long, default_value_t = 1 << 26)]
-    pub max_pixels: u64,
-    /// Refuse NaN/Inf and out-of-range input instead of sanitizing it.
-    #[arg(long)]
-    pub strict: bool,
-    /// The Blender view layer of a multilayer EXR to read.
-    #[arg(long, value_name = "NAME")]
-    pub view_layer: Option<String>,
+    /// How the input is read.
+    #[command(flatten)]
+    pub load: crate::run::LoadArgs,
 }
 
 fn range_f(v: &[f32]) -> [f32; 2] {
@@ -43,13 +34,7 @@ fn range_v(v: &[Vec3]) -> [f32; 2] {
 
 /// Run `epbr info`.
 pub fn info(args: InfoArgs) -> Result<ExitCode> {
-    let options = LoadOptions {
-        max_pixels: args.max_pixels,
-        strict: args.strict,
-        camera: args.camera.clone(),
-        view_layer: args.view_layer.clone(),
-    };
-    let loaded = crate::run::load(&args.input, &options, true)?;
+    let loaded = crate::run::load(&args.input, &args.load.options(), true)?;
     let c = &loaded.scene.channels;
     let features = SceneFeatures::of_scene(&loaded.scene);
     let settings = Settings::default();

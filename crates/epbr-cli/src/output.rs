@@ -127,10 +127,13 @@ pub fn check_all(outputs: &[PathBuf], folders: &[PathBuf], inputs: &[PathBuf], f
             bail!("{}: exists and is not a folder", dir.display());
         }
     }
+    let created: Vec<PathBuf> = folders.iter().map(|f| normalized(f)).collect();
+    // Folders found writable (each is tried once, however many outputs go in it).
+    let mut writable: Vec<PathBuf> = Vec::new();
     for path in outputs {
         let dir = folder_of(path);
-        let created_by_run = folders.iter().any(|f| normalized(f) == normalized(&dir));
-        if created_by_run && !dir.exists() {
+        let dir_key = normalized(&dir);
+        if created.contains(&dir_key) && !dir.exists() {
             continue;
         }
         if !dir.is_dir() {
@@ -147,13 +150,16 @@ pub fn check_all(outputs: &[PathBuf], folders: &[PathBuf], inputs: &[PathBuf], f
             _ => {}
         }
         // Can we write there? Create (exclusively) and remove a staging file.
-        let probe = staging_name(path);
-        std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&probe)
-            .with_context(|| format!("{}: cannot write in {}", path.display(), dir.display()))?;
-        let _ = std::fs::remove_file(&probe);
+        if !writable.contains(&dir_key) {
+            let probe = staging_name(path);
+            std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&probe)
+                .with_context(|| format!("{}: cannot write in {}", path.display(), dir.display()))?;
+            let _ = std::fs::remove_file(&probe);
+            writable.push(dir_key);
+        }
     }
     Ok(())
 }

@@ -82,6 +82,39 @@ pub enum Format {
     Png,
 }
 
+/// How `epbr composite` and `epbr info` read their inputs.
+#[derive(Args, Debug)]
+pub struct LoadArgs {
+    /// Refuse images larger than this many pixels, and files holding more than 16 values a
+    /// pixel at that size (checked from the headers, before decoding).
+    #[arg(long, default_value_t = 1 << 26)]
+    pub max_pixels: u64,
+    /// Refuse NaN/Inf and out-of-range input instead of sanitizing it (folders and
+    /// multi-layer EXRs).
+    #[arg(long)]
+    pub strict: bool,
+    /// The camera file (default: camera.json beside the channels: in the folder, or beside
+    /// the multi-layer EXR). Blender's tools/blender/epbr_passes.py writes one.
+    #[arg(long, value_name = "FILE")]
+    pub camera: Option<PathBuf>,
+    /// The Blender view layer of a multilayer EXR to read (default: the one holding the
+    /// ePBR passes; a file with two is refused).
+    #[arg(long, value_name = "NAME")]
+    pub view_layer: Option<String>,
+}
+
+impl LoadArgs {
+    /// The loader's options.
+    pub fn options(&self) -> LoadOptions {
+        LoadOptions {
+            max_pixels: self.max_pixels,
+            strict: self.strict,
+            camera: self.camera.clone(),
+            view_layer: self.view_layer.clone(),
+        }
+    }
+}
+
 /// Arguments of `epbr composite`.
 #[derive(Args, Debug)]
 #[command(after_help = "Examples:
@@ -175,22 +208,9 @@ pub struct CompositeArgs {
     /// Limit edits to a mask image (grey levels are weights), same size as the scene.
     #[arg(long)]
     pub mask: Option<PathBuf>,
-    /// Refuse images larger than this many pixels, and files holding more than 16 values a
-    /// pixel at that size (checked from the headers, before decoding).
-    #[arg(long, default_value_t = 1 << 26)]
-    pub max_pixels: u64,
-    /// Refuse NaN/Inf and out-of-range input instead of sanitizing it (folders and
-    /// multi-layer EXRs).
-    #[arg(long)]
-    pub strict: bool,
-    /// The camera file (default: camera.json beside the channels: in the folder, or beside
-    /// the multi-layer EXR). Blender's tools/blender/epbr_passes.py writes one.
-    #[arg(long, value_name = "FILE")]
-    pub camera: Option<PathBuf>,
-    /// The Blender view layer of a multilayer EXR to read (default: the one holding the
-    /// ePBR passes; a file with two is refused).
-    #[arg(long, value_name = "NAME")]
-    pub view_layer: Option<String>,
+    /// How inputs are read.
+    #[command(flatten)]
+    pub load: LoadArgs,
     /// Overwrite existing outputs (regular files only, never an input).
     #[arg(long)]
     pub force: bool,
@@ -348,13 +368,7 @@ fn composite_one(
     edits: &[Edit],
     quiet: bool,
 ) -> Result<()> {
-    let options = LoadOptions {
-        max_pixels: args.max_pixels,
-        strict: args.strict,
-        camera: args.camera.clone(),
-        view_layer: args.view_layer.clone(),
-    };
-    let mut loaded = load(input, &options, quiet)?;
+    let mut loaded = load(input, &args.load.options(), quiet)?;
     if args.no_probe {
         loaded.scene.probe = None;
     } else if let (Some(env), true) =
@@ -575,7 +589,7 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
         outputs.extend(layer_outputs(input, &args));
     }
     let folders: Vec<PathBuf> = args.layers.iter().filter(|l| !is_exr(l)).cloned().collect();
-    let inputs = output::input_files(&args.inputs, args.camera.as_deref());
+    let inputs = output::input_files(&args.inputs, args.load.camera.as_deref());
     output::check_all(&outputs, &folders, &inputs, args.force)?;
     output::remove_staging_on_signals();
     let mut engine = Engine::open(args.backend, settings, precision)?;

@@ -136,14 +136,15 @@ impl FolderSource {
             g.camera_dir = self.path.parent().map(Path::to_path_buf).unwrap_or_default();
             let raw = read_exr(&self.path, options.max_pixels)?;
             g.check_size(&self.path, raw.width, raw.height)?;
-            g.layers_found = Some(raw.layer_names().into_iter().map(str::to_string).collect());
+            let layer_names = raw.layer_names();
+            g.layers_found = Some(layer_names.iter().map(|l| l.to_string()).collect());
             let blender = blender_view_layer(&self.path, &raw, options.view_layer.as_deref())?;
             if let Some(view_layer) = &blender {
                 map_blender(&self.path, &raw, view_layer, options, &mut g.origins, &mut g.found)?;
             }
             for (canon, names) in CHANNEL_ALIASES.iter().filter(|_| blender.is_none()) {
                 let layers: Vec<&str> =
-                    raw.layer_names().into_iter().filter(|l| names.iter().any(|n| l.eq_ignore_ascii_case(n))).collect();
+                    layer_names.iter().copied().filter(|l| names.iter().any(|n| l.eq_ignore_ascii_case(n))).collect();
                 if layers.len() > 1 {
                     return Err(Error::Ambiguous {
                         path: self.path.clone(),
