@@ -81,7 +81,7 @@ fn gpu_frame(c: &mut Criterion) {
     g.sample_size(10);
     for (w, h) in [(320usize, 240usize), (1280, 720)] {
         let scene = epbr_core::synthetic::scene(w, h);
-        let frame = epbr_gpu::context::PreparedFrame::new(&ctx, &scene).expect("upload");
+        let frame = epbr_gpu::context::PreparedFrame::new(&ctx, &scene, &Settings::default()).expect("upload");
         for (label, settings) in [
             ("composite", Settings::default()),
             (

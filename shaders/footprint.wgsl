@@ -73,7 +73,10 @@ fn pull_back(dir: vec3<f32>, n: vec3<f32>, jx: vec3<f32>, jy: vec3<f32>, alpha: 
     let m_xx = a.x * a.x + b.x * b.x + reg;
     let m_xy = a.x * a.y + b.x * b.y;
     let m_yy = a.y * a.y + b.y * b.y + reg;
-    let det = m_xx * m_yy - m_xy * m_xy;
+    // det(a·aᵀ + b·bᵀ + reg·I) without the cancellation of m_xx·m_yy − m_xy² (at grazing
+    // n·v, b ≫ a and that difference is rounding noise).
+    let cross = a.x * b.y - a.y * b.x;
+    let det = cross * cross + reg * (dot(a, a) + dot(b, b)) + reg * reg;
     if (!(det > 0.0) || det > 3.0e38) {
         return vec4<f32>(0.0);
     }

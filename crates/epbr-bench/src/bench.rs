@@ -221,7 +221,7 @@ impl Runner {
                     v.settings,
                     v.precision,
                 )?),
-                frame: Box::new(epbr_gpu::context::PreparedFrame::new(ctx, scene)?),
+                frame: Box::new(epbr_gpu::context::PreparedFrame::new(ctx, scene, &v.settings)?),
             },
         })
     }
@@ -504,7 +504,7 @@ fn probe_preparation_ms(timer: &Timer, scene: &Scene, settings: &Settings) -> Re
             Ok(Some(ms))
         }
         Timer::Gpu(ctx) => {
-            let uploaded = epbr_gpu::context::GpuScene::upload(ctx, scene)?;
+            let uploaded = epbr_gpu::context::GpuScene::upload(ctx, scene, settings)?;
             let mut times = Vec::new();
             for _ in 0..4 {
                 let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, *settings)?;
@@ -1209,7 +1209,7 @@ fn pass_profiles(timer: &Timer, scenes: &[SceneData], repeats: usize) -> Result<
             base,
             Precision::of_preset(Preset::Balanced),
         )?;
-        let frame = epbr_gpu::context::PreparedFrame::new(ctx, &sd.scene)?;
+        let frame = epbr_gpu::context::PreparedFrame::new(ctx, &sd.scene, &base)?;
         frame.run(ctx, &mut compositor, false)?;
         let names: Vec<&'static str> = compositor.dispatched().to_vec();
         let mut runs: Vec<Vec<f64>> = vec![Vec::new(); names.len() + 1];

@@ -40,6 +40,14 @@ pub fn info(args: InfoArgs) -> Result<ExitCode> {
     let settings = Settings::default();
     let plan = Plan::new(features, &settings);
     let miss = epbr_core::reference::MissSource::of(&loaded.scene, &settings);
+    let radiance = epbr_core::exposure::RadianceRange::of_scene(&loaded.scene, settings.environment);
+    let numeric = serde_json::json!({
+        "max": radiance.max,
+        "low": radiance.low,
+        "stops": radiance.stops(),
+        "pre_exposure": radiance.pre_exposure(),
+        "f16_holds": radiance.fits_f16(),
+    });
     let mut ranges: Vec<(&str, [f32; 2])> = vec![
         ("albedo", range_v(&c.albedo)),
         ("depth", range_f(&c.depth)),
@@ -63,6 +71,7 @@ pub fn info(args: InfoArgs) -> Result<ExitCode> {
             "sanitized": loaded.sanitized,
             "features": features,
             "mirror_rays_leaving_the_screen": miss,
+            "radiance_range": numeric,
             "probe": loaded.scene.probe.as_ref().map(|p| serde_json::json!({
                 "width": p.radiance.width,
                 "height": p.radiance.height,
@@ -112,9 +121,33 @@ pub fn info(args: InfoArgs) -> Result<ExitCode> {
         );
     }
     println!("mirror rays that leave the screen: {}", miss.describe());
+    println!("{}", describe_range(&radiance));
     println!("passes:");
     for s in &plan.steps {
         println!("  {:28} {}", format!("{:?}", s.pass), s.reason);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// One line on the frame's radiance range and whether f16 layers hold it.
+pub fn describe_range(r: &epbr_core::exposure::RadianceRange) -> String {
+    use epbr_core::exposure::F16_RANGE;
+    if r.positive == 0 {
+        return "radiance range: all black (f16 layers hold it)".into();
+    }
+    let verdict = if r.fits_f16() {
+        "f16 layers hold it".to_string()
+    } else {
+        format!(
+            "wider than the {:.0} stops f16 layers hold: f16 presets composite it with f32 layers",
+            F16_RANGE.log2()
+        )
+    };
+    format!(
+        "radiance range: brightest {:.4e}, 1 % of values below {:.4e} ({:.1} stops); pre-exposure 2^{}: {verdict}",
+        r.max,
+        r.low,
+        r.stops(),
+        r.pre_exposure().log2().round() as i32
+    )
 }

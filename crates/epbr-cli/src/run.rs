@@ -53,13 +53,24 @@ impl Engine {
         }
     }
 
-    /// Composite a scene.
-    pub fn composite(&mut self, scene: &epbr_core::Scene) -> Result<Layers> {
+    /// Composite a scene. On the GPU a frame wider than the compositor's f16 layers hold
+    /// is composited with f32 layers, and that is said once on stderr (naming `input`).
+    pub fn composite(&mut self, scene: &epbr_core::Scene, input: &Path) -> Result<Layers> {
         match self {
             Engine::Cpu(settings) => Ok(epbr_core::reference::composite_scene(scene, settings)?.layers),
             Engine::Gpu(b) => {
                 let (ctx, compositor) = &mut **b;
-                Ok(epbr_gpu::context::composite_with(ctx, compositor, scene)?.layers)
+                let out = epbr_gpu::context::composite_with(ctx, compositor, scene)?;
+                if out.precision != compositor.precision() {
+                    eprintln!(
+                        "{}: {}; this frame used {:?} instead of {:?}",
+                        input.display(),
+                        crate::info::describe_range(&out.range),
+                        out.precision,
+                        compositor.precision()
+                    );
+                }
+                Ok(out.layers)
             }
         }
     }
@@ -135,8 +146,9 @@ pub struct CompositeArgs {
     /// unless given explicitly) or cpu (the reference).
     #[arg(long, value_enum)]
     pub backend: Option<Backend>,
-    /// Precision of GPU intermediate layers (default: the preset's; f16 values clamp at
-    /// 65504 in the blurred layers).
+    /// Precision of GPU intermediate layers (default: the preset's). f16 layers hold 26
+    /// stops after pre-exposure; a wider frame is composited with f32 layers, said on
+    /// stderr.
     #[arg(long, value_enum)]
     pub precision: Option<epbr_gpu::Precision>,
     /// Settings preset; individual knobs below override it.
@@ -320,13 +332,13 @@ fn image_format(path: &Path) -> Result<Format> {
 /// Pixels as `--half` writes them: values above f16's largest finite (65504) become
 /// 65504, and how many were is said on stderr (never +Inf in the file).
 fn for_half<'a>(px: &'a [Vec3], what: &Path, args: &CompositeArgs) -> std::borrow::Cow<'a, [Vec3]> {
-    const F16_MAX: f32 = 65504.0;
-    let over = px.iter().map(|p| p.to_array().iter().filter(|c| **c > F16_MAX).count()).sum::<usize>();
+    let over =
+        px.iter().map(|p| p.to_array().iter().filter(|c| **c > epbr_core::exposure::F16_MAX).count()).sum::<usize>();
     if !args.half || over == 0 {
         return std::borrow::Cow::Borrowed(px);
     }
     eprintln!("{}: {over} values above 65504 written as 65504 (f16's largest finite; --half)", what.display());
-    std::borrow::Cow::Owned(px.iter().map(|p| p.min(Vec3::splat(F16_MAX))).collect())
+    std::borrow::Cow::Owned(px.iter().map(|p| p.min(Vec3::splat(epbr_core::exposure::F16_MAX))).collect())
 }
 
 /// Write an image to `tmp` in the format of its target `path`.
@@ -388,7 +400,7 @@ fn composite_one(
         };
         edit::apply(&mut loaded.scene.channels, edits, mask.as_deref());
     }
-    let layers = engine.composite(&loaded.scene).with_context(|| format!("compositing {}", input.display()))?;
+    let layers = engine.composite(&loaded.scene, input).with_context(|| format!("compositing {}", input.display()))?;
     // Every output is staged, then all are committed: a failure leaves none of them.
     let mut tx = Transaction::new(args.force);
     tx.write(out, |tmp| write_image(out, tmp, w, h, &layers.image, args))?;

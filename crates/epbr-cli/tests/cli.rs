@@ -535,3 +535,44 @@ fn blender_multilayer_in_and_out() {
     );
     assert!(e.contains("--layers FILE.exr takes one input"), "{e}");
 }
+
+/// A frame wider than f16 layers hold (a sun 1e12 times the rest) is composited with f32
+/// layers, said once on stderr naming the file; `epbr info` reports the range; the image
+/// matches the CPU reference.
+#[test]
+fn a_frame_too_wide_for_f16_layers_falls_back_to_f32_and_says_so() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let mut scene = epbr_core::synthetic::scene(16, 12);
+    scene.channels.mirror.as_mut().expect("mirror")[0] = glam::Vec3::splat(1e12);
+    let path = tmp.path().join("sun");
+    epbr_core::io::write_folder(&path, &scene.camera, &scene.channels).expect("write folder");
+    let p = path.to_str().expect("utf8");
+    let info = epbr().args(["info", p, "--json"]).output().expect("run");
+    let j: serde_json::Value = serde_json::from_slice(&info.stdout).expect("json");
+    assert_eq!(j["radiance_range"]["f16_holds"], false, "{j}");
+    assert!(j["radiance_range"]["stops"].as_f64().expect("stops") > 26.0, "{j}");
+    let text = epbr().args(["info", p]).output().expect("run");
+    assert!(String::from_utf8_lossy(&text.stdout).contains("wider than the 26 stops"));
+    let gpu = tmp.path().join("gpu.exr");
+    let out =
+        epbr().args(["composite", p, "-o", gpu.to_str().expect("utf8"), "--backend", "gpu"]).output().expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert_eq!(stderr.matches("this frame used F32 instead of F16").count(), 1, "{stderr}");
+    assert!(stderr.contains("sun"), "{stderr}");
+    let cpu = tmp.path().join("cpu.exr");
+    let out =
+        epbr().args(["composite", p, "-o", cpu.to_str().expect("utf8"), "--backend", "cpu"]).output().expect("run");
+    assert!(out.status.success());
+    let (_, _, g) = epbr_core::io::read_rgb_exr(&gpu, 1 << 20).expect("gpu image");
+    let (_, _, c) = epbr_core::io::read_rgb_exr(&cpu, 1 << 20).expect("cpu image");
+    let db = epbr_core::metrics::psnr_tonemapped(&g, &c);
+    assert!(db >= 60.0, "{db:.1} dB");
+    // Without the sun the frame keeps its f16 layers, silently.
+    let plain = scene_folder(tmp.path());
+    let out = epbr()
+        .args(["composite", plain.to_str().expect("utf8"), "-o", tmp.path().join("plain.exr").to_str().expect("utf8")])
+        .output()
+        .expect("run");
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("instead of"));
+}

@@ -147,7 +147,10 @@ pub fn pull_back(dir: Vec3, n: Vec3, jx: Vec3, jy: Vec3, alpha: f32, n_dot_v: f3
     let m_xx = a.x * a.x + b.x * b.x + reg;
     let m_xy = a.x * a.y + b.x * b.y;
     let m_yy = a.y * a.y + b.y * b.y + reg;
-    let det = m_xx * m_yy - m_xy * m_xy;
+    // det(a·aᵀ + b·bᵀ + reg·I) without the cancellation of m_xx·m_yy − m_xy² (at grazing
+    // n·v, b ≫ a and that difference is rounding noise).
+    let cross = a.x * b.y - a.y * b.x;
+    let det = cross * cross + reg * (a.length_squared() + b.length_squared()) + reg * reg;
     if !(det.is_finite() && det > 0.0) {
         return Ellipse::POINT;
     }

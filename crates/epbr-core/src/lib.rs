@@ -11,6 +11,7 @@
 pub mod bsdf;
 pub mod camera;
 pub mod error;
+pub mod exposure;
 #[cfg(feature = "io")]
 pub mod io;
 pub mod lut;

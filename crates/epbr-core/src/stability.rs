@@ -138,3 +138,81 @@ pub fn furnace(settings: &Settings) -> crate::Result<f32> {
     }
     Ok(worst)
 }
+
+/// Unit normal with n·v = `n_dot_v` for the view ray of pixel (`i`, `j`), tilted toward +X
+/// of the view's tangent frame.
+fn normal_at(camera: &Camera, i: usize, j: usize, n_dot_v: f32) -> Vec3 {
+    let v = -camera.ray_dir(i as f32, j as f32);
+    let t = v.cross(Vec3::Y).normalize_or(Vec3::X);
+    let s = (1.0 - n_dot_v * n_dot_v).max(0.0).sqrt();
+    (v * n_dot_v + t * s).normalize_or(v)
+}
+
+/// One frame holding every material case of the matrix (6 roughness × 5 n·v × 3 metallic
+/// × 3 transparency = 270) as 3×3 blocks, each pixel's n·v exact for its own view ray, with
+/// every radiance input at `radiance`: E, A_mr, A_bg, emission (¼ of it) and a probe; the
+/// blocks of every other case cover ¾ of their pixels (a coverage channel). For comparing
+/// the GPU with the CPU at one radiance scale.
+pub fn matrix_frame(radiance: f32) -> Scene {
+    let mut materials = Vec::new();
+    for &roughness in &ROUGHNESS {
+        for &n_dot_v in &N_DOT_V {
+            for &metallic in &FACTORS {
+                for &transparency in &FACTORS {
+                    materials.push((roughness, n_dot_v, metallic, transparency));
+                }
+            }
+        }
+    }
+    let cols = 30;
+    let (w, h) = (cols * 3, materials.len().div_ceil(cols) * 3);
+    let camera = Camera::looking_down_z(w, h, 40.0);
+    let l = Vec3::splat(radiance);
+    let mut c = Channels::uniform(w, h, Vec3::splat(0.8), 0.5, 2.0);
+    c.irradiance = vec![l; w * h];
+    c.mirror = Some(vec![l; w * h]);
+    c.background = Some(vec![l; w * h]);
+    c.emission = Some(vec![l * 0.25; w * h]);
+    c.mirror_distance = Some(vec![1.0; w * h]);
+    let mut coverage = vec![1.0; w * h];
+    for (k, &(r, nv, m, t)) in materials.iter().enumerate() {
+        let (bx, by) = ((k % cols) * 3, (k / cols) * 3);
+        for j in by..(by + 3).min(h) {
+            for i in bx..bx + 3 {
+                let idx = j * w + i;
+                c.roughness[idx] = r;
+                c.normal[idx] = normal_at(&camera, i, j, nv);
+                c.metallic[idx] = m;
+                c.transparency[idx] = t;
+                coverage[idx] = if k % 2 == 1 { 0.75 } else { 1.0 };
+            }
+        }
+    }
+    c.coverage = Some(coverage);
+    let probe = crate::probe::Probe::new(8, 4, vec![l; 32], None, Vec3::ZERO, glam::Mat3::IDENTITY).0;
+    Scene::new(camera, c).0.with_probe(probe)
+}
+
+/// The white furnace as one frame: every case of [`furnace`] (21 roughness × 21 n·v × 3
+/// metallic × 3 transparency) as one pixel, n·v exact for the pixel's own view ray, E =
+/// A_mr = A_bg = 1 and albedo 1 everywhere (the blurs of a constant image are constant, so
+/// neighbours do not mix cases). Its largest composited value is the furnace's.
+pub fn furnace_frame() -> Scene {
+    let (w, h) = (63, 63);
+    let camera = Camera::looking_down_z(w, h, 40.0);
+    let mut c = Channels::uniform(w, h, Vec3::ONE, 0.5, 2.0);
+    c.mirror = Some(vec![Vec3::ONE; w * h]);
+    c.background = Some(vec![Vec3::ONE; w * h]);
+    c.mirror_distance = Some(vec![1.0; w * h]);
+    for j in 0..h {
+        for i in 0..w {
+            let idx = j * w + i;
+            let (ri, ni) = (i % 21, j % 21);
+            c.roughness[idx] = ri as f32 / 20.0;
+            c.normal[idx] = normal_at(&camera, i, j, ni as f32 / 20.0);
+            c.metallic[idx] = FACTORS[i / 21];
+            c.transparency[idx] = FACTORS[j / 21];
+        }
+    }
+    Scene::new(camera, c).0
+}

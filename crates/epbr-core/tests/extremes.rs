@@ -117,3 +117,31 @@ fn white_furnace() {
     assert!(metal_max <= 1.0 + 1e-4);
     assert!(worst_default <= table_max.max(metal_max) + 1e-4, "default furnace {worst_default} > {table_max}");
 }
+
+/// The CPU reference computes in f32 end to end and needs no pre-exposure: every radiance
+/// input scaled by k from 1e-10 to 1e10 scales the image by k (1e-5 relative), given and
+/// traced, on the matrix frame of 270 material cases.
+#[test]
+fn the_cpu_reference_is_linear_in_radiance_from_1e_minus_10_to_1e10() {
+    for traced in [false, true] {
+        let frame = |k: f32| {
+            let mut s = epbr_core::stability::matrix_frame(k);
+            if traced {
+                s.channels.mirror = None;
+                s.channels.mirror_distance = None;
+            }
+            s
+        };
+        let unit = composite_scene(&frame(1.0), &Settings::default()).expect("composite").layers.image;
+        for k in [1e-10f32, 1e-5, 1e5, 1e10] {
+            let img = composite_scene(&frame(k), &Settings::default()).expect("composite").layers.image;
+            let worst = img
+                .iter()
+                .zip(&unit)
+                .map(|(a, b)| ((*a / k - *b).abs() / (b.abs() + Vec3::splat(1e-6))).max_element())
+                .fold(0.0f32, f32::max);
+            println!("traced {traced}, x {k:e}: largest relative departure from linearity {worst:.2e}");
+            assert!(worst <= 1e-5, "traced {traced}, x {k:e}: {worst:.2e}");
+        }
+    }
+}

@@ -50,9 +50,7 @@ impl Compositor {
         precision: Precision,
     ) -> Result<Self> {
         settings.validate()?;
-        if precision == Precision::F16Arithmetic && !device.features().contains(wgpu::Features::SHADER_F16) {
-            return Err(GpuError::MissingFeature("SHADER_F16 (needed by Precision::F16Arithmetic)"));
-        }
+        Self::check_precision(device, precision)?;
         let lut = SplitSumLut::cached(settings.lut);
         let size = lut.settings.size;
         let (rgba, burley) = lut.texels();
@@ -111,6 +109,27 @@ impl Compositor {
             textures: None,
             probe: None,
         })
+    }
+
+    /// The intermediate precision of the frames it records.
+    pub fn precision(&self) -> Precision {
+        self.precision
+    }
+
+    /// Record later frames with `precision` (pipelines of each precision are kept; the
+    /// intermediates are remade at the next frame). [`GpuError::MissingFeature`] for
+    /// [`Precision::F16Arithmetic`] on a device without `SHADER_F16`.
+    pub fn set_precision(&mut self, precision: Precision) -> Result<()> {
+        Self::check_precision(&self.device, precision)?;
+        self.precision = precision;
+        Ok(())
+    }
+
+    fn check_precision(device: &wgpu::Device, precision: Precision) -> Result<()> {
+        if precision == Precision::F16Arithmetic && !device.features().contains(wgpu::Features::SHADER_F16) {
+            return Err(GpuError::MissingFeature("SHADER_F16 (needed by Precision::F16Arithmetic)"));
+        }
+        Ok(())
     }
 
     /// The settings in use.
@@ -265,6 +284,9 @@ impl Compositor {
         if !(frame.max_depth.is_finite() && frame.max_depth >= 0.0) {
             return Err(GpuError::InvalidFrame(format!("max_depth {} must be finite and ≥ 0", frame.max_depth)));
         }
+        if !(frame.pre_exposure.is_finite() && frame.pre_exposure > 0.0) {
+            return Err(GpuError::InvalidFrame(format!("pre_exposure {} must be finite and > 0", frame.pre_exposure)));
+        }
         if let Some(hd) = frame.hardware_depth {
             if !hd.clip_to_view.is_finite() || hd.clip_to_view.determinant().abs() < 1e-30 || !hd.clear.is_finite() {
                 return Err(GpuError::InvalidFrame(
@@ -363,7 +385,8 @@ impl Compositor {
             return Err(GpuError::MissingInput("probe (features say it is given: call Compositor::set_probe)"));
         }
         // Transparent pixels with nothing to show through them show the environment.
-        let environment = f.transparent_pixels > 0 && inputs.background.is_none() && inputs.radiance.is_none();
+        let environment = (f.transparent_pixels > 0 && inputs.background.is_none() && inputs.radiance.is_none())
+            .then(|| self.settings.environment * frame.pre_exposure);
         let needs = Needs::of(&plan, environment);
         // Allocation failures surface here, before anything is recorded into the caller's
         // encoder: an out-of-memory frame leaves the encoder untouched.
@@ -441,6 +464,8 @@ impl Compositor {
         let (w, h) = (frame.width, frame.height);
         let mut p = GpuParams::new(&settings, w, h, frame.focal_px(), frame.max_depth, flags, self.lut.settings.size);
         p.material_channels = inputs.material_channels.indices().unwrap_or([0, 1, 2, 3]);
+        let e = settings.environment * frame.pre_exposure;
+        p.environment = [e.x, e.y, e.z, 0.0];
         if let Some(hd) = frame.hardware_depth {
             p.clip_to_view = hd.clip_to_view.to_cols_array_2d();
             p.depth_clear = [hd.clear, 0.0, 0.0, 0.0];

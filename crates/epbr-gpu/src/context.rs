@@ -3,6 +3,7 @@
 
 use crate::error::{GpuError, Result};
 use crate::{Compositor, Frame, FrameInputs, FrameOutputs, PassTiming, Precision};
+use epbr_core::exposure::RadianceRange;
 use epbr_core::plan::SceneFeatures;
 use epbr_core::reference::Layers;
 use epbr_core::{Scene, Settings};
@@ -107,6 +108,9 @@ impl Context {
 pub struct GpuScene {
     /// Frame description.
     pub frame: Frame,
+    /// The range of the scene's radiance inputs; `frame.pre_exposure` is its
+    /// [`RadianceRange::pre_exposure`], which the uploaded radiance carries.
+    pub range: RadianceRange,
     textures: Vec<(&'static str, wgpu::Texture)>,
     probe: Option<UploadedProbe>,
 }
@@ -158,12 +162,14 @@ fn finite_distance(d: f32) -> f32 {
 }
 
 impl GpuScene {
-    /// Upload a normalized scene's channels as `Rgba32Float` textures.
-    pub fn upload(ctx: &Context, scene: &Scene) -> Result<Self> {
-        ctx.checked("upload", Self::upload_unchecked(ctx, scene))
+    /// Upload a normalized scene's channels as `Rgba32Float` textures, its radiance inputs
+    /// and probe pre-exposed ([`RadianceRange::pre_exposure`] of the scene and of the
+    /// constant `settings.environment`; exact: a power of two).
+    pub fn upload(ctx: &Context, scene: &Scene, settings: &Settings) -> Result<Self> {
+        ctx.checked("upload", Self::upload_unchecked(ctx, scene, settings.environment))
     }
 
-    fn upload_unchecked(ctx: &Context, scene: &Scene) -> Result<Self> {
+    fn upload_unchecked(ctx: &Context, scene: &Scene, environment: Vec3) -> Result<Self> {
         let c = &scene.channels;
         let (w, h) = (c.width as u32, c.height as u32);
         let limit = ctx.device.limits().max_texture_dimension_2d;
@@ -172,7 +178,10 @@ impl GpuScene {
                 return Err(GpuError::LimitsExceeded { what, value: v as u64, limit: limit as u64 });
             }
         }
+        let range = RadianceRange::of_scene(scene, environment);
+        let s = range.pre_exposure();
         let rgb = |v: &[Vec3]| v.iter().map(|x| [x.x, x.y, x.z, 1.0]).collect::<Vec<_>>();
+        let radiance = |v: &[Vec3]| v.iter().map(|x| [x.x * s, x.y * s, x.z * s, 1.0]).collect::<Vec<_>>();
         let mut textures = Vec::new();
         if w > 0 && h > 0 {
             textures.push(("albedo", upload(ctx, "albedo", w, h, &rgb(&c.albedo))));
@@ -186,7 +195,7 @@ impl GpuScene {
                 })
                 .collect();
             textures.push(("material", upload(ctx, "material", w, h, &material)));
-            textures.push(("irradiance", upload(ctx, "irradiance", w, h, &rgb(&c.irradiance))));
+            textures.push(("irradiance", upload(ctx, "irradiance", w, h, &radiance(&c.irradiance))));
             for (name, img) in [
                 ("mirror", &c.mirror),
                 ("background", &c.background),
@@ -194,7 +203,7 @@ impl GpuScene {
                 ("emission", &c.emission),
             ] {
                 if let Some(i) = img {
-                    textures.push((name, upload(ctx, name, w, h, &rgb(i))));
+                    textures.push((name, upload(ctx, name, w, h, &radiance(i))));
                 }
             }
             if c.mirror_distance.is_some() || c.background_distance.is_some() {
@@ -222,7 +231,7 @@ impl GpuScene {
         }
         let probe = scene.probe.as_ref().map(|p| {
             let (pw, ph) = (p.radiance.width as u32, p.radiance.height as u32);
-            let radiance = upload(ctx, "probe", pw, ph, &rgb(&p.radiance.texels));
+            let radiance = upload(ctx, "probe", pw, ph, &radiance(&p.radiance.texels));
             let distance = p.distance.as_ref().map(|d| {
                 let d: Vec<[f32; 4]> = d.iter().map(|x| [finite_distance(*x), 0.0, 0.0, 0.0]).collect();
                 upload(ctx, "probe distance", pw, ph, &d)
@@ -245,8 +254,9 @@ impl GpuScene {
             features: SceneFeatures::of_scene(scene),
             camera_to_world: scene.camera.camera_to_world,
             hardware_depth: None,
+            pre_exposure: s,
         };
-        Ok(Self { frame, textures, probe })
+        Ok(Self { frame, range, textures, probe })
     }
 
     /// Install this scene's probe in `compositor` (a no-op without one, or when it is
@@ -279,8 +289,15 @@ impl GpuScene {
 
 /// What a GPU composite returns to the CPU.
 pub struct GpuOutput {
-    /// Image and layers.
+    /// Image and layers, in the scene's units.
     pub layers: Layers,
+    /// The range of the scene's radiance inputs.
+    pub range: RadianceRange,
+    /// The pre-exposure the frame was composited at ([`Frame::pre_exposure`]).
+    pub pre_exposure: f32,
+    /// The precision the frame was composited with: the compositor's, or
+    /// [`Precision::F32`] where its f16 layers could not hold the frame.
+    pub precision: Precision,
     /// Passes dispatched, in order.
     pub dispatched: Vec<&'static str>,
     /// GPU time per pass (empty without timestamp queries).
@@ -377,9 +394,10 @@ const INPUTS: [&str; 10] = [
 ];
 
 impl PreparedFrame {
-    /// Upload `scene` and create image and layer outputs.
-    pub fn new(ctx: &Context, scene: &Scene) -> Result<Self> {
-        let gpu = GpuScene::upload(ctx, scene)?;
+    /// Upload `scene` (pre-exposed for `settings.environment`: see [`GpuScene::upload`])
+    /// and create image and layer outputs.
+    pub fn new(ctx: &Context, scene: &Scene, settings: &Settings) -> Result<Self> {
+        let gpu = GpuScene::upload(ctx, scene, settings)?;
         let prepared = Self::with_outputs(ctx, gpu);
         ctx.checked("output textures", Ok(prepared))
     }
@@ -396,6 +414,34 @@ impl PreparedFrame {
     /// The frame description.
     pub fn frame(&self) -> &Frame {
         &self.gpu.frame
+    }
+
+    /// The range of the scene's radiance inputs.
+    pub fn range(&self) -> &RadianceRange {
+        &self.gpu.range
+    }
+
+    /// The precision this frame is composited with by a compositor of `asked`:
+    /// [`Precision::for_range`] of its radiance range.
+    pub fn precision(&self, asked: Precision) -> Precision {
+        asked.for_range(&self.gpu.range)
+    }
+
+    /// Run `f` with the compositor at this frame's precision, then restore it.
+    fn at_frame_precision<T>(
+        &self,
+        compositor: &mut Compositor,
+        f: impl FnOnce(&mut Compositor) -> Result<T>,
+    ) -> Result<T> {
+        let asked = compositor.precision();
+        let used = self.precision(asked);
+        if used == asked {
+            return f(compositor);
+        }
+        compositor.set_precision(used)?;
+        let result = f(compositor);
+        compositor.set_precision(asked)?;
+        result
     }
 
     /// Read the depth from `view` (with [`Frame::hardware_depth`], an engine's depth
@@ -417,10 +463,11 @@ impl PreparedFrame {
         &mut self.gpu.frame
     }
 
-    /// Encode, submit and wait for one composite; returns the wall time in milliseconds
-    /// (encode to GPU idle) and the per-pass GPU timings.
+    /// Encode, submit and wait for one composite (at [`PreparedFrame::precision`]); returns
+    /// the wall time in milliseconds (encode to GPU idle) and the per-pass GPU timings.
     pub fn run(&self, ctx: &Context, compositor: &mut Compositor, layers: bool) -> Result<(f64, Vec<PassTiming>)> {
-        ctx.checked("composite", self.run_unchecked(ctx, compositor, layers))
+        let result = self.at_frame_precision(compositor, |c| self.run_unchecked(ctx, c, layers));
+        ctx.checked("composite", result)
     }
 
     fn run_unchecked(
@@ -438,7 +485,7 @@ impl PreparedFrame {
         let outputs = FrameOutputs { image: &ov[0], layers: layers.then(|| [&ov[1], &ov[2], &ov[3]]) };
         let start = std::time::Instant::now();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        self.encode_into(ctx, &mut encoder, compositor, &outputs)?;
+        self.encode_unchecked(ctx, &mut encoder, compositor, &outputs)?;
         ctx.queue.submit([encoder.finish()]);
         ctx.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::DeviceLost(e.to_string()))?;
         let wall = start.elapsed().as_secs_f64() * 1e3;
@@ -456,9 +503,20 @@ impl PreparedFrame {
     }
 
     /// Record the frame into `encoder` (an engine's, shared with its own passes) with the
-    /// caller's `outputs`; installs the scene's probe first (submitted on its own) when the
-    /// frame reads it.
+    /// caller's `outputs`, at [`PreparedFrame::precision`]; installs the scene's probe first
+    /// (submitted on its own) when the frame reads it. The outputs carry the frame's
+    /// pre-exposure ([`Frame::pre_exposure`]).
     pub fn encode_into(
+        &self,
+        ctx: &Context,
+        encoder: &mut wgpu::CommandEncoder,
+        compositor: &mut Compositor,
+        outputs: &FrameOutputs,
+    ) -> Result<()> {
+        self.at_frame_precision(compositor, |c| self.encode_unchecked(ctx, encoder, c, outputs))
+    }
+
+    fn encode_unchecked(
         &self,
         ctx: &Context,
         encoder: &mut wgpu::CommandEncoder,
@@ -484,26 +542,35 @@ impl PreparedFrame {
         compositor.encode(encoder, &self.gpu.frame, &inputs, outputs)
     }
 
-    /// Download the image and layers of the last run.
+    /// Download the image and layers of the last run, in the scene's units (the
+    /// pre-exposure undone: exact, a power of two).
     pub fn layers(&self, ctx: &Context) -> Result<Layers> {
         if self.gpu.frame.width == 0 || self.gpu.frame.height == 0 {
             return Ok(Layers { image: vec![], diffuse: vec![], specular: vec![], transmission: vec![] });
         }
-        Ok(Layers {
-            image: download(ctx, &self.outputs[0])?,
-            diffuse: download(ctx, &self.outputs[1])?,
-            specular: download(ctx, &self.outputs[2])?,
-            transmission: download(ctx, &self.outputs[3])?,
-        })
+        let unexposed = 1.0 / self.gpu.frame.pre_exposure;
+        let get = |k: usize| -> Result<Vec<Vec3>> {
+            let mut px = download(ctx, &self.outputs[k])?;
+            px.iter_mut().for_each(|p| *p *= unexposed);
+            Ok(px)
+        };
+        Ok(Layers { image: get(0)?, diffuse: get(1)?, specular: get(2)?, transmission: get(3)? })
     }
 }
 
 /// Upload a scene, composite it on the GPU with `compositor`, and download image and
 /// layers. The compositor's resources are reused across calls of the same size.
 pub fn composite_with(ctx: &Context, compositor: &mut Compositor, scene: &Scene) -> Result<GpuOutput> {
-    let prepared = PreparedFrame::new(ctx, scene)?;
+    let prepared = PreparedFrame::new(ctx, scene, compositor.settings())?;
     let (_, timings) = prepared.run(ctx, compositor, true)?;
-    Ok(GpuOutput { layers: prepared.layers(ctx)?, dispatched: compositor.dispatched().to_vec(), timings })
+    Ok(GpuOutput {
+        layers: prepared.layers(ctx)?,
+        range: prepared.gpu.range,
+        pre_exposure: prepared.gpu.frame.pre_exposure,
+        precision: prepared.precision(compositor.precision()),
+        dispatched: compositor.dispatched().to_vec(),
+        timings,
+    })
 }
 
 /// One-shot GPU composite of a CPU scene on `ctx`.

@@ -2,6 +2,7 @@
 //! precision of the compositor's own layers.
 
 use crate::shaders::StorageFormat;
+use epbr_core::exposure::RadianceRange;
 use epbr_core::plan::SceneFeatures;
 
 /// Precision of intermediate layers (blurred mirror and background).
@@ -11,9 +12,12 @@ pub enum Precision {
     /// 32-bit float intermediates. Default.
     #[default]
     F32,
-    /// 16-bit float intermediates: half the memory traffic of the blur passes; values are
-    /// clamped to 65504 (f16's largest finite) before each store, so HDR input saturates
-    /// instead of overflowing; relative rounding error 2⁻¹¹ per pass.
+    /// 16-bit float intermediates: half the memory traffic of the blur passes; relative
+    /// rounding error 2⁻¹¹ per pass for values in f16's normal range [2⁻¹⁴, 65504]. Values
+    /// above 65504 are clamped before each store (saturate, never +Inf); below 2⁻¹⁴ they
+    /// lose precision (subnormals step by 2⁻²⁴). The frame is kept inside that range by
+    /// pre-exposure ([`Frame::pre_exposure`]; the scene path chooses it from the data and
+    /// falls back to F32 for a frame wider than 2²⁶, see [`Precision::for_range`]).
     F16,
     /// As [`Precision::F16`], and the separable blur passes also accumulate in f16 (WGSL `f16`,
     /// device feature `SHADER_F16`; [`crate::Compositor::with_precision`] returns
@@ -30,6 +34,22 @@ impl Precision {
             Precision::F16
         } else {
             Precision::F32
+        }
+    }
+
+    /// Whether intermediate layers are stored in f16.
+    pub fn f16_layers(self) -> bool {
+        self != Precision::F32
+    }
+
+    /// The precision a frame of `range` gets when `self` is asked for: `self`, unless its
+    /// f16 layers cannot hold the pre-exposed frame at full precision
+    /// ([`RadianceRange::fits_f16`]), then [`Precision::F32`].
+    pub fn for_range(self, range: &RadianceRange) -> Precision {
+        if self.f16_layers() && !range.fits_f16() {
+            Precision::F32
+        } else {
+            self
         }
     }
 
@@ -72,6 +92,14 @@ pub struct Frame {
     /// or any float format holding z/w), turned into distances first (one
     /// `linearize_depth` pass, 4 bytes a pixel); `None`: it holds distances.
     pub hardware_depth: Option<HardwareDepth>,
+    /// The factor the frame's radiance inputs carry (irradiance, mirror, background,
+    /// radiance, emission and the installed probe), as an engine's pre-exposed lighting
+    /// does; 1 for radiance in scene units. `Settings::environment` (scene units) is
+    /// multiplied by it, and the outputs carry it too. With f16 layers, keep the brightest
+    /// input × this at most [`epbr_core::exposure::PRE_EXPOSED_MAX`] (2¹²) and the bulk of
+    /// the frame above 2⁻¹⁴ ([`epbr_core::exposure::RadianceRange::pre_exposure`] computes
+    /// it from CPU data). Finite, > 0 (else [`crate::GpuError::InvalidFrame`]).
+    pub pre_exposure: f32,
 }
 
 /// How to read an engine's hardware depth buffer.
@@ -97,7 +125,8 @@ impl Frame {
 /// any float format with `TEXTURE_BINDING` (`Rgba32Float`, `Rgba16Float`, `R32Float`,
 /// `Rgba8Unorm`, an sRGB format, which reads linear), at least the frame's size. No view
 /// may also be an output. Radiance is in the scene's own units (what the probe and the
-/// environment hold); the frame must fit the precision's range (f16 layers hold 65504).
+/// environment hold) times [`Frame::pre_exposure`]; with f16 layers the pre-exposed frame
+/// must fit f16's range (see [`Precision`]).
 #[derive(Clone, Copy)]
 pub struct FrameInputs<'a> {
     /// Albedo A (rgb, linear, [0, 1]): the base colour.

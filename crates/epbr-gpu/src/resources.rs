@@ -78,7 +78,8 @@ pub(crate) fn view(t: &wgpu::Texture) -> wgpu::TextureView {
 /// Which optional groups a frame's plan needs.
 #[derive(Clone, Copy)]
 pub(crate) struct Needs {
-    pub environment: bool,
+    /// The environment image, holding this radiance (the pre-exposed environment).
+    pub environment: Option<glam::Vec3>,
     pub hiz: bool,
     pub hole_fill: bool,
     pub trace: bool,
@@ -89,9 +90,9 @@ pub(crate) struct Needs {
 }
 
 impl Needs {
-    /// What `plan` reads; `environment`: transparent pixels with nothing to show through
-    /// them show the environment.
-    pub fn of(plan: &Plan, environment: bool) -> Self {
+    /// What `plan` reads; `environment`: the radiance transparent pixels with nothing to
+    /// show through them show, where there are such pixels.
+    pub fn of(plan: &Plan, environment: Option<glam::Vec3>) -> Self {
         Self {
             environment,
             hiz: plan.runs(Pass::BuildHiz),
@@ -124,7 +125,8 @@ pub(crate) struct FrameTextures {
     /// The third background buffer, for the background's tail (its source, its core and
     /// its output are three textures).
     background_c: Option<wgpu::Texture>,
-    environment: Option<wgpu::Texture>,
+    /// The environment image and the radiance it holds.
+    environment: Option<(glam::Vec3, wgpu::Texture)>,
     hiz: Option<wgpu::Texture>,
     hole_fill: Option<hole_fill::Textures>,
     /// (hit, fallback, prefiltered fill) of `trace_mirror`.
@@ -213,8 +215,8 @@ impl FrameTextures {
         if needs.hiz {
             self.hiz();
         }
-        if needs.environment {
-            self.environment();
+        if let Some(radiance) = needs.environment {
+            self.environment(radiance);
         }
         if needs.linear_depth {
             self.linear_depth();
@@ -263,27 +265,31 @@ impl FrameTextures {
     }
 
     /// The environment colour as an image (what transparent pixels show without a
-    /// background or radiance image).
-    fn environment(&mut self) -> &wgpu::Texture {
-        let (d, q, w, h, e) = (&self.device, &self.queue, self.width, self.height, self.settings.environment);
-        self.environment.get_or_insert_with(|| {
-            let tex = float_texture(d, "epbr environment", w, h, wgpu::TextureFormat::Rgba32Float);
-            let data: Vec<[f32; 4]> = vec![[e.x, e.y, e.z, 1.0]; (w * h) as usize];
-            q.write_texture(
-                tex.as_image_copy(),
-                bytemuck::cast_slice(&data),
-                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(w * 16), rows_per_image: Some(h) },
-                wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-            );
-            tex
-        })
+    /// background or radiance image), rewritten when the frame's radiance differs.
+    fn environment(&mut self, e: glam::Vec3) {
+        let (d, q, w, h) = (&self.device, &self.queue, self.width, self.height);
+        if self.environment.as_ref().is_some_and(|(held, _)| *held == e) {
+            return;
+        }
+        let tex = match self.environment.take() {
+            Some((_, tex)) => tex,
+            None => float_texture(d, "epbr environment", w, h, wgpu::TextureFormat::Rgba32Float),
+        };
+        let data: Vec<[f32; 4]> = vec![[e.x, e.y, e.z, 1.0]; (w * h) as usize];
+        q.write_texture(
+            tex.as_image_copy(),
+            bytemuck::cast_slice(&data),
+            wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(w * 16), rows_per_image: Some(h) },
+            wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        );
+        self.environment = Some((e, tex));
     }
 
     /// The views every pass of a frame may read (after [`FrameTextures::prepare`]);
     /// `dummy` stands for unused bindings.
     pub fn views(&self, dummy: &wgpu::Texture) -> FrameViews {
         let background_c = view(self.background_c.as_ref().unwrap_or(dummy));
-        let environment = self.environment.as_ref().map(view);
+        let environment = self.environment.as_ref().map(|(_, t)| view(t));
         FrameViews {
             traced: view(&self.traced),
             diffuse: view(&self.diffuse),

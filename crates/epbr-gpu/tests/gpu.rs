@@ -356,6 +356,73 @@ fn shared_scenes_match_reference() {
     check("pull_push_1x1", &epbr_core::synthetic::scene(1, 1), &pull_push, Precision::F32);
 }
 
+/// The extremes matrix on the GPU against the CPU reference, case by case, at radiance
+/// scales from 1e-10 to 1e10 and in every precision: 270 material cases (roughness 0 to 1,
+/// n·v 0 to 1, metallic and transparency 0, ½, 1) in one frame whose every radiance input
+/// (irradiance, mirror, background, emission, the probe) is the scale, with a coverage
+/// channel; given and traced (the probe). Tolerance: the parity check's (99.9 % of pixels
+/// within 1e-3 relative in f32, 4e-3 with f16 layers; relative to |cpu| + 1e-3 of the
+/// frame's peak), and f16 layers kept: pre-exposure puts every scale inside f16's range.
+#[test]
+fn extremes_matrix_matches_the_cpu_at_every_radiance_scale() {
+    let Some(ctx) = context() else { return };
+    for scale in [1e-10f32, 1e-5, 1.0, 1e5, 1e10] {
+        let given = epbr_core::stability::matrix_frame(scale);
+        let mut traced = given.clone();
+        traced.channels.mirror = None;
+        traced.channels.mirror_distance = None;
+        for (label, scene) in [("given", &given), ("traced", &traced)] {
+            let cpu = composite_scene(scene, &Settings::default()).expect("cpu");
+            for precision in every_precision() {
+                let gpu = epbr_gpu::composite_scene(ctx, scene, &Settings::default(), precision).expect("gpu");
+                let bad = gpu.layers.image.iter().filter(|p| !p.is_finite() || p.min_element() < 0.0).count();
+                let (max, mean, p999, db) = compare(&gpu.layers.image, &cpu.layers.image);
+                println!(
+                    "extremes x {scale:e} {label} {precision:?} (ran {:?}, pre-exposure {:e}): max rel {max:.2e}, mean {mean:.2e}, p99.9 {p999:.2e}, {db:.1} dB",
+                    gpu.precision, gpu.pre_exposure
+                );
+                assert_eq!(bad, 0, "{scale:e} {label} {precision:?}: non-finite or negative pixels");
+                assert_eq!(gpu.precision, precision, "{scale:e} {label}: the range {:?} should fit", gpu.range);
+                let tol = if precision == Precision::F32 { 1e-3 } else { 4e-3 };
+                assert!(p999 <= tol, "{scale:e} {label} {precision:?}: p99.9 relative error {p999:.2e} > {tol:e}");
+            }
+        }
+    }
+}
+
+/// The white furnace on the GPU (E = A_mr = A_bg = 1, albedo 1; every (roughness, n·v,
+/// metallic, transparency) case of `epbr_core::stability::furnace` as a pixel of one frame):
+/// the energy-conserving Lambert model stays ≤ 1 + 1e-4 (+ f16 rounding, 2⁻¹¹, with f16
+/// layers), and every precision's largest value matches the CPU's within that tolerance.
+#[test]
+fn white_furnace_on_gpu() {
+    let Some(ctx) = context() else { return };
+    let frame = epbr_core::stability::furnace_frame();
+    let conserving = Settings {
+        diffuse: epbr_core::bsdf::DiffuseModel::Lambert,
+        diffuse_energy_conservation: true,
+        ..Settings::default()
+    };
+    for (label, settings) in [("energy-conserving Lambert", conserving), ("default", Settings::default())] {
+        let cpu = composite_scene(&frame, &settings).expect("cpu");
+        let cpu_max = cpu.layers.image.iter().map(|p| p.max_element()).fold(0.0f32, f32::max);
+        for precision in every_precision() {
+            let gpu = epbr_gpu::composite_scene(ctx, &frame, &settings, precision).expect("gpu");
+            let gpu_max = gpu.layers.image.iter().map(|p| p.max_element()).fold(0.0f32, f32::max);
+            let tol = if precision == Precision::F32 { 1e-4 } else { 1e-4 + 2f32.powi(-11) };
+            println!("white furnace, {label}, {precision:?}: GPU max {gpu_max:.6}, CPU max {cpu_max:.6}");
+            assert!((gpu_max - cpu_max).abs() <= tol * cpu_max.max(1.0), "{label} {precision:?}");
+            if label.starts_with("energy") {
+                assert!(gpu_max <= 1.0 + tol, "{label} {precision:?}: {gpu_max}");
+                assert!(gpu_max >= 0.5, "{label} {precision:?}: {gpu_max}: a furnace that lost its light");
+            }
+        }
+    }
+}
+
+/// Hostile input: radiance 0, 1e-30, 1, 65504 and 1e30 side by side, and probes of 1e30 and
+/// NaN radiance with distances 0, NaN and escaping: every pixel finite and non-negative in
+/// every precision, and a frame that wide falls back from f16 layers to f32.
 #[test]
 fn extremes_matrix_is_finite_on_gpu() {
     let Some(ctx) = context() else { return };
@@ -423,6 +490,8 @@ fn extremes_matrix_is_finite_on_gpu() {
             cases.len()
         );
         assert_eq!(bad, 0);
+        // Radiance 0 to 1e30 in one frame: wider than f16 layers hold.
+        assert_eq!(out.precision, Precision::F32, "{label} {precision:?}: range {:?}", out.range);
     }
 }
 
@@ -510,7 +579,7 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let mut prefiltered = Settings::default();
     prefiltered.probe.prefilter_levels = 6;
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, prefiltered).expect("compositor");
-    let uploaded = epbr_gpu::context::GpuScene::upload(ctx, &with_probe).expect("upload");
+    let uploaded = epbr_gpu::context::GpuScene::upload(ctx, &with_probe, &Settings::default()).expect("upload");
     uploaded.install_probe(ctx, &mut compositor).expect("probe");
     let mut expected = vec!["probe_import"];
     expected.extend(["probe_downsample"; 6]);
@@ -609,7 +678,7 @@ fn timestamps_name_every_pass() {
     s.probe.reshade_hits = false;
     s.probe.prefilter_levels = 4;
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, s).expect("compositor");
-    let uploaded = epbr_gpu::context::GpuScene::upload(ctx, &traced).expect("upload");
+    let uploaded = epbr_gpu::context::GpuScene::upload(ctx, &traced, &Settings::default()).expect("upload");
     uploaded.install_probe(ctx, &mut compositor).expect("probe");
     let mut names: Vec<&str> = compositor.dispatched().to_vec();
     let out = epbr_gpu::context::composite_with(ctx, &mut compositor, &traced).expect("gpu");
@@ -641,6 +710,7 @@ fn too_large_frames_are_refused() {
         )),
         camera_to_world: glam::Mat4::IDENTITY,
         hardware_depth: None,
+        pre_exposure: 1.0,
     };
     let t = plain_texture(
         &ctx.device,
@@ -680,6 +750,7 @@ fn unusable_textures_are_typed_errors() {
         features: epbr_core::plan::SceneFeatures::from_channels(&scene.channels),
         camera_to_world: glam::Mat4::IDENTITY,
         hardware_depth: None,
+        pre_exposure: 1.0,
     };
     let texture = |w: u32, h: u32, format: wgpu::TextureFormat, usage: wgpu::TextureUsages| {
         ctx.device
@@ -789,9 +860,10 @@ fn probe_passes_match_reference() {
         s
     };
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, settings).expect("compositor");
-    epbr_gpu::context::composite_with(ctx, &mut compositor, &scene).expect("composite");
+    let out = epbr_gpu::context::composite_with(ctx, &mut compositor, &scene).expect("composite");
     let [mips, _, prefiltered, irradiance] = compositor.probe_textures().expect("probe installed");
-    let db = |g: &[Vec3], c: &[Vec3]| compare(g, c).3;
+    // The installed probe carries the frame's pre-exposure (a power of two: exact).
+    let db = |g: &[Vec3], c: &[Vec3]| compare(&g.iter().map(|v| *v / out.pre_exposure).collect::<Vec<_>>(), c).3;
     for l in 0..mips.mip_level_count() {
         let g = epbr_gpu::context::download_level(ctx, mips, l).expect("download");
         assert!(db(&g, &pyramid.mips[l as usize].texels) > 120.0, "box mip {l}");
@@ -854,7 +926,7 @@ fn a_lost_device_is_a_typed_error() {
     let ctx = Context::headless().expect("a second device");
     let scene = epbr_core::synthetic::scene(16, 12);
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
-    let prepared = epbr_gpu::context::PreparedFrame::new(&ctx, &scene).expect("upload");
+    let prepared = epbr_gpu::context::PreparedFrame::new(&ctx, &scene, &Settings::default()).expect("upload");
     prepared.run(&ctx, &mut compositor, true).expect("a frame before the loss");
     ctx.device.destroy();
     let lost = |r: Result<(), epbr_gpu::GpuError>, what: &str| match r {
@@ -1092,7 +1164,7 @@ fn conservative_features_are_safe_and_prepare_builds_the_pipelines() {
     scene.channels.transparency.iter_mut().for_each(|t| *t = 0.0);
     let settings = Settings::default();
     let exact = epbr_gpu::composite_scene(ctx, &scene, &settings, Precision::F32).expect("exact features");
-    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("prepare frame");
+    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default()).expect("prepare frame");
     let given = prepared.frame_mut().features;
     let stated = epbr_gpu::SceneFeatures {
         background_given: given.background_given,
@@ -1152,34 +1224,79 @@ fn a_cube_declared_as_equirect_is_refused_and_records_nothing() {
 fn rgba16float_outputs_hold_the_image_to_f16_rounding() {
     let Some(ctx) = context() else { return };
     let mut scene = epbr_core::synthetic::scene(24, 16);
-    // A row lit beyond f16's range.
+    // A row lit 1e7: beyond f16's range in scene units.
     scene.channels.irradiance[24 * 8..24 * 9].iter_mut().for_each(|e| *e = Vec3::splat(1e7));
-    let prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("frame");
+    let prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default()).expect("frame");
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     prepared.run(ctx, &mut compositor, false).expect("f32 frame");
     let f32_image = prepared.layers(ctx).expect("layers").image;
-    let out = plain_texture(
-        &ctx.device,
-        "f16 output",
-        (24, 16),
-        wgpu::TextureFormat::Rgba16Float,
-        wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
-    );
-    let out_view = out.create_view(&Default::default());
-    let mut encoder = ctx.device.create_command_encoder(&Default::default());
-    prepared
-        .encode_into(ctx, &mut encoder, &mut compositor, &epbr_gpu::FrameOutputs { image: &out_view, layers: None })
-        .expect("f16 frame");
-    ctx.queue.submit([encoder.finish()]);
-    let f16_image = epbr_gpu::context::download(ctx, &out).expect("download");
+    let mut f16_frame = |frame: &epbr_gpu::Frame, inputs: Option<&epbr_gpu::FrameInputs>| {
+        let out = plain_texture(
+            &ctx.device,
+            "f16 output",
+            (24, 16),
+            wgpu::TextureFormat::Rgba16Float,
+            wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
+        );
+        let out_view = out.create_view(&Default::default());
+        let outputs = epbr_gpu::FrameOutputs { image: &out_view, layers: None };
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        match inputs {
+            Some(i) => compositor.encode(&mut encoder, frame, i, &outputs).expect("f16 frame"),
+            None => prepared.encode_into(ctx, &mut encoder, &mut compositor, &outputs).expect("f16 frame"),
+        }
+        ctx.queue.submit([encoder.finish()]);
+        epbr_gpu::context::download(ctx, &out).expect("download")
+    };
+    // The scene path pre-exposes the frame into f16's range: the f16 output holds the
+    // image × pre-exposure to f16 rounding, nothing saturates.
+    let s = prepared.frame().pre_exposure;
+    let exposed = f16_frame(prepared.frame(), None);
     let mut worst = 0.0f32;
-    for (h, f) in f16_image.iter().zip(&f32_image) {
-        assert!(h.is_finite() && h.max_element() <= 65504.0, "{h:?}");
-        let expect = f.min(Vec3::splat(65504.0));
+    for (h, f) in exposed.iter().zip(&f32_image) {
+        assert!(h.is_finite() && h.max_element() < 65504.0, "{h:?}");
+        let expect = *f * s;
         worst = worst.max(((*h - expect).abs() / expect.abs().max(Vec3::splat(1e-4))).max_element());
     }
     assert!(worst <= 1.0 / 1024.0, "worst relative difference {worst:.2e}");
-    assert!(f16_image.iter().any(|p| p.max_element() == 65504.0), "the highlight saturates");
+    // An engine that states its frame in scene units (pre-exposure 1): the highlight
+    // saturates at 65504 instead of overflowing to +Inf.
+    let c = &scene.channels;
+    let rgb = |v: &[Vec3]| v.iter().map(|x| [x.x, x.y, x.z, 1.0]).collect::<Vec<_>>();
+    let material: Vec<[f32; 4]> =
+        (0..c.len()).map(|i| [c.roughness[i], c.metallic[i], c.transparency[i], 1.0]).collect();
+    let depth: Vec<[f32; 4]> = c.depth.iter().map(|d| [*d, 0.0, 0.0, 0.0]).collect();
+    let up = |label, texels: &[[f32; 4]]| epbr_gpu::context::upload(ctx, label, 24, 16, texels);
+    let textures = [
+        up("albedo", &rgb(&c.albedo)),
+        up("normal", &rgb(&c.normal)),
+        up("depth", &depth),
+        up("material", &material),
+        up("irradiance", &rgb(&c.irradiance)),
+        up("mirror", &rgb(c.mirror.as_ref().expect("mirror"))),
+        up("background", &rgb(c.background.as_ref().expect("background"))),
+    ];
+    let v: Vec<wgpu::TextureView> = textures.iter().map(|t| t.create_view(&Default::default())).collect();
+    let inputs = epbr_gpu::FrameInputs {
+        albedo: &v[0],
+        normal: &v[1],
+        depth: &v[2],
+        material: &v[3],
+        material_channels: epbr_gpu::MaterialChannels::RGBA,
+        irradiance: &v[4],
+        mirror: Some(&v[5]),
+        background: Some(&v[6]),
+        distances: None,
+        radiance: None,
+        emission: None,
+    };
+    let mut stated = *prepared.frame();
+    stated.pre_exposure = 1.0;
+    stated.features.mirror_distance_given = false;
+    stated.features.background_distance_given = false;
+    let unexposed = f16_frame(&stated, Some(&inputs));
+    assert!(unexposed.iter().all(|p| p.is_finite() && p.max_element() <= 65504.0));
+    assert!(unexposed.iter().any(|p| p.max_element() == 65504.0), "the highlight saturates");
 }
 
 /// An engine's own material packing — (metallic, transparency, coverage, roughness) in
@@ -1194,7 +1311,7 @@ fn an_engines_material_packing_is_read_as_declared() {
     let texels: Vec<[f32; 4]> = (0..c.len()).map(|i| [c.metallic[i], c.transparency[i], 1.0, c.roughness[i]]).collect();
     let packed = epbr_gpu::context::upload(ctx, "engine material", 24, 16, &texels);
     let channels = epbr_gpu::MaterialChannels { roughness: 3, metallic: 0, transparency: 1, coverage: 2 };
-    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("frame");
+    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default()).expect("frame");
     prepared.set_material(packed.create_view(&Default::default()), channels);
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     prepared.run(ctx, &mut compositor, false).expect("packed");
@@ -1238,7 +1355,7 @@ fn hardware_depth_buffers_give_the_image_distances_give() {
         }
         let texels: Vec<[f32; 4]> = z.iter().map(|z| [*z, 0.0, 0.0, 0.0]).collect();
         let hardware = epbr_gpu::context::upload(ctx, "hardware depth (z/w)", w, h, &texels);
-        let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("frame");
+        let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default()).expect("frame");
         prepared.set_depth(hardware.create_view(&Default::default()));
         prepared.frame_mut().hardware_depth =
             Some(epbr_gpu::HardwareDepth { clip_to_view: projection.inverse(), clear });
@@ -1274,7 +1391,7 @@ fn hardware_depth_buffers_give_the_image_distances_give() {
         multiview_mask: None,
     }));
     ctx.queue.submit([encoder.finish()]);
-    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene).expect("frame");
+    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default()).expect("frame");
     prepared.set_depth(depth_view);
     let projection = glam::Mat4::perspective_rh(scene.camera.fov_y, aspect, 0.1, 100.0);
     prepared.frame_mut().hardware_depth =
@@ -1366,6 +1483,7 @@ fn an_engine_frame_end_to_end() {
         features,
         camera_to_world: scene.camera.camera_to_world,
         hardware_depth: Some(epbr_gpu::HardwareDepth { clip_to_view: projection.inverse(), clear: 0.0 }),
+        pre_exposure: 1.0,
     };
     let mut compositor = epbr_gpu::Compositor::new(device, queue, Settings::default()).expect("compositor");
     let prepared = compositor.prepare(&frame, f16, false).expect("prepare");
@@ -1415,4 +1533,110 @@ fn an_engine_frame_end_to_end() {
     }
     println!("engine frame against the channel-folder composite: worst relative {worst:.1e}");
     assert!(worst <= 2e-3, "worst relative difference {worst:.1e}");
+}
+
+/// Every radiance input of `scene` (irradiance, mirror, background, radiance, emission, the
+/// probe) multiplied by `k`.
+fn scaled_radiance(scene: &Scene, k: f32) -> Scene {
+    let mut s = scene.clone();
+    let c = &mut s.channels;
+    c.irradiance.iter_mut().for_each(|v| *v *= k);
+    for img in [&mut c.mirror, &mut c.background, &mut c.radiance, &mut c.emission].into_iter().flatten() {
+        img.iter_mut().for_each(|v| *v *= k);
+    }
+    if let Some(p) = &mut s.probe {
+        p.radiance.texels.iter_mut().for_each(|v| *v *= k);
+    }
+    s
+}
+
+/// The precisions the test device runs: F32, F16 and, with `SHADER_F16`, F16Arithmetic.
+fn every_precision() -> Vec<Precision> {
+    let mut v = vec![Precision::F32, Precision::F16];
+    if f16_arithmetic_available() {
+        v.push(Precision::F16Arithmetic);
+    }
+    v
+}
+
+/// The numeric-range table (docs/settings.md, "Numeric range"): the bundled shopfront with
+/// its materials pushed to the extremes and its radiance in physical and in tiny units,
+/// GPU against the CPU reference in every precision, PSNR of the tonemapped images
+/// ≥ 60 dB. Uniformly scaled radiance keeps f16 layers (pre-exposure); a frame wider than
+/// f16 holds falls back to f32 and says so in the output.
+#[test]
+fn hdr_and_dark_frames_match_the_cpu_in_every_precision() {
+    let Some(ctx) = context() else { return };
+    let base = FolderSource::new(common::repo("assets/shopfront")).load(&LoadOptions::default()).expect("assets").scene;
+    let edit = |f: &dyn Fn(&mut Scene)| {
+        let mut s = base.clone();
+        f(&mut s);
+        s
+    };
+    let grazing = edit(&|s: &mut Scene| {
+        let (w, cam) = (s.channels.width, s.camera);
+        for (idx, n) in s.channels.normal.iter_mut().enumerate() {
+            if *n != Vec3::ZERO {
+                let v = -cam.ray_dir((idx % w) as f32, (idx / w) as f32);
+                *n = (*n - v * n.dot(v)).normalize_or_zero() + v * 0.1;
+                *n = n.normalize_or(v);
+            }
+        }
+    });
+    let physical = edit(&|s: &mut Scene| {
+        let c = &mut s.channels;
+        for img in [&mut c.mirror, &mut c.background].into_iter().flatten() {
+            img.iter_mut().for_each(|v| *v *= 1e6);
+        }
+    });
+    let tiny = edit(&|s: &mut Scene| *s = scaled_radiance(s, 1e-8));
+    // A sun: one 3×3 block 1e9 times the frame's brightest value; most pixels sit more than
+    // 2^26 below it.
+    let sun = edit(&|s: &mut Scene| {
+        let w = s.channels.width;
+        let peak = s.channels.mirror.as_ref().expect("mirror").iter().map(|v| v.max_element()).fold(0.0, f32::max);
+        let m = s.channels.mirror.as_mut().expect("mirror");
+        for j in 10..13 {
+            for i in 10..13 {
+                m[j * w + i] = Vec3::splat(peak * 1e9);
+            }
+        }
+    });
+    let mut rows: Vec<(String, Scene, bool)> = vec![
+        ("roughness 0 everywhere".into(), edit(&|s: &mut Scene| s.channels.roughness.fill(0.0)), true),
+        ("roughness 1 everywhere".into(), edit(&|s: &mut Scene| s.channels.roughness.fill(1.0)), true),
+        (
+            "metallic 1 and transparency 1".into(),
+            edit(&|s: &mut Scene| {
+                s.channels.metallic.fill(1.0);
+                s.channels.transparency.fill(1.0);
+            }),
+            true,
+        ),
+        ("normals tilted to n·v = 0.1".into(), grazing, true),
+        ("mirror, background x 1e6".into(), physical, true),
+        ("irradiance, mirror, background x 1e-8".into(), tiny, true),
+        ("a sun 1e9 x the brightest value".into(), sun, false),
+    ];
+    for k in [1e-10f32, 1e-5, 1e5, 1e10] {
+        rows.push((format!("every radiance input x {k:e}"), scaled_radiance(&base, k), true));
+    }
+    let mut worst = f64::INFINITY;
+    println!("| variant | {} |", every_precision().iter().map(|p| format!("{p:?}")).collect::<Vec<_>>().join(" | "));
+    for (label, scene, fits) in &rows {
+        let cpu = composite_scene(scene, &Settings::default()).expect("cpu");
+        let mut cells = Vec::new();
+        for precision in every_precision() {
+            let gpu = epbr_gpu::composite_scene(ctx, scene, &Settings::default(), precision).expect("gpu");
+            let db = epbr_core::metrics::psnr_tonemapped(&gpu.layers.image, &cpu.layers.image);
+            let expected = if *fits { precision } else { Precision::F32 };
+            assert_eq!(gpu.precision, expected, "{label} {precision:?}: range {:?}", gpu.range);
+            assert!(db >= 60.0, "{label} {precision:?}: {db:.1} dB against the CPU reference");
+            worst = worst.min(db);
+            let note = if gpu.precision != precision { " (f32: range)" } else { "" };
+            cells.push(format!("{db:.1} dB{note}"));
+        }
+        println!("| {label} | {} |", cells.join(" | "));
+    }
+    println!("worst {worst:.1} dB");
 }
