@@ -3,8 +3,10 @@
 //! Exit codes: 0 success; 1 an input, output or compositing error (the message names the
 //! file and the problem; in a batch, any failed item); 2 a usage error.
 
+mod batch;
 mod edit;
 mod info;
+mod manifest;
 mod output;
 mod run;
 mod usage;

@@ -51,7 +51,7 @@ pub fn folder_of(path: &Path) -> PathBuf {
 
 /// `path` made absolute and cleaned of `.` and `..` without touching the file system (the
 /// file need not exist), so that two spellings of one output compare equal.
-fn normalized(path: &Path) -> PathBuf {
+pub fn normalized(path: &Path) -> PathBuf {
     let absolute =
         if path.is_absolute() { path.to_path_buf() } else { std::env::current_dir().unwrap_or_default().join(path) };
     let mut out = PathBuf::new();

@@ -11,7 +11,6 @@ use epbr_core::reference::Layers;
 use epbr_core::settings::{HoleFill, KernelMode, KernelShape, Preset, TransmissionLobe};
 use epbr_core::{ChannelSource, LoadOptions, LoadedScene, Settings};
 use glam::Vec3;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -55,9 +54,13 @@ impl Engine {
 
     /// Composite a scene. On the GPU a frame wider than the compositor's f16 layers hold
     /// is composited with f32 layers, and that is said once on stderr (naming `input`).
-    pub fn composite(&mut self, scene: &epbr_core::Scene, input: &Path) -> Result<Layers> {
+    pub fn composite(&mut self, scene: &epbr_core::Scene, input: &Path) -> Result<Composited> {
         match self {
-            Engine::Cpu(settings) => Ok(epbr_core::reference::composite_scene(scene, settings)?.layers),
+            Engine::Cpu(settings) => Ok(Composited {
+                layers: epbr_core::reference::composite_scene(scene, settings)?.layers,
+                precision: None,
+                pre_exposure: None,
+            }),
             Engine::Gpu(b) => {
                 let (ctx, compositor) = &mut **b;
                 let out = epbr_gpu::context::composite_with(ctx, compositor, scene)?;
@@ -70,7 +73,11 @@ impl Engine {
                         compositor.precision()
                     );
                 }
-                Ok(out.layers)
+                Ok(Composited {
+                    layers: out.layers,
+                    precision: Some(out.precision),
+                    pre_exposure: Some(out.pre_exposure),
+                })
             }
         }
     }
@@ -82,6 +89,16 @@ impl Engine {
             Engine::Gpu(b) => format!("GPU: {}", b.0.adapter),
         }
     }
+}
+
+/// One composited frame.
+pub struct Composited {
+    /// Image and layers, in the scene's units.
+    pub layers: Layers,
+    /// The GPU's intermediate precision for this frame (`None` on the CPU).
+    pub precision: Option<epbr_gpu::Precision>,
+    /// The GPU's pre-exposure for this frame (`None` on the CPU).
+    pub pre_exposure: Option<f32>,
 }
 
 /// Output format when OUT is a folder.
@@ -133,15 +150,42 @@ impl LoadArgs {
   epbr composite scene/ -o out.exr --half --layers layers/
   epbr composite scene/ -o rough.exr --set roughness=0.4 --mask glass_mask.png
   epbr composite scenes/* -o renders/ --format png --quality draft
+  epbr composite --manifest frames.txt -o renders/ --shard auto --skip-existing --log shard.jsonl
 
 Exit codes: 0 success, 1 an item failed (message names the file), 2 usage error.")]
 pub struct CompositeArgs {
     /// Channel folders (or multi-layer EXR files).
-    #[arg(required = true)]
+    #[arg(required_unless_present = "manifest")]
     pub inputs: Vec<PathBuf>,
-    /// Output file for one input (.exr or .png), output folder for several.
+    /// Output file for one input (.exr or .png), output folder for several (created for a
+    /// manifest).
     #[arg(short, long)]
     pub output: PathBuf,
+    /// Read the inputs from FILE: one channel folder or multi-layer EXR per line, optionally
+    /// a TAB and the output's path inside OUT; `#` starts a comment line; relative inputs are
+    /// relative to FILE. Outputs without a name are <input name>.<format>; two entries with
+    /// one output are refused before any work.
+    #[arg(long, value_name = "FILE", conflicts_with = "inputs")]
+    pub manifest: Option<PathBuf>,
+    /// Composite only this process's part of the manifest: I/N (0 ≤ I < N; entry k, counted
+    /// from 0 in manifest order, belongs to shard k mod N), or auto: from a Slurm job array
+    /// (SLURM_ARRAY_TASK_ID with SLURM_ARRAY_TASK_COUNT or _MIN/_MAX) or a Kubernetes Indexed
+    /// Job (JOB_COMPLETION_INDEX with EPBR_SHARD_COUNT).
+    #[arg(long, value_name = "I/N|auto")]
+    pub shard: Option<String>,
+    /// Leave an item whose outputs all exist as it is (a rerun or requeued task resumes;
+    /// outputs are written atomically, so one that exists is complete).
+    #[arg(long, conflicts_with = "force")]
+    pub skip_existing: bool,
+    /// Append one JSON line per item to FILE: input, output, status (done, skipped,
+    /// failed), error, milliseconds per stage, the GPU's precision and pre-exposure.
+    #[arg(long, value_name = "FILE.jsonl")]
+    pub log: Option<PathBuf>,
+    /// Frames decoded ahead on a worker thread while the device composites, with a writer
+    /// thread encoding the results (0: decode, composite and write one after another).
+    /// Each costs one decoded frame's memory.
+    #[arg(long, default_value_t = 2, value_name = "N")]
+    pub prefetch: usize,
     /// Backend: gpu (default; falls back to cpu with a warning when no adapter exists
     /// unless given explicitly) or cpu (the reference).
     #[arg(long, value_enum)]
@@ -350,14 +394,20 @@ fn write_image(path: &Path, tmp: &Path, w: usize, h: usize, px: &[Vec3], args: &
     Ok(())
 }
 
-/// The layer files `--layers` writes for `input`, beside the image.
-fn layer_outputs(input: &Path, args: &CompositeArgs) -> Vec<PathBuf> {
+/// The layer files `--layers` writes for an item named `name` (its output's path inside
+/// OUT without the extension: the input's name in a batch).
+pub(crate) fn layer_outputs(name: &Path, args: &CompositeArgs) -> Vec<PathBuf> {
     match &args.layers {
-        Some(file) if is_exr(file) => vec![file.clone()],
+        Some(file) if is_exr(file) => vec![file.to_path_buf()],
         Some(dir) => {
-            let name = stem(input);
-            let mut v: Vec<PathBuf> = LAYER_FILES.iter().map(|layer| dir.join(format!("{name}_{layer}.exr"))).collect();
-            v.push(dir.join(format!("{name}_contact_sheet.png")));
+            let base = dir.join(name);
+            let with = |suffix: &str| {
+                let mut s = base.clone().into_os_string();
+                s.push(suffix);
+                PathBuf::from(s)
+            };
+            let mut v: Vec<PathBuf> = LAYER_FILES.iter().map(|layer| with(&format!("_{layer}.exr"))).collect();
+            v.push(with("_contact_sheet.png"));
             v
         }
         None => Vec::new(),
@@ -371,15 +421,8 @@ fn is_exr(path: &Path) -> bool {
     path.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr"))
 }
 
-/// Composite one input to `out`.
-fn composite_one(
-    input: &Path,
-    out: &Path,
-    args: &CompositeArgs,
-    engine: &mut Engine,
-    edits: &[Edit],
-    quiet: bool,
-) -> Result<()> {
+/// Load one input and apply the run's probe choice and material edits.
+pub(crate) fn prepare(input: &Path, args: &CompositeArgs, edits: &[Edit], quiet: bool) -> Result<LoadedScene> {
     let mut loaded = load(input, &args.load.options(), quiet)?;
     if args.no_probe {
         loaded.scene.probe = None;
@@ -400,7 +443,19 @@ fn composite_one(
         };
         edit::apply(&mut loaded.scene.channels, edits, mask.as_deref());
     }
-    let layers = engine.composite(&loaded.scene, input).with_context(|| format!("compositing {}", input.display()))?;
+    Ok(loaded)
+}
+
+/// Write one item's image `out` and its `layer_files` (as [`layer_outputs`] names them), all
+/// or nothing.
+pub(crate) fn write_outputs(
+    out: &Path,
+    layer_files: &[PathBuf],
+    loaded: &LoadedScene,
+    layers: &Layers,
+    args: &CompositeArgs,
+) -> Result<()> {
+    let (w, h) = (loaded.scene.channels.width, loaded.scene.channels.height);
     // Every output is staged, then all are committed: a failure leaves none of them.
     let mut tx = Transaction::new(args.force);
     tx.write(out, |tmp| write_image(out, tmp, w, h, &layers.image, args))?;
@@ -443,7 +498,7 @@ fn composite_one(
                     .with_context(|| format!("{}: cannot write the layers", file.display()))
             })?;
         }
-        Some(dir) => write_layers(&mut tx, dir, input, &loaded, &layers, args)?,
+        Some(dir) => write_layers(&mut tx, dir, layer_files, loaded, layers, args)?,
         None => {}
     }
     tx.commit()
@@ -451,7 +506,7 @@ fn composite_one(
 
 /// The name an input's outputs take: a folder's whole name (`hall.v1` stays `hall.v1`),
 /// a file's stem.
-fn stem(input: &Path) -> String {
+pub(crate) fn stem(input: &Path) -> String {
     let name = if input.is_dir() { input.file_name() } else { input.file_stem() };
     name.map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "scene".into())
 }
@@ -460,15 +515,17 @@ fn stem(input: &Path) -> String {
 fn write_layers(
     tx: &mut Transaction,
     dir: &Path,
-    input: &Path,
+    paths: &[PathBuf],
     loaded: &LoadedScene,
     layers: &Layers,
     args: &CompositeArgs,
 ) -> Result<()> {
     tx.folder(dir)?;
+    for sub in paths.iter().map(|p| crate::output::folder_of(p)).filter(|f| f != dir) {
+        tx.folder(&sub)?;
+    }
     let c = &loaded.scene.channels;
     let (w, h) = (c.width, c.height);
-    let paths = layer_outputs(input, args);
     for (path, px) in paths.iter().zip([&layers.diffuse, &layers.specular, &layers.transmission]) {
         tx.write(path, |tmp| Ok(write_rgb_exr(tmp, w, h, &for_half(px, path, args), args.half)?))?;
     }
@@ -576,77 +633,133 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
         usage_bail!("--layers FILE.exr takes one input; give a folder to --layers for several");
     }
     let precision = args.precision.unwrap_or(epbr_gpu::Precision::of_preset(args.quality));
-    // A folder OUT (several inputs, an existing folder, or a name ending in '/') takes one
-    // image per input; else OUT is the one image.
-    let to_folder = args.inputs.len() > 1
-        || args.output.is_dir()
-        || args.output.as_os_str().to_string_lossy().ends_with(std::path::MAIN_SEPARATOR);
     let ext = match args.format {
         Format::Exr => "exr",
         Format::Png => "png",
     };
-    let items: Vec<(PathBuf, PathBuf)> = if to_folder {
+    // A folder OUT (a manifest, several inputs, an existing folder, or a name ending in '/')
+    // takes one image per input; else OUT is the one image.
+    let to_folder = args.manifest.is_some()
+        || args.inputs.len() > 1
+        || args.output.is_dir()
+        || args.output.as_os_str().to_string_lossy().ends_with(std::path::MAIN_SEPARATOR);
+    if args.shard.is_some() && args.manifest.is_none() {
+        usage_bail!("--shard splits a --manifest; give the inputs as a manifest");
+    }
+    let mut shard_said = None;
+    let items: Vec<Item> = if let Some(manifest) = &args.manifest {
+        if layers_file {
+            usage_bail!("--layers FILE.exr takes one input; give a folder to --layers with --manifest");
+        }
+        let entries = crate::manifest::read(manifest, ext)?;
+        let shard = match args.shard.as_deref() {
+            None => None,
+            Some("auto") => {
+                let (shard, said) = crate::manifest::Shard::from_env(|k| std::env::var(k).ok())?;
+                eprintln!("{}: {said}", manifest.display());
+                shard_said = Some(format!("{}/{}", shard.index, shard.count));
+                Some(shard)
+            }
+            Some(spec) => {
+                let shard = crate::manifest::Shard::parse(spec)?;
+                shard_said = Some(format!("{}/{}", shard.index, shard.count));
+                Some(shard)
+            }
+        };
+        let mine = entries.into_iter().filter(|e| shard.is_none_or(|s| s.contains(e.index)));
+        let items: Vec<Item> = mine
+            .map(|e| {
+                let out = args.output.join(&e.output);
+                let layers = layer_outputs(&e.output.with_extension(""), &args);
+                Item::new(e.input, out, layers, args.skip_existing)
+            })
+            .collect();
+        // Output folders are made before the checks (concurrent shards make them alike).
+        for item in items.iter().filter(|i| !i.skip) {
+            let dir = output::folder_of(&item.out);
+            std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create the folder", dir.display()))?;
+        }
+        items
+    } else if to_folder {
         if !args.output.is_dir() {
             bail!("{}: with several inputs OUT must be an existing folder", args.output.display());
         }
-        args.inputs.iter().map(|i| (i.clone(), args.output.join(format!("{}.{ext}", stem(i))))).collect()
+        args.inputs
+            .iter()
+            .map(|i| {
+                let name = stem(i);
+                let out = args.output.join(format!("{name}.{ext}"));
+                Item::new(i.clone(), out, layer_outputs(Path::new(&name), &args), args.skip_existing)
+            })
+            .collect()
     } else {
         image_format(&args.output)?;
-        vec![(args.inputs[0].clone(), args.output.clone())]
+        let input = &args.inputs[0];
+        let layers = layer_outputs(Path::new(&stem(input)), &args);
+        vec![Item::new(input.clone(), args.output.clone(), layers, args.skip_existing)]
     };
     // Every output of the run is checked before a device is opened or an input read.
     let mut outputs = Vec::new();
-    for (input, out) in &items {
-        outputs.push(out.clone());
-        outputs.extend(layer_outputs(input, &args));
+    for item in items.iter().filter(|i| !i.skip) {
+        outputs.push(item.out.clone());
+        outputs.extend(item.layers.iter().cloned());
     }
     let folders: Vec<PathBuf> = args.layers.iter().filter(|l| !is_exr(l)).cloned().collect();
-    let inputs = output::input_files(&args.inputs, args.load.camera.as_deref());
+    let all_inputs: Vec<PathBuf> = items.iter().map(|i| i.input.clone()).collect();
+    let mut inputs = output::input_files(&all_inputs, args.load.camera.as_deref());
+    inputs.extend(args.manifest.iter().map(|m| output::normalized(m)));
+    if let Some(path) = &args.log {
+        crate::batch::Log::check(path, &inputs, &outputs)?;
+    }
     output::check_all(&outputs, &folders, &inputs, args.force)?;
+    let log = match &args.log {
+        Some(path) => Some(crate::batch::Log::open(path, shard_said.clone())?),
+        None => None,
+    };
     output::remove_staging_on_signals();
     let mut engine = Engine::open(args.backend, settings, precision)?;
+    let summary = crate::batch::run(&items, &args, &mut engine, &edits, log, !to_folder)?;
     if !to_folder {
-        composite_one(&items[0].0, &items[0].1, &args, &mut engine, &edits, false)?;
-        eprintln!("wrote {}", args.output.display());
+        match summary.failed.into_iter().next() {
+            Some(e) => return Err(e),
+            None if summary.skipped > 0 => eprintln!("{}: exists, skipped (--skip-existing)", args.output.display()),
+            None => eprintln!("wrote {}", args.output.display()),
+        }
         return Ok(ExitCode::SUCCESS);
     }
-    let bar = if std::io::stderr().is_terminal() {
-        let b = indicatif::ProgressBar::new(args.inputs.len() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        Some(b)
-    } else {
-        None
+    let place = match &shard_said {
+        Some(s) => format!("{} (shard {s})", args.output.display()),
+        None => args.output.display().to_string(),
     };
-    let mut failed = Vec::new();
-    for (input, out) in &items {
-        if let Some(b) = &bar {
-            b.set_message(input.display().to_string());
-        }
-        if let Err(e) = composite_one(input, out, &args, &mut engine, &edits, bar.is_some()) {
-            let msg = format!("{e:#}");
-            match &bar {
-                Some(b) => b.println(format!("failed: {msg}")),
-                None => eprintln!("failed: {msg}"),
-            }
-            failed.push(msg);
-        }
-        if let Some(b) = &bar {
-            b.inc(1);
-        }
-    }
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
-    let ok = args.inputs.len() - failed.len();
     eprintln!(
-        "{ok} of {} composited into {} ({}); {} failed",
-        args.inputs.len(),
-        args.output.display(),
+        "{} of {} composited into {place} ({}); {} skipped, {} failed",
+        summary.done,
+        items.len(),
         engine.describe(),
-        failed.len()
+        summary.skipped,
+        summary.failed.len()
     );
-    Ok(if failed.is_empty() { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    if summary.done > 0 {
+        eprintln!("{}", summary.throughput());
+    }
+    Ok(if summary.failed.is_empty() { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+/// One input of a run and the outputs it makes.
+pub struct Item {
+    /// The channel folder or multi-layer EXR.
+    pub input: PathBuf,
+    /// The image.
+    pub out: PathBuf,
+    /// The layer files (`--layers`).
+    pub layers: Vec<PathBuf>,
+    /// `--skip-existing` and every output exists: not redone.
+    pub skip: bool,
+}
+
+impl Item {
+    fn new(input: PathBuf, out: PathBuf, layers: Vec<PathBuf>, skip_existing: bool) -> Self {
+        let skip = skip_existing && out.is_file() && layers.iter().all(|l| l.is_file());
+        Self { input, out, layers, skip }
+    }
 }

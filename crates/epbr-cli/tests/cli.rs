@@ -576,3 +576,185 @@ fn a_frame_too_wide_for_f16_layers_falls_back_to_f32_and_says_so() {
         .expect("run");
     assert!(!String::from_utf8_lossy(&out.stderr).contains("instead of"));
 }
+
+/// A manifest of `n` small synthetic scenes (sizes vary) in `dir`/scenes, with entries
+/// written relative to the manifest; returns its path.
+fn manifest_of(dir: &Path, n: usize) -> PathBuf {
+    let scenes = dir.join("scenes");
+    std::fs::create_dir_all(&scenes).expect("scenes");
+    let mut text = String::from("# a dataset\n");
+    for k in 0..n {
+        let scene = epbr_core::synthetic::scene(12 + k % 3, 9 + k % 2);
+        epbr_core::io::write_folder(&scenes.join(format!("f{k:02}")), &scene.camera, &scene.channels)
+            .expect("write folder");
+        text += &format!("scenes/f{k:02}\n");
+    }
+    let path = dir.join("frames.txt");
+    std::fs::write(&path, text).expect("manifest");
+    path
+}
+
+fn log_lines(path: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path).expect("log").lines().map(|l| serde_json::from_str(l).expect("a JSON line")).collect()
+}
+
+#[test]
+fn manifest_shards_cover_every_frame_once_and_resume() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let manifest = manifest_of(tmp.path(), 7);
+    let m = manifest.to_str().expect("utf8");
+    // The whole manifest, one frame after another.
+    let sequential = tmp.path().join("sequential");
+    let out = epbr()
+        .args(["composite", "--manifest", m, "-o", sequential.to_str().expect("utf8"), "--prefetch", "0"])
+        .output()
+        .expect("run");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // Three shards, pipelined, into one folder, each with its log.
+    let sharded = tmp.path().join("sharded");
+    for i in 0..3 {
+        let log = tmp.path().join(format!("shard{i}.jsonl"));
+        let out = epbr()
+            .args(["composite", "--manifest", m, "-o", sharded.to_str().expect("utf8")])
+            .args(["--shard", &format!("{i}/3"), "--log", log.to_str().expect("utf8")])
+            .output()
+            .expect("run");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{stderr}");
+        assert!(stderr.contains(&format!("(shard {i}/3)")), "{stderr}");
+        let lines = log_lines(&log);
+        // Entry k belongs to shard k mod 3.
+        let expect: Vec<String> = (0..7).filter(|k| k % 3 == i).map(|k| format!("f{k:02}.exr")).collect();
+        let got: Vec<String> = lines
+            .iter()
+            .map(|l| {
+                Path::new(l["output"].as_str().expect("output")).file_name().expect("name").to_string_lossy().into()
+            })
+            .collect();
+        assert_eq!(got, expect);
+        assert!(lines.iter().all(|l| l["status"] == "done" && l["shard"] == format!("{i}/3")), "{lines:?}");
+        assert!(lines.iter().all(|l| l["ms"]["composite"].as_f64().is_some_and(|v| v > 0.0)), "{lines:?}");
+    }
+    for k in 0..7 {
+        let name = format!("f{k:02}.exr");
+        let a = std::fs::read(sequential.join(&name)).expect("sequential frame");
+        let b = std::fs::read(sharded.join(&name)).expect("sharded frame");
+        assert!(a == b, "{name}: the sharded frame differs from the sequential one");
+    }
+    assert_eq!(std::fs::read_dir(&sharded).expect("dir").count(), 7, "one file per frame, no staging left");
+    // Two frames lost: a rerun of every shard with --skip-existing redoes exactly those.
+    std::fs::remove_file(sharded.join("f01.exr")).expect("rm");
+    std::fs::remove_file(sharded.join("f05.exr")).expect("rm");
+    let log = tmp.path().join("resume.jsonl");
+    for i in 0..3 {
+        let out = epbr()
+            .args(["composite", "--manifest", m, "-o", sharded.to_str().expect("utf8"), "--skip-existing"])
+            .args(["--shard", &format!("{i}/3"), "--log", log.to_str().expect("utf8")])
+            .output()
+            .expect("run");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let lines = log_lines(&log);
+    let done: Vec<&str> =
+        lines.iter().filter(|l| l["status"] == "done").map(|l| l["input"].as_str().unwrap_or("")).collect();
+    assert_eq!(done.len(), 2, "{lines:?}");
+    assert!(done.iter().any(|d| d.ends_with("f01")) && done.iter().any(|d| d.ends_with("f05")), "{done:?}");
+    assert_eq!(lines.iter().filter(|l| l["status"] == "skipped").count(), 5);
+    for name in ["f01.exr", "f05.exr"] {
+        assert!(
+            std::fs::read(sharded.join(name)).expect("redone") == std::fs::read(sequential.join(name)).expect("seq")
+        );
+    }
+}
+
+#[test]
+fn shard_auto_reads_the_scheduler_and_says_which() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let manifest = manifest_of(tmp.path(), 4);
+    let m = manifest.to_str().expect("utf8");
+    let dir = tmp.path().join("out");
+    let o = dir.to_str().expect("utf8");
+    let run = |env: &[(&str, &str)]| {
+        let mut c = epbr();
+        c.args(["composite", "--manifest", m, "-o", o, "--shard", "auto", "--skip-existing"]);
+        for v in ["SLURM_ARRAY_TASK_ID", "SLURM_ARRAY_TASK_COUNT", "SLURM_ARRAY_TASK_MIN", "SLURM_ARRAY_TASK_MAX"] {
+            c.env_remove(v);
+        }
+        c.env_remove("JOB_COMPLETION_INDEX").env_remove("EPBR_SHARD_COUNT");
+        c.envs(env.iter().copied()).output().expect("run")
+    };
+    let out = run(&[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_COUNT", "2")]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && stderr.contains("shard 1/2 from SLURM_ARRAY_TASK_ID=1"), "{stderr}");
+    assert!(dir.join("f01.exr").is_file() && dir.join("f03.exr").is_file() && !dir.join("f00.exr").exists());
+    let out = run(&[("JOB_COMPLETION_INDEX", "0"), ("EPBR_SHARD_COUNT", "2")]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && stderr.contains("JOB_COMPLETION_INDEX=0"), "{stderr}");
+    assert_eq!(std::fs::read_dir(&dir).expect("dir").count(), 4);
+    // No scheduler: a usage error.
+    let out = run(&[]);
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no scheduler found"));
+}
+
+#[test]
+fn bad_manifests_and_failing_frames() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let manifest = manifest_of(tmp.path(), 3);
+    let out_dir = tmp.path().join("out");
+    std::fs::create_dir_all(&out_dir).expect("out");
+    let o = out_dir.to_str().expect("utf8");
+    // Two entries with one output: refused before any work, naming both lines.
+    let clash = tmp.path().join("clash.txt");
+    std::fs::write(&clash, "scenes/f00\nscenes/f01\tf00.exr\n").expect("write");
+    let err = fails_with(2, &["composite", "--manifest", clash.to_str().expect("utf8"), "-o", o], &out_dir);
+    assert!(err.contains("clash.txt:2: output f00.exr is also line 1's"), "{err}");
+    let err = fails_with(
+        2,
+        &["composite", "--manifest", manifest.to_str().expect("utf8"), "-o", o, "--shard", "3/3"],
+        &out_dir,
+    );
+    assert!(err.contains("0 ≤ I < N"), "{err}");
+    // A missing frame fails alone: the others are written, the log says which, exit 1.
+    let broken = tmp.path().join("broken.txt");
+    std::fs::write(&broken, "scenes/f00\nscenes/missing\nscenes/f02\tsub/two.png\n").expect("write");
+    let log = tmp.path().join("log.jsonl");
+    let out = epbr()
+        .args([
+            "composite",
+            "--manifest",
+            broken.to_str().expect("utf8"),
+            "-o",
+            o,
+            "--log",
+            log.to_str().expect("utf8"),
+        ])
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("missing") && stderr.contains("2 of 3 composited"), "{stderr}");
+    assert!(out_dir.join("f00.exr").is_file() && out_dir.join("sub/two.png").is_file());
+    let lines = log_lines(&log);
+    let status: Vec<&str> = lines.iter().map(|l| l["status"].as_str().unwrap_or("")).collect();
+    assert_eq!(status, ["done", "failed", "done"]);
+    assert!(lines[1]["error"].as_str().is_some_and(|e| e.contains("missing")), "{lines:?}");
+    // The log may not be an output, and --shard needs a manifest.
+    let err = fails_with(
+        2,
+        &[
+            "composite",
+            "--manifest",
+            manifest.to_str().expect("utf8"),
+            "-o",
+            o,
+            "--log",
+            out_dir.join("f01.exr").to_str().expect("utf8"),
+        ],
+        &out_dir,
+    );
+    assert!(err.contains("is an input or output"), "{err}");
+    let scene = scene_folder(tmp.path());
+    let err = fails_with(2, &["composite", scene.to_str().expect("utf8"), "-o", o, "--shard", "0/2"], &out_dir);
+    assert!(err.contains("--manifest"), "{err}");
+}

@@ -1,0 +1,319 @@
+//! A run over its items in three stages: decode (load and edit the next frames on a worker
+//! thread, `--prefetch` ahead), composite (on the engine, here, the device and its
+//! pipelines warm across frames), write (encode and commit on a writer thread); one JSON
+//! line per item in `--log`.
+
+use crate::edit::Edit;
+use crate::run::{CompositeArgs, Composited, Engine, Item};
+use anyhow::{Context, Result};
+use epbr_core::LoadedScene;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::time::Instant;
+
+/// Milliseconds an item spent in each stage.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct Stages {
+    /// Reading, decoding and editing the input.
+    pub load: f64,
+    /// Compositing (upload, passes, download on the GPU).
+    pub composite: f64,
+    /// Encoding and committing the outputs.
+    pub write: f64,
+}
+
+impl Stages {
+    fn add(&mut self, o: Stages) {
+        self.load += o.load;
+        self.composite += o.composite;
+        self.write += o.write;
+    }
+}
+
+/// `--log FILE.jsonl`: one JSON object per item, appended (a rerun adds its lines).
+pub struct Log {
+    file: std::fs::File,
+    shard: Option<String>,
+}
+
+/// One line of the log.
+#[derive(serde::Serialize)]
+struct Record<'a> {
+    input: String,
+    output: String,
+    /// done, skipped or failed.
+    status: &'static str,
+    error: Option<String>,
+    ms: Stages,
+    precision: Option<String>,
+    pre_exposure: Option<f32>,
+    shard: Option<&'a str>,
+}
+
+impl Log {
+    /// Refuse a `path` that is an input or an output of the run (before any work).
+    pub fn check(path: &Path, inputs: &[PathBuf], outputs: &[PathBuf]) -> Result<()> {
+        let key = crate::output::normalized(path);
+        if inputs.contains(&key) || outputs.iter().any(|o| crate::output::normalized(o) == key) {
+            crate::usage::usage_bail!("--log {}: is an input or output of this run", path.display());
+        }
+        Ok(())
+    }
+
+    /// Open `path` for appending (after [`Log::check`]); its folder must exist.
+    pub fn open(path: &Path, shard: Option<String>) -> Result<Self> {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .with_context(|| format!("--log {}: cannot open for appending", path.display()))?;
+        Ok(Self { file, shard })
+    }
+
+    fn record(
+        &mut self,
+        item: &Item,
+        status: &'static str,
+        error: Option<String>,
+        ms: Stages,
+        c: Option<&Numbers>,
+    ) -> Result<()> {
+        let r = Record {
+            input: item.input.display().to_string(),
+            output: item.out.display().to_string(),
+            status,
+            error,
+            ms,
+            precision: c.and_then(|c| c.precision).map(|p| format!("{p:?}")),
+            pre_exposure: c.and_then(|c| c.pre_exposure),
+            shard: self.shard.as_deref(),
+        };
+        let mut line = serde_json::to_string(&r)?;
+        line.push('\n');
+        // One write per line: lines of concurrent shards sharing a file do not interleave.
+        self.file.write_all(line.as_bytes()).context("--log: cannot write")?;
+        Ok(())
+    }
+}
+
+/// What a run did.
+pub struct Summary {
+    /// Items composited and written.
+    pub done: usize,
+    /// Items skipped (`--skip-existing`).
+    pub skipped: usize,
+    /// The errors of the items that failed, in order.
+    pub failed: Vec<anyhow::Error>,
+    /// Seconds from the first decode to the last commit.
+    pub wall_s: f64,
+    /// Stage milliseconds summed over the items done.
+    pub stages: Stages,
+    /// `--prefetch`.
+    pub prefetch: usize,
+}
+
+impl Summary {
+    /// Frames per second and each stage's share.
+    pub fn throughput(&self) -> String {
+        let s = self.stages;
+        let total = (s.load + s.composite + s.write).max(1e-9);
+        let share = |v: f64| 100.0 * v / total;
+        format!(
+            "{} frames in {:.2} s: {:.2} frames/s (--prefetch {}); stage time summed over frames: load {:.2} s ({:.0} %), composite {:.2} s ({:.0} %), write {:.2} s ({:.0} %)",
+            self.done,
+            self.wall_s,
+            self.done as f64 / self.wall_s.max(1e-9),
+            self.prefetch,
+            s.load / 1e3,
+            share(s.load),
+            s.composite / 1e3,
+            share(s.composite),
+            s.write / 1e3,
+            share(s.write)
+        )
+    }
+}
+
+/// The GPU's numbers of one frame, for the log.
+struct Numbers {
+    precision: Option<epbr_gpu::Precision>,
+    pre_exposure: Option<f32>,
+}
+
+/// An item after the decode stage.
+enum Decoded {
+    Skip,
+    Loaded(Result<Box<LoadedScene>>, Stages),
+}
+
+/// An item after the composite stage.
+enum Outcome {
+    Skip,
+    Failed(anyhow::Error, Stages),
+    Ready(Box<(LoadedScene, Composited)>, Stages),
+}
+
+fn decode(item: &Item, args: &CompositeArgs, edits: &[Edit], quiet: bool) -> Decoded {
+    if item.skip {
+        return Decoded::Skip;
+    }
+    let t = Instant::now();
+    let loaded = crate::run::prepare(&item.input, args, edits, quiet).map(Box::new);
+    Decoded::Loaded(loaded, Stages { load: ms(t), ..Stages::default() })
+}
+
+fn composite(engine: &mut Engine, item: &Item, decoded: Decoded) -> Outcome {
+    match decoded {
+        Decoded::Skip => Outcome::Skip,
+        Decoded::Loaded(Err(e), stages) => Outcome::Failed(e, stages),
+        Decoded::Loaded(Ok(loaded), mut stages) => {
+            let t = Instant::now();
+            let result = engine
+                .composite(&loaded.scene, &item.input)
+                .with_context(|| format!("compositing {}", item.input.display()));
+            stages.composite = ms(t);
+            match result {
+                Ok(c) => Outcome::Ready(Box::new((*loaded, c)), stages),
+                Err(e) => Outcome::Failed(e, stages),
+            }
+        }
+    }
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// The writer stage: commits outputs, reports failures, keeps the log and the tally.
+struct Writer<'a> {
+    args: &'a CompositeArgs,
+    log: Option<Log>,
+    bar: Option<indicatif::ProgressBar>,
+    single: bool,
+    summary: Summary,
+}
+
+impl Writer<'_> {
+    fn take(&mut self, item: &Item, outcome: Outcome) -> Result<()> {
+        let (status, error, stages, numbers) = match outcome {
+            Outcome::Skip => {
+                self.summary.skipped += 1;
+                ("skipped", None, Stages::default(), None)
+            }
+            Outcome::Failed(e, stages) => self.fail(e, stages),
+            Outcome::Ready(ready, mut stages) => {
+                let (loaded, c) = *ready;
+                let t = Instant::now();
+                let written = crate::run::write_outputs(&item.out, &item.layers, &loaded, &c.layers, self.args);
+                stages.write = ms(t);
+                let numbers = Numbers { precision: c.precision, pre_exposure: c.pre_exposure };
+                match written {
+                    Ok(()) => {
+                        self.summary.done += 1;
+                        self.summary.stages.add(stages);
+                        ("done", None, stages, Some(numbers))
+                    }
+                    Err(e) => {
+                        let (status, error, stages, _) = self.fail(e, stages);
+                        (status, error, stages, Some(numbers))
+                    }
+                }
+            }
+        };
+        if let Some(b) = &self.bar {
+            b.inc(1);
+        }
+        match &mut self.log {
+            Some(log) => log.record(item, status, error, stages, numbers.as_ref()),
+            None => Ok(()),
+        }
+    }
+
+    fn fail(&mut self, e: anyhow::Error, stages: Stages) -> (&'static str, Option<String>, Stages, Option<Numbers>) {
+        let msg = format!("{e:#}");
+        if !self.single {
+            match &self.bar {
+                Some(b) => b.println(format!("failed: {msg}")),
+                None => eprintln!("failed: {msg}"),
+            }
+        }
+        self.summary.failed.push(e);
+        ("failed", Some(msg), stages, None)
+    }
+}
+
+/// Composite every item; `single`: OUT is one image (no progress bar, the caller reports
+/// the error).
+pub fn run(
+    items: &[Item],
+    args: &CompositeArgs,
+    engine: &mut Engine,
+    edits: &[Edit],
+    log: Option<Log>,
+    single: bool,
+) -> Result<Summary> {
+    let bar = (!single && std::io::stderr().is_terminal()).then(|| {
+        let b = indicatif::ProgressBar::new(items.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let quiet = bar.is_some();
+    let summary = Summary {
+        done: 0,
+        skipped: 0,
+        failed: Vec::new(),
+        wall_s: 0.0,
+        stages: Stages::default(),
+        prefetch: args.prefetch,
+    };
+    let mut writer = Writer { args, log, bar, single, summary };
+    let start = Instant::now();
+    if args.prefetch == 0 {
+        for item in items {
+            if let Some(b) = &writer.bar {
+                b.set_message(item.input.display().to_string());
+            }
+            let outcome = composite(engine, item, decode(item, args, edits, quiet));
+            writer.take(item, outcome)?;
+        }
+    } else {
+        std::thread::scope(|scope| -> Result<()> {
+            let (decoded_tx, decoded_rx) = mpsc::sync_channel::<Decoded>(args.prefetch);
+            let (outcome_tx, outcome_rx) = mpsc::sync_channel::<Outcome>(1);
+            scope.spawn(move || {
+                for item in items {
+                    // The receiver hangs up only when the run stops early.
+                    if decoded_tx.send(decode(item, args, edits, quiet)).is_err() {
+                        break;
+                    }
+                }
+            });
+            let writer = &mut writer;
+            let written = scope.spawn(move || -> Result<()> {
+                for (item, outcome) in items.iter().zip(outcome_rx) {
+                    if let Some(b) = &writer.bar {
+                        b.set_message(item.input.display().to_string());
+                    }
+                    writer.take(item, outcome)?;
+                }
+                Ok(())
+            });
+            for (item, decoded) in items.iter().zip(decoded_rx) {
+                if outcome_tx.send(composite(engine, item, decoded)).is_err() {
+                    break;
+                }
+            }
+            drop(outcome_tx);
+            written.join().map_err(|_| anyhow::anyhow!("the writer thread panicked"))?
+        })?;
+    }
+    if let Some(b) = writer.bar.take() {
+        b.finish_and_clear();
+    }
+    writer.summary.wall_s = start.elapsed().as_secs_f64();
+    Ok(writer.summary)
+}
