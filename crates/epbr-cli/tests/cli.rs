@@ -758,3 +758,53 @@ fn bad_manifests_and_failing_frames() {
     let err = fails_with(2, &["composite", scene.to_str().expect("utf8"), "-o", o, "--shard", "0/2"], &out_dir);
     assert!(err.contains("--manifest"), "{err}");
 }
+
+/// `tools/k8s/epbr-job.yaml` as its pods would run it: the container's command (the
+/// folded `args` scalar) with `/data` in a temporary folder, once per completion index;
+/// `completions` equals `EPBR_SHARD_COUNT`, and the shards write every frame once.
+#[test]
+fn the_kubernetes_job_runs_its_shards() {
+    let yaml = std::fs::read_to_string(common::repo("tools/k8s/epbr-job.yaml")).expect("job yaml");
+    let field = |key: &str| {
+        yaml.lines().find_map(|l| l.trim().strip_prefix(key)).map(|v| v.trim().trim_matches('"').to_string())
+    };
+    let completions: usize = field("completions:").expect("completions").parse().expect("a number");
+    let after = yaml.split("name: EPBR_SHARD_COUNT").nth(1).expect("EPBR_SHARD_COUNT");
+    let count: usize = after
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("value:"))
+        .expect("value")
+        .trim()
+        .trim_matches('"')
+        .parse()
+        .expect("a number");
+    assert_eq!(completions, count, "completions and EPBR_SHARD_COUNT must agree");
+    // The folded scalar after `- >-`: its lines joined by spaces.
+    let block = yaml.split("- >-").nth(1).expect("args").split("env:").next().expect("block");
+    let script = block.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ");
+    let tmp = tempfile::tempdir().expect("tmp");
+    let manifest = manifest_of(tmp.path(), 10);
+    let data = tmp.path().join("data");
+    std::fs::create_dir_all(&data).expect("data");
+    std::fs::write(
+        data.join("frames.txt"),
+        std::fs::read_to_string(&manifest).expect("m").replace("scenes/", &format!("{}/scenes/", tmp.path().display())),
+    )
+    .expect("manifest");
+    let script = script
+        .replace("/data", data.to_str().expect("utf8"))
+        .replace("exec epbr", &format!("exec {}", env!("CARGO_BIN_EXE_epbr")));
+    for index in 0..completions {
+        let out = Command::new("sh")
+            .args(["-c", &script])
+            .env("JOB_COMPLETION_INDEX", index.to_string())
+            .env("EPBR_SHARD_COUNT", count.to_string())
+            .env_remove("SLURM_ARRAY_TASK_ID")
+            .output()
+            .expect("sh");
+        assert!(out.status.success(), "index {index}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    assert_eq!(std::fs::read_dir(data.join("out")).expect("out").count(), 10);
+    let logs = std::fs::read_dir(data.join("logs")).expect("logs").count();
+    assert_eq!(logs, completions);
+}

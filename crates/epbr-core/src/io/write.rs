@@ -22,6 +22,12 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Res
     result
 }
 
+/// RLE in 64×64 tiles (exr's fast lossless encoding), with the tiles stored in increasing
+/// order: the same pixels give the same bytes however the compression threads finish (a
+/// sharded dataset run is byte-identical to a sequential one).
+const ENCODING: exr::prelude::Encoding =
+    exr::prelude::Encoding { line_order: exr::prelude::LineOrder::Increasing, ..exr::prelude::Encoding::FAST_LOSSLESS };
+
 /// Write an RGB EXR (f32, or f16 with `half`), atomically.
 pub fn write_rgb_exr(path: &Path, width: usize, height: usize, pixels: &[Vec3], half: bool) -> Result<()> {
     use exr::prelude::*;
@@ -33,13 +39,13 @@ pub fn write_rgb_exr(path: &Path, width: usize, height: usize, pixels: &[Vec3], 
                 let v = pixels[p.y() * width + p.x()];
                 (f16::from_f32(v.x), f16::from_f32(v.y), f16::from_f32(v.z))
             });
-            Image::from_channels((width, height), ch).write().to_file(tmp).map_err(err)
+            Image::from_encoded_channels((width, height), ENCODING, ch).write().to_file(tmp).map_err(err)
         } else {
             let ch = SpecificChannels::rgb(|p: Vec2<usize>| {
                 let v = pixels[p.y() * width + p.x()];
                 (v.x, v.y, v.z)
             });
-            Image::from_channels((width, height), ch).write().to_file(tmp).map_err(err)
+            Image::from_encoded_channels((width, height), ENCODING, ch).write().to_file(tmp).map_err(err)
         }
     })
 }
@@ -52,7 +58,7 @@ pub fn write_scalar_exr(path: &Path, width: usize, height: usize, channel: &str,
         let layer = Layer::new(
             (width, height),
             LayerAttributes::default(),
-            Encoding::FAST_LOSSLESS,
+            ENCODING,
             AnyChannels::sort(std::iter::once(ch).collect()),
         );
         Image::from_layer(layer)
@@ -105,7 +111,7 @@ pub fn write_multilayer_exr(
         let layer = Layer::new(
             (width, height),
             LayerAttributes::default(),
-            Encoding::FAST_LOSSLESS,
+            ENCODING,
             AnyChannels::sort(channels.into_iter().collect()),
         );
         Image::from_layer(layer)
