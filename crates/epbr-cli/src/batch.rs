@@ -163,14 +163,14 @@ fn decode(item: &Item, args: &CompositeArgs, edits: &[Edit], quiet: bool) -> Dec
     Decoded::Loaded(loaded, Stages { load: ms(t), ..Stages::default() })
 }
 
-fn composite(engine: &mut Engine, item: &Item, decoded: Decoded) -> Outcome {
+fn composite(engine: &mut Engine, item: &Item, decoded: Decoded, layers: bool) -> Outcome {
     match decoded {
         Decoded::Skip => Outcome::Skip,
         Decoded::Loaded(Err(e), stages) => Outcome::Failed(e, stages),
         Decoded::Loaded(Ok(loaded), mut stages) => {
             let t = Instant::now();
             let result = engine
-                .composite(&loaded.scene, &item.input)
+                .composite(&loaded.scene, &item.input, layers)
                 .with_context(|| format!("compositing {}", item.input.display()));
             stages.composite = ms(t);
             match result {
@@ -262,6 +262,7 @@ pub fn run(
         b
     });
     let quiet = bar.is_some();
+    let layers = args.layers.is_some();
     let summary = Summary {
         done: 0,
         skipped: 0,
@@ -277,7 +278,7 @@ pub fn run(
             if let Some(b) = &writer.bar {
                 b.set_message(item.input.display().to_string());
             }
-            let outcome = composite(engine, item, decode(item, args, edits, quiet));
+            let outcome = composite(engine, item, decode(item, args, edits, quiet), layers);
             writer.take(item, outcome)?;
         }
     } else {
@@ -303,7 +304,7 @@ pub fn run(
                 Ok(())
             });
             for (item, decoded) in items.iter().zip(decoded_rx) {
-                if outcome_tx.send(composite(engine, item, decoded)).is_err() {
+                if outcome_tx.send(composite(engine, item, decoded, layers)).is_err() {
                     break;
                 }
             }

@@ -52,9 +52,10 @@ impl Engine {
         }
     }
 
-    /// Composite a scene. On the GPU a frame wider than the compositor's f16 layers hold
-    /// is composited with f32 layers, and that is said once on stderr (naming `input`).
-    pub fn composite(&mut self, scene: &epbr_core::Scene, input: &Path) -> Result<Composited> {
+    /// Composite a scene (on the GPU, its layers only when `layers`). On the GPU a frame
+    /// wider than the compositor's f16 layers hold is composited with f32 layers, and that
+    /// is said once on stderr (naming `input`).
+    pub fn composite(&mut self, scene: &epbr_core::Scene, input: &Path, layers: bool) -> Result<Composited> {
         match self {
             Engine::Cpu(settings) => Ok(Composited {
                 layers: epbr_core::reference::composite_scene(scene, settings)?.layers,
@@ -63,7 +64,11 @@ impl Engine {
             }),
             Engine::Gpu(b) => {
                 let (ctx, compositor) = &mut **b;
-                let out = epbr_gpu::context::composite_with(ctx, compositor, scene)?;
+                let out = if layers {
+                    epbr_gpu::context::composite_with(ctx, compositor, scene)?
+                } else {
+                    epbr_gpu::context::composite_image_with(ctx, compositor, scene)?
+                };
                 if out.precision != compositor.precision() {
                     eprintln!(
                         "{}: {}; this frame used {:?} instead of {:?}",
@@ -676,8 +681,11 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
             .collect();
         // Output folders are made before the checks (concurrent shards make them alike).
         for item in items.iter().filter(|i| !i.skip) {
-            let dir = output::folder_of(&item.out);
-            std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create the folder", dir.display()))?;
+            for file in std::iter::once(&item.out).chain(&item.layers) {
+                let dir = output::folder_of(file);
+                std::fs::create_dir_all(&dir)
+                    .with_context(|| format!("{}: cannot create the folder", dir.display()))?;
+            }
         }
         items
     } else if to_folder {

@@ -808,3 +808,22 @@ fn the_kubernetes_job_runs_its_shards() {
     let logs = std::fs::read_dir(data.join("logs")).expect("logs").count();
     assert_eq!(logs, completions);
 }
+
+/// `--layers DIR` with a manifest: each item's layers under DIR at its output's path.
+#[test]
+fn manifest_layers_follow_the_output_paths() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let manifest = manifest_of(tmp.path(), 2);
+    std::fs::write(&manifest, "scenes/f00\tsub/x.exr\nscenes/f01\n").expect("manifest");
+    let (out, layers) = (tmp.path().join("out"), tmp.path().join("layers"));
+    let run = epbr()
+        .args(["composite", "--manifest", manifest.to_str().expect("utf8"), "-o", out.to_str().expect("utf8")])
+        .args(["--layers", layers.to_str().expect("utf8")])
+        .output()
+        .expect("run");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    for f in ["sub/x_diffuse.exr", "sub/x_contact_sheet.png", "f01_specular.exr", "f01_transmission.exr"] {
+        assert!(layers.join(f).is_file(), "{f}");
+    }
+    assert!(out.join("sub/x.exr").is_file() && out.join("f01.exr").is_file());
+}

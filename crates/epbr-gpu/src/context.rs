@@ -545,26 +545,52 @@ impl PreparedFrame {
     /// Download the image and layers of the last run, in the scene's units (the
     /// pre-exposure undone: exact, a power of two).
     pub fn layers(&self, ctx: &Context) -> Result<Layers> {
+        Ok(Layers {
+            image: self.output(ctx, 0)?,
+            diffuse: self.output(ctx, 1)?,
+            specular: self.output(ctx, 2)?,
+            transmission: self.output(ctx, 3)?,
+        })
+    }
+
+    /// Download the image of the last run, in the scene's units.
+    pub fn image(&self, ctx: &Context) -> Result<Vec<Vec3>> {
+        self.output(ctx, 0)
+    }
+
+    fn output(&self, ctx: &Context, k: usize) -> Result<Vec<Vec3>> {
         if self.gpu.frame.width == 0 || self.gpu.frame.height == 0 {
-            return Ok(Layers { image: vec![], diffuse: vec![], specular: vec![], transmission: vec![] });
+            return Ok(Vec::new());
         }
         let unexposed = 1.0 / self.gpu.frame.pre_exposure;
-        let get = |k: usize| -> Result<Vec<Vec3>> {
-            let mut px = download(ctx, &self.outputs[k])?;
-            px.iter_mut().for_each(|p| *p *= unexposed);
-            Ok(px)
-        };
-        Ok(Layers { image: get(0)?, diffuse: get(1)?, specular: get(2)?, transmission: get(3)? })
+        let mut px = download(ctx, &self.outputs[k])?;
+        px.iter_mut().for_each(|p| *p *= unexposed);
+        Ok(px)
     }
 }
 
 /// Upload a scene, composite it on the GPU with `compositor`, and download image and
 /// layers. The compositor's resources are reused across calls of the same size.
 pub fn composite_with(ctx: &Context, compositor: &mut Compositor, scene: &Scene) -> Result<GpuOutput> {
+    composite_outputs(ctx, compositor, scene, true)
+}
+
+/// As [`composite_with`], writing and downloading the image only (the layers of the output
+/// are empty): what a batch that does not keep the layers needs.
+pub fn composite_image_with(ctx: &Context, compositor: &mut Compositor, scene: &Scene) -> Result<GpuOutput> {
+    composite_outputs(ctx, compositor, scene, false)
+}
+
+fn composite_outputs(ctx: &Context, compositor: &mut Compositor, scene: &Scene, layers: bool) -> Result<GpuOutput> {
     let prepared = PreparedFrame::new(ctx, scene, compositor.settings())?;
-    let (_, timings) = prepared.run(ctx, compositor, true)?;
+    let (_, timings) = prepared.run(ctx, compositor, layers)?;
+    let layers = if layers {
+        prepared.layers(ctx)?
+    } else {
+        Layers { image: prepared.image(ctx)?, diffuse: vec![], specular: vec![], transmission: vec![] }
+    };
     Ok(GpuOutput {
-        layers: prepared.layers(ctx)?,
+        layers,
         range: prepared.gpu.range,
         pre_exposure: prepared.gpu.frame.pre_exposure,
         precision: prepared.precision(compositor.precision()),

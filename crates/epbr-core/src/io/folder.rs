@@ -2,6 +2,7 @@
 //! the loader behind [`ChannelSource`] for both.
 
 use super::*;
+use rayon::prelude::*;
 
 /// A folder of per-channel EXR files, or a single multi-layer EXR file.
 #[derive(Clone, Debug)]
@@ -168,6 +169,7 @@ impl FolderSource {
                 .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("exr")))
                 .collect();
             files.sort();
+            let mut wanted: Vec<(&'static str, PathBuf)> = Vec::new();
             for (canon, names) in CHANNEL_ALIASES {
                 let hits: Vec<&PathBuf> = files
                     .iter()
@@ -183,8 +185,16 @@ impl FolderSource {
                         what: format!("{} could each be the '{canon}' channel", names.join(" and ")),
                     });
                 }
-                let Some(path) = hits.first().copied() else { continue };
-                let raw = read_exr(path, options.max_pixels)?;
+                if let Some(path) = hits.first() {
+                    wanted.push((canon, path.to_path_buf()));
+                }
+            }
+            // Decoded side by side; checked and added in the channels' order, so the error a
+            // folder gets does not depend on which file finished first.
+            let decoded: Vec<Result<_>> =
+                wanted.par_iter().map(|(_, path)| read_exr(path, options.max_pixels)).collect();
+            for ((canon, path), raw) in wanted.iter().zip(decoded) {
+                let raw = raw?;
                 g.check_size(path, raw.width, raw.height)?;
                 let chs: Vec<&RawChannel> = raw.channels.iter().collect();
                 g.add(path, canon, &chs, path.display().to_string(), options)?;
