@@ -8,6 +8,7 @@ use epbr_core::lut::{LutSettings, SplitSumLut};
 use epbr_core::reference::{self, Geometry};
 use epbr_core::settings::KernelMode;
 use epbr_core::Settings;
+use epbr_gpu::wgpu;
 use glam::Vec4;
 
 fn cpu_passes(c: &mut Criterion) {
@@ -98,5 +99,48 @@ fn gpu_frame(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, cpu_passes, gpu_frame);
+/// The cost of the feature check (`Compositor::set_feature_check`): frames driven the way an
+/// engine drives them, with the check off and on.
+fn gpu_feature_check(c: &mut Criterion) {
+    let Ok(ctx) = epbr_gpu::Context::headless() else {
+        eprintln!("no GPU adapter: GPU benchmarks skipped");
+        return;
+    };
+    let mut g = c.benchmark_group(format!("gpu feature check ({})", ctx.adapter));
+    g.sample_size(10);
+    for (w, h) in [(320usize, 240usize), (1280, 720)] {
+        let scene = epbr_core::synthetic::scene(w, h);
+        let frame = epbr_gpu::context::PreparedFrame::new(&ctx, &scene, &Settings::default()).expect("upload");
+        let inputs = frame.inputs().expect("inputs");
+        let out = ctx.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("image"),
+            size: wgpu::Extent3d { width: w as u32, height: h as u32, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::STORAGE_BINDING,
+            view_formats: &[],
+        });
+        let view = out.create_view(&Default::default());
+        let outputs = epbr_gpu::FrameOutputs { image: &view, layers: None };
+        for check in [false, true] {
+            let mut compositor =
+                epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+            compositor.set_feature_check(check);
+            let label = if check { "check on" } else { "check off" };
+            g.bench_function(BenchmarkId::new(label, format!("{w}x{h}")), |b| {
+                b.iter(|| {
+                    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+                    compositor.encode(&mut encoder, frame.frame(), &inputs, &outputs).expect("encode");
+                    ctx.queue.submit([encoder.finish()]);
+                    ctx.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, cpu_passes, gpu_frame, gpu_feature_check);
 criterion_main!(benches);

@@ -101,18 +101,12 @@ impl SceneFeatures {
             coverage_given: c.coverage.is_some(),
             hardware_depth: false,
         };
-        for idx in 0..c.len() {
-            if !c.is_surface(idx) {
-                f.sky_pixels += 1;
-                continue;
-            }
-            f.surface_pixels += 1;
-            f.max_roughness = f.max_roughness.max(c.roughness[idx]);
-            if c.transparency[idx] > 0.0 {
-                f.transparent_pixels += 1;
-                f.max_transparent_roughness = f.max_transparent_roughness.max(c.roughness[idx]);
-            }
-        }
+        let m = MeasuredFeatures::of_channels(c);
+        f.surface_pixels = m.surface_pixels;
+        f.sky_pixels = m.sky_pixels;
+        f.transparent_pixels = m.transparent_pixels;
+        f.max_roughness = m.max_roughness;
+        f.max_transparent_roughness = m.max_transparent_roughness;
         f
     }
 
@@ -361,5 +355,104 @@ impl Plan {
     /// Whether `pass` is scheduled.
     pub fn runs(&self, pass: Pass) -> bool {
         self.steps.iter().any(|s| s.pass == pass)
+    }
+}
+
+/// What a frame's pixels hold.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct MeasuredFeatures {
+    /// Pixels that hit a surface (depth > 0 and a non-zero normal).
+    pub surface_pixels: u64,
+    /// Pixels that hit nothing.
+    pub sky_pixels: u64,
+    /// Surface pixels with T > 0.
+    pub transparent_pixels: u64,
+    /// Largest roughness over surface pixels (a NaN roughness counts as 1).
+    pub max_roughness: f32,
+    /// Largest roughness over transparent pixels.
+    pub max_transparent_roughness: f32,
+}
+
+impl MeasuredFeatures {
+    /// Count surface, sky and transparent pixels and the largest roughness of each kind
+    /// (`features.wgsl`'s `measure_features` counts alike).
+    pub fn of_channels(c: &Channels) -> Self {
+        let mut m = MeasuredFeatures::default();
+        for idx in 0..c.len() {
+            if !c.is_surface(idx) {
+                m.sky_pixels += 1;
+                continue;
+            }
+            m.surface_pixels += 1;
+            let r = measured_roughness(c.roughness[idx]);
+            m.max_roughness = m.max_roughness.max(r);
+            if c.transparency[idx] > 0.0 {
+                m.transparent_pixels += 1;
+                m.max_transparent_roughness = m.max_transparent_roughness.max(r);
+            }
+        }
+        m
+    }
+}
+
+/// Roughness as the measurement reads it: clamped to [0, 1], NaN as 1 (the widest lobe).
+#[inline]
+pub fn measured_roughness(r: f32) -> f32 {
+    if r.is_nan() {
+        1.0
+    } else {
+        r.clamp(0.0, 1.0)
+    }
+}
+
+impl MeasuredFeatures {
+    /// `stated` with every pixel-derived field raised to what was measured (never lowered:
+    /// an overstated feature only costs passes).
+    pub fn widen(&self, stated: SceneFeatures) -> SceneFeatures {
+        SceneFeatures {
+            surface_pixels: stated.surface_pixels.max(self.surface_pixels),
+            sky_pixels: stated.sky_pixels.max(self.sky_pixels),
+            transparent_pixels: stated.transparent_pixels.max(self.transparent_pixels),
+            max_roughness: stated.max_roughness.max(self.max_roughness),
+            max_transparent_roughness: stated.max_transparent_roughness.max(self.max_transparent_roughness),
+            ..stated
+        }
+    }
+
+    /// Both measurements' largest values (what a run of frames held).
+    pub fn union(&self, other: &MeasuredFeatures) -> MeasuredFeatures {
+        MeasuredFeatures {
+            surface_pixels: self.surface_pixels.max(other.surface_pixels),
+            sky_pixels: self.sky_pixels.max(other.sky_pixels),
+            transparent_pixels: self.transparent_pixels.max(other.transparent_pixels),
+            max_roughness: self.max_roughness.max(other.max_roughness),
+            max_transparent_roughness: self.max_transparent_roughness.max(other.max_transparent_roughness),
+        }
+    }
+
+    /// The fields `stated` understates in a way that changes the frame's plan under
+    /// `settings` (an understatement that plans the same passes gives the same image), each
+    /// as (name, stated, measured).
+    pub fn understated(&self, stated: &SceneFeatures, settings: &Settings) -> Vec<(&'static str, f64, f64)> {
+        let widened = self.widen(*stated);
+        if Plan::new(widened, settings).steps == Plan::new(*stated, settings).steps {
+            return Vec::new();
+        }
+        let mut fields = Vec::new();
+        let mut check = |name, s: f64, m: f64| {
+            if m > s {
+                fields.push((name, s, m));
+            }
+        };
+        check("surface_pixels", stated.surface_pixels as f64, self.surface_pixels as f64);
+        check("sky_pixels", stated.sky_pixels as f64, self.sky_pixels as f64);
+        check("transparent_pixels", stated.transparent_pixels as f64, self.transparent_pixels as f64);
+        check("max_roughness", f64::from(stated.max_roughness), f64::from(self.max_roughness));
+        check(
+            "max_transparent_roughness",
+            f64::from(stated.max_transparent_roughness),
+            f64::from(self.max_transparent_roughness),
+        );
+        fields
     }
 }

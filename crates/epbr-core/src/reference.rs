@@ -1,6 +1,6 @@
 //! The CPU reference compositor: one module per shader, `reference/<shader>.rs` for
 //! `shaders/<shader>.wgsl`, one function per entry point with the shader's names
-//! (`ssrt`: `trace_mirror`, `build_hiz`, `gather_bounce`; `footprint`; `ggx_blur`:
+//! (`ssrt`: `trace_mirror`, `build_hiz`, `gather_bounce`; `depth`; `features`; `footprint`; `ggx_blur`:
 //! `blur_vertical`, `blur_horizontal`, `blur_exact_2d`; `hole_fill`; `tail`: `tail_pull`,
 //! `blur_tail`; `composite`; `probe`), re-exported here. This module holds what they share (`Geometry`) and the
 //! orchestration (`convolve`, `composite_scene`). It is the oracle the GPU tests compare
@@ -25,6 +25,7 @@ use rayon::prelude::*;
 
 pub mod composite;
 pub mod depth;
+pub mod features;
 pub mod footprint;
 pub mod ggx_blur;
 pub mod hole_fill;
@@ -33,6 +34,7 @@ pub mod ssrt;
 pub mod tail;
 
 pub use composite::*;
+pub use features::measure_features;
 pub use footprint::*;
 pub use ggx_blur::*;
 pub use hole_fill::*;

@@ -3,14 +3,14 @@
 //! caller's command encoder (each step by its pass module in `passes/`).
 
 use crate::error::{GpuError, Result};
-use crate::frame::{Frame, FrameInputs, FrameOutputs, PassTiming, Precision};
+use crate::frame::{FeatureWarning, Frame, FrameInputs, FrameOutputs, PassTiming, Precision};
 use crate::params::{self, GpuParams};
 use crate::passes::ggx_blur::Direction;
 use crate::passes::{self, BackgroundAt, FramePass, MirrorAt, Recorder, Size, MAX_PASSES};
 use crate::probe::ProbeTextures;
 use crate::resources::{float_texture, view, FrameTextures, Needs};
 use epbr_core::lut::SplitSumLut;
-use epbr_core::plan::{Pass, Plan};
+use epbr_core::plan::{MeasuredFeatures, Pass, Plan};
 use epbr_core::Settings;
 use std::sync::Arc;
 use wgpu::util::DeviceExt;
@@ -32,6 +32,12 @@ pub struct Compositor {
     /// The frame's intermediates, for the size and precision of the last frame.
     textures: Option<FrameTextures>,
     pub(crate) probe: Option<ProbeTextures>,
+    /// Measure what each frame's pixels hold and check the stated features (on by default).
+    check_features: bool,
+    /// The measurement's buffers and findings (made with the first measured frame).
+    feature_check: Option<passes::features::FeatureCheck>,
+    /// Recording into `prepare`'s scratch encoder, which is never submitted.
+    scratch: bool,
 }
 
 impl Compositor {
@@ -108,6 +114,9 @@ impl Compositor {
             recorder: Recorder::new(device, queue, std::mem::size_of::<GpuParams>() as u64),
             textures: None,
             probe: None,
+            check_features: true,
+            feature_check: None,
+            scratch: false,
         })
     }
 
@@ -130,6 +139,43 @@ impl Compositor {
             return Err(GpuError::MissingFeature("SHADER_F16 (needed by Precision::F16Arithmetic)"));
         }
         Ok(())
+    }
+
+    /// Measure what each frame's pixels hold (one `measure_features` dispatch: reads the
+    /// normal, depth and material once, a few atomics per 8×8 tile, a 24-byte copy) and
+    /// check the frame's stated features against it one frame late: a frame found planned
+    /// with fewer passes than its pixels need is reported
+    /// ([`Compositor::take_feature_warnings`]) and later frames are planned with what was
+    /// measured, so understated features give wrong frames only until the measurement
+    /// arrives (the frames encoded before the GPU finished the first). The measurement
+    /// maps when the caller submits the encoder and is read at a later `encode` (the
+    /// device is polled without waiting). On by default; turn it off when the features are
+    /// exact (the scene path of [`crate::context`] measures on the CPU).
+    pub fn set_feature_check(&mut self, on: bool) {
+        self.check_features = on;
+    }
+
+    /// Whether frames are measured ([`Compositor::set_feature_check`]).
+    pub fn feature_check(&self) -> bool {
+        self.check_features
+    }
+
+    /// What the last measurement read back found (`None` before one has arrived).
+    pub fn measured_features(&self) -> Option<MeasuredFeatures> {
+        self.feature_check.as_ref().and_then(|c| c.last)
+    }
+
+    /// The frames found composited with understated features since the last call.
+    pub fn take_feature_warnings(&mut self) -> Vec<FeatureWarning> {
+        self.feature_check.as_mut().map(|c| std::mem::take(&mut c.warnings)).unwrap_or_default()
+    }
+
+    /// Plan later frames with the stated features again (after a scene change that removed
+    /// what the measurements found: glass out of view, rough materials gone).
+    pub fn forget_measured_features(&mut self) {
+        if let Some(c) = &mut self.feature_check {
+            c.held = None;
+        }
     }
 
     /// The settings in use.
@@ -330,7 +376,10 @@ impl Compositor {
         let mut scratch =
             self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("epbr prepare") });
         let outputs = FrameOutputs { image: &o, layers: layers.then_some([&d, &s, &t]) };
-        self.encode(&mut scratch, &small, &inputs, &outputs)?;
+        self.scratch = true;
+        let recorded = self.encode(&mut scratch, &small, &inputs, &outputs);
+        self.scratch = false;
+        recorded?;
         drop(scratch);
         self.recorder.clear();
         Ok(self.pipelines_built())
@@ -345,14 +394,18 @@ impl Compositor {
         inputs: &FrameInputs,
         outputs: &FrameOutputs,
     ) -> Result<()> {
-        // The plan learns from the frame whether the depth is a hardware depth buffer.
-        let stated = Frame {
-            features: epbr_core::plan::SceneFeatures {
-                hardware_depth: frame.hardware_depth.is_some(),
-                ..frame.features
-            },
-            ..*frame
-        };
+        // The plan learns from the frame whether the depth is a hardware depth buffer, and
+        // from the measurements read back so far what the pixels held.
+        let mut features =
+            epbr_core::plan::SceneFeatures { hardware_depth: frame.hardware_depth.is_some(), ..frame.features };
+        if self.check_features && !self.scratch {
+            let check = self.feature_check.get_or_insert_with(|| passes::features::FeatureCheck::new(&self.device));
+            check.collect(&self.device, &self.settings);
+            if let Some(held) = check.held {
+                features = held.widen(features);
+            }
+        }
+        let stated = Frame { features, ..*frame };
         let frame = &stated;
         let limit = self.device.limits().max_texture_dimension_2d;
         for (what, v) in [("image width", frame.width), ("image height", frame.height)] {
@@ -632,6 +685,14 @@ impl Compositor {
                         layers,
                     )?;
                 }
+            }
+        }
+        if self.check_features {
+            if let Some(check) = &mut self.feature_check {
+                check.record(rec, encoder, &fp, frame.features, self.scratch)?;
+            } else if self.scratch {
+                // `prepare` builds the measurement's pipeline too.
+                passes::features::FeatureCheck::new(&self.device).record(rec, encoder, &fp, frame.features, true)?;
             }
         }
         if let Some(t) = &rec.timestamps {

@@ -427,20 +427,24 @@ impl PreparedFrame {
         asked.for_range(&self.gpu.range)
     }
 
-    /// Run `f` with the compositor at this frame's precision, then restore it.
+    /// Run `f` with the compositor at this frame's precision and without the feature
+    /// check (the features were counted from the scene's pixels), then restore both.
     fn at_frame_precision<T>(
         &self,
         compositor: &mut Compositor,
         f: impl FnOnce(&mut Compositor) -> Result<T>,
     ) -> Result<T> {
-        let asked = compositor.precision();
+        let (asked, check) = (compositor.precision(), compositor.feature_check());
         let used = self.precision(asked);
-        if used == asked {
-            return f(compositor);
+        compositor.set_feature_check(false);
+        if used != asked {
+            compositor.set_precision(used)?;
         }
-        compositor.set_precision(used)?;
         let result = f(compositor);
-        compositor.set_precision(asked)?;
+        compositor.set_feature_check(check);
+        if used != asked {
+            compositor.set_precision(asked)?;
+        }
         result
     }
 
@@ -524,9 +528,15 @@ impl PreparedFrame {
         outputs: &FrameOutputs,
     ) -> Result<()> {
         self.install_probe_if_read(ctx, compositor)?;
+        compositor.encode(encoder, &self.gpu.frame, &self.inputs()?, outputs)
+    }
+
+    /// The uploaded channels as the [`FrameInputs`] of [`Compositor::encode`] (pre-exposed
+    /// by [`Frame::pre_exposure`]): for driving the compositor the way an engine does.
+    pub fn inputs(&self) -> Result<FrameInputs<'_>> {
         let v = |k: usize| self.views[k].as_ref();
         let need = |k: usize| v(k).ok_or(GpuError::MissingInput(INPUTS[k]));
-        let inputs = FrameInputs {
+        Ok(FrameInputs {
             albedo: need(0)?,
             normal: need(1)?,
             depth: need(2)?,
@@ -538,8 +548,7 @@ impl PreparedFrame {
             distances: v(7),
             radiance: v(8),
             emission: v(9),
-        };
-        compositor.encode(encoder, &self.gpu.frame, &inputs, outputs)
+        })
     }
 
     /// Download the image and layers of the last run, in the scene's units (the

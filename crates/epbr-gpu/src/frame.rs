@@ -216,3 +216,25 @@ pub struct PassTiming {
     /// Milliseconds between the pass's begin and end timestamps.
     pub ms: f64,
 }
+
+/// A frame found, one frame late, to have been composited with features that understate
+/// what its pixels held (a plan with fewer passes than they need: the image was wrong).
+/// Later frames are planned with what was measured.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FeatureWarning {
+    /// Each understated field: (name, what the frame was planned with, what was measured).
+    pub fields: Vec<(&'static str, f64, f64)>,
+}
+
+impl std::fmt::Display for FeatureWarning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let num = |v: f64| if v.fract() == 0.0 { format!("{v}") } else { format!("{v:.3}") };
+        let fields: Vec<String> =
+            self.fields.iter().map(|(n, s, m)| format!("{n} {} where the pixels held {}", num(*s), num(*m))).collect();
+        write!(
+            f,
+            "a frame was composited with understated features ({}): its plan lacked passes its pixels need; later frames are planned with what was measured",
+            fields.join(", ")
+        )
+    }
+}

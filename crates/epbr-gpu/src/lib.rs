@@ -31,10 +31,12 @@ pub mod shaders;
 
 pub use compositor::Compositor;
 pub use context::{composite_scene, Context, GpuOutput};
-pub use epbr_core::plan::SceneFeatures;
+pub use epbr_core::plan::{MeasuredFeatures, SceneFeatures};
 pub use epbr_core::settings::{Preset, Settings};
 pub use error::{GpuError, Result};
-pub use frame::{Frame, FrameInputs, FrameOutputs, HardwareDepth, MaterialChannels, PassTiming, Precision};
+pub use frame::{
+    FeatureWarning, Frame, FrameInputs, FrameOutputs, HardwareDepth, MaterialChannels, PassTiming, Precision,
+};
 /// The glam `Frame` and `ProbeInput` take (`Mat4`, `Mat3`, `Vec3`): name them through this
 /// re-export to stay on the same version.
 pub use glam;

@@ -24,6 +24,11 @@ pub enum BindingKind {
     },
     /// `sampler` (non-filtering: every texture the passes read is a float32 texture).
     Sampler,
+    /// `var<storage, read_write>` (or `read`) buffer.
+    StorageBuffer {
+        /// `var<storage, read>`.
+        read_only: bool,
+    },
 }
 
 /// One resource binding of an entry point.
@@ -57,6 +62,11 @@ impl Binding {
                 view_dimension: wgpu::TextureViewDimension::D2,
             },
             BindingKind::Sampler => wgpu::BindingType::Sampler(wgpu::SamplerBindingType::NonFiltering),
+            BindingKind::StorageBuffer { read_only } => wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
         };
         wgpu::BindGroupLayoutEntry { binding: self.binding, visibility: wgpu::ShaderStages::COMPUTE, ty, count: None }
     }
@@ -115,6 +125,9 @@ pub fn entry_point_bindings(src: &str, entry: &str) -> Result<EntryBindings> {
         let ty = &module.types[global.ty].inner;
         let kind = match (global.space, ty) {
             (naga::AddressSpace::Uniform, _) => BindingKind::Uniform { size: u64::from(ty.size(module.to_ctx())) },
+            (naga::AddressSpace::Storage { access }, _) => {
+                BindingKind::StorageBuffer { read_only: !access.contains(naga::StorageAccess::STORE) }
+            }
             (_, naga::TypeInner::Image { dim, arrayed: false, class }) => match class {
                 naga::ImageClass::Sampled { kind: naga::ScalarKind::Float, multi: false } => BindingKind::Texture {
                     dimension: match dim {

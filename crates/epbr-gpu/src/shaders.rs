@@ -9,6 +9,9 @@ pub const COMMON: &str = include_str!("../../../shaders/shared/common.wgsl");
 pub const INTERFACE: &str = include_str!("../../../shaders/shared/interface.wgsl");
 /// The `linearize_depth` pass (an engine's hardware depth buffer to distances).
 pub const DEPTH: &str = include_str!("../../../shaders/depth.wgsl");
+/// The `measure_features` pass (what the frame's pixels hold, checked against the stated
+/// features).
+pub const FEATURES: &str = include_str!("../../../shaders/features.wgsl");
 /// The `footprint` pass.
 pub const FOOTPRINT: &str = include_str!("../../../shaders/footprint.wgsl");
 /// The `blur_vertical` / `blur_horizontal` passes.
@@ -76,10 +79,11 @@ fn substitute(src: &str, from: &str, to: &str) -> String {
 }
 
 /// Every WGSL file by its path under `shaders/`: the passes, then the shared files.
-pub fn files() -> [(&'static str, &'static str); 13] {
+pub fn files() -> [(&'static str, &'static str); 14] {
     [
         ("composite.wgsl", COMPOSITE),
         ("depth.wgsl", DEPTH),
+        ("features.wgsl", FEATURES),
         ("footprint.wgsl", FOOTPRINT),
         ("ggx_blur.wgsl", GGX_BLUR),
         ("hole_fill.wgsl", HOLE_FILL),
@@ -149,6 +153,7 @@ pub fn all_variants() -> Vec<(String, String)> {
     let mut v = vec![("footprint".to_string(), source(FOOTPRINT, StorageFormat::Rgba32Float, false))];
     v.push(("ssrt".into(), source(SSRT, StorageFormat::Rgba32Float, false)));
     v.push(("depth".into(), source(DEPTH, StorageFormat::Rgba32Float, false)));
+    v.push(("features".into(), source(FEATURES, StorageFormat::Rgba32Float, false)));
     v.push(("hole_fill".into(), source(HOLE_FILL, StorageFormat::Rgba32Float, false)));
     v.push(("probe".into(), source(PROBE, StorageFormat::Rgba32Float, false)));
     for s in [StorageFormat::Rgba32Float, StorageFormat::Rgba16Float] {

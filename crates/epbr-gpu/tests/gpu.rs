@@ -10,6 +10,7 @@ mod common;
 use epbr_core::io::FolderSource;
 use epbr_core::metrics::psnr;
 use epbr_core::plan::Pass;
+use epbr_core::plan::SceneFeatures;
 use epbr_core::reference::composite_scene;
 use epbr_core::settings::{HoleFill, KernelShape, TransmissionLobe};
 use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
@@ -1261,35 +1262,8 @@ fn rgba16float_outputs_hold_the_image_to_f16_rounding() {
     assert!(worst <= 1.0 / 1024.0, "worst relative difference {worst:.2e}");
     // An engine that states its frame in scene units (pre-exposure 1): the highlight
     // saturates at 65504 instead of overflowing to +Inf.
-    let c = &scene.channels;
-    let rgb = |v: &[Vec3]| v.iter().map(|x| [x.x, x.y, x.z, 1.0]).collect::<Vec<_>>();
-    let material: Vec<[f32; 4]> =
-        (0..c.len()).map(|i| [c.roughness[i], c.metallic[i], c.transparency[i], 1.0]).collect();
-    let depth: Vec<[f32; 4]> = c.depth.iter().map(|d| [*d, 0.0, 0.0, 0.0]).collect();
-    let up = |label, texels: &[[f32; 4]]| epbr_gpu::context::upload(ctx, label, 24, 16, texels);
-    let textures = [
-        up("albedo", &rgb(&c.albedo)),
-        up("normal", &rgb(&c.normal)),
-        up("depth", &depth),
-        up("material", &material),
-        up("irradiance", &rgb(&c.irradiance)),
-        up("mirror", &rgb(c.mirror.as_ref().expect("mirror"))),
-        up("background", &rgb(c.background.as_ref().expect("background"))),
-    ];
-    let v: Vec<wgpu::TextureView> = textures.iter().map(|t| t.create_view(&Default::default())).collect();
-    let inputs = epbr_gpu::FrameInputs {
-        albedo: &v[0],
-        normal: &v[1],
-        depth: &v[2],
-        material: &v[3],
-        material_channels: epbr_gpu::MaterialChannels::RGBA,
-        irradiance: &v[4],
-        mirror: Some(&v[5]),
-        background: Some(&v[6]),
-        distances: None,
-        radiance: None,
-        emission: None,
-    };
+    let engine = EngineTextures::upload(ctx, &scene);
+    let inputs = engine.inputs();
     let mut stated = *prepared.frame();
     stated.pre_exposure = 1.0;
     stated.features.mirror_distance_given = false;
@@ -1639,4 +1613,125 @@ fn hdr_and_dark_frames_match_the_cpu_in_every_precision() {
         println!("| {label} | {} |", cells.join(" | "));
     }
     println!("worst {worst:.1} dB");
+}
+
+/// A scene's channels uploaded as an engine would hold them (scene units, no pre-exposure):
+/// albedo, normal, depth, material, irradiance, mirror and background.
+struct EngineTextures {
+    views: Vec<wgpu::TextureView>,
+}
+
+impl EngineTextures {
+    fn upload(ctx: &Context, scene: &Scene) -> Self {
+        let c = &scene.channels;
+        let (w, h) = (c.width as u32, c.height as u32);
+        let rgb = |v: &[Vec3]| v.iter().map(|x| [x.x, x.y, x.z, 1.0]).collect::<Vec<_>>();
+        let material: Vec<[f32; 4]> =
+            (0..c.len()).map(|i| [c.roughness[i], c.metallic[i], c.transparency[i], 1.0]).collect();
+        let depth: Vec<[f32; 4]> = c.depth.iter().map(|d| [*d, 0.0, 0.0, 0.0]).collect();
+        let up = |label, texels: &[[f32; 4]]| epbr_gpu::context::upload(ctx, label, w, h, texels);
+        let textures = [
+            up("albedo", &rgb(&c.albedo)),
+            up("normal", &rgb(&c.normal)),
+            up("depth", &depth),
+            up("material", &material),
+            up("irradiance", &rgb(&c.irradiance)),
+            up("mirror", &rgb(c.mirror.as_ref().expect("mirror"))),
+            up("background", &rgb(c.background.as_ref().expect("background"))),
+        ];
+        Self { views: textures.iter().map(|t| t.create_view(&Default::default())).collect() }
+    }
+
+    fn inputs(&self) -> epbr_gpu::FrameInputs<'_> {
+        let v = &self.views;
+        epbr_gpu::FrameInputs {
+            albedo: &v[0],
+            normal: &v[1],
+            depth: &v[2],
+            material: &v[3],
+            material_channels: epbr_gpu::MaterialChannels::RGBA,
+            irradiance: &v[4],
+            mirror: Some(&v[5]),
+            background: Some(&v[6]),
+            distances: None,
+            radiance: None,
+            emission: None,
+        }
+    }
+}
+
+/// An engine's frame stated without its glass (`transparent_pixels = 0`): the GPU's
+/// measurement (equal to the CPU twin's) is read back one frame late, the frame is reported
+/// as composited with understated features, and the next frame is planned with what the
+/// pixels held and gives the image of the exact features; `prepare` leaves no measurement
+/// pending; with the check off, the understated frame stays wrong and nothing is reported.
+#[test]
+fn understated_features_are_measured_reported_and_widened() {
+    let Some(ctx) = context() else { return };
+    let scene = epbr_core::synthetic::scene(40, 30);
+    let exact_features = SceneFeatures::of_scene(&scene);
+    assert!(exact_features.transparent_pixels > 0, "the synthetic scene has glass");
+    let engine = EngineTextures::upload(ctx, &scene);
+    let inputs = engine.inputs();
+    let frame = |features: SceneFeatures| epbr_gpu::Frame {
+        width: 40,
+        height: 30,
+        fov_y: scene.camera.fov_y,
+        max_depth: scene.channels.depth.iter().copied().fold(0.0, f32::max),
+        features: SceneFeatures { mirror_distance_given: false, background_distance_given: false, ..features },
+        camera_to_world: scene.camera.camera_to_world,
+        hardware_depth: None,
+        pre_exposure: 1.0,
+    };
+    let understated = SceneFeatures { transparent_pixels: 0, max_transparent_roughness: 0.0, ..exact_features };
+    let out = plain_texture(
+        &ctx.device,
+        "image",
+        (40, 30),
+        wgpu::TextureFormat::Rgba32Float,
+        wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
+    );
+    let out_view = out.create_view(&Default::default());
+    let outputs = epbr_gpu::FrameOutputs { image: &out_view, layers: None };
+    let run = |compositor: &mut epbr_gpu::Compositor, features: SceneFeatures| {
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        compositor.encode(&mut encoder, &frame(features), &inputs, &outputs).expect("encode");
+        ctx.queue.submit([encoder.finish()]);
+        ctx.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
+        epbr_gpu::context::download(ctx, &out).expect("download")
+    };
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    assert!(compositor.feature_check(), "on by default");
+    let right = run(&mut compositor, exact_features);
+    assert!(compositor.take_feature_warnings().is_empty());
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    compositor.prepare(&frame(understated), wgpu::TextureFormat::Rgba32Float, false).expect("prepare");
+    let first = run(&mut compositor, understated);
+    assert!(compositor.measured_features().is_none(), "read one frame late");
+    let second = run(&mut compositor, understated);
+    let measured = compositor.measured_features().expect("the first frame's measurement");
+    assert_eq!(measured, epbr_core::reference::measure_features(&scene.channels), "GPU against the CPU twin");
+    let warnings = compositor.take_feature_warnings();
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(warnings[0]
+        .fields
+        .iter()
+        .any(|(name, stated, held)| *name == "transparent_pixels" && *stated == 0.0 && *held > 0.0));
+    println!("{}", warnings[0]);
+    let diff =
+        |a: &[Vec3], b: &[Vec3]| a.iter().zip(b).map(|(x, y)| (*x - *y).abs().max_element()).fold(0.0f32, f32::max);
+    assert!(diff(&first, &right) > 1e-3, "the understated frame is wrong: {}", diff(&first, &right));
+    assert_eq!(diff(&second, &right), 0.0, "the next frame is planned with what was measured");
+    // Without the check the understated frames stay wrong, silently.
+    let mut unchecked = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    unchecked.set_feature_check(false);
+    run(&mut unchecked, understated);
+    let still = run(&mut unchecked, understated);
+    assert!(diff(&still, &right) > 1e-3);
+    assert!(unchecked.take_feature_warnings().is_empty() && unchecked.measured_features().is_none());
+    // Forgetting the measurements plans with the stated features again.
+    compositor.forget_measured_features();
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    compositor.encode(&mut encoder, &frame(understated), &inputs, &outputs).expect("encode");
+    drop(encoder);
 }

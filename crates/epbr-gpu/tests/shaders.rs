@@ -170,6 +170,7 @@ fn reference_twins_follow_the_shaders_order() {
     let pairs = [
         ("ssrt", epbr_gpu::shaders::SSRT, include_str!("../../epbr-core/src/reference/ssrt.rs")),
         ("depth", epbr_gpu::shaders::DEPTH, include_str!("../../epbr-core/src/reference/depth.rs")),
+        ("features", epbr_gpu::shaders::FEATURES, include_str!("../../epbr-core/src/reference/features.rs")),
         ("footprint", epbr_gpu::shaders::FOOTPRINT, include_str!("../../epbr-core/src/reference/footprint.rs")),
         ("ggx_blur", epbr_gpu::shaders::GGX_BLUR, include_str!("../../epbr-core/src/reference/ggx_blur.rs")),
         ("hole_fill", epbr_gpu::shaders::HOLE_FILL, include_str!("../../epbr-core/src/reference/hole_fill.rs")),

@@ -5,6 +5,7 @@
 
 pub(crate) mod composite;
 pub(crate) mod depth;
+pub(crate) mod features;
 pub(crate) mod footprint;
 pub(crate) mod ggx_blur;
 pub(crate) mod hole_fill;
@@ -29,6 +30,7 @@ pub(crate) const MAX_PASSES: u32 = 64;
 pub(crate) enum PipelineKey {
     Ssrt(ssrt::Key),
     Depth,
+    Features,
     Footprint,
     HoleFill(hole_fill::Key),
     Blur(ggx_blur::Key),
@@ -85,6 +87,7 @@ impl PipelineKey {
         match self {
             PipelineKey::Ssrt(k) => k.describe(),
             PipelineKey::Depth => depth::describe(),
+            PipelineKey::Features => features::describe(),
             PipelineKey::Footprint => footprint::describe(),
             PipelineKey::HoleFill(k) => k.describe(),
             PipelineKey::Blur(k) => k.describe(),
@@ -176,7 +179,7 @@ impl Timestamps {
 /// Builds pipelines on first use and records dispatches, keeping the list of what it
 /// dispatched (names, plan steps) and, where the device has them, timestamps.
 pub(crate) struct Recorder {
-    device: wgpu::Device,
+    pub(crate) device: wgpu::Device,
     pipelines: HashMap<PipelineKey, Built>,
     /// The frame's uniform block.
     pub params: wgpu::Buffer,
@@ -278,6 +281,19 @@ impl Recorder {
         key: PipelineKey,
         uniforms: Uniforms,
         resources: &[(&str, &wgpu::TextureView)],
+        size: Size,
+    ) -> Result<()> {
+        self.record_with_buffers(encoder, key, uniforms, resources, &[], size)
+    }
+
+    /// [`Recorder::record`] with storage buffers bound by WGSL name too.
+    pub fn record_with_buffers(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        key: PipelineKey,
+        uniforms: Uniforms,
+        resources: &[(&str, &wgpu::TextureView)],
+        buffers: &[(&str, &wgpu::Buffer)],
         Size(w, h): Size,
     ) -> Result<()> {
         if self.dispatch_limit.is_some_and(|limit| self.dispatched.len() >= limit) {
@@ -286,7 +302,8 @@ impl Recorder {
         self.pipeline(key)?;
         let built = &self.pipelines[&key];
         let entry = built.entry;
-        if let Some((name, _)) = resources.iter().find(|(n, _)| !built.bindings.declared.iter().any(|d| d == n)) {
+        let names = resources.iter().map(|(n, _)| *n).chain(buffers.iter().map(|(n, _)| *n));
+        if let Some(name) = names.into_iter().find(|n| !built.bindings.declared.iter().any(|d| d == n)) {
             return Err(GpuError::Shader(format!("{entry}: the module declares no binding `{name}`")));
         }
         let buffer = match uniforms {
@@ -298,6 +315,10 @@ impl Recorder {
             let resource = match b.kind {
                 reflect::BindingKind::Uniform { .. } => buffer.as_entire_binding(),
                 reflect::BindingKind::Sampler => wgpu::BindingResource::Sampler(&self.nearest),
+                reflect::BindingKind::StorageBuffer { .. } => match buffers.iter().find(|(n, _)| *n == b.name) {
+                    Some((_, buf)) => buf.as_entire_binding(),
+                    None => return Err(GpuError::Shader(format!("{entry}: nothing bound to `{}`", b.name))),
+                },
                 reflect::BindingKind::Texture { .. } | reflect::BindingKind::StorageTexture { .. } => {
                     match resources.iter().find(|(n, _)| *n == b.name) {
                         Some((_, v)) => wgpu::BindingResource::TextureView(v),
