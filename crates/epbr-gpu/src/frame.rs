@@ -82,8 +82,8 @@ pub struct Frame {
     /// What the frame contains: selects the passes ([`epbr_core::plan::Plan::new`]).
     /// An engine that does not count pixels states [`SceneFeatures::conservative`] and
     /// narrows it with what it knows (no glass, its materials' largest roughness, a
-    /// probe); an understated feature gives a wrong image, an overstated one only costs
-    /// passes.
+    /// probe); an overstated feature only costs passes, an understated one is measured on
+    /// the GPU and corrected a frame late ([`crate::Compositor::set_feature_check`]).
     pub features: SceneFeatures,
     /// Camera-to-world transform (column 3 = position): places the radiance probe of
     /// [`crate::Compositor::set_probe`] relative to the camera.
