@@ -1188,6 +1188,11 @@ struct PassProfile {
     empty_ms: f64,
     /// (entry point, summed ms over its dispatches, dispatches).
     passes: Vec<(String, f64, usize)>,
+    /// (entry point, bytes read and written per frame pixel, summed over its dispatches):
+    /// the compulsory-traffic model of `epbr_gpu::PassTraffic`.
+    bytes_per_pixel: Vec<(String, f64)>,
+    /// Every input read once and the image written once, bytes per pixel.
+    floor_bytes_per_pixel: f64,
 }
 
 /// On a software adapter, whose timestamps do not time passes: the balanced frame cut
@@ -1212,6 +1217,16 @@ fn pass_profiles(timer: &Timer, scenes: &[SceneData], repeats: usize) -> Result<
         let frame = epbr_gpu::context::PreparedFrame::new(ctx, &sd.scene, &base)?;
         frame.run(ctx, &mut compositor, false)?;
         let names: Vec<&'static str> = compositor.dispatched().to_vec();
+        let pixels = (sd.scene.channels.width * sd.scene.channels.height).max(1) as f64;
+        let mut bytes_per_pixel: Vec<(String, f64)> = Vec::new();
+        for t in compositor.traffic() {
+            let b = (t.bytes_read + t.bytes_written) as f64 / pixels;
+            match bytes_per_pixel.iter_mut().find(|p| p.0 == t.pass) {
+                Some(p) => p.1 += b,
+                None => bytes_per_pixel.push((t.pass.to_string(), b)),
+            }
+        }
+        let floor_bytes_per_pixel = compositor.traffic_floor() as f64 / pixels;
         let mut runs: Vec<Vec<f64>> = vec![Vec::new(); names.len() + 1];
         for _ in 0..repeats.max(1) {
             for (k, r) in runs.iter_mut().enumerate() {
@@ -1232,7 +1247,14 @@ fn pass_profiles(timer: &Timer, scenes: &[SceneData], repeats: usize) -> Result<
                 None => passes.push((name.to_string(), ms, 1)),
             }
         }
-        out.push(PassProfile { scene: sd.name.clone(), frame_ms: medians[names.len()], empty_ms: medians[0], passes });
+        out.push(PassProfile {
+            scene: sd.name.clone(),
+            frame_ms: medians[names.len()],
+            empty_ms: medians[0],
+            passes,
+            bytes_per_pixel,
+            floor_bytes_per_pixel,
+        });
     }
     Ok(out)
 }
@@ -1260,18 +1282,31 @@ fn pass_profile_section(profiles: &[PassProfile]) -> String {
             .map(|p| match p.passes.iter().find(|q| &q.0 == n) {
                 Some((_, ms, count)) => {
                     let share = 100.0 * ms / (p.frame_ms - p.empty_ms).max(1e-9);
-                    format!("{ms:.1} ({share:.0} %, {count}×)")
+                    let bytes = p.bytes_per_pixel.iter().find(|q| &q.0 == n).map_or(0.0, |q| q.1);
+                    format!("{ms:.1} ({share:.0} %, {count}×) · {bytes:.0} B/px")
                 }
                 None => "—".into(),
             })
             .collect();
         let _ = writeln!(s, "| {n} | {} |", cells.join(" | "));
     }
-    let totals: Vec<String> = profiles.iter().map(|p| format!("{:.1} (empty {:.1})", p.frame_ms, p.empty_ms)).collect();
+    let totals: Vec<String> = profiles
+        .iter()
+        .map(|p| {
+            let moved: f64 = p.bytes_per_pixel.iter().map(|q| q.1).sum();
+            format!(
+                "{:.1} (empty {:.1}) · {moved:.0} B/px, floor {:.0}, ×{:.1}",
+                p.frame_ms,
+                p.empty_ms,
+                p.floor_bytes_per_pixel,
+                moved / p.floor_bytes_per_pixel.max(1e-9)
+            )
+        })
+        .collect();
     let _ = writeln!(s, "| whole frame | {} |", totals.join(" | "));
     let _ = writeln!(
         s,
-        "\nThe frame is recorded up to its k-th dispatch (`Compositor::set_dispatch_limit`) for every k, each cut timed in interleaved rounds; a dispatch's time is the difference of consecutive cuts' medians (so it can read slightly negative), summed per entry point (× dispatches). The share is of the frame less an empty one (submission and wait)."
+        "\nThe frame is recorded up to its k-th dispatch (`Compositor::set_dispatch_limit`) for every k, each cut timed in interleaved rounds; a dispatch's time is the difference of consecutive cuts' medians (so it can read slightly negative), summed per entry point (× dispatches). The share is of the frame less an empty one (submission and wait). B/px: bytes read and written per frame pixel by the compulsory-traffic model (every bound texture read once per invocation, every storage texture written once; `epbr_gpu::PassTraffic`), summed over the entry point's dispatches; the floor reads every input once and writes the image once, and × is the frame's traffic over it."
     );
     s
 }

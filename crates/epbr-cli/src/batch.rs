@@ -31,10 +31,11 @@ impl Stages {
     }
 }
 
-/// `--log FILE.jsonl`: one JSON object per item, appended (a rerun adds its lines).
-pub struct Log {
+/// `--log FILE.jsonl` and `--stats FILE.json`: one JSON object per item on its own line,
+/// appended (a rerun adds its lines; one frame gives a file that is one JSON object).
+pub struct JsonLines {
     file: std::fs::File,
-    shard: Option<String>,
+    flag: &'static str,
 }
 
 /// One line of the log.
@@ -51,50 +52,91 @@ struct Record<'a> {
     shard: Option<&'a str>,
 }
 
-impl Log {
-    /// Refuse a `path` that is an input or an output of the run (before any work).
-    pub fn check(path: &Path, inputs: &[PathBuf], outputs: &[PathBuf]) -> Result<()> {
+impl JsonLines {
+    /// Refuse a `path` given to `flag` that is an input or an output of the run (before any
+    /// work).
+    pub fn check(flag: &str, path: &Path, inputs: &[PathBuf], outputs: &[PathBuf]) -> Result<()> {
         let key = crate::output::normalized(path);
         if inputs.contains(&key) || outputs.iter().any(|o| crate::output::normalized(o) == key) {
-            crate::usage::usage_bail!("--log {}: is an input or output of this run", path.display());
+            crate::usage::usage_bail!("{flag} {}: is an input or output of this run", path.display());
         }
         Ok(())
     }
 
-    /// Open `path` for appending (after [`Log::check`]); its folder must exist.
-    pub fn open(path: &Path, shard: Option<String>) -> Result<Self> {
+    /// Open `path` for appending (after [`JsonLines::check`]); its folder must exist.
+    pub fn open(flag: &'static str, path: &Path) -> Result<Self> {
         let file = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
             .open(path)
-            .with_context(|| format!("--log {}: cannot open for appending", path.display()))?;
-        Ok(Self { file, shard })
+            .with_context(|| format!("{flag} {}: cannot open for appending", path.display()))?;
+        Ok(Self { file, flag })
     }
 
-    fn record(
-        &mut self,
-        item: &Item,
-        status: &'static str,
-        error: Option<String>,
-        ms: Stages,
-        c: Option<&Numbers>,
-    ) -> Result<()> {
-        let r = Record {
-            input: item.input.display().to_string(),
-            output: item.out.display().to_string(),
-            status,
-            error,
-            ms,
-            precision: c.and_then(|c| c.precision).map(|p| format!("{p:?}")),
-            pre_exposure: c.and_then(|c| c.pre_exposure),
-            shard: self.shard.as_deref(),
-        };
-        let mut line = serde_json::to_string(&r)?;
+    fn append(&mut self, value: &impl serde::Serialize) -> Result<()> {
+        let mut line = serde_json::to_string(value)?;
         line.push('\n');
         // One write per line: lines of concurrent shards sharing a file do not interleave.
-        self.file.write_all(line.as_bytes()).context("--log: cannot write")?;
-        Ok(())
+        self.file.write_all(line.as_bytes()).with_context(|| format!("{}: cannot write", self.flag))
     }
+}
+
+/// `--stats`: what one composited frame cost.
+#[derive(serde::Serialize)]
+pub struct FrameStats {
+    /// The engine: the GPU adapter, or the CPU reference.
+    pub adapter: String,
+    /// Frame size in pixels.
+    pub width: usize,
+    /// Frame height in pixels.
+    pub height: usize,
+    /// The frame's time: GPU timestamps summed where the adapter times passes, else the
+    /// wall clock from encoding to the GPU going idle (CPU: the composite's wall clock).
+    pub frame_ms: f64,
+    /// Which clock `frame_ms` is: `gpu timestamps` or `wall clock`.
+    pub frame_ms_from: &'static str,
+    /// GPU memory the frame held: the compositor's intermediates and the uploaded scene
+    /// with its outputs (`null` on the CPU).
+    pub gpu_bytes_peak: Option<u64>,
+    /// The GPU's intermediate precision for the frame (`null` on the CPU).
+    pub precision: Option<String>,
+    /// Composited with f32 layers because the frame is wider than f16 layers hold.
+    pub f32_fallback: bool,
+    /// The GPU's pre-exposure (`null` on the CPU).
+    pub pre_exposure: Option<f32>,
+    /// The frame's radiance range (`null` on the CPU).
+    pub radiance_range: Option<epbr_core::exposure::RadianceRange>,
+    /// Per dispatch: name, GPU ms (`null` where the adapter does not time passes),
+    /// invocations, and the compulsory traffic (each bound texture read once per
+    /// invocation, each storage texture written once).
+    pub passes: Vec<PassStats>,
+    /// The passes' traffic, summed (bytes).
+    pub bytes_moved: u64,
+    /// Every input read once and every output written once (bytes).
+    pub floor_bytes: u64,
+}
+
+/// One dispatch in `--stats`.
+#[derive(serde::Serialize)]
+pub struct PassStats {
+    /// Entry point.
+    pub name: &'static str,
+    /// GPU milliseconds (`null` where the adapter does not time passes).
+    pub ms: Option<f64>,
+    /// Invocations.
+    pub invocations: u64,
+    /// Bytes read.
+    pub bytes_read: u64,
+    /// Bytes written.
+    pub bytes_written: u64,
+}
+
+#[derive(serde::Serialize)]
+struct StatsLine<'a> {
+    input: String,
+    output: String,
+    #[serde(flatten)]
+    stats: &'a FrameStats,
 }
 
 /// What a run did.
@@ -133,12 +175,6 @@ impl Summary {
             share(s.write)
         )
     }
-}
-
-/// The GPU's numbers of one frame, for the log.
-struct Numbers {
-    precision: Option<epbr_gpu::Precision>,
-    pre_exposure: Option<f32>,
 }
 
 /// An item after the decode stage.
@@ -185,10 +221,13 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// The writer stage: commits outputs, reports failures, keeps the log and the tally.
+/// The writer stage: commits outputs, reports failures, keeps the log, the stats and the
+/// tally.
 struct Writer<'a> {
     args: &'a CompositeArgs,
-    log: Option<Log>,
+    log: Option<JsonLines>,
+    stats: Option<JsonLines>,
+    shard: Option<String>,
     bar: Option<indicatif::ProgressBar>,
     single: bool,
     summary: Summary,
@@ -196,27 +235,29 @@ struct Writer<'a> {
 
 impl Writer<'_> {
     fn take(&mut self, item: &Item, outcome: Outcome) -> Result<()> {
-        let (status, error, stages, numbers) = match outcome {
+        let (status, error, stages, frame) = match outcome {
             Outcome::Skip => {
                 self.summary.skipped += 1;
                 ("skipped", None, Stages::default(), None)
             }
-            Outcome::Failed(e, stages) => self.fail(e, stages),
+            Outcome::Failed(e, stages) => {
+                let (status, error) = self.fail(e);
+                (status, error, stages, None)
+            }
             Outcome::Ready(ready, mut stages) => {
                 let (loaded, c) = *ready;
                 let t = Instant::now();
                 let written = crate::run::write_outputs(&item.out, &item.layers, &loaded, &c.layers, self.args);
                 stages.write = ms(t);
-                let numbers = Numbers { precision: c.precision, pre_exposure: c.pre_exposure };
                 match written {
                     Ok(()) => {
                         self.summary.done += 1;
                         self.summary.stages.add(stages);
-                        ("done", None, stages, Some(numbers))
+                        ("done", None, stages, Some(c.stats))
                     }
                     Err(e) => {
-                        let (status, error, stages, _) = self.fail(e, stages);
-                        (status, error, stages, Some(numbers))
+                        let (status, error) = self.fail(e);
+                        (status, error, stages, Some(c.stats))
                     }
                 }
             }
@@ -224,13 +265,26 @@ impl Writer<'_> {
         if let Some(b) = &self.bar {
             b.inc(1);
         }
+        let (input, output) = (item.input.display().to_string(), item.out.display().to_string());
+        if let (Some(stats), Some(f), "done") = (&mut self.stats, &frame, status) {
+            stats.append(&StatsLine { input: input.clone(), output: output.clone(), stats: f })?;
+        }
         match &mut self.log {
-            Some(log) => log.record(item, status, error, stages, numbers.as_ref()),
+            Some(log) => log.append(&Record {
+                input,
+                output,
+                status,
+                error,
+                ms: stages,
+                precision: frame.as_ref().and_then(|f| f.precision.clone()),
+                pre_exposure: frame.as_ref().and_then(|f| f.pre_exposure),
+                shard: self.shard.as_deref(),
+            }),
             None => Ok(()),
         }
     }
 
-    fn fail(&mut self, e: anyhow::Error, stages: Stages) -> (&'static str, Option<String>, Stages, Option<Numbers>) {
+    fn fail(&mut self, e: anyhow::Error) -> (&'static str, Option<String>) {
         let msg = format!("{e:#}");
         if !self.single {
             match &self.bar {
@@ -239,8 +293,18 @@ impl Writer<'_> {
             }
         }
         self.summary.failed.push(e);
-        ("failed", Some(msg), stages, None)
+        ("failed", Some(msg))
     }
+}
+
+/// What the writer appends to.
+pub struct Files {
+    /// `--log`.
+    pub log: Option<JsonLines>,
+    /// `--stats`.
+    pub stats: Option<JsonLines>,
+    /// The shard, for the log.
+    pub shard: Option<String>,
 }
 
 /// Composite every item; `single`: OUT is one image (no progress bar, the caller reports
@@ -250,7 +314,7 @@ pub fn run(
     args: &CompositeArgs,
     engine: &mut Engine,
     edits: &[Edit],
-    log: Option<Log>,
+    files: Files,
     single: bool,
 ) -> Result<Summary> {
     let bar = (!single && std::io::stderr().is_terminal()).then(|| {
@@ -271,7 +335,7 @@ pub fn run(
         stages: Stages::default(),
         prefetch: args.prefetch,
     };
-    let mut writer = Writer { args, log, bar, single, summary };
+    let mut writer = Writer { args, log: files.log, stats: files.stats, shard: files.shard, bar, single, summary };
     let start = Instant::now();
     if args.prefetch == 0 {
         for item in items {

@@ -56,12 +56,28 @@ impl Engine {
     /// wider than the compositor's f16 layers hold is composited with f32 layers, and that
     /// is said once on stderr (naming `input`).
     pub fn composite(&mut self, scene: &epbr_core::Scene, input: &Path, layers: bool) -> Result<Composited> {
+        let (width, height) = (scene.channels.width, scene.channels.height);
         match self {
-            Engine::Cpu(settings) => Ok(Composited {
-                layers: epbr_core::reference::composite_scene(scene, settings)?.layers,
-                precision: None,
-                pre_exposure: None,
-            }),
+            Engine::Cpu(settings) => {
+                let t = std::time::Instant::now();
+                let layers = epbr_core::reference::composite_scene(scene, settings)?.layers;
+                let stats = crate::batch::FrameStats {
+                    adapter: "CPU reference".into(),
+                    width,
+                    height,
+                    frame_ms: t.elapsed().as_secs_f64() * 1e3,
+                    frame_ms_from: "wall clock",
+                    gpu_bytes_peak: None,
+                    precision: None,
+                    f32_fallback: false,
+                    pre_exposure: None,
+                    radiance_range: None,
+                    passes: Vec::new(),
+                    bytes_moved: 0,
+                    floor_bytes: 0,
+                };
+                Ok(Composited { layers, stats })
+            }
             Engine::Gpu(b) => {
                 let (ctx, compositor) = &mut **b;
                 let out = if layers {
@@ -69,7 +85,8 @@ impl Engine {
                 } else {
                     epbr_gpu::context::composite_image_with(ctx, compositor, scene)?
                 };
-                if out.precision != compositor.precision() {
+                let fallback = out.precision != compositor.precision();
+                if fallback {
                     eprintln!(
                         "{}: {}; this frame used {:?} instead of {:?}",
                         input.display(),
@@ -78,11 +95,36 @@ impl Engine {
                         compositor.precision()
                     );
                 }
-                Ok(Composited {
-                    layers: out.layers,
-                    precision: Some(out.precision),
+                // Timestamps time passes on hardware adapters only.
+                let timed = !ctx.software && !out.timings.is_empty();
+                let passes: Vec<crate::batch::PassStats> = out
+                    .traffic
+                    .iter()
+                    .enumerate()
+                    .map(|(k, t)| crate::batch::PassStats {
+                        name: t.pass,
+                        ms: out.timings.get(k).filter(|_| timed).map(|p| p.ms),
+                        invocations: t.invocations,
+                        bytes_read: t.bytes_read,
+                        bytes_written: t.bytes_written,
+                    })
+                    .collect();
+                let stats = crate::batch::FrameStats {
+                    adapter: ctx.adapter.clone(),
+                    width,
+                    height,
+                    frame_ms: if timed { out.timings.iter().map(|p| p.ms).sum() } else { out.wall_ms },
+                    frame_ms_from: if timed { "gpu timestamps" } else { "wall clock" },
+                    gpu_bytes_peak: Some(out.gpu_bytes),
+                    precision: Some(format!("{:?}", out.precision)),
+                    f32_fallback: fallback,
                     pre_exposure: Some(out.pre_exposure),
-                })
+                    radiance_range: Some(out.range),
+                    bytes_moved: passes.iter().map(|p| p.bytes_read + p.bytes_written).sum(),
+                    floor_bytes: out.traffic_floor,
+                    passes,
+                };
+                Ok(Composited { layers: out.layers, stats })
             }
         }
     }
@@ -100,10 +142,8 @@ impl Engine {
 pub struct Composited {
     /// Image and layers, in the scene's units.
     pub layers: Layers,
-    /// The GPU's intermediate precision for this frame (`None` on the CPU).
-    pub precision: Option<epbr_gpu::Precision>,
-    /// The GPU's pre-exposure for this frame (`None` on the CPU).
-    pub pre_exposure: Option<f32>,
+    /// What it cost (`--stats`; the log takes its precision and pre-exposure).
+    pub stats: crate::batch::FrameStats,
 }
 
 /// Output format when OUT is a folder.
@@ -186,6 +226,12 @@ pub struct CompositeArgs {
     /// failed), error, milliseconds per stage, the GPU's precision and pre-exposure.
     #[arg(long, value_name = "FILE.jsonl")]
     pub log: Option<PathBuf>,
+    /// Append one JSON object per composited frame to FILE (one line each): adapter, size,
+    /// frame_ms, gpu_bytes_peak, precision, pre-exposure, radiance range, and per pass
+    /// name, ms, invocations, bytes read and written (the compulsory-traffic model), with
+    /// the frame's traffic floor.
+    #[arg(long, value_name = "FILE.json")]
+    pub stats: Option<PathBuf>,
     /// Frames decoded ahead on a worker thread while the device composites, with a writer
     /// thread encoding the results (0: decode, composite and write one after another).
     /// Each costs one decoded frame's memory.
@@ -716,17 +762,24 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
     let all_inputs: Vec<PathBuf> = items.iter().map(|i| i.input.clone()).collect();
     let mut inputs = output::input_files(&all_inputs, args.load.camera.as_deref());
     inputs.extend(args.manifest.iter().map(|m| output::normalized(m)));
-    if let Some(path) = &args.log {
-        crate::batch::Log::check(path, &inputs, &outputs)?;
+    use crate::batch::JsonLines;
+    for (flag, path) in [("--log", &args.log), ("--stats", &args.stats)] {
+        if let Some(path) = path {
+            JsonLines::check(flag, path, &inputs, &outputs)?;
+        }
+    }
+    if args.log.is_some() && args.log == args.stats {
+        usage_bail!("--log and --stats name one file; give each its own");
     }
     output::check_all(&outputs, &folders, &inputs, args.force)?;
-    let log = match &args.log {
-        Some(path) => Some(crate::batch::Log::open(path, shard_said.clone())?),
-        None => None,
+    let files = crate::batch::Files {
+        log: args.log.as_deref().map(|p| JsonLines::open("--log", p)).transpose()?,
+        stats: args.stats.as_deref().map(|p| JsonLines::open("--stats", p)).transpose()?,
+        shard: shard_said.clone(),
     };
     output::remove_staging_on_signals();
     let mut engine = Engine::open(args.backend, settings, precision)?;
-    let summary = crate::batch::run(&items, &args, &mut engine, &edits, log, !to_folder)?;
+    let summary = crate::batch::run(&items, &args, &mut engine, &edits, files, !to_folder)?;
     if !to_folder {
         match summary.failed.into_iter().next() {
             Some(e) => return Err(e),

@@ -827,3 +827,49 @@ fn manifest_layers_follow_the_output_paths() {
     }
     assert!(out.join("sub/x.exr").is_file() && out.join("f01.exr").is_file());
 }
+
+/// `--stats`: one JSON object per composited frame (a file of one line for one input),
+/// with the fields engines and researchers read.
+#[test]
+fn stats_describe_each_frame() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene = scene_folder(tmp.path());
+    let stats = tmp.path().join("stats.json");
+    let out = epbr()
+        .args(["composite", scene.to_str().expect("utf8"), "-o", tmp.path().join("one.exr").to_str().expect("utf8")])
+        .args(["--stats", stats.to_str().expect("utf8"), "--backend", "gpu"])
+        .output()
+        .expect("run");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).expect("stats")).expect("one object");
+    assert_eq!((j["width"].as_u64(), j["height"].as_u64()), (Some(16), Some(12)));
+    assert!(j["frame_ms"].as_f64().is_some_and(|v| v > 0.0), "{j}");
+    assert!(j["gpu_bytes_peak"].as_u64().is_some_and(|v| v > 16 * 12 * 16), "{j}");
+    assert!(j["adapter"].as_str().is_some_and(|a| !a.is_empty()));
+    let passes = j["passes"].as_array().expect("passes");
+    assert!(passes.iter().any(|p| p["name"] == "composite"), "{j}");
+    for p in passes {
+        assert!(p["bytes_read"].as_u64().is_some() && p["bytes_written"].as_u64().is_some(), "{p}");
+    }
+    let moved: u64 =
+        passes.iter().map(|p| p["bytes_read"].as_u64().unwrap_or(0) + p["bytes_written"].as_u64().unwrap_or(0)).sum();
+    assert_eq!(j["bytes_moved"].as_u64(), Some(moved));
+    assert!(j["floor_bytes"].as_u64().is_some_and(|f| f > 0 && f <= moved), "{j}");
+    // A batch appends one line per frame.
+    let manifest = manifest_of(tmp.path(), 3);
+    let lines = tmp.path().join("batch.json");
+    let out = epbr()
+        .args([
+            "composite",
+            "--manifest",
+            manifest.to_str().expect("utf8"),
+            "-o",
+            tmp.path().join("b").to_str().expect("utf8"),
+        ])
+        .args(["--stats", lines.to_str().expect("utf8")])
+        .output()
+        .expect("run");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(log_lines(&lines).len(), 3);
+}

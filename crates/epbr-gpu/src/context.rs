@@ -298,6 +298,15 @@ pub struct GpuOutput {
     /// The precision the frame was composited with: the compositor's, or
     /// [`Precision::F32`] where its f16 layers could not hold the frame.
     pub precision: Precision,
+    /// Milliseconds from encoding the frame to the GPU going idle (wall clock).
+    pub wall_ms: f64,
+    /// What each dispatch moved ([`crate::PassTraffic`]), in dispatch order.
+    pub traffic: Vec<crate::PassTraffic>,
+    /// The frame's traffic floor in bytes ([`Compositor::traffic_floor`]).
+    pub traffic_floor: u64,
+    /// GPU memory the frame held: the compositor's ([`Compositor::allocated_bytes`]) and
+    /// the uploaded scene's with its outputs ([`PreparedFrame::allocated_bytes`]).
+    pub gpu_bytes: u64,
     /// Passes dispatched, in order.
     pub dispatched: Vec<&'static str>,
     /// GPU time per pass (empty without timestamp queries).
@@ -414,6 +423,16 @@ impl PreparedFrame {
     /// The frame description.
     pub fn frame(&self) -> &Frame {
         &self.gpu.frame
+    }
+
+    /// GPU memory of the uploaded scene, its probe and its four outputs, in bytes.
+    pub fn allocated_bytes(&self) -> u64 {
+        let bytes =
+            |t: &wgpu::Texture| u64::from(t.width()) * u64::from(t.height()) * crate::passes::texel_bytes(t.format());
+        let probe = self.gpu.probe.as_ref().map_or(0, |p| bytes(&p.radiance) + p.distance.as_ref().map_or(0, bytes));
+        self.gpu.textures.iter().map(|(_, t)| bytes(t)).sum::<u64>()
+            + probe
+            + self.outputs.iter().map(bytes).sum::<u64>()
     }
 
     /// The range of the scene's radiance inputs.
@@ -592,7 +611,7 @@ pub fn composite_image_with(ctx: &Context, compositor: &mut Compositor, scene: &
 
 fn composite_outputs(ctx: &Context, compositor: &mut Compositor, scene: &Scene, layers: bool) -> Result<GpuOutput> {
     let prepared = PreparedFrame::new(ctx, scene, compositor.settings())?;
-    let (_, timings) = prepared.run(ctx, compositor, layers)?;
+    let (wall_ms, timings) = prepared.run(ctx, compositor, layers)?;
     let layers = if layers {
         prepared.layers(ctx)?
     } else {
@@ -605,6 +624,10 @@ fn composite_outputs(ctx: &Context, compositor: &mut Compositor, scene: &Scene, 
         precision: prepared.precision(compositor.precision()),
         dispatched: compositor.dispatched().to_vec(),
         timings,
+        wall_ms,
+        traffic: compositor.traffic().to_vec(),
+        traffic_floor: compositor.traffic_floor(),
+        gpu_bytes: compositor.allocated_bytes() + prepared.allocated_bytes(),
     })
 }
 

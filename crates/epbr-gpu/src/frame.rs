@@ -207,6 +207,23 @@ pub struct FrameOutputs<'a> {
     pub layers: Option<[&'a wgpu::TextureView; 3]>,
 }
 
+/// What one dispatch of the last frame moves, by the compulsory-traffic model: every
+/// texture it binds read once per invocation (its format's bytes per texel), every storage
+/// texture written once, storage buffers read and written whole; uniforms are not counted.
+/// Caches make real traffic lower for the blurs' repeated taps and higher where they miss:
+/// a roofline figure, derived from the plan and the formats, not a measurement.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct PassTraffic {
+    /// The entry point.
+    pub pass: &'static str,
+    /// Invocations (the dispatch's width × height).
+    pub invocations: u64,
+    /// Bytes read.
+    pub bytes_read: u64,
+    /// Bytes written.
+    pub bytes_written: u64,
+}
+
 /// GPU time of one pass of the last frame. On software adapters (lavapipe) timestamps do
 /// not time passes: their sum is far below the frame's wall time.
 #[derive(Clone, Debug, serde::Serialize)]

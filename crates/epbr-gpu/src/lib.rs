@@ -35,7 +35,8 @@ pub use epbr_core::plan::{MeasuredFeatures, SceneFeatures};
 pub use epbr_core::settings::{Preset, Settings};
 pub use error::{GpuError, Result};
 pub use frame::{
-    FeatureWarning, Frame, FrameInputs, FrameOutputs, HardwareDepth, MaterialChannels, PassTiming, Precision,
+    FeatureWarning, Frame, FrameInputs, FrameOutputs, HardwareDepth, MaterialChannels, PassTiming, PassTraffic,
+    Precision,
 };
 /// The glam `Frame` and `ProbeInput` take (`Mat4`, `Mat3`, `Vec3`): name them through this
 /// re-export to stay on the same version.

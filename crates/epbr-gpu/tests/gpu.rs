@@ -1735,3 +1735,36 @@ fn understated_features_are_measured_reported_and_widened() {
     compositor.encode(&mut encoder, &frame(understated), &inputs, &outputs).expect("encode");
     drop(encoder);
 }
+
+/// The traffic model: one entry per dispatch, in dispatch order, invocations the dispatch
+/// size; the composite of an image-only frame writes one Rgba32Float texel per pixel and
+/// reads its bound textures once; the floor is every input and output once.
+#[test]
+fn traffic_follows_the_dispatches_and_the_formats() {
+    let Some(ctx) = context() else { return };
+    let scene = epbr_core::synthetic::scene(32, 24);
+    let out = epbr_gpu::context::composite_image_with(
+        ctx,
+        &mut epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor"),
+        &scene,
+    )
+    .expect("gpu");
+    let names: Vec<&str> = out.traffic.iter().map(|t| t.pass).collect();
+    assert_eq!(names, out.dispatched);
+    let px = 32 * 24;
+    let composite = out.traffic.iter().find(|t| t.pass == "composite").expect("composite");
+    assert_eq!((composite.invocations, composite.bytes_written), (px, px * 16));
+    // Rgba32Float inputs (albedo, normal, depth, material, irradiance and the optional
+    // images the scene has) and the image.
+    let c = &scene.channels;
+    let optional = [
+        c.mirror.is_some(),
+        c.background.is_some(),
+        c.radiance.is_some(),
+        c.emission.is_some(),
+        c.mirror_distance.is_some() || c.background_distance.is_some(),
+    ];
+    let uploaded = 5 + optional.iter().filter(|b| **b).count() as u64;
+    assert_eq!(out.traffic_floor, px * 16 * (uploaded + 1), "{uploaded} inputs");
+    assert!(out.traffic.iter().all(|t| t.bytes_read > 0 && t.bytes_written > 0), "{:?}", out.traffic);
+}

@@ -98,6 +98,12 @@ impl PipelineKey {
     }
 }
 
+/// Bytes per texel of `format` (a depth format's depth aspect).
+pub(crate) fn texel_bytes(format: wgpu::TextureFormat) -> u64 {
+    let size = format.block_copy_size(None).or_else(|| format.block_copy_size(Some(wgpu::TextureAspect::DepthOnly)));
+    u64::from(size.unwrap_or(4))
+}
+
 /// A WGSL boolean override value.
 pub(crate) fn flag(v: bool) -> f64 {
     f64::from(u8::from(v))
@@ -193,6 +199,8 @@ pub(crate) struct Recorder {
     pub dispatched: Vec<&'static str>,
     /// Their plan steps.
     pub dispatched_passes: Vec<Option<Pass>>,
+    /// What each moved (the compulsory-traffic model of [`crate::PassTraffic`]).
+    pub traffic: Vec<crate::PassTraffic>,
     /// Record only this many dispatches a frame (`Compositor::set_dispatch_limit`).
     pub dispatch_limit: Option<usize>,
 }
@@ -220,6 +228,7 @@ impl Recorder {
             timestamps: Timestamps::new(device, queue),
             dispatched: Vec::new(),
             dispatched_passes: Vec::new(),
+            traffic: Vec::new(),
             dispatch_limit: None,
         }
     }
@@ -233,6 +242,7 @@ impl Recorder {
     pub fn clear(&mut self) {
         self.dispatched.clear();
         self.dispatched_passes.clear();
+        self.traffic.clear();
     }
 
     /// The pipeline of `key`, built on first use (the only time the key is described)
@@ -311,6 +321,31 @@ impl Recorder {
             Uniforms::Probe => &self.probe_params,
         };
         let mut entries = Vec::with_capacity(built.bindings.used.len());
+        let invocations = u64::from(w) * u64::from(h);
+        let (mut bytes_read, mut bytes_written) = (0u64, 0u64);
+        for b in &built.bindings.used {
+            match b.kind {
+                reflect::BindingKind::Texture { .. } | reflect::BindingKind::StorageTexture { .. } => {
+                    if let Some((_, v)) = resources.iter().find(|(n, _)| *n == b.name) {
+                        let bytes = invocations * texel_bytes(v.texture().format());
+                        if matches!(b.kind, reflect::BindingKind::StorageTexture { .. }) {
+                            bytes_written += bytes;
+                        } else {
+                            bytes_read += bytes;
+                        }
+                    }
+                }
+                reflect::BindingKind::StorageBuffer { read_only } => {
+                    if let Some((_, buf)) = buffers.iter().find(|(n, _)| *n == b.name) {
+                        bytes_read += buf.size();
+                        if !read_only {
+                            bytes_written += buf.size();
+                        }
+                    }
+                }
+                reflect::BindingKind::Uniform { .. } | reflect::BindingKind::Sampler => {}
+            }
+        }
         for b in &built.bindings.used {
             let resource = match b.kind {
                 reflect::BindingKind::Uniform { .. } => buffer.as_entire_binding(),
@@ -348,6 +383,7 @@ impl Recorder {
         drop(pass);
         self.dispatched.push(entry);
         self.dispatched_passes.push(built.pass);
+        self.traffic.push(crate::PassTraffic { pass: entry, invocations, bytes_read, bytes_written });
         Ok(())
     }
 }
