@@ -385,8 +385,11 @@ pub struct PreparedFrame {
     gpu: GpuScene,
     views: Vec<Option<wgpu::TextureView>>,
     material_channels: crate::MaterialChannels,
-    outputs: Vec<wgpu::Texture>,
-    output_views: Vec<wgpu::TextureView>,
+    /// The image output.
+    image: (wgpu::Texture, wgpu::TextureView),
+    /// The diffuse, specular and transmission outputs, made by the first run that writes
+    /// the layers.
+    layer_outputs: std::sync::OnceLock<[(wgpu::Texture, wgpu::TextureView); 3]>,
 }
 
 const INPUTS: [&str; 10] = [
@@ -404,7 +407,8 @@ const INPUTS: [&str; 10] = [
 
 impl PreparedFrame {
     /// Upload `scene` (pre-exposed for `settings.environment`: see [`GpuScene::upload`])
-    /// and create image and layer outputs.
+    /// and create the image output (the layer outputs are made by the first run that
+    /// writes them).
     pub fn new(ctx: &Context, scene: &Scene, settings: &Settings) -> Result<Self> {
         let gpu = GpuScene::upload(ctx, scene, settings)?;
         let prepared = Self::with_outputs(ctx, gpu);
@@ -412,12 +416,27 @@ impl PreparedFrame {
     }
 
     fn with_outputs(ctx: &Context, gpu: GpuScene) -> Self {
-        let (w, h) = (gpu.frame.width.max(1), gpu.frame.height.max(1));
         let views = INPUTS.iter().map(|n| gpu.view(n)).collect();
-        let outputs: Vec<wgpu::Texture> =
-            ["image", "diffuse", "specular", "transmission"].iter().map(|l| output_texture(ctx, l, w, h)).collect();
-        let output_views = outputs.iter().map(|t| t.create_view(&Default::default())).collect();
-        Self { gpu, views, material_channels: crate::MaterialChannels::RGBA, outputs, output_views }
+        let image = Self::output_texture(ctx, &gpu.frame, "image");
+        Self {
+            gpu,
+            views,
+            material_channels: crate::MaterialChannels::RGBA,
+            image,
+            layer_outputs: std::sync::OnceLock::new(),
+        }
+    }
+
+    fn output_texture(ctx: &Context, frame: &Frame, label: &str) -> (wgpu::Texture, wgpu::TextureView) {
+        let t = output_texture(ctx, label, frame.width.max(1), frame.height.max(1));
+        let v = t.create_view(&Default::default());
+        (t, v)
+    }
+
+    fn layer_outputs(&self, ctx: &Context) -> &[(wgpu::Texture, wgpu::TextureView); 3] {
+        self.layer_outputs.get_or_init(|| {
+            ["diffuse", "specular", "transmission"].map(|l| Self::output_texture(ctx, &self.gpu.frame, l))
+        })
     }
 
     /// The frame description.
@@ -425,14 +444,16 @@ impl PreparedFrame {
         &self.gpu.frame
     }
 
-    /// GPU memory of the uploaded scene, its probe and its four outputs, in bytes.
+    /// GPU memory of the uploaded scene, its probe and its outputs (the layers' once a run
+    /// wrote them), in bytes.
     pub fn allocated_bytes(&self) -> u64 {
         let bytes =
             |t: &wgpu::Texture| u64::from(t.width()) * u64::from(t.height()) * crate::passes::texel_bytes(t.format());
         let probe = self.gpu.probe.as_ref().map_or(0, |p| bytes(&p.radiance) + p.distance.as_ref().map_or(0, bytes));
         self.gpu.textures.iter().map(|(_, t)| bytes(t)).sum::<u64>()
             + probe
-            + self.outputs.iter().map(bytes).sum::<u64>()
+            + bytes(&self.image.0)
+            + self.layer_outputs.get().map_or(0, |l| l.iter().map(|(t, _)| bytes(t)).sum::<u64>())
     }
 
     /// The range of the scene's radiance inputs.
@@ -504,8 +525,11 @@ impl PreparedFrame {
         }
         // The probe is installed (once) outside the timed frame.
         self.install_probe_if_read(ctx, compositor)?;
-        let ov = &self.output_views;
-        let outputs = FrameOutputs { image: &ov[0], layers: layers.then(|| [&ov[1], &ov[2], &ov[3]]) };
+        let layer_views = layers.then(|| {
+            let l = self.layer_outputs(ctx);
+            [&l[0].1, &l[1].1, &l[2].1]
+        });
+        let outputs = FrameOutputs { image: &self.image.1, layers: layer_views };
         let start = std::time::Instant::now();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         self.encode_unchecked(ctx, &mut encoder, compositor, &outputs)?;
@@ -571,27 +595,28 @@ impl PreparedFrame {
     }
 
     /// Download the image and layers of the last run, in the scene's units (the
-    /// pre-exposure undone: exact, a power of two).
+    /// pre-exposure undone: exact, a power of two); layers no run wrote read as zeros.
     pub fn layers(&self, ctx: &Context) -> Result<Layers> {
+        let l = self.layer_outputs(ctx);
         Ok(Layers {
-            image: self.output(ctx, 0)?,
-            diffuse: self.output(ctx, 1)?,
-            specular: self.output(ctx, 2)?,
-            transmission: self.output(ctx, 3)?,
+            image: self.output(ctx, &self.image.0)?,
+            diffuse: self.output(ctx, &l[0].0)?,
+            specular: self.output(ctx, &l[1].0)?,
+            transmission: self.output(ctx, &l[2].0)?,
         })
     }
 
     /// Download the image of the last run, in the scene's units.
     pub fn image(&self, ctx: &Context) -> Result<Vec<Vec3>> {
-        self.output(ctx, 0)
+        self.output(ctx, &self.image.0)
     }
 
-    fn output(&self, ctx: &Context, k: usize) -> Result<Vec<Vec3>> {
+    fn output(&self, ctx: &Context, texture: &wgpu::Texture) -> Result<Vec<Vec3>> {
         if self.gpu.frame.width == 0 || self.gpu.frame.height == 0 {
             return Ok(Vec::new());
         }
         let unexposed = 1.0 / self.gpu.frame.pre_exposure;
-        let mut px = download(ctx, &self.outputs[k])?;
+        let mut px = download(ctx, texture)?;
         px.iter_mut().for_each(|p| *p *= unexposed);
         Ok(px)
     }

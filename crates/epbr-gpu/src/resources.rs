@@ -87,6 +87,13 @@ pub(crate) struct Needs {
     pub tail: bool,
     pub background_tail: bool,
     pub linear_depth: bool,
+    /// The diffuse estimate SSRT traces (`estimate_radiance`).
+    pub diffuse: bool,
+    /// The kernels and the blur's temporary (any blur), the blurred mirror, the blurred
+    /// background's buffers.
+    pub blur: bool,
+    pub mirror_blur: bool,
+    pub background_blur: bool,
 }
 
 impl Needs {
@@ -102,6 +109,10 @@ impl Needs {
             tail: plan.runs(Pass::TailPull) || plan.runs(Pass::TailPullBackground),
             background_tail: plan.runs(Pass::BlurBackgroundTail),
             linear_depth: plan.runs(Pass::LinearizeDepth),
+            diffuse: plan.runs(Pass::EstimateRadiance),
+            blur: plan.runs(Pass::Footprint),
+            mirror_blur: plan.blur_mirror,
+            background_blur: plan.background_blurs > 0,
         }
     }
 }
@@ -114,14 +125,19 @@ pub(crate) struct FrameTextures {
     pub width: u32,
     pub height: u32,
     pub precision: Precision,
-    traced: wgpu::Texture,
-    diffuse: wgpu::Texture,
-    ellipse_mirror: wgpu::Texture,
-    ellipse_background: wgpu::Texture,
-    temp: wgpu::Texture,
-    mirror_blurred: wgpu::Texture,
-    background_a: wgpu::Texture,
-    background_b: wgpu::Texture,
+    /// The trace's radiance and hit distance (traced frames).
+    traced: Option<wgpu::Texture>,
+    /// The diffuse estimate SSRT traces (frames without a radiance image).
+    diffuse: Option<wgpu::Texture>,
+    /// The kernels of the mirror and background layers (frames that blur).
+    ellipse_mirror: Option<wgpu::Texture>,
+    ellipse_background: Option<wgpu::Texture>,
+    /// What a frame without background blurs writes its unused background kernels to.
+    sink: wgpu::Texture,
+    temp: Option<wgpu::Texture>,
+    mirror_blurred: Option<wgpu::Texture>,
+    background_a: Option<wgpu::Texture>,
+    background_b: Option<wgpu::Texture>,
     /// The third background buffer, for the background's tail (its source, its core and
     /// its output are three textures).
     background_c: Option<wgpu::Texture>,
@@ -138,7 +154,8 @@ pub(crate) struct FrameTextures {
 }
 
 impl FrameTextures {
-    /// The always-present intermediates of a `width × height` frame.
+    /// The intermediates of a `width × height` frame: none allocated yet (each group is
+    /// made the first time a frame's plan needs it, [`FrameTextures::prepare`]).
     pub fn new(
         device: &wgpu::Device,
         queue: &wgpu::Queue,
@@ -147,9 +164,6 @@ impl FrameTextures {
         height: u32,
         precision: Precision,
     ) -> Self {
-        let d = device;
-        let f32s = wgpu::TextureFormat::Rgba32Float;
-        let inter = precision.texture_format();
         Self {
             device: device.clone(),
             queue: queue.clone(),
@@ -157,14 +171,15 @@ impl FrameTextures {
             width,
             height,
             precision,
-            traced: float_texture(d, "epbr traced mirror", width, height, f32s),
-            diffuse: float_texture(d, "epbr diffuse radiance", width, height, f32s),
-            ellipse_mirror: float_texture(d, "epbr mirror kernels", width, height, f32s),
-            ellipse_background: float_texture(d, "epbr background kernels", width, height, f32s),
-            temp: float_texture(d, "epbr blur temp", width, height, inter),
-            mirror_blurred: float_texture(d, "epbr blurred mirror", width, height, inter),
-            background_a: float_texture(d, "epbr blurred background a", width, height, inter),
-            background_b: float_texture(d, "epbr blurred background b", width, height, inter),
+            traced: None,
+            diffuse: None,
+            ellipse_mirror: None,
+            ellipse_background: None,
+            sink: float_texture(device, "epbr unused kernels", 1, 1, wgpu::TextureFormat::Rgba32Float),
+            temp: None,
+            mirror_blurred: None,
+            background_a: None,
+            background_b: None,
             background_c: None,
             environment: None,
             hiz: None,
@@ -197,6 +212,21 @@ impl FrameTextures {
     /// anything is recorded). The getters below return the group (cheap handles),
     /// allocating it if a frame's pass asks for one `prepare` did not.
     pub fn prepare(&mut self, needs: Needs) {
+        let (d, w, h) = (&self.device, self.width, self.height);
+        let (f32s, inter) = (wgpu::TextureFormat::Rgba32Float, self.precision.texture_format());
+        let make = |slot: &mut Option<wgpu::Texture>, on: bool, label: &str, format| {
+            if on && slot.is_none() {
+                *slot = Some(float_texture(d, label, w, h, format));
+            }
+        };
+        make(&mut self.traced, needs.trace, "epbr traced mirror", f32s);
+        make(&mut self.diffuse, needs.diffuse, "epbr diffuse radiance", f32s);
+        make(&mut self.ellipse_mirror, needs.blur, "epbr mirror kernels", f32s);
+        make(&mut self.ellipse_background, needs.background_blur, "epbr background kernels", f32s);
+        make(&mut self.temp, needs.blur, "epbr blur temp", inter);
+        make(&mut self.mirror_blurred, needs.mirror_blur, "epbr blurred mirror", inter);
+        make(&mut self.background_a, needs.background_blur, "epbr blurred background a", inter);
+        make(&mut self.background_b, needs.background_blur, "epbr blurred background b", inter);
         if needs.trace {
             self.trace();
         }
@@ -290,14 +320,15 @@ impl FrameTextures {
     pub fn views(&self, dummy: &wgpu::Texture) -> FrameViews {
         let background_c = view(self.background_c.as_ref().unwrap_or(dummy));
         let environment = self.environment.as_ref().map(|(_, t)| view(t));
+        let or_dummy = |t: &Option<wgpu::Texture>| view(t.as_ref().unwrap_or(dummy));
         FrameViews {
-            traced: view(&self.traced),
-            diffuse: view(&self.diffuse),
-            ellipse_mirror: view(&self.ellipse_mirror),
-            ellipse_background: view(&self.ellipse_background),
-            temp: view(&self.temp),
-            mirror_blurred: view(&self.mirror_blurred),
-            background: [view(&self.background_a), view(&self.background_b), background_c],
+            traced: or_dummy(&self.traced),
+            diffuse: or_dummy(&self.diffuse),
+            ellipse_mirror: or_dummy(&self.ellipse_mirror),
+            ellipse_background: view(self.ellipse_background.as_ref().unwrap_or(&self.sink)),
+            temp: or_dummy(&self.temp),
+            mirror_blurred: or_dummy(&self.mirror_blurred),
+            background: [or_dummy(&self.background_a), or_dummy(&self.background_b), background_c],
             environment,
             dummy: view(dummy),
         }
@@ -310,7 +341,12 @@ impl FrameTextures {
             Precision::F32 => 16,
             Precision::F16 | Precision::F16Arithmetic => 8,
         };
-        let mut total = px * (16 * 4 + inter * 4) + self.environment.as_ref().map_or(0, |_| px * 16);
+        let held = |t: &Option<wgpu::Texture>, bytes: u64| t.as_ref().map_or(0, |_| px * bytes);
+        let mut total = held(&self.traced, 16) + held(&self.diffuse, 16);
+        total += held(&self.ellipse_mirror, 16) + held(&self.ellipse_background, 16) + 16;
+        total += held(&self.temp, inter) + held(&self.mirror_blurred, inter);
+        total += held(&self.background_a, inter) + held(&self.background_b, inter);
+        total += held(&self.background_c, inter) + self.environment.as_ref().map_or(0, |_| px * 16);
         total += self.trace.as_ref().map_or(0, |_| px * 16 * 3) + self.bounce.as_ref().map_or(0, |_| px * 16 * 2);
         // The Hi-Z chain: 4 bytes a texel, 4/3 of level 0 over all mips.
         total += self.hiz.as_ref().map_or(0, |t| t.width() as u64 * t.height() as u64 * 4 * 4 / 3);
@@ -323,7 +359,8 @@ impl FrameTextures {
     }
 }
 
-/// Views of one frame's always-present intermediates. They are owned, so that they keep
+/// Views of one frame's intermediates (an unallocated one reads as the 1×1 unused
+/// binding; the background kernels a frame without background blurs writes go to a sink). They are owned, so that they keep
 /// the textures alive without borrowing the compositor while passes are recorded.
 pub(crate) struct FrameViews {
     pub traced: wgpu::TextureView,
