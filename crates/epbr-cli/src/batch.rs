@@ -98,6 +98,9 @@ pub struct FrameStats {
     /// GPU memory the frame held: the compositor's intermediates and the uploaded scene
     /// with its outputs (`null` on the CPU).
     pub gpu_bytes_peak: Option<u64>,
+    /// The compositor's part of it: its tables and the frame's intermediates (what an
+    /// engine that holds its own G-buffer adds).
+    pub compositor_bytes: Option<u64>,
     /// The GPU's intermediate precision for the frame (`null` on the CPU).
     pub precision: Option<String>,
     /// Composited with f32 layers because the frame is wider than f16 layers hold.

@@ -307,6 +307,8 @@ pub struct GpuOutput {
     /// GPU memory the frame held: the compositor's ([`Compositor::allocated_bytes`]) and
     /// the uploaded scene's with its outputs ([`PreparedFrame::allocated_bytes`]).
     pub gpu_bytes: u64,
+    /// The compositor's part of `gpu_bytes`: its tables and the frame's intermediates.
+    pub compositor_bytes: u64,
     /// Passes dispatched, in order.
     pub dispatched: Vec<&'static str>,
     /// GPU time per pass (empty without timestamp queries).
@@ -653,6 +655,7 @@ fn composite_outputs(ctx: &Context, compositor: &mut Compositor, scene: &Scene, 
         traffic: compositor.traffic().to_vec(),
         traffic_floor: compositor.traffic_floor(),
         gpu_bytes: compositor.allocated_bytes() + prepared.allocated_bytes(),
+        compositor_bytes: compositor.allocated_bytes(),
     })
 }
 
