@@ -352,6 +352,17 @@ impl Plan {
         Self::new(SceneFeatures::of_scene(scene), settings)
     }
 
+    /// Whether `other` does the same work: the same passes in the same order with the same
+    /// switches (the features it was planned from and the steps' wording may differ).
+    pub fn same_work(&self, other: &Plan) -> bool {
+        let passes = |p: &Plan| p.steps.iter().map(|s| s.pass).collect::<Vec<_>>();
+        passes(self) == passes(other)
+            && (self.trace_radiance, self.trace_distance_only, self.blur_mirror, self.background_blurs)
+                == (other.trace_radiance, other.trace_distance_only, other.blur_mirror, other.background_blurs)
+            && (self.bounces, self.reads_probe, self.reshade_hits, self.probe_fill, self.coverage_fill)
+                == (other.bounces, other.reads_probe, other.reshade_hits, other.probe_fill, other.coverage_fill)
+    }
+
     /// Whether `pass` is scheduled.
     pub fn runs(&self, pass: Pass) -> bool {
         self.steps.iter().any(|s| s.pass == pass)
@@ -393,19 +404,7 @@ impl MeasuredFeatures {
         }
         m
     }
-}
 
-/// Roughness as the measurement reads it: clamped to [0, 1], NaN as 1 (the widest lobe).
-#[inline]
-pub fn measured_roughness(r: f32) -> f32 {
-    if r.is_nan() {
-        1.0
-    } else {
-        r.clamp(0.0, 1.0)
-    }
-}
-
-impl MeasuredFeatures {
     /// `stated` with every pixel-derived field raised to what was measured (never lowered:
     /// an overstated feature only costs passes).
     pub fn widen(&self, stated: SceneFeatures) -> SceneFeatures {
@@ -435,7 +434,7 @@ impl MeasuredFeatures {
     /// as (name, stated, measured).
     pub fn understated(&self, stated: &SceneFeatures, settings: &Settings) -> Vec<(&'static str, f64, f64)> {
         let widened = self.widen(*stated);
-        if Plan::new(widened, settings).steps == Plan::new(*stated, settings).steps {
+        if Plan::new(widened, settings).same_work(&Plan::new(*stated, settings)) {
             return Vec::new();
         }
         let mut fields = Vec::new();
@@ -454,5 +453,45 @@ impl MeasuredFeatures {
             f64::from(self.max_transparent_roughness),
         );
         fields
+    }
+}
+
+/// Roughness as the measurement reads it: clamped to [0, 1], NaN as 1 (the widest lobe).
+#[inline]
+pub fn measured_roughness(r: f32) -> f32 {
+    if r.is_nan() {
+        1.0
+    } else {
+        r.clamp(0.0, 1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn measured_features_widen_and_report_only_what_changes_the_plan() {
+        let scene = crate::synthetic::scene(24, 16);
+        let exact = SceneFeatures::of_scene(&scene);
+        let measured = MeasuredFeatures::of_channels(&scene.channels);
+        assert_eq!(measured.transparent_pixels, exact.transparent_pixels);
+        assert!(measured.transparent_pixels > 0);
+        let settings = Settings::default();
+        // Glass stated away: the plan loses its background blur, so it is reported.
+        let no_glass = SceneFeatures { transparent_pixels: 0, max_transparent_roughness: 0.0, ..exact };
+        let fields = measured.understated(&no_glass, &settings);
+        assert!(fields.iter().any(|f| f.0 == "transparent_pixels"), "{fields:?}");
+        let widened = measured.widen(no_glass);
+        assert!(Plan::new(widened, &settings).same_work(&Plan::new(exact, &settings)));
+        // Fewer glass pixels than there are, but some: the same plan, nothing to report.
+        let fewer = SceneFeatures { transparent_pixels: 1, ..exact };
+        assert!(measured.understated(&fewer, &settings).is_empty());
+        // Overstating is never lowered.
+        let conservative = SceneFeatures::conservative(384);
+        assert_eq!(measured.widen(conservative).transparent_pixels, 384);
+        assert!(measured.understated(&conservative, &settings).is_empty());
+        assert_eq!(measured_roughness(f32::NAN), 1.0);
+        assert_eq!(measured_roughness(-2.0), 0.0);
     }
 }
