@@ -399,6 +399,13 @@ impl CompositeArgs {
 
 /// Load one input, reporting what was defaulted on stderr.
 pub fn load(input: &Path, options: &LoadOptions, quiet: bool) -> Result<LoadedScene> {
+    if crate::info::is_gltf(input) {
+        bail!(
+            "{}: glTF scenes are not composited yet (their channels are not rasterized); `epbr info {}` lists what it holds",
+            input.display(),
+            input.display()
+        );
+    }
     let loaded = FolderSource::new(input).load(options).with_context(|| format!("reading {}", input.display()))?;
     if !quiet {
         for o in loaded.origins.iter().filter(|o| o.defaulted) {

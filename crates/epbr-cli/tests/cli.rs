@@ -873,3 +873,37 @@ fn stats_describe_each_frame() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(log_lines(&lines).len(), 3);
 }
+
+/// `epbr info SCENE.gltf` lists what the scene holds (text and JSON); `epbr composite` on
+/// a glTF file says it is not composited yet and writes nothing; a broken glTF is refused
+/// naming the file.
+#[test]
+fn gltf_scenes_are_described_and_not_yet_composited() {
+    let scene = common::repo("tests/fixtures/gltf/scene.gltf");
+    let s = scene.to_str().expect("utf8");
+    let out = epbr().args(["info", s]).output().expect("run");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for says in
+        ["main camera", "spot", "transmission 1 (ior 1.45", "alpha mask at 0.3", "KHR_lights_punctual", "18 triangles"]
+    {
+        assert!(text.contains(says), "{says}: {text}");
+    }
+    let out = epbr().args(["info", s, "--json"]).output().expect("run");
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(j["lights"].as_array().map(Vec::len), Some(3));
+    assert_eq!(j["triangles"], 18);
+    let tmp = tempfile::tempdir().expect("tmp");
+    let err = fails(&["composite", s, "-o", tmp.path().join("x.exr").to_str().expect("utf8")], tmp.path());
+    assert!(err.contains("glTF scenes are not composited yet"), "{err}");
+    let bad = tmp.path().join("bad.gltf");
+    std::fs::write(
+        &bad,
+        std::fs::read_to_string(&scene)
+            .expect("read")
+            .replace("\"extensionsUsed\"", "\"extensionsRequired\": [\"EXT_meshopt_compression\"], \"extensionsUsed\""),
+    )
+    .expect("write");
+    let err = fails(&["info", bad.to_str().expect("utf8")], tmp.path());
+    assert!(err.contains("bad.gltf") && err.contains("requires EXT_meshopt_compression"), "{err}");
+}

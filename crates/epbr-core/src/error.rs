@@ -14,6 +14,15 @@ pub enum Error {
         /// The OS error.
         source: std::io::Error,
     },
+    /// A glTF file that cannot be read: not glTF, a missing buffer or image, an accessor out
+    /// of range, an undecodable image, or an extension it requires that epbr does not read.
+    #[error("{path}: {message}")]
+    Gltf {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// A file is not a readable EXR (not EXR at all, truncated, or corrupt).
     #[error("{path}: not a readable EXR file: {message}")]
     Exr {

@@ -14,6 +14,8 @@ mod blender;
 mod camera_json;
 mod exr_read;
 mod folder;
+#[cfg(feature = "gltf")]
+pub mod gltf;
 mod probe_files;
 mod write;
 

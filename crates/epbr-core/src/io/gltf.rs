@@ -1,0 +1,707 @@
+//! glTF 2.0 scenes (`.gltf` with external or embedded buffers and images, `.glb`): the
+//! node hierarchy flattened into world-space triangles, the metallic-roughness materials
+//! with the extensions the compositor models, the cameras and the punctual lights, and a
+//! list of what the file holds that is ignored or approximated.
+//!
+//! Read: POSITION, NORMAL (flat normals where missing), TANGENT, TEXCOORD_0/1, indexed and
+//! non-indexed triangle lists, strips and fans; pbrMetallicRoughness factors and textures
+//! (base colour sRGB; metallicRoughness G = roughness, B = metallic), normalTexture with its
+//! scale, emissive with `KHR_materials_emissive_strength`, `KHR_materials_transmission`,
+//! `KHR_materials_ior`, `KHR_texture_transform`, samplers, alphaMode, doubleSided, and
+//! `KHR_lights_punctual`. A file that requires any other extension is refused naming it.
+
+use crate::error::{Error, Result};
+use glam::{Mat4, Vec2, Vec3, Vec4};
+use std::path::{Path, PathBuf};
+
+/// The extensions a file may require.
+pub const SUPPORTED_EXTENSIONS: &[&str] = &[
+    "KHR_lights_punctual",
+    "KHR_materials_emissive_strength",
+    "KHR_materials_transmission",
+    "KHR_materials_ior",
+    "KHR_texture_transform",
+];
+
+/// A loaded glTF scene (the default scene, else the first).
+#[derive(Clone, Debug)]
+pub struct GltfScene {
+    /// The file.
+    pub path: PathBuf,
+    /// Triangles in world space, one entry per mesh primitive instance.
+    pub primitives: Vec<Primitive>,
+    /// Materials, by glTF index (primitives without one use [`Material::default`]).
+    pub materials: Vec<Material>,
+    /// Decoded images, by glTF image index.
+    pub images: Vec<Image>,
+    /// Textures (an image and a sampler), by glTF texture index.
+    pub textures: Vec<Texture>,
+    /// Perspective cameras, in node order.
+    pub cameras: Vec<CameraNode>,
+    /// Punctual lights, in node order.
+    pub lights: Vec<Light>,
+    /// `extensionsUsed`.
+    pub extensions_used: Vec<String>,
+    /// What the file holds that is ignored or approximated, one sentence each.
+    pub notes: Vec<String>,
+}
+
+/// One primitive instance: world-space vertices and triangle indices.
+#[derive(Clone, Debug, Default)]
+pub struct Primitive {
+    /// The mesh's name (or `mesh <index>`).
+    pub mesh: String,
+    /// The material index.
+    pub material: Option<usize>,
+    /// World-space positions.
+    pub positions: Vec<Vec3>,
+    /// World-space unit normals (flat per triangle, vertices unshared, where the file has
+    /// none).
+    pub normals: Vec<Vec3>,
+    /// World-space tangents with the bitangent sign in w, where the file has them.
+    pub tangents: Option<Vec<Vec4>>,
+    /// TEXCOORD_0.
+    pub uv0: Option<Vec<Vec2>>,
+    /// TEXCOORD_1.
+    pub uv1: Option<Vec<Vec2>>,
+    /// Triangles, three vertex indices each.
+    pub indices: Vec<u32>,
+    /// Normals were made flat because the file had none.
+    pub flat_normals: bool,
+}
+
+/// How a material's alpha is used.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum AlphaMode {
+    /// Alpha ignored.
+    Opaque,
+    /// Alpha below the cutoff discards the fragment.
+    Mask(f32),
+    /// Alpha is the surface's coverage of the pixel.
+    Blend,
+}
+
+/// A texture reference of a material.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TextureRef {
+    /// The texture index.
+    pub texture: usize,
+    /// Which TEXCOORD set.
+    pub texcoord: u32,
+    /// `KHR_texture_transform`: uv' = T·R·S·uv.
+    pub transform: Option<TextureTransform>,
+}
+
+/// `KHR_texture_transform`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TextureTransform {
+    /// Offset.
+    pub offset: Vec2,
+    /// Rotation, radians (counter-clockwise in uv).
+    pub rotation: f32,
+    /// Scale.
+    pub scale: Vec2,
+    /// A TEXCOORD set that overrides the reference's.
+    pub texcoord: Option<u32>,
+}
+
+/// A metallic-roughness material with the extensions the compositor models.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Material {
+    /// Name (or `material <index>`).
+    pub name: String,
+    /// Linear base colour and alpha factor.
+    pub base_color: Vec4,
+    /// sRGB base colour texture (rgb) and alpha (a).
+    pub base_color_texture: Option<TextureRef>,
+    /// Metallic factor.
+    pub metallic: f32,
+    /// Perceptual roughness factor.
+    pub roughness: f32,
+    /// Linear texture: G = roughness, B = metallic.
+    pub metallic_roughness_texture: Option<TextureRef>,
+    /// Tangent-space normal map and its scale.
+    pub normal_texture: Option<(TextureRef, f32)>,
+    /// Emitted radiance factor, times `KHR_materials_emissive_strength`.
+    pub emissive: Vec3,
+    /// sRGB emissive texture.
+    pub emissive_texture: Option<TextureRef>,
+    /// `KHR_materials_transmission` factor.
+    pub transmission: f32,
+    /// Its texture (R).
+    pub transmission_texture: Option<TextureRef>,
+    /// `KHR_materials_ior` (1.5 without it): F0 = ((ior − 1)/(ior + 1))².
+    pub ior: f32,
+    /// Alpha mode.
+    pub alpha: AlphaMode,
+    /// Back faces are shaded (else culled).
+    pub double_sided: bool,
+}
+
+impl Default for Material {
+    /// glTF's default material: white, metallic 1, roughness 1 (the spec's defaults).
+    fn default() -> Self {
+        Self {
+            name: "default".into(),
+            base_color: Vec4::ONE,
+            base_color_texture: None,
+            metallic: 1.0,
+            roughness: 1.0,
+            metallic_roughness_texture: None,
+            normal_texture: None,
+            emissive: Vec3::ZERO,
+            emissive_texture: None,
+            transmission: 0.0,
+            transmission_texture: None,
+            ior: 1.5,
+            alpha: AlphaMode::Opaque,
+            double_sided: false,
+        }
+    }
+}
+
+impl Material {
+    /// Dielectric F0 from the index of refraction.
+    pub fn f0(&self) -> f32 {
+        let r = (self.ior - 1.0) / (self.ior + 1.0);
+        r * r
+    }
+}
+
+/// A decoded image: 8-bit RGBA texels, row-major from the top row.
+#[derive(Clone, Debug)]
+pub struct Image {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// Texels.
+    pub rgba8: Vec<[u8; 4]>,
+}
+
+/// Texture wrapping along one axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wrap {
+    /// Repeat.
+    Repeat,
+    /// Mirrored repeat.
+    MirroredRepeat,
+    /// Clamp to edge.
+    ClampToEdge,
+}
+
+/// A texture: an image and how it is sampled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Texture {
+    /// The image index.
+    pub image: usize,
+    /// Wrap along u.
+    pub wrap_u: Wrap,
+    /// Wrap along v.
+    pub wrap_v: Wrap,
+    /// Magnification is nearest (else linear).
+    pub mag_nearest: bool,
+    /// Minification uses mipmaps.
+    pub mipmaps: bool,
+}
+
+/// A perspective camera placed in the scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraNode {
+    /// The camera's (else its node's) name.
+    pub name: String,
+    /// Vertical field of view, radians.
+    pub yfov: f32,
+    /// Width / height, where the file states it.
+    pub aspect: Option<f32>,
+    /// Near plane.
+    pub znear: f32,
+    /// Far plane (`None`: infinite).
+    pub zfar: Option<f32>,
+    /// Camera to world (the camera looks down −Z with +Y up, as in glTF).
+    pub camera_to_world: Mat4,
+}
+
+/// What kind of punctual light.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LightKind {
+    /// Parallel light along the node's −Z (lux).
+    Directional,
+    /// From a point (candela).
+    Point,
+    /// A cone along −Z between the inner and outer angles (radians, candela).
+    Spot {
+        /// Full intensity inside this angle.
+        inner: f32,
+        /// No light beyond this angle.
+        outer: f32,
+    },
+}
+
+/// A `KHR_lights_punctual` light placed in the scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Light {
+    /// Name (or `light <index>`).
+    pub name: String,
+    /// Kind.
+    pub kind: LightKind,
+    /// Linear colour.
+    pub color: Vec3,
+    /// Intensity (lux for directional lights, candela otherwise).
+    pub intensity: f32,
+    /// Range beyond which the light is zero (`None`: infinite).
+    pub range: Option<f32>,
+    /// World position.
+    pub position: Vec3,
+    /// World direction the light points along (the node's −Z).
+    pub direction: Vec3,
+}
+
+fn gltf_error(path: &Path, message: impl std::fmt::Display) -> Error {
+    Error::Gltf { path: path.to_path_buf(), message: message.to_string() }
+}
+
+impl GltfScene {
+    /// Load `path` with its buffers and images. A file requiring an extension outside
+    /// [`SUPPORTED_EXTENSIONS`] (Draco or meshopt compression, …) is refused naming it;
+    /// a missing buffer or image, an accessor out of range or an undecodable image is a
+    /// typed error naming the file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let raw = gltf::Gltf::from_slice_without_validation(&bytes).map_err(|e| gltf_error(path, e))?;
+        let unsupported: Vec<&str> = raw.extensions_required().filter(|e| !SUPPORTED_EXTENSIONS.contains(e)).collect();
+        if !unsupported.is_empty() {
+            return Err(gltf_error(
+                path,
+                format!(
+                    "requires {} which epbr does not read (it reads {})",
+                    unsupported.join(", "),
+                    SUPPORTED_EXTENSIONS.join(", ")
+                ),
+            ));
+        }
+        missing_files(path, &raw)?;
+        let (document, buffers, images) = gltf::import(path).map_err(|e| gltf_error(path, e))?;
+        let mut scene = GltfScene {
+            path: path.to_path_buf(),
+            primitives: Vec::new(),
+            materials: document.materials().map(|m| material(&m)).collect(),
+            images: images.iter().enumerate().map(|(k, i)| image(path, k, i)).collect::<Result<_>>()?,
+            textures: document.textures().map(|t| texture(&t)).collect(),
+            cameras: Vec::new(),
+            lights: Vec::new(),
+            extensions_used: document.extensions_used().map(str::to_string).collect(),
+            notes: Vec::new(),
+        };
+        for ext in &scene.extensions_used {
+            if !SUPPORTED_EXTENSIONS.contains(&ext.as_str()) {
+                scene.notes.push(format!("extension {ext} is used but not read: ignored"));
+            }
+        }
+        let Some(root) = document.default_scene().or_else(|| document.scenes().next()) else {
+            scene.notes.push("the file has no scene: nothing to draw".into());
+            return Ok(scene);
+        };
+        if document.scenes().count() > 1 {
+            scene.notes.push(format!(
+                "{} scenes: only scene {} ({}) is read",
+                document.scenes().count(),
+                root.index(),
+                root.name().unwrap_or("unnamed")
+            ));
+        }
+        for node in root.nodes() {
+            scene.visit(&node, Mat4::IDENTITY, &buffers, path)?;
+        }
+        Ok(scene)
+    }
+
+    fn visit(&mut self, node: &gltf::Node, parent: Mat4, buffers: &[gltf::buffer::Data], path: &Path) -> Result<()> {
+        let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
+        if let Some(mesh) = node.mesh() {
+            if node.skin().is_some() {
+                self.notes.push(format!(
+                    "node {}: skinned mesh drawn in its bind pose",
+                    name(node.name(), "node", node.index())
+                ));
+            }
+            for p in mesh.primitives() {
+                if p.morph_targets().next().is_some() {
+                    self.notes.push(format!(
+                        "mesh {}: morph targets ignored (base shape drawn)",
+                        name(mesh.name(), "mesh", mesh.index())
+                    ));
+                }
+                if let Some(prim) = primitive(&mesh, &p, world, buffers, path, &mut self.notes)? {
+                    let mapped =
+                        prim.material.and_then(|m| self.materials.get(m)).is_some_and(|m| m.normal_texture.is_some());
+                    if mapped && prim.tangents.is_none() {
+                        self.notes.push(format!(
+                            "mesh {}: a normal map without TANGENT (MikkTSpace tangents are not generated yet: the map is not applied)",
+                            prim.mesh
+                        ));
+                    }
+                    self.primitives.push(prim);
+                }
+            }
+        }
+        if let Some(camera) = node.camera() {
+            match camera.projection() {
+                gltf::camera::Projection::Perspective(p) => self.cameras.push(CameraNode {
+                    name: camera
+                        .name()
+                        .or(node.name())
+                        .map_or_else(|| format!("camera {}", camera.index()), str::to_string),
+                    yfov: p.yfov(),
+                    aspect: p.aspect_ratio(),
+                    znear: p.znear(),
+                    zfar: p.zfar(),
+                    camera_to_world: world,
+                }),
+                gltf::camera::Projection::Orthographic(_) => self.notes.push(format!(
+                    "camera {}: orthographic cameras are not supported (ignored)",
+                    name(camera.name(), "camera", camera.index())
+                )),
+            }
+        }
+        if let Some(light) = node.light() {
+            use gltf::khr_lights_punctual::Kind;
+            let kind = match light.kind() {
+                Kind::Directional => LightKind::Directional,
+                Kind::Point => LightKind::Point,
+                Kind::Spot { inner_cone_angle, outer_cone_angle } => {
+                    LightKind::Spot { inner: inner_cone_angle, outer: outer_cone_angle }
+                }
+            };
+            self.lights.push(Light {
+                name: name(light.name(), "light", light.index()),
+                kind,
+                color: Vec3::from(light.color()),
+                intensity: light.intensity(),
+                range: light.range(),
+                position: world.transform_point3(Vec3::ZERO),
+                direction: world.transform_vector3(Vec3::NEG_Z).normalize_or(Vec3::NEG_Z),
+            });
+        }
+        for child in node.children() {
+            self.visit(&child, world, buffers, path)?;
+        }
+        Ok(())
+    }
+
+    /// Triangles over every primitive.
+    pub fn triangles(&self) -> usize {
+        self.primitives.iter().map(|p| p.indices.len() / 3).sum()
+    }
+
+    /// The world-space bounds of every vertex (`None` without geometry).
+    pub fn bounds(&self) -> Option<(Vec3, Vec3)> {
+        let mut it = self.primitives.iter().flat_map(|p| p.positions.iter().copied());
+        let first = it.next()?;
+        Some(it.fold((first, first), |(lo, hi), p| (lo.min(p), hi.max(p))))
+    }
+}
+
+/// A buffer or image file the glTF names that is not there, named (the importer's own
+/// error does not say which).
+fn missing_files(path: &Path, doc: &gltf::Gltf) -> Result<()> {
+    let base = path.parent().unwrap_or(Path::new("."));
+    let uris = doc
+        .buffers()
+        .filter_map(|b| match b.source() {
+            gltf::buffer::Source::Uri(u) => Some(("buffer", b.index(), u)),
+            gltf::buffer::Source::Bin => None,
+        })
+        .chain(doc.images().filter_map(|i| match i.source() {
+            gltf::image::Source::Uri { uri, .. } => Some(("image", i.index(), uri)),
+            gltf::image::Source::View { .. } => None,
+        }));
+    for (kind, index, uri) in uris {
+        if uri.starts_with("data:") {
+            continue;
+        }
+        let file = base.join(percent_decoded(uri));
+        if !file.is_file() {
+            return Err(gltf_error(
+                path,
+                format!("{kind} {index}: {uri} is not there ({} does not exist)", file.display()),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A relative URI's `%XX` escapes decoded.
+fn percent_decoded(uri: &str) -> String {
+    let bytes = uri.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut k = 0;
+    while k < bytes.len() {
+        let hex = |c: u8| (c as char).to_digit(16);
+        match (bytes[k], bytes.get(k + 1).copied().and_then(hex), bytes.get(k + 2).copied().and_then(hex)) {
+            (b'%', Some(h), Some(l)) => {
+                out.push((h * 16 + l) as u8);
+                k += 3;
+            }
+            (c, _, _) => {
+                out.push(c);
+                k += 1;
+            }
+        }
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+fn name(n: Option<&str>, kind: &str, index: usize) -> String {
+    n.map_or_else(|| format!("{kind} {index}"), str::to_string)
+}
+
+fn texture_ref(info: &gltf::texture::Info) -> TextureRef {
+    TextureRef {
+        texture: info.texture().index(),
+        texcoord: info.tex_coord(),
+        transform: info.texture_transform().map(|t| TextureTransform {
+            offset: Vec2::from(t.offset()),
+            rotation: t.rotation(),
+            scale: Vec2::from(t.scale()),
+            texcoord: t.tex_coord(),
+        }),
+    }
+}
+
+fn material(m: &gltf::Material) -> Material {
+    let pbr = m.pbr_metallic_roughness();
+    let normal = m.normal_texture().map(|n| {
+        let info = TextureRef { texture: n.texture().index(), texcoord: n.tex_coord(), transform: None };
+        (info, n.scale())
+    });
+    let strength = m.emissive_strength().unwrap_or(1.0);
+    Material {
+        name: m.index().map_or_else(|| "default".to_string(), |i| name(m.name(), "material", i)),
+        base_color: Vec4::from(pbr.base_color_factor()),
+        base_color_texture: pbr.base_color_texture().as_ref().map(texture_ref),
+        metallic: pbr.metallic_factor(),
+        roughness: pbr.roughness_factor(),
+        metallic_roughness_texture: pbr.metallic_roughness_texture().as_ref().map(texture_ref),
+        normal_texture: normal,
+        emissive: Vec3::from(m.emissive_factor()) * strength,
+        emissive_texture: m.emissive_texture().as_ref().map(texture_ref),
+        transmission: m.transmission().map_or(0.0, |t| t.transmission_factor()),
+        transmission_texture: m.transmission().and_then(|t| t.transmission_texture()).as_ref().map(texture_ref),
+        ior: m.ior().unwrap_or(1.5),
+        alpha: match m.alpha_mode() {
+            gltf::material::AlphaMode::Opaque => AlphaMode::Opaque,
+            gltf::material::AlphaMode::Mask => AlphaMode::Mask(m.alpha_cutoff().unwrap_or(0.5)),
+            gltf::material::AlphaMode::Blend => AlphaMode::Blend,
+        },
+        double_sided: m.double_sided(),
+    }
+}
+
+fn texture(t: &gltf::Texture) -> Texture {
+    use gltf::texture::{MagFilter, MinFilter, WrappingMode};
+    let wrap = |w: WrappingMode| match w {
+        WrappingMode::Repeat => Wrap::Repeat,
+        WrappingMode::MirroredRepeat => Wrap::MirroredRepeat,
+        WrappingMode::ClampToEdge => Wrap::ClampToEdge,
+    };
+    let s = t.sampler();
+    Texture {
+        image: t.source().index(),
+        wrap_u: wrap(s.wrap_s()),
+        wrap_v: wrap(s.wrap_t()),
+        mag_nearest: s.mag_filter() == Some(MagFilter::Nearest),
+        mipmaps: !matches!(s.min_filter(), Some(MinFilter::Nearest) | Some(MinFilter::Linear)),
+    }
+}
+
+fn image(path: &Path, index: usize, data: &gltf::image::Data) -> Result<Image> {
+    use gltf::image::Format;
+    let n = (data.width * data.height) as usize;
+    let px = &data.pixels;
+    let rgba8: Vec<[u8; 4]> = match data.format {
+        Format::R8G8B8A8 => px.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect(),
+        Format::R8G8B8 => px.chunks_exact(3).map(|c| [c[0], c[1], c[2], 255]).collect(),
+        Format::R8G8 => px.chunks_exact(2).map(|c| [c[0], c[1], 0, 255]).collect(),
+        Format::R8 => px.iter().map(|&v| [v, v, v, 255]).collect(),
+        // 16-bit images keep their high byte.
+        Format::R16G16B16A16 => px.chunks_exact(8).map(|c| [c[1], c[3], c[5], c[7]]).collect(),
+        Format::R16G16B16 => px.chunks_exact(6).map(|c| [c[1], c[3], c[5], 255]).collect(),
+        other => return Err(gltf_error(path, format!("image {index}: pixel format {other:?} is not read"))),
+    };
+    if rgba8.len() != n {
+        return Err(gltf_error(
+            path,
+            format!("image {index}: {} texels for {}x{}", rgba8.len(), data.width, data.height),
+        ));
+    }
+    Ok(Image { width: data.width, height: data.height, rgba8 })
+}
+
+/// The accessor types the readers accept (the gltf crate's readers assume them and would
+/// panic on others): refuse anything else as a typed error.
+fn check_accessor_types(p: &gltf::Primitive, mesh: &str, path: &Path) -> Result<()> {
+    use gltf::accessor::{DataType as T, Dimensions as D};
+    let ok = |semantic: &gltf::Semantic, t: T, d: D| match semantic {
+        gltf::Semantic::Positions | gltf::Semantic::Normals => (t, d) == (T::F32, D::Vec3),
+        gltf::Semantic::Tangents => (t, d) == (T::F32, D::Vec4),
+        gltf::Semantic::TexCoords(_) => matches!(t, T::F32 | T::U8 | T::U16) && d == D::Vec2,
+        gltf::Semantic::Colors(_) => matches!(t, T::F32 | T::U8 | T::U16) && matches!(d, D::Vec3 | D::Vec4),
+        gltf::Semantic::Joints(_) => matches!(t, T::U8 | T::U16) && d == D::Vec4,
+        gltf::Semantic::Weights(_) => matches!(t, T::F32 | T::U8 | T::U16) && d == D::Vec4,
+    };
+    for (semantic, a) in p.attributes() {
+        if !ok(&semantic, a.data_type(), a.dimensions()) {
+            return Err(gltf_error(
+                path,
+                format!(
+                    "mesh {mesh}: {semantic:?} (accessor {}) is {:?} {:?}, which glTF does not allow",
+                    a.index(),
+                    a.data_type(),
+                    a.dimensions()
+                ),
+            ));
+        }
+    }
+    if let Some(a) = p.indices() {
+        if !matches!(a.data_type(), T::U8 | T::U16 | T::U32) || a.dimensions() != D::Scalar {
+            return Err(gltf_error(
+                path,
+                format!(
+                    "mesh {mesh}: indices (accessor {}) are {:?} {:?}, not unsigned integer scalars",
+                    a.index(),
+                    a.data_type(),
+                    a.dimensions()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn primitive(
+    mesh: &gltf::Mesh,
+    p: &gltf::Primitive,
+    world: Mat4,
+    buffers: &[gltf::buffer::Data],
+    path: &Path,
+    notes: &mut Vec<String>,
+) -> Result<Option<Primitive>> {
+    use gltf::mesh::Mode;
+    let mesh_name = name(mesh.name(), "mesh", mesh.index());
+    let mode = p.mode();
+    if !matches!(mode, Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan) {
+        notes.push(format!("mesh {mesh_name}: {mode:?} primitives are not drawn"));
+        return Ok(None);
+    }
+    check_accessor_types(p, &mesh_name, path)?;
+    let reader = p.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+    // An attribute the primitive names whose accessor cannot be read (out of its buffer
+    // view or buffer) is an error, not a missing attribute.
+    let unreadable = |semantic: gltf::Semantic, what: &str| {
+        let index = p.get(&semantic).map_or_else(|| "none".to_string(), |a| a.index().to_string());
+        gltf_error(
+            path,
+            format!("mesh {mesh_name}: {what} (accessor {index}) cannot be read: out of its buffer's range"),
+        )
+    };
+    let Some(positions) = reader.read_positions() else {
+        return Err(match p.get(&gltf::Semantic::Positions) {
+            Some(_) => unreadable(gltf::Semantic::Positions, "POSITION"),
+            None => gltf_error(path, format!("mesh {mesh_name}: a primitive without POSITION")),
+        });
+    };
+    let positions: Vec<Vec3> = positions.map(Vec3::from).collect();
+    let count = positions.len() as u32;
+    let normals: Option<Vec<Vec3>> = reader.read_normals().map(|n| n.map(Vec3::from).collect());
+    let tangents: Option<Vec<Vec4>> = reader.read_tangents().map(|t| t.map(Vec4::from).collect());
+    let uv = |set| reader.read_tex_coords(set).map(|t| t.into_f32().map(Vec2::from).collect::<Vec<_>>());
+    let (uv0, uv1) = (uv(0), uv(1));
+    for (semantic, read, what) in [
+        (gltf::Semantic::Normals, normals.is_some(), "NORMAL"),
+        (gltf::Semantic::Tangents, tangents.is_some(), "TANGENT"),
+        (gltf::Semantic::TexCoords(0), uv0.is_some(), "TEXCOORD_0"),
+        (gltf::Semantic::TexCoords(1), uv1.is_some(), "TEXCOORD_1"),
+    ] {
+        if !read && p.get(&semantic).is_some() {
+            return Err(unreadable(semantic, what));
+        }
+    }
+    let list: Vec<u32> = match (reader.read_indices(), p.indices()) {
+        (Some(i), _) => i.into_u32().collect(),
+        (None, Some(a)) => {
+            return Err(gltf_error(
+                path,
+                format!("mesh {mesh_name}: indices (accessor {}) cannot be read: out of its buffer's range", a.index()),
+            ))
+        }
+        (None, None) => (0..count).collect(),
+    };
+    let indices = match mode {
+        Mode::TriangleStrip => (2..list.len())
+            .flat_map(|k| {
+                if k % 2 == 0 {
+                    [list[k - 2], list[k - 1], list[k]]
+                } else {
+                    [list[k - 1], list[k - 2], list[k]]
+                }
+            })
+            .collect(),
+        Mode::TriangleFan => (2..list.len()).flat_map(|k| [list[0], list[k - 1], list[k]]).collect(),
+        _ => list,
+    };
+    if let Some(bad) = indices.iter().find(|&&i| i >= count) {
+        return Err(gltf_error(path, format!("mesh {mesh_name}: index {bad} beyond its {count} vertices")));
+    }
+    let lengths = [
+        normals.as_ref().map(Vec::len),
+        tangents.as_ref().map(Vec::len),
+        uv0.as_ref().map(Vec::len),
+        uv1.as_ref().map(Vec::len),
+    ];
+    if lengths.iter().flatten().any(|&n| n != count as usize) {
+        return Err(gltf_error(path, format!("mesh {mesh_name}: vertex attributes of different lengths")));
+    }
+    // Normals transform by the inverse transpose; a mirroring transform flips the winding.
+    let normal_matrix = glam::Mat3::from_mat4(world).inverse().transpose();
+    let mirrored = glam::Mat3::from_mat4(world).determinant() < 0.0;
+    let world_positions: Vec<Vec3> = positions.iter().map(|p| world.transform_point3(*p)).collect();
+    let mut prim = Primitive {
+        mesh: mesh_name,
+        material: p.material().index(),
+        tangents: tangents
+            .map(|t| t.iter().map(|v| world.transform_vector3(v.truncate()).normalize_or_zero().extend(v.w)).collect()),
+        uv0,
+        uv1,
+        ..Primitive::default()
+    };
+    let mut indices = indices;
+    if mirrored {
+        for tri in indices.chunks_exact_mut(3) {
+            tri.swap(1, 2);
+        }
+    }
+    match normals {
+        Some(n) => {
+            prim.normals = n.iter().map(|v| (normal_matrix * *v).normalize_or_zero()).collect();
+            prim.positions = world_positions;
+            prim.indices = indices;
+        }
+        None => {
+            // Flat normals: every triangle gets its own three vertices.
+            prim.flat_normals = true;
+            let pick = |v: &Option<Vec<Vec2>>| v.as_ref().map(|v| indices.iter().map(|&i| v[i as usize]).collect());
+            prim.uv0 = pick(&prim.uv0);
+            prim.uv1 = pick(&prim.uv1);
+            prim.tangents = prim.tangents.as_ref().map(|t| indices.iter().map(|&i| t[i as usize]).collect());
+            for tri in indices.chunks_exact(3) {
+                let [a, b, c] = [0, 1, 2].map(|k| world_positions[tri[k] as usize]);
+                let n = (b - a).cross(c - a).normalize_or_zero();
+                prim.positions.extend([a, b, c]);
+                prim.normals.extend([n, n, n]);
+            }
+            prim.indices = (0..prim.positions.len() as u32).collect();
+        }
+    }
+    Ok(Some(prim))
+}
