@@ -108,6 +108,13 @@ fn broken_files_are_refused_naming_the_file_and_the_problem() {
         assert!(err.contains(&path.display().to_string()), "{err}");
         assert!(err.contains(says), "{}: {err}", path.display());
     }
+    // What the fuzzer (`examples/fuzz_gltf.rs`) found the gltf crate panicking on.
+    let sourceless = broken(&tmp, "sourceless.gltf", |j| j["images"][0]["uri"] = serde_json::Value::Null);
+    let err = GltfScene::load(&sourceless).expect_err("no image source").to_string();
+    assert!(err.contains("images[0]: neither a uri nor a bufferView"), "{err}");
+    let far = broken(&tmp, "far.gltf", |j| j["meshes"][3]["primitives"][0]["attributes"]["POSITION"] = 40.into());
+    let err = GltfScene::load(&far).expect_err("accessor out of range").to_string();
+    assert!(err.contains("meshes[3].primitives[0]: accessor 40 does not exist"), "{err}");
     // A normal accessor of the wrong type.
     let normals = broken(&tmp, "normals.gltf", |j| j["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = 2.into());
     let err = GltfScene::load(&normals).expect_err("normals").to_string();

@@ -280,8 +280,18 @@ impl GltfScene {
                 ),
             ));
         }
+        references_in_range(path, raw.as_json())?;
         missing_files(path, &raw)?;
-        let (document, buffers, images) = gltf::import(path).map_err(|e| gltf_error(path, e))?;
+        // The gltf crate panics on some malformed files its validation lets through: a
+        // panic is this file's error, not the process's.
+        let imported = std::panic::catch_unwind(|| gltf::import(path)).map_err(|p| {
+            let what = p.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| p.downcast_ref::<String>().cloned());
+            gltf_error(
+                path,
+                format!("malformed glTF (the reader failed: {})", what.unwrap_or_else(|| "no message".into())),
+            )
+        })?;
+        let (document, buffers, images) = imported.map_err(|e| gltf_error(path, e))?;
         let mut scene = GltfScene {
             path: path.to_path_buf(),
             primitives: Vec::new(),
@@ -400,6 +410,32 @@ impl GltfScene {
         let first = it.next()?;
         Some(it.fold((first, first), |(lo, hi), p| (lo.min(p), hi.max(p))))
     }
+}
+
+/// The references the gltf crate's validation indexes without checking (accessors of mesh
+/// primitives) and images without any source: refused before it reads them.
+fn references_in_range(path: &Path, root: &gltf::json::Root) -> Result<()> {
+    let accessors = root.accessors.len();
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (k, p) in mesh.primitives.iter().enumerate() {
+            let refs = p.attributes.values().map(|a| a.value()).chain(p.indices.as_ref().map(|i| i.value()));
+            if let Some(bad) = refs.into_iter().find(|&a| a >= accessors) {
+                return Err(gltf_error(
+                    path,
+                    format!("meshes[{m}].primitives[{k}]: accessor {bad} does not exist (the file has {accessors})"),
+                ));
+            }
+        }
+    }
+    for (k, image) in root.images.iter().enumerate() {
+        if image.uri.is_none() && image.buffer_view.is_none() {
+            return Err(gltf_error(path, format!("images[{k}]: neither a uri nor a bufferView")));
+        }
+        if image.buffer_view.is_some() && image.mime_type.is_none() {
+            return Err(gltf_error(path, format!("images[{k}]: a bufferView image without a mimeType")));
+        }
+    }
+    Ok(())
 }
 
 /// A buffer or image file the glTF names that is not there, named (the importer's own
