@@ -37,10 +37,19 @@ fn the_fixture_loads_with_its_materials_lights_and_camera() {
     // The pane, rotated 90° about X: its +Y normals become +Z.
     let pane = s.primitives.iter().find(|p| p.mesh == "pane").expect("pane");
     assert!(pane.normals.iter().all(|n| close(*n, Vec3::Z)), "{:?}", pane.normals);
+    // The floor has a normal map and no TANGENT: MikkTSpace tangents on unwelded corners,
+    // along +u (world +X here), perpendicular to the normal.
+    let floor = s.primitives.iter().find(|p| p.mesh == "floor").expect("floor");
+    let tangents = floor.tangents.as_ref().expect("generated tangents");
+    assert_eq!((tangents.len(), floor.positions.len(), floor.indices.len()), (6, 6, 6));
+    for (t, n) in tangents.iter().zip(&floor.normals) {
+        assert!(close(t.truncate(), Vec3::X) && t.w.abs() == 1.0 && t.truncate().dot(*n).abs() < 1e-5, "{t}");
+    }
     // Materials.
     let m = |name: &str| s.materials.iter().find(|m| m.name == name).expect(name).clone();
-    let floor = m("checker floor");
-    let t = floor.base_color_texture.expect("texture");
+    let floor_material = m("checker floor");
+    assert_eq!(floor_material.normal_texture.map(|(_, scale)| scale), Some(0.5));
+    let t = floor_material.base_color_texture.expect("texture");
     let tt = t.transform.expect("transform");
     assert_eq!((tt.scale.x, tt.rotation), (4.0, 0.5));
     let tex = s.textures[t.texture];

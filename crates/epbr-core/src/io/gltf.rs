@@ -342,14 +342,16 @@ impl GltfScene {
                         name(mesh.name(), "mesh", mesh.index())
                     ));
                 }
-                if let Some(prim) = primitive(&mesh, &p, world, buffers, path, &mut self.notes)? {
-                    let mapped =
-                        prim.material.and_then(|m| self.materials.get(m)).is_some_and(|m| m.normal_texture.is_some());
-                    if mapped && prim.tangents.is_none() {
-                        self.notes.push(format!(
-                            "mesh {}: a normal map without TANGENT (MikkTSpace tangents are not generated yet: the map is not applied)",
-                            prim.mesh
-                        ));
+                if let Some(mut prim) = primitive(&mesh, &p, world, buffers, path, &mut self.notes)? {
+                    let normal_map = prim.material.and_then(|m| self.materials.get(m)).and_then(|m| m.normal_texture);
+                    if let (Some((map, _)), None) = (normal_map, &prim.tangents) {
+                        let set = map.transform.and_then(|t| t.texcoord).unwrap_or(map.texcoord);
+                        if !mikktspace_tangents(&mut prim, set) {
+                            self.notes.push(format!(
+                                "mesh {}: a normal map without TANGENT or the texture coordinates to make them: the map is not applied",
+                                prim.mesh
+                            ));
+                        }
                     }
                     self.primitives.push(prim);
                 }
@@ -574,6 +576,79 @@ fn image(path: &Path, index: usize, data: &gltf::image::Data) -> Result<Image> {
     Ok(Image { width: data.width, height: data.height, rgba8 })
 }
 
+/// Give every triangle corner its own vertex (attributes copied through the indices).
+fn unweld(p: &mut Primitive) {
+    let idx = std::mem::take(&mut p.indices);
+    let pick3 = |v: &[Vec3]| -> Vec<Vec3> {
+        if v.is_empty() {
+            Vec::new()
+        } else {
+            idx.iter().map(|&i| v[i as usize]).collect()
+        }
+    };
+    let pick2 = |v: &Option<Vec<Vec2>>| v.as_ref().map(|v| idx.iter().map(|&i| v[i as usize]).collect());
+    p.positions = pick3(&p.positions);
+    p.normals = pick3(&p.normals);
+    p.uv0 = pick2(&p.uv0);
+    p.uv1 = pick2(&p.uv1);
+    p.tangents = p.tangents.as_ref().map(|t| idx.iter().map(|&i| t[i as usize]).collect());
+    p.indices = (0..idx.len() as u32).collect();
+}
+
+/// Triangle corners for MikkTSpace.
+struct Corners<'a> {
+    p: &'a Primitive,
+    uv: &'a [Vec2],
+    out: Vec<Vec4>,
+}
+
+impl bevy_mikktspace::Geometry for Corners<'_> {
+    fn num_faces(&self) -> usize {
+        self.p.indices.len() / 3
+    }
+    fn num_vertices_of_face(&self, _face: usize) -> usize {
+        3
+    }
+    fn position(&self, face: usize, vert: usize) -> [f32; 3] {
+        self.p.positions[face * 3 + vert].to_array()
+    }
+    fn normal(&self, face: usize, vert: usize) -> [f32; 3] {
+        self.p.normals[face * 3 + vert].to_array()
+    }
+    fn tex_coord(&self, face: usize, vert: usize) -> [f32; 2] {
+        self.uv[face * 3 + vert].to_array()
+    }
+    fn set_tangent(&mut self, t: Option<bevy_mikktspace::TangentSpace>, face: usize, vert: usize) {
+        // A degenerate face without neighbours gets none: any tangent of the normal.
+        let n = self.p.normals[face * 3 + vert];
+        self.out[face * 3 + vert] =
+            t.map_or(n.any_orthonormal_vector().extend(1.0), |t| Vec4::from(t.tangent_encoded()));
+    }
+}
+
+/// MikkTSpace tangents (the glTF spec's choice where TANGENT is missing) from texture
+/// coordinates `set`, on unwelded corners; false without those coordinates.
+fn mikktspace_tangents(p: &mut Primitive, set: u32) -> bool {
+    let uv = match set {
+        0 => p.uv0.clone(),
+        1 => p.uv1.clone(),
+        _ => None,
+    };
+    let Some(_) = uv else { return false };
+    if p.indices.is_empty() {
+        return false;
+    }
+    unweld(p);
+    let uv = if set == 0 { p.uv0.clone() } else { p.uv1.clone() }.unwrap_or_default();
+    let mut corners = Corners { p, uv: &uv, out: vec![Vec4::ZERO; p.indices.len()] };
+    if bevy_mikktspace::generate_tangents(&mut corners).is_err() {
+        return false;
+    }
+    let tangents = corners.out;
+    p.tangents = Some(tangents);
+    true
+}
+
 /// The accessor types the readers accept (the gltf crate's readers assume them and would
 /// panic on others): refuse anything else as a typed error.
 fn check_accessor_types(p: &gltf::Primitive, mesh: &str, path: &Path) -> Result<()> {
@@ -726,17 +801,14 @@ fn primitive(
         None => {
             // Flat normals: every triangle gets its own three vertices.
             prim.flat_normals = true;
-            let pick = |v: &Option<Vec<Vec2>>| v.as_ref().map(|v| indices.iter().map(|&i| v[i as usize]).collect());
-            prim.uv0 = pick(&prim.uv0);
-            prim.uv1 = pick(&prim.uv1);
-            prim.tangents = prim.tangents.as_ref().map(|t| indices.iter().map(|&i| t[i as usize]).collect());
-            for tri in indices.chunks_exact(3) {
-                let [a, b, c] = [0, 1, 2].map(|k| world_positions[tri[k] as usize]);
-                let n = (b - a).cross(c - a).normalize_or_zero();
-                prim.positions.extend([a, b, c]);
-                prim.normals.extend([n, n, n]);
-            }
-            prim.indices = (0..prim.positions.len() as u32).collect();
+            prim.positions = world_positions;
+            prim.indices = indices;
+            unweld(&mut prim);
+            prim.normals = prim
+                .positions
+                .chunks_exact(3)
+                .flat_map(|t| [(t[1] - t[0]).cross(t[2] - t[0]).normalize_or_zero(); 3])
+                .collect();
         }
     }
     Ok(Some(prim))
