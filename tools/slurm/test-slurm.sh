@@ -27,7 +27,10 @@ trap cleanup EXIT
 
 # munge: the shared-key authentication Slurm uses.
 if ! pgrep -x munged >/dev/null; then
-  [ -f /etc/munge/munge.key ] || { mungekey --create 2>/dev/null || create-munge-key -f; }
+  if [ ! -f /etc/munge/munge.key ]; then
+    mungekey --create 2>/dev/null || create-munge-key -f
+    chown munge:munge /etc/munge/munge.key && chmod 400 /etc/munge/munge.key
+  fi
   mkdir -p /run/munge && chown munge:munge /run/munge
   runuser -u munge -- /usr/sbin/munged
 fi
@@ -38,7 +41,7 @@ node=$(slurmd -C | head -1)
 mkdir -p "$work/ctld" "$work/d"
 cat > "$work/slurm.conf" <<CONF
 ClusterName=epbrtest
-SlurmctldHost=$host
+SlurmctldHost=$host(127.0.0.1)
 SlurmUser=root
 SlurmdUser=root
 AuthType=auth/munge
@@ -57,7 +60,7 @@ SelectTypeParameters=CR_Core
 JobAcctGatherType=jobacct_gather/none
 AccountingStorageType=accounting_storage/none
 ReturnToService=2
-$node State=UNKNOWN
+$node NodeAddr=127.0.0.1 State=UNKNOWN
 PartitionName=test Nodes=$host Default=YES MaxTime=INFINITE State=UP
 CONF
 export SLURM_CONF=$work/slurm.conf
