@@ -27,6 +27,8 @@ pub mod metrics;
 pub mod plan;
 pub mod probe;
 pub mod pyramid;
+#[cfg(feature = "gltf")]
+pub mod raster;
 pub mod reference;
 pub mod settings;
 
