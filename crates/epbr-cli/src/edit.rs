@@ -52,7 +52,7 @@ pub fn parse_assignment(text: &str, scale: bool) -> Result<(String, Vec3)> {
     Ok((name, v))
 }
 
-/// Load a mask image: luminance in [0,1], resized check against the frame.
+/// Load a mask image: luminance in [0, 1], resized check against the frame.
 pub fn load_mask(path: &Path, width: usize, height: usize) -> Result<Vec<f32>> {
     let img = image::open(path).with_context(|| format!("{}: cannot read mask image", path.display()))?.to_luma32f();
     if (img.width() as usize, img.height() as usize) != (width, height) {
@@ -62,7 +62,7 @@ pub fn load_mask(path: &Path, width: usize, height: usize) -> Result<Vec<f32>> {
 }
 
 /// Apply edits in order; where `mask` is given, each pixel moves by its mask weight.
-/// The model's rules still hold afterwards: factors stay in [0,1] (the compositor forces
+/// The model's rules still hold afterwards: factors stay in [0, 1] (the compositor forces
 /// M = 0 where T > 0).
 pub fn apply(channels: &mut Channels, edits: &[Edit], mask: Option<&[f32]>) {
     for edit in edits {

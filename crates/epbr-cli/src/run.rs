@@ -210,8 +210,8 @@ pub struct CompositeArgs {
     pub output: PathBuf,
     /// Read the inputs from FILE: one channel folder or multi-layer EXR per line, optionally
     /// a TAB and the output's path inside OUT; `#` starts a comment line; relative inputs are
-    /// relative to FILE. Outputs without a name are <input name>.<format>; two entries with
-    /// one output are refused before any work.
+    /// relative to FILE. Outputs without a name take the input's name and the --format
+    /// extension; two entries with one output are refused before any work.
     #[arg(long, value_name = "FILE", conflicts_with = "inputs")]
     pub manifest: Option<PathBuf>,
     /// Composite only this process's part of the manifest: I/N (0 ≤ I < N; entry k, counted

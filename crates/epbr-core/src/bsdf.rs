@@ -195,7 +195,7 @@ pub enum ThinSlab {
 }
 
 impl ThinSlab {
-    /// Slab transmittance for interface reflectance `r` ∈ [0,1].
+    /// Slab transmittance for interface reflectance `r` ∈ [0, 1].
     #[inline]
     pub fn transmittance(self, r: f32) -> f32 {
         let r = r.clamp(0.0, 1.0);
@@ -232,13 +232,13 @@ pub fn thin_transmission_btdf(n: Vec3, v: Vec3, l: Vec3, alpha: f32, slab: ThinS
 /// An ePBR material at one point.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Material {
-    /// Base colour A, [0,1] per channel.
+    /// Base colour A, [0, 1] per channel.
     pub albedo: Vec3,
-    /// Perceptual roughness r, [0,1]; α = r².
+    /// Perceptual roughness r, [0, 1]; α = r².
     pub roughness: f32,
-    /// Metallic M, [0,1]; forced to 0 where transparency > 0.
+    /// Metallic M, [0, 1]; forced to 0 where transparency > 0.
     pub metallic: f32,
-    /// Transparency T (specular transmission weight), [0,1].
+    /// Transparency T (specular transmission weight), [0, 1].
     pub transparency: f32,
 }
 

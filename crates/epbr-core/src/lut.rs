@@ -13,7 +13,7 @@
 //! Samples are VNDF-distributed (Heitz 2018) over a Hammersley set, so the estimator is
 //! W·G(v,l)/G₁,exact(v): low variance even at roughness 1 and grazing view.
 //!
-//! Grid: `size` points per axis on [0,1] inclusive (node k at k/(size−1)); lookups are
+//! Grid: `size` points per axis on [0, 1] inclusive (node k at k/(size−1)); lookups are
 //! bilinear; n·v at node 0 is evaluated at [`COS_MIN`].
 
 use crate::bsdf::{
@@ -132,7 +132,7 @@ impl SplitSumLut {
         map.entry(settings).or_insert_with(|| Arc::new(Self::generate(settings))).clone()
     }
 
-    /// Bilinear lookup at (n·v, roughness), both clamped to [0,1]; NaN reads as 0.
+    /// Bilinear lookup at (n·v, roughness), both clamped to [0, 1]; NaN reads as 0.
     pub fn sample(&self, n_dot_v: f32, roughness: f32) -> LutEntry {
         let size = self.settings.size as usize;
         let coord = |x: f32| {

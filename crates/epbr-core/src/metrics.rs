@@ -24,7 +24,7 @@ pub fn tonemap_scale(reference: &[Vec3]) -> f32 {
     }
 }
 
-/// sRGB(clamp(k·x, 0, 1)) per channel, as floats in [0,1].
+/// sRGB(clamp(k·x, 0, 1)) per channel, as floats in [0, 1].
 pub fn tonemap(pixels: &[Vec3], k: f32) -> Vec<Vec3> {
     pixels.iter().map(|p| (*p * k).to_array().map(linear_to_srgb).into()).collect()
 }
@@ -59,7 +59,7 @@ pub fn psnr(a: &[Vec3], b: &[Vec3]) -> f64 {
 /// FLIP statistics of an error map.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct FlipStats {
-    /// Mean FLIP error, [0,1].
+    /// Mean FLIP error, [0, 1].
     pub mean: f32,
     /// 95th percentile of the per-pixel FLIP error.
     pub p95: f32,

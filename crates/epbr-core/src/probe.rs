@@ -52,7 +52,7 @@ impl ProbeImage {
     }
 }
 
-/// (u, v) ∈ [0,1]² of a local direction (need not be unit).
+/// (u, v) ∈ [0, 1]² of a local direction (need not be unit).
 #[inline]
 pub fn equirect_uv(dir: Vec3) -> (f32, f32) {
     let l = dir.normalize_or(Vec3::Y);
@@ -296,7 +296,7 @@ pub fn cube_texel_dir(face: usize, i: usize, j: usize, size: usize) -> Vec3 {
     d.normalize()
 }
 
-/// The cube face and (u, v) ∈ [0,1]² a direction reads (major axis, Vulkan's table).
+/// The cube face and (u, v) ∈ [0, 1]² a direction reads (major axis, Vulkan's table).
 pub fn cube_face_uv(d: Vec3) -> (usize, f32, f32) {
     let a = d.abs();
     let (face, sc, tc, ma) = if a.x >= a.y && a.x >= a.z {

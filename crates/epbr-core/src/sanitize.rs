@@ -8,7 +8,7 @@ pub const RADIANCE_MAX: f32 = 1e30;
 /// Distances at or above this mean "escaped": the renderer's 1e9 convention.
 pub const DISTANCE_ESCAPE: f32 = 1e9;
 
-/// Sanitize a factor in [0,1]: NaN → 0, ±Inf → clamp (+Inf → 1, −Inf → 0).
+/// Sanitize a factor in [0, 1]: NaN → 0, ±Inf → clamp (+Inf → 1, −Inf → 0).
 #[inline]
 pub fn sanitize_unit(x: f32) -> f32 {
     if x.is_nan() {

@@ -21,17 +21,17 @@ pub struct Channels {
     pub width: usize,
     /// Height in pixels.
     pub height: usize,
-    /// Base colour A, [0,1].
+    /// Base colour A, [0, 1].
     pub albedo: Vec<Vec3>,
     /// Shading normal N.
     pub normal: Vec<Vec3>,
     /// Depth D (see [`DepthKind`] before normalization; distance after).
     pub depth: Vec<f32>,
-    /// Perceptual roughness R, [0,1].
+    /// Perceptual roughness R, [0, 1].
     pub roughness: Vec<f32>,
-    /// Metallic M, [0,1].
+    /// Metallic M, [0, 1].
     pub metallic: Vec<f32>,
-    /// Transparency T, [0,1].
+    /// Transparency T, [0, 1].
     pub transparency: Vec<f32>,
     /// Diffuse irradiance E, scaled so diffuse = A·E (radiance units).
     pub irradiance: Vec<Vec3>,
@@ -124,7 +124,7 @@ impl Channels {
     /// Bring the channels to the canonical form (camera-space unit normals, Euclidean
     /// depth, finite in-range values) and count what the sanitizing rule replaced.
     ///
-    /// The rule: NaN → 0 everywhere; factors clamp to [0,1]; radiance clamps to
+    /// The rule: NaN → 0 everywhere; factors clamp to [0, 1]; radiance clamps to
     /// [0, 1e30]; a pixel whose depth is ≤ 0 or non-finite, or whose normal is non-finite
     /// or shorter than 1e-6, is "no surface" (depth 0, normal 0) and shows what lies
     /// behind; distances follow [`sanitize_distance`]. `camera` is updated to say the

@@ -179,7 +179,7 @@ pub fn write_folder(dir: &Path, camera: &Camera, channels: &Channels) -> Result<
 /// Escaped distances are written as 1e9 (the channel-folder convention).
 pub(crate) const DISTANCE_ESCAPE_WRITE: f32 = 1e9;
 
-/// Linear → sRGB transfer function, for x in [0,1].
+/// Linear → sRGB transfer function, for x in [0, 1].
 #[inline]
 pub fn linear_to_srgb(x: f32) -> f32 {
     let x = if x.is_nan() { 0.0 } else { x.clamp(0.0, 1.0) };
@@ -190,7 +190,7 @@ pub fn linear_to_srgb(x: f32) -> f32 {
     }
 }
 
-/// 8-bit sRGB of `scale·x` clamped to [0,1].
+/// 8-bit sRGB of `scale·x` clamped to [0, 1].
 pub fn to_srgb8(pixels: &[Vec3], scale: f32) -> Vec<u8> {
     pixels
         .iter()

@@ -11,7 +11,7 @@ pub struct Traced {
     /// Travel distance of the mirror ray: the SSRT hit's, else the probe hit's; +∞ when
     /// nothing is known (escaped, or no probe distances).
     pub distance: Vec<f32>,
-    /// Confidence in [0,1]: 1 for a clean hit, fading to 0 near the screen border; 0 miss.
+    /// Confidence in [0, 1]: 1 for a clean hit, fading to 0 near the screen border; 0 miss.
     pub confidence: Vec<f32>,
     /// The pixel an SSRT hit landed on ([`NO_HIT`] for none): later bounces re-gather
     /// there.
@@ -286,7 +286,7 @@ pub struct HiZ {
 
 /// The `gather_bounce` pass: the next bounce's mirror radiance from the previous
 /// bounce's full composite `radiance`, at the hit pixels the trace found:
-/// conf·radiance[hit] + (1 − conf)·fallback (the fallback does not change between
+/// conf·radiance(hit) + (1 − conf)·fallback (the fallback does not change between
 /// bounces).
 pub fn gather_bounce(traced: &Traced, radiance: &[Vec3]) -> Vec<Vec3> {
     (0..traced.hit.len())
