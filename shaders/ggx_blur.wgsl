@@ -37,9 +37,6 @@ override HOLE_FILL: bool = false;
 @group(0) @binding(8) var irradiance_tex: texture_2d<f32>;
 @group(0) @binding(9) var material_tex: texture_2d<f32>;
 
-// Largest finite f16: values are clamped before an f16 store so that HDR input never
-// overflows to infinity.
-const F16_MAX: f32 = 65504.0;
 // The largest value a store keeps: 65504 for rgba16float layers (f16's largest finite),
 // f32's largest for rgba32float (the CPU reference does not clamp). Set per pipeline.
 override STORE_MAX: f32 = 65504.0;

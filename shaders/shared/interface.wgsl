@@ -61,6 +61,7 @@ const COS_MIN: f32 = 0.0001; // epbr_core::bsdf::COS_MIN
 const DIELECTRIC_F0: f32 = 0.04; // epbr_core::bsdf::DIELECTRIC_F0
 const DISTANCE_ESCAPE: f32 = 1000000000.0; // epbr_core::sanitize::DISTANCE_ESCAPE
 const GAUSSIAN_KAPPA: f32 = 0.8493218; // epbr_core::kernel::GAUSSIAN_KAPPA
+const F16_MAX: f32 = 65504.0; // epbr_core::exposure::F16_MAX
 const TAIL_TAPS: u32 = 8u; // epbr_core::pyramid::TAIL_TAPS
 const TAIL_MAX_RINGS: u32 = 24u; // epbr_core::pyramid::TAIL_MAX_RINGS
 const TAIL_LAST_MASS: f32 = 0.01; // epbr_core::pyramid::TAIL_LAST_MASS

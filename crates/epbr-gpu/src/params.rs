@@ -167,6 +167,7 @@ pub fn shared_constants() -> Vec<(&'static str, SharedConstant, &'static str)> {
         ("DIELECTRIC_F0", F32(epbr_core::bsdf::DIELECTRIC_F0), "epbr_core::bsdf::DIELECTRIC_F0"),
         ("DISTANCE_ESCAPE", F32(epbr_core::sanitize::DISTANCE_ESCAPE), "epbr_core::sanitize::DISTANCE_ESCAPE"),
         ("GAUSSIAN_KAPPA", F32(epbr_core::kernel::GAUSSIAN_KAPPA), "epbr_core::kernel::GAUSSIAN_KAPPA"),
+        ("F16_MAX", F32(epbr_core::exposure::F16_MAX), "epbr_core::exposure::F16_MAX"),
         ("TAIL_TAPS", U32(tail::TAIL_TAPS as u32), "epbr_core::pyramid::TAIL_TAPS"),
         ("TAIL_MAX_RINGS", U32(tail::TAIL_MAX_RINGS as u32), "epbr_core::pyramid::TAIL_MAX_RINGS"),
         ("TAIL_LAST_MASS", F32(tail::TAIL_LAST_MASS), "epbr_core::pyramid::TAIL_LAST_MASS"),

@@ -113,7 +113,7 @@ pub(crate) fn flag(v: bool) -> f64 {
 /// f16's largest finite for f16 layers, else f32's (no clamp, as the CPU reference).
 pub(crate) fn store_max(storage: StorageFormat) -> f64 {
     match storage {
-        StorageFormat::Rgba16Float => 65504.0,
+        StorageFormat::Rgba16Float => f64::from(epbr_core::exposure::F16_MAX),
         StorageFormat::Rgba32Float => f64::from(f32::MAX),
     }
 }
