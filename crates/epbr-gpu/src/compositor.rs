@@ -427,11 +427,13 @@ impl Compositor {
         // from the measurements read back so far what the pixels held.
         let mut features =
             epbr_core::plan::SceneFeatures { hardware_depth: frame.hardware_depth.is_some(), ..frame.features };
-        if self.check_features && !self.scratch {
+        if self.check_features {
             let check = self.feature_check.get_or_insert_with(|| passes::features::FeatureCheck::new(&self.device));
-            check.collect(&self.device, &self.settings);
-            if let Some(held) = check.held {
-                features = held.widen(features);
+            if !self.scratch {
+                check.collect(&self.device, &self.settings);
+                if let Some(held) = check.held {
+                    features = held.widen(features);
+                }
             }
         }
         let stated = Frame { features, ..*frame };
@@ -717,13 +719,9 @@ impl Compositor {
                 }
             }
         }
-        if self.check_features {
-            if let Some(check) = &mut self.feature_check {
-                check.record(rec, encoder, &fp, frame.features, self.scratch)?;
-            } else if self.scratch {
-                // `prepare` builds the measurement's pipeline too.
-                passes::features::FeatureCheck::new(&self.device).record(rec, encoder, &fp, frame.features, true)?;
-            }
+        // `prepare`'s scratch frame builds the measurement's pipeline without scheduling a map.
+        if let Some(check) = self.feature_check.as_mut().filter(|_| self.check_features) {
+            check.record(rec, encoder, &fp, frame.features, self.scratch)?;
         }
         if let Some(t) = &rec.timestamps {
             let n = rec.dispatched.len().min(MAX_PASSES as usize) as u32 * 2;
