@@ -73,7 +73,7 @@ impl JsonLines {
         Ok(Self { file, flag })
     }
 
-    fn append(&mut self, value: &impl serde::Serialize) -> Result<()> {
+    pub fn append(&mut self, value: &impl serde::Serialize) -> Result<()> {
         let mut line = serde_json::to_string(value)?;
         line.push('\n');
         // One write per line: lines of concurrent shards sharing a file do not interleave.

@@ -1,4 +1,4 @@
-//! `epbr`: composite ePBR channel folders, edit materials, inspect folders.
+//! `epbr`: composite ePBR channel folders, render glTF scenes, edit materials, inspect.
 //!
 //! Exit codes: 0 success; 1 an input, output or compositing error (the message names the
 //! file and the problem; in a batch, any failed item); 2 a usage error.
@@ -8,6 +8,7 @@ mod edit;
 mod info;
 mod manifest;
 mod output;
+mod render;
 mod run;
 mod usage;
 
@@ -26,6 +27,8 @@ struct Cli {
 enum Command {
     /// Composite channel folders into images.
     Composite(Box<run::CompositeArgs>),
+    /// Rasterize, light and composite a glTF scene.
+    Render(Box<render::RenderArgs>),
     /// Describe what a folder holds and which passes its scene needs.
     Info(info::InfoArgs),
 }
@@ -58,6 +61,7 @@ fn main() -> ExitCode {
     private_runtime_dir();
     let result = match cli.command {
         Command::Composite(args) => run::composite(*args),
+        Command::Render(args) => render::render(*args),
         Command::Info(args) => info::info(args),
     };
     match result {

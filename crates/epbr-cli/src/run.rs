@@ -425,7 +425,7 @@ pub fn load(input: &Path, options: &LoadOptions, quiet: bool) -> Result<LoadedSc
 }
 
 /// An image's format, from its target's extension (`.exr` or `.png`).
-fn image_format(path: &Path) -> Result<Format> {
+pub(crate) fn image_format(path: &Path) -> Result<Format> {
     match path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).as_deref() {
         Some("png") => Ok(Format::Png),
         Some("exr") => Ok(Format::Exr),
@@ -435,10 +435,10 @@ fn image_format(path: &Path) -> Result<Format> {
 
 /// Pixels as `--half` writes them: values above f16's largest finite (65504) become
 /// 65504, and how many were is said on stderr (never +Inf in the file).
-fn for_half<'a>(px: &'a [Vec3], what: &Path, args: &CompositeArgs) -> std::borrow::Cow<'a, [Vec3]> {
+pub(crate) fn for_half<'a>(px: &'a [Vec3], what: &Path, half: bool) -> std::borrow::Cow<'a, [Vec3]> {
     let over =
         px.iter().map(|p| p.to_array().iter().filter(|c| **c > epbr_core::exposure::F16_MAX).count()).sum::<usize>();
-    if !args.half || over == 0 {
+    if !half || over == 0 {
         return std::borrow::Cow::Borrowed(px);
     }
     eprintln!("{}: {over} values above 65504 written as 65504 (f16's largest finite; --half)", what.display());
@@ -446,10 +446,18 @@ fn for_half<'a>(px: &'a [Vec3], what: &Path, args: &CompositeArgs) -> std::borro
 }
 
 /// Write an image to `tmp` in the format of its target `path`.
-fn write_image(path: &Path, tmp: &Path, w: usize, h: usize, px: &[Vec3], args: &CompositeArgs) -> Result<()> {
+pub(crate) fn write_image(
+    path: &Path,
+    tmp: &Path,
+    w: usize,
+    h: usize,
+    px: &[Vec3],
+    half: bool,
+    exposure: f32,
+) -> Result<()> {
     match image_format(path)? {
-        Format::Png => write_png(tmp, w, h, px, args.exposure)?,
-        Format::Exr => write_rgb_exr(tmp, w, h, &for_half(px, path, args), args.half)?,
+        Format::Png => write_png(tmp, w, h, px, exposure)?,
+        Format::Exr => write_rgb_exr(tmp, w, h, &for_half(px, path, half), half)?,
     }
     Ok(())
 }
@@ -518,7 +526,7 @@ pub(crate) fn write_outputs(
     let (w, h) = (loaded.scene.channels.width, loaded.scene.channels.height);
     // Every output is staged, then all are committed: a failure leaves none of them.
     let mut tx = Transaction::new(args.force);
-    tx.write(out, |tmp| write_image(out, tmp, w, h, &layers.image, args))?;
+    tx.write(out, |tmp| write_image(out, tmp, w, h, &layers.image, args.half, args.exposure))?;
     match &args.layers {
         Some(file) if is_exr(file) => {
             let c = &loaded.scene.channels;
@@ -536,7 +544,7 @@ pub(crate) fn write_outputs(
                     (layers.image[i] - surface).max(Vec3::ZERO)
                 })
                 .collect();
-            let half = |px| for_half(px, file, args);
+            let half = |px| for_half(px, file, args.half);
             let (d, s, t, e, b, i) = (
                 half(&layers.diffuse),
                 half(&layers.specular),
@@ -587,7 +595,7 @@ fn write_layers(
     let c = &loaded.scene.channels;
     let (w, h) = (c.width, c.height);
     for (path, px) in paths.iter().zip([&layers.diffuse, &layers.specular, &layers.transmission]) {
-        tx.write(path, |tmp| Ok(write_rgb_exr(tmp, w, h, &for_half(px, path, args), args.half)?))?;
+        tx.write(path, |tmp| Ok(write_rgb_exr(tmp, w, h, &for_half(px, path, args.half), args.half)?))?;
     }
     let k = epbr_core::metrics::tonemap_scale(&layers.image);
     let grey = |v: &[f32]| v.iter().map(|x| Vec3::splat(*x)).collect::<Vec<_>>();

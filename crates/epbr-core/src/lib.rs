@@ -22,6 +22,8 @@ pub use camera::Camera;
 pub use error::{Error, Result};
 pub use scene::{ChannelSource, Channels, LoadOptions, LoadedScene, Scene};
 pub mod kernel;
+#[cfg(feature = "gltf")]
+pub mod lighting;
 #[cfg(feature = "io")]
 pub mod metrics;
 pub mod plan;
@@ -30,6 +32,8 @@ pub mod pyramid;
 #[cfg(feature = "gltf")]
 pub mod raster;
 pub mod reference;
+#[cfg(feature = "gltf")]
+pub mod render;
 pub mod settings;
 
 pub use settings::Settings;

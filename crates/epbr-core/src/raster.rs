@@ -27,13 +27,13 @@ pub struct Rasterized {
 /// A vertex after near-plane clipping: camera-space position and its barycentric weights
 /// on the original triangle.
 #[derive(Clone, Copy)]
-struct Clipped {
-    p: Vec3,
-    b: Vec3,
+pub(crate) struct Clipped {
+    pub(crate) p: Vec3,
+    pub(crate) b: Vec3,
 }
 
 /// The polygon of `tri` in front of the plane z = −near (Sutherland–Hodgman).
-fn clip_near(tri: [Vec3; 3], near: f32) -> Vec<Clipped> {
+pub(crate) fn clip_near(tri: [Vec3; 3], near: f32) -> Vec<Clipped> {
     let input = [(tri[0], Vec3::X), (tri[1], Vec3::Y), (tri[2], Vec3::Z)].map(|(p, b)| Clipped { p, b });
     let inside = |v: &Clipped| v.p.z <= -near;
     let mut out = Vec::with_capacity(4);
@@ -102,12 +102,12 @@ fn sample(scene: &GltfScene, r: &TextureRef, uv: [Option<Vec2>; 2]) -> Option<Ve
 }
 
 /// The base colour's alpha at a point (for MASK and BLEND).
-fn alpha(scene: &GltfScene, m: &Material, uv: [Option<Vec2>; 2]) -> f32 {
+pub(crate) fn alpha(scene: &GltfScene, m: &Material, uv: [Option<Vec2>; 2]) -> f32 {
     let t = m.base_color_texture.as_ref().and_then(|r| sample(scene, r, uv)).map_or(1.0, |c| c.w);
     m.base_color.w * t
 }
 
-fn interpolate2(v: &Option<Vec<Vec2>>, tri: [usize; 3], b: Vec3) -> Option<Vec2> {
+pub(crate) fn interpolate2(v: &Option<Vec<Vec2>>, tri: [usize; 3], b: Vec3) -> Option<Vec2> {
     v.as_ref().map(|v| v[tri[0]] * b.x + v[tri[1]] * b.y + v[tri[2]] * b.z)
 }
 
@@ -122,6 +122,18 @@ struct Hit {
 
 /// Rasterize `scene` from `view` at `width × height` (the aspect is the image's).
 pub fn rasterize(scene: &GltfScene, view: &CameraNode, width: usize, height: usize) -> Rasterized {
+    rasterize_where(scene, view, width, height, |_| true)
+}
+
+/// [`rasterize`] with only the primitives whose material `include` accepts (the view
+/// behind transmissive surfaces leaves them out).
+pub fn rasterize_where(
+    scene: &GltfScene,
+    view: &CameraNode,
+    width: usize,
+    height: usize,
+    include: impl Fn(&Material) -> bool,
+) -> Rasterized {
     let camera = Camera {
         width,
         height,
@@ -140,6 +152,9 @@ pub fn rasterize(scene: &GltfScene, view: &CameraNode, width: usize, height: usi
     let mut hits: Vec<Option<Hit>> = vec![None; n];
     for (pi, prim) in scene.primitives.iter().enumerate() {
         let m = material(prim);
+        if !include(m) {
+            continue;
+        }
         let cam: Vec<Vec3> = prim.positions.iter().map(|p| to_camera.transform_point3(*p)).collect();
         for (ti, idx) in prim.indices.chunks_exact(3).enumerate() {
             let tri = [idx[0] as usize, idx[1] as usize, idx[2] as usize];

@@ -1,0 +1,262 @@
+//! `epbr render`: a glTF scene rasterized, lit and composited in one run.
+
+use crate::output::{self, Transaction};
+use crate::run::{image_format, write_image, Backend, Engine};
+use crate::usage::usage_bail;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use epbr_core::lighting::shadow::ShadowFilter;
+use epbr_core::lighting::Environment;
+use epbr_core::probe::ProbeImage;
+use epbr_core::render::{CameraChoice, GltfSource, RenderOptions};
+use epbr_core::settings::Preset;
+use epbr_core::LoadOptions;
+use glam::Vec3;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Arguments of `epbr render`.
+#[derive(Args, Debug)]
+#[command(after_help = "Examples:
+  epbr render scene.glb -o frame.png
+  epbr render scene.gltf -o frame.exr --size 1920x1080 --camera hall --environment sky.exr
+  epbr render scene.glb -o frame.png --environment 0.2,0.25,0.3 --channels frame_channels/
+  epbr render scene.glb -o frame.exr --stats frame.json --shadow-resolution 4096
+
+Exit codes: 0 success, 1 the scene or an output failed (message names the file), 2 usage error.")]
+pub struct RenderArgs {
+    /// The scene (.gltf with its buffers and images, or .glb).
+    pub scene: PathBuf,
+    /// Output image (.exr or .png).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Frame size WxH (default: 1280 wide at the camera's aspect, 16:9 without one).
+    #[arg(long, value_parser = parse_size, value_name = "WxH")]
+    pub size: Option<(usize, usize)>,
+    /// Camera by index (0 = the first in node order) or by name (default: the first; a
+    /// view framing the scene's bounds when the file has none, said on stderr).
+    #[arg(long, value_name = "INDEX|NAME")]
+    pub camera: Option<String>,
+    /// Environment: an equirect HDR EXR (world Y up, u = 0.5 + atan2(x, −z)/2π,
+    /// v = acos(y)/π), or a constant radiance R,G,B. Default black.
+    #[arg(long, value_name = "ENV.exr|R,G,B", allow_hyphen_values = true)]
+    pub environment: Option<String>,
+    /// Also write the rasterized, lit channels as a channel folder (with camera.json and the
+    /// environment as the probe): `epbr composite DIR` gives the same image. DIR must not
+    /// exist, or be empty (or --force).
+    #[arg(long, value_name = "DIR")]
+    pub channels: Option<PathBuf>,
+    /// Compositing preset.
+    #[arg(long, value_enum, default_value_t = Preset::Balanced)]
+    pub quality: Preset,
+    /// Shadow-map texels along a side (16–16384; 4 bytes a texel, ×6 for a point light).
+    #[arg(long, default_value_t = 2048, value_name = "N")]
+    pub shadow_resolution: u32,
+    /// Shadow-map lookup: off, hard (1 read) or pcf3 (3×3, 9 reads).
+    #[arg(long, value_enum, default_value_t = ShadowFilter::Pcf3)]
+    pub shadow_filter: ShadowFilter,
+    /// Screen-space bounce rays a pixel (0–64; 0 = no bounce and no ambient occlusion):
+    /// cost linear in it.
+    #[arg(long, default_value_t = 8, value_name = "N")]
+    pub bounce_rays: u32,
+    /// Append one JSON object to FILE: the composite's figures (adapter, size, frame_ms,
+    /// gpu_bytes_peak, passes) and the render's stages in ms and shadow-map bytes.
+    #[arg(long, value_name = "FILE.json")]
+    pub stats: Option<PathBuf>,
+    /// Backend of the composite: gpu (default; cpu with a warning when no adapter exists)
+    /// or cpu.
+    #[arg(long, value_enum)]
+    pub backend: Option<Backend>,
+    /// Precision of the GPU's intermediate layers (default: the preset's).
+    #[arg(long, value_enum)]
+    pub precision: Option<epbr_gpu::Precision>,
+    /// Largest frame in pixels.
+    #[arg(long, default_value_t = 1 << 26, value_name = "N")]
+    pub max_pixels: u64,
+    /// Write EXR as half floats.
+    #[arg(long)]
+    pub half: bool,
+    /// PNG exposure in stops (pixel × 2^EV before sRGB).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub exposure: f32,
+    /// Overwrite an existing output (regular files; a --channels folder's files).
+    #[arg(long)]
+    pub force: bool,
+}
+
+fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("'{s}': expected WxH, e.g. 1920x1080"))?;
+    let parse = |v: &str| v.trim().parse::<usize>().map_err(|e| format!("'{v}': {e}"));
+    let (w, h) = (parse(w)?, parse(h)?);
+    if w == 0 || h == 0 || w > 16384 || h > 16384 {
+        return Err(format!("{w}x{h}: each side must be 1–16384"));
+    }
+    Ok((w, h))
+}
+
+/// The environment a `--environment` value names: R,G,B (three numbers) or an EXR file.
+fn environment(value: Option<&str>, max_pixels: u64) -> Result<(Environment, String)> {
+    let Some(v) = value else {
+        return Ok((Environment::Constant(Vec3::ZERO), "black (no --environment)".into()));
+    };
+    let parts: Vec<&str> = v.split(',').collect();
+    if parts.len() == 3 && parts.iter().all(|p| p.trim().parse::<f32>().is_ok()) {
+        let c: Vec<f32> = parts.iter().map(|p| p.trim().parse::<f32>().unwrap_or(0.0)).collect();
+        if c.iter().any(|x| !x.is_finite() || *x < 0.0) {
+            usage_bail!("--environment {v}: radiance must be finite and ≥ 0");
+        }
+        return Ok((Environment::Constant(Vec3::new(c[0], c[1], c[2])), format!("constant {v}")));
+    }
+    let path = Path::new(v);
+    let (w, h, texels) = epbr_core::io::read_rgb_exr(path, max_pixels).with_context(|| format!("--environment {v}"))?;
+    if let Some(bad) = texels.iter().position(|t| !t.is_finite() || t.min_element() < 0.0) {
+        bail!("{}: texel {bad} is {:?}: an environment's radiance must be finite and ≥ 0", path.display(), texels[bad]);
+    }
+    let mut origin = format!("{} (equirect, {w}x{h})", path.display());
+    if w != 2 * h {
+        origin.push_str(&format!("; not 2:1, so texels are not square in angle ({w}x{h})"));
+    }
+    Ok((Environment::Image(ProbeImage { width: w, height: h, texels }), origin))
+}
+
+/// Move a finished channel folder from `staged` into `dir` (replacing what `--force`
+/// allows), so that a failed run leaves no half-written folder.
+fn commit_folder(staged: &Path, dir: &Path) -> Result<()> {
+    if dir.is_dir() {
+        let old = dir.with_file_name(format!(
+            ".{}.epbr-{}.old",
+            dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default(),
+            std::process::id()
+        ));
+        std::fs::rename(dir, &old).with_context(|| format!("{}: cannot replace", dir.display()))?;
+        std::fs::rename(staged, dir).with_context(|| format!("{}: cannot move the channels in", dir.display()))?;
+        let _ = std::fs::remove_dir_all(&old);
+    } else {
+        std::fs::rename(staged, dir).with_context(|| format!("{}: cannot move the channels in", dir.display()))?;
+    }
+    Ok(())
+}
+
+/// Run `epbr render`.
+pub fn render(args: RenderArgs) -> Result<ExitCode> {
+    if !crate::info::is_gltf(&args.scene) {
+        usage_bail!(
+            "{}: not a glTF scene (.gltf or .glb); channel folders are composited with `epbr composite`",
+            args.scene.display()
+        );
+    }
+    if !args.exposure.is_finite() {
+        usage_bail!("--exposure {}: must be a finite number of stops", args.exposure);
+    }
+    if !(16..=16384).contains(&args.shadow_resolution) {
+        usage_bail!("--shadow-resolution {}: must be 16–16384", args.shadow_resolution);
+    }
+    if args.bounce_rays > 64 {
+        usage_bail!("--bounce-rays {}: must be 0–64", args.bounce_rays);
+    }
+    image_format(&args.output)?;
+    let inputs = vec![output::normalized(&args.scene)];
+    output::check_all(std::slice::from_ref(&args.output), &[], &inputs, args.force)?;
+    if let Some(dir) = &args.channels {
+        if dir.exists() && !dir.is_dir() {
+            bail!("{}: exists and is not a folder", dir.display());
+        }
+        let occupied = dir.is_dir() && std::fs::read_dir(dir).map(|mut d| d.next().is_some()).unwrap_or(true);
+        if occupied && !args.force {
+            bail!("{}: exists and is not empty (use --force to replace it)", dir.display());
+        }
+        if !output::folder_of(dir).is_dir() {
+            bail!("{}: its folder {} does not exist", dir.display(), output::folder_of(dir).display());
+        }
+    }
+    if let Some(stats) = &args.stats {
+        crate::batch::JsonLines::check("--stats", stats, &inputs, std::slice::from_ref(&args.output))?;
+    }
+    let (env, env_origin) = environment(args.environment.as_deref(), args.max_pixels)?;
+    let camera = match &args.camera {
+        None => CameraChoice::First,
+        Some(c) => c.parse::<usize>().map_or_else(|_| CameraChoice::Name(c.clone()), CameraChoice::Index),
+    };
+    let mut options = RenderOptions {
+        camera,
+        size: args.size,
+        environment: env,
+        environment_origin: env_origin,
+        ..Default::default()
+    };
+    options.lighting.shadows.resolution = args.shadow_resolution;
+    options.lighting.shadows.filter = args.shadow_filter;
+    options.lighting.bounce.rays = args.bounce_rays;
+    let source = GltfSource::new(&args.scene, options);
+    let load = LoadOptions { max_pixels: args.max_pixels, ..Default::default() };
+    let rendered = source.render(&load).with_context(|| format!("rendering {}", args.scene.display()))?;
+    for o in rendered.loaded.origins.iter().filter(|o| o.defaulted) {
+        eprintln!("{}", o.origin);
+    }
+    output::remove_staging_on_signals();
+    let settings = args.quality.settings();
+    let precision = args.precision.unwrap_or(epbr_gpu::Precision::of_preset(args.quality));
+    let mut engine = Engine::open(args.backend, settings, precision)?;
+    let composited = engine.composite(&rendered.loaded.scene, &args.scene, false)?;
+    let scene = &rendered.loaded.scene;
+    let (w, h) = (scene.channels.width, scene.channels.height);
+    let staged_channels = match &args.channels {
+        Some(dir) => {
+            let staged = dir.with_file_name(format!(
+                ".{}.epbr-{}.part",
+                dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default(),
+                std::process::id()
+            ));
+            let _ = std::fs::remove_dir_all(&staged);
+            let written = epbr_core::io::write_folder(&staged, &scene.camera, &scene.channels)
+                .and_then(|()| scene.probe.as_ref().map_or(Ok(()), |p| epbr_core::io::write_probe(&staged, p)));
+            if let Err(e) = written {
+                let _ = std::fs::remove_dir_all(&staged);
+                return Err(anyhow::Error::new(e).context(format!("{}: cannot write the channels", dir.display())));
+            }
+            Some((staged, dir.clone()))
+        }
+        None => None,
+    };
+    let mut tx = Transaction::new(args.force);
+    let wrote = tx
+        .write(&args.output, |tmp| {
+            write_image(&args.output, tmp, w, h, &composited.layers.image, args.half, args.exposure)
+        })
+        .and_then(|()| tx.commit());
+    if let Err(e) = wrote {
+        if let Some((staged, _)) = &staged_channels {
+            let _ = std::fs::remove_dir_all(staged);
+        }
+        return Err(e);
+    }
+    if let Some((staged, dir)) = &staged_channels {
+        commit_folder(staged, dir)?;
+        eprintln!("wrote {} (channels)", dir.display());
+    }
+    if let Some(path) = &args.stats {
+        let mut value = serde_json::to_value(&composited.stats)?;
+        if let Some(obj) = value.as_object_mut() {
+            obj.insert("scene".into(), args.scene.display().to_string().into());
+            obj.insert("camera".into(), rendered.camera_name.clone().into());
+            obj.insert(
+                "render_ms".into(),
+                serde_json::Value::Object(
+                    rendered.stages.iter().map(|(k, v)| (k.to_string(), serde_json::json!(v))).collect(),
+                ),
+            );
+            obj.insert("shadow_map_bytes".into(), rendered.shadow_bytes.into());
+        }
+        crate::batch::JsonLines::open("--stats", path)?.append(&value)?;
+    }
+    let stages: Vec<String> = rendered.stages.iter().map(|(k, v)| format!("{k} {v:.0} ms")).collect();
+    eprintln!(
+        "wrote {} ({w}x{h}, camera '{}'; {}; composite {:.0} ms on {})",
+        args.output.display(),
+        rendered.camera_name,
+        stages.join(", "),
+        composited.stats.frame_ms,
+        composited.stats.adapter
+    );
+    Ok(ExitCode::SUCCESS)
+}

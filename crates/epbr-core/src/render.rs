@@ -1,0 +1,297 @@
+//! glTF scenes through the channel seam: rasterize one camera's view, light it, and hand
+//! the compositor its channels, the view behind its transmissive surfaces and the
+//! environment as the radiance probe.
+//!
+//! What the compositor receives: the rasterized channels with E from
+//! [`crate::lighting::light_view`]; `emission` = the materials' emission plus the
+//! punctual lights' GGX reflection (delta lights are in no radiance image, so the
+//! compositor's mirror layer cannot hold them; the sum is additive as emission is);
+//! `background` = the frame rasterized without its transmissive primitives and shaded
+//! (diffuse, emission, the lights' reflection and the environment's GGX-prefiltered
+//! reflection) where the frame has transmissive pixels, the environment along the view
+//! ray elsewhere; `background_distance` from the two views' depths; no mirror channel (it
+//! is traced: SSRT over the composite, then the probe); the environment as a probe at
+//! infinity.
+
+use crate::bsdf::{clamp_cos, f0_from_metallic, mirror_direction};
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::io::gltf::{CameraNode, GltfScene};
+use crate::lighting::{light_view, Environment, LightingSettings, Lit, SceneLights};
+use crate::lut::{LutSettings, SplitSumLut};
+use crate::raster::{rasterize, rasterize_where, Rasterized};
+use crate::scene::{ChannelOrigin, ChannelSource, LoadOptions, LoadedScene, Scene};
+use glam::{Mat3, Mat4, Vec3};
+use rayon::prelude::*;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Width of a rendered frame when no size is asked for.
+pub const DEFAULT_WIDTH: usize = 1280;
+
+/// Which of the file's cameras to look through.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum CameraChoice {
+    /// The first camera in node order (a framing view of the scene's bounds if it has none).
+    #[default]
+    First,
+    /// By index among the file's cameras.
+    Index(usize),
+    /// By node or camera name.
+    Name(String),
+}
+
+/// How a glTF scene becomes a frame.
+#[derive(Clone, Debug)]
+pub struct RenderOptions {
+    /// The camera.
+    pub camera: CameraChoice,
+    /// Frame size; `None`: [`DEFAULT_WIDTH`] wide at the camera's aspect (16:9 when the
+    /// camera states none).
+    pub size: Option<(usize, usize)>,
+    /// The environment (light from infinitely far; black by default).
+    pub environment: Environment,
+    /// Where the environment came from (for messages).
+    pub environment_origin: String,
+    /// Shadow maps and the bounce.
+    pub lighting: LightingSettings,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self {
+            camera: CameraChoice::First,
+            size: None,
+            environment: Environment::Constant(Vec3::ZERO),
+            environment_origin: "black (no environment)".into(),
+            lighting: LightingSettings::default(),
+        }
+    }
+}
+
+/// A glTF file as a channel source.
+#[derive(Clone, Debug)]
+pub struct GltfSource {
+    /// The `.gltf` or `.glb`.
+    pub path: PathBuf,
+    /// How it is rendered.
+    pub options: RenderOptions,
+}
+
+/// What [`GltfSource::render`] produced, beside the scene.
+#[derive(Debug)]
+pub struct Rendered {
+    /// The scene for the compositor, with provenance.
+    pub loaded: LoadedScene,
+    /// The lighting of the camera's view, by part.
+    pub lit: Lit,
+    /// Wall time of each stage (load, shadow maps, raster, lighting, background), ms.
+    pub stages: Vec<(&'static str, f64)>,
+    /// Bytes of shadow maps.
+    pub shadow_bytes: usize,
+    /// The camera looked through (name).
+    pub camera_name: String,
+}
+
+/// A view of the whole scene for a file without cameras: its bounding sphere filling a
+/// 45° field of view, seen from +Z and a little above.
+pub fn framing_camera(scene: &GltfScene) -> CameraNode {
+    let (lo, hi) = scene.bounds().unwrap_or((Vec3::splat(-1.0), Vec3::splat(1.0)));
+    let centre = (lo + hi) * 0.5;
+    let radius = ((hi - lo).length() * 0.5).max(1e-3);
+    let yfov = 45f32.to_radians();
+    let eye = centre + Vec3::new(0.0, 0.35, 1.0).normalize() * (radius / (yfov * 0.5).sin());
+    CameraNode {
+        name: "framing view".into(),
+        yfov,
+        aspect: None,
+        znear: radius * 1e-3,
+        zfar: None,
+        camera_to_world: Mat4::look_at_rh(eye, centre, Vec3::Y).inverse(),
+    }
+}
+
+/// The frame size for `camera` when `size` is not given.
+pub fn default_size(camera: &CameraNode) -> (usize, usize) {
+    let aspect = camera.aspect.filter(|a| a.is_finite() && *a > 0.0).unwrap_or(16.0 / 9.0);
+    (DEFAULT_WIDTH, ((DEFAULT_WIDTH as f32 / aspect).round() as usize).max(1))
+}
+
+impl GltfSource {
+    /// A source with `options`.
+    pub fn new(path: impl Into<PathBuf>, options: RenderOptions) -> Self {
+        Self { path: path.into(), options }
+    }
+
+    fn pick_camera(&self, scene: &GltfScene) -> Result<(CameraNode, bool)> {
+        let bad = |message: String| Error::Gltf { path: self.path.clone(), message };
+        let names = || scene.cameras.iter().map(|c| format!("'{}'", c.name)).collect::<Vec<_>>().join(", ");
+        match &self.options.camera {
+            CameraChoice::First => {
+                Ok(scene.cameras.first().cloned().map_or_else(|| (framing_camera(scene), true), |c| (c, false)))
+            }
+            CameraChoice::Index(k) => scene
+                .cameras
+                .get(*k)
+                .cloned()
+                .map(|c| (c, false))
+                .ok_or_else(|| bad(format!("no camera {k}: the file has {} ({})", scene.cameras.len(), names()))),
+            CameraChoice::Name(n) => {
+                scene.cameras.iter().find(|c| c.name == *n).cloned().map(|c| (c, false)).ok_or_else(|| {
+                    bad(format!(
+                        "no camera named '{n}' (cameras: {})",
+                        if scene.cameras.is_empty() { "none".into() } else { names() }
+                    ))
+                })
+            }
+        }
+    }
+
+    /// Load, rasterize and light the scene.
+    pub fn render(&self, load: &LoadOptions) -> Result<Rendered> {
+        let mut stages = Vec::new();
+        let mut clock = Instant::now();
+        let mut lap = |name: &'static str, stages: &mut Vec<(&'static str, f64)>| {
+            stages.push((name, clock.elapsed().as_secs_f64() * 1e3));
+            clock = Instant::now();
+        };
+        let scene = GltfScene::load(&self.path)?;
+        lap("load", &mut stages);
+        let (view, framed) = self.pick_camera(&scene)?;
+        let (width, height) = self.options.size.unwrap_or_else(|| default_size(&view));
+        let pixels = width as u64 * height as u64;
+        if width == 0 || height == 0 || pixels > load.max_pixels {
+            return Err(Error::TooLarge { path: self.path.clone(), width, height, pixels, max: load.max_pixels });
+        }
+        let o = &self.options;
+        let lights = SceneLights::new(&scene, &o.environment, &o.lighting.shadows);
+        lap("shadow maps", &mut stages);
+        let mut main = rasterize(&scene, &view, width, height);
+        lap("raster", &mut stages);
+        let lit = light_view(&main, &lights, &o.lighting.bounce);
+        lap("lighting", &mut stages);
+        let c = &mut main.channels;
+        c.irradiance = lit.irradiance.clone();
+        let emitted: Vec<Vec3> =
+            (0..c.len()).map(|k| c.emission.as_ref().map_or(Vec3::ZERO, |e| e[k]) + lit.specular[k]).collect();
+        c.emission = emitted.iter().any(|e| *e != Vec3::ZERO).then_some(emitted);
+        let transmissive = c.transparency.iter().any(|t| *t > 0.0);
+        let rot = Mat3::from_mat4(main.camera.camera_to_world);
+        let sky = |cam: &Camera, idx: usize| {
+            o.environment.radiance(rot * cam.ray_dir((idx % cam.width) as f32, (idx / cam.width) as f32))
+        };
+        if transmissive {
+            let behind = rasterize_where(&scene, &view, width, height, |m| m.transmission <= 0.0);
+            let lit_behind = light_view(&behind, &lights, &o.lighting.bounce);
+            let shaded = shade_behind(&behind, &lit_behind, &o.environment);
+            let bc = &behind.channels;
+            let c = &mut main.channels;
+            c.background_distance = Some(
+                (0..c.len())
+                    .map(|k| {
+                        if c.is_surface(k) && bc.is_surface(k) {
+                            (bc.depth[k] - c.depth[k]).max(0.0)
+                        } else {
+                            f32::INFINITY
+                        }
+                    })
+                    .collect(),
+            );
+            c.background = Some(shaded);
+            lap("background", &mut stages);
+        } else {
+            let cam = main.camera;
+            main.channels.background = Some((0..main.channels.len()).map(|k| sky(&cam, k)).collect());
+        }
+        let position = main.camera.camera_to_world.w_axis.truncate();
+        let probe = o.environment.probe(position);
+        let file = self.path.display();
+        let camera_name = view.name.clone();
+        let mut origins = vec![ChannelOrigin {
+            channel: "camera",
+            origin: if framed {
+                format!("{file}: no camera in the file: a 45° view framing the scene's bounds, {width}x{height}")
+            } else {
+                format!("{file}: camera '{camera_name}', {width}x{height}")
+            },
+            defaulted: framed,
+        }];
+        origins.push(ChannelOrigin {
+            channel: "irradiance",
+            origin: format!(
+                "{} punctual light(s) with {} shadow maps ({}²), environment SH9 × screen-space occlusion, {} bounce ray(s) a pixel",
+                scene.lights.len(),
+                format!("{:?}", o.lighting.shadows.filter).to_lowercase(),
+                o.lighting.shadows.resolution,
+                o.lighting.bounce.rays
+            ),
+            defaulted: false,
+        });
+        origins.push(ChannelOrigin { channel: "environment", origin: o.environment_origin.clone(), defaulted: false });
+        origins.extend(scene.notes.iter().map(|n| ChannelOrigin {
+            channel: "scene",
+            origin: format!("{file}: {n}"),
+            defaulted: true,
+        }));
+        let shadow_bytes = lights.shadow_bytes();
+        let (scene_out, sanitized) = Scene::new(main.camera, main.channels);
+        Ok(Rendered {
+            loaded: LoadedScene { scene: scene_out.with_probe(probe), origins, sanitized },
+            lit,
+            stages,
+            shadow_bytes,
+            camera_name,
+        })
+    }
+}
+
+impl ChannelSource for GltfSource {
+    fn describe(&self) -> String {
+        format!("glTF scene {}", self.path.display())
+    }
+
+    fn load(&self, options: &LoadOptions) -> Result<LoadedScene> {
+        Ok(self.render(options)?.loaded)
+    }
+}
+
+/// The radiance of the view behind transmissive surfaces: diffuse under E, emission, the
+/// lights' reflection and the environment's reflection through the split-sum (the
+/// environment prefiltered for GGX at the pixel's roughness); the environment where
+/// nothing is hit.
+fn shade_behind(view: &Rasterized, lit: &Lit, environment: &Environment) -> Vec<Vec3> {
+    let c = &view.channels;
+    let cam = &view.camera;
+    let rot = Mat3::from_mat4(cam.camera_to_world);
+    let lut = SplitSumLut::cached(LutSettings::default());
+    let defaults = crate::Settings::default().probe;
+    let pyramid = match environment {
+        Environment::Image(_) => {
+            Some(crate::reference::probe::build_pyramid(&environment.probe(Vec3::ZERO), 6, defaults.prefilter_samples))
+        }
+        Environment::Constant(_) => None,
+    };
+    (0..c.len())
+        .into_par_iter()
+        .map(|idx| {
+            let d = rot * cam.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
+            if !c.is_surface(idx) {
+                return environment.radiance(d);
+            }
+            let n = c.normal[idx];
+            let v = -cam.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
+            let (r, m, a) = (c.roughness[idx], c.metallic[idx], c.albedo[idx]);
+            let e = lut.sample(clamp_cos(n.dot(v)), r);
+            let f0 = f0_from_metallic(a, m);
+            let reflected = rot * mirror_direction(n, v);
+            let env = match (&pyramid, environment) {
+                (Some(p), _) => p.sample_rough(reflected, r),
+                (None, env) => env.radiance(reflected),
+            };
+            a * (1.0 - m) * lit.irradiance[idx]
+                + c.emission.as_ref().map_or(Vec3::ZERO, |x| x[idx])
+                + lit.specular[idx]
+                + (f0 * e.a + Vec3::splat(e.b)) * env
+        })
+        .collect()
+}
