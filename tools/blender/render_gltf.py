@@ -4,14 +4,17 @@ rendered by Cycles, with the passes that split its light.
     blender -b --factory-startup -P tools/blender/render_gltf.py -- \
         scene.glb environment.exr out.exr [WIDTH HEIGHT [SAMPLES]]
 
-Writes a multilayer EXR: Combined (the beauty) and DiffDir, DiffInd, DiffCol, GlossDir,
-GlossInd, TransDir, TransInd, Emit, Env. Lights take their power from the file as the
+Writes a half-float multilayer EXR with the layers Combined (the beauty), DiffDir,
+DiffInd and DiffCol (Cycles' diffuse is DiffCol x (DiffDir + DiffInd), the light E is
+scored against); with --all-passes also GlossDir, GlossInd, TransDir, TransInd, Emit, Env. Lights take their power from the file as the
 glTF units say (sun strength = lux, angle 0; point and spot power = 4*pi*cd, radius 0);
 the world is the equirect EXR through a Mapping node turned -90 degrees about Z (Blender's
 equirect u is the probe convention's u + 0.25, with glTF's Y up as Blender's Z).
 """
+import glob
 import json
 import math
+import os
 import struct
 import sys
 
@@ -21,6 +24,8 @@ numpy.bool = bool  # Debian's numpy 1.24 and Blender 3.4's glTF importer.
 import bpy  # noqa: E402
 
 argv = sys.argv[sys.argv.index("--") + 1:]
+all_passes = "--all-passes" in argv
+argv = [a for a in argv if a != "--all-passes"]
 glb, env, out = argv[:3]
 width, height = (int(argv[3]), int(argv[4])) if len(argv) >= 5 else (320, 240)
 samples = int(argv[5]) if len(argv) >= 6 else 512
@@ -97,11 +102,34 @@ scene.render.resolution_percentage = 100
 scene.render.film_transparent = False
 scene.view_settings.view_transform = "Standard"
 layer = scene.view_layers[0]
-for p in ("diffuse_direct", "diffuse_indirect", "diffuse_color", "glossy_direct", "glossy_indirect",
-          "transmission_direct", "transmission_indirect", "emit", "environment"):
+passes = ["diffuse_direct", "diffuse_indirect", "diffuse_color"]
+if all_passes:
+    passes += ["glossy_direct", "glossy_indirect", "transmission_direct", "transmission_indirect", "emit", "environment"]
+for p in passes:
     setattr(layer, f"use_pass_{p}", True)
-scene.render.image_settings.file_format = "OPEN_EXR_MULTILAYER"
-scene.render.image_settings.color_depth = "32"
-scene.render.image_settings.exr_codec = "ZIP"
-scene.render.filepath = out
-bpy.ops.render.render(write_still=True)
+# A File Output node writes the chosen passes as one half-float multilayer EXR.
+scene.use_nodes = True
+tree = scene.node_tree
+tree.nodes.clear()
+render_layers = tree.nodes.new("CompositorNodeRLayers")
+composite = tree.nodes.new("CompositorNodeComposite")
+tree.links.new(render_layers.outputs["Image"], composite.inputs["Image"])
+file_output = tree.nodes.new("CompositorNodeOutputFile")
+file_output.format.file_format = "OPEN_EXR_MULTILAYER"
+file_output.format.color_depth = "16"
+file_output.format.exr_codec = "ZIP"
+stem = os.path.splitext(os.path.abspath(out))[0] + "_frame"
+file_output.base_path = stem
+file_output.layer_slots.clear()
+names = {"Image": "Combined", "DiffDir": "DiffDir", "DiffInd": "DiffInd", "DiffCol": "DiffCol", "GlossDir": "GlossDir",
+         "GlossInd": "GlossInd", "TransDir": "TransDir", "TransInd": "TransInd", "Emit": "Emit", "Env": "Env"}
+for socket, name in names.items():
+    if socket in render_layers.outputs and render_layers.outputs[socket].enabled:
+        file_output.layer_slots.new(name)
+        tree.links.new(render_layers.outputs[socket], file_output.inputs[name])
+bpy.ops.render.render(write_still=False)
+written = sorted(glob.glob(stem + "*.exr"))
+if not written:
+    raise SystemExit(f"{out}: Cycles wrote nothing")
+os.replace(written[-1], out)
+print(f"wrote {out}")

@@ -119,6 +119,28 @@ pub struct FrameStats {
     pub floor_bytes: u64,
 }
 
+impl FrameStats {
+    /// A frame made on the CPU by `adapter` in `frame_ms` of wall time.
+    pub fn cpu(adapter: &str, width: usize, height: usize, frame_ms: f64) -> Self {
+        Self {
+            adapter: adapter.into(),
+            width,
+            height,
+            frame_ms,
+            frame_ms_from: "wall clock",
+            gpu_bytes_peak: None,
+            compositor_bytes: None,
+            precision: None,
+            f32_fallback: false,
+            pre_exposure: None,
+            radiance_range: None,
+            passes: Vec::new(),
+            bytes_moved: 0,
+            floor_bytes: 0,
+        }
+    }
+}
+
 /// One dispatch in `--stats`.
 #[derive(serde::Serialize)]
 pub struct PassStats {

@@ -59,6 +59,11 @@ pub struct RenderArgs {
     /// cost linear in it.
     #[arg(long, default_value_t = 8, value_name = "N")]
     pub bounce_rays: u32,
+    /// Shade with the standard deferred renderer instead of compositing (the baseline: the
+    /// split-sum prefiltered environment for specular, no screen-space reflections, the
+    /// environment seen straight through glass), on the CPU.
+    #[arg(long)]
+    pub deferred: bool,
     /// Append one JSON object to FILE: the composite's figures (adapter, size, frame_ms,
     /// gpu_bytes_peak, passes) and the render's stages in ms and shadow-map bytes.
     #[arg(long, value_name = "FILE.json")]
@@ -196,8 +201,29 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
     output::remove_staging_on_signals();
     let settings = args.quality.settings();
     let precision = args.precision.unwrap_or(epbr_gpu::Precision::of_preset(args.quality));
-    let mut engine = Engine::open(args.backend, settings, precision)?;
-    let composited = engine.composite(&rendered.loaded.scene, &args.scene, false)?;
+    let composited = if args.deferred {
+        let t = std::time::Instant::now();
+        let image =
+            epbr_core::render::deferred_baseline(&rendered.loaded.scene, &source.options.environment, &settings);
+        let (width, height) = (rendered.loaded.scene.channels.width, rendered.loaded.scene.channels.height);
+        let n = image.len();
+        crate::run::Composited {
+            layers: epbr_core::reference::Layers {
+                image,
+                diffuse: vec![Vec3::ZERO; n],
+                specular: vec![Vec3::ZERO; n],
+                transmission: vec![Vec3::ZERO; n],
+            },
+            stats: crate::batch::FrameStats::cpu(
+                "deferred baseline (CPU)",
+                width,
+                height,
+                t.elapsed().as_secs_f64() * 1e3,
+            ),
+        }
+    } else {
+        Engine::open(args.backend, settings, precision)?.composite(&rendered.loaded.scene, &args.scene, false)?
+    };
     let scene = &rendered.loaded.scene;
     let (w, h) = (scene.channels.width, scene.channels.height);
     let staged_channels = match &args.channels {

@@ -61,22 +61,8 @@ impl Engine {
             Engine::Cpu(settings) => {
                 let t = std::time::Instant::now();
                 let layers = epbr_core::reference::composite_scene(scene, settings)?.layers;
-                let stats = crate::batch::FrameStats {
-                    adapter: "CPU reference".into(),
-                    width,
-                    height,
-                    frame_ms: t.elapsed().as_secs_f64() * 1e3,
-                    frame_ms_from: "wall clock",
-                    gpu_bytes_peak: None,
-                    compositor_bytes: None,
-                    precision: None,
-                    f32_fallback: false,
-                    pre_exposure: None,
-                    radiance_range: None,
-                    passes: Vec::new(),
-                    bytes_moved: 0,
-                    floor_bytes: 0,
-                };
+                let stats =
+                    crate::batch::FrameStats::cpu("CPU reference", width, height, t.elapsed().as_secs_f64() * 1e3);
                 Ok(Composited { layers, stats })
             }
             Engine::Gpu(b) => {

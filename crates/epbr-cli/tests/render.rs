@@ -33,11 +33,31 @@ fn the_channels_folder_composites_to_the_same_image() {
     let (out, dir, again) = (tmp.path().join("frame.exr"), tmp.path().join("channels"), tmp.path().join("again.exr"));
     let stats = tmp.path().join("stats.json");
     let o = run(&[
-        "render", &fixture(), "-o", s(&out), "--size", "96x72", "--environment", "0.3,0.35,0.4",
-        "--channels", s(&dir), "--stats", s(&stats), "--backend", "cpu",
+        "render",
+        &fixture(),
+        "-o",
+        s(&out),
+        "--size",
+        "96x72",
+        "--environment",
+        "0.3,0.35,0.4",
+        "--channels",
+        s(&dir),
+        "--stats",
+        s(&stats),
+        "--backend",
+        "cpu",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    for f in ["camera.json", "albedo.exr", "irradiance.exr", "background.exr", "emission.exr", "environment.exr", "environment.json"] {
+    for f in [
+        "camera.json",
+        "albedo.exr",
+        "irradiance.exr",
+        "background.exr",
+        "emission.exr",
+        "environment.exr",
+        "environment.json",
+    ] {
         assert!(dir.join(f).is_file(), "{f} missing from the channels folder");
     }
     let o = run(&["composite", s(&dir), "-o", s(&again), "--backend", "cpu"]);
@@ -47,7 +67,8 @@ fn the_channels_folder_composites_to_the_same_image() {
     assert_eq!((w, h), (96, 72));
     assert_eq!(a, b, "the folder composites to another image");
     assert!(a.iter().any(|p| p.max_element() > 0.1), "the frame is lit");
-    let json: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&stats).expect("stats").trim()).expect("json");
+    let json: serde_json::Value =
+        serde_json::from_str(std::fs::read_to_string(&stats).expect("stats").trim()).expect("json");
     for key in ["adapter", "width", "height", "frame_ms", "render_ms", "shadow_map_bytes", "camera"] {
         assert!(json.get(key).is_some(), "--stats lacks {key}: {json}");
     }
@@ -58,7 +79,18 @@ fn the_channels_folder_composites_to_the_same_image() {
 fn the_default_size_is_1280_wide_at_the_cameras_aspect() {
     let tmp = tempfile::tempdir().expect("tmp");
     let out = tmp.path().join("frame.png");
-    let o = run(&["render", &fixture(), "-o", s(&out), "--backend", "cpu", "--bounce-rays", "0", "--shadow-resolution", "256"]);
+    let o = run(&[
+        "render",
+        &fixture(),
+        "-o",
+        s(&out),
+        "--backend",
+        "cpu",
+        "--bounce-rays",
+        "0",
+        "--shadow-resolution",
+        "256",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let img = image::open(&out).expect("png");
     let cam = epbr_core::io::gltf::GltfScene::load(Path::new(&fixture())).expect("load").cameras[0].clone();
@@ -72,7 +104,11 @@ fn bad_render_input_is_refused_naming_the_file_and_leaves_no_output() {
     let out = tmp.path().join("frame.exr");
     let bad_camera = run(&["render", &fixture(), "-o", s(&out), "--camera", "nowhere", "--backend", "cpu"]);
     assert_eq!(bad_camera.status.code(), Some(1));
-    assert!(stderr(&bad_camera).contains("scene.gltf") && stderr(&bad_camera).contains("no camera named 'nowhere'"), "{}", stderr(&bad_camera));
+    assert!(
+        stderr(&bad_camera).contains("scene.gltf") && stderr(&bad_camera).contains("no camera named 'nowhere'"),
+        "{}",
+        stderr(&bad_camera)
+    );
     let bad_index = run(&["render", &fixture(), "-o", s(&out), "--camera", "7", "--backend", "cpu"]);
     assert_eq!(bad_index.status.code(), Some(1));
     assert!(stderr(&bad_index).contains("no camera 7"), "{}", stderr(&bad_index));
@@ -98,7 +134,8 @@ fn bad_render_input_is_refused_naming_the_file_and_leaves_no_output() {
     std::fs::create_dir(&dir).expect("mkdir");
     std::fs::write(dir.join("notes.txt"), b"mine").expect("write");
     let other = tmp.path().join("other.exr");
-    let occupied = run(&["render", &fixture(), "-o", s(&other), "--size", "8x6", "--channels", s(&dir), "--backend", "cpu"]);
+    let occupied =
+        run(&["render", &fixture(), "-o", s(&other), "--size", "8x6", "--channels", s(&dir), "--backend", "cpu"]);
     assert_eq!(occupied.status.code(), Some(1));
     assert!(stderr(&occupied).contains("not empty"), "{}", stderr(&occupied));
     assert!(!other.exists() && dir.join("notes.txt").is_file());

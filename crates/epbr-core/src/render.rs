@@ -295,3 +295,68 @@ fn shade_behind(view: &Rasterized, lit: &Lit, environment: &Environment) -> Vec<
         })
         .collect()
 }
+
+/// The standard deferred renderer on the same G-buffer — the engine's "off" switch and
+/// the baseline ePBR is measured against: diffuse A·E, specular from the split-sum
+/// (A_lut·F0 + B_lut) times the environment prefiltered for GGX at the pixel's roughness
+/// along the reflected ray (no screen-space reflections), transmission as the environment
+/// seen straight through (prefiltered at the transmission lobe's roughness), emission
+/// (with the lights' reflection, as the scene carries it), and the background where no
+/// surface is. The diffuse model, thin slab and transmission lobe are `settings`'.
+pub fn deferred_baseline(scene: &Scene, environment: &Environment, settings: &crate::Settings) -> Vec<Vec3> {
+    use crate::bsdf::{DiffuseModel, DIELECTRIC_F0};
+    let c = &scene.channels;
+    let cam = &scene.camera;
+    let rot = Mat3::from_mat4(cam.camera_to_world);
+    let lut = SplitSumLut::cached(settings.lut);
+    let pyramid = match environment {
+        Environment::Image(_) => Some(crate::reference::probe::build_pyramid(
+            &environment.probe(Vec3::ZERO),
+            BASELINE_PREFILTER_LEVELS,
+            settings.probe.prefilter_samples,
+        )),
+        Environment::Constant(_) => None,
+    };
+    let prefiltered = |dir: Vec3, r: f32| match &pyramid {
+        Some(p) => p.sample_rough(dir, r),
+        None => environment.radiance(dir),
+    };
+    (0..c.len())
+        .into_par_iter()
+        .map(|idx| {
+            let sky = c.background.as_ref().map_or(Vec3::ZERO, |b| b[idx]);
+            if !c.is_surface(idx) {
+                return sky;
+            }
+            let ray = cam.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
+            let (n, v) = (c.normal[idx], -ray);
+            let n_dot_v = clamp_cos(n.dot(v));
+            let (t, r, a) = (c.transparency[idx], c.roughness[idx], c.albedo[idx]);
+            let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
+            let e = lut.sample(n_dot_v, r);
+            let mut diffuse = match settings.diffuse {
+                DiffuseModel::Burley => e.burley,
+                _ => 1.0,
+            };
+            if settings.diffuse_energy_conservation {
+                diffuse *= (1.0 - (e.a * DIELECTRIC_F0 + e.b)).max(0.0);
+            }
+            let diffuse = a * c.irradiance[idx] * ((1.0 - t) * (1.0 - m) * diffuse);
+            let specular =
+                (f0_from_metallic(a, m) * e.a + Vec3::splat(e.b)) * prefiltered(rot * mirror_direction(n, v), r);
+            let transmission = if t > 0.0 {
+                let reflected = e.a * DIELECTRIC_F0 + e.b;
+                let lobe = settings.transmission_lobe.lobe_roughness(r);
+                let wt = lut.transmittance(n_dot_v, lobe, settings.thin_slab).min((1.0 - reflected).max(0.0));
+                prefiltered(rot * ray, lobe.min(1.0)) * a * (t * wt)
+            } else {
+                Vec3::ZERO
+            };
+            let cov = c.coverage.as_ref().map_or(1.0, |x| x[idx]);
+            (diffuse + specular + transmission + scene.emission(idx)) * cov + sky * (1.0 - cov)
+        })
+        .collect()
+}
+
+/// Roughness levels of the baseline's prefiltered environment (0, 0.2, …, 1).
+pub const BASELINE_PREFILTER_LEVELS: u32 = 6;

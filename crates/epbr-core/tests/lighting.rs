@@ -40,7 +40,10 @@ fn cuboid(lo: Vec3, hi: Vec3, material: usize) -> Primitive {
         for sign in [-1.0f32, 1.0] {
             let mut n = Vec3::ZERO;
             n[axis] = sign;
-            let (u, v) = (Vec3::from(std::array::from_fn(|k| (k == (axis + 1) % 3) as u8 as f32)), n.cross(Vec3::from(std::array::from_fn(|k| (k == (axis + 1) % 3) as u8 as f32))));
+            let (u, v) = (
+                Vec3::from(std::array::from_fn(|k| (k == (axis + 1) % 3) as u8 as f32)),
+                n.cross(Vec3::from(std::array::from_fn(|k| (k == (axis + 1) % 3) as u8 as f32))),
+            );
             let centre = (lo + hi) * 0.5 + n * ((hi - lo)[axis] * 0.5);
             let (hu, hv) = ((hi - lo).dot(u.abs()) * 0.5, (hi - lo).dot(v.abs()) * 0.5);
             let base = p.positions.len() as u32;
@@ -116,7 +119,10 @@ fn a_directional_light_on_a_plane_gives_e_exactly() {
             assert!(surface.len() > 1000, "the plane fills the lower frame");
             for k in surface {
                 let e = lit.irradiance[k];
-                assert!((e - expected).abs().max_element() <= 1e-5 * expected.max_element(), "{filter:?} px {k}: E {e} ≠ {expected}");
+                assert!(
+                    (e - expected).abs().max_element() <= 1e-5 * expected.max_element(),
+                    "{filter:?} px {k}: E {e} ≠ {expected}"
+                );
             }
         }
     }
@@ -125,10 +131,22 @@ fn a_directional_light_on_a_plane_gives_e_exactly() {
 #[test]
 fn a_point_light_falls_off_with_the_square_of_distance_and_the_cosine() {
     let pos = Vec3::new(0.5, 2.0, -0.5);
-    let bulb = Light { name: "bulb".into(), kind: LightKind::Point, color: Vec3::ONE, intensity: 30.0, range: None, position: pos, direction: Vec3::NEG_Z };
+    let bulb = Light {
+        name: "bulb".into(),
+        kind: LightKind::Point,
+        color: Vec3::ONE,
+        intensity: 30.0,
+        range: None,
+        position: pos,
+        direction: Vec3::NEG_Z,
+    };
     let s = scene(vec![floor(0.0, 20.0, 0)], vec![bulb.clone()]);
     let view = rasterize(&s, &camera(Vec3::new(0.0, 3.0, 4.0), Vec3::ZERO), 64, 48);
-    let lights = SceneLights::new(&s, &Environment::Constant(Vec3::ZERO), &ShadowSettings { resolution: 256, filter: ShadowFilter::Pcf3 });
+    let lights = SceneLights::new(
+        &s,
+        &Environment::Constant(Vec3::ZERO),
+        &ShadowSettings { resolution: 256, filter: ShadowFilter::Pcf3 },
+    );
     let lit = light_view(&view, &lights, &NO_BOUNCE);
     let mut checked = 0;
     for k in (0..view.channels.len()).filter(|k| view.channels.is_surface(*k)) {
@@ -157,7 +175,15 @@ fn a_point_light_falls_off_with_the_square_of_distance_and_the_cosine() {
 fn a_spot_light_is_full_inside_its_inner_cone_and_dark_outside_its_outer_cone() {
     let pos = Vec3::new(0.0, 2.0, 0.0);
     let (inner, outer) = (0.3f32, 0.5f32);
-    let spot = Light { name: "spot".into(), kind: LightKind::Spot { inner, outer }, color: Vec3::ONE, intensity: 10.0, range: None, position: pos, direction: Vec3::NEG_Y };
+    let spot = Light {
+        name: "spot".into(),
+        kind: LightKind::Spot { inner, outer },
+        color: Vec3::ONE,
+        intensity: 10.0,
+        range: None,
+        position: pos,
+        direction: Vec3::NEG_Y,
+    };
     let s = scene(vec![floor(0.0, 20.0, 0)], vec![spot]);
     let view = rasterize(&s, &camera(Vec3::new(0.0, 6.0, 0.01), Vec3::ZERO), 96, 96);
     let lights = SceneLights::new(&s, &Environment::Constant(Vec3::ZERO), &ShadowSettings::default());
@@ -275,7 +301,8 @@ fn open_ground_sees_the_whole_environment_and_a_corner_sees_less() {
         assert!((lit.irradiance[k] - env).abs().max_element() < 1e-5, "open ground px {k}: {}", lit.irradiance[k]);
     }
     // Beside a box the ground sees less sky.
-    let s = scene(vec![floor(0.0, 30.0, 0), cuboid(Vec3::new(-0.5, 0.0, -0.5), Vec3::new(0.5, 1.0, 0.5), 1)], Vec::new());
+    let s =
+        scene(vec![floor(0.0, 30.0, 0), cuboid(Vec3::new(-0.5, 0.0, -0.5), Vec3::new(0.5, 1.0, 0.5), 1)], Vec::new());
     let view = rasterize(&s, &eye, 128, 96);
     let lights = SceneLights::new(&s, &Environment::Constant(env), &ShadowSettings::default());
     let open = light_view(&view, &lights, &BounceSettings::default());

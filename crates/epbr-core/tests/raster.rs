@@ -81,3 +81,71 @@ fn floor_without_the_pane(scene: &GltfScene, w: usize, h: usize) {
     let e = c.emission.as_ref().expect("emission");
     assert!(e.iter().any(|v| (*v - Vec3::new(8.0, 4.0, 2.0)).length() < 1e-4), "the strip's emission");
 }
+
+/// A 2×2 quad facing +Z at z = 0 (uv: u right, v down, glTF's convention) with a 1×1
+/// normal map of colour `texel`, written as .gltf + .bin + .png under `dir`.
+fn normal_mapped_quad(dir: &std::path::Path, texel: [u8; 3]) -> std::path::PathBuf {
+    let positions: [f32; 12] = [-1.0, -1.0, 0.0, 1.0, -1.0, 0.0, 1.0, 1.0, 0.0, -1.0, 1.0, 0.0];
+    let normals: [f32; 12] = [0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0];
+    let uvs: [f32; 8] = [0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0];
+    let indices: [u16; 6] = [0, 1, 2, 0, 2, 3];
+    let mut bin: Vec<u8> = Vec::new();
+    for f in positions.iter().chain(&normals).chain(&uvs) {
+        bin.extend(f.to_le_bytes());
+    }
+    for i in indices {
+        bin.extend(i.to_le_bytes());
+    }
+    std::fs::write(dir.join("quad.bin"), &bin).expect("bin");
+    image::RgbImage::from_pixel(1, 1, image::Rgb(texel)).save(dir.join("normal.png")).expect("png");
+    let doc = serde_json::json!({
+        "asset": {"version": "2.0"},
+        "scene": 0, "scenes": [{"nodes": [0, 1]}],
+        "nodes": [{"mesh": 0}, {"camera": 0, "translation": [0.0, 0.0, 3.0]}],
+        "cameras": [{"type": "perspective", "perspective": {"yfov": 0.8, "znear": 0.01}}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1, "TEXCOORD_0": 2}, "indices": 3, "material": 0}]}],
+        "materials": [{"normalTexture": {"index": 0}, "pbrMetallicRoughness": {"metallicFactor": 0.0}}],
+        "textures": [{"source": 0}],
+        "images": [{"uri": "normal.png"}],
+        "buffers": [{"uri": "quad.bin", "byteLength": bin.len()}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": 48},
+            {"buffer": 0, "byteOffset": 48, "byteLength": 48},
+            {"buffer": 0, "byteOffset": 96, "byteLength": 32},
+            {"buffer": 0, "byteOffset": 128, "byteLength": 12}
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-1.0, -1.0, 0.0], "max": [1.0, 1.0, 0.0]},
+            {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC3"},
+            {"bufferView": 2, "componentType": 5126, "count": 4, "type": "VEC2"},
+            {"bufferView": 3, "componentType": 5123, "count": 6, "type": "SCALAR"}
+        ]
+    });
+    let path = dir.join("quad.gltf");
+    std::fs::write(&path, serde_json::to_string(&doc).expect("json")).expect("gltf");
+    path
+}
+
+#[test]
+fn a_normal_map_tilts_the_normal_the_way_its_texels_say() {
+    // Texel +Y (green) is up the image, toward decreasing v: world +Y on this quad, as
+    // Blender's importer and Khronos' viewer read it; +X (red) is toward increasing u.
+    let dir = std::env::temp_dir().join(format!("epbr_normal_map_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("tmp");
+    let cases = [
+        ([128u8, 218, 218], Vec3::new(0.0, 1.0, 1.0)),
+        ([218, 128, 218], Vec3::new(1.0, 0.0, 1.0)),
+        ([128, 38, 218], Vec3::new(0.0, -1.0, 1.0)),
+    ];
+    for (texel, expected) in cases {
+        let scene = GltfScene::load(&normal_mapped_quad(&dir, texel)).expect("load");
+        assert!(scene.primitives[0].tangents.is_some(), "MikkTSpace tangents made");
+        let view = rasterize(&scene, &scene.cameras[0], 32, 32);
+        let centre = 16 * 32 + 16;
+        // Camera at +Z looking down −Z: camera-space normals equal world normals.
+        let n = view.channels.normal[centre];
+        let e = expected.normalize();
+        assert!(n.dot(e) > 0.999, "texel {texel:?}: normal {n}, expected {e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -616,7 +616,11 @@ impl bevy_mikktspace::Geometry for Corners<'_> {
         self.p.normals[face * 3 + vert].to_array()
     }
     fn tex_coord(&self, face: usize, vert: usize) -> [f32; 2] {
-        self.uv[face * 3 + vert].to_array()
+        // glTF's v runs down the image while a normal map's +Y is up it: MikkTSpace gets
+        // 1 − v, so that its bitangent, cross(n, t)·w, is the map's +Y (as Blender's
+        // importer and Khronos' viewer read it).
+        let uv = self.uv[face * 3 + vert];
+        [uv.x, 1.0 - uv.y]
     }
     fn set_tangent(&mut self, t: Option<bevy_mikktspace::TangentSpace>, face: usize, vert: usize) {
         // A degenerate face without neighbours gets none: any tangent of the normal.
