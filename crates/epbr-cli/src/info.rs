@@ -278,6 +278,9 @@ fn gltf_info(args: &InfoArgs) -> Result<ExitCode> {
     for n in &s.notes {
         println!("  {n}");
     }
-    println!("compositing glTF scenes (rasterizing their channels) is not built yet: `epbr composite` takes channel folders and multilayer EXRs");
+    println!(
+        "render it with `epbr render {}` (rasterized and lit on the CPU, composited on the GPU)",
+        args.input.display()
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -387,7 +387,7 @@ impl CompositeArgs {
 pub fn load(input: &Path, options: &LoadOptions, quiet: bool) -> Result<LoadedScene> {
     if crate::info::is_gltf(input) {
         bail!(
-            "{}: glTF scenes are not composited yet (their channels are not rasterized); `epbr info {}` lists what it holds",
+            "{}: a glTF scene: `epbr render {}` rasterizes, lights and composites it (composite takes channel folders and multilayer EXRs)",
             input.display(),
             input.display()
         );

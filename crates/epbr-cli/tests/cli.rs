@@ -895,7 +895,7 @@ fn gltf_scenes_are_described_and_not_yet_composited() {
     assert_eq!(j["triangles"], 18);
     let tmp = tempfile::tempdir().expect("tmp");
     let err = fails(&["composite", s, "-o", tmp.path().join("x.exr").to_str().expect("utf8")], tmp.path());
-    assert!(err.contains("glTF scenes are not composited yet"), "{err}");
+    assert!(err.contains("a glTF scene: `epbr render"), "{err}");
     let bad = tmp.path().join("bad.gltf");
     std::fs::write(
         &bad,

@@ -1,7 +1,7 @@
 //! A structural mutation fuzzer for the glTF loader: each execution replaces one to three
 //! values of the fixture's JSON (`tests/fixtures/gltf/scene.gltf`) — anywhere in the tree —
 //! with an extreme number, a negative, a wrong type, null or an empty container, writes it,
-//! and loads it under `catch_unwind`. Every input must load or be refused with a typed
+//! and loads and renders it (24×16) under `catch_unwind`. Every input must load or be refused with a typed
 //! error; panics are counted and the first few written out.
 //!
 //! `cargo run --release -p epbr-core --example fuzz_gltf -- [EXECUTIONS] [PANICS_OUT]`
@@ -92,7 +92,21 @@ fn main() {
         }
         let text = serde_json::to_string(&j).expect("json");
         std::fs::write(&file, &text).expect("write");
-        let class = match std::panic::catch_unwind(|| GltfScene::load(&file)) {
+        // A scene that loads is also rendered, small: its values reach the rasterizer,
+        // the shadow maps and the lighting.
+        let render = || {
+            let scene = GltfScene::load(&file)?;
+            let options = epbr_core::render::RenderOptions {
+                size: Some((24, 16)),
+                lighting: epbr_core::lighting::LightingSettings {
+                    shadows: epbr_core::lighting::shadow::ShadowSettings { resolution: 32, ..Default::default() },
+                    ..Default::default()
+                },
+                ..Default::default()
+            };
+            epbr_core::render::GltfSource::new(&file, options).render(&epbr_core::LoadOptions::default()).map(|_| scene)
+        };
+        let class = match std::panic::catch_unwind(render) {
             Ok(Ok(_)) => "loaded".to_string(),
             Ok(Err(e)) => {
                 let msg = e.to_string();

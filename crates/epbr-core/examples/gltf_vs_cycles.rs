@@ -32,7 +32,7 @@ struct Variant {
     edit: fn(&mut RenderOptions, &mut Settings),
 }
 
-const VARIANTS: [Variant; 8] = [
+const VARIANTS: [Variant; 10] = [
     Variant { name: "default (8 bounce rays, 2048² pcf3)", edit: |_, _| {} },
     Variant { name: "no bounce, no occlusion", edit: |o, _| o.lighting.bounce.rays = 0 },
     Variant { name: "32 bounce rays", edit: |o, _| o.lighting.bounce.rays = 32 },
@@ -41,6 +41,8 @@ const VARIANTS: [Variant; 8] = [
     Variant { name: "hard shadows", edit: |o, _| o.lighting.shadows.filter = ShadowFilter::Hard },
     Variant { name: "no shadows", edit: |o, _| o.lighting.shadows.filter = ShadowFilter::Off },
     Variant { name: "probe prefiltered (6 levels)", edit: |_, s| s.probe.prefilter_levels = 6 },
+    Variant { name: "camera probe 64²", edit: |o, _| o.camera_probe = Some(64) },
+    Variant { name: "camera probe 128²", edit: |o, _| o.camera_probe = Some(128) },
 ];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -60,7 +62,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("{} ({w}x{h}) against {}", dir.display(), cycles.display());
         println!(
             "  {:38} {:>8} {:>7} {:>8} {:>9} {:>9} {:>9} {:>10}",
-            "variant", "PSNR dB", "FLIP", "E dB", "E ratio", "light ms", "bg ms", "compose ms"
+            "variant", "PSNR dB", "FLIP", "E dB", "E ratio", "light ms", "bg+probe", "compose ms"
         );
         for v in &VARIANTS {
             let mut options = RenderOptions {
@@ -76,7 +78,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let t = Instant::now();
             let image = epbr_core::reference::composite_scene(scene, &settings)?.layers.image;
             let compose_ms = t.elapsed().as_secs_f64() * 1e3;
-            let stage = |n: &str| rendered.stages.iter().find(|s| s.0 == n).map_or(0.0, |s| s.1);
+            let stage = |n: &str| {
+                rendered
+                    .stages
+                    .iter()
+                    .filter(|s| s.0 == n || (n == "background" && s.0 == "camera probe"))
+                    .map(|s| s.1)
+                    .sum::<f64>()
+            };
             // E where Cycles has a diffuse surface (DiffCol > 0), our Lambert E/π against
             // its DiffDir + DiffInd (which carries its own diffuse model's view dependence).
             let surface: Vec<usize> =

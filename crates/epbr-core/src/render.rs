@@ -55,6 +55,13 @@ pub struct RenderOptions {
     pub environment_origin: String,
     /// Shadow maps and the bounce.
     pub lighting: LightingSettings,
+    /// A local reflection probe rasterized at the camera, this many texels along each of
+    /// its six 90° faces (16–2048), resampled to a 4N×2N equirect with its distance map:
+    /// mirror rays that leave the screen see the scene behind the camera, parallax-
+    /// corrected, instead of the bare environment. `None` (default): the environment at
+    /// infinity. Cost: six N×N rasters lit as the frame is (without the bounce), once per
+    /// frame; memory 16 bytes a texel of the 8N² equirect.
+    pub camera_probe: Option<u32>,
 }
 
 impl Default for RenderOptions {
@@ -65,6 +72,7 @@ impl Default for RenderOptions {
             environment: Environment::Constant(Vec3::ZERO),
             environment_origin: "black (no environment)".into(),
             lighting: LightingSettings::default(),
+            camera_probe: None,
         }
     }
 }
@@ -204,7 +212,15 @@ impl GltfSource {
             main.channels.background = Some((0..main.channels.len()).map(|k| sky(&cam, k)).collect());
         }
         let position = main.camera.camera_to_world.w_axis.truncate();
-        let probe = o.environment.probe(position);
+        let probe = match o.camera_probe {
+            Some(size) => {
+                let probe =
+                    camera_probe(&scene, &lights, &o.environment, position, size.clamp(16, 2048) as usize, view.znear);
+                lap("camera probe", &mut stages);
+                probe
+            }
+            None => o.environment.probe(position),
+        };
         let file = self.path.display();
         let camera_name = view.name.clone();
         let mut origins = vec![ChannelOrigin {
@@ -228,6 +244,13 @@ impl GltfSource {
             defaulted: false,
         });
         origins.push(ChannelOrigin { channel: "environment", origin: o.environment_origin.clone(), defaulted: false });
+        if let Some(size) = o.camera_probe {
+            origins.push(ChannelOrigin {
+                channel: "probe",
+                origin: format!("rasterized at the camera: six {size}² faces, with distances"),
+                defaulted: false,
+            });
+        }
         origins.extend(scene.notes.iter().map(|n| ChannelOrigin {
             channel: "scene",
             origin: format!("{file}: {n}"),
@@ -253,6 +276,57 @@ impl ChannelSource for GltfSource {
     fn load(&self, options: &LoadOptions) -> Result<LoadedScene> {
         Ok(self.render(options)?.loaded)
     }
+}
+
+/// A radiance probe with its distance map rasterized at `position`: six 90° views along
+/// ±X, ±Y, ±Z, each `size`² (transmissive primitives left out, as behind glass), lit
+/// without the bounce and shaded as [`shade_behind`] does, resampled (nearest) to a
+/// 4·size × 2·size equirect in world axes; the environment at +∞ where a view hits nothing.
+pub fn camera_probe(
+    scene: &GltfScene,
+    lights: &SceneLights,
+    environment: &Environment,
+    position: Vec3,
+    size: usize,
+    znear: f32,
+) -> crate::probe::Probe {
+    let axes = [Vec3::X, Vec3::NEG_X, Vec3::Y, Vec3::NEG_Y, Vec3::Z, Vec3::NEG_Z];
+    let bounce = crate::lighting::BounceSettings { rays: 0, ..Default::default() };
+    let faces: Vec<(Mat4, Rasterized, Vec<Vec3>)> = axes
+        .iter()
+        .map(|&axis| {
+            let up = if axis.y.abs() > 0.5 { Vec3::Z } else { Vec3::Y };
+            let world_to_face = Mat4::look_to_rh(position, axis, up);
+            let node = CameraNode {
+                name: "probe face".into(),
+                yfov: std::f32::consts::FRAC_PI_2,
+                aspect: Some(1.0),
+                znear,
+                zfar: None,
+                camera_to_world: world_to_face.inverse(),
+            };
+            let face = rasterize_where(scene, &node, size, size, |m| m.transmission <= 0.0);
+            let lit = light_view(&face, lights, &bounce);
+            let radiance = shade_behind(&face, &lit, environment);
+            (world_to_face, face, radiance)
+        })
+        .collect();
+    let (w, h) = (4 * size, 2 * size);
+    let (texels, distance): (Vec<Vec3>, Vec<f32>) = (0..w * h)
+        .into_par_iter()
+        .map(|k| {
+            let d = crate::probe::equirect_dir(((k % w) as f32 + 0.5) / w as f32, ((k / w) as f32 + 0.5) / h as f32);
+            let f = (0..6).max_by(|a, b| d.dot(axes[*a]).total_cmp(&d.dot(axes[*b]))).unwrap_or(0);
+            let (to_face, face, radiance) = &faces[f];
+            let q = to_face.transform_vector3(d);
+            let Some((x, y)) = face.camera.project(q) else { return (environment.radiance(d), f32::INFINITY) };
+            let idx = (y.floor().clamp(0.0, size as f32 - 1.0) as usize) * size
+                + x.floor().clamp(0.0, size as f32 - 1.0) as usize;
+            let depth = face.channels.depth[idx];
+            (radiance[idx], if face.channels.is_surface(idx) { depth } else { f32::INFINITY })
+        })
+        .unzip();
+    crate::probe::Probe::new(w, h, texels, Some(distance), position, Mat3::IDENTITY).0
 }
 
 /// The radiance of the view behind transmissive surfaces: diffuse under E, emission, the

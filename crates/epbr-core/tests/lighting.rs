@@ -320,3 +320,62 @@ fn open_ground_sees_the_whole_environment_and_a_corner_sees_less() {
     let none = light_view(&view, &lights, &NO_BOUNCE);
     assert!(none.visibility.iter().all(|v| *v == 1.0));
 }
+
+#[test]
+fn a_camera_probe_sees_what_lies_behind_the_camera_at_its_distance() {
+    // An emissive wall at z = +5 facing the probe at the origin; the sky elsewhere.
+    let glow = Material {
+        base_color: Vec3::ZERO.extend(1.0),
+        metallic: 0.0,
+        emissive: Vec3::new(2.0, 0.5, 0.25),
+        double_sided: true,
+        ..Material::default()
+    };
+    let mut s = scene(Vec::new(), Vec::new());
+    s.materials.push(glow);
+    let wall = Primitive {
+        mesh: "wall".into(),
+        material: Some(2),
+        positions: vec![
+            Vec3::new(-5.0, -5.0, 5.0),
+            Vec3::new(5.0, -5.0, 5.0),
+            Vec3::new(5.0, 5.0, 5.0),
+            Vec3::new(-5.0, 5.0, 5.0),
+        ],
+        normals: vec![Vec3::NEG_Z; 4],
+        indices: vec![0, 2, 1, 0, 3, 2],
+        ..Primitive::default()
+    };
+    s.primitives.push(wall);
+    let sky = Vec3::new(0.1, 0.2, 0.3);
+    let env = Environment::Constant(sky);
+    let lights = SceneLights::new(&s, &env, &ShadowSettings::default());
+    let probe = epbr_core::render::camera_probe(&s, &lights, &env, Vec3::ZERO, 64, 0.01);
+    assert_eq!((probe.radiance.width, probe.radiance.height), (256, 128));
+    let distance = probe.distance.as_ref().expect("a distance map");
+    let (w, h) = (probe.radiance.width, probe.radiance.height);
+    let (mut wall_px, mut sky_px) = (0, 0);
+    for (k, &dist) in distance.iter().enumerate() {
+        let d = equirect_dir(((k % w) as f32 + 0.5) / w as f32, ((k / w) as f32 + 0.5) / h as f32);
+        // Texels well inside the wall's cone and well outside it (nearest resampling).
+        let t = 5.0 / d.z.max(1e-6);
+        let hit = d.z > 0.0 && (d * t).x.abs() < 4.5 && (d * t).y.abs() < 4.5;
+        let miss = d.z <= 0.0 || (d * t).x.abs() > 5.5 || (d * t).y.abs() > 5.5;
+        if hit {
+            // Its emission, and the dielectric's few per cent of the sky reflected.
+            let extra = probe.radiance.texels[k] - Vec3::new(2.0, 0.5, 0.25);
+            assert!(
+                extra.min_element() >= 0.0 && extra.cmple(sky * 0.1).all(),
+                "texel {k} ({d}): {}",
+                probe.radiance.texels[k]
+            );
+            assert!((dist - t).abs() < 0.02 * t, "texel {k}: distance {dist} ≠ {t}");
+            wall_px += 1;
+        } else if miss {
+            assert_eq!(probe.radiance.texels[k], sky, "texel {k}");
+            assert!(dist.is_infinite(), "texel {k}: the sky is at infinity");
+            sky_px += 1;
+        }
+    }
+    assert!(wall_px > 3000 && sky_px > 20000, "{wall_px} wall and {sky_px} sky texels");
+}

@@ -308,6 +308,21 @@ impl GltfScene {
                 scene.notes.push(format!("extension {ext} is used but not read: ignored"));
             }
         }
+        for m in scene.materials.iter().filter(|m| (m.ior - 1.5).abs() > 1e-3 && m.metallic < 1.0) {
+            scene.notes.push(format!(
+                "material '{}': ior {} (F0 {:.3}) is composited with the dielectric F0 {} of ior 1.5",
+                m.name,
+                m.ior,
+                m.f0(),
+                crate::bsdf::DIELECTRIC_F0
+            ));
+        }
+        if scene.textures.iter().any(|t| t.mipmaps) {
+            scene.notes.push(
+                "mipmapped samplers are read at level 0 (bilinear): textures seen smaller than their texels alias"
+                    .into(),
+            );
+        }
         let Some(root) = document.default_scene().or_else(|| document.scenes().next()) else {
             scene.notes.push("the file has no scene: nothing to draw".into());
             return Ok(scene);
