@@ -60,10 +60,11 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = 8, value_name = "N")]
     pub bounce_rays: u32,
     /// Rasterize a local reflection probe at the camera, N texels along each of its six
-    /// faces (16–2048), with its distance map: reflections that leave the screen see the
-    /// scene behind the camera instead of the bare environment. Cost: six N×N lit rasters.
-    #[arg(long, value_name = "N")]
-    pub camera_probe: Option<u32>,
+    /// faces (16–2048; 0 = none: the environment at infinity), with its distance map:
+    /// reflections that leave the screen see the scene behind the camera instead of the
+    /// bare environment. Cost: six N×N lit rasters a frame.
+    #[arg(long, value_name = "N", default_value_t = 64)]
+    pub camera_probe: u32,
     /// Shade with the standard deferred renderer instead of compositing (the baseline: the
     /// split-sum prefiltered environment for specular, no screen-space reflections, the
     /// environment seen straight through glass), on the CPU.
@@ -161,8 +162,8 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
     if !(16..=16384).contains(&args.shadow_resolution) {
         usage_bail!("--shadow-resolution {}: must be 16–16384", args.shadow_resolution);
     }
-    if args.camera_probe.is_some_and(|n| !(16..=2048).contains(&n)) {
-        usage_bail!("--camera-probe {}: must be 16–2048", args.camera_probe.unwrap_or(0));
+    if args.camera_probe != 0 && !(16..=2048).contains(&args.camera_probe) {
+        usage_bail!("--camera-probe {}: must be 0 (none) or 16–2048", args.camera_probe);
     }
     if args.bounce_rays > 64 {
         usage_bail!("--bounce-rays {}: must be 0–64", args.bounce_rays);
@@ -200,7 +201,7 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
     options.lighting.shadows.resolution = args.shadow_resolution;
     options.lighting.shadows.filter = args.shadow_filter;
     options.lighting.bounce.rays = args.bounce_rays;
-    options.camera_probe = args.camera_probe;
+    options.camera_probe = (args.camera_probe > 0).then_some(args.camera_probe);
     let source = GltfSource::new(&args.scene, options);
     let load = LoadOptions { max_pixels: args.max_pixels, ..Default::default() };
     let rendered = source.render(&load).with_context(|| format!("rendering {}", args.scene.display()))?;

@@ -33,7 +33,7 @@ struct Variant {
 }
 
 const VARIANTS: [Variant; 10] = [
-    Variant { name: "default (8 bounce rays, 2048² pcf3)", edit: |_, _| {} },
+    Variant { name: "default (8 rays, 2048² pcf3, probe 64²)", edit: |_, _| {} },
     Variant { name: "no bounce, no occlusion", edit: |o, _| o.lighting.bounce.rays = 0 },
     Variant { name: "32 bounce rays", edit: |o, _| o.lighting.bounce.rays = 32 },
     Variant { name: "shadow maps 512²", edit: |o, _| o.lighting.shadows.resolution = 512 },
@@ -41,7 +41,7 @@ const VARIANTS: [Variant; 10] = [
     Variant { name: "hard shadows", edit: |o, _| o.lighting.shadows.filter = ShadowFilter::Hard },
     Variant { name: "no shadows", edit: |o, _| o.lighting.shadows.filter = ShadowFilter::Off },
     Variant { name: "probe prefiltered (6 levels)", edit: |_, s| s.probe.prefilter_levels = 6 },
-    Variant { name: "camera probe 64²", edit: |o, _| o.camera_probe = Some(64) },
+    Variant { name: "no camera probe (environment only)", edit: |o, _| o.camera_probe = None },
     Variant { name: "camera probe 128²", edit: |o, _| o.camera_probe = Some(128) },
 ];
 

@@ -60,7 +60,8 @@ pub struct RenderOptions {
     /// mirror rays that leave the screen see the scene behind the camera, parallax-
     /// corrected, instead of the bare environment. `None` (default): the environment at
     /// infinity. Cost: six N×N rasters lit as the frame is (without the bounce), once per
-    /// frame; memory 16 bytes a texel of the 8N² equirect.
+    /// frame; memory 16 bytes a texel of the 8N² equirect. Default 64 (on the dev scenes
+    /// +0.2 and +1.7 dB against Cycles, `examples/gltf_vs_cycles.rs`).
     pub camera_probe: Option<u32>,
 }
 
@@ -72,7 +73,7 @@ impl Default for RenderOptions {
             environment: Environment::Constant(Vec3::ZERO),
             environment_origin: "black (no environment)".into(),
             lighting: LightingSettings::default(),
-            camera_probe: None,
+            camera_probe: Some(64),
         }
     }
 }
@@ -188,10 +189,12 @@ impl GltfSource {
         let sky = |cam: &Camera, idx: usize| {
             o.environment.radiance(rot * cam.ray_dir((idx % cam.width) as f32, (idx / cam.width) as f32))
         };
-        if transmissive {
+        let prefiltered = (transmissive || o.camera_probe.is_some())
+            .then(|| Prefiltered::new(&o.environment, crate::Settings::default().probe.prefilter_samples));
+        if let (true, Some(env)) = (transmissive, &prefiltered) {
             let behind = rasterize_where(&scene, &view, width, height, |m| m.transmission <= 0.0);
             let lit_behind = light_view(&behind, &lights, &o.lighting.bounce);
-            let shaded = shade_behind(&behind, &lit_behind, &o.environment);
+            let shaded = shade_behind(&behind, &lit_behind, env);
             let bc = &behind.channels;
             let c = &mut main.channels;
             c.background_distance = Some(
@@ -212,14 +215,13 @@ impl GltfSource {
             main.channels.background = Some((0..main.channels.len()).map(|k| sky(&cam, k)).collect());
         }
         let position = main.camera.camera_to_world.w_axis.truncate();
-        let probe = match o.camera_probe {
-            Some(size) => {
-                let probe =
-                    camera_probe(&scene, &lights, &o.environment, position, size.clamp(16, 2048) as usize, view.znear);
+        let probe = match (o.camera_probe, &prefiltered) {
+            (Some(size), Some(env)) => {
+                let probe = camera_probe(&scene, &lights, env, position, size.clamp(16, 2048) as usize, view.znear);
                 lap("camera probe", &mut stages);
                 probe
             }
-            None => o.environment.probe(position),
+            _ => o.environment.probe(position),
         };
         let file = self.path.display();
         let camera_name = view.name.clone();
@@ -278,6 +280,38 @@ impl ChannelSource for GltfSource {
     }
 }
 
+/// The environment with its GGX-prefiltered levels (built once per frame where a view
+/// behind glass or a camera probe shades reflections from it).
+pub struct Prefiltered<'a> {
+    /// The environment.
+    pub environment: &'a Environment,
+    pyramid: Option<crate::probe::ProbePyramid>,
+}
+
+impl<'a> Prefiltered<'a> {
+    /// Prefilter `environment` at [`BASELINE_PREFILTER_LEVELS`] roughness levels (`samples`
+    /// GGX samples a texel); a constant needs none.
+    pub fn new(environment: &'a Environment, samples: u32) -> Self {
+        let pyramid = match environment {
+            Environment::Image(_) => Some(crate::reference::probe::build_pyramid(
+                &environment.probe(Vec3::ZERO),
+                BASELINE_PREFILTER_LEVELS,
+                samples,
+            )),
+            Environment::Constant(_) => None,
+        };
+        Self { environment, pyramid }
+    }
+
+    /// Prefiltered radiance from world direction `dir` for perceptual roughness `r`.
+    pub fn sample(&self, dir: Vec3, r: f32) -> Vec3 {
+        match &self.pyramid {
+            Some(p) => p.sample_rough(dir, r),
+            None => self.environment.radiance(dir),
+        }
+    }
+}
+
 /// A radiance probe with its distance map rasterized at `position`: six 90° views along
 /// ±X, ±Y, ±Z, each `size`² (transmissive primitives left out, as behind glass), lit
 /// without the bounce and shaded as [`shade_behind`] does, resampled (nearest) to a
@@ -285,7 +319,7 @@ impl ChannelSource for GltfSource {
 pub fn camera_probe(
     scene: &GltfScene,
     lights: &SceneLights,
-    environment: &Environment,
+    environment: &Prefiltered,
     position: Vec3,
     size: usize,
     znear: f32,
@@ -319,7 +353,9 @@ pub fn camera_probe(
             let f = (0..6).max_by(|a, b| d.dot(axes[*a]).total_cmp(&d.dot(axes[*b]))).unwrap_or(0);
             let (to_face, face, radiance) = &faces[f];
             let q = to_face.transform_vector3(d);
-            let Some((x, y)) = face.camera.project(q) else { return (environment.radiance(d), f32::INFINITY) };
+            let Some((x, y)) = face.camera.project(q) else {
+                return (environment.environment.radiance(d), f32::INFINITY);
+            };
             let idx = (y.floor().clamp(0.0, size as f32 - 1.0) as usize) * size
                 + x.floor().clamp(0.0, size as f32 - 1.0) as usize;
             let depth = face.channels.depth[idx];
@@ -333,35 +369,24 @@ pub fn camera_probe(
 /// lights' reflection and the environment's reflection through the split-sum (the
 /// environment prefiltered for GGX at the pixel's roughness); the environment where
 /// nothing is hit.
-fn shade_behind(view: &Rasterized, lit: &Lit, environment: &Environment) -> Vec<Vec3> {
+fn shade_behind(view: &Rasterized, lit: &Lit, environment: &Prefiltered) -> Vec<Vec3> {
     let c = &view.channels;
     let cam = &view.camera;
     let rot = Mat3::from_mat4(cam.camera_to_world);
     let lut = SplitSumLut::cached(LutSettings::default());
-    let defaults = crate::Settings::default().probe;
-    let pyramid = match environment {
-        Environment::Image(_) => {
-            Some(crate::reference::probe::build_pyramid(&environment.probe(Vec3::ZERO), 6, defaults.prefilter_samples))
-        }
-        Environment::Constant(_) => None,
-    };
     (0..c.len())
         .into_par_iter()
         .map(|idx| {
             let d = rot * cam.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
             if !c.is_surface(idx) {
-                return environment.radiance(d);
+                return environment.environment.radiance(d);
             }
             let n = c.normal[idx];
             let v = -cam.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
             let (r, m, a) = (c.roughness[idx], c.metallic[idx], c.albedo[idx]);
             let e = lut.sample(clamp_cos(n.dot(v)), r);
             let f0 = f0_from_metallic(a, m);
-            let reflected = rot * mirror_direction(n, v);
-            let env = match (&pyramid, environment) {
-                (Some(p), _) => p.sample_rough(reflected, r),
-                (None, env) => env.radiance(reflected),
-            };
+            let env = environment.sample(rot * mirror_direction(n, v), r);
             a * (1.0 - m) * lit.irradiance[idx]
                 + c.emission.as_ref().map_or(Vec3::ZERO, |x| x[idx])
                 + lit.specular[idx]
@@ -383,18 +408,8 @@ pub fn deferred_baseline(scene: &Scene, environment: &Environment, settings: &cr
     let cam = &scene.camera;
     let rot = Mat3::from_mat4(cam.camera_to_world);
     let lut = SplitSumLut::cached(settings.lut);
-    let pyramid = match environment {
-        Environment::Image(_) => Some(crate::reference::probe::build_pyramid(
-            &environment.probe(Vec3::ZERO),
-            BASELINE_PREFILTER_LEVELS,
-            settings.probe.prefilter_samples,
-        )),
-        Environment::Constant(_) => None,
-    };
-    let prefiltered = |dir: Vec3, r: f32| match &pyramid {
-        Some(p) => p.sample_rough(dir, r),
-        None => environment.radiance(dir),
-    };
+    let env = Prefiltered::new(environment, settings.probe.prefilter_samples);
+    let prefiltered = |dir: Vec3, r: f32| env.sample(dir, r);
     (0..c.len())
         .into_par_iter()
         .map(|idx| {

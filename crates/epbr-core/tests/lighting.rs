@@ -350,7 +350,8 @@ fn a_camera_probe_sees_what_lies_behind_the_camera_at_its_distance() {
     let sky = Vec3::new(0.1, 0.2, 0.3);
     let env = Environment::Constant(sky);
     let lights = SceneLights::new(&s, &env, &ShadowSettings::default());
-    let probe = epbr_core::render::camera_probe(&s, &lights, &env, Vec3::ZERO, 64, 0.01);
+    let prefiltered = epbr_core::render::Prefiltered::new(&env, 16);
+    let probe = epbr_core::render::camera_probe(&s, &lights, &prefiltered, Vec3::ZERO, 64, 0.01);
     assert_eq!((probe.radiance.width, probe.radiance.height), (256, 128));
     let distance = probe.distance.as_ref().expect("a distance map");
     let (w, h) = (probe.radiance.width, probe.radiance.height);
