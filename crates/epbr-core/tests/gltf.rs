@@ -76,7 +76,9 @@ fn the_fixture_loads_with_its_materials_lights_and_camera() {
     assert!(close(spot.direction, Vec3::NEG_Y) && close(spot.position, Vec3::new(0.0, 3.0, 0.0)), "{spot:?}");
     let bulb = s.lights.iter().find(|l| l.name == "bulb").expect("bulb");
     assert_eq!((bulb.kind, bulb.range), (LightKind::Point, Some(10.0)));
-    assert!(s.notes.is_empty(), "{:?}", s.notes);
+    // What the fixture holds that is approximated: its glass's IOR and a mipmapped sampler.
+    assert_eq!(s.notes.len(), 2, "{:?}", s.notes);
+    assert!(s.notes[0].contains("'glass': ior 1.45 (F0 0.034)") && s.notes[1].contains("mipmapped"), "{:?}", s.notes);
     let (lo, hi) = s.bounds().expect("bounds");
     assert!(lo.y <= 0.0 && hi.y >= 2.5);
 }
