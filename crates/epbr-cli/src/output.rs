@@ -165,7 +165,7 @@ pub fn check_all(outputs: &[PathBuf], folders: &[PathBuf], inputs: &[PathBuf], f
 }
 
 /// Where `path` is written before it is committed.
-fn staging_name(path: &Path) -> PathBuf {
+pub(crate) fn staging_name(path: &Path) -> PathBuf {
     let name = path.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default();
     folder_of(path).join(format!(".{name}.epbr-{}.part", std::process::id()))
 }

@@ -238,11 +238,7 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
     let (w, h) = (scene.channels.width, scene.channels.height);
     let staged_channels = match &args.channels {
         Some(dir) => {
-            let staged = dir.with_file_name(format!(
-                ".{}.epbr-{}.part",
-                dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default(),
-                std::process::id()
-            ));
+            let staged = output::staging_name(dir);
             let _ = std::fs::remove_dir_all(&staged);
             let written = epbr_core::io::write_folder(&staged, &scene.camera, &scene.channels)
                 .and_then(|()| scene.probe.as_ref().map_or(Ok(()), |p| epbr_core::io::write_probe(&staged, p)));

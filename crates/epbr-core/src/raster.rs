@@ -111,6 +111,37 @@ pub(crate) fn interpolate2(v: &Option<Vec<Vec2>>, tri: [usize; 3], b: Vec3) -> O
     v.as_ref().map(|v| v[tri[0]] * b.x + v[tri[1]] * b.y + v[tri[2]] * b.z)
 }
 
+/// Call `f(i, j, l)` for every pixel (i, j) of a `width × height` grid whose centre lies
+/// in triangle `p` (pixel coordinates, y down, either winding), with the centre's
+/// barycentrics `l`; a degenerate or non-finite triangle covers none.
+pub(crate) fn covered_pixels(p: [Vec2; 3], width: usize, height: usize, mut f: impl FnMut(usize, usize, Vec3)) {
+    let area = (p[1] - p[0]).perp_dot(p[2] - p[0]);
+    if area == 0.0 || !area.is_finite() {
+        return;
+    }
+    let (lo, hi) = (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
+    let i0 = (lo.x - 0.5).ceil().max(0.0) as usize;
+    let j0 = (lo.y - 0.5).ceil().max(0.0) as usize;
+    let i1 = (hi.x - 0.5).floor().min(width as f32 - 1.0);
+    let j1 = (hi.y - 0.5).floor().min(height as f32 - 1.0);
+    if i1 < 0.0 || j1 < 0.0 {
+        return;
+    }
+    for j in j0..=j1 as usize {
+        for i in i0..=i1 as usize {
+            let q = Vec2::new(i as f32 + 0.5, j as f32 + 0.5);
+            let l = Vec3::new(
+                (p[2] - p[1]).perp_dot(q - p[1]),
+                (p[0] - p[2]).perp_dot(q - p[2]),
+                (p[1] - p[0]).perp_dot(q - p[0]),
+            ) / area;
+            if l.min_element() >= 0.0 {
+                f(i, j, l);
+            }
+        }
+    }
+}
+
 /// What the nearest surface of a pixel is: primitive, triangle, barycentrics, back face.
 #[derive(Clone, Copy)]
 struct Hit {
@@ -164,56 +195,34 @@ pub fn rasterize_where(
                 let Some(screen) = verts.iter().map(|v| camera.project(v.p)).collect::<Option<Vec<_>>>() else {
                     continue;
                 };
-                // Signed area with y up: counter-clockwise (glTF's front faces) is positive.
-                let s: Vec<Vec2> = screen.iter().map(|(x, y)| Vec2::new(*x, -*y)).collect();
+                let s = [screen[0], screen[1], screen[2]].map(|(x, y)| Vec2::new(x, y));
+                // Signed area with y down: counter-clockwise (glTF's front faces) is negative.
                 let area = (s[1] - s[0]).perp_dot(s[2] - s[0]);
-                if area == 0.0 || !area.is_finite() {
-                    continue;
-                }
-                let back = area < 0.0;
+                let back = area > 0.0;
                 if back && !m.double_sided {
                     continue;
                 }
-                let (lo, hi) = (s[0].min(s[1]).min(s[2]), s[0].max(s[1]).max(s[2]));
-                let i0 = (lo.x - 0.5).ceil().max(0.0) as usize;
-                let i1 = ((hi.x - 0.5).floor().min(width as f32 - 1.0)).max(-1.0);
-                let j0 = (-hi.y - 0.5).ceil().max(0.0) as usize;
-                let j1 = ((-lo.y - 0.5).floor().min(height as f32 - 1.0)).max(-1.0);
-                if i1 < 0.0 || j1 < 0.0 {
-                    continue;
-                }
                 let inv_w = verts.map(|v| 1.0 / -v.p.z);
-                for j in j0..=j1 as usize {
-                    for i in i0..=i1 as usize {
-                        let q = Vec2::new(i as f32 + 0.5, -(j as f32 + 0.5));
-                        let l = Vec3::new(
-                            (s[2] - s[1]).perp_dot(q - s[1]),
-                            (s[0] - s[2]).perp_dot(q - s[2]),
-                            (s[1] - s[0]).perp_dot(q - s[0]),
-                        ) / area;
-                        if l.min_element() < 0.0 {
-                            continue;
-                        }
-                        // Perspective-correct: weights over 1/w, then the original
-                        // triangle's barycentrics.
-                        let lw = l * Vec3::from(inv_w);
-                        let sum = lw.x + lw.y + lw.z;
-                        let depth = 1.0 / sum;
-                        let px = j * width + i;
-                        if depth >= zbuf[px] {
-                            continue;
-                        }
-                        let b = (verts[0].b * lw.x + verts[1].b * lw.y + verts[2].b * lw.z) / sum;
-                        if let AlphaMode::Mask(cutoff) = m.alpha {
-                            let uv = [interpolate2(&prim.uv0, tri, b), interpolate2(&prim.uv1, tri, b)];
-                            if alpha(scene, m, uv) < cutoff {
-                                continue;
-                            }
-                        }
-                        zbuf[px] = depth;
-                        hits[px] = Some(Hit { prim: pi, tri: ti, b, back });
+                covered_pixels(s, width, height, |i, j, l| {
+                    // Perspective-correct: weights over 1/w, then the original triangle's
+                    // barycentrics.
+                    let lw = l * Vec3::from(inv_w);
+                    let sum = lw.x + lw.y + lw.z;
+                    let depth = 1.0 / sum;
+                    let px = j * width + i;
+                    if depth >= zbuf[px] {
+                        return;
                     }
-                }
+                    let b = (verts[0].b * lw.x + verts[1].b * lw.y + verts[2].b * lw.z) / sum;
+                    if let AlphaMode::Mask(cutoff) = m.alpha {
+                        let uv = [interpolate2(&prim.uv0, tri, b), interpolate2(&prim.uv1, tri, b)];
+                        if alpha(scene, m, uv) < cutoff {
+                            return;
+                        }
+                    }
+                    zbuf[px] = depth;
+                    hits[px] = Some(Hit { prim: pi, tri: ti, b, back });
+                });
             }
         }
     }

@@ -329,8 +329,7 @@ pub fn camera_probe(
     let faces: Vec<(Mat4, Rasterized, Vec<Vec3>)> = axes
         .iter()
         .map(|&axis| {
-            let up = if axis.y.abs() > 0.5 { Vec3::Z } else { Vec3::Y };
-            let world_to_face = Mat4::look_to_rh(position, axis, up);
+            let world_to_face = crate::lighting::shadow::look_along(position, axis);
             let node = CameraNode {
                 name: "probe face".into(),
                 yfov: std::f32::consts::FRAC_PI_2,
@@ -377,12 +376,12 @@ fn shade_behind(view: &Rasterized, lit: &Lit, environment: &Prefiltered) -> Vec<
     (0..c.len())
         .into_par_iter()
         .map(|idx| {
-            let d = rot * cam.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
+            let ray = cam.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
             if !c.is_surface(idx) {
-                return environment.environment.radiance(d);
+                return environment.environment.radiance(rot * ray);
             }
             let n = c.normal[idx];
-            let v = -cam.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
+            let v = -ray;
             let (r, m, a) = (c.roughness[idx], c.metallic[idx], c.albedo[idx]);
             let e = lut.sample(clamp_cos(n.dot(v)), r);
             let f0 = f0_from_metallic(a, m);
@@ -403,7 +402,7 @@ fn shade_behind(view: &Rasterized, lit: &Lit, environment: &Prefiltered) -> Vec<
 /// (with the lights' reflection, as the scene carries it), and the background where no
 /// surface is. The diffuse model, thin slab and transmission lobe are `settings`'.
 pub fn deferred_baseline(scene: &Scene, environment: &Environment, settings: &crate::Settings) -> Vec<Vec3> {
-    use crate::bsdf::{DiffuseModel, DIELECTRIC_F0};
+    use crate::reference::composite::{diffuse_term, transmission_term};
     let c = &scene.channels;
     let cam = &scene.camera;
     let rot = Mat3::from_mat4(cam.camera_to_world);
@@ -423,24 +422,16 @@ pub fn deferred_baseline(scene: &Scene, environment: &Environment, settings: &cr
             let (t, r, a) = (c.transparency[idx], c.roughness[idx], c.albedo[idx]);
             let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
             let e = lut.sample(n_dot_v, r);
-            let mut diffuse = match settings.diffuse {
-                DiffuseModel::Burley => e.burley,
-                _ => 1.0,
-            };
-            if settings.diffuse_energy_conservation {
-                diffuse *= (1.0 - (e.a * DIELECTRIC_F0 + e.b)).max(0.0);
-            }
-            let diffuse = a * c.irradiance[idx] * ((1.0 - t) * (1.0 - m) * diffuse);
+            let diffuse = diffuse_term(scene, settings, idx, &e);
             let specular =
                 (f0_from_metallic(a, m) * e.a + Vec3::splat(e.b)) * prefiltered(rot * mirror_direction(n, v), r);
-            let transmission = if t > 0.0 {
-                let reflected = e.a * DIELECTRIC_F0 + e.b;
-                let lobe = settings.transmission_lobe.lobe_roughness(r);
-                let wt = lut.transmittance(n_dot_v, lobe, settings.thin_slab).min((1.0 - reflected).max(0.0));
-                prefiltered(rot * ray, lobe.min(1.0)) * a * (t * wt)
+            // What shows through: the environment straight behind, at the lobe's roughness.
+            let behind = if t > 0.0 {
+                prefiltered(rot * ray, settings.transmission_lobe.lobe_roughness(r).min(1.0))
             } else {
                 Vec3::ZERO
             };
+            let transmission = transmission_term(scene, &lut, settings, idx, n_dot_v, &e, behind);
             let cov = c.coverage.as_ref().map_or(1.0, |x| x[idx]);
             (diffuse + specular + transmission + scene.emission(idx)) * cov + sky * (1.0 - cov)
         })

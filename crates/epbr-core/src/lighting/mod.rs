@@ -12,7 +12,9 @@
 pub mod sh;
 pub mod shadow;
 
-use crate::bsdf::{alpha_from_roughness, f0_from_metallic, specular_brdf, Masking, DIELECTRIC_F0};
+use crate::bsdf::{
+    alpha_from_roughness, f0_from_metallic, sample_cosine_hemisphere, specular_brdf, Masking, DIELECTRIC_F0,
+};
 use crate::io::gltf::{GltfScene, Light, LightKind};
 use crate::probe::{Probe, ProbeImage};
 use crate::raster::Rasterized;
@@ -110,22 +112,46 @@ pub struct Lit {
     pub specular: Vec<Vec3>,
 }
 
+/// A light with what its shading reads at every pixel, computed once.
+struct Punctual {
+    light: Light,
+    shadow: LightShadow,
+    /// Unit direction toward a directional light; a spot's unit axis.
+    axis: Vec3,
+    /// A spot's cos(outer) and 1 / (cos(inner) − cos(outer)).
+    cone: Option<(f32, f32)>,
+}
+
+impl Punctual {
+    fn new(scene: &GltfScene, light: &Light, settings: &ShadowSettings) -> Self {
+        let (axis, cone) = match light.kind {
+            LightKind::Directional => (-light.direction.normalize_or(Vec3::NEG_Y), None),
+            LightKind::Point => (Vec3::NEG_Z, None),
+            LightKind::Spot { inner, outer } => (
+                light.direction.normalize_or(Vec3::NEG_Z),
+                Some((outer.cos(), 1.0 / (inner.cos() - outer.cos()).max(0.001))),
+            ),
+        };
+        Self { light: light.clone(), shadow: LightShadow::render(scene, light, settings), axis, cone }
+    }
+}
+
 /// The scene's lights with their shadow maps, rendered once and shared by every view.
 pub struct SceneLights {
-    lights: Vec<(Light, LightShadow)>,
+    lights: Vec<Punctual>,
     sh: Sh9,
 }
 
 impl SceneLights {
     /// Render the shadow maps of every light of `scene` and project the environment.
     pub fn new(scene: &GltfScene, environment: &Environment, settings: &ShadowSettings) -> Self {
-        let lights = scene.lights.par_iter().map(|l| (l.clone(), LightShadow::render(scene, l, settings))).collect();
+        let lights = scene.lights.par_iter().map(|l| Punctual::new(scene, l, settings)).collect();
         Self { lights, sh: environment.sh() }
     }
 
     /// Bytes of shadow maps.
     pub fn shadow_bytes(&self) -> usize {
-        self.lights.iter().map(|(_, s)| s.bytes()).sum()
+        self.lights.iter().map(|l| l.shadow.bytes()).sum()
     }
 
     /// The environment's spherical harmonics.
@@ -138,9 +164,9 @@ impl SceneLights {
     /// α `alpha`: (E/π, the GGX reflection of the lights as radiance).
     pub fn direct(&self, p: Vec3, n: Vec3, v: Vec3, f0: Vec3, alpha: f32) -> (Vec3, Vec3) {
         let (mut e, mut specular) = (Vec3::ZERO, Vec3::ZERO);
-        for (light, shadow) in &self.lights {
+        for Punctual { light, shadow, axis, cone } in &self.lights {
             let (l, irradiance) = match light.kind {
-                LightKind::Directional => (-light.direction.normalize_or(Vec3::NEG_Y), light.intensity),
+                LightKind::Directional => (*axis, light.intensity),
                 LightKind::Point | LightKind::Spot { .. } => {
                     let to = light.position - p;
                     let d2 = to.length_squared().max(1e-12);
@@ -148,15 +174,10 @@ impl SceneLights {
                     let l = to / d;
                     // KHR_lights_punctual's range window: clamp(1 − (d/range)⁴, 0, 1) / d².
                     let window = light.range.map_or(1.0, |r| (1.0 - (d / r).powi(4)).clamp(0.0, 1.0));
-                    let cone = match light.kind {
-                        LightKind::Spot { inner, outer } => {
-                            let cd = light.direction.normalize_or(Vec3::NEG_Z).dot(-l);
-                            let scale = 1.0 / (inner.cos() - outer.cos()).max(0.001);
-                            let t = ((cd - outer.cos()) * scale).clamp(0.0, 1.0);
-                            t * t
-                        }
-                        _ => 1.0,
-                    };
+                    let cone = cone.map_or(1.0, |(cos_outer, scale)| {
+                        let t = ((axis.dot(-l) - cos_outer) * scale).clamp(0.0, 1.0);
+                        t * t
+                    });
                     (l, light.intensity * window * cone / d2)
                 }
             };
@@ -172,16 +193,6 @@ impl SceneLights {
     }
 }
 
-/// A pixel's world position and normal.
-fn world_point(view: &Rasterized, idx: usize) -> (Vec3, Vec3) {
-    let cam = &view.camera;
-    let c = &view.channels;
-    let (i, j) = (idx % c.width, idx / c.width);
-    let rot = Mat3::from_mat4(cam.camera_to_world);
-    let p = cam.camera_to_world.transform_point3(cam.ray_dir(i as f32, j as f32) * c.depth[idx]);
-    (p, (rot * c.normal[idx]).normalize_or_zero())
-}
-
 /// A stable per-pixel rotation of the ray pattern: 16 offsets over a 4×4 tile (a 4×4
 /// Bayer order), so that the 5×5 filter sees every offset.
 fn tile_offset(i: usize, j: usize) -> f32 {
@@ -193,16 +204,18 @@ fn tile_offset(i: usize, j: usize) -> f32 {
 pub fn light_view(view: &Rasterized, lights: &SceneLights, settings: &BounceSettings) -> Lit {
     let c = &view.channels;
     let n = c.len();
-    let rot = Mat3::from_mat4(view.camera.camera_to_world);
+    let cam = &view.camera;
+    let rot = Mat3::from_mat4(cam.camera_to_world);
     let first: Vec<(Vec3, Vec3, Vec3)> = (0..n)
         .into_par_iter()
         .map(|idx| {
             if !c.is_surface(idx) {
                 return (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO);
             }
-            let (p, nw) = world_point(view, idx);
-            let (i, j) = (idx % c.width, idx / c.width);
-            let v = -(rot * view.camera.ray_dir(i as f32, j as f32));
+            let ray = cam.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
+            let p = cam.camera_to_world.transform_point3(ray * c.depth[idx]);
+            let nw = (rot * c.normal[idx]).normalize_or_zero();
+            let v = -(rot * ray);
             let f0 = if c.transparency[idx] > 0.0 {
                 Vec3::splat(DIELECTRIC_F0)
             } else {
@@ -263,8 +276,8 @@ fn trace_bounce(view: &Rasterized, exitant: &[Vec3], idx: usize, s: &BounceSetti
     for k in 0..rays {
         let u1 = (k as f32 + 0.5) / rays as f32;
         let u2 = (k as f32 * 0.618_034 + offset).fract();
-        let (r, phi) = (u1.sqrt(), 2.0 * PI * u2);
-        let d = tangent * (r * phi.cos()) + bitangent * (r * phi.sin()) + nrm * (1.0 - u1).max(0.0).sqrt();
+        let local = sample_cosine_hemisphere([u1, u2]);
+        let d = tangent * local.x + bitangent * local.y + nrm * local.z;
         let mut t = t_min;
         let mut prev = 0.0;
         let mut hit = None;

@@ -4,7 +4,7 @@
 //! slope- and normal-offset bias and an optional 3×3 percentage-closer filter.
 
 use crate::io::gltf::{AlphaMode, GltfScene, Light, LightKind, Material};
-use crate::raster::{alpha, clip_near, interpolate2};
+use crate::raster::{alpha, clip_near, covered_pixels, interpolate2};
 use glam::{Mat4, Vec2, Vec3};
 
 /// How a shadow map is looked up.
@@ -167,59 +167,36 @@ impl ShadowMap {
         s: &[(Vec2, f32)],
     ) {
         let p = [s[0].0, s[1].0, s[2].0];
-        let area = (p[1] - p[0]).perp_dot(p[2] - p[0]);
-        if area == 0.0 || !area.is_finite() {
-            return;
-        }
-        let size = self.size as f32;
-        let (lo, hi) = (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
-        let i0 = (lo.x - 0.5).ceil().max(0.0) as usize;
-        let j0 = (lo.y - 0.5).ceil().max(0.0) as usize;
-        let i1 = (hi.x - 0.5).floor().min(size - 1.0);
-        let j1 = (hi.y - 0.5).floor().min(size - 1.0);
-        if i1 < 0.0 || j1 < 0.0 {
-            return;
-        }
         let perspective = matches!(self.projection, Projection::Perspective { .. });
-        for j in j0..=j1 as usize {
-            for i in i0..=i1 as usize {
-                let q = Vec2::new(i as f32 + 0.5, j as f32 + 0.5);
-                let l = Vec3::new(
-                    (p[2] - p[1]).perp_dot(q - p[1]),
-                    (p[0] - p[2]).perp_dot(q - p[2]),
-                    (p[1] - p[0]).perp_dot(q - p[0]),
-                ) / area;
-                if l.min_element() < 0.0 {
-                    continue;
-                }
-                // Depth is affine in screen space for an orthographic map, its reciprocal
-                // for a perspective one.
-                let (depth, lw) = if perspective {
-                    let lw = l / Vec3::new(s[0].1, s[1].1, s[2].1);
-                    let sum = lw.x + lw.y + lw.z;
-                    (1.0 / sum, lw / sum)
-                } else {
-                    (l.x * s[0].1 + l.y * s[1].1 + l.z * s[2].1, l)
-                };
-                let k = j * self.size + i;
-                if depth >= self.depth[k] {
-                    continue;
-                }
-                if let AlphaMode::Mask(cutoff) = m.alpha {
-                    let b = verts[0].b * lw.x + verts[1].b * lw.y + verts[2].b * lw.z;
-                    let uv = [interpolate2(&prim.uv0, tri, b), interpolate2(&prim.uv1, tri, b)];
-                    if alpha(scene, m, uv) < cutoff {
-                        continue;
-                    }
-                }
-                self.depth[k] = depth;
+        let size = self.size;
+        covered_pixels(p, size, size, |i, j, l| {
+            // Depth is affine in screen space for an orthographic map, its reciprocal for a
+            // perspective one.
+            let (depth, lw) = if perspective {
+                let lw = l / Vec3::new(s[0].1, s[1].1, s[2].1);
+                let sum = lw.x + lw.y + lw.z;
+                (1.0 / sum, lw / sum)
+            } else {
+                (l.x * s[0].1 + l.y * s[1].1 + l.z * s[2].1, l)
+            };
+            let k = j * size + i;
+            if depth >= self.depth[k] {
+                return;
             }
-        }
+            if let AlphaMode::Mask(cutoff) = m.alpha {
+                let b = verts[0].b * lw.x + verts[1].b * lw.y + verts[2].b * lw.z;
+                let uv = [interpolate2(&prim.uv0, tri, b), interpolate2(&prim.uv1, tri, b)];
+                if alpha(scene, m, uv) < cutoff {
+                    return;
+                }
+            }
+            self.depth[k] = depth;
+        });
     }
 }
 
 /// A look-at transform (world → light space looking along `forward`).
-fn look_along(eye: Vec3, forward: Vec3) -> Mat4 {
+pub(crate) fn look_along(eye: Vec3, forward: Vec3) -> Mat4 {
     let up = if forward.y.abs() > 0.99 { Vec3::Z } else { Vec3::Y };
     Mat4::look_to_rh(eye, forward, up)
 }

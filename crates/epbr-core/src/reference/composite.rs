@@ -102,7 +102,7 @@ pub fn composite(
 /// passes, at most (the transmission lobe may be narrower than the reflection lobe).
 #[inline]
 /// `e` is the table entry at the pixel's (n·v, roughness).
-fn transmission_term(
+pub(crate) fn transmission_term(
     scene: &Scene,
     lut: &SplitSumLut,
     settings: &Settings,
@@ -126,7 +126,7 @@ fn transmission_term(
 
 /// (1−T)(1−M)·A·E·B_d for pixel `idx`; `e` is the table entry at its (n·v, roughness).
 #[inline]
-fn diffuse_term(scene: &Scene, settings: &Settings, idx: usize, e: &LutEntry) -> Vec3 {
+pub(crate) fn diffuse_term(scene: &Scene, settings: &Settings, idx: usize, e: &LutEntry) -> Vec3 {
     let c = &scene.channels;
     let t = c.transparency[idx];
     let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
