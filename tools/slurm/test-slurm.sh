@@ -18,10 +18,26 @@ done
 work=$(mktemp -d /tmp/epbr-slurm.XXXXXX)
 passed=false
 cleanup() {
+  local pids=()
   for d in slurmd slurmctld; do
-    [ -f "$work/$d.pid" ] && kill "$(cat "$work/$d.pid")" 2>/dev/null || true
+    if [ -f "$work/$d.pid" ]; then
+      pids+=("$(cat "$work/$d.pid")")
+      kill "${pids[-1]}" 2>/dev/null || true
+    fi
   done
-  if $passed; then rm -rf "$work"; else echo "slurm test failed; its files are in $work" >&2; fi
+  # slurmctld saves its state on the way out: wait for both daemons to be gone before the
+  # folder goes, or the removal races the last writes.
+  for _ in $(seq 100); do
+    local alive=false
+    for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=true; done
+    $alive || break
+    sleep 0.1
+  done
+  if $passed; then
+    rm -rf "$work" 2>/dev/null || { sleep 1; rm -rf "$work"; } || echo "warning: could not remove $work" >&2
+  else
+    echo "slurm test failed; its files are in $work" >&2
+  fi
 }
 trap cleanup EXIT
 
