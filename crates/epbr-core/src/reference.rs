@@ -29,6 +29,7 @@ pub mod features;
 pub mod footprint;
 pub mod ggx_blur;
 pub mod hole_fill;
+pub mod lighting;
 pub mod probe;
 pub mod ssrt;
 pub mod tail;

@@ -14,12 +14,12 @@
 //! infinity.
 
 use crate::bsdf::{clamp_cos, f0_from_metallic, mirror_direction};
-use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::io::gltf::{CameraNode, GltfScene};
 use crate::lighting::{light_view, Environment, LightingSettings, Lit, SceneLights};
-use crate::lut::{LutSettings, SplitSumLut};
+use crate::lut::SplitSumLut;
 use crate::raster::{rasterize, rasterize_where, Rasterized};
+use crate::reference::lighting::{environment_background, shade_behind};
 use crate::scene::{ChannelOrigin, ChannelSource, LoadOptions, LoadedScene, Scene};
 use glam::{Mat3, Mat4, Vec3};
 use rayon::prelude::*;
@@ -185,10 +185,6 @@ impl GltfSource {
             (0..c.len()).map(|k| c.emission.as_ref().map_or(Vec3::ZERO, |e| e[k]) + lit.specular[k]).collect();
         c.emission = emitted.iter().any(|e| *e != Vec3::ZERO).then_some(emitted);
         let transmissive = c.transparency.iter().any(|t| *t > 0.0);
-        let rot = Mat3::from_mat4(main.camera.camera_to_world);
-        let sky = |cam: &Camera, idx: usize| {
-            o.environment.radiance(rot * cam.ray_dir((idx % cam.width) as f32, (idx / cam.width) as f32))
-        };
         let prefiltered = (transmissive || o.camera_probe.is_some())
             .then(|| Prefiltered::new(&o.environment, crate::Settings::default().probe.prefilter_samples));
         if let (true, Some(env)) = (transmissive, &prefiltered) {
@@ -212,7 +208,8 @@ impl GltfSource {
             lap("background", &mut stages);
         } else {
             let cam = main.camera;
-            main.channels.background = Some((0..main.channels.len()).map(|k| sky(&cam, k)).collect());
+            main.channels.background =
+                Some((0..main.channels.len()).map(|k| environment_background(&cam, &o.environment, k)).collect());
         }
         let position = main.camera.camera_to_world.w_axis.truncate();
         let probe = match (o.camera_probe, &prefiltered) {
@@ -362,36 +359,6 @@ pub fn camera_probe(
         })
         .unzip();
     crate::probe::Probe::new(w, h, texels, Some(distance), position, Mat3::IDENTITY).0
-}
-
-/// The radiance of the view behind transmissive surfaces: diffuse under E, emission, the
-/// lights' reflection and the environment's reflection through the split-sum (the
-/// environment prefiltered for GGX at the pixel's roughness); the environment where
-/// nothing is hit.
-fn shade_behind(view: &Rasterized, lit: &Lit, environment: &Prefiltered) -> Vec<Vec3> {
-    let c = &view.channels;
-    let cam = &view.camera;
-    let rot = Mat3::from_mat4(cam.camera_to_world);
-    let lut = SplitSumLut::cached(LutSettings::default());
-    (0..c.len())
-        .into_par_iter()
-        .map(|idx| {
-            let ray = cam.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
-            if !c.is_surface(idx) {
-                return environment.environment.radiance(rot * ray);
-            }
-            let n = c.normal[idx];
-            let v = -ray;
-            let (r, m, a) = (c.roughness[idx], c.metallic[idx], c.albedo[idx]);
-            let e = lut.sample(clamp_cos(n.dot(v)), r);
-            let f0 = f0_from_metallic(a, m);
-            let env = environment.sample(rot * mirror_direction(n, v), r);
-            a * (1.0 - m) * lit.irradiance[idx]
-                + c.emission.as_ref().map_or(Vec3::ZERO, |x| x[idx])
-                + lit.specular[idx]
-                + (f0 * e.a + Vec3::splat(e.b)) * env
-        })
-        .collect()
 }
 
 /// The standard deferred renderer on the same G-buffer — the engine's "off" switch and

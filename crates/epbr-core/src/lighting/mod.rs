@@ -12,12 +12,11 @@
 pub mod sh;
 pub mod shadow;
 
-use crate::bsdf::{
-    alpha_from_roughness, f0_from_metallic, sample_cosine_hemisphere, specular_brdf, Masking, DIELECTRIC_F0,
-};
+use crate::bsdf::{specular_brdf, Masking};
 use crate::io::gltf::{GltfScene, Light, LightKind};
 use crate::probe::{Probe, ProbeImage};
 use crate::raster::Rasterized;
+use crate::reference::lighting;
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 use sh::Sh9;
@@ -139,7 +138,7 @@ impl Punctual {
 /// The scene's lights with their shadow maps, rendered once and shared by every view.
 pub struct SceneLights {
     lights: Vec<Punctual>,
-    sh: Sh9,
+    pub(crate) sh: Sh9,
 }
 
 impl SceneLights {
@@ -193,38 +192,12 @@ impl SceneLights {
     }
 }
 
-/// A stable per-pixel rotation of the ray pattern: 16 offsets over a 4×4 tile (a 4×4
-/// Bayer order), so that the 5×5 filter sees every offset.
-fn tile_offset(i: usize, j: usize) -> f32 {
-    const BAYER: [u8; 16] = [0, 8, 2, 10, 12, 4, 14, 6, 3, 11, 1, 9, 15, 7, 13, 5];
-    (BAYER[(j % 4) * 4 + i % 4] as f32 + 0.5) / 16.0
-}
-
 /// Light `view`: direct light, environment × visibility, and the screen-space bounce.
 pub fn light_view(view: &Rasterized, lights: &SceneLights, settings: &BounceSettings) -> Lit {
     let c = &view.channels;
     let n = c.len();
-    let cam = &view.camera;
-    let rot = Mat3::from_mat4(cam.camera_to_world);
-    let first: Vec<(Vec3, Vec3, Vec3)> = (0..n)
-        .into_par_iter()
-        .map(|idx| {
-            if !c.is_surface(idx) {
-                return (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO);
-            }
-            let ray = cam.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
-            let p = cam.camera_to_world.transform_point3(ray * c.depth[idx]);
-            let nw = (rot * c.normal[idx]).normalize_or_zero();
-            let v = -(rot * ray);
-            let f0 = if c.transparency[idx] > 0.0 {
-                Vec3::splat(DIELECTRIC_F0)
-            } else {
-                f0_from_metallic(c.albedo[idx], c.metallic[idx])
-            };
-            let (direct, specular) = lights.direct(p, nw, v, f0, alpha_from_roughness(c.roughness[idx]));
-            (direct, lights.sh.irradiance(nw), specular)
-        })
-        .collect();
+    let first: Vec<(Vec3, Vec3, Vec3)> =
+        (0..n).into_par_iter().map(|idx| lighting::light_direct(view, lights, idx)).collect();
     // What a bounce ray that lands on a pixel gathers: its diffuse exit radiance under
     // the direct light and the unoccluded environment, and its emission.
     let exitant: Vec<Vec3> = (0..n)
@@ -242,105 +215,12 @@ pub fn light_view(view: &Rasterized, lights: &SceneLights, settings: &BounceSett
         (vec![1.0; n], vec![Vec3::ZERO; n])
     } else {
         let raw: Vec<(f32, Vec3)> =
-            (0..n).into_par_iter().map(|idx| trace_bounce(view, &exitant, idx, settings)).collect();
-        filter_bounce(view, &raw)
+            (0..n).into_par_iter().map(|idx| lighting::trace_bounce(view, &exitant, idx, settings)).collect();
+        lighting::filter_bounce(view, &raw)
     };
     let environment: Vec<Vec3> = (0..n).map(|k| first[k].1 * visibility[k]).collect();
     let direct: Vec<Vec3> = first.iter().map(|f| f.0).collect();
     let specular = first.iter().map(|f| f.2).collect();
     let irradiance = (0..n).map(|k| direct[k] + environment[k] + bounce[k]).collect();
     Lit { direct, environment, bounce, visibility, irradiance, specular }
-}
-
-/// One pixel's bounce rays: (fraction that escape, mean radiance they gather).
-fn trace_bounce(view: &Rasterized, exitant: &[Vec3], idx: usize, s: &BounceSettings) -> (f32, Vec3) {
-    let c = &view.channels;
-    let cam = &view.camera;
-    if !c.is_surface(idx) {
-        return (1.0, Vec3::ZERO);
-    }
-    let (i, j) = (idx % c.width, idx / c.width);
-    let depth = c.depth[idx];
-    let p = cam.ray_dir(i as f32, j as f32) * depth;
-    let nrm = c.normal[idx];
-    let footprint = depth / cam.focal_px();
-    let origin = p + nrm * (2.0 * footprint);
-    let (t_min, t_max) = (2.0 * footprint, (s.max_distance_scale.clamp(0.01, 100.0) * depth).max(4.0 * footprint));
-    let steps = s.steps.clamp(4, 256);
-    let growth = (t_max / t_min).powf(1.0 / (steps - 1) as f32);
-    let (tangent, bitangent) = orthonormal(nrm);
-    let rays = s.rays.clamp(1, 64);
-    let offset = tile_offset(i, j);
-    let mut open = 0.0;
-    let mut gathered = Vec3::ZERO;
-    for k in 0..rays {
-        let u1 = (k as f32 + 0.5) / rays as f32;
-        let u2 = (k as f32 * 0.618_034 + offset).fract();
-        let local = sample_cosine_hemisphere([u1, u2]);
-        let d = tangent * local.x + bitangent * local.y + nrm * local.z;
-        let mut t = t_min;
-        let mut prev = 0.0;
-        let mut hit = None;
-        for _ in 0..steps {
-            let q = origin + d * t;
-            let Some((x, y)) = cam.project(q) else { break };
-            if x < 0.0 || y < 0.0 || x >= c.width as f32 || y >= c.height as f32 {
-                break;
-            }
-            let k = y as usize * c.width + x as usize;
-            if k != idx && c.is_surface(k) {
-                let behind = q.length() - c.depth[k];
-                if behind > 0.0 && behind < (s.thickness.clamp(0.001, 1.0) * c.depth[k]).max(t - prev) {
-                    hit = Some(k);
-                    break;
-                }
-            }
-            prev = t;
-            t *= growth;
-        }
-        match hit {
-            Some(k) => gathered += exitant[k],
-            None => open += 1.0,
-        }
-    }
-    (open / rays as f32, gathered / rays as f32)
-}
-
-/// A tangent frame around unit `n`.
-fn orthonormal(n: Vec3) -> (Vec3, Vec3) {
-    let helper = if n.z.abs() < 0.9 { Vec3::Z } else { Vec3::X };
-    let t = helper.cross(n).normalize();
-    (t, n.cross(t))
-}
-
-/// Average each pixel's (visibility, bounce) over the 5×5 neighbours on the same surface
-/// (distance within 5 %, normals within 37°), which span every offset of the 4×4 ray
-/// pattern.
-fn filter_bounce(view: &Rasterized, raw: &[(f32, Vec3)]) -> (Vec<f32>, Vec<Vec3>) {
-    let c = &view.channels;
-    let (w, h) = (c.width as i64, c.height as i64);
-    let out: Vec<(f32, Vec3)> = (0..c.len())
-        .into_par_iter()
-        .map(|idx| {
-            if !c.is_surface(idx) {
-                return raw[idx];
-            }
-            let (i, j) = ((idx % c.width) as i64, (idx / c.width) as i64);
-            let (d0, n0) = (c.depth[idx], c.normal[idx]);
-            let (mut v, mut b, mut wsum) = (0.0, Vec3::ZERO, 0.0);
-            for y in (j - 2).max(0)..=(j + 2).min(h - 1) {
-                for x in (i - 2).max(0)..=(i + 2).min(w - 1) {
-                    let k = (y * w + x) as usize;
-                    if !c.is_surface(k) || (c.depth[k] - d0).abs() > 0.05 * d0 || c.normal[k].dot(n0) < 0.8 {
-                        continue;
-                    }
-                    v += raw[k].0;
-                    b += raw[k].1;
-                    wsum += 1.0;
-                }
-            }
-            (v / wsum, b / wsum)
-        })
-        .collect();
-    out.into_iter().unzip()
 }
