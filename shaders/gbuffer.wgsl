@@ -68,8 +68,6 @@ struct GBuffer {
     @location(4) emission: vec4<f32>,
 }
 
-// Largest finite f16: emission is stored in an f16 target.
-const F16_MAX: f32 = 65504.0;
 
 @vertex
 fn gbuffer_vertex(v: VertexIn) -> Varyings {

@@ -62,7 +62,6 @@ struct ShadowMapInfo {
 @group(0) @binding(25) var background_out: texture_storage_2d<rgba32float, write>;
 @group(0) @binding(26) var distances_out: texture_storage_2d<rgba32float, write>;
 
-const F16_MAX: f32 = 65504.0;
 
 fn f16_safe(c: vec3<f32>) -> vec4<f32> {
     return vec4<f32>(min(c, vec3<f32>(F16_MAX)), 0.0);

@@ -300,6 +300,12 @@ impl<'a> Prefiltered<'a> {
         Self { environment, pyramid }
     }
 
+    /// The GGX-prefiltered levels (roughness k/(L−1) at level k, each half the last's
+    /// size), or `None` for a constant environment (every level is the constant).
+    pub fn levels(&self) -> Option<&[crate::probe::ProbeImage]> {
+        self.pyramid.as_ref().map(|p| p.prefiltered.as_slice())
+    }
+
     /// Prefiltered radiance from world direction `dir` for perceptual roughness `r`.
     pub fn sample(&self, dir: Vec3, r: f32) -> Vec3 {
         match &self.pyramid {

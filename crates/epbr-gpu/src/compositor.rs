@@ -123,6 +123,11 @@ impl Compositor {
         })
     }
 
+    /// Views of the split-sum and Burley tables (the engine path's lighting reads them).
+    pub(crate) fn lut_views(&self) -> (wgpu::TextureView, wgpu::TextureView) {
+        (self.lut_texture.create_view(&Default::default()), self.burley_texture.create_view(&Default::default()))
+    }
+
     /// The intermediate precision of the frames it records.
     pub fn precision(&self) -> Precision {
         self.precision

@@ -26,6 +26,7 @@ pub mod params;
 mod passes;
 mod probe;
 pub mod reflect;
+mod render;
 mod resources;
 pub mod shaders;
 
@@ -42,6 +43,8 @@ pub use frame::{
 /// re-export to stay on the same version.
 pub use glam;
 pub use probe::{ProbeInput, ProbeLayout};
+pub use render::gbuffer::{GBufferTargets, GBUFFER_FORMATS};
+pub use render::{FrameTargets, SceneRenderer};
 /// The wgpu this crate is built against (30.0.2): name its types through this re-export to
 /// stay on the same version.
 pub use wgpu;

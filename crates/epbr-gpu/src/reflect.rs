@@ -128,15 +128,16 @@ pub fn entry_point_bindings(src: &str, entry: &str) -> Result<EntryBindings> {
             (naga::AddressSpace::Storage { access }, _) => {
                 BindingKind::StorageBuffer { read_only: !access.contains(naga::StorageAccess::STORE) }
             }
-            (_, naga::TypeInner::Image { dim, arrayed: false, class }) => match class {
+            (_, naga::TypeInner::Image { dim, arrayed, class }) => match class {
                 naga::ImageClass::Sampled { kind: naga::ScalarKind::Float, multi: false } => BindingKind::Texture {
-                    dimension: match dim {
-                        naga::ImageDimension::D2 => wgpu::TextureViewDimension::D2,
-                        naga::ImageDimension::Cube => wgpu::TextureViewDimension::Cube,
+                    dimension: match (dim, arrayed) {
+                        (naga::ImageDimension::D2, false) => wgpu::TextureViewDimension::D2,
+                        (naga::ImageDimension::D2, true) => wgpu::TextureViewDimension::D2Array,
+                        (naga::ImageDimension::Cube, false) => wgpu::TextureViewDimension::Cube,
                         other => return Err(reflect_error(entry, format!("{name}: unsupported dimension {other:?}"))),
                     },
                 },
-                naga::ImageClass::Storage { format, access } if *access == naga::StorageAccess::STORE => {
+                naga::ImageClass::Storage { format, access } if *access == naga::StorageAccess::STORE && !arrayed => {
                     let format = storage_format(*format).ok_or_else(|| {
                         reflect_error(entry, format!("{name}: unsupported storage format {format:?}"))
                     })?;

@@ -32,6 +32,12 @@ pub const PROBE: &str = include_str!("../../../shaders/probe.wgsl");
 pub const TAIL: &str = include_str!("../../../shaders/tail.wgsl");
 /// The `fill_pull_base` / `fill_pull` / `fill_push` passes (pull-push hole filling).
 pub const HOLE_FILL: &str = include_str!("../../../shaders/hole_fill.wgsl");
+/// The engine path's raster passes: `gbuffer_vertex` with `gbuffer_fragment` (a G-buffer)
+/// or `shadow_fragment` (a shadow map).
+pub const GBUFFER: &str = include_str!("../../../shaders/gbuffer.wgsl");
+/// The engine path's lighting passes: `light_direct`, `trace_bounce`, `filter_bounce`,
+/// `shade_behind`, `environment_background`.
+pub const LIGHTING: &str = include_str!("../../../shaders/lighting.wgsl");
 
 /// Storage format of intermediate layers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -79,14 +85,16 @@ fn substitute(src: &str, from: &str, to: &str) -> String {
 }
 
 /// Every WGSL file by its path under `shaders/`: the passes, then the shared files.
-pub fn files() -> [(&'static str, &'static str); 14] {
+pub fn files() -> [(&'static str, &'static str); 16] {
     [
         ("composite.wgsl", COMPOSITE),
         ("depth.wgsl", DEPTH),
         ("features.wgsl", FEATURES),
         ("footprint.wgsl", FOOTPRINT),
+        ("gbuffer.wgsl", GBUFFER),
         ("ggx_blur.wgsl", GGX_BLUR),
         ("hole_fill.wgsl", HOLE_FILL),
+        ("lighting.wgsl", LIGHTING),
         ("probe.wgsl", PROBE),
         ("ssrt.wgsl", SSRT),
         ("tail.wgsl", TAIL),
@@ -156,6 +164,7 @@ pub fn all_variants() -> Vec<(String, String)> {
     v.push(("features".into(), source(FEATURES, StorageFormat::Rgba32Float, false)));
     v.push(("hole_fill".into(), source(HOLE_FILL, StorageFormat::Rgba32Float, false)));
     v.push(("probe".into(), source(PROBE, StorageFormat::Rgba32Float, false)));
+    v.push(("lighting".into(), source(LIGHTING, StorageFormat::Rgba32Float, false)));
     for s in [StorageFormat::Rgba32Float, StorageFormat::Rgba16Float] {
         v.push((format!("ggx_blur/{}", s.wgsl()), source(GGX_BLUR, s, false)));
     }
@@ -169,4 +178,10 @@ pub fn all_variants() -> Vec<(String, String)> {
         }
     }
     v
+}
+
+/// The raster modules (vertex and fragment stages, two bind groups, explicit layouts in
+/// `render/gbuffer.rs`): validated by the naga test beside [`all_variants`].
+pub fn raster_variants() -> Vec<(String, String)> {
+    vec![("gbuffer".to_string(), source(GBUFFER, StorageFormat::Rgba32Float, false))]
 }

@@ -3,7 +3,8 @@
 
 #[test]
 fn every_shader_variant_validates() {
-    let variants = epbr_gpu::shaders::all_variants();
+    let mut variants = epbr_gpu::shaders::all_variants();
+    variants.extend(epbr_gpu::shaders::raster_variants());
     assert!(variants.len() >= 6);
     for (label, src) in variants {
         let module =
@@ -44,6 +45,11 @@ fn entry_points_are_the_reference_pass_names() {
         "irradiance_probe",
         "tail_pull",
         "blur_tail",
+        "light_direct",
+        "trace_bounce",
+        "filter_bounce",
+        "shade_behind",
+        "environment_background",
     ] {
         assert!(names.iter().any(|n| n == pass), "no entry point {pass}");
     }
@@ -160,6 +166,9 @@ const TWIN_EXEMPTIONS: &[(&str, &str)] = &[
     ("fill_pull_base", "hole_fill: level 1 of reference::fill_pull"),
     ("tail_pull_base", "tail: level 1 of reference::tail_pull"),
     ("probe_import", "probe: epbr_core::probe::Probe::new (the sanitizing import)"),
+    ("gbuffer_vertex", "gbuffer: the transform and near clip of epbr_core::raster::rasterize_where"),
+    ("gbuffer_fragment", "gbuffer: the per-pixel shading of epbr_core::raster::rasterize_where"),
+    ("shadow_fragment", "gbuffer: the depth fill of epbr_core::lighting::shadow::ShadowMap::render"),
 ];
 
 /// Each `reference/<shader>.rs` holds a CPU twin of every entry point of
@@ -177,15 +186,20 @@ fn reference_twins_follow_the_shaders_order() {
         ("composite", epbr_gpu::shaders::COMPOSITE, include_str!("../../epbr-core/src/reference/composite.rs")),
         ("probe", epbr_gpu::shaders::PROBE, include_str!("../../epbr-core/src/reference/probe.rs")),
         ("tail", epbr_gpu::shaders::TAIL, include_str!("../../epbr-core/src/reference/tail.rs")),
+        ("lighting", epbr_gpu::shaders::LIGHTING, include_str!("../../epbr-core/src/reference/lighting.rs")),
+        ("gbuffer", epbr_gpu::shaders::GBUFFER, include_str!("../../epbr-core/src/raster.rs")),
     ];
     assert_eq!(pairs.len(), epbr_gpu::shaders::files().iter().filter(|(f, _)| !f.starts_with("shared/")).count());
     let mut exempted = Vec::new();
     for (name, wgsl, rust) in pairs {
-        let entries: Vec<&str> = wgsl
-            .split("@compute")
-            .skip(1)
-            .filter_map(|s| s.split("fn ").nth(1).and_then(|f| f.split('(').next()))
+        // Entry points in file order: the function after each stage attribute.
+        let mut starts: Vec<usize> = ["@compute", "@vertex", "@fragment"]
+            .iter()
+            .flat_map(|stage| wgsl.match_indices(stage).map(|(k, _)| k))
             .collect();
+        starts.sort_unstable();
+        let entries: Vec<&str> =
+            starts.iter().filter_map(|k| wgsl[*k..].split("fn ").nth(1).and_then(|f| f.split('(').next())).collect();
         assert!(!entries.is_empty(), "{name}.wgsl has no entry point");
         let position = |f: &str| rust.find(&format!("\npub fn {f}("));
         let mut twins = Vec::new();

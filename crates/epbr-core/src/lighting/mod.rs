@@ -123,15 +123,22 @@ struct Punctual {
 
 impl Punctual {
     fn new(scene: &GltfScene, light: &Light, settings: &ShadowSettings) -> Self {
-        let (axis, cone) = match light.kind {
-            LightKind::Directional => (-light.direction.normalize_or(Vec3::NEG_Y), None),
-            LightKind::Point => (Vec3::NEG_Z, None),
-            LightKind::Spot { inner, outer } => (
-                light.direction.normalize_or(Vec3::NEG_Z),
-                Some((outer.cos(), 1.0 / (inner.cos() - outer.cos()).max(0.001))),
-            ),
-        };
+        let (axis, cone) = light_axis_and_cone(light);
         Self { light: light.clone(), shadow: LightShadow::render(scene, light, settings), axis, cone }
+    }
+}
+
+/// What shading reads of a light: the unit direction toward a directional light or a
+/// spot's unit axis (−Z for a point light), and a spot's cos(outer) with
+/// 1 / (cos(inner) − cos(outer)).
+pub fn light_axis_and_cone(light: &Light) -> (Vec3, Option<(f32, f32)>) {
+    match light.kind {
+        LightKind::Directional => (-light.direction.normalize_or(Vec3::NEG_Y), None),
+        LightKind::Point => (Vec3::NEG_Z, None),
+        LightKind::Spot { inner, outer } => (
+            light.direction.normalize_or(Vec3::NEG_Z),
+            Some((outer.cos(), 1.0 / (inner.cos() - outer.cos()).max(0.001))),
+        ),
     }
 }
 

@@ -72,6 +72,12 @@ impl Sh9 {
         Self { coefficients }
     }
 
+    /// The coefficients times each band's cosine-lobe factor over π: E/π at n is
+    /// max(Σ c′ₖ·Yₖ(n), 0) (what a GPU pass evaluates).
+    pub fn irradiance_coefficients(&self) -> [Vec3; 9] {
+        std::array::from_fn(|k| self.coefficients[k] * BAND_OVER_PI[k])
+    }
+
     /// E/π at world normal `n`: the cosine-weighted mean radiance over the hemisphere
     /// around it, clamped at 0 (ringing).
     pub fn irradiance(&self, n: Vec3) -> Vec3 {

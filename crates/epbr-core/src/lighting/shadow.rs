@@ -40,11 +40,30 @@ impl Default for ShadowSettings {
 
 /// How a map projects light-space points.
 #[derive(Clone, Copy, Debug, PartialEq)]
-enum Projection {
+pub enum Projection {
     /// Orthographic over [−half, half] in light-space x and y.
-    Ortho { half: Vec2 },
+    Ortho {
+        /// Half the extent along light-space x and y.
+        half: Vec2,
+    },
     /// Perspective with tan(half field of view) on both axes.
-    Perspective { tan_half: f32 },
+    Perspective {
+        /// tan(half the field of view).
+        tan_half: f32,
+    },
+}
+
+/// Where one shadow map looks: what a GPU shadow pass rasterizes with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ShadowFrustum {
+    /// World → light space (the light looks down its −Z).
+    pub world_to_light: Mat4,
+    /// The projection.
+    pub projection: Projection,
+    /// Near plane (perspective maps clip there).
+    pub near: f32,
+    /// Texels along each side.
+    pub size: usize,
 }
 
 /// One depth image from a light.
@@ -212,14 +231,26 @@ impl LightShadow {
     /// Render the maps `light` needs for `scene` (none with [`ShadowFilter::Off`] or an
     /// empty scene).
     pub fn render(scene: &GltfScene, light: &Light, settings: &ShadowSettings) -> Self {
-        let size = settings.resolution.clamp(16, 16384) as usize;
-        let filter = settings.filter;
-        let Some((lo, hi)) = scene.bounds().filter(|_| filter != ShadowFilter::Off) else {
+        let frusta = Self::frusta(scene, light, settings);
+        if frusta.is_empty() {
             return Self { maps: Vec::new(), filter: ShadowFilter::Off };
+        }
+        let maps =
+            frusta.iter().map(|f| ShadowMap::render(scene, f.world_to_light, f.projection, f.near, f.size)).collect();
+        Self { maps, filter: settings.filter }
+    }
+
+    /// The maps `light` needs for `scene`, in lookup order (cube faces +X, −X, +Y, −Y, +Z,
+    /// −Z); none with [`ShadowFilter::Off`] or an empty scene.
+    pub fn frusta(scene: &GltfScene, light: &Light, settings: &ShadowSettings) -> Vec<ShadowFrustum> {
+        let size = settings.resolution.clamp(16, 16384) as usize;
+        let Some((lo, hi)) = scene.bounds().filter(|_| settings.filter != ShadowFilter::Off) else {
+            return Vec::new();
         };
         let extent = (hi - lo).length().max(1e-6);
         let near = (extent * 1e-4).max(1e-5);
-        let maps = match light.kind {
+        let frustum = |world_to_light, projection| ShadowFrustum { world_to_light, projection, near, size };
+        match light.kind {
             LightKind::Directional => {
                 let centre = (lo + hi) * 0.5;
                 let dir = light.direction.normalize_or(Vec3::NEG_Y);
@@ -234,12 +265,12 @@ impl LightShadow {
                 let half =
                     corners.map(|c| view.transform_point3(c).truncate().abs()).fold(Vec2::splat(1e-6), Vec2::max)
                         * 1.01;
-                vec![ShadowMap::render(scene, view, Projection::Ortho { half }, near, size)]
+                vec![frustum(view, Projection::Ortho { half })]
             }
             LightKind::Spot { outer, .. } => {
                 let tan_half = outer.clamp(1e-3, 1.48).tan();
                 let view = look_along(light.position, light.direction.normalize_or(Vec3::NEG_Z));
-                vec![ShadowMap::render(scene, view, Projection::Perspective { tan_half }, near, size)]
+                vec![frustum(view, Projection::Perspective { tan_half })]
             }
             LightKind::Point => [Vec3::X, Vec3::NEG_X, Vec3::Y, Vec3::NEG_Y, Vec3::Z, Vec3::NEG_Z]
                 .into_iter()
@@ -247,17 +278,10 @@ impl LightShadow {
                     // A hair wider than 90° so that the 3×3 filter at a face's edge reads
                     // texels that exist.
                     let tan_half = 1.0 + 3.0 / size as f32;
-                    ShadowMap::render(
-                        scene,
-                        look_along(light.position, f),
-                        Projection::Perspective { tan_half },
-                        near,
-                        size,
-                    )
+                    frustum(look_along(light.position, f), Projection::Perspective { tan_half })
                 })
                 .collect(),
-        };
-        Self { maps, filter }
+        }
     }
 
     /// Fraction of the light reaching world point `p` (normal `n`, unit direction to the
