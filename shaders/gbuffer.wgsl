@@ -1,5 +1,7 @@
-// The G-buffer of a glTF view (gbuffer_vertex, gbuffer_fragment) and the depth of a
-// shadow map (gbuffer_vertex, shadow_fragment): the raster passes of the engine path.
+// The G-buffer of a glTF view (gbuffer_vertex with gbuffer_fragment, then
+// emission_fragment over the same depth for emissive materials: five targets exceed the
+// 32-byte colour budget) and the depth of a shadow map (gbuffer_vertex, shadow_fragment):
+// the raster passes of the engine path.
 // The CPU twin is epbr_core::raster::rasterize_where (coverage is the hardware's: pixel
 // centres, top-left rule) and lighting::shadow::ShadowMap::render.
 // #import shared/common.wgsl
@@ -52,7 +54,8 @@ struct VertexIn {
 }
 
 struct Varyings {
-    @builtin(position) clip: vec4<f32>,
+    // Invariant: the emission pass must reproduce the G-buffer pass's depth exactly.
+    @builtin(position) @invariant clip: vec4<f32>,
     @location(0) world: vec3<f32>,
     @location(1) normal: vec3<f32>,
     @location(2) tangent: vec4<f32>,
@@ -65,7 +68,6 @@ struct GBuffer {
     @location(1) normal: vec4<f32>,
     @location(2) distance: f32,
     @location(3) material: vec4<f32>,
-    @location(4) emission: vec4<f32>,
 }
 
 
@@ -145,10 +147,6 @@ fn gbuffer_fragment(f: Varyings, @builtin(front_facing) front: bool) -> GBuffer 
     if (has_slot(1u)) {
         mr = textureSampleLevel(metallic_roughness_tex, metallic_roughness_sampler, slot_uv(1u, f), 0.0);
     }
-    var emitted = material.emissive_normal_scale.xyz;
-    if (has_slot(3u)) {
-        emitted = emitted * srgb3(textureSampleLevel(emissive_tex, emissive_sampler, slot_uv(3u, f), 0.0).rgb);
-    }
     var transmission = material.factors.z;
     if (has_slot(4u)) {
         transmission = transmission * textureSampleLevel(transmission_tex, transmission_sampler, slot_uv(4u, f), 0.0).r;
@@ -169,8 +167,21 @@ fn gbuffer_fragment(f: Varyings, @builtin(front_facing) front: bool) -> GBuffer 
         clamp(transmission, 0.0, 1.0),
         coverage,
     );
-    out.emission = vec4<f32>(min(emitted, vec3<f32>(F16_MAX)), 0.0);
     return out;
+}
+
+// The emitted radiance of the surface the G-buffer pass kept (depth test: equal).
+@fragment
+fn emission_fragment(f: Varyings) -> @location(0) vec4<f32> {
+    let cutoff = material.factors.w;
+    if (cutoff >= 0.0 && base_color(f).a < cutoff) {
+        discard;
+    }
+    var emitted = material.emissive_normal_scale.xyz;
+    if (has_slot(3u)) {
+        emitted = emitted * srgb3(textureSampleLevel(emissive_tex, emissive_sampler, slot_uv(3u, f), 0.0).rgb);
+    }
+    return vec4<f32>(min(emitted, vec3<f32>(F16_MAX)), 0.0);
 }
 
 // A shadow map's texel: the light-space depth (−z) of the nearest caster; MASK materials

@@ -325,15 +325,27 @@ pub fn download(ctx: &Context, texture: &wgpu::Texture) -> Result<Vec<Vec3>> {
     download_level(ctx, texture, 0)
 }
 
-/// Read mip `level` of an `Rgba32Float` texture back to the CPU (rgb).
+/// Read mip `level` of an `Rgba32Float` or `Rgba16Float` texture back to the CPU (rgb).
 pub fn download_level(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Result<Vec<Vec3>> {
-    ctx.checked("download", download_unchecked(ctx, texture, level))
+    Ok(ctx.checked("download", download_unchecked(ctx, texture, level))?.into_iter().map(|p| p.truncate()).collect())
 }
 
-fn download_unchecked(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Result<Vec<Vec3>> {
+/// Read a texture back to the CPU as RGBA (`Rgba32Float`, `Rgba16Float`, `R32Float` as
+/// (r, 0, 0, 1), `Rgba8Unorm` as bytes / 255): what the engine path's G-buffer holds.
+pub fn download_rgba(ctx: &Context, texture: &wgpu::Texture) -> Result<Vec<glam::Vec4>> {
+    ctx.checked("download", download_unchecked(ctx, texture, 0))
+}
+
+fn download_unchecked(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Result<Vec<glam::Vec4>> {
+    use wgpu::TextureFormat as F;
     let (w, h) = ((texture.width() >> level).max(1), (texture.height() >> level).max(1));
-    let half = texture.format() == wgpu::TextureFormat::Rgba16Float;
-    let texel = if half { 8 } else { 16 };
+    let format = texture.format();
+    let texel = match format {
+        F::Rgba32Float => 16,
+        F::Rgba16Float => 8,
+        F::R32Float | F::Rgba8Unorm => 4,
+        other => return Err(GpuError::InvalidTexture { name: "download", reason: format!("format {other:?}") }),
+    };
     let row = (w * texel).div_ceil(256) * 256;
     let size = row as u64 * h as u64;
     let limit = ctx.device.limits().max_buffer_size;
@@ -367,13 +379,25 @@ fn download_unchecked(ctx: &Context, texture: &wgpu::Texture, level: u32) -> Res
     let mut out = Vec::with_capacity((w * h) as usize);
     for j in 0..h as usize {
         let bytes = &data[j * row as usize..j * row as usize + (w * texel) as usize];
-        if half {
-            let px: &[u16] = bytemuck::cast_slice(bytes);
-            let f = |bits: u16| half::f16::from_bits(bits).to_f32();
-            out.extend(px.chunks_exact(4).map(|p| Vec3::new(f(p[0]), f(p[1]), f(p[2]))));
-        } else {
-            let px: &[f32] = bytemuck::cast_slice(bytes);
-            out.extend(px.chunks_exact(4).map(|p| Vec3::new(p[0], p[1], p[2])));
+        match format {
+            F::Rgba16Float => {
+                let px: &[u16] = bytemuck::cast_slice(bytes);
+                let f = |bits: u16| half::f16::from_bits(bits).to_f32();
+                out.extend(px.chunks_exact(4).map(|p| glam::Vec4::new(f(p[0]), f(p[1]), f(p[2]), f(p[3]))));
+            }
+            F::Rgba8Unorm => out.extend(
+                bytes
+                    .chunks_exact(4)
+                    .map(|p| glam::Vec4::new(p[0] as f32, p[1] as f32, p[2] as f32, p[3] as f32) / 255.0),
+            ),
+            F::R32Float => {
+                let px: &[f32] = bytemuck::cast_slice(bytes);
+                out.extend(px.iter().map(|r| glam::Vec4::new(*r, 0.0, 0.0, 1.0)));
+            }
+            _ => {
+                let px: &[f32] = bytemuck::cast_slice(bytes);
+                out.extend(px.chunks_exact(4).map(|p| glam::Vec4::new(p[0], p[1], p[2], p[3])));
+            }
         }
     }
     drop(data);

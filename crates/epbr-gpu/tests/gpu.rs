@@ -1768,3 +1768,79 @@ fn traffic_follows_the_dispatches_and_the_formats() {
     assert_eq!(out.traffic_floor, px * 16 * (uploaded + 1), "{uploaded} inputs");
     assert!(out.traffic.iter().all(|t| t.bytes_read > 0 && t.bytes_written > 0), "{:?}", out.traffic);
 }
+
+/// The gallery dev scene through the engine path on the device and through its CPU twin
+/// (`GltfSource` with the camera probe off, the GPU path's probe): its G-buffer, its E and
+/// its composite.
+#[test]
+fn the_engine_path_on_the_device_matches_its_cpu_twin() {
+    use epbr_core::io::gltf::GltfScene;
+    use epbr_core::lighting::Environment;
+    use epbr_core::probe::ProbeImage;
+    use epbr_core::render::{GltfSource, RenderOptions};
+    let Some(ctx) = context() else { return };
+    let dir = common::repo("assets/gltf/gallery");
+    let path = dir.join("scene.glb");
+    let scene = GltfScene::load(&path).expect("gallery loads");
+    let (ew, eh, texels) = epbr_core::io::read_rgb_exr(&dir.join("environment.exr"), 1 << 26).expect("environment");
+    let environment = Environment::Image(ProbeImage { width: ew, height: eh, texels });
+    let (w, h) = (160usize, 120usize);
+    let options = RenderOptions {
+        size: Some((w, h)),
+        environment: environment.clone(),
+        camera_probe: None,
+        ..Default::default()
+    };
+    let rendered = GltfSource::new(&path, options.clone()).render(&LoadOptions::default()).expect("CPU render");
+    let cpu = &rendered.loaded.scene.channels;
+    let settings = Settings::default();
+    let mut renderer =
+        epbr_gpu::SceneRenderer::new(&ctx.device, &ctx.queue, &scene, &environment, options.lighting, settings)
+            .expect("upload");
+    let output = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("engine frame"),
+        size: wgpu::Extent3d { width: w as u32, height: h as u32, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
+        view_formats: &[],
+    });
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    renderer
+        .encode(&mut encoder, &scene.cameras[0], w as u32, h as u32, &output.create_view(&Default::default()))
+        .expect("encode");
+    ctx.queue.submit([encoder.finish()]);
+    let t = renderer.targets().expect("targets");
+    let get = |tex: &wgpu::Texture| epbr_gpu::context::download_rgba(ctx, tex).expect("download");
+    let g: Vec<Vec<glam::Vec4>> = t.gbuffer.textures.iter().map(get).collect();
+    let n = w * h;
+    let coverage_differs = (0..n).filter(|k| (g[2][*k].x > 0.0) != cpu.is_surface(*k)).count();
+    // Pixels both rasterizers give the same surface (distances within 0.1 %).
+    let same: Vec<usize> =
+        (0..n).filter(|k| cpu.is_surface(*k) && (g[2][*k].x - cpu.depth[*k]).abs() < 1e-3 * cpu.depth[*k]).collect();
+    let share = |f: &dyn Fn(usize) -> bool| same.iter().filter(|k| f(**k)).count() as f64 / same.len() as f64;
+    let albedo_ok = share(&|k| (g[0][k].truncate() - cpu.albedo[k]).abs().max_element() <= 1.5 / 255.0);
+    let normal_ok = share(&|k| g[1][k].truncate().dot(cpu.normal[k]) >= 0.999);
+    let material_ok = share(&|k| {
+        let m = g[3][k];
+        (m.x - cpu.roughness[k]).abs().max((m.y - cpu.metallic[k]).abs()).max((m.z - cpu.transparency[k]).abs())
+            <= 1.5 / 255.0
+    });
+    let e_gpu: Vec<Vec3> = epbr_gpu::context::download(ctx, &t.irradiance).expect("E");
+    let e_same: Vec<(Vec3, Vec3)> = same.iter().map(|k| (e_gpu[*k], cpu.irradiance[*k])).collect();
+    let e_psnr = psnr(&e_same.iter().map(|p| p.0).collect::<Vec<_>>(), &e_same.iter().map(|p| p.1).collect::<Vec<_>>());
+    let image = epbr_gpu::context::download(ctx, &output).expect("image");
+    let cpu_image = composite_scene(&rendered.loaded.scene, &settings).expect("CPU composite").layers.image;
+    let image_psnr = epbr_core::metrics::psnr_tonemapped(&image, &cpu_image);
+    eprintln!(
+        "engine path vs CPU twin: coverage differs at {coverage_differs}/{n} px; on {} same-surface px albedo {albedo_ok:.4}, normal {normal_ok:.4}, material {material_ok:.4} within tolerance; E {e_psnr:.2} dB; image {image_psnr:.2} dB (tone-mapped)",
+        same.len()
+    );
+    assert!(coverage_differs * 100 <= n, "coverage differs at {coverage_differs} px");
+    assert!(same.len() * 10 >= n * 8, "{} same-surface px", same.len());
+    assert!(albedo_ok >= 0.99 && normal_ok >= 0.99 && material_ok >= 0.99);
+    assert!(e_psnr >= 42.0, "E {e_psnr} dB");
+    assert!(image_psnr >= 37.0, "image {image_psnr} dB");
+}

@@ -168,6 +168,7 @@ const TWIN_EXEMPTIONS: &[(&str, &str)] = &[
     ("probe_import", "probe: epbr_core::probe::Probe::new (the sanitizing import)"),
     ("gbuffer_vertex", "gbuffer: the transform and near clip of epbr_core::raster::rasterize_where"),
     ("gbuffer_fragment", "gbuffer: the per-pixel shading of epbr_core::raster::rasterize_where"),
+    ("emission_fragment", "gbuffer: the emission of epbr_core::raster::rasterize_where"),
     ("shadow_fragment", "gbuffer: the depth fill of epbr_core::lighting::shadow::ShadowMap::render"),
 ];
 

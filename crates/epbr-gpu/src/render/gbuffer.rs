@@ -10,10 +10,11 @@ use epbr_core::io::gltf::{AlphaMode, GltfScene, Material, TextureRef, Wrap};
 use glam::Mat4;
 use wgpu::util::DeviceExt;
 
-/// The G-buffer's formats: what `gbuffer_fragment` writes, in location order (albedo,
-/// camera-space normal, distance, roughness/metallic/transmission/coverage, emission).
-/// 28 bytes a pixel, inside the default 32-byte colour-attachment budget; albedo and
-/// material are 8-bit (1/255 steps), as an engine's G-buffer is.
+/// The G-buffer's formats: albedo, camera-space normal, distance,
+/// roughness/metallic/transmission/coverage (what `gbuffer_fragment` writes, in location
+/// order: 28 of the default 32-byte colour budget per sample), then emission (what
+/// `emission_fragment` writes in a second pass over the same depth, drawing the emissive
+/// primitives only). Albedo and material are 8-bit (1/255 steps), as an engine's are.
 pub const GBUFFER_FORMATS: [wgpu::TextureFormat; 5] = [
     wgpu::TextureFormat::Rgba8Unorm,
     wgpu::TextureFormat::Rgba16Float,
@@ -70,6 +71,7 @@ pub(crate) struct GpuPrimitive {
     count: u32,
     material: usize,
     double_sided: bool,
+    emissive: bool,
     /// Left out of the view behind transmissive surfaces.
     pub transmissive: bool,
 }
@@ -81,6 +83,8 @@ pub(crate) struct SceneGeometry {
     pub view_layout: wgpu::BindGroupLayout,
     gbuffer_culled: wgpu::RenderPipeline,
     gbuffer_two_sided: wgpu::RenderPipeline,
+    emission_culled: wgpu::RenderPipeline,
+    emission_two_sided: wgpu::RenderPipeline,
     shadow: wgpu::RenderPipeline,
     /// Bytes of vertex, index and texture data uploaded.
     pub bytes: u64,
@@ -246,6 +250,7 @@ impl SceneGeometry {
                     count: p.indices.len() as u32,
                     material,
                     double_sided: m.double_sided,
+                    emissive: m.emissive != glam::Vec3::ZERO,
                     transmissive: m.transmission > 0.0,
                 }
             })
@@ -261,8 +266,9 @@ impl SceneGeometry {
             bind_group_layouts: &[Some(&view_layout), Some(&material_layout)],
             immediate_size: 0,
         });
-        let targets: Vec<Option<wgpu::ColorTargetState>> = GBUFFER_FORMATS.iter().map(|f| Some((*f).into())).collect();
-        let pipeline = |label, fragment: &str, targets: &[Option<wgpu::ColorTargetState>], cull, compare| {
+        let targets: Vec<Option<wgpu::ColorTargetState>> =
+            GBUFFER_FORMATS[..4].iter().map(|f| Some((*f).into())).collect();
+        let pipeline = |label, fragment: &str, targets: &[Option<wgpu::ColorTargetState>], cull, compare, write| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
                 layout: Some(&layout),
@@ -285,7 +291,7 @@ impl SceneGeometry {
                 },
                 depth_stencil: Some(wgpu::DepthStencilState {
                     format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(true),
+                    depth_write_enabled: Some(write),
                     depth_compare: Some(compare),
                     stencil: Default::default(),
                     bias: Default::default(),
@@ -301,24 +307,27 @@ impl SceneGeometry {
                 cache: None,
             })
         };
-        let gbuffer_culled = pipeline(
-            "epbr gbuffer",
-            "gbuffer_fragment",
-            &targets,
-            Some(wgpu::Face::Back),
-            wgpu::CompareFunction::Greater,
-        );
-        let gbuffer_two_sided =
-            pipeline("epbr gbuffer two-sided", "gbuffer_fragment", &targets, None, wgpu::CompareFunction::Greater);
+        use wgpu::CompareFunction::{Equal, Greater, Less};
+        let back = Some(wgpu::Face::Back);
+        let gbuffer_culled = pipeline("epbr gbuffer", "gbuffer_fragment", &targets, back, Greater, true);
+        let gbuffer_two_sided = pipeline("epbr gbuffer two-sided", "gbuffer_fragment", &targets, None, Greater, true);
+        let emission_target = [Some(GBUFFER_FORMATS[4].into())];
+        let emission_culled = pipeline("epbr emission", "emission_fragment", &emission_target, back, Equal, false);
+        let emission_two_sided =
+            pipeline("epbr emission two-sided", "emission_fragment", &emission_target, None, Equal, false);
         // Shadow maps: no culling (a thin pane casts from both sides), standard depth.
-        let shadow = pipeline(
-            "epbr shadow map",
-            "shadow_fragment",
-            &[Some(SHADOW_FORMAT.into())],
-            None,
-            wgpu::CompareFunction::Less,
-        );
-        Ok(Self { primitives, materials, view_layout, gbuffer_culled, gbuffer_two_sided, shadow, bytes })
+        let shadow = pipeline("epbr shadow map", "shadow_fragment", &[Some(SHADOW_FORMAT.into())], None, Less, true);
+        Ok(Self {
+            primitives,
+            materials,
+            view_layout,
+            gbuffer_culled,
+            gbuffer_two_sided,
+            emission_culled,
+            emission_two_sided,
+            shadow,
+            bytes,
+        })
     }
 
     /// A view uniform and its bind group.
@@ -337,7 +346,9 @@ impl SceneGeometry {
         (buffer, group)
     }
 
-    /// Record a G-buffer pass of the primitives `include` accepts into `targets`.
+    /// Record a G-buffer of the primitives `include` accepts into `targets`: the first
+    /// four targets, then emission over the same depth (emissive primitives only; a clear
+    /// where the scene has none).
     pub fn record_gbuffer(
         &self,
         encoder: &mut wgpu::CommandEncoder,
@@ -345,38 +356,53 @@ impl SceneGeometry {
         view: &wgpu::BindGroup,
         include: impl Fn(&GpuPrimitive) -> bool,
     ) {
-        let color: Vec<Option<wgpu::RenderPassColorAttachment>> = targets
-            .views
-            .iter()
-            .map(|v| {
-                Some(wgpu::RenderPassColorAttachment {
-                    view: v,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })
+        let attachment = |v| {
+            Some(wgpu::RenderPassColorAttachment {
+                view: v,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                    store: wgpu::StoreOp::Store,
+                },
             })
-            .collect();
-        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("epbr gbuffer"),
-            color_attachments: &color,
-            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: &targets.depth_view,
-                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(0.0), store: wgpu::StoreOp::Discard }),
-                stencil_ops: None,
-            }),
-            timestamp_writes: None,
-            occlusion_query_set: None,
-            multiview_mask: None,
-        });
-        pass.set_bind_group(0, view, &[]);
-        for two_sided in [false, true] {
-            pass.set_pipeline(if two_sided { &self.gbuffer_two_sided } else { &self.gbuffer_culled });
-            for p in self.primitives.iter().filter(|p| p.double_sided == two_sided && include(p)) {
-                self.draw(&mut pass, p);
+        };
+        for emission in [false, true] {
+            let color: Vec<_> = if emission {
+                vec![attachment(&targets.views[4])]
+            } else {
+                targets.views[..4].iter().map(attachment).collect()
+            };
+            let load = if emission { wgpu::LoadOp::Load } else { wgpu::LoadOp::Clear(0.0) };
+            let store = if emission { wgpu::StoreOp::Discard } else { wgpu::StoreOp::Store };
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some(if emission { "epbr emission" } else { "epbr gbuffer" }),
+                color_attachments: &color,
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &targets.depth_view,
+                    depth_ops: Some(wgpu::Operations { load, store }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_bind_group(0, view, &[]);
+            for two_sided in [false, true] {
+                let pipeline = match (emission, two_sided) {
+                    (false, false) => &self.gbuffer_culled,
+                    (false, true) => &self.gbuffer_two_sided,
+                    (true, false) => &self.emission_culled,
+                    (true, true) => &self.emission_two_sided,
+                };
+                pass.set_pipeline(pipeline);
+                for p in self
+                    .primitives
+                    .iter()
+                    .filter(|p| p.double_sided == two_sided && (!emission || p.emissive) && include(p))
+                {
+                    self.draw(&mut pass, p);
+                }
             }
         }
     }
