@@ -4,7 +4,10 @@
 //! and loads and renders it (24×16) under `catch_unwind`. Every input must load or be refused with a typed
 //! error; panics are counted and the first few written out.
 //!
-//! `cargo run --release -p epbr-core --example fuzz_gltf -- [EXECUTIONS] [PANICS_OUT]`
+//! `cargo run --release -p epbr-core --example fuzz_gltf -- [EXECUTIONS] [PANICS_OUT] [CORPUS_OUT]`
+//!
+//! With `CORPUS_OUT`, the first input of each outcome class is written there: the corpus
+//! `tests/fuzz/gltf` is such a set, replayed by `tests/fuzz_corpus.rs`.
 
 use epbr_core::io::gltf::GltfScene;
 use serde_json::Value;
@@ -66,6 +69,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let executions: usize = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(2000);
     let out = args.get(2).map(PathBuf::from);
+    let corpus = args.get(3).map(PathBuf::from);
     if let Some(one) = args.get(1).filter(|a| a.ends_with(".gltf")) {
         // Replay one input, with the panic's message.
         println!("{:?}", GltfScene::load(std::path::Path::new(one)).map(|s| s.primitives.len()));
@@ -84,12 +88,18 @@ fn main() {
     std::panic::set_hook(Box::new(|_| {}));
     for k in 0..executions {
         let mut j = seed.clone();
+        // What was changed, array indices dropped: an input that loads is classed by it.
+        let mut changed = Vec::new();
         for _ in 0..1 + rng.below(3) {
             let path = &all[rng.below(all.len())];
             if let Some(v) = get_mut(&mut j, path) {
                 *v = wild(&mut rng);
+                let named: Vec<&str> =
+                    path.iter().map(String::as_str).filter(|k| k.parse::<usize>().is_err()).collect();
+                changed.push(named.join("."));
             }
         }
+        changed.sort();
         let text = serde_json::to_string(&j).expect("json");
         std::fs::write(&file, &text).expect("write");
         // A scene that loads is also rendered, small: its values reach the rasterizer,
@@ -107,7 +117,7 @@ fn main() {
             epbr_core::render::GltfSource::new(&file, options).render(&epbr_core::LoadOptions::default()).map(|_| scene)
         };
         let class = match std::panic::catch_unwind(render) {
-            Ok(Ok(_)) => "loaded".to_string(),
+            Ok(Ok(_)) => format!("loaded: {}", changed.join(" ")),
             Ok(Err(e)) => {
                 let msg = e.to_string();
                 let msg = msg.split(": ").nth(1).unwrap_or("").chars().take(40).collect::<String>();
@@ -122,11 +132,14 @@ fn main() {
                 "PANIC".to_string()
             }
         };
+        if let (Some(dir), false) = (&corpus, classes.contains_key(&class)) {
+            let _ = std::fs::create_dir_all(dir);
+            let _ = std::fs::write(dir.join(format!("{:03}.gltf", classes.len())), &text);
+        }
         *classes.entry(class).or_default() += 1;
     }
     let _ = std::fs::remove_dir_all(&work);
     println!("{executions} executions, {} outcome classes, {panics} panics", classes.len());
-    for (c, n) in classes.iter().filter(|(c, _)| c.as_str() == "PANIC" || c.as_str() == "loaded") {
-        println!("  {c}: {n}");
-    }
+    let loaded: usize = classes.iter().filter(|(c, _)| c.starts_with("loaded")).map(|(_, n)| n).sum();
+    println!("  loaded and rendered: {loaded}");
 }

@@ -1,6 +1,8 @@
 //! The fuzzer's corpus as regression tests: every input in `tests/fuzz/corpus` (the first
 //! input of each outcome class found by `examples/fuzz_loader.rs`, and any that panicked),
-//! dropped over its seed file, must load or fail with a typed error — never panic.
+//! dropped over its seed file, must load or fail with a typed error — never panic; and
+//! every glTF in `tests/fuzz/gltf` (the first input of each outcome class found by
+//! `examples/fuzz_gltf.rs`) must load and render, or be refused with a typed error.
 
 use epbr_core::io::{read_camera, read_probe, FolderSource};
 use epbr_core::{ChannelSource, LoadOptions};
@@ -82,4 +84,41 @@ fn fuzz_corpus_never_panics() {
     println!("{} corpus inputs, {typed} typed errors, {} panics", cases.len(), failures.len());
     assert!(failures.is_empty(), "{failures:#?}");
     assert!(typed > 0, "the corpus holds inputs the loaders refuse");
+}
+
+#[test]
+fn gltf_fuzz_corpus_loads_and_renders_or_is_refused() {
+    use epbr_core::lighting::shadow::ShadowSettings;
+    use epbr_core::lighting::LightingSettings;
+    use epbr_core::render::{GltfSource, RenderOptions};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fuzz/gltf");
+    let mut cases: Vec<PathBuf> =
+        std::fs::read_dir(&root).expect("gltf corpus").filter_map(|e| e.ok().map(|e| e.path())).collect();
+    cases.sort();
+    assert!(cases.len() >= 40, "{} glTF corpus inputs", cases.len());
+    let options = RenderOptions {
+        size: Some((24, 16)),
+        lighting: LightingSettings {
+            shadows: ShadowSettings { resolution: 32, ..Default::default() },
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    std::panic::set_hook(Box::new(|_| {}));
+    let (mut rendered, mut refused, mut panics) = (0, 0, Vec::new());
+    for case in &cases {
+        let source = GltfSource::new(case, options.clone());
+        match std::panic::catch_unwind(|| source.render(&LoadOptions::default()).map(|r| r.loaded.scene.channels.len())) {
+            Ok(Ok(n)) => {
+                assert_eq!(n, 24 * 16, "{}", case.display());
+                rendered += 1;
+            }
+            Ok(Err(_)) => refused += 1,
+            Err(_) => panics.push(case.display().to_string()),
+        }
+    }
+    let _ = std::panic::take_hook();
+    println!("{} glTF corpus inputs: {rendered} rendered, {refused} refused, {} panics", cases.len(), panics.len());
+    assert!(panics.is_empty(), "{panics:#?}");
+    assert!(rendered >= 50 && refused >= 30, "{rendered} rendered, {refused} refused");
 }
