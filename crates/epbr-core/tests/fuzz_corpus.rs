@@ -108,7 +108,8 @@ fn gltf_fuzz_corpus_loads_and_renders_or_is_refused() {
     let (mut rendered, mut refused, mut panics) = (0, 0, Vec::new());
     for case in &cases {
         let source = GltfSource::new(case, options.clone());
-        match std::panic::catch_unwind(|| source.render(&LoadOptions::default()).map(|r| r.loaded.scene.channels.len())) {
+        match std::panic::catch_unwind(|| source.render(&LoadOptions::default()).map(|r| r.loaded.scene.channels.len()))
+        {
             Ok(Ok(n)) => {
                 assert_eq!(n, 24 * 16, "{}", case.display());
                 rendered += 1;

@@ -113,6 +113,19 @@ fn broken_files_are_refused_naming_the_file_and_the_problem() {
             broken(&tmp, "index.gltf", |j| j["meshes"][0]["primitives"][0]["indices"] = 0.into()),
             "indices (accessor 0) are F32 Vec3, not unsigned integer scalars",
         ),
+        // Values the fuzzer carried to the renderers: a camera without a field of view, a
+        // light of infinite colour, a node that places its mesh beyond f32.
+        (broken(&tmp, "yfov.gltf", |j| j["cameras"][0]["perspective"]["yfov"] = 0.into()), "yfov 0 is not in (0, π)"),
+        (
+            broken(&tmp, "light.gltf", |j| {
+                j["extensions"]["KHR_lights_punctual"]["lights"][0]["color"][1] = 1e300.into()
+            }),
+            "colour, intensity, range, cone angles and transform must be finite",
+        ),
+        (
+            broken(&tmp, "far_node.gltf", |j| j["nodes"][0]["scale"] = serde_json::json!([1e300, 1, 1])),
+            "vertex positions are not finite",
+        ),
     ];
     for (path, says) in cases {
         let err = GltfScene::load(&path).expect_err(&path.display().to_string()).to_string();

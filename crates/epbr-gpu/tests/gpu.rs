@@ -1844,3 +1844,67 @@ fn the_engine_path_on_the_device_matches_its_cpu_twin() {
     assert!(e_psnr >= 42.0, "E {e_psnr} dB");
     assert!(image_psnr >= 37.0, "image {image_psnr} dB");
 }
+
+/// Every glTF of the fuzz corpus that loads (extreme factors, transforms, lights, texture
+/// references) renders through the engine path on the device without a device error, and
+/// the frame it composites is finite.
+#[test]
+fn the_engine_path_renders_the_loadable_fuzz_corpus() {
+    use epbr_core::io::gltf::GltfScene;
+    use epbr_core::lighting::shadow::ShadowSettings;
+    use epbr_core::lighting::{Environment, LightingSettings};
+    let Some(ctx) = context() else { return };
+    let root = common::repo("tests/fuzz/gltf");
+    let mut cases: Vec<PathBuf> =
+        std::fs::read_dir(&root).expect("corpus").filter_map(|e| e.ok().map(|e| e.path())).collect();
+    cases.sort();
+    let lighting =
+        LightingSettings { shadows: ShadowSettings { resolution: 32, ..Default::default() }, ..Default::default() };
+    let environment = Environment::Constant(Vec3::splat(0.5));
+    let output = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("corpus frame"),
+        size: wgpu::Extent3d { width: 24, height: 16, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
+        view_formats: &[],
+    });
+    let out = output.create_view(&Default::default());
+    let mut rendered = 0;
+    for case in &cases {
+        let Ok(scene) = GltfScene::load(case) else { continue };
+        let camera = scene.cameras.first().cloned().unwrap_or_else(|| epbr_core::render::framing_camera(&scene));
+        let frame = ctx.checked(
+            "corpus frame",
+            (|| {
+                let mut r = epbr_gpu::SceneRenderer::new(
+                    &ctx.device,
+                    &ctx.queue,
+                    &scene,
+                    &environment,
+                    lighting,
+                    Settings::default(),
+                )?;
+                let mut encoder = ctx.device.create_command_encoder(&Default::default());
+                r.encode(&mut encoder, &camera, 24, 16, &out)?;
+                ctx.queue.submit([encoder.finish()]);
+                epbr_gpu::context::download(ctx, &output)
+            })(),
+        );
+        match frame {
+            Ok(image) => {
+                assert!(image.iter().all(|p| p.is_finite()), "{}: a non-finite pixel", case.display());
+                rendered += 1;
+            }
+            // A typed refusal (a camera or frame the device cannot take) is an answer too.
+            Err(e @ (epbr_gpu::GpuError::InvalidFrame(_) | epbr_gpu::GpuError::LimitsExceeded { .. })) => {
+                eprintln!("{}: {e}", case.display());
+            }
+            Err(e) => panic!("{}: {e}", case.display()),
+        }
+    }
+    eprintln!("{rendered} corpus scenes rendered on the device");
+    assert!(rendered >= 50, "{rendered} rendered");
+}

@@ -374,17 +374,30 @@ impl GltfScene {
         }
         if let Some(camera) = node.camera() {
             match camera.projection() {
-                gltf::camera::Projection::Perspective(p) => self.cameras.push(CameraNode {
-                    name: camera
-                        .name()
-                        .or(node.name())
-                        .map_or_else(|| format!("camera {}", camera.index()), str::to_string),
-                    yfov: p.yfov(),
-                    aspect: p.aspect_ratio(),
-                    znear: p.znear(),
-                    zfar: p.zfar(),
-                    camera_to_world: world,
-                }),
+                gltf::camera::Projection::Perspective(p) => {
+                    let label =
+                        camera.name().map_or_else(|| format!("camera {}", camera.index()), |n| format!("camera '{n}'"));
+                    if !(p.yfov() > 0.0 && p.yfov() < std::f32::consts::PI) {
+                        return Err(gltf_error(path, format!("{label}: yfov {} is not in (0, π)", p.yfov())));
+                    }
+                    if !(p.znear() > 0.0 && p.znear().is_finite()) {
+                        return Err(gltf_error(path, format!("{label}: znear {} is not positive", p.znear())));
+                    }
+                    if !world.is_finite() {
+                        return Err(gltf_error(path, format!("{label}: its node's transform is not finite")));
+                    }
+                    self.cameras.push(CameraNode {
+                        name: camera
+                            .name()
+                            .or(node.name())
+                            .map_or_else(|| format!("camera {}", camera.index()), str::to_string),
+                        yfov: p.yfov(),
+                        aspect: p.aspect_ratio(),
+                        znear: p.znear(),
+                        zfar: p.zfar(),
+                        camera_to_world: world,
+                    })
+                }
                 gltf::camera::Projection::Orthographic(_) => self.notes.push(format!(
                     "camera {}: orthographic cameras are not supported (ignored)",
                     name(camera.name(), "camera", camera.index())
@@ -400,8 +413,20 @@ impl GltfScene {
                     LightKind::Spot { inner: inner_cone_angle, outer: outer_cone_angle }
                 }
             };
+            let label = name(light.name(), "light", light.index());
+            let angles = match kind {
+                LightKind::Spot { inner, outer } => vec![inner, outer],
+                _ => Vec::new(),
+            };
+            let values = [light.color().as_slice(), &[light.intensity()], &angles, light.range().as_slice()].concat();
+            if values.iter().any(|v| !v.is_finite()) || !world.is_finite() {
+                return Err(gltf_error(
+                    path,
+                    format!("light {label}: colour, intensity, range, cone angles and transform must be finite"),
+                ));
+            }
             self.lights.push(Light {
-                name: name(light.name(), "light", light.index()),
+                name: label,
                 kind,
                 color: Vec3::from(light.color()),
                 intensity: light.intensity(),
@@ -796,6 +821,14 @@ fn primitive(
     let normal_matrix = glam::Mat3::from_mat4(world).inverse().transpose();
     let mirrored = glam::Mat3::from_mat4(world).determinant() < 0.0;
     let world_positions: Vec<Vec3> = positions.iter().map(|p| world.transform_point3(*p)).collect();
+    if world_positions.iter().any(|p| !p.is_finite()) {
+        return Err(gltf_error(
+            path,
+            format!(
+                "mesh {mesh_name}: vertex positions are not finite (POSITION, or the node transforms that place it)"
+            ),
+        ));
+    }
     let mut prim = Primitive {
         mesh: mesh_name,
         material: p.material().index(),

@@ -383,9 +383,11 @@ impl SceneRenderer {
                     if k & 2 == 0 { lo.y } else { hi.y },
                     if k & 4 == 0 { lo.z } else { hi.z },
                 );
-                (c - eye).length()
+                // In f64: a scene placed 1e19 away still has a finite extent.
+                (c.as_dvec3() - eye.as_dvec3()).length()
             })
-            .fold(1e-3, f32::max)
+            .fold(1e-3, f64::max)
+            .min(f64::from(f32::MAX)) as f32
     }
 
     /// `light_direct`, `trace_bounce` (with bounce rays) and `filter_bounce` over `g`:
