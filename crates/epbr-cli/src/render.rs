@@ -5,6 +5,7 @@ use crate::run::{image_format, write_image, Backend, Engine};
 use crate::usage::usage_bail;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use epbr_core::io::gltf::GltfScene;
 use epbr_core::lighting::shadow::ShadowFilter;
 use epbr_core::lighting::Environment;
 use epbr_core::probe::ProbeImage;
@@ -22,6 +23,7 @@ use std::process::ExitCode;
   epbr render scene.gltf -o frame.exr --size 1920x1080 --camera hall --environment sky.exr
   epbr render scene.glb -o frame.png --environment 0.2,0.25,0.3 --channels frame_channels/
   epbr render scene.glb -o frame.exr --stats frame.json --shadow-resolution 4096
+  epbr render scene.glb -o frame.exr --raster device --size 1920x1080 --stats frame.json
 
 Exit codes: 0 success, 1 the scene or an output failed (message names the file), 2 usage error.")]
 pub struct RenderArgs {
@@ -62,9 +64,18 @@ pub struct RenderArgs {
     /// Rasterize a local reflection probe at the camera, N texels along each of its six
     /// faces (16–2048; 0 = none: the environment at infinity), with its distance map:
     /// reflections that leave the screen see the scene behind the camera instead of the
-    /// bare environment. Cost: six N×N lit rasters a frame.
-    #[arg(long, value_name = "N", default_value_t = 64)]
-    pub camera_probe: u32,
+    /// bare environment. Cost: six N×N lit rasters a frame. Default 64 with --raster cpu;
+    /// --raster device has none.
+    #[arg(long, value_name = "N")]
+    pub camera_probe: Option<u32>,
+    /// Where the G-buffer, shadow maps and lighting are made: cpu (default: the reference
+    /// rasterizer and lighting, then the composite on --backend) or device (the engine
+    /// path: raster, lighting and composite recorded into one GPU encoder, the first
+    /// frame's shadow maps included; no camera probe, no --channels, f32 layers unless
+    /// --precision says otherwise). Both give the same image within the engine-path test's
+    /// tolerance (40 dB on the gallery dev scene).
+    #[arg(long, value_enum, default_value_t = Raster::Cpu)]
+    pub raster: Raster,
     /// Shade with the standard deferred renderer instead of compositing (the baseline: the
     /// split-sum prefiltered environment for specular, no screen-space reflections, the
     /// environment seen straight through glass), on the CPU.
@@ -93,6 +104,15 @@ pub struct RenderArgs {
     /// Overwrite an existing output (regular files; a --channels folder's files).
     #[arg(long)]
     pub force: bool,
+}
+
+/// Where `epbr render` rasterizes and lights.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Raster {
+    /// The CPU reference rasterizer and lighting.
+    Cpu,
+    /// The GPU engine path (`epbr_gpu::SceneRenderer`).
+    Device,
 }
 
 fn parse_size(s: &str) -> Result<(usize, usize), String> {
@@ -162,8 +182,19 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
     if !(16..=16384).contains(&args.shadow_resolution) {
         usage_bail!("--shadow-resolution {}: must be 16–16384", args.shadow_resolution);
     }
-    if args.camera_probe != 0 && !(16..=2048).contains(&args.camera_probe) {
-        usage_bail!("--camera-probe {}: must be 0 (none) or 16–2048", args.camera_probe);
+    if let Some(n) = args.camera_probe.filter(|n| *n != 0 && !(16..=2048).contains(n)) {
+        usage_bail!("--camera-probe {n}: must be 0 (none) or 16–2048");
+    }
+    if args.raster == Raster::Device {
+        let conflict = [
+            (args.channels.is_some(), "--channels"),
+            (args.deferred, "--deferred"),
+            (args.backend == Some(Backend::Cpu), "--backend cpu"),
+            (args.camera_probe.is_some_and(|n| n > 0), "--camera-probe"),
+        ];
+        if let Some((_, what)) = conflict.iter().find(|(c, _)| *c) {
+            usage_bail!("{what} needs --raster cpu (the device path writes the frame only, composites on the GPU and has no camera probe)");
+        }
     }
     if args.bounce_rays > 64 {
         usage_bail!("--bounce-rays {}: must be 0–64", args.bounce_rays);
@@ -201,9 +232,15 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
     options.lighting.shadows.resolution = args.shadow_resolution;
     options.lighting.shadows.filter = args.shadow_filter;
     options.lighting.bounce.rays = args.bounce_rays;
-    options.camera_probe = (args.camera_probe > 0).then_some(args.camera_probe);
+    options.camera_probe = match args.camera_probe {
+        Some(0) => None,
+        n => Some(n.unwrap_or(64)),
+    };
     let source = GltfSource::new(&args.scene, options);
     let load = LoadOptions { max_pixels: args.max_pixels, ..Default::default() };
+    if args.raster == Raster::Device {
+        return render_on_device(&args, &source, &load);
+    }
     let rendered = source.render(&load).with_context(|| format!("rendering {}", args.scene.display()))?;
     for o in rendered.loaded.origins.iter().filter(|o| o.defaulted) {
         eprintln!("{}", o.origin);
@@ -250,13 +287,7 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
         }
         None => None,
     };
-    let mut tx = Transaction::new(args.force);
-    let wrote = tx
-        .write(&args.output, |tmp| {
-            write_image(&args.output, tmp, w, h, &composited.layers.image, args.half, args.exposure)
-        })
-        .and_then(|()| tx.commit());
-    if let Err(e) = wrote {
+    if let Err(e) = write_frame(&args, w, h, &composited.layers.image) {
         if let Some((staged, _)) = &staged_channels {
             let _ = std::fs::remove_dir_all(staged);
         }
@@ -289,6 +320,131 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
         stages.join(", "),
         composited.stats.frame_ms,
         composited.stats.adapter
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Write the frame to `--output` (staged, then moved).
+fn write_frame(args: &RenderArgs, w: usize, h: usize, image: &[Vec3]) -> Result<()> {
+    let mut tx = Transaction::new(args.force);
+    tx.write(&args.output, |tmp| write_image(&args.output, tmp, w, h, image, args.half, args.exposure))
+        .and_then(|()| tx.commit())
+}
+
+/// `--raster device`: the scene uploaded to the GPU and one frame recorded by
+/// `epbr_gpu::SceneRenderer` (G-buffer, shadow maps, lighting, composite in one encoder).
+fn render_on_device(args: &RenderArgs, source: &GltfSource, load: &LoadOptions) -> Result<ExitCode> {
+    let t = std::time::Instant::now();
+    let scene = GltfScene::load(&args.scene).with_context(|| format!("rendering {}", args.scene.display()))?;
+    let load_ms = t.elapsed().as_secs_f64() * 1e3;
+    let (camera, framed) = source.pick_camera(&scene).with_context(|| format!("rendering {}", args.scene.display()))?;
+    let (w, h) = source.options.size.unwrap_or_else(|| epbr_core::render::default_size(&camera));
+    let pixels = w as u64 * h as u64;
+    if pixels > load.max_pixels {
+        bail!(
+            "{}: a {w}x{h} frame has {pixels} pixels, more than --max-pixels {}",
+            args.scene.display(),
+            load.max_pixels
+        );
+    }
+    if framed {
+        eprintln!("{}: no camera in the file: a 45° view framing the scene's bounds, {w}x{h}", args.scene.display());
+    }
+    for note in &scene.notes {
+        eprintln!("{}: {note}", args.scene.display());
+    }
+    let ctx = epbr_gpu::Context::headless().context("--raster device")?;
+    let settings = args.quality.settings();
+    let t = std::time::Instant::now();
+    let mut renderer = epbr_gpu::SceneRenderer::new(
+        &ctx.device,
+        &ctx.queue,
+        &scene,
+        &source.options.environment,
+        source.options.lighting,
+        settings,
+    )
+    .context("uploading the scene to the GPU")?;
+    if let Some(p) = args.precision {
+        renderer.compositor().set_precision(p).context("--precision")?;
+    }
+    let upload_ms = t.elapsed().as_secs_f64() * 1e3;
+    let output = ctx.device.create_texture(&epbr_gpu::wgpu::TextureDescriptor {
+        label: Some("epbr render frame"),
+        size: epbr_gpu::wgpu::Extent3d { width: w as u32, height: h as u32, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: epbr_gpu::wgpu::TextureDimension::D2,
+        format: epbr_gpu::wgpu::TextureFormat::Rgba32Float,
+        usage: epbr_gpu::wgpu::TextureUsages::STORAGE_BINDING | epbr_gpu::wgpu::TextureUsages::COPY_SRC,
+        view_formats: &[],
+    });
+    let t = std::time::Instant::now();
+    let frame = ctx.checked(
+        "render",
+        (|| {
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            renderer.encode(&mut encoder, &camera, w as u32, h as u32, &output.create_view(&Default::default()))?;
+            ctx.queue.submit([encoder.finish()]);
+            ctx.device
+                .poll(epbr_gpu::wgpu::PollType::wait_indefinitely())
+                .map_err(|e| epbr_gpu::GpuError::DeviceLost(e.to_string()))?;
+            Ok(())
+        })(),
+    );
+    frame.with_context(|| format!("rendering {} on {}", args.scene.display(), ctx.adapter))?;
+    let frame_ms = t.elapsed().as_secs_f64() * 1e3;
+    let image = epbr_gpu::context::download(&ctx, &output).context("downloading the frame")?;
+    output::remove_staging_on_signals();
+    write_frame(args, w, h, &image)?;
+    let gpu_bytes = renderer.allocated_bytes();
+    if let Some(path) = &args.stats {
+        let compositor = renderer.compositor();
+        let passes: Vec<crate::batch::PassStats> = compositor
+            .traffic()
+            .iter()
+            .map(|t| crate::batch::PassStats {
+                name: t.pass,
+                ms: None,
+                invocations: t.invocations,
+                bytes_read: t.bytes_read,
+                bytes_written: t.bytes_written,
+            })
+            .collect();
+        let stats = crate::batch::FrameStats {
+            adapter: ctx.adapter.clone(),
+            width: w,
+            height: h,
+            frame_ms,
+            frame_ms_from: "wall clock",
+            gpu_bytes_peak: Some(gpu_bytes),
+            compositor_bytes: Some(compositor.allocated_bytes()),
+            precision: Some(format!("{:?}", compositor.precision()).to_lowercase()),
+            f32_fallback: false,
+            pre_exposure: Some(1.0),
+            radiance_range: None,
+            bytes_moved: passes.iter().map(|p| p.bytes_read + p.bytes_written).sum(),
+            floor_bytes: compositor.traffic_floor(),
+            passes,
+        };
+        let mut value = serde_json::to_value(&stats)?;
+        if let Some(obj) = value.as_object_mut() {
+            obj.insert("scene".into(), args.scene.display().to_string().into());
+            obj.insert("camera".into(), camera.name.clone().into());
+            obj.insert("raster".into(), "device".into());
+            obj.insert(
+                "render_ms".into(),
+                serde_json::json!({ "load": load_ms, "upload and pipelines": upload_ms, "frame": frame_ms }),
+            );
+        }
+        crate::batch::JsonLines::open("--stats", path)?.append(&value)?;
+    }
+    eprintln!(
+        "wrote {} ({w}x{h}, camera '{}'; load {load_ms:.0} ms, upload and pipelines {upload_ms:.0} ms, frame {frame_ms:.0} ms on {} (shadow maps, G-buffer, lighting, composite), {:.0} MB of GPU memory)",
+        args.output.display(),
+        camera.name,
+        ctx.adapter,
+        gpu_bytes as f64 / 1e6
     );
     Ok(ExitCode::SUCCESS)
 }

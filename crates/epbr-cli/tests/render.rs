@@ -140,3 +140,41 @@ fn bad_render_input_is_refused_naming_the_file_and_leaves_no_output() {
     assert!(stderr(&occupied).contains("not empty"), "{}", stderr(&occupied));
     assert!(!other.exists() && dir.join("notes.txt").is_file());
 }
+
+/// `--raster device`: the engine path writes the frame (close to the CPU path's with the
+/// camera probe off) and its stats; options it cannot honour are usage errors.
+#[test]
+fn the_device_raster_writes_the_frame_the_cpu_path_writes() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene = fixture();
+    let (device, cpu, stats) = (tmp.path().join("device.exr"), tmp.path().join("cpu.exr"), tmp.path().join("s.json"));
+    let common_args = ["--size", "96x72", "--environment", "0.3,0.35,0.4", "--quality", "reference"];
+    let mut args = vec!["render", &scene, "-o", s(&device), "--raster", "device", "--stats", s(&stats)];
+    args.extend(common_args);
+    let o = run(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut args = vec!["render", &scene, "-o", s(&cpu), "--camera-probe", "0"];
+    args.extend(common_args);
+    let o = run(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let a = epbr_core::io::read_rgb_exr(&device, 1 << 20).expect("device frame").2;
+    let b = epbr_core::io::read_rgb_exr(&cpu, 1 << 20).expect("cpu frame").2;
+    let db = epbr_core::metrics::psnr_tonemapped(&a, &b);
+    assert!(db >= 40.0, "device vs cpu raster {db:.2} dB");
+    let line: serde_json::Value =
+        serde_json::from_str(std::fs::read_to_string(&stats).expect("stats").lines().next().expect("a line"))
+            .expect("json");
+    assert_eq!(line["raster"], "device");
+    assert_eq!(line["width"], 96);
+    assert!(line["gpu_bytes_peak"].as_u64().is_some_and(|b| b > 0));
+    assert!(line["render_ms"]["frame"].as_f64().is_some_and(|ms| ms > 0.0));
+    for conflict in [["--channels", "dir"], ["--backend", "cpu"], ["--camera-probe", "64"]] {
+        let out = tmp.path().join("conflict.exr");
+        let mut args = vec!["render", &scene, "-o", s(&out), "--raster", "device"];
+        args.extend(conflict);
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(2), "{conflict:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains("needs --raster cpu"), "{}", stderr(&o));
+        assert!(!out.exists());
+    }
+}

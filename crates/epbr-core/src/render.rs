@@ -132,7 +132,9 @@ impl GltfSource {
         Self { path: path.into(), options }
     }
 
-    fn pick_camera(&self, scene: &GltfScene) -> Result<(CameraNode, bool)> {
+    /// The camera the options choose in `scene`, and whether it is the framing view (the
+    /// file has no camera).
+    pub fn pick_camera(&self, scene: &GltfScene) -> Result<(CameraNode, bool)> {
         let bad = |message: String| Error::Gltf { path: self.path.clone(), message };
         let names = || scene.cameras.iter().map(|c| format!("'{}'", c.name)).collect::<Vec<_>>().join(", ");
         match &self.options.camera {
