@@ -112,28 +112,88 @@ fn has_slot(k: u32) -> bool {
     return material.slots[k].rotation_set.z > 0.5;
 }
 
-fn base_color(f: Varyings) -> vec4<f32> {
-    var t = vec4<f32>(1.0);
-    if (has_slot(0u)) {
-        let texel = textureSampleLevel(base_color_tex, base_color_sampler, slot_uv(0u, f), 0.0);
-        t = vec4<f32>(srgb3(texel.rgb), texel.a);
+// λ = log₂ ρ, ρ the longer side of the pixel's footprint in level-0 texels (fine
+// derivatives), as epbr_core::raster::sample computes it: explicit, so that every adapter
+// picks the CPU's level (drivers approximate ρ their own ways).
+fn footprint_lod(size: vec2<u32>, dx: vec2<f32>, dy: vec2<f32>) -> f32 {
+    let s = vec2<f32>(size);
+    return max(log2(max(length(dx * s), length(dy * s))), -16.0);
+}
+
+// Slot k at the fragment's coordinates: trilinear over the mip chain where the sampler is
+// mipmapped (its lod clamp keeps the others at level 0). Called in uniform control flow
+// (the conditions read the material uniform), as derivatives need.
+fn slot_sample(k: u32, f: Varyings) -> vec4<f32> {
+    let uv = slot_uv(k, f);
+    let dx = dpdxFine(uv);
+    let dy = dpdyFine(uv);
+    switch k {
+        case 0u: {
+            let lod = footprint_lod(textureDimensions(base_color_tex, 0), dx, dy);
+            return textureSampleLevel(base_color_tex, base_color_sampler, uv, lod);
+        }
+        case 1u: {
+            let lod = footprint_lod(textureDimensions(metallic_roughness_tex, 0), dx, dy);
+            return textureSampleLevel(metallic_roughness_tex, metallic_roughness_sampler, uv, lod);
+        }
+        case 2u: {
+            let lod = footprint_lod(textureDimensions(normal_tex, 0), dx, dy);
+            return textureSampleLevel(normal_tex, normal_sampler, uv, lod);
+        }
+        case 3u: {
+            let lod = footprint_lod(textureDimensions(emissive_tex, 0), dx, dy);
+            return textureSampleLevel(emissive_tex, emissive_sampler, uv, lod);
+        }
+        default: {
+            let lod = footprint_lod(textureDimensions(transmission_tex, 0), dx, dy);
+            return textureSampleLevel(transmission_tex, transmission_sampler, uv, lod);
+        }
     }
-    return material.base_color * t;
+}
+
+// The base colour's alpha at level 0, for the MASK test (as the CPU's z-buffer pass and
+// shadow maps read it).
+fn base_alpha(f: Varyings) -> f32 {
+    var a = 1.0;
+    if (has_slot(0u)) {
+        a = textureSampleLevel(base_color_tex, base_color_sampler, slot_uv(0u, f), 0.0).a;
+    }
+    return material.base_color.a * a;
+}
+
+fn masked(f: Varyings) -> bool {
+    let cutoff = material.factors.w;
+    return cutoff >= 0.0 && base_alpha(f) < cutoff;
 }
 
 @fragment
 fn gbuffer_fragment(f: Varyings, @builtin(front_facing) front: bool) -> GBuffer {
-    let base = base_color(f);
-    let cutoff = material.factors.w;
-    if (cutoff >= 0.0 && base.a < cutoff) {
+    var base = material.base_color;
+    if (has_slot(0u)) {
+        let texel = slot_sample(0u, f);
+        base = base * vec4<f32>(srgb3(texel.rgb), texel.a);
+    }
+    var mr = vec4<f32>(1.0);
+    if (has_slot(1u)) {
+        mr = slot_sample(1u, f);
+    }
+    var normal_texel = vec4<f32>(0.5, 0.5, 1.0, 1.0);
+    if (has_slot(2u)) {
+        normal_texel = slot_sample(2u, f);
+    }
+    var transmission = material.factors.z;
+    if (has_slot(4u)) {
+        transmission = transmission * slot_sample(4u, f).r;
+    }
+    if (masked(f)) {
         discard;
     }
     var n = normalize(f.normal);
     if (has_slot(2u) && dot(f.tangent.xyz, f.tangent.xyz) > 0.0) {
-        let texel = textureSampleLevel(normal_tex, normal_sampler, slot_uv(2u, f), 0.0);
         let scale = material.emissive_normal_scale.w;
         let t = normalize(f.tangent.xyz - n * dot(n, f.tangent.xyz));
         let b = cross(n, t) * select(1.0, -1.0, f.tangent.w < 0.0);
+        let texel = normal_texel;
         let tn = vec3<f32>((texel.x * 2.0 - 1.0) * scale, (texel.y * 2.0 - 1.0) * scale, texel.z * 2.0 - 1.0);
         let mapped = t * tn.x + b * tn.y + n * tn.z;
         if (dot(mapped, mapped) > 0.0) {
@@ -142,14 +202,6 @@ fn gbuffer_fragment(f: Varyings, @builtin(front_facing) front: bool) -> GBuffer 
     }
     if (!front) {
         n = -n;
-    }
-    var mr = vec4<f32>(1.0);
-    if (has_slot(1u)) {
-        mr = textureSampleLevel(metallic_roughness_tex, metallic_roughness_sampler, slot_uv(1u, f), 0.0);
-    }
-    var transmission = material.factors.z;
-    if (has_slot(4u)) {
-        transmission = transmission * textureSampleLevel(transmission_tex, transmission_sampler, slot_uv(4u, f), 0.0).r;
     }
     var coverage = 1.0;
     if (material.modes.x > 0.5) {
@@ -173,13 +225,12 @@ fn gbuffer_fragment(f: Varyings, @builtin(front_facing) front: bool) -> GBuffer 
 // The emitted radiance of the surface the G-buffer pass kept (depth test: equal).
 @fragment
 fn emission_fragment(f: Varyings) -> @location(0) vec4<f32> {
-    let cutoff = material.factors.w;
-    if (cutoff >= 0.0 && base_color(f).a < cutoff) {
-        discard;
-    }
     var emitted = material.emissive_normal_scale.xyz;
     if (has_slot(3u)) {
-        emitted = emitted * srgb3(textureSampleLevel(emissive_tex, emissive_sampler, slot_uv(3u, f), 0.0).rgb);
+        emitted = emitted * srgb3(slot_sample(3u, f).rgb);
+    }
+    if (masked(f)) {
+        discard;
     }
     return vec4<f32>(min(emitted, vec3<f32>(F16_MAX)), 0.0);
 }
@@ -188,8 +239,7 @@ fn emission_fragment(f: Varyings) -> @location(0) vec4<f32> {
 // cut at their cutoff.
 @fragment
 fn shadow_fragment(f: Varyings) -> @location(0) f32 {
-    let cutoff = material.factors.w;
-    if (cutoff >= 0.0 && base_color(f).a < cutoff) {
+    if (masked(f)) {
         discard;
     }
     return -(raster_view.world_to_view * vec4<f32>(f.world, 1.0)).z;

@@ -7,8 +7,10 @@
 //! camera's near plane, perspective-correct attributes, back faces culled unless the
 //! material is double-sided (whose back faces get the flipped normal), alphaMode MASK
 //! discarded below its cutoff, BLEND as the pixel's coverage (the nearest surface only).
-//! Textures are sampled at level 0 (bilinear, or nearest where the sampler says so), with
-//! their wrap modes and `KHR_texture_transform`; normal maps through the tangent frame.
+//! Textures are sampled with their wrap modes and `KHR_texture_transform`, bilinear (or
+//! nearest where the sampler says so) when magnified, trilinear over the image's mip chain
+//! when a mipmapped sampler minifies them (the footprint from the neighbouring pixels'
+//! coordinates on the same triangle); normal maps through the tangent frame.
 
 use crate::camera::{Camera, DepthKind, IrradianceKind, NormalSpace};
 use crate::io::gltf::{AlphaMode, CameraNode, GltfScene, Material, Primitive, TextureRef, Wrap};
@@ -51,7 +53,7 @@ pub(crate) fn clip_near(tri: [Vec3; 3], near: f32) -> Vec<Clipped> {
 }
 
 /// sRGB to linear.
-fn srgb_to_linear(c: f32) -> f32 {
+pub(crate) fn srgb_to_linear(c: f32) -> f32 {
     if c <= 0.04045 {
         c / 12.92
     } else {
@@ -59,20 +61,77 @@ fn srgb_to_linear(c: f32) -> f32 {
     }
 }
 
-/// One texture lookup of `r` at the primitive's interpolated texture coordinates (`None`:
-/// the coordinates it names are missing).
-fn sample(scene: &GltfScene, r: &TextureRef, uv: [Option<Vec2>; 2]) -> Option<Vec4> {
-    let set = r.transform.and_then(|t| t.texcoord).unwrap_or(r.texcoord) as usize;
-    let mut uv = (*uv.get(set)?)?;
-    if let Some(t) = r.transform {
-        // uv' = T·R·S·uv, R = [cos sin; −sin cos] as KHR_texture_transform defines it.
-        let s = uv * t.scale;
-        let (sin, cos) = t.rotation.sin_cos();
-        uv = Vec2::new(cos * s.x + sin * s.y, -sin * s.x + cos * s.y) + t.offset;
+/// A pixel's texture coordinates (both sets) at its centre and at the centres of its
+/// right and lower neighbours, on the same triangle's plane: the screen-space footprint a
+/// mipmapped lookup reads (the GPU's derivatives).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct TexCoords {
+    pub(crate) at: [Option<Vec2>; 2],
+    pub(crate) right: [Option<Vec2>; 2],
+    pub(crate) below: [Option<Vec2>; 2],
+}
+
+impl TexCoords {
+    /// A point lookup (no footprint: level 0).
+    pub(crate) fn point(uv: [Option<Vec2>; 2]) -> Self {
+        Self { at: uv, right: uv, below: uv }
     }
+}
+
+/// `KHR_texture_transform` of `r` applied to its coordinate set of `uv`
+/// (uv' = T·R·S·uv, R = [cos sin; −sin cos] as the extension defines it).
+fn transformed(r: &TextureRef, uv: &[Option<Vec2>; 2]) -> Option<Vec2> {
+    let set = r.transform.and_then(|t| t.texcoord).unwrap_or(r.texcoord) as usize;
+    let uv = (*uv.get(set)?)?;
+    Some(match r.transform {
+        Some(t) => {
+            let s = uv * t.scale;
+            let (sin, cos) = t.rotation.sin_cos();
+            Vec2::new(cos * s.x + sin * s.y, -sin * s.x + cos * s.y) + t.offset
+        }
+        None => uv,
+    })
+}
+
+/// One texture lookup of `r` at a pixel's coordinates (`None`: the coordinates it names
+/// are missing): level 0 (bilinear, or nearest where the sampler says so) when the
+/// texture is magnified or its sampler has no mipmaps; else trilinear between the levels
+/// around λ = log₂ ρ, ρ the longer of the footprint's two sides in level-0 texels (the
+/// GPU's rule for `textureSample`).
+fn sample(scene: &GltfScene, r: &TextureRef, uv: &TexCoords) -> Option<Vec4> {
+    let at = transformed(r, &uv.at)?;
     let tex = scene.textures.get(r.texture)?;
     let img = scene.images.get(tex.image)?;
-    let (w, h) = (img.width as i64, img.height as i64);
+    let size = Vec2::new(img.width as f32, img.height as f32);
+    let lod = if tex.mipmaps && img.level_count() > 1 {
+        let side = |p: &[Option<Vec2>; 2]| transformed(r, p).map_or(0.0, |q| ((q - at) * size).length());
+        let rho = side(&uv.right).max(side(&uv.below));
+        if rho.is_finite() {
+            rho.max(1e-30).log2()
+        } else {
+            f32::INFINITY
+        }
+    } else {
+        0.0
+    };
+    if lod <= 0.0 {
+        return Some(lookup(img, 0, tex, at, tex.mag_nearest));
+    }
+    let last = (img.level_count() - 1) as f32;
+    let lod = lod.min(last);
+    let k0 = lod.floor();
+    let t = lod - k0;
+    let a = lookup(img, k0 as usize, tex, at, false);
+    if t == 0.0 {
+        return Some(a);
+    }
+    Some(a.lerp(lookup(img, k0 as usize + 1, tex, at, false), t))
+}
+
+/// A bilinear (or nearest) read of level `k` at `uv`, with the texture's wrap modes.
+fn lookup(img: &crate::io::gltf::Image, k: usize, tex: &crate::io::gltf::Texture, uv: Vec2, nearest: bool) -> Vec4 {
+    let (w, h, texels) = img.level(k);
+    let (w, h) = (w as i64, h as i64);
     let wrap = |i: i64, n: i64, mode: Wrap| match mode {
         Wrap::Repeat => i.rem_euclid(n),
         Wrap::ClampToEdge => i.clamp(0, n - 1),
@@ -86,24 +145,24 @@ fn sample(scene: &GltfScene, r: &TextureRef, uv: [Option<Vec2>; 2]) -> Option<Ve
         }
     };
     let texel = |i: i64, j: i64| {
-        let c = img.rgba8[(wrap(j, h, tex.wrap_v) * w + wrap(i, w, tex.wrap_u)) as usize];
+        let c = texels[(wrap(j, h, tex.wrap_v) * w + wrap(i, w, tex.wrap_u)) as usize];
         Vec4::new(c[0] as f32, c[1] as f32, c[2] as f32, c[3] as f32) / 255.0
     };
     let (x, y) = (uv.x * w as f32 - 0.5, uv.y * h as f32 - 0.5);
-    if tex.mag_nearest {
-        return Some(texel((x + 0.5).floor() as i64, (y + 0.5).floor() as i64));
+    if nearest {
+        return texel((x + 0.5).floor() as i64, (y + 0.5).floor() as i64);
     }
     let (x0, y0) = (x.floor(), y.floor());
     let (fx, fy) = (x - x0, y - y0);
     let (i, j) = (x0 as i64, y0 as i64);
     let top = texel(i, j).lerp(texel(i + 1, j), fx);
     let bottom = texel(i, j + 1).lerp(texel(i + 1, j + 1), fx);
-    Some(top.lerp(bottom, fy))
+    top.lerp(bottom, fy)
 }
 
 /// The base colour's alpha at a point (for MASK and BLEND).
 pub(crate) fn alpha(scene: &GltfScene, m: &Material, uv: [Option<Vec2>; 2]) -> f32 {
-    let t = m.base_color_texture.as_ref().and_then(|r| sample(scene, r, uv)).map_or(1.0, |c| c.w);
+    let t = m.base_color_texture.as_ref().and_then(|r| sample(scene, r, &TexCoords::point(uv))).map_or(1.0, |c| c.w);
     m.base_color.w * t
 }
 
@@ -140,6 +199,24 @@ pub(crate) fn covered_pixels(p: [Vec2; 3], width: usize, height: usize, mut f: i
             }
         }
     }
+}
+
+/// Barycentrics, on the camera-space triangle `p`, of where the view ray through pixel
+/// (x, y) meets the triangle's plane (outside the triangle too); `None` where the ray is
+/// parallel to the plane or meets it behind the camera.
+fn plane_barycentrics(camera: &Camera, p: [Vec3; 3], x: f32, y: f32) -> Option<Vec3> {
+    let d = camera.ray_dir(x, y);
+    let n = (p[1] - p[0]).cross(p[2] - p[0]);
+    let t = p[0].dot(n) / d.dot(n);
+    if !(t > 0.0 && t.is_finite()) {
+        return None;
+    }
+    let q = d * t;
+    let area = n.length_squared();
+    let l0 = (p[1] - q).cross(p[2] - q).dot(n) / area;
+    let l1 = (p[2] - q).cross(p[0] - q).dot(n) / area;
+    let b = Vec3::new(l0, l1, 1.0 - l0 - l1);
+    b.is_finite().then_some(b)
 }
 
 /// What the nearest surface of a pixel is: primitive, triangle, barycentrics, back face.
@@ -238,7 +315,15 @@ pub fn rasterize_where(
         let idx = &prim.indices[h.tri * 3..h.tri * 3 + 3];
         let tri = [idx[0] as usize, idx[1] as usize, idx[2] as usize];
         let b = h.b;
-        let uv = [interpolate2(&prim.uv0, tri, b), interpolate2(&prim.uv1, tri, b)];
+        let at = [interpolate2(&prim.uv0, tri, b), interpolate2(&prim.uv1, tri, b)];
+        let corners = tri.map(|k| to_camera.transform_point3(prim.positions[k]));
+        let (i, j) = ((px % width) as f32, (px / width) as f32);
+        let neighbour = |x: f32, y: f32| {
+            plane_barycentrics(&camera, corners, x, y)
+                .map_or(at, |b| [interpolate2(&prim.uv0, tri, b), interpolate2(&prim.uv1, tri, b)])
+        };
+        let uv = TexCoords { at, right: neighbour(i + 1.0, j), below: neighbour(i, j + 1.0) };
+        let uv = &uv;
         let world = prim.positions[tri[0]] * b.x + prim.positions[tri[1]] * b.y + prim.positions[tri[2]] * b.z;
         let mut normal =
             (prim.normals[tri[0]] * b.x + prim.normals[tri[1]] * b.y + prim.normals[tri[2]] * b.z).normalize_or_zero();

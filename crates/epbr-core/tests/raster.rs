@@ -149,3 +149,83 @@ fn a_normal_map_tilts_the_normal_the_way_its_texels_say() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A quad filling a 32×32 view, textured with a 64×64 black-and-white checker of one-texel
+/// squares repeated `repeats` times across (8.37: each pixel spans 16.7 texels, at every
+/// phase).
+fn checker_quad(mipmaps: bool, repeats: f32) -> GltfScene {
+    use epbr_core::io::gltf::{Image, Material, Primitive, Texture, TextureRef, Wrap};
+    let rgba8 = (0..64 * 64).map(|k| if (k % 64 + k / 64) % 2 == 0 { [0, 0, 0, 255] } else { [255; 4] }).collect();
+    let quad = Primitive {
+        mesh: "quad".into(),
+        material: Some(0),
+        positions: vec![
+            Vec3::new(-1.0, -1.0, 0.0),
+            Vec3::new(1.0, -1.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(-1.0, 1.0, 0.0),
+        ],
+        normals: vec![Vec3::Z; 4],
+        uv0: Some(vec![
+            glam::Vec2::new(0.0, repeats),
+            glam::Vec2::new(repeats, repeats),
+            glam::Vec2::new(repeats, 0.0),
+            glam::Vec2::ZERO,
+        ]),
+        indices: vec![0, 1, 2, 0, 2, 3],
+        ..Primitive::default()
+    };
+    let material = Material {
+        base_color_texture: Some(TextureRef { texture: 0, texcoord: 0, transform: None }),
+        ..Material::default()
+    };
+    let mut scene = GltfScene {
+        path: "checker.gltf".into(),
+        primitives: vec![quad],
+        materials: vec![material],
+        images: vec![Image { width: 64, height: 64, rgba8, mips: Vec::new() }],
+        textures: vec![Texture { image: 0, wrap_u: Wrap::Repeat, wrap_v: Wrap::Repeat, mag_nearest: false, mipmaps }],
+        cameras: Vec::new(),
+        lights: Vec::new(),
+        extensions_used: Vec::new(),
+        notes: Vec::new(),
+    };
+    scene.build_mip_chains();
+    scene
+}
+
+#[test]
+fn mipmapped_textures_average_what_a_pixel_covers_in_linear_light() {
+    // The chain: 64² → 1², each level the linear mean of four texels (black and white: 0.5,
+    // sRGB-encoded 188).
+    let scene = checker_quad(true, 8.37);
+    let img = &scene.images[0];
+    assert_eq!(img.level_count(), 7);
+    assert_eq!(img.level(6).0, 1);
+    assert!(img.level(1).2.iter().all(|t| t[0] == 188 && t[3] == 255), "{:?}", &img.level(1).2[..2]);
+    // Seen from where the quad fills the view (2 units across at distance d: tan(fov/2) = 1/d).
+    let fov = 0.8f32;
+    let camera = epbr_core::io::gltf::CameraNode {
+        name: "test".into(),
+        yfov: fov,
+        aspect: None,
+        znear: 0.01,
+        zfar: None,
+        camera_to_world: glam::Mat4::from_translation(Vec3::new(0.0, 0.0, 0.999 / (fov * 0.5).tan())),
+    };
+    let range = |s: &GltfScene| {
+        let c = rasterize(s, &camera, 32, 32).channels;
+        let a: Vec<f32> = (0..c.len()).filter(|k| c.is_surface(*k)).map(|k| c.albedo[k].x).collect();
+        assert_eq!(a.len(), 32 * 32);
+        (a.iter().copied().fold(f32::INFINITY, f32::min), a.iter().copied().fold(0.0, f32::max))
+    };
+    let (lo, hi) = range(&scene);
+    assert!(lo > 0.45 && hi < 0.55, "mipmapped: albedo {lo}–{hi}, not the linear mean 0.5");
+    // Without mipmaps the same view aliases: level-0 texels, black to white.
+    let (lo, hi) = range(&checker_quad(false, 8.37));
+    assert!(lo < 0.2 && hi > 0.8, "level 0: albedo {lo}–{hi}");
+    // Magnified (an eighth of the checker across 32 px: 4 px a texel) it is level 0,
+    // bilinear, either way.
+    let albedo = |s: &GltfScene| rasterize(s, &camera, 32, 32).channels.albedo;
+    assert_eq!(albedo(&checker_quad(true, 0.125)), albedo(&checker_quad(false, 0.125)), "magnified");
+}

@@ -29,8 +29,8 @@ fn scores(name: &str) -> (f64, f64) {
 
 #[test]
 fn the_dev_scenes_keep_their_accuracy_against_cycles_and_beat_the_deferred_baseline() {
-    // Measured 25.44 / 21.40 and 29.29 / 19.20 dB (docs/render.md); 0.3 dB of slack.
-    for (name, epbr_min, margin) in [("gallery", 25.1, 3.5), ("vitrine", 29.0, 9.5)] {
+    // Measured 27.10 / 21.77 and 29.29 / 19.20 dB (docs/render.md); 0.3 dB of slack.
+    for (name, epbr_min, margin) in [("gallery", 26.8, 5.0), ("vitrine", 29.0, 9.5)] {
         let (epbr, baseline) = scores(name);
         println!("{name}: ePBR {epbr:.2} dB, deferred baseline {baseline:.2} dB");
         assert!(epbr >= epbr_min, "{name}: {epbr:.2} dB against Cycles, below {epbr_min}");

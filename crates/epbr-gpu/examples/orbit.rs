@@ -3,11 +3,12 @@
 //! encoder, and print the milliseconds per frame and the GPU memory held.
 //!
 //! `cargo run --release -p epbr-gpu --example orbit -- SCENE.glb [--environment ENV.exr|R,G,B]
-//! [--size WxH] [--frames N] [--out DIR]`
+//! [--size WxH] [--frames N] [--out DIR] [--split]`
 //!
 //! Frame 0 also rasterizes the shadow maps and installs the environment probe; each
 //! frame's time is encode to GPU idle (wall time: what an engine waits for), the frames
-//! are downloaded and written (`--out`) outside it.
+//! are downloaded and written (`--out`) outside it. `--split` submits the lit G-buffer and
+//! the composite apart and times each (a frame is then two submissions).
 
 use epbr_core::io::gltf::{CameraNode, GltfScene};
 use epbr_core::lighting::{Environment, LightingSettings};
@@ -23,6 +24,7 @@ struct Args {
     size: (u32, u32),
     frames: usize,
     out: Option<PathBuf>,
+    split: bool,
 }
 
 fn parse() -> Result<Args, Box<dyn std::error::Error>> {
@@ -33,6 +35,7 @@ fn parse() -> Result<Args, Box<dyn std::error::Error>> {
         size: (1280, 720),
         frames: 24,
         out: None,
+        split: false,
     };
     while let Some(arg) = it.next() {
         let mut value = || it.next().ok_or_else(|| format!("{arg} needs a value"));
@@ -55,12 +58,16 @@ fn parse() -> Result<Args, Box<dyn std::error::Error>> {
             }
             "--frames" => a.frames = value()?.parse()?,
             "--out" => a.out = Some(value()?.into()),
+            "--split" => a.split = true,
             _ if a.scene.as_os_str().is_empty() => a.scene = arg.into(),
             _ => return Err(format!("unexpected argument {arg}").into()),
         }
     }
     if a.scene.as_os_str().is_empty() {
-        return Err("usage: orbit SCENE.glb [--environment ENV.exr|R,G,B] [--size WxH] [--frames N] [--out DIR]".into());
+        return Err(
+            "usage: orbit SCENE.glb [--environment ENV.exr|R,G,B] [--size WxH] [--frames N] [--out DIR] [--split]"
+                .into(),
+        );
     }
     Ok(a)
 }
@@ -108,12 +115,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         debug_assert!((orbit.transform_point3(eye) - centre).length() - (eye - centre).length() < 1e-3);
         let t = Instant::now();
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
-        renderer.encode(&mut encoder, &camera, w, h, &output_view)?;
-        ctx.queue.submit([encoder.finish()]);
-        ctx.device.poll(wgpu::PollType::wait_indefinitely())?;
-        let ms = t.elapsed().as_secs_f64() * 1e3;
-        times.push(ms);
-        println!("frame {k:3}: {ms:8.1} ms");
+        if args.split {
+            // The two halves submitted and waited for apart, to time each.
+            renderer.encode_lit_gbuffer(&mut encoder, &camera, w, h)?;
+            ctx.queue.submit([encoder.finish()]);
+            ctx.device.poll(wgpu::PollType::wait_indefinitely())?;
+            let lit = t.elapsed().as_secs_f64() * 1e3;
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            renderer.encode_composite(&mut encoder, &output_view)?;
+            ctx.queue.submit([encoder.finish()]);
+            ctx.device.poll(wgpu::PollType::wait_indefinitely())?;
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            times.push(ms);
+            println!("frame {k:3}: {ms:8.1} ms (G-buffer and lighting {lit:.1} ms, composite {:.1} ms)", ms - lit);
+        } else {
+            renderer.encode(&mut encoder, &camera, w, h, &output_view)?;
+            ctx.queue.submit([encoder.finish()]);
+            ctx.device.poll(wgpu::PollType::wait_indefinitely())?;
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            times.push(ms);
+            println!("frame {k:3}: {ms:8.1} ms");
+        }
         if let Some(dir) = &args.out {
             let image = epbr_gpu::context::download(&ctx, &output)?;
             epbr_core::io::write_rgb_exr(&dir.join(format!("frame{k:04}.exr")), w as usize, h as usize, &image, true)?;
@@ -123,10 +145,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if !steady.is_empty() {
         let mut sorted = steady.to_vec();
         sorted.sort_by(f64::total_cmp);
+        let median = if sorted.len() % 2 == 0 {
+            (sorted[sorted.len() / 2 - 1] + sorted[sorted.len() / 2]) * 0.5
+        } else {
+            sorted[sorted.len() / 2]
+        };
         println!(
             "{w}x{h}: first frame {:.1} ms, then median {:.1} ms over {} frames; GPU memory {:.1} MB",
             times[0],
-            sorted[sorted.len() / 2],
+            median,
             steady.len(),
             renderer.allocated_bytes() as f64 / 1e6
         );

@@ -1821,7 +1821,9 @@ fn the_engine_path_on_the_device_matches_its_cpu_twin() {
     let same: Vec<usize> =
         (0..n).filter(|k| cpu.is_surface(*k) && (g[2][*k].x - cpu.depth[*k]).abs() < 1e-3 * cpu.depth[*k]).collect();
     let share = |f: &dyn Fn(usize) -> bool| same.iter().filter(|k| f(**k)).count() as f64 / same.len() as f64;
-    let albedo_ok = share(&|k| (g[0][k].truncate() - cpu.albedo[k]).abs().max_element() <= 1.5 / 255.0);
+    // Albedo within 4/255: the 8-bit target, and trilinear reads of the mip chain, which
+    // adapters blend at their own precision (lavapipe: 95 % of pixels within 1.5/255).
+    let albedo_ok = share(&|k| (g[0][k].truncate() - cpu.albedo[k]).abs().max_element() <= 4.0 / 255.0);
     let normal_ok = share(&|k| g[1][k].truncate().dot(cpu.normal[k]) >= 0.999);
     let material_ok = share(&|k| {
         let m = g[3][k];

@@ -169,7 +169,7 @@ impl Material {
 }
 
 /// A decoded image: 8-bit RGBA texels, row-major from the top row.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct Image {
     /// Width.
     pub width: u32,
@@ -177,6 +177,75 @@ pub struct Image {
     pub height: u32,
     /// Texels.
     pub rgba8: Vec<[u8; 4]>,
+    /// Levels 1, 2, … of its mip chain (each half the last, rounded down, at least 1),
+    /// built at load for images a mipmapped sampler reads: 2×2 box filtered, in linear
+    /// light for images read as colour (base colour, emissive: sRGB), on the stored values
+    /// otherwise. Empty for the others.
+    pub mips: Vec<MipLevel>,
+}
+
+/// One level of an image's mip chain.
+#[derive(Clone, Debug)]
+pub struct MipLevel {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// Texels.
+    pub rgba8: Vec<[u8; 4]>,
+}
+
+impl Image {
+    /// Levels: 1 + the mip levels.
+    pub fn level_count(&self) -> usize {
+        1 + self.mips.len()
+    }
+
+    /// Level `k` (0 = the image): (width, height, texels).
+    pub fn level(&self, k: usize) -> (u32, u32, &[[u8; 4]]) {
+        match k.checked_sub(1).and_then(|m| self.mips.get(m)) {
+            Some(l) => (l.width, l.height, &l.rgba8),
+            None => (self.width, self.height, &self.rgba8),
+        }
+    }
+
+    /// Build the mip chain (`srgb`: average in linear light, re-encode).
+    fn build_mips(&mut self, srgb: bool) {
+        let decode = |c: u8, k: usize| {
+            let v = c as f32 / 255.0;
+            if srgb && k < 3 {
+                crate::raster::srgb_to_linear(v)
+            } else {
+                v
+            }
+        };
+        let encode = |v: f32, k: usize| {
+            let v = if srgb && k < 3 { crate::io::linear_to_srgb(v) } else { v };
+            (v.clamp(0.0, 1.0) * 255.0).round() as u8
+        };
+        self.mips.clear();
+        let (mut w, mut h) = (self.width, self.height);
+        while w > 1 || h > 1 {
+            let (src_w, src_h, src) = self.level(self.mips.len());
+            let (nw, nh) = ((w / 2).max(1), (h / 2).max(1));
+            let mut texels = Vec::with_capacity((nw * nh) as usize);
+            for j in 0..nh {
+                for i in 0..nw {
+                    let mut sum = [0.0f32; 4];
+                    for (di, dj) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                        let (x, y) = ((2 * i + di).min(src_w - 1), (2 * j + dj).min(src_h - 1));
+                        let t = src[(y * src_w + x) as usize];
+                        for k in 0..4 {
+                            sum[k] += decode(t[k], k) * 0.25;
+                        }
+                    }
+                    texels.push(std::array::from_fn(|k| encode(sum[k], k)));
+                }
+            }
+            self.mips.push(MipLevel { width: nw, height: nh, rgba8: texels });
+            (w, h) = (nw, nh);
+        }
+    }
 }
 
 /// Texture wrapping along one axis.
@@ -317,12 +386,7 @@ impl GltfScene {
                 crate::bsdf::DIELECTRIC_F0
             ));
         }
-        if scene.textures.iter().any(|t| t.mipmaps) {
-            scene.notes.push(
-                "mipmapped samplers are read at level 0 (bilinear): textures seen smaller than their texels alias"
-                    .into(),
-            );
-        }
+        scene.build_mip_chains();
         let Some(root) = document.default_scene().or_else(|| document.scenes().next()) else {
             scene.notes.push("the file has no scene: nothing to draw".into());
             return Ok(scene);
@@ -439,6 +503,27 @@ impl GltfScene {
             self.visit(&child, world, buffers, path)?;
         }
         Ok(())
+    }
+
+    /// Build the mip chains ([`Image::mips`]) of the images mipmapped samplers read, in
+    /// linear light where an image is read as colour (done by [`GltfScene::load`]; a scene
+    /// built in code calls it once its images, textures and materials are in place).
+    pub fn build_mip_chains(&mut self) {
+        let colour: Vec<usize> = self
+            .materials
+            .iter()
+            .flat_map(|m| [m.base_color_texture.as_ref(), m.emissive_texture.as_ref()])
+            .flatten()
+            .filter_map(|r| self.textures.get(r.texture).map(|t| t.image))
+            .collect();
+        let mipmapped: Vec<usize> = self.textures.iter().filter(|t| t.mipmaps).map(|t| t.image).collect();
+        for (k, img) in self.images.iter_mut().enumerate() {
+            if mipmapped.contains(&k) {
+                img.build_mips(colour.contains(&k));
+            } else {
+                img.mips.clear();
+            }
+        }
     }
 
     /// Triangles over every primitive.
@@ -613,7 +698,7 @@ fn image(path: &Path, index: usize, data: &gltf::image::Data) -> Result<Image> {
             format!("image {index}: {} texels for {}x{}", rgba8.len(), data.width, data.height),
         ));
     }
-    Ok(Image { width: data.width, height: data.height, rgba8 })
+    Ok(Image { width: data.width, height: data.height, rgba8, mips: Vec::new() })
 }
 
 /// Give every triangle corner its own vertex (attributes copied through the indices).

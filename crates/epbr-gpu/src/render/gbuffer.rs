@@ -105,13 +105,18 @@ impl SceneGeometry {
             .images
             .iter()
             .map(|img| {
-                bytes += u64::from(img.width) * u64::from(img.height) * 4;
+                // Every level of the image's chain (the CPU's own, so both read the same texels).
+                let mut data = Vec::new();
+                for k in 0..img.level_count() {
+                    data.extend(img.level(k).2.iter().flatten());
+                }
+                bytes += data.len() as u64;
                 device.create_texture_with_data(
                     queue,
                     &wgpu::TextureDescriptor {
                         label: Some("epbr glTF image"),
                         size: wgpu::Extent3d { width: img.width, height: img.height, depth_or_array_layers: 1 },
-                        mip_level_count: 1,
+                        mip_level_count: img.level_count() as u32,
                         sample_count: 1,
                         dimension: wgpu::TextureDimension::D2,
                         // Linear bytes: the shader decodes sRGB after filtering, as the CPU
@@ -121,7 +126,7 @@ impl SceneGeometry {
                         view_formats: &[],
                     },
                     wgpu::util::TextureDataOrder::LayerMajor,
-                    bytemuck::cast_slice(&img.rgba8),
+                    &data,
                 )
             })
             .collect();
@@ -148,12 +153,20 @@ impl SceneGeometry {
             .iter()
             .map(|t| {
                 let filter = if t.mag_nearest { wgpu::FilterMode::Nearest } else { wgpu::FilterMode::Linear };
+                // Mipmapped: trilinear minification (the CPU's rule); else level 0 only.
+                let (min_filter, mipmap_filter, lod_max_clamp) = if t.mipmaps {
+                    (wgpu::FilterMode::Linear, wgpu::MipmapFilterMode::Linear, 32.0)
+                } else {
+                    (filter, wgpu::MipmapFilterMode::Nearest, 0.0)
+                };
                 device.create_sampler(&wgpu::SamplerDescriptor {
                     label: Some("epbr glTF sampler"),
                     address_mode_u: address(t.wrap_u),
                     address_mode_v: address(t.wrap_v),
                     mag_filter: filter,
-                    min_filter: filter,
+                    min_filter,
+                    mipmap_filter,
+                    lod_max_clamp,
                     ..Default::default()
                 })
             })

@@ -131,6 +131,8 @@ pub struct SceneRenderer {
     bounds: Option<(Vec3, Vec3)>,
     targets: Option<FrameTargets>,
     probe_installed: bool,
+    /// The frame `encode_lit_gbuffer` recorded, for `encode_composite`.
+    lit: Option<Frame>,
 }
 
 impl SceneRenderer {
@@ -182,6 +184,7 @@ impl SceneRenderer {
             bounds: scene.bounds(),
             targets: None,
             probe_installed: false,
+            lit: None,
         })
     }
 
@@ -224,6 +227,21 @@ impl SceneRenderer {
         width: u32,
         height: u32,
         output: &wgpu::TextureView,
+    ) -> Result<()> {
+        self.encode_lit_gbuffer(encoder, camera, width, height)?;
+        self.encode_composite(encoder, output)
+    }
+
+    /// The first half of [`SceneRenderer::encode`]: the shadow maps (first frame), the
+    /// G-buffer, its lighting and the view behind glass, into [`SceneRenderer::targets`]
+    /// (an engine may add its own passes over them before
+    /// [`SceneRenderer::encode_composite`]).
+    pub fn encode_lit_gbuffer(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        camera: &CameraNode,
+        width: u32,
+        height: u32,
     ) -> Result<()> {
         if width == 0 || height == 0 {
             return Err(GpuError::InvalidFrame(format!("a {width}x{height} frame")));
@@ -331,7 +349,6 @@ impl SceneRenderer {
             )?;
         }
         self.record_lighting(encoder, t, &t.gbuffer, size)?;
-
         let f = &self.features;
         let pixels = u64::from(width) * u64::from(height);
         let features = SceneFeatures {
@@ -355,6 +372,17 @@ impl SceneRenderer {
             hardware_depth: None,
             pre_exposure: 1.0,
         };
+        self.lit = Some(frame);
+        Ok(())
+    }
+
+    /// The second half of [`SceneRenderer::encode`]: the composite of the frame the last
+    /// [`SceneRenderer::encode_lit_gbuffer`] recorded, into `output`.
+    pub fn encode_composite(&mut self, encoder: &mut wgpu::CommandEncoder, output: &wgpu::TextureView) -> Result<()> {
+        let (Some(frame), Some(t)) = (self.lit.take(), self.targets.as_ref()) else {
+            return Err(GpuError::MissingInput("a lit G-buffer (call encode_lit_gbuffer first)"));
+        };
+        let background = view(&t.background);
         let (irr, em) = (view(&t.irradiance), view(&t.emission));
         let distances = t.distances.as_ref().map(view);
         let inputs = FrameInputs {
