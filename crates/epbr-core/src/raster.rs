@@ -148,7 +148,10 @@ fn lookup(img: &crate::io::gltf::Image, k: usize, tex: &crate::io::gltf::Texture
         let c = texels[(wrap(j, h, tex.wrap_v) * w + wrap(i, w, tex.wrap_u)) as usize];
         Vec4::new(c[0] as f32, c[1] as f32, c[2] as f32, c[3] as f32) / 255.0
     };
-    let (x, y) = (uv.x * w as f32 - 0.5, uv.y * h as f32 - 0.5);
+    // Far coordinates wrap or clamp the same at ±2³⁰ texels; beyond, i64 would overflow.
+    let far = (1u32 << 30) as f32;
+    let (x, y) = ((uv.x * w as f32 - 0.5).clamp(-far, far), (uv.y * h as f32 - 0.5).clamp(-far, far));
+    let (x, y) = (if x.is_nan() { 0.0 } else { x }, if y.is_nan() { 0.0 } else { y });
     if nearest {
         return texel((x + 0.5).floor() as i64, (y + 0.5).floor() as i64);
     }

@@ -76,9 +76,13 @@ fn the_fixture_loads_with_its_materials_lights_and_camera() {
     assert!(close(spot.direction, Vec3::NEG_Y) && close(spot.position, Vec3::new(0.0, 3.0, 0.0)), "{spot:?}");
     let bulb = s.lights.iter().find(|l| l.name == "bulb").expect("bulb");
     assert_eq!((bulb.kind, bulb.range), (LightKind::Point, Some(10.0)));
-    // What the fixture holds that is approximated: its glass's IOR and a mipmapped sampler.
-    assert_eq!(s.notes.len(), 2, "{:?}", s.notes);
-    assert!(s.notes[0].contains("'glass': ior 1.45 (F0 0.034)") && s.notes[1].contains("mipmapped"), "{:?}", s.notes);
+    // What the fixture holds that is approximated: its glass's IOR. Its mipmapped sampler's
+    // image gets its chain at load.
+    assert_eq!(s.notes.len(), 1, "{:?}", s.notes);
+    assert!(s.notes[0].contains("'glass': ior 1.45 (F0 0.034)"), "{:?}", s.notes);
+    let mipmapped = s.textures.iter().find(|t| t.mipmaps).expect("a mipmapped sampler");
+    let img = &s.images[mipmapped.image];
+    assert_eq!(img.level_count() as u32, 1 + img.width.max(img.height).ilog2(), "{}x{}", img.width, img.height);
     let (lo, hi) = s.bounds().expect("bounds");
     assert!(lo.y <= 0.0 && hi.y >= 2.5);
 }
@@ -125,6 +129,13 @@ fn broken_files_are_refused_naming_the_file_and_the_problem() {
         (
             broken(&tmp, "far_node.gltf", |j| j["nodes"][0]["scale"] = serde_json::json!([1e300, 1, 1])),
             "vertex positions are not finite",
+        ),
+        (
+            broken(&tmp, "transform.gltf", |j| {
+                j["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["extensions"]["KHR_texture_transform"]
+                    ["scale"][0] = 1e300.into()
+            }),
+            "its factors and texture transforms must be finite",
         ),
     ];
     for (path, says) in cases {

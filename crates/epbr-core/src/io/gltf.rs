@@ -372,6 +372,31 @@ impl GltfScene {
             extensions_used: document.extensions_used().map(str::to_string).collect(),
             notes: Vec::new(),
         };
+        for m in &scene.materials {
+            let refs = [
+                m.base_color_texture.as_ref(),
+                m.metallic_roughness_texture.as_ref(),
+                m.normal_texture.as_ref().map(|(t, _)| t),
+                m.emissive_texture.as_ref(),
+                m.transmission_texture.as_ref(),
+            ];
+            let transforms = refs.iter().flatten().filter_map(|r| r.transform);
+            let cutoff = match m.alpha {
+                AlphaMode::Mask(c) => c,
+                _ => 0.0,
+            };
+            let scale = m.normal_texture.map_or(1.0, |(_, s)| s);
+            let finite = m.base_color.is_finite()
+                && m.emissive.is_finite()
+                && [m.metallic, m.roughness, m.transmission, m.ior, cutoff, scale].iter().all(|v| v.is_finite())
+                && transforms.clone().all(|t| t.offset.is_finite() && t.scale.is_finite() && t.rotation.is_finite());
+            if !finite {
+                return Err(gltf_error(
+                    path,
+                    format!("material '{}': its factors and texture transforms must be finite", m.name),
+                ));
+            }
+        }
         for ext in &scene.extensions_used {
             if !SUPPORTED_EXTENSIONS.contains(&ext.as_str()) {
                 scene.notes.push(format!("extension {ext} is used but not read: ignored"));
@@ -857,6 +882,10 @@ fn primitive(
     let tangents: Option<Vec<Vec4>> = reader.read_tangents().map(|t| t.map(Vec4::from).collect());
     let uv = |set| reader.read_tex_coords(set).map(|t| t.into_f32().map(Vec2::from).collect::<Vec<_>>());
     let (uv0, uv1) = (uv(0), uv(1));
+    let finite = |v: &Option<Vec<Vec2>>| v.as_ref().is_none_or(|v| v.iter().all(|t| t.is_finite()));
+    if !finite(&uv0) || !finite(&uv1) {
+        return Err(gltf_error(path, format!("mesh {mesh_name}: texture coordinates are not finite")));
+    }
     for (semantic, read, what) in [
         (gltf::Semantic::Normals, normals.is_some(), "NORMAL"),
         (gltf::Semantic::Tangents, tangents.is_some(), "TANGENT"),
