@@ -171,3 +171,35 @@ fn tempfile_dir() -> PathBuf {
     std::fs::create_dir_all(&dir).expect("tmp");
     dir
 }
+
+#[test]
+fn a_normal_texture_reads_its_texture_transform() {
+    use epbr_core::io::gltf::TextureTransform;
+    let tmp = tempfile_dir();
+    let path = broken(&tmp, "normal_transform.gltf", |j| {
+        j["materials"][0]["normalTexture"]["extensions"] = serde_json::json!({
+            "KHR_texture_transform": {"offset": [0.25, 0.5], "rotation": 0.3, "scale": [2.0, 3.0], "texCoord": 1}
+        });
+        j["extensionsUsed"].as_array_mut().expect("extensionsUsed").push("KHR_texture_transform".into());
+    });
+    let scene = GltfScene::load(&path).expect("loads");
+    let (normal, _) = scene.materials[0].normal_texture.expect("a normal texture");
+    assert_eq!(
+        normal.transform,
+        Some(TextureTransform {
+            offset: glam::Vec2::new(0.25, 0.5),
+            rotation: 0.3,
+            scale: glam::Vec2::new(2.0, 3.0),
+            texcoord: Some(1)
+        })
+    );
+    // Absent members take the extension's defaults.
+    let path = broken(&tmp, "normal_transform_defaults.gltf", |j| {
+        j["materials"][0]["normalTexture"]["extensions"] = serde_json::json!({"KHR_texture_transform": {}});
+    });
+    let (normal, _) = GltfScene::load(&path).expect("loads").materials[0].normal_texture.expect("normal texture");
+    assert_eq!(
+        normal.transform,
+        Some(TextureTransform { offset: glam::Vec2::ZERO, rotation: 0.0, scale: glam::Vec2::ONE, texcoord: None })
+    );
+}

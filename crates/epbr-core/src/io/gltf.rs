@@ -660,7 +660,21 @@ fn texture_ref(info: &gltf::texture::Info) -> TextureRef {
 fn material(m: &gltf::Material) -> Material {
     let pbr = m.pbr_metallic_roughness();
     let normal = m.normal_texture().map(|n| {
-        let info = TextureRef { texture: n.texture().index(), texcoord: n.tex_coord(), transform: None };
+        // The gltf crate parses KHR_texture_transform on texture infos only: a normal
+        // texture's is read from its JSON (absent members take the extension's defaults).
+        let transform = n.extension_value("KHR_texture_transform").map(|t| {
+            let pair = |key: &str, default: f32| {
+                let v = &t[key];
+                Vec2::new(v[0].as_f64().map_or(default, |x| x as f32), v[1].as_f64().map_or(default, |x| x as f32))
+            };
+            TextureTransform {
+                offset: pair("offset", 0.0),
+                rotation: t["rotation"].as_f64().map_or(0.0, |r| r as f32),
+                scale: pair("scale", 1.0),
+                texcoord: t["texCoord"].as_u64().map(|c| c.min(u64::from(u32::MAX)) as u32),
+            }
+        });
+        let info = TextureRef { texture: n.texture().index(), texcoord: n.tex_coord(), transform };
         (info, n.scale())
     });
     let strength = m.emissive_strength().unwrap_or(1.0);
