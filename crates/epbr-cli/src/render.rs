@@ -356,13 +356,15 @@ fn render_on_device(args: &RenderArgs, source: &GltfSource, load: &LoadOptions) 
     let ctx = epbr_gpu::Context::headless().context("--raster device")?;
     let settings = args.quality.settings();
     let t = std::time::Instant::now();
-    let mut renderer = epbr_gpu::SceneRenderer::new(
+    let cache = crate::run::pipeline_cache(&ctx);
+    let mut renderer = epbr_gpu::SceneRenderer::with_pipeline_cache(
         &ctx.device,
         &ctx.queue,
         &scene,
         &source.options.environment,
         source.options.lighting,
         settings,
+        cache.as_ref().map(|c| &c.cache),
     )
     .context("uploading the scene to the GPU")?;
     if let Some(p) = args.precision {
@@ -395,6 +397,9 @@ fn render_on_device(args: &RenderArgs, source: &GltfSource, load: &LoadOptions) 
     frame.with_context(|| format!("rendering {} on {}", args.scene.display(), ctx.adapter))?;
     let frame_ms = t.elapsed().as_secs_f64() * 1e3;
     let image = epbr_gpu::context::download(&ctx, &output).context("downloading the frame")?;
+    if let Some(cache) = &cache {
+        crate::run::save_pipeline_cache(cache);
+    }
     output::remove_staging_on_signals();
     write_frame(args, w, h, &image)?;
     let gpu_bytes = renderer.allocated_bytes();

@@ -26,9 +26,34 @@ pub enum Backend {
 /// The compositing engine of one run: a GPU compositor reused across items, or the CPU.
 pub enum Engine {
     /// GPU context and compositor.
-    Gpu(Box<(epbr_gpu::Context, epbr_gpu::Compositor)>),
+    Gpu(Box<(epbr_gpu::Context, epbr_gpu::Compositor)>, Option<epbr_gpu::context::PipelineCacheFile>),
     /// CPU reference.
     Cpu(Settings),
+}
+
+/// The pipeline cache the CLI keeps in `epbr_gpu::context::default_cache_dir()`, unless
+/// `EPBR_PIPELINE_CACHE=off` (or the device has none).
+pub fn pipeline_cache(ctx: &epbr_gpu::Context) -> Option<epbr_gpu::context::PipelineCacheFile> {
+    if std::env::var("EPBR_PIPELINE_CACHE").is_ok_and(|v| v == "off" || v == "0") {
+        return None;
+    }
+    ctx.pipeline_cache(&epbr_gpu::context::default_cache_dir()?)
+}
+
+/// Save `cache` (a failure to write it only costs the next run its compile time: said, not
+/// fatal).
+pub fn save_pipeline_cache(cache: &epbr_gpu::context::PipelineCacheFile) {
+    if let Err(e) = cache.save() {
+        eprintln!("warning: {}: cannot save the pipeline cache: {e}", cache.path.display());
+    }
+}
+
+impl Drop for Engine {
+    fn drop(&mut self) {
+        if let Engine::Gpu(_, Some(cache)) = self {
+            save_pipeline_cache(cache);
+        }
+    }
 }
 
 impl Engine {
@@ -39,9 +64,12 @@ impl Engine {
             Backend::Cpu => Ok(Engine::Cpu(settings)),
             Backend::Gpu => match epbr_gpu::Context::headless() {
                 Ok(ctx) => {
-                    let compositor = epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, settings, precision)
-                        .context("creating the GPU compositor")?;
-                    Ok(Engine::Gpu(Box::new((ctx, compositor))))
+                    let mut compositor =
+                        epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, settings, precision)
+                            .context("creating the GPU compositor")?;
+                    let cache = pipeline_cache(&ctx);
+                    compositor.set_pipeline_cache(cache.as_ref().map(|c| c.cache.clone()));
+                    Ok(Engine::Gpu(Box::new((ctx, compositor)), cache))
                 }
                 Err(e) if backend.is_none() => {
                     eprintln!("warning: {e}; compositing on the CPU reference instead (--backend cpu to silence)");
@@ -65,7 +93,7 @@ impl Engine {
                     crate::batch::FrameStats::cpu("CPU reference", width, height, t.elapsed().as_secs_f64() * 1e3);
                 Ok(Composited { layers, stats })
             }
-            Engine::Gpu(b) => {
+            Engine::Gpu(b, _) => {
                 let (ctx, compositor) = &mut **b;
                 let out = if layers {
                     epbr_gpu::context::composite_with(ctx, compositor, scene)?
@@ -121,7 +149,7 @@ impl Engine {
     pub fn describe(&self) -> String {
         match self {
             Engine::Cpu(_) => "CPU reference".into(),
-            Engine::Gpu(b) => format!("GPU: {}", b.0.adapter),
+            Engine::Gpu(b, _) => format!("GPU: {}", b.0.adapter),
         }
     }
 }

@@ -123,6 +123,14 @@ impl Compositor {
         })
     }
 
+    /// Build pipelines through `cache` (a [`crate::context::PipelineCacheFile`]'s, or the
+    /// engine's own `wgpu::PipelineCache`; needs the device feature `PIPELINE_CACHE`):
+    /// pipelines it holds from an earlier run skip their compilation. `None`: the driver's
+    /// default caching.
+    pub fn set_pipeline_cache(&mut self, cache: Option<wgpu::PipelineCache>) {
+        self.recorder.cache = cache;
+    }
+
     /// Views of the split-sum and Burley tables (the engine path's lighting reads them).
     pub(crate) fn lut_views(&self) -> (wgpu::TextureView, wgpu::TextureView) {
         (self.lut_texture.create_view(&Default::default()), self.burley_texture.create_view(&Default::default()))

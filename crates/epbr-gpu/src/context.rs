@@ -22,6 +22,45 @@ pub struct Context {
     /// (llvmpipe runs a command buffer's passes as one batch), so time it by wall clock.
     pub software: bool,
     events: std::sync::Arc<std::sync::Mutex<DeviceEvents>>,
+    /// `wgpu::util::pipeline_cache_key` of the adapter, where the device has
+    /// `PIPELINE_CACHE`.
+    cache_key: Option<String>,
+}
+
+/// A pipeline cache kept on disk across runs: wgpu's [`wgpu::PipelineCache`] where the
+/// backend has one (Vulkan), so that a later process builds its pipelines from what an
+/// earlier one compiled.
+pub struct PipelineCacheFile {
+    /// The cache: give it to [`crate::Compositor::set_pipeline_cache`].
+    pub cache: wgpu::PipelineCache,
+    /// Its file.
+    pub path: std::path::PathBuf,
+    /// Bytes read from the file (0: a new cache).
+    pub loaded_bytes: usize,
+}
+
+impl PipelineCacheFile {
+    /// Write the cache's data to its file (a temporary file renamed over the old one);
+    /// returns the bytes written (0 where the driver gives none).
+    pub fn save(&self) -> std::io::Result<usize> {
+        let Some(data) = self.cache.get_data() else { return Ok(0) };
+        if let Some(dir) = self.path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        let tmp = self.path.with_extension(format!("tmp{}", std::process::id()));
+        std::fs::write(&tmp, &data)?;
+        std::fs::rename(&tmp, &self.path)?;
+        Ok(data.len())
+    }
+}
+
+/// Where the CLI keeps pipeline caches: `$XDG_CACHE_HOME/epbr`, else `~/.cache/epbr`.
+pub fn default_cache_dir() -> Option<std::path::PathBuf> {
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .filter(|v| !v.is_empty())
+        .map(std::path::PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".cache")))?;
+    Some(base.join("epbr"))
 }
 
 /// What the headless device reported outside error scopes.
@@ -54,8 +93,12 @@ impl Context {
         .map_err(|e| GpuError::NoAdapter(e.to_string()))?;
         let info = adapter.get_info();
         let name = format!("{} ({:?}, {})", info.name, info.backend, info.driver);
-        // Timestamps for per-pass timing; f16 shader arithmetic for Precision::F16Arithmetic.
-        let features = adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16);
+        // Timestamps for per-pass timing; f16 shader arithmetic for Precision::F16Arithmetic;
+        // a pipeline cache for start-up.
+        let features = adapter.features()
+            & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16 | wgpu::Features::PIPELINE_CACHE);
+        let cache_key =
+            features.contains(wgpu::Features::PIPELINE_CACHE).then(|| wgpu::util::pipeline_cache_key(&info)).flatten();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("epbr"),
             required_features: features,
@@ -78,7 +121,35 @@ impl Context {
                 e.errors.push(error);
             }
         }));
-        Ok(Self { device, queue, adapter: name, software: info.device_type == wgpu::DeviceType::Cpu, events })
+        Ok(Self {
+            device,
+            queue,
+            adapter: name,
+            software: info.device_type == wgpu::DeviceType::Cpu,
+            events,
+            cache_key,
+        })
+    }
+
+    /// This adapter's pipeline cache in `dir`, read from its file when an earlier run saved
+    /// one (a file that does not match the adapter or driver is ignored: an empty cache);
+    /// `None` where the device has no pipeline cache.
+    pub fn pipeline_cache(&self, dir: &std::path::Path) -> Option<PipelineCacheFile> {
+        let path = dir.join(self.cache_key.as_ref()?);
+        let data = std::fs::read(&path).ok();
+        #[allow(unsafe_code)]
+        // SAFETY: the file is what `PipelineCacheFile::save` wrote from
+        // `PipelineCache::get_data` on an adapter with this `pipeline_cache_key` (its
+        // name); wgpu checks its header against the adapter and driver, and `fallback`
+        // makes any mismatch an empty cache.
+        let cache = unsafe {
+            self.device.create_pipeline_cache(&wgpu::PipelineCacheDescriptor {
+                label: Some("epbr pipelines"),
+                data: data.as_deref(),
+                fallback: true,
+            })
+        };
+        Some(PipelineCacheFile { cache, path, loaded_bytes: data.map_or(0, |d| d.len()) })
     }
 
     /// `result`, or the device's loss or first uncaptured error since the last call, as a

@@ -100,58 +100,85 @@ fn storage_format(f: naga::StorageFormat) -> Option<wgpu::TextureFormat> {
 /// The resource bindings `entry` of the WGSL `src` uses, read from naga's analysis of the
 /// module (a global counts as used when the entry point's call graph touches it).
 pub fn entry_point_bindings(src: &str, entry: &str) -> Result<EntryBindings> {
-    let module = naga::front::wgsl::parse_str(src).map_err(|e| reflect_error(entry, e.emit_to_string(src)))?;
-    let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
-        .validate(&module)
-        .map_err(|e| reflect_error(entry, e.emit_to_string(src)))?;
-    let index = module
-        .entry_points
-        .iter()
-        .position(|e| e.name == entry)
-        .ok_or_else(|| reflect_error(entry, "no such entry point"))?;
-    let function = info.get_entry_point(index);
-    let mut used = Vec::new();
-    let mut declared = Vec::new();
-    for (handle, global) in module.global_variables.iter() {
-        let Some(binding) = &global.binding else { continue };
-        let name = global.name.clone().ok_or_else(|| reflect_error(entry, "a resource without a name"))?;
-        if binding.group != 0 {
-            return Err(reflect_error(entry, format!("{name} is in group {}, every pass uses group 0", binding.group)));
-        }
-        declared.push(name.clone());
-        if function[handle].is_empty() {
-            continue;
-        }
-        let ty = &module.types[global.ty].inner;
-        let kind = match (global.space, ty) {
-            (naga::AddressSpace::Uniform, _) => BindingKind::Uniform { size: u64::from(ty.size(module.to_ctx())) },
-            (naga::AddressSpace::Storage { access }, _) => {
-                BindingKind::StorageBuffer { read_only: !access.contains(naga::StorageAccess::STORE) }
-            }
-            (_, naga::TypeInner::Image { dim, arrayed, class }) => match class {
-                naga::ImageClass::Sampled { kind: naga::ScalarKind::Float, multi: false } => BindingKind::Texture {
-                    dimension: match (dim, arrayed) {
-                        (naga::ImageDimension::D2, false) => wgpu::TextureViewDimension::D2,
-                        (naga::ImageDimension::D2, true) => wgpu::TextureViewDimension::D2Array,
-                        (naga::ImageDimension::Cube, false) => wgpu::TextureViewDimension::Cube,
-                        other => return Err(reflect_error(entry, format!("{name}: unsupported dimension {other:?}"))),
-                    },
-                },
-                naga::ImageClass::Storage { format, access } if *access == naga::StorageAccess::STORE && !arrayed => {
-                    let format = storage_format(*format).ok_or_else(|| {
-                        reflect_error(entry, format!("{name}: unsupported storage format {format:?}"))
-                    })?;
-                    BindingKind::StorageTexture { format }
-                }
-                other => return Err(reflect_error(entry, format!("{name}: unsupported image class {other:?}"))),
-            },
-            (_, naga::TypeInner::Sampler { comparison: false }) => BindingKind::Sampler,
-            (space, other) => {
-                return Err(reflect_error(entry, format!("{name}: unsupported resource {space:?} {other:?}")));
-            }
-        };
-        used.push(Binding { name, binding: binding.binding, kind });
+    Reflected::new(src).map_err(|e| reflect_error(entry, e))?.bindings(entry)
+}
+
+/// A WGSL module parsed and validated once, for the bindings of each of its entry points
+/// (a module serves several pipelines: parsing it once per pipeline cost start-up time).
+pub struct Reflected {
+    module: naga::Module,
+    info: naga::valid::ModuleInfo,
+}
+
+impl Reflected {
+    /// Parse and validate `src` (the error is naga's message).
+    pub fn new(src: &str) -> std::result::Result<Self, String> {
+        let module = naga::front::wgsl::parse_str(src).map_err(|e| e.emit_to_string(src))?;
+        let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+            .validate(&module)
+            .map_err(|e| e.emit_to_string(src))?;
+        Ok(Self { module, info })
     }
-    used.sort_by_key(|b| b.binding);
-    Ok(EntryBindings { used, declared })
+
+    /// The resource bindings `entry` uses.
+    pub fn bindings(&self, entry: &str) -> Result<EntryBindings> {
+        let (module, info) = (&self.module, &self.info);
+        let index = module
+            .entry_points
+            .iter()
+            .position(|e| e.name == entry)
+            .ok_or_else(|| reflect_error(entry, "no such entry point"))?;
+        let function = info.get_entry_point(index);
+        let mut used = Vec::new();
+        let mut declared = Vec::new();
+        for (handle, global) in module.global_variables.iter() {
+            let Some(binding) = &global.binding else { continue };
+            let name = global.name.clone().ok_or_else(|| reflect_error(entry, "a resource without a name"))?;
+            if binding.group != 0 {
+                return Err(reflect_error(
+                    entry,
+                    format!("{name} is in group {}, every pass uses group 0", binding.group),
+                ));
+            }
+            declared.push(name.clone());
+            if function[handle].is_empty() {
+                continue;
+            }
+            let ty = &module.types[global.ty].inner;
+            let kind = match (global.space, ty) {
+                (naga::AddressSpace::Uniform, _) => BindingKind::Uniform { size: u64::from(ty.size(module.to_ctx())) },
+                (naga::AddressSpace::Storage { access }, _) => {
+                    BindingKind::StorageBuffer { read_only: !access.contains(naga::StorageAccess::STORE) }
+                }
+                (_, naga::TypeInner::Image { dim, arrayed, class }) => match class {
+                    naga::ImageClass::Sampled { kind: naga::ScalarKind::Float, multi: false } => BindingKind::Texture {
+                        dimension: match (dim, arrayed) {
+                            (naga::ImageDimension::D2, false) => wgpu::TextureViewDimension::D2,
+                            (naga::ImageDimension::D2, true) => wgpu::TextureViewDimension::D2Array,
+                            (naga::ImageDimension::Cube, false) => wgpu::TextureViewDimension::Cube,
+                            other => {
+                                return Err(reflect_error(entry, format!("{name}: unsupported dimension {other:?}")))
+                            }
+                        },
+                    },
+                    naga::ImageClass::Storage { format, access }
+                        if *access == naga::StorageAccess::STORE && !arrayed =>
+                    {
+                        let format = storage_format(*format).ok_or_else(|| {
+                            reflect_error(entry, format!("{name}: unsupported storage format {format:?}"))
+                        })?;
+                        BindingKind::StorageTexture { format }
+                    }
+                    other => return Err(reflect_error(entry, format!("{name}: unsupported image class {other:?}"))),
+                },
+                (_, naga::TypeInner::Sampler { comparison: false }) => BindingKind::Sampler,
+                (space, other) => {
+                    return Err(reflect_error(entry, format!("{name}: unsupported resource {space:?} {other:?}")));
+                }
+            };
+            used.push(Binding { name, binding: binding.binding, kind });
+        }
+        used.sort_by_key(|b| b.binding);
+        Ok(EntryBindings { used, declared })
+    }
 }

@@ -1910,3 +1910,36 @@ fn the_engine_path_renders_the_loadable_fuzz_corpus() {
     eprintln!("{rendered} corpus scenes rendered on the device");
     assert!(rendered >= 50, "{rendered} rendered");
 }
+
+/// The pipeline cache on disk: saved after a composite, read back by the next run, and a
+/// file that is not a cache (garbage, truncated) is ignored — the composite is the same.
+#[test]
+fn a_pipeline_cache_file_round_trips_and_a_bad_one_is_ignored() {
+    let Some(ctx) = context() else { return };
+    let dir = std::env::temp_dir().join(format!("epbr-pipeline-cache-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let Some(first) = ctx.pipeline_cache(&dir) else {
+        // Only Vulkan has pipeline caches; lavapipe (CI) is Vulkan.
+        assert!(!ctx.adapter.contains("Vulkan"), "a Vulkan device without PIPELINE_CACHE: {}", ctx.adapter);
+        return;
+    };
+    assert_eq!(first.loaded_bytes, 0, "a new cache");
+    let scene = epbr_core::synthetic::scene(32, 24);
+    let composite = |cache: &epbr_gpu::context::PipelineCacheFile| {
+        let mut c = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+        c.set_pipeline_cache(Some(cache.cache.clone()));
+        epbr_gpu::context::composite_image_with(ctx, &mut c, &scene).expect("composite").layers.image
+    };
+    let reference = composite(&first);
+    let written = first.save().expect("save");
+    assert!(written > 0 && first.path.is_file(), "{written} bytes at {}", first.path.display());
+    let again = ctx.pipeline_cache(&dir).expect("cache");
+    assert_eq!(again.loaded_bytes, written);
+    assert_eq!(composite(&again), reference);
+    for bad in [b"not a pipeline cache".to_vec(), std::fs::read(&first.path).expect("read")[..written / 2].to_vec()] {
+        std::fs::write(&first.path, &bad).expect("write");
+        let cache = ctx.pipeline_cache(&dir).expect("a cache despite the file");
+        assert_eq!(composite(&cache), reference);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -203,6 +203,10 @@ pub(crate) struct Recorder {
     pub traffic: Vec<crate::PassTraffic>,
     /// Record only this many dispatches a frame (`Compositor::set_dispatch_limit`).
     pub dispatch_limit: Option<usize>,
+    /// Pipelines are built through it (`Compositor::set_pipeline_cache`).
+    pub cache: Option<wgpu::PipelineCache>,
+    /// Each module source parsed, validated and made a shader module once.
+    modules: HashMap<String, (reflect::Reflected, wgpu::ShaderModule)>,
 }
 
 impl Recorder {
@@ -230,6 +234,8 @@ impl Recorder {
             dispatched_passes: Vec::new(),
             traffic: Vec::new(),
             dispatch_limit: None,
+            cache: None,
+            modules: HashMap::new(),
         }
     }
 
@@ -251,15 +257,21 @@ impl Recorder {
         if !self.pipelines.contains_key(&key) {
             let desc = key.describe();
             let (src, entry) = (desc.module.source(), desc.entry);
-            let bindings = reflect::entry_point_bindings(&src, entry)?;
+            // One parse, validation and shader module per source, shared by its entry points.
+            if !self.modules.contains_key(&src) {
+                let reflected = reflect::Reflected::new(&src).map_err(|e| GpuError::Shader(format!("{entry}: {e}")))?;
+                let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some(entry),
+                    source: wgpu::ShaderSource::Wgsl(src.as_str().into()),
+                });
+                self.modules.insert(src.clone(), (reflected, module));
+            }
+            let (reflected, module) = &self.modules[&src];
+            let bindings = reflected.bindings(entry)?;
             let entries: Vec<_> = bindings.used.iter().map(reflect::Binding::layout_entry).collect();
             let layout = self
                 .device
                 .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(entry), entries: &entries });
-            let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(entry),
-                source: wgpu::ShaderSource::Wgsl(src.into()),
-            });
             let pipeline_layout = self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some(entry),
                 bind_group_layouts: &[Some(&layout)],
@@ -268,13 +280,13 @@ impl Recorder {
             let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(entry),
                 layout: Some(&pipeline_layout),
-                module: &module,
+                module,
                 entry_point: Some(entry),
                 compilation_options: wgpu::PipelineCompilationOptions {
                     constants: &desc.constants,
                     ..Default::default()
                 },
-                cache: None,
+                cache: self.cache.as_ref(),
             });
             self.pipelines.insert(key, Built { pipeline, layout, bindings, entry, pass: desc.pass });
         }

@@ -99,7 +99,12 @@ fn address(w: Wrap) -> wgpu::AddressMode {
 }
 
 impl SceneGeometry {
-    pub fn new(device: &wgpu::Device, queue: &wgpu::Queue, scene: &GltfScene) -> Result<Self> {
+    pub fn new(
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &GltfScene,
+        cache: Option<&wgpu::PipelineCache>,
+    ) -> Result<Self> {
         let mut bytes = 0u64;
         let images: Vec<wgpu::Texture> = scene
             .images
@@ -317,7 +322,7 @@ impl SceneGeometry {
                     targets,
                 }),
                 multiview_mask: None,
-                cache: None,
+                cache,
             })
         };
         use wgpu::CompareFunction::{Equal, Greater, Less};

@@ -45,17 +45,18 @@ pub(crate) enum Resource<'a> {
 }
 
 impl LightingPasses {
-    /// Build the pipelines `entries` names (each entry point's layout reflected).
-    pub fn new(device: &wgpu::Device) -> Result<Self> {
+    /// Build the pipelines of [`ENTRIES`] (each entry point's layout reflected).
+    pub fn new(device: &wgpu::Device, cache: Option<&wgpu::PipelineCache>) -> Result<Self> {
         let src = shaders::source(shaders::LIGHTING, StorageFormat::Rgba32Float, false);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("epbr lighting.wgsl"),
             source: wgpu::ShaderSource::Wgsl(src.as_str().into()),
         });
+        let reflected = reflect::Reflected::new(&src).map_err(|e| GpuError::Shader(format!("lighting.wgsl: {e}")))?;
         let built = ENTRIES
             .iter()
             .map(|entry| {
-                let bindings = reflect::entry_point_bindings(&src, entry)?;
+                let bindings = reflected.bindings(entry)?;
                 let entries: Vec<_> = bindings.used.iter().map(reflect::Binding::layout_entry).collect();
                 let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                     label: Some(entry),
@@ -72,7 +73,7 @@ impl LightingPasses {
                     module: &module,
                     entry_point: Some(entry),
                     compilation_options: Default::default(),
-                    cache: None,
+                    cache,
                 });
                 Ok(Built { pipeline, layout, bindings })
             })

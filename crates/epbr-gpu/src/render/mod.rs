@@ -147,10 +147,25 @@ impl SceneRenderer {
         lighting: LightingSettings,
         settings: Settings,
     ) -> Result<Self> {
-        let compositor = Compositor::new(device, queue, settings)?;
-        let geometry = SceneGeometry::new(device, queue, scene)?;
+        Self::with_pipeline_cache(device, queue, scene, environment, lighting, settings, None)
+    }
+
+    /// As [`SceneRenderer::new`], every pipeline (the raster and lighting passes' and the
+    /// compositor's) built through `cache` (see [`Compositor::set_pipeline_cache`]).
+    pub fn with_pipeline_cache(
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &GltfScene,
+        environment: &Environment,
+        lighting: LightingSettings,
+        settings: Settings,
+        cache: Option<&wgpu::PipelineCache>,
+    ) -> Result<Self> {
+        let mut compositor = Compositor::new(device, queue, settings)?;
+        compositor.set_pipeline_cache(cache.cloned());
+        let geometry = SceneGeometry::new(device, queue, scene, cache)?;
         let shadows = ShadowMaps::new(device, scene, &geometry, &lighting.shadows);
-        let passes = LightingPasses::new(device)?;
+        let passes = LightingPasses::new(device, cache)?;
         let camera_view = geometry.view_binding(device, "epbr camera view");
         let prefiltered = Prefiltered::new(environment, settings.probe.prefilter_samples);
         let (environment, environment_levels) = upload_environment(device, queue, &prefiltered)?;
