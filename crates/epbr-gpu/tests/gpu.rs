@@ -1943,3 +1943,58 @@ fn a_pipeline_cache_file_round_trips_and_a_bad_one_is_ignored() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The engine path at the smallest frames (1×1, 2×1, 7×3) and after a size change: finite
+/// frames, and the targets follow the size.
+#[test]
+fn the_engine_path_renders_tiny_frames() {
+    use epbr_core::io::gltf::GltfScene;
+    use epbr_core::lighting::{Environment, LightingSettings};
+    let Some(ctx) = context() else { return };
+    let scene = GltfScene::load(&common::repo("assets/gltf/gallery/scene.glb")).expect("gallery");
+    let lighting = LightingSettings {
+        shadows: epbr_core::lighting::shadow::ShadowSettings { resolution: 64, ..Default::default() },
+        ..Default::default()
+    };
+    let mut r = epbr_gpu::SceneRenderer::new(
+        &ctx.device,
+        &ctx.queue,
+        &scene,
+        &Environment::Constant(Vec3::splat(0.3)),
+        lighting,
+        Settings::default(),
+    )
+    .expect("upload");
+    for (w, h) in [(1u32, 1u32), (2, 1), (7, 3), (1, 1)] {
+        let output = ctx.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("tiny frame"),
+            size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
+            view_formats: &[],
+        });
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        r.encode(&mut encoder, &scene.cameras[0], w, h, &output.create_view(&Default::default())).expect("encode");
+        ctx.queue.submit([encoder.finish()]);
+        let image = epbr_gpu::context::download(ctx, &output).expect("download");
+        assert_eq!(image.len(), (w * h) as usize);
+        assert!(image.iter().all(|p| p.is_finite() && p.min_element() >= 0.0), "{w}x{h}: {image:?}");
+        assert_eq!(r.targets().map(|t| t.irradiance.width()), Some(w));
+    }
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    let out = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("zero"),
+        size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::STORAGE_BINDING,
+        view_formats: &[],
+    });
+    let zero = r.encode(&mut encoder, &scene.cameras[0], 0, 4, &out.create_view(&Default::default()));
+    assert!(matches!(zero, Err(epbr_gpu::GpuError::InvalidFrame(_))), "{zero:?}");
+}
