@@ -155,8 +155,10 @@ def is_transmissive(material):
 
 
 def add_background_layer(scene, view_layer):
-    """A view layer 'epbr_background' without the transmissive objects: its Combined is
-    A_bg, the radiance behind transparent surfaces (the scene with them removed)."""
+    """A view layer 'epbr_background' whose camera rays do not see the transmissive
+    objects: its Combined is A_bg, the radiance behind transparent surfaces. They stay in
+    the scene for every other ray (Cycles' indirect-only collections), so what lies behind
+    a pane keeps the pane's shadow and its reflections of the room, as the beauty has them."""
     glass = [o for o in scene.objects if o.type == "MESH" and any(
         s.material is not None and is_transmissive(s.material) for s in o.material_slots)]
     if not glass:
@@ -170,7 +172,7 @@ def add_background_layer(scene, view_layer):
     layer = scene.view_layers.new("epbr_background")
     for p in [a for a in dir(layer) if a.startswith("use_pass_")]:
         setattr(layer, p, p == "use_pass_combined")
-    layer.layer_collection.children[hidden.name].exclude = True
+    layer.layer_collection.children[hidden.name].indirect_only = True
     return [o.name for o in glass]
 
 
