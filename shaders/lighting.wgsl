@@ -76,12 +76,11 @@ fn to_world_rotation() -> mat3x3<f32> {
 }
 
 // Camera-space point → continuous pixel coordinates (Camera::project); x < 0 when behind.
-fn project(p: vec3<f32>) -> vec2<f32> {
+fn project_in_front(p: vec3<f32>) -> vec2<f32> {
     if (p.z >= -1e-6) {
         return vec2<f32>(-1.0);
     }
-    let w = -p.z;
-    return vec2<f32>(p.x / w * params.focal_px + f32(params.size.x) * 0.5, f32(params.size.y) * 0.5 - p.y / w * params.focal_px);
+    return project(p);
 }
 
 fn sh_irradiance(n: vec3<f32>) -> vec3<f32> {
@@ -117,9 +116,7 @@ fn ggx_specular(n: vec3<f32>, v: vec3<f32>, l: vec3<f32>, f0: vec3<f32>, alpha: 
     let nv = clamp_cos(nv0);
     let nl = clamp_cos(nl0);
     let a2 = alpha * alpha;
-    let c = clamp(dot(n, h), 0.0, 1.0);
-    let dd = c * c * (a2 - 1.0) + 1.0;
-    let d = a2 / (PI * dd * dd);
+    let d = ggx_d(dot(n, h), alpha);
     let g = 2.0 * nv / (nv + sqrt(a2 + (1.0 - a2) * nv * nv)) * (2.0 * nl / (nl + sqrt(a2 + (1.0 - a2) * nl * nl)));
     let m = clamp(1.0 - clamp(dot(v, h), 0.0, 1.0), 0.0, 1.0);
     let f = f0 + (vec3<f32>(1.0) - f0) * (m * m * m * m * m);
@@ -328,7 +325,7 @@ fn trace_bounce(@builtin(global_invocation_id) gid: vec3<u32>) {
         var hit_at = vec2<i32>(0);
         for (var s = 0u; s < steps; s++) {
             let q = origin + d * t;
-            let xy = project(q);
+            let xy = project_in_front(q);
             if (xy.x < 0.0 || xy.y < 0.0 || xy.x >= f32(params.size.x) || xy.y >= f32(params.size.y)) {
                 break;
             }

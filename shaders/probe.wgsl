@@ -97,13 +97,6 @@ fn probe_downsample(@builtin(global_invocation_id) gid: vec3<u32>) {
     textureStore(radiance_out, c, vec4<f32>(sum / n, 1.0));
 }
 
-fn ggx_d(n_dot_h: f32, alpha: f32) -> f32 {
-    let a2 = alpha * alpha;
-    let c = clamp(n_dot_h, 0.0, 1.0);
-    let d = c * c * (a2 - 1.0) + 1.0;
-    return a2 / (PI * d * d);
-}
-
 fn radical_inverse(i: u32) -> f32 {
     return f32(reverseBits(i)) / 4294967296.0;
 }

@@ -45,11 +45,6 @@ fn planar_depth(p: vec2<i32>) -> f32 {
     return -(ray_dir(f32(p.x), f32(p.y)) * d).z;
 }
 
-fn project(p: vec3<f32>) -> vec2<f32> {
-    let w = -p.z;
-    return vec2<f32>(p.x / w * params.focal_px + f32(params.size.x) * 0.5, f32(params.size.y) * 0.5 - p.y / w * params.focal_px);
-}
-
 fn pixel_at(h0: vec2<f32>, delta: vec2<f32>, t: f32) -> vec2<i32> {
     let q = h0 + delta * t;
     if (q.x < 0.0 || q.y < 0.0 || q.x >= f32(params.size.x) || q.y >= f32(params.size.y)) {

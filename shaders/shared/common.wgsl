@@ -51,6 +51,21 @@ fn uncovered_irradiance_weight(r: f32) -> f32 {
     return select(0.0, 1.0, has_flag(FLAG_FILL_IRRADIANCE));
 }
 
+// Camera-space point → continuous pixel coordinates (centres at +0.5); p in front of the
+// camera (p.z < 0).
+fn project(p: vec3<f32>) -> vec2<f32> {
+    let w = -p.z;
+    return vec2<f32>(p.x / w * params.focal_px + f32(params.size.x) * 0.5, f32(params.size.y) * 0.5 - p.y / w * params.focal_px);
+}
+
+// The GGX normal distribution D(n·h) (epbr_core::bsdf::ggx_d).
+fn ggx_d(n_dot_h: f32, alpha: f32) -> f32 {
+    let a2 = alpha * alpha;
+    let c = clamp(n_dot_h, 0.0, 1.0);
+    let d = c * c * (a2 - 1.0) + 1.0;
+    return a2 / (PI * d * d);
+}
+
 fn in_image(p: vec2<i32>) -> bool {
     return p.x >= 0 && p.y >= 0 && p.x < i32(params.size.x) && p.y < i32(params.size.y);
 }

@@ -156,6 +156,13 @@ pub struct PassStats {
     pub bytes_written: u64,
 }
 
+impl PassStats {
+    /// One dispatch's compulsory traffic, with its GPU time where the adapter times passes.
+    pub fn of(t: &epbr_gpu::PassTraffic, ms: Option<f64>) -> Self {
+        Self { name: t.pass, ms, invocations: t.invocations, bytes_read: t.bytes_read, bytes_written: t.bytes_written }
+    }
+}
+
 #[derive(serde::Serialize)]
 struct StatsLine<'a> {
     input: String,

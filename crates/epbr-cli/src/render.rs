@@ -298,19 +298,11 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
         eprintln!("wrote {} (channels)", dir.display());
     }
     if let Some(path) = &args.stats {
-        let mut value = serde_json::to_value(&composited.stats)?;
-        if let Some(obj) = value.as_object_mut() {
-            obj.insert("scene".into(), args.scene.display().to_string().into());
-            obj.insert("camera".into(), rendered.camera_name.clone().into());
-            obj.insert(
-                "render_ms".into(),
-                serde_json::Value::Object(
-                    rendered.stages.iter().map(|(k, v)| (k.to_string(), serde_json::json!(v))).collect(),
-                ),
-            );
-            obj.insert("shadow_map_bytes".into(), rendered.shadow_bytes.into());
-        }
-        crate::batch::JsonLines::open("--stats", path)?.append(&value)?;
+        let render_ms = serde_json::Value::Object(
+            rendered.stages.iter().map(|(k, v)| (k.to_string(), serde_json::json!(v))).collect(),
+        );
+        let extra = [("shadow_map_bytes", rendered.shadow_bytes.into())];
+        append_stats(path, &composited.stats, &args, &rendered.camera_name, render_ms, extra)?;
     }
     let stages: Vec<String> = rendered.stages.iter().map(|(k, v)| format!("{k} {v:.0} ms")).collect();
     eprintln!(
@@ -322,6 +314,26 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
         composited.stats.adapter
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// Append one `--stats` line: the frame's figures with the scene, the camera, the render's
+/// stages (`render_ms`) and `extra`.
+fn append_stats<const N: usize>(
+    path: &Path,
+    stats: &crate::batch::FrameStats,
+    args: &RenderArgs,
+    camera: &str,
+    render_ms: serde_json::Value,
+    extra: [(&str, serde_json::Value); N],
+) -> Result<()> {
+    let mut value = serde_json::to_value(stats)?;
+    if let Some(obj) = value.as_object_mut() {
+        obj.insert("scene".into(), args.scene.display().to_string().into());
+        obj.insert("camera".into(), camera.into());
+        obj.insert("render_ms".into(), render_ms);
+        obj.extend(extra.into_iter().map(|(k, v)| (k.to_string(), v)));
+    }
+    crate::batch::JsonLines::open("--stats", path)?.append(&value)
 }
 
 /// Write the frame to `--output` (staged, then moved).
@@ -371,16 +383,7 @@ fn render_on_device(args: &RenderArgs, source: &GltfSource, load: &LoadOptions) 
         renderer.compositor().set_precision(p).context("--precision")?;
     }
     let upload_ms = t.elapsed().as_secs_f64() * 1e3;
-    let output = ctx.device.create_texture(&epbr_gpu::wgpu::TextureDescriptor {
-        label: Some("epbr render frame"),
-        size: epbr_gpu::wgpu::Extent3d { width: w as u32, height: h as u32, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: epbr_gpu::wgpu::TextureDimension::D2,
-        format: epbr_gpu::wgpu::TextureFormat::Rgba32Float,
-        usage: epbr_gpu::wgpu::TextureUsages::STORAGE_BINDING | epbr_gpu::wgpu::TextureUsages::COPY_SRC,
-        view_formats: &[],
-    });
+    let output = epbr_gpu::context::output_texture(&ctx, "epbr render frame", w as u32, h as u32);
     let t = std::time::Instant::now();
     let frame = ctx.checked(
         "render",
@@ -405,17 +408,8 @@ fn render_on_device(args: &RenderArgs, source: &GltfSource, load: &LoadOptions) 
     let gpu_bytes = renderer.allocated_bytes();
     if let Some(path) = &args.stats {
         let compositor = renderer.compositor();
-        let passes: Vec<crate::batch::PassStats> = compositor
-            .traffic()
-            .iter()
-            .map(|t| crate::batch::PassStats {
-                name: t.pass,
-                ms: None,
-                invocations: t.invocations,
-                bytes_read: t.bytes_read,
-                bytes_written: t.bytes_written,
-            })
-            .collect();
+        let passes: Vec<crate::batch::PassStats> =
+            compositor.traffic().iter().map(|t| crate::batch::PassStats::of(t, None)).collect();
         let stats = crate::batch::FrameStats {
             adapter: ctx.adapter.clone(),
             width: w,
@@ -424,7 +418,7 @@ fn render_on_device(args: &RenderArgs, source: &GltfSource, load: &LoadOptions) 
             frame_ms_from: "wall clock",
             gpu_bytes_peak: Some(gpu_bytes),
             compositor_bytes: Some(compositor.allocated_bytes()),
-            precision: Some(format!("{:?}", compositor.precision()).to_lowercase()),
+            precision: Some(format!("{:?}", compositor.precision())),
             f32_fallback: false,
             pre_exposure: Some(1.0),
             radiance_range: None,
@@ -432,17 +426,8 @@ fn render_on_device(args: &RenderArgs, source: &GltfSource, load: &LoadOptions) 
             floor_bytes: compositor.traffic_floor(),
             passes,
         };
-        let mut value = serde_json::to_value(&stats)?;
-        if let Some(obj) = value.as_object_mut() {
-            obj.insert("scene".into(), args.scene.display().to_string().into());
-            obj.insert("camera".into(), camera.name.clone().into());
-            obj.insert("raster".into(), "device".into());
-            obj.insert(
-                "render_ms".into(),
-                serde_json::json!({ "load": load_ms, "upload and pipelines": upload_ms, "frame": frame_ms }),
-            );
-        }
-        crate::batch::JsonLines::open("--stats", path)?.append(&value)?;
+        let render_ms = serde_json::json!({ "load": load_ms, "upload and pipelines": upload_ms, "frame": frame_ms });
+        append_stats(path, &stats, args, &camera.name, render_ms, [("raster", "device".into())])?;
     }
     eprintln!(
         "wrote {} ({w}x{h}, camera '{}'; load {load_ms:.0} ms, upload and pipelines {upload_ms:.0} ms, frame {frame_ms:.0} ms on {} (shadow maps, G-buffer, lighting, composite), {:.0} MB of GPU memory)",

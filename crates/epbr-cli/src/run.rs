@@ -116,13 +116,7 @@ impl Engine {
                     .traffic
                     .iter()
                     .enumerate()
-                    .map(|(k, t)| crate::batch::PassStats {
-                        name: t.pass,
-                        ms: out.timings.get(k).filter(|_| timed).map(|p| p.ms),
-                        invocations: t.invocations,
-                        bytes_read: t.bytes_read,
-                        bytes_written: t.bytes_written,
-                    })
+                    .map(|(k, t)| crate::batch::PassStats::of(t, out.timings.get(k).filter(|_| timed).map(|p| p.ms)))
                     .collect();
                 let stats = crate::batch::FrameStats {
                     adapter: ctx.adapter.clone(),

@@ -80,7 +80,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let start = scene.cameras.first().cloned().unwrap_or_else(|| epbr_core::render::framing_camera(&scene));
     let (lo, hi) = scene.bounds().unwrap_or((Vec3::splat(-1.0), Vec3::splat(1.0)));
     let centre = (lo + hi) * 0.5;
-    let eye = start.camera_to_world.w_axis.truncate();
     let t = Instant::now();
     let mut renderer = SceneRenderer::new(
         &ctx.device,
@@ -92,16 +91,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     println!("upload and pipelines: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     let (w, h) = args.size;
-    let output = ctx.device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("orbit frame"),
-        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba32Float,
-        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
-        view_formats: &[],
-    });
+    let output = epbr_gpu::context::output_texture(&ctx, "orbit frame", w, h);
     let output_view = output.create_view(&Default::default());
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir)?;
@@ -112,7 +102,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let angle = std::f32::consts::FRAC_PI_2 * k as f32 / args.frames.max(1) as f32;
         let orbit = Mat4::from_translation(centre) * Mat4::from_rotation_y(angle) * Mat4::from_translation(-centre);
         let camera = CameraNode { camera_to_world: orbit * start.camera_to_world, ..start.clone() };
-        debug_assert!((orbit.transform_point3(eye) - centre).length() - (eye - centre).length() < 1e-3);
         let t = Instant::now();
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
         if args.split {

@@ -386,7 +386,9 @@ pub struct GpuOutput {
     pub timings: Vec<PassTiming>,
 }
 
-fn output_texture(ctx: &Context, label: &str, w: u32, h: u32) -> wgpu::Texture {
+/// A `w`×`h` `Rgba32Float` output a frame can be composited into and downloaded from
+/// (`STORAGE_BINDING | COPY_SRC`).
+pub fn output_texture(ctx: &Context, label: &str, w: u32, h: u32) -> wgpu::Texture {
     let usage = wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC;
     ctx.device.create_texture(&rgba32_desc(label, w, h, usage))
 }

@@ -1797,16 +1797,7 @@ fn the_engine_path_on_the_device_matches_its_cpu_twin() {
     let mut renderer =
         epbr_gpu::SceneRenderer::new(&ctx.device, &ctx.queue, &scene, &environment, options.lighting, settings)
             .expect("upload");
-    let output = ctx.device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("engine frame"),
-        size: wgpu::Extent3d { width: w as u32, height: h as u32, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba32Float,
-        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
-        view_formats: &[],
-    });
+    let output = epbr_gpu::context::output_texture(ctx, "engine frame", w as u32, h as u32);
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
     renderer
         .encode(&mut encoder, &scene.cameras[0], w as u32, h as u32, &output.create_view(&Default::default()))
@@ -1863,16 +1854,7 @@ fn the_engine_path_renders_the_loadable_fuzz_corpus() {
     let lighting =
         LightingSettings { shadows: ShadowSettings { resolution: 32, ..Default::default() }, ..Default::default() };
     let environment = Environment::Constant(Vec3::splat(0.5));
-    let output = ctx.device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("corpus frame"),
-        size: wgpu::Extent3d { width: 24, height: 16, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba32Float,
-        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
-        view_formats: &[],
-    });
+    let output = epbr_gpu::context::output_texture(ctx, "corpus frame", 24, 16);
     let out = output.create_view(&Default::default());
     let mut rendered = 0;
     for case in &cases {
@@ -1966,16 +1948,7 @@ fn the_engine_path_renders_tiny_frames() {
     )
     .expect("upload");
     for (w, h) in [(1u32, 1u32), (2, 1), (7, 3), (1, 1)] {
-        let output = ctx.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("tiny frame"),
-            size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Float,
-            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
-            view_formats: &[],
-        });
+        let output = epbr_gpu::context::output_texture(ctx, "tiny frame", w, h);
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         r.encode(&mut encoder, &scene.cameras[0], w, h, &output.create_view(&Default::default())).expect("encode");
         ctx.queue.submit([encoder.finish()]);
@@ -1985,16 +1958,7 @@ fn the_engine_path_renders_tiny_frames() {
         assert_eq!(r.targets().map(|t| t.irradiance.width()), Some(w));
     }
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
-    let out = ctx.device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("zero"),
-        size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba32Float,
-        usage: wgpu::TextureUsages::STORAGE_BINDING,
-        view_formats: &[],
-    });
+    let out = epbr_gpu::context::output_texture(ctx, "zero", 1, 1);
     let zero = r.encode(&mut encoder, &scene.cameras[0], 0, 4, &out.create_view(&Default::default()));
     assert!(matches!(zero, Err(epbr_gpu::GpuError::InvalidFrame(_))), "{zero:?}");
 }

@@ -214,6 +214,17 @@ impl ShadowMap {
     }
 }
 
+/// The eight corners of the axis-aligned box [lo, hi].
+pub fn box_corners(lo: Vec3, hi: Vec3) -> [Vec3; 8] {
+    std::array::from_fn(|k| {
+        Vec3::new(
+            if k & 1 == 0 { lo.x } else { hi.x },
+            if k & 2 == 0 { lo.y } else { hi.y },
+            if k & 4 == 0 { lo.z } else { hi.z },
+        )
+    })
+}
+
 /// A look-at transform (world → light space looking along `forward`).
 pub(crate) fn look_along(eye: Vec3, forward: Vec3) -> Mat4 {
     let up = if forward.y.abs() > 0.99 { Vec3::Z } else { Vec3::Y };
@@ -255,16 +266,11 @@ impl LightShadow {
                 let centre = (lo + hi) * 0.5;
                 let dir = light.direction.normalize_or(Vec3::NEG_Y);
                 let view = look_along(centre - dir * extent, dir);
-                let corners = (0..8).map(|k| {
-                    Vec3::new(
-                        if k & 1 == 0 { lo.x } else { hi.x },
-                        if k & 2 == 0 { lo.y } else { hi.y },
-                        if k & 4 == 0 { lo.z } else { hi.z },
-                    )
-                });
-                let half =
-                    corners.map(|c| view.transform_point3(c).truncate().abs()).fold(Vec2::splat(1e-6), Vec2::max)
-                        * 1.01;
+                let half = box_corners(lo, hi)
+                    .iter()
+                    .map(|c| view.transform_point3(*c).truncate().abs())
+                    .fold(Vec2::splat(1e-6), Vec2::max)
+                    * 1.01;
                 vec![frustum(view, Projection::Ortho { half })]
             }
             LightKind::Spot { outer, .. } => {

@@ -106,6 +106,24 @@ impl SceneGeometry {
         cache: Option<&wgpu::PipelineCache>,
     ) -> Result<Self> {
         let mut bytes = 0u64;
+        // Linear bytes: the shader decodes sRGB after filtering, as the CPU rasterizer does.
+        let rgba8 = |label, width, height, levels, data: &[u8]| {
+            device.create_texture_with_data(
+                queue,
+                &wgpu::TextureDescriptor {
+                    label: Some(label),
+                    size: wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+                    mip_level_count: levels,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format: wgpu::TextureFormat::Rgba8Unorm,
+                    usage: wgpu::TextureUsages::TEXTURE_BINDING,
+                    view_formats: &[],
+                },
+                wgpu::util::TextureDataOrder::LayerMajor,
+                data,
+            )
+        };
         let images: Vec<wgpu::Texture> = scene
             .images
             .iter()
@@ -116,40 +134,10 @@ impl SceneGeometry {
                     data.extend(img.level(k).2.iter().flatten());
                 }
                 bytes += data.len() as u64;
-                device.create_texture_with_data(
-                    queue,
-                    &wgpu::TextureDescriptor {
-                        label: Some("epbr glTF image"),
-                        size: wgpu::Extent3d { width: img.width, height: img.height, depth_or_array_layers: 1 },
-                        mip_level_count: img.level_count() as u32,
-                        sample_count: 1,
-                        dimension: wgpu::TextureDimension::D2,
-                        // Linear bytes: the shader decodes sRGB after filtering, as the CPU
-                        // rasterizer does.
-                        format: wgpu::TextureFormat::Rgba8Unorm,
-                        usage: wgpu::TextureUsages::TEXTURE_BINDING,
-                        view_formats: &[],
-                    },
-                    wgpu::util::TextureDataOrder::LayerMajor,
-                    &data,
-                )
+                rgba8("epbr glTF image", img.width, img.height, img.level_count() as u32, &data)
             })
             .collect();
-        let white = device.create_texture_with_data(
-            queue,
-            &wgpu::TextureDescriptor {
-                label: Some("epbr absent texture"),
-                size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format: wgpu::TextureFormat::Rgba8Unorm,
-                usage: wgpu::TextureUsages::TEXTURE_BINDING,
-                view_formats: &[],
-            },
-            wgpu::util::TextureDataOrder::LayerMajor,
-            &[255; 4],
-        );
+        let white = rgba8("epbr absent texture", 1, 1, 1, &[255; 4]);
         let white_view = white.create_view(&Default::default());
         let plain_sampler = device.create_sampler(&Default::default());
         let image_views: Vec<wgpu::TextureView> = images.iter().map(|t| t.create_view(&Default::default())).collect();

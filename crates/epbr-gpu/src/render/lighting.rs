@@ -39,6 +39,7 @@ pub(crate) struct LightingPasses {
 }
 
 /// A resource bound by WGSL name.
+#[derive(Clone, Copy)]
 pub(crate) enum Resource<'a> {
     Texture(&'a wgpu::TextureView),
     Buffer(&'a wgpu::Buffer),

@@ -26,6 +26,7 @@ use crate::error::{GpuError, Result};
 use crate::frame::{Frame, FrameInputs, FrameOutputs, MaterialChannels};
 use crate::params::GpuParams;
 use crate::probe::{ProbeInput, ProbeLayout};
+use crate::resources::{float_texture as storage_texture, view};
 use epbr_core::io::gltf::{AlphaMode, CameraNode, GltfScene};
 use epbr_core::lighting::{Environment, LightingSettings};
 use epbr_core::plan::SceneFeatures;
@@ -65,25 +66,6 @@ pub struct FrameTargets {
     pub distances: Option<wgpu::Texture>,
     width: u32,
     height: u32,
-}
-
-fn storage_texture(device: &wgpu::Device, label: &str, w: u32, h: u32, format: wgpu::TextureFormat) -> wgpu::Texture {
-    device.create_texture(&wgpu::TextureDescriptor {
-        label: Some(label),
-        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format,
-        usage: wgpu::TextureUsages::STORAGE_BINDING
-            | wgpu::TextureUsages::TEXTURE_BINDING
-            | wgpu::TextureUsages::COPY_SRC,
-        view_formats: &[],
-    })
-}
-
-fn view(t: &wgpu::Texture) -> wgpu::TextureView {
-    t.create_view(&Default::default())
 }
 
 impl FrameTargets {
@@ -336,19 +318,19 @@ impl SceneRenderer {
                 encoder,
                 "shade_behind",
                 &[
-                    ("albedo_tex", Resource::Texture(behind.view(0))),
-                    ("normal_tex", Resource::Texture(behind.view(1))),
-                    ("distance_tex", Resource::Texture(behind.view(2))),
-                    ("material_tex", Resource::Texture(behind.view(3))),
-                    ("emission_tex", Resource::Texture(&em)),
-                    ("irradiance_tex", Resource::Texture(&irr)),
-                    ("environment_tex", Resource::Texture(&env_view)),
-                    ("lut_tex", Resource::Texture(&lut)),
-                    ("burley_tex", Resource::Texture(&burley)),
-                    ("front_distance_tex", Resource::Texture(t.gbuffer.view(2))),
-                    ("background_out", Resource::Texture(&background)),
-                    ("distances_out", Resource::Texture(&dist)),
-                ],
+                    &surface_resources(behind)[..],
+                    &[
+                        ("emission_tex", Resource::Texture(&em)),
+                        ("irradiance_tex", Resource::Texture(&irr)),
+                        ("environment_tex", Resource::Texture(&env_view)),
+                        ("lut_tex", Resource::Texture(&lut)),
+                        ("burley_tex", Resource::Texture(&burley)),
+                        ("front_distance_tex", Resource::Texture(t.gbuffer.view(2))),
+                        ("background_out", Resource::Texture(&background)),
+                        ("distances_out", Resource::Texture(&dist)),
+                    ],
+                ]
+                .concat(),
                 size,
             )?;
         } else {
@@ -419,16 +401,10 @@ impl SceneRenderer {
     /// The farthest a surface can be from `eye`: the farthest corner of the scene's bounds.
     fn max_depth(&self, eye: Vec3) -> f32 {
         let Some((lo, hi)) = self.bounds else { return 1.0 };
-        (0..8)
-            .map(|k| {
-                let c = Vec3::new(
-                    if k & 1 == 0 { lo.x } else { hi.x },
-                    if k & 2 == 0 { lo.y } else { hi.y },
-                    if k & 4 == 0 { lo.z } else { hi.z },
-                );
-                // In f64: a scene placed 1e19 away still has a finite extent.
-                (c.as_dvec3() - eye.as_dvec3()).length()
-            })
+        epbr_core::lighting::shadow::box_corners(lo, hi)
+            .iter()
+            // In f64: a scene placed 1e19 away still has a finite extent.
+            .map(|c| (c.as_dvec3() - eye.as_dvec3()).length())
             .fold(1e-3, f64::max)
             .min(f64::from(f32::MAX)) as f32
     }
@@ -450,19 +426,19 @@ impl SceneRenderer {
             encoder,
             "light_direct",
             &[
-                ("lights", Resource::Buffer(&self.shadows.lights)),
-                ("shadow_maps", Resource::Buffer(&self.shadows.maps)),
-                ("shadow_depth", Resource::Texture(shadow_maps)),
-                ("albedo_tex", Resource::Texture(g.view(0))),
-                ("normal_tex", Resource::Texture(g.view(1))),
-                ("distance_tex", Resource::Texture(g.view(2))),
-                ("material_tex", Resource::Texture(g.view(3))),
-                ("emission_tex", Resource::Texture(g.view(4))),
-                ("direct_out", Resource::Texture(&direct)),
-                ("ambient_out", Resource::Texture(&ambient)),
-                ("exitant_out", Resource::Texture(&exitant)),
-                ("emission_out", Resource::Texture(&em)),
-            ],
+                &surface_resources(g)[..],
+                &[
+                    ("lights", Resource::Buffer(&self.shadows.lights)),
+                    ("shadow_maps", Resource::Buffer(&self.shadows.maps)),
+                    ("shadow_depth", Resource::Texture(shadow_maps)),
+                    ("emission_tex", Resource::Texture(g.view(4))),
+                    ("direct_out", Resource::Texture(&direct)),
+                    ("ambient_out", Resource::Texture(&ambient)),
+                    ("exitant_out", Resource::Texture(&exitant)),
+                    ("emission_out", Resource::Texture(&em)),
+                ],
+            ]
+            .concat(),
             size,
         )?;
         if self.lighting_settings.bounce.rays > 0 {
@@ -496,6 +472,16 @@ impl SceneRenderer {
     }
 }
 
+/// A G-buffer's albedo, normal, distance and material under their `lighting.wgsl` names.
+fn surface_resources(g: &GBufferTargets) -> [(&'static str, Resource<'_>); 4] {
+    [
+        ("albedo_tex", Resource::Texture(g.view(0))),
+        ("normal_tex", Resource::Texture(g.view(1))),
+        ("distance_tex", Resource::Texture(g.view(2))),
+        ("material_tex", Resource::Texture(g.view(3))),
+    ]
+}
+
 /// The environment's prefiltered levels as one mipmapped `Rgba32Float` texture (a 1×1
 /// texture for a constant): (texture, levels).
 fn upload_environment(
@@ -503,14 +489,11 @@ fn upload_environment(
     queue: &wgpu::Queue,
     prefiltered: &Prefiltered,
 ) -> Result<(wgpu::Texture, u32)> {
-    let constant;
-    let levels: Vec<(usize, usize, &[Vec3])> = match (prefiltered.levels(), prefiltered.environment) {
-        (Some(levels), _) => levels.iter().map(|l| (l.width, l.height, l.texels.as_slice())).collect(),
-        (None, Environment::Constant(c)) => {
-            constant = [*c];
-            vec![(1, 1, &constant[..])]
-        }
-        (None, Environment::Image(img)) => vec![(img.width, img.height, img.texels.as_slice())],
+    // A constant environment has no pyramid: one texel, which every level equals.
+    let constant = [prefiltered.sample(Vec3::Y, 0.0)];
+    let levels: Vec<(usize, usize, &[Vec3])> = match prefiltered.levels() {
+        Some(levels) => levels.iter().map(|l| (l.width, l.height, l.texels.as_slice())).collect(),
+        None => vec![(1, 1, &constant[..])],
     };
     let (w, h) = (levels[0].0 as u32, levels[0].1 as u32);
     for (k, l) in levels.iter().enumerate() {

@@ -6,7 +6,7 @@ use super::gbuffer::{RasterView, SceneGeometry, SHADOW_FORMAT};
 use bytemuck::{Pod, Zeroable};
 use epbr_core::io::gltf::{GltfScene, LightKind};
 use epbr_core::lighting::light_axis_and_cone;
-use epbr_core::lighting::shadow::{LightShadow, Projection, ShadowSettings};
+use epbr_core::lighting::shadow::{box_corners, LightShadow, Projection, ShadowSettings};
 use glam::{Mat4, Vec3};
 use wgpu::util::DeviceExt;
 
@@ -70,12 +70,7 @@ impl ShadowMaps {
                         // The CPU map clips nothing: take the depth range of the scene's bounds.
                         let (lo, hi) = bounds.unwrap_or((Vec3::splat(-1.0), Vec3::splat(1.0)));
                         let (mut near, mut far) = (f32::INFINITY, f32::NEG_INFINITY);
-                        for k in 0..8 {
-                            let c = Vec3::new(
-                                if k & 1 == 0 { lo.x } else { hi.x },
-                                if k & 2 == 0 { lo.y } else { hi.y },
-                                if k & 4 == 0 { lo.z } else { hi.z },
-                            );
+                        for c in box_corners(lo, hi) {
                             let d = -f.world_to_light.transform_point3(c).z;
                             near = near.min(d);
                             far = far.max(d);
