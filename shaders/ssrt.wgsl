@@ -2,6 +2,10 @@
 // epbr_core::reference::trace_mirror: a linear march in screen space with
 // perspective-correct depth, `ssrt_stride` px a step, at most `ssrt_max_steps`, hit when
 // the ray passes behind the depth buffer by less than thickness·depth, then bisection.
+// With FLAG_SSRT_TANGENT_PLANES the depth buffer is compared as each pixel's tangent plane;
+// with FLAG_SSRT_BACK_FACES a ray that comes out in front of a surface it was deep behind
+// hit it from behind (linear march only), and hits facing away are re-shaded as the
+// object's back.
 // Output rgba: rgb = conf·radiance + (1−conf)·miss, a = travel distance (FAR when unknown).
 // miss, the fallback chain: with FLAG_PROBE the probe along the ray (parallax-corrected by
 // its distance map with FLAG_PROBE_DISTANCE, else at infinity); else the pixel's
@@ -55,6 +59,45 @@ fn pixel_at(h0: vec2<f32>, delta: vec2<f32>, t: f32) -> vec2<i32> {
 
 fn surface(p: vec2<i32>) -> bool {
     return textureLoad(depth_tex, p, 0).r > 0.0;
+}
+
+// Planar depth of pixel p's surface at the continuous pixel position q (inside p): with
+// FLAG_SSRT_TANGENT_PLANES its tangent plane's depth there, where the camera ray through q
+// meets it within a factor 2 of the pixel's depth, else the pixel's one depth
+// (epbr_core::reference::ssrt::surface_depth).
+fn surface_depth(p: vec2<i32>, q: vec2<f32>) -> f32 {
+    return surface_depth_as(p, q, has_flag(FLAG_SSRT_TANGENT_PLANES));
+}
+
+fn surface_depth_as(p: vec2<i32>, q: vec2<f32>, planes: bool) -> f32 {
+    let z = planar_depth(p);
+    if (!planes) {
+        return z;
+    }
+    let n = textureLoad(normal_tex, p, 0).xyz;
+    let position = ray_dir(f32(p.x), f32(p.y)) * textureLoad(depth_tex, p, 0).r;
+    let f = params.focal_px;
+    let d = vec3<f32>((q.x - f32(params.size.x) * 0.5) / f, (f32(params.size.y) * 0.5 - q.y) / f, -1.0);
+    let along = dot(n, d);
+    let on_plane = dot(n, position) / along;
+    if (abs(along) > 1e-6 && on_plane > 0.5 * z && on_plane < 2.0 * z) {
+        return on_plane;
+    }
+    return z;
+}
+
+// Whether a ray along r may hit pixel p at all: a surface, and without
+// FLAG_SSRT_BACK_FACES one that faces the ray (epbr_core::reference::ssrt::may_hit).
+fn may_hit(p: vec2<i32>, r: vec3<f32>) -> bool {
+    return surface(p) && (has_flag(FLAG_SSRT_BACK_FACES) || dot(textureLoad(normal_tex, p, 0).xyz, r) < 0.0);
+}
+
+// Whether the surfaces of pixels a and b are one: a's tangent plane meets the camera ray
+// through q (inside b) within the thickness of b's depth there
+// (epbr_core::reference::ssrt::same_surface).
+fn same_surface(a: vec2<i32>, b: vec2<i32>, q: vec2<f32>) -> bool {
+    let zb = surface_depth(b, q);
+    return abs(surface_depth_as(a, q, true) - zb) <= params.ssrt_thickness * zb;
 }
 
 // The mirror ray of pixel c projected to the screen, clipped to a near plane; `valid`
@@ -167,34 +210,48 @@ fn ray_depth(ray: ScreenRay, t: f32) -> f32 {
     return 1.0 / (ray.k0 + (ray.k1 - ray.k0) * t);
 }
 
-// Bisection between lo (in front of the depth buffer) and hi (behind); returns hi.
-fn refine(ray: ScreenRay, lo_in: f32, hi_in: f32) -> f32 {
-    var lo = lo_in;
-    var hi = hi_in;
+// Bisection between the parameters front (the ray in front of the depth buffer) and
+// behind (behind it: past front for a ray entering a surface, before it for one leaving a
+// surface from behind); returns behind.
+fn refine(ray: ScreenRay, front_in: f32, behind_in: f32) -> f32 {
+    var front = front_in;
+    var behind = behind_in;
     for (var k = 0u; k < params.ssrt_refine; k = k + 1u) {
-        let mid = 0.5 * (lo + hi);
+        let mid = 0.5 * (front + behind);
         let mq = pixel_at(ray.h0, ray.delta, mid);
         if (mq.x < 0) {
             break;
         }
-        if (surface(mq) && ray_depth(ray, mid) >= planar_depth(mq)) {
-            hi = mid;
+        if (surface(mq) && ray_depth(ray, mid) >= surface_depth(mq, ray.h0 + ray.delta * mid)) {
+            behind = mid;
         } else {
-            lo = mid;
+            front = mid;
         }
     }
-    return hi;
+    return behind;
+}
+
+// The normal a hit at camera-space point p with normal n is shaded with for the view v:
+// n where it faces v, else the object's back estimated as n mirrored across the plane
+// normal to the camera's view of p; v if that still faces away
+// (epbr_core::reference::back_normal).
+fn back_normal(n: vec3<f32>, p: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
+    if (dot(n, v) > 0.0) {
+        return n;
+    }
+    let vc = select(vec3<f32>(0.0, 0.0, 1.0), normalize(-p), dot(p, p) > 0.0);
+    let b_raw = n - 2.0 * dot(n, vc) * vc;
+    let back = select(v, normalize(b_raw), dot(b_raw, b_raw) > 0.0);
+    return select(v, back, dot(back, v) > 0.0);
 }
 
 // The specular term of hit pixel q for the view along the ray r that hit it, from the
 // probe (epbr_core::reference::reshade_hit).
 fn reshade_hit(q: vec2<i32>, r: vec3<f32>) -> vec3<f32> {
-    let n = textureLoad(normal_tex, q, 0).xyz;
     let v = -r;
+    let p = ray_dir(f32(q.x), f32(q.y)) * textureLoad(depth_tex, q, 0).r;
+    let n = back_normal(textureLoad(normal_tex, q, 0).xyz, p, v);
     let n_dot_v = dot(n, v);
-    if (n_dot_v <= 0.0) {
-        return vec3<f32>(0.0);
-    }
     let material = unpack_material(textureLoad(material_tex, q, 0));
     let roughness = material.r;
     let metallic = select(material.g, 0.0, material.b > 0.0);
@@ -203,7 +260,6 @@ fn reshade_hit(q: vec2<i32>, r: vec3<f32>) -> vec3<f32> {
     let weight = mix(vec3<f32>(DIELECTRIC_F0), albedo, metallic) * lut.a + vec3<f32>(lut.b);
     let m_raw = mirror_direction(n, v);
     let mirrored = select(n, normalize(m_raw), dot(m_raw, m_raw) > 0.0);
-    let p = ray_dir(f32(q.x), f32(q.y)) * textureLoad(depth_tex, q, 0).r;
     let hit = probe_march_from(ray_origin(p, n), mirrored);
     var radiance = probe_sample(probe_mips, 0, hit.xyz);
     if (PROBE_FILL) {
@@ -270,7 +326,10 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
     let steps = select(0u, u32(min(steps_needed, f32(params.ssrt_max_steps))), ray.valid);
     let dt = 1.0 / steps_needed;
     let start = pixel_at(ray.h0, ray.delta, 0.0);
+    let exits = has_flag(FLAG_SSRT_BACK_FACES);
     var t_prev = 0.0;
+    // The pixel the previous step was deep behind (by more than the thickness); x < 0: none.
+    var deep = vec2<i32>(-1, -1);
     for (var step = 1u; step <= steps; step = step + 1u) {
         let t = min(f32(step) * dt, 1.0);
         let q = pixel_at(ray.h0, ray.delta, t);
@@ -281,14 +340,30 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
             t_prev = t;
             continue;
         }
-        let scene_z = planar_depth(q);
-        let rz = ray_depth(ray, t);
-        if (surface(q) && rz >= scene_z && rz <= scene_z * (1.0 + params.ssrt_thickness)) {
-            let hi = refine(ray, t_prev, t);
-            found = true;
-            hit_px = pixel_at(ray.h0, ray.delta, hi);
-            hit_q = q;
-            break;
+        let was_deep = deep;
+        deep = vec2<i32>(-1, -1);
+        if (surface(q)) {
+            let qf = ray.h0 + ray.delta * t;
+            let scene_z = surface_depth(q, qf);
+            let rz = ray_depth(ray, t);
+            if (rz >= scene_z && rz <= scene_z * (1.0 + params.ssrt_thickness)) {
+                if (may_hit(q, ray.dir)) {
+                    let behind = refine(ray, t_prev, t);
+                    found = true;
+                    hit_px = pixel_at(ray.h0, ray.delta, behind);
+                    hit_q = q;
+                    break;
+                }
+            } else if (rz > scene_z) {
+                deep = q;
+            } else if (exits && was_deep.x >= 0 && same_surface(was_deep, q, qf)) {
+                // Out in front of the surface it was deep behind: it went through it.
+                let behind = refine(ray, t, t_prev);
+                found = true;
+                hit_px = pixel_at(ray.h0, ray.delta, behind);
+                hit_q = was_deep;
+                break;
+            }
         }
         t_prev = t;
     }
@@ -391,13 +466,18 @@ fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
         } else if (level > 0) {
             level = level - 1;
         } else {
-            let z = planar_depth(cell);
-            if (surface(cell) && max(z_in, z_out) >= z && min(z_in, z_out) <= z * (1.0 + params.ssrt_thickness)) {
-                let hi = refine(ray, t - nudge, t_exit);
-                found = true;
-                hit_px = pixel_at(ray.h0, ray.delta, hi);
-                hit_q = cell;
-                break;
+            if (may_hit(cell, ray.dir)) {
+                let z_at_in = surface_depth(cell, q);
+                let z_at_out = surface_depth(cell, ray.h0 + ray.delta * t_exit);
+                let behind_most = max(z_in - z_at_in, z_out - z_at_out);
+                let deep_least = min(z_in - z_at_in * (1.0 + params.ssrt_thickness), z_out - z_at_out * (1.0 + params.ssrt_thickness));
+                if (behind_most >= 0.0 && deep_least <= 0.0) {
+                    let behind = refine(ray, t - nudge, t_exit);
+                    found = true;
+                    hit_px = pixel_at(ray.h0, ray.delta, behind);
+                    hit_q = cell;
+                    break;
+                }
             }
             t = t_exit + nudge;
         }

@@ -1,6 +1,6 @@
 """Render a Blender scene's ePBR channels with Cycles, for `epbr composite`.
 
-    blender -b scene.blend -P tools/blender/epbr_passes.py -- OUT/ [--probe] [--samples N]
+    blender -b scene.blend -P tools/blender/epbr_passes.py -- OUT/ [--probe] [--mirror] [--samples N]
                                                           [--probe-width W] [--resolution W H]
 
 Writes into OUT/:
@@ -12,6 +12,11 @@ Writes into OUT/:
                     depth "z", irradiance "shaded" (Blender's conventions, so epbr does
                     not guess them)
   report.json       what was mapped, what could not be, the render times
+With --mirror, channels.exr also holds a view layer 'epbr_mirror' whose GlossDir + GlossInd
+is the mirror channel A_mr (the radiance along each pixel's mirror direction): in that layer
+every Principled BSDF is a perfect mirror for camera rays only (roughness 0, metallic 1,
+base colour 1, transmission 0, clearcoat 0; a Light Path "Is Camera Ray" times the view
+layer's attribute epbr_mirror), so what the mirror rays meet keeps its own materials.
 With --probe also the radiance probe epbr uses for mirror rays that leave the screen:
   environment.exr, environment_distance.exr, environment.json
                     an equirectangular panorama rendered at the camera position (Combined
@@ -49,6 +54,7 @@ def parse_args():
     p = argparse.ArgumentParser(prog="blender -b scene.blend -P epbr_passes.py --")
     p.add_argument("out", help="output folder (created)")
     p.add_argument("--probe", action="store_true", help="also render the radiance probe")
+    p.add_argument("--mirror", action="store_true", help="also render the mirror channel (view layer epbr_mirror)")
     p.add_argument("--samples", type=int, help="Cycles samples (default: the scene's)")
     p.add_argument("--probe-width", type=int, default=512, help="probe width, height = width/2")
     p.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"), help="override the resolution")
@@ -97,6 +103,72 @@ def wire_aovs(material, report):
                 target.default_value = float(v)
             how = "constant"
         report["mapped"].setdefault(material.name, {})[aov_name] = how
+
+
+MIRROR_LAYER = "epbr_mirror"
+# Principled inputs a camera ray's mirror sets, and to what: F0 = 1 everywhere, no lobe width.
+MIRROR_INPUTS = [("Base Color", (1.0, 1.0, 1.0, 1.0)), ("Metallic", 1.0), ("Roughness", 0.0),
+                 ("Transmission", 0.0), ("Clearcoat", 0.0)]
+
+
+def wire_mirror(material, report):
+    """Make the material's Principled BSDF a perfect mirror for camera rays in the view
+    layer epbr_mirror only (its attribute epbr_mirror is 1 there, 0 elsewhere)."""
+    if material.name not in report["mapped"]:
+        return
+    nodes, links = material.node_tree.nodes, material.node_tree.links
+    bsdf = next(n for n in nodes if n.type == "BSDF_PRINCIPLED")
+    path = nodes.new("ShaderNodeLightPath")
+    layer = nodes.new("ShaderNodeAttribute")
+    layer.attribute_type = "VIEW_LAYER"
+    layer.attribute_name = MIRROR_LAYER
+    on = nodes.new("ShaderNodeMath")
+    on.operation = "MULTIPLY"
+    links.new(path.outputs["Is Camera Ray"], on.inputs[0])
+    links.new(layer.outputs["Fac"], on.inputs[1])
+    for name, target in MIRROR_INPUTS:
+        socket = principled_input(bsdf, name) if name in INPUT_ALIASES else bsdf.inputs.get(name)
+        if socket is None:
+            continue
+        source = socket.links[0].from_socket if socket.is_linked else None
+        if isinstance(target, tuple):
+            mix = nodes.new("ShaderNodeMixRGB")
+            mix.blend_type = "MIX"
+            links.new(on.outputs[0], mix.inputs["Fac"])
+            if source is not None:
+                links.new(source, mix.inputs["Color1"])
+            else:
+                mix.inputs["Color1"].default_value = socket.default_value
+            mix.inputs["Color2"].default_value = target
+            links.new(mix.outputs["Color"], socket)
+        else:
+            # original + on * (target - original), as two math nodes.
+            delta = nodes.new("ShaderNodeMath")
+            delta.operation = "SUBTRACT"
+            delta.inputs[0].default_value = target
+            if source is not None:
+                links.new(source, delta.inputs[1])
+            else:
+                delta.inputs[1].default_value = socket.default_value
+            mix = nodes.new("ShaderNodeMath")
+            mix.operation = "MULTIPLY_ADD"
+            links.new(delta.outputs[0], mix.inputs[0])
+            links.new(on.outputs[0], mix.inputs[1])
+            if source is not None:
+                links.new(source, mix.inputs[2])
+            else:
+                mix.inputs[2].default_value = socket.default_value
+            links.new(mix.outputs[0], socket)
+    report.setdefault("mirror_wired", []).append(material.name)
+
+
+def add_mirror_layer(scene):
+    """The view layer epbr_mirror: its glossy passes are the mirror channel."""
+    layer = scene.view_layers.new(MIRROR_LAYER)
+    for p in [a for a in dir(layer) if a.startswith("use_pass_")]:
+        setattr(layer, p, p in ("use_pass_combined", "use_pass_glossy_direct", "use_pass_glossy_indirect",
+                                "use_pass_glossy_color"))
+    layer[MIRROR_LAYER] = 1.0
 
 
 def camera_json(scene, cam_object):
@@ -154,13 +226,13 @@ def is_transmissive(material):
     return False
 
 
-def add_background_layer(scene, view_layer):
+def add_background_layer(scene, view_layer, transmissive):
     """A view layer 'epbr_background' whose camera rays do not see the transmissive
     objects: its Combined is A_bg, the radiance behind transparent surfaces. They stay in
     the scene for every other ray (Cycles' indirect-only collections), so what lies behind
     a pane keeps the pane's shadow and its reflections of the room, as the beauty has them."""
     glass = [o for o in scene.objects if o.type == "MESH" and any(
-        s.material is not None and is_transmissive(s.material) for s in o.material_slots)]
+        s.material is not None and s.material.name in transmissive for s in o.material_slots)]
     if not glass:
         return []
     hidden = bpy.data.collections.new("epbr transmissive")
@@ -176,7 +248,7 @@ def add_background_layer(scene, view_layer):
     return [o.name for o in glass]
 
 
-def render_main(scene, view_layer, out):
+def render_main(scene, view_layer, out, transmissive):
     for p in ["use_pass_combined", "use_pass_normal", "use_pass_z", "use_pass_diffuse_color",
               "use_pass_diffuse_direct", "use_pass_diffuse_indirect", "use_pass_emit", "use_pass_environment"]:
         setattr(view_layer, p, True)
@@ -186,7 +258,7 @@ def render_main(scene, view_layer, out):
             aov = view_layer.aovs.add()
             aov.name = name
             aov.type = kind
-    add_background_layer(scene, view_layer)
+    add_background_layer(scene, view_layer, transmissive)
     scene.render.use_single_layer = False
     s = scene.render.image_settings
     s.file_format = "OPEN_EXR_MULTILAYER"
@@ -281,6 +353,9 @@ def render_probe(scene, view_layer, cam_object, out, width, report):
     saved = {"camera": scene.camera, "res": (scene.render.resolution_x, scene.render.resolution_y,
                                              scene.render.resolution_percentage)}
     scene.camera = probe_object
+    # Only the main layer: the background and mirror layers are not probe inputs.
+    saved["single"] = scene.render.use_single_layer
+    scene.render.use_single_layer = True
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = width, height, 100
     # Lights show up in the probe as mirror rays see them: camera visibility = glossy.
     lights = []
@@ -318,6 +393,7 @@ def render_probe(scene, view_layer, cam_object, out, width, report):
     for o, v in lights:
         o.visible_camera = v
     scene.camera = saved["camera"]
+    scene.render.use_single_layer = saved["single"]
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = saved["res"]
 
     origin = np.array(probe_object.location, dtype=np.float64)
@@ -363,11 +439,17 @@ def main():
               "mapped": {}, "unmapped": []}
     for m in bpy.data.materials:
         wire_aovs(m, report)
+    # Before the mirror wiring, which links every Transmission input.
+    transmissive = {m.name for m in bpy.data.materials if is_transmissive(m)}
+    if args.mirror:
+        for m in bpy.data.materials:
+            wire_mirror(m, report)
+        add_mirror_layer(scene)
     for u in report["unmapped"]:
         print(f"epbr_passes: cannot map material '{u['material']}': {u['why']}")
     with open(os.path.join(args.out, "camera.json"), "w") as f:
         json.dump(camera_json(scene, scene.camera), f, indent=1)
-    report["seconds_main"] = render_main(scene, view_layer, args.out)
+    report["seconds_main"] = render_main(scene, view_layer, args.out, transmissive)
     if args.probe:
         report["seconds_probe"] = render_probe(scene, view_layer, scene.camera, args.out, args.probe_width, report)
     with open(os.path.join(args.out, "report.json"), "w") as f:

@@ -2,16 +2,21 @@
 //! `mirror.exr`, then without it (SSRT) under the fallback chain's variants, and print
 //! tonemapped-sRGB PSNR and FLIP against `beauty.exr`.
 //!
-//! `cargo run --release -p epbr-core --features flip --example traced_scenes -- ../shared/scenes [variant,...]`
+//! `cargo run --release -p epbr-core --features flip --example traced_scenes -- INPUT... [--variants a,b]`
+//!
+//! Each INPUT is a folder of scene folders (`../shared/scenes`, scored against each one's
+//! `beauty.exr`) or a Blender `channels.exr` rendered with `epbr_passes.py --mirror`
+//! (scored against its Combined pass; the given mirror is the `epbr_mirror` layer).
+//! `--variants` keeps the variants whose label contains one of the comma-separated words.
 //!
 //! With `--attribute` it prints instead where the traced composite loses against the given
 //! mirror: the PSNR it would have with one class of pixels taken from the given-mirror
 //! composite (bright reflections, glass, metal, dielectric).
 
-use epbr_core::io::{read_rgb_exr, FolderSource};
+use epbr_core::io::{blender_view_layer_of, read_layer_rgb, read_rgb_exr, FolderSource};
 use epbr_core::metrics::{flip_tonemapped, psnr_tonemapped};
 use epbr_core::reference::composite_scene;
-use epbr_core::settings::MissFallback;
+use epbr_core::settings::{BackFaceHit, MissFallback};
 use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
 use std::path::PathBuf;
 
@@ -93,16 +98,47 @@ fn attribute(
     Ok(())
 }
 
+/// A scene to score: its name, its input and the reference image.
+type Input = (String, PathBuf, Vec<glam::Vec3>);
+
+/// The scenes to score.
+fn inputs(args: &[String]) -> Result<Vec<Input>, Box<dyn std::error::Error>> {
+    let max_pixels = LoadOptions::default().max_pixels;
+    let mut out = Vec::new();
+    for arg in args {
+        let path = PathBuf::from(arg);
+        if path.is_file() {
+            let layer =
+                blender_view_layer_of(&path, max_pixels)?.ok_or_else(|| format!("{arg}: not a Blender file"))?;
+            let (_, _, combined) = read_layer_rgb(&path, &format!("{layer}.Combined"), max_pixels)?;
+            let name = path.parent().and_then(|d| d.file_name()).map(|n| n.to_string_lossy().to_string());
+            out.push((name.unwrap_or_else(|| arg.clone()), path, combined));
+            continue;
+        }
+        let mut dirs: Vec<PathBuf> =
+            std::fs::read_dir(&path)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
+        dirs.sort();
+        for dir in dirs {
+            let name = dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+            let (_, _, beauty) = read_rgb_exr(&dir.join("beauty.exr"), max_pixels)?;
+            out.push((name, dir, beauty));
+        }
+    }
+    Ok(out)
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let root = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "../shared/scenes".into()));
-    let only = std::env::args().nth(2).filter(|a| a != "--attribute");
-    let mut dirs: Vec<PathBuf> =
-        std::fs::read_dir(&root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
-    dirs.sort();
-    for dir in dirs {
-        let name = dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
-        let loaded = FolderSource::new(&dir).load(&LoadOptions::default())?;
-        let (_, _, beauty) = read_rgb_exr(&dir.join("beauty.exr"), 1 << 28)?;
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let only = args.iter().position(|a| a == "--variants").and_then(|i| args.get(i + 1)).cloned();
+    let positional: Vec<String> = args
+        .iter()
+        .enumerate()
+        .filter(|(i, a)| !a.starts_with("--") && (*i == 0 || args[i - 1] != "--variants"))
+        .map(|(_, a)| a.clone())
+        .collect();
+    let positional = if positional.is_empty() { vec!["../shared/scenes".to_string()] } else { positional };
+    for (name, input, beauty) in inputs(&positional)? {
+        let loaded = FolderSource::new(&input).load(&LoadOptions::default())?;
         let given = loaded.scene.clone();
         let with_probe = traced(&given);
         let mut at_infinity = with_probe.clone();
@@ -126,6 +162,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 s.ssrt.bounces = bounces;
                 variants.push((format!("traced, probe, not re-shaded, {bounces} bounce(s)"), with_probe.clone(), s));
             }
+            let mut s = base;
+            s.ssrt.tangent_planes = false;
+            variants.push(("traced, probe, depth steps (no tangent planes)".into(), with_probe.clone(), s));
+            let mut s = base;
+            s.ssrt.back_faces = BackFaceHit::MarchOn;
+            variants.push(("traced, probe, back faces marched on".into(), with_probe.clone(), s));
             for steps in [8, 16, 64] {
                 let mut s = base;
                 s.probe.march_steps = steps;

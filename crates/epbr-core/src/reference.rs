@@ -13,12 +13,13 @@
 //! is radiance along view rays and is gathered without geometric weights.
 
 use crate::bsdf::{clamp_cos, f0_from_metallic, mirror_direction, DiffuseModel, DIELECTRIC_F0};
+use crate::camera::Camera;
 use crate::kernel::{self, radius_px, weight_1d, weight_2d, Ellipse, Footprint};
 use crate::lut::{LutEntry, SplitSumLut};
 use crate::plan::{Pass, Plan, SceneFeatures};
 use crate::probe::{MarchParams, Probe, ProbeFrame, ProbePyramid};
 use crate::scene::Scene;
-use crate::settings::{CoverageFill, KernelMode, MissFallback, Settings, SsrtSettings};
+use crate::settings::{BackFaceHit, CoverageFill, KernelMode, MissFallback, Settings, SsrtSettings};
 use glam::{Vec2, Vec3, Vec4};
 use probe::probe_march;
 use rayon::prelude::*;

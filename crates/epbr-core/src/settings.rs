@@ -138,6 +138,20 @@ pub enum MissFallback {
     Irradiance,
 }
 
+/// What a traced mirror ray returns where SSRT's hit pixel faces away from the ray (the
+/// ray passed behind an object and met the pixels of its front: a mirror that faces the
+/// camera sees the backs of what stands before it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum BackFaceHit {
+    /// Keep the hit and re-shade it as the object's back: the normal mirrored across the
+    /// plane normal to the view (n − 2(n·v)v: exact for a sphere seen from afar, the
+    /// convex-object estimate). Its diffuse part is the front's.
+    MirroredNormal,
+    /// Not a hit: the march goes on past the pixel (and may end in the probe).
+    MarchOn,
+}
+
 /// Screen-space ray tracing of the mirror channel.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SsrtSettings {
@@ -150,6 +164,15 @@ pub struct SsrtSettings {
     pub thickness: f32,
     /// Binary refinement steps after a hit. Range 0–16; default 5.
     pub refine_steps: u32,
+    /// Compare the ray with each pixel's tangent plane (its position and normal) at the
+    /// ray's own screen position instead of the pixel's one depth: the depth buffer as
+    /// planes, not steps, so a ray leaving a plane at a grazing angle does not hit its own
+    /// plane's stair-steps, and a floor's reflection in a mirror keeps its lines. Cost: a
+    /// normal read and a division per tested pixel. Default true.
+    pub tangent_planes: bool,
+    /// What a hit on a pixel facing away from the ray returns. Default
+    /// [`BackFaceHit::MirroredNormal`].
+    pub back_faces: BackFaceHit,
     /// Longest ray, in units of the farthest depth in the frame. Default 2.
     pub max_distance_scale: f32,
     /// What misses return. Default irradiance.
@@ -174,6 +197,8 @@ impl Default for SsrtSettings {
             stride_px: 2.0,
             thickness: 0.03,
             refine_steps: 5,
+            tangent_planes: true,
+            back_faces: BackFaceHit::MirroredNormal,
             max_distance_scale: 2.0,
             miss: MissFallback::Irradiance,
             hiz: false,

@@ -225,3 +225,62 @@ fn the_fixtures_thin_light_beats_a_solid_one_against_combined() {
     );
     assert!(a > 23.0 && a > b + 1.0, "thin {a:.2} dB, solid {b:.2} dB");
 }
+
+/// The second fixture (`tests/fixtures/blender_facing_mirror`, 80×60: `facing_mirror.blend`
+/// from `tools/blender/make_traced_scenes.py`, rendered with `epbr_passes.py --probe
+/// --mirror`).
+fn facing_mirror() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/blender_facing_mirror/channels.exr")
+}
+
+#[test]
+fn the_mirror_layer_is_the_mirror_channel() {
+    let path = facing_mirror();
+    let loaded = FolderSource::new(&path).load(&LoadOptions::default()).expect("loads");
+    let origin = loaded.origins.iter().find(|o| o.channel == "mirror").expect("mirror origin");
+    assert!(!origin.defaulted && origin.origin.contains("epbr_mirror"), "{}", origin.origin);
+    let direct = read_layer_rgb(&path, "epbr_mirror.GlossDir", 1 << 28).expect("GlossDir").2;
+    let indirect = read_layer_rgb(&path, "epbr_mirror.GlossInd", 1 << 28).expect("GlossInd").2;
+    let c = &loaded.scene.channels;
+    let mirror = c.mirror.as_ref().expect("mirror channel");
+    let mut compared = 0;
+    for i in (0..c.len()).filter(|&i| c.is_surface(i)) {
+        let want = direct[i] + indirect[i];
+        assert!((mirror[i] - want).abs().max_element() <= 1e-5 * want.max_element().max(1.0), "pixel {i}");
+        compared += 1;
+    }
+    assert!(compared > 3000, "{compared} surface pixels");
+    // Camera-ray hits are perfect mirrors there, so GlossCol is 1 wherever a surface is whole.
+    let colour = read_layer_rgb(&path, "epbr_mirror.GlossCol", 1 << 28).expect("GlossCol").2;
+    let coverage = c.coverage.as_ref().expect("coverage");
+    let whole = (0..c.len()).filter(|&i| coverage[i] >= 1.0);
+    assert!(whole.clone().all(|i| (colour[i] - Vec3::ONE).abs().max_element() < 1e-3));
+    // The main view layer is still the one holding the ePBR passes.
+    let layer = epbr_core::io::blender_view_layer_of(&path, 1 << 28).expect("reads");
+    assert_eq!(layer.as_deref(), Some("ViewLayer"));
+}
+
+/// Cycles' Depth is not averaged: a silhouette pixel that is partly covered can hold its
+/// no-hit 1e10 though its normal and AOVs hold the surface. Taken as it comes, that is a
+/// surface ten million kilometres away: the farthest depth, by which SSRT sizes its rays
+/// (it traced none on such a frame).
+#[test]
+fn silhouette_pixels_with_cycles_no_hit_depth_take_a_neighbours() {
+    let path = facing_mirror();
+    // Depth is one channel (Z): read through the exr crate.
+    let raw = exr::prelude::read_all_flat_layers_from_file(&path).expect("exr");
+    let layer = &raw.layer_data[0];
+    let channel = |name: &str| {
+        let k = layer.channel_data.list.iter().position(|c| c.name.to_string() == name).expect(name);
+        layer.channel_data.list[k].sample_data.values_as_f32().collect::<Vec<f32>>()
+    };
+    let (depth, alpha) = (channel("ViewLayer.Depth.Z"), channel("ViewLayer.basecolor.A"));
+    let silhouettes = (0..depth.len()).filter(|&i| depth[i] >= 1e9 && alpha[i] > 0.0).count();
+    assert!(silhouettes > 20, "{silhouettes} covered pixels with the no-hit depth in the render");
+    let loaded = FolderSource::new(&path).load(&LoadOptions::default()).expect("loads");
+    let c = &loaded.scene.channels;
+    let farthest = (0..c.len()).filter(|&i| c.is_surface(i)).map(|i| c.depth[i]).fold(0.0f32, f32::max);
+    assert!(farthest < 20.0, "farthest surface {farthest} m");
+    let origin = loaded.origins.iter().find(|o| o.channel == "depth").expect("depth origin");
+    assert!(origin.origin.contains(&format!("{silhouettes} partly covered")), "{}", origin.origin);
+}

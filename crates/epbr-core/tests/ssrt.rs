@@ -107,3 +107,40 @@ fn traced_hits_agree_with_the_path_tracer() {
         }
     }
 }
+
+/// A wall mirror facing the camera with a chrome ball and a red box before it (the Blender
+/// fixture `tests/fixtures/blender_facing_mirror`, Cycles' Combined as the reference): its
+/// rays come back toward the camera and meet the backs of the ball and the box, which SSRT
+/// finds as their fronts' pixels from behind. Kept and re-shaded as backs
+/// (`BackFaceHit::MirroredNormal`, with the exits of rays that went through a surface) they
+/// must beat marching past them, and no mirror pixel may go black where Cycles' is lit.
+#[test]
+fn a_mirror_facing_the_camera_shows_the_backs_of_what_stands_before_it() {
+    use epbr_core::settings::BackFaceHit;
+    use epbr_core::{ChannelSource, LoadOptions};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fixtures/blender_facing_mirror/channels.exr");
+    let loaded = epbr_core::io::FolderSource::new(&path).load(&LoadOptions::default()).expect("loads");
+    let (_, _, combined) = epbr_core::io::read_layer_rgb(&path, "ViewLayer.Combined", 1 << 28).expect("Combined");
+    let given = loaded.scene.channels.mirror.clone().expect("the fixture's mirror layer");
+    let mut scene = loaded.scene.clone();
+    scene.channels.mirror = None;
+    let c = &scene.channels;
+    let run = |back_faces: BackFaceHit| {
+        let settings = Settings { ssrt: SsrtSettings { back_faces, ..SsrtSettings::default() }, ..Settings::default() };
+        let out = epbr_core::reference::composite_scene(&scene, &settings).expect("composites");
+        let psnr = epbr_core::metrics::psnr_tonemapped(&out.layers.image, &combined);
+        // Mirror pixels (metallic, smooth) lit in Cycles' mirror channel whose trace is black.
+        let black = (0..c.len())
+            .filter(|&i| c.is_surface(i) && c.metallic[i] > 0.5 && c.roughness[i] < 0.1)
+            .filter(|&i| luminance(given[i]) > 0.05 && luminance(out.mirror[i]) < 0.02 * luminance(given[i]))
+            .count();
+        (psnr, black)
+    };
+    let (kept, kept_black) = run(BackFaceHit::MirroredNormal);
+    let (passed, passed_black) = run(BackFaceHit::MarchOn);
+    eprintln!("mirrored normal {kept:.2} dB ({kept_black} black), march on {passed:.2} dB ({passed_black} black)");
+    assert!(kept >= passed + 0.8, "mirrored normal {kept:.2} dB against march on {passed:.2} dB");
+    assert!(kept >= 23.0, "{kept:.2} dB against Combined");
+    assert!(kept_black <= 5, "{kept_black} black mirror pixels");
+}

@@ -49,6 +49,10 @@ flags! {
     FLAG_RESHADE = 16384;
     /// The material texture's alpha is the pixel's coverage.
     FLAG_COVERAGE = 32768;
+    /// SSRT compares rays with each pixel's tangent plane (`ssrt.tangent_planes`).
+    FLAG_SSRT_TANGENT_PLANES = 65536;
+    /// SSRT hits on pixels facing away from the ray are kept and a ray leaving a surface from behind hits it (`BackFaceHit::MirroredNormal`); else both march on.
+    FLAG_SSRT_BACK_FACES = 131072;
 }
 
 /// Defines the uniform block once: the Rust struct, and [`GpuParams::FIELDS`] (name, WGSL
@@ -239,6 +243,12 @@ impl GpuParams {
         }
         if settings.ssrt.miss == epbr_core::settings::MissFallback::Irradiance {
             flags |= FLAG_MISS_IRRADIANCE;
+        }
+        if settings.ssrt.tangent_planes {
+            flags |= FLAG_SSRT_TANGENT_PLANES;
+        }
+        if settings.ssrt.back_faces == epbr_core::settings::BackFaceHit::MirroredNormal {
+            flags |= FLAG_SSRT_BACK_FACES;
         }
         let e = settings.environment;
         Self {

@@ -252,6 +252,15 @@ fn traced_mirror_matches_reference() {
         s
     };
     check("ssrt_hiz_37x23", &odd, &hiz, Precision::F32);
+    // The depth buffer as steps, and back faces marched past.
+    let mut steps = Settings::default();
+    steps.ssrt.tangent_planes = false;
+    check("ssrt_depth_steps_96x64", &scene, &steps, Precision::F32);
+    let mut march_on = Settings::default();
+    march_on.ssrt.back_faces = epbr_core::settings::BackFaceHit::MarchOn;
+    check("ssrt_back_faces_march_on_96x64", &scene, &march_on, Precision::F32);
+    march_on.ssrt.hiz = true;
+    check("ssrt_hiz_back_faces_march_on_96x64", &scene, &march_on, Precision::F32);
     // And tracing over the radiance estimate when no radiance image is given.
     scene.channels.radiance = None;
     check("ssrt_diffuse_96x64", &scene, &Settings::default(), Precision::F32);
@@ -303,6 +312,9 @@ fn traced_with_probe_matches_reference() {
     let mut hiz = base;
     hiz.ssrt.hiz = true;
     check_within("probe_hiz_96x64", &scene, &hiz, Precision::F32, Some(3e-3));
+    let mut march_on = base;
+    march_on.ssrt.back_faces = epbr_core::settings::BackFaceHit::MarchOn;
+    check_within("probe_back_faces_march_on_96x64", &scene, &march_on, Precision::F32, Some(3e-3));
     let mut at_infinity = scene.clone();
     if let Some(p) = at_infinity.probe.as_mut() {
         p.distance = None;
@@ -1121,10 +1133,27 @@ fn blender_fixture_with_its_probe_matches_reference() {
         .expect("fixture");
     let scene = loaded.scene;
     assert!(scene.probe.as_ref().is_some_and(|p| p.distance.is_some()), "the fixture has a probe with distances");
+    probe_fixture_parity(ctx, "blender fixture", &scene);
+    // The mirror facing the camera, traced: hits on back faces and rays leaving surfaces
+    // from behind.
+    let facing = FolderSource::new(common::repo("tests/fixtures/blender_facing_mirror/channels.exr"))
+        .load(&LoadOptions::default())
+        .expect("facing-mirror fixture");
+    let mut traced = facing.scene;
+    traced.channels.mirror = None;
+    probe_fixture_parity(ctx, "facing mirror, traced", &traced);
+    let mut without = scene.clone();
+    without.probe = None;
+    check("blender_fixture_without_probe", &without, &Settings::default(), Precision::F32);
+}
+
+/// Draft and balanced on a fixture with a probe: the statistics of
+/// [`blender_fixture_with_its_probe_matches_reference`].
+fn probe_fixture_parity(ctx: &Context, label: &str, scene: &epbr_core::Scene) {
     for preset in [epbr_core::settings::Preset::Draft, epbr_core::settings::Preset::Balanced] {
         let settings = preset.settings();
-        let gpu = epbr_gpu::composite_scene(ctx, &scene, &settings, Precision::F32).expect("gpu");
-        let cpu = composite_scene(&scene, &settings).expect("cpu");
+        let gpu = epbr_gpu::composite_scene(ctx, scene, &settings, Precision::F32).expect("gpu");
+        let cpu = composite_scene(scene, &settings).expect("cpu");
         let peak = cpu.layers.image.iter().map(|p| p.max_element()).fold(1e-6f32, f32::max);
         let abs: Vec<f32> =
             gpu.layers.image.iter().zip(&cpu.layers.image).map(|(g, c)| (*g - *c).abs().max_element() / peak).collect();
@@ -1140,17 +1169,14 @@ fn blender_fixture_with_its_probe_matches_reference() {
         rel.sort_by(f32::total_cmp);
         let median = rel[rel.len() / 2];
         println!(
-            "blender fixture {preset:?}: {:.2} % / {:.2} % of pixels differ by > 1e-3 / 1e-2 of the peak, max {:.3}, median rel {median:.1e}",
+            "{label} {preset:?}: {:.2} % / {:.2} % of pixels differ by > 1e-3 / 1e-2 of the peak, max {:.3}, median rel {median:.1e}",
             100.0 * share(1e-3),
             100.0 * differing,
             abs.iter().copied().fold(0.0f32, f32::max)
         );
-        assert!(differing <= 0.02, "{preset:?}: {:.2} % of pixels differ", 100.0 * differing);
-        assert!(median <= 1e-5, "{preset:?}: median relative error {median:.1e}");
+        assert!(differing <= 0.02, "{label} {preset:?}: {:.2} % of pixels differ", 100.0 * differing);
+        assert!(median <= 1e-5, "{label} {preset:?}: median relative error {median:.1e}");
     }
-    let mut without = scene.clone();
-    without.probe = None;
-    check("blender_fixture_without_probe", &without, &Settings::default(), Precision::F32);
 }
 
 /// An engine that states the conservative features (it counts no pixels) gets the image

@@ -24,6 +24,9 @@ pub(crate) const BLENDER_REQUIRED: &[&str] = &["basecolor", "Normal", "Depth", "
 /// The view layer `epbr_passes.py` renders the background in (transmissive objects
 /// excluded): its Combined is A_bg, the radiance behind transparent surfaces.
 pub const BLENDER_BACKGROUND_LAYER: &str = "epbr_background";
+/// The view layer `epbr_passes.py --mirror` renders the mirror channel in (every
+/// Principled BSDF a perfect mirror for camera rays): its GlossDir + GlossInd is A_mr.
+pub const BLENDER_MIRROR_LAYER: &str = "epbr_mirror";
 
 /// The view layer of a Blender multi-layer EXR that holds the ePBR passes: `wanted`, else
 /// the one with the most of [`BLENDER_PASSES`] (other than the background layer), if any
@@ -59,7 +62,10 @@ fn blender_view_layers(raw: &RawImage) -> Vec<String> {
     let mut counts: Vec<(String, usize)> = Vec::new();
     for c in &raw.channels {
         let Some((view_layer, pass)) = c.layer.rsplit_once('.') else { continue };
-        if view_layer == BLENDER_BACKGROUND_LAYER || !BLENDER_PASSES.contains(&pass) {
+        if view_layer == BLENDER_BACKGROUND_LAYER
+            || view_layer == BLENDER_MIRROR_LAYER
+            || !BLENDER_PASSES.contains(&pass)
+        {
             continue;
         }
         match counts.iter_mut().find(|(v, _)| v == view_layer) {
@@ -78,8 +84,9 @@ fn blender_view_layers(raw: &RawImage) -> Vec<String> {
 /// Normal, depth = Depth, roughness / metallic / transparency = the AOVs, emission = Emit,
 /// coverage = the basecolor AOV's alpha (the AOVs and Emit divided by it), background =
 /// the `epbr_background` layer's Combined, else Env where no pixel is transparent (and
-/// Env/(1 − coverage) where a pixel is partly covered). Combined of the main layer is the
-/// reference image and never an input.
+/// Env/(1 − coverage) where a pixel is partly covered), mirror = the `epbr_mirror` layer's
+/// GlossDir + GlossInd where the file has it. Combined of the main layer is the reference
+/// image and never an input.
 pub(crate) fn map_blender(
     path: &Path,
     raw: &RawImage,
@@ -136,7 +143,14 @@ pub(crate) fn map_blender(
     };
     push("albedo", "basecolor AOV".into(), Data::Rgb(rgb("basecolor", &mut note)?))?;
     push("normal", "Normal".into(), Data::Rgb(pick_rgb(path, &pass(view_layer, "Normal"), &mut note)?))?;
-    push("depth", "Depth".into(), Data::Scalar(pick_scalar(path, &pass(view_layer, "Depth"), &mut note)?))?;
+    let mut depth = pick_scalar(path, &pass(view_layer, "Depth"), &mut note)?;
+    let filled = fill_silhouette_depth(&mut depth, raw.width, raw.height, coverage.as_deref());
+    let what = if filled > 0 {
+        format!("Depth; {filled} partly covered silhouette pixels had Cycles' no-hit depth and took their nearest neighbour's")
+    } else {
+        "Depth".into()
+    };
+    push("depth", what, Data::Scalar(depth))?;
     push("roughness", "roughness AOV".into(), Data::Scalar(scalar("roughness", &mut note)?))?;
     let direct = pick_rgb(path, &pass(view_layer, "DiffDir"), &mut note)?;
     let indirect = pick_rgb(path, &pass(view_layer, "DiffInd"), &mut note)?;
@@ -157,6 +171,29 @@ pub(crate) fn map_blender(
     }
     if let Some(c) = &coverage {
         push("coverage", "basecolor AOV alpha".into(), Data::Scalar(c.clone()))?;
+    }
+    let (gloss_direct, gloss_indirect) =
+        (pass(BLENDER_MIRROR_LAYER, "GlossDir"), pass(BLENDER_MIRROR_LAYER, "GlossInd"));
+    match (gloss_direct.is_empty(), gloss_indirect.is_empty()) {
+        (true, true) => {}
+        (false, false) => {
+            // Ratios to GlossCol, like DiffDir and DiffInd: the coverage cancels in them.
+            let direct = pick_rgb(path, &gloss_direct, &mut note)?;
+            let indirect = pick_rgb(path, &gloss_indirect, &mut note)?;
+            let mirror = direct.iter().zip(&indirect).map(|(d, i)| *d + *i).collect();
+            let what = format!(
+                "view layer '{BLENDER_MIRROR_LAYER}', GlossDir + GlossInd: camera-ray hits made perfect mirrors"
+            );
+            push("mirror", what, Data::Rgb(mirror))?;
+        }
+        _ => {
+            return Err(Error::ChannelLayout {
+                path: path.to_path_buf(),
+                message: format!(
+                    "Blender view layer '{BLENDER_MIRROR_LAYER}' has only one of GlossDir and GlossInd: the mirror channel is their sum (render it with tools/blender/epbr_passes.py --mirror)"
+                ),
+            });
+        }
     }
     let background = pass(BLENDER_BACKGROUND_LAYER, "Combined");
     let env = pass(view_layer, "Env");
@@ -186,6 +223,41 @@ pub(crate) fn map_blender(
         push("background", "Env: the world where nothing is hit".into(), Data::Rgb(bg))?;
     }
     Ok(())
+}
+
+/// Cycles' Depth where a pixel's sample that sets it met nothing.
+const CYCLES_NO_HIT_DEPTH: f32 = 1e10;
+
+/// Cycles writes its no-hit depth on silhouette pixels that are partly covered (up to about
+/// half: the Depth pass is not averaged), though their normal and AOVs hold the surface:
+/// such a pixel takes the nearest depth among its 8 neighbours that have one (the object
+/// it belongs to), else it is left as no surface. Returns how many were filled.
+fn fill_silhouette_depth(depth: &mut [f32], width: usize, height: usize, coverage: Option<&[f32]>) -> usize {
+    let no_hit = |d: f32| d >= 0.5 * CYCLES_NO_HIT_DEPTH || d.is_nan();
+    let Some(coverage) = coverage else { return 0 };
+    let source = depth.to_vec();
+    let mut filled = 0;
+    for j in 0..height {
+        for i in 0..width {
+            let idx = j * width + i;
+            if !no_hit(source[idx]) || coverage[idx] <= 0.0 {
+                continue;
+            }
+            let mut nearest = f32::INFINITY;
+            for (dx, dy) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
+                let (x, y) = (i as i64 + dx, j as i64 + dy);
+                if x >= 0 && y >= 0 && (x as usize) < width && (y as usize) < height {
+                    let d = source[y as usize * width + x as usize];
+                    if d > 0.0 && !no_hit(d) {
+                        nearest = nearest.min(d);
+                    }
+                }
+            }
+            depth[idx] = if nearest.is_finite() { nearest } else { 0.0 };
+            filled += usize::from(nearest.is_finite());
+        }
+    }
+    filled
 }
 
 /// The view layer of a Blender multi-layer EXR that holds the ePBR passes (see

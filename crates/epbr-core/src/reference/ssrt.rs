@@ -239,16 +239,13 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
 /// The specular term of hit pixel `q` for the view along the ray `r` that hit it:
 /// (A_lut·F0 + B_lut)(n·v′, R)·P_R(d) with v′ = −r, d the probe direction found by marching
 /// from the hit along reflect(−v′, n), P_R the probe prefiltered at the hit's roughness (the
-/// sharp probe without a pyramid). 0 for a back-facing hit. Mirrors `reshade_hit` in
-/// ssrt.wgsl.
+/// sharp probe without a pyramid). A hit facing away from the ray is re-shaded as the
+/// object's back ([`back_normal`]). Mirrors `reshade_hit` in ssrt.wgsl.
 pub fn reshade_hit(scene: &Scene, geometry: &Geometry, pl: &ProbeLookup, lut: &SplitSumLut, q: usize, r: Vec3) -> Vec3 {
     let c = &scene.channels;
-    let n = geometry.normal[q];
     let v = -r;
+    let n = back_normal(geometry.normal[q], geometry.position[q], v);
     let n_dot_v = n.dot(v);
-    if n_dot_v <= 0.0 {
-        return Vec3::ZERO;
-    }
     let roughness = c.roughness[q];
     let e = lut.sample(clamp_cos(n_dot_v), roughness);
     let metallic = if c.transparency[q] > 0.0 { 0.0 } else { c.metallic[q] };
@@ -262,6 +259,26 @@ pub fn reshade_hit(scene: &Scene, geometry: &Geometry, pl: &ProbeLookup, lut: &S
     weight * radiance
 }
 
+/// The normal a hit at camera-space point `p` with normal `n` is shaded with for the view
+/// `v` (towards where the ray came from): `n` where it faces `v`; else the back of the
+/// object the ray met behind its visible front, estimated as `n` mirrored across the plane
+/// normal to the camera's view of `p` (n − 2(n·v_c)v_c, v_c = −p/|p|: a sphere's back
+/// behind each of its pixels, seen from afar); `v` itself if that still faces away.
+/// Mirrors `back_normal` in ssrt.wgsl.
+#[inline]
+pub fn back_normal(n: Vec3, p: Vec3, v: Vec3) -> Vec3 {
+    if n.dot(v) > 0.0 {
+        return n;
+    }
+    let vc = (-p).normalize_or(Vec3::Z);
+    let back = (n - 2.0 * n.dot(vc) * vc).normalize_or(v);
+    if back.dot(v) > 0.0 {
+        back
+    } else {
+        v
+    }
+}
+
 /// The `build_hiz` pass: the min-depth pyramid SSRT's Hi-Z variant skips empty space with.
 pub fn build_hiz(scene: &Scene) -> HiZ {
     build_hiz_from(scene, &Geometry::of(scene))
@@ -271,6 +288,29 @@ pub fn build_hiz(scene: &Scene) -> HiZ {
 #[inline]
 fn planar_depth(geometry: &Geometry, idx: usize) -> f32 {
     -geometry.position[idx].z
+}
+
+/// Planar depth of pixel `idx`'s surface at the continuous pixel position `q` (inside the
+/// pixel): with [`SsrtSettings::tangent_planes`] its tangent plane's depth there (where the
+/// camera ray through `q` meets the plane within a factor 2 of the pixel's depth), else the
+/// pixel's one depth. Mirrors `surface_depth` in ssrt.wgsl.
+#[inline]
+fn surface_depth(camera: &Camera, g: &Geometry, idx: usize, q: Vec2, s: &SsrtSettings) -> f32 {
+    let z = planar_depth(g, idx);
+    if !s.tangent_planes {
+        return z;
+    }
+    let (p, n) = (g.position[idx], g.normal[idx]);
+    let f = camera.focal_px();
+    // The camera ray through q, scaled to planar depth 1.
+    let d = Vec3::new((q.x - camera.width as f32 * 0.5) / f, (camera.height as f32 * 0.5 - q.y) / f, -1.0);
+    let along = n.dot(d);
+    let on_plane = n.dot(p) / along;
+    if along.abs() > 1e-6 && on_plane > 0.5 * z && on_plane < 2.0 * z {
+        on_plane
+    } else {
+        z
+    }
 }
 
 /// A hierarchical min-depth pyramid (Hi-Z) of planar depth: level 0 is the depth buffer
@@ -338,6 +378,7 @@ fn build_hiz_from(scene: &Scene, g: &Geometry) -> HiZ {
 /// A mirror ray projected to the screen.
 struct ScreenRay {
     origin: Vec3,
+    dir: Vec3,
     h0: Vec2,
     delta: Vec2,
     k0: f32,
@@ -367,6 +408,7 @@ impl ScreenRay {
         let screen_len = delta.length();
         (screen_len >= 1e-6).then_some(Self {
             origin,
+            dir: r,
             h0: Vec2::new(h0.0, h0.1),
             delta,
             k0: 1.0 / -origin.z,
@@ -397,26 +439,29 @@ impl ScreenRay {
         Some(q.y as usize * w + q.x as usize)
     }
 
-    /// Bisection between `lo` (in front) and `hi` (behind), then the hit's distance and
-    /// border-fade confidence.
+    /// Bisection between the parameters `front` (the ray in front of the depth buffer) and
+    /// `behind` (behind it; past `front` for a ray entering a surface, before it for one
+    /// leaving a surface from behind), then the hit (the pixel at `behind`), its distance
+    /// and border-fade confidence.
     fn refine(
         &self,
+        camera: &Camera,
         g: &Geometry,
         (w, h): (usize, usize),
-        (mut lo, mut hi): (f32, f32),
+        (mut front, mut behind): (f32, f32),
         idx: usize,
         s: &SsrtSettings,
     ) -> Option<(usize, f32, f32)> {
         for _ in 0..s.refine_steps {
-            let mid = 0.5 * (lo + hi);
+            let mid = 0.5 * (front + behind);
             let Some(mi) = self.pixel(mid, w, h) else { break };
-            if g.depth[mi] > 0.0 && self.depth(mid) >= planar_depth(g, mi) {
-                hi = mid;
+            if g.depth[mi] > 0.0 && self.depth(mid) >= surface_depth(camera, g, mi, self.at(mid), s) {
+                behind = mid;
             } else {
-                lo = mid;
+                front = mid;
             }
         }
-        let hit = self.pixel(hi, w, h).unwrap_or(idx);
+        let hit = self.pixel(behind, w, h).unwrap_or(idx);
         if g.depth[hit] <= 0.0 {
             return None;
         }
@@ -430,21 +475,38 @@ impl ScreenRay {
     }
 }
 
-/// Whether the ray at depth `rz` is behind the surface at `idx` by less than the thickness.
+/// Whether a ray along `r` may hit pixel `idx` at all: a surface, and with
+/// [`BackFaceHit::MarchOn`] one that faces the ray.
 #[inline]
-fn is_hit(g: &Geometry, idx: usize, rz: f32, s: &SsrtSettings) -> bool {
-    let z = planar_depth(g, idx);
-    g.depth[idx] > 0.0 && rz >= z && rz <= z * (1.0 + s.thickness)
+fn may_hit(g: &Geometry, idx: usize, r: Vec3, s: &SsrtSettings) -> bool {
+    g.depth[idx] > 0.0 && (s.back_faces != BackFaceHit::MarchOn || g.normal[idx].dot(r) < 0.0)
+}
+
+/// Whether the surfaces of pixels `a` and `b` are one: `a`'s tangent plane meets the camera
+/// ray through `q` (inside `b`) within the thickness of `b`'s depth there.
+#[inline]
+fn same_surface(camera: &Camera, g: &Geometry, a: usize, b: usize, q: Vec2, s: &SsrtSettings) -> bool {
+    let planes = SsrtSettings { tangent_planes: true, ..*s };
+    let zb = surface_depth(camera, g, b, q, s);
+    (surface_depth(camera, g, a, q, &planes) - zb).abs() <= s.thickness * zb
 }
 
 /// March one ray linearly; returns (hit pixel, distance, confidence).
+///
+/// A step behind a surface by less than the thickness is a hit. With
+/// [`BackFaceHit::MirroredNormal`], so is a ray that comes out in front of a surface it was
+/// behind by more than the thickness at the step before (the same surface: it went
+/// through it from behind, so it met the object's back): the hit is where it crossed.
 fn march(scene: &Scene, g: &Geometry, ray: &ScreenRay, s: &SsrtSettings) -> Option<(usize, f32, f32)> {
     let (w, h) = (scene.channels.width, scene.channels.height);
     let steps_needed = (ray.screen_len / s.stride_px).ceil().max(1.0);
     let steps = steps_needed.min(s.max_steps as f32) as u32;
     let dt = 1.0 / steps_needed;
     let start_idx = ray.pixel(0.0, w, h);
+    let exits = s.back_faces == BackFaceHit::MirroredNormal;
     let mut t_prev = 0.0f32;
+    // The pixel the previous step was deep behind (by more than the thickness).
+    let mut deep: Option<usize> = None;
     for step in 1..=steps {
         let t = (step as f32 * dt).min(1.0);
         let idx = ray.pixel(t, w, h)?;
@@ -452,8 +514,19 @@ fn march(scene: &Scene, g: &Geometry, ray: &ScreenRay, s: &SsrtSettings) -> Opti
             t_prev = t;
             continue;
         }
-        if is_hit(g, idx, ray.depth(t), s) {
-            return ray.refine(g, (w, h), (t_prev, t), idx, s);
+        let was_deep = deep.take();
+        if g.depth[idx] > 0.0 {
+            let (q, rz) = (ray.at(t), ray.depth(t));
+            let z = surface_depth(&scene.camera, g, idx, q, s);
+            if rz >= z && rz <= z * (1.0 + s.thickness) {
+                if may_hit(g, idx, ray.dir, s) {
+                    return ray.refine(&scene.camera, g, (w, h), (t_prev, t), idx, s);
+                }
+            } else if rz > z {
+                deep = Some(idx);
+            } else if let Some(d) = was_deep.filter(|&d| exits && same_surface(&scene.camera, g, d, idx, q, s)) {
+                return ray.refine(&scene.camera, g, (w, h), (t, t_prev), d, s);
+            }
         }
         t_prev = t;
     }
@@ -507,9 +580,15 @@ fn march_hiz(scene: &Scene, g: &Geometry, hiz: &HiZ, ray: &ScreenRay, s: &SsrtSe
             level -= 1;
         } else {
             let idx = cell.1 * w + cell.0;
-            let z = planar_depth(g, idx);
-            if g.depth[idx] > 0.0 && z_in.max(z_out) >= z && z_in.min(z_out) <= z * (1.0 + s.thickness) {
-                return ray.refine(g, (w, h), (t - nudge, t_exit), idx, s);
+            if may_hit(g, idx, ray.dir, s) {
+                let z_at_in = surface_depth(&scene.camera, g, idx, q, s);
+                let z_at_out = surface_depth(&scene.camera, g, idx, ray.at(t_exit), s);
+                let (behind_in, behind_out) = (z_in - z_at_in, z_out - z_at_out);
+                let (deep_in, deep_out) =
+                    (z_in - z_at_in * (1.0 + s.thickness), z_out - z_at_out * (1.0 + s.thickness));
+                if behind_in.max(behind_out) >= 0.0 && deep_in.min(deep_out) <= 0.0 {
+                    return ray.refine(&scene.camera, g, (w, h), (t - nudge, t_exit), idx, s);
+                }
             }
             t = t_exit + nudge;
         }
