@@ -50,6 +50,16 @@ fn cpu_passes(c: &mut Criterion) {
             b.iter(|| reference::trace_mirror(&scene, &radiance, s, None))
         });
     }
+    // The tangent-plane depth test and back-face hits against what they replace.
+    let mut steps = settings;
+    steps.ssrt.tangent_planes = false;
+    let mut march_on = settings;
+    march_on.ssrt.back_faces = epbr_core::settings::BackFaceHit::MarchOn;
+    for (label, s) in [("linear depth steps", steps), ("linear back faces marched on", march_on)] {
+        g.bench_with_input(BenchmarkId::new("trace_mirror", label), &s, |b, s| {
+            b.iter(|| reference::trace_mirror(&scene, &radiance, s, None))
+        });
+    }
     g.finish();
 
     let small = epbr_core::synthetic::scene(80, 60);

@@ -445,6 +445,12 @@ fn variants(quick: bool) -> Vec<Variant> {
     let mut settings = base;
     settings.probe.reshade_hits = false;
     out.push(traced("hits not re-shaded", "reshade", settings, ProbeUse::Keep));
+    let mut settings = base;
+    settings.ssrt.tangent_planes = false;
+    out.push(traced("ssrt depth steps, no tangent planes", "ssrt", settings, ProbeUse::Keep));
+    let mut settings = base;
+    settings.ssrt.back_faces = epbr_core::settings::BackFaceHit::MarchOn;
+    out.push(traced("ssrt back faces marched on", "ssrt", settings, ProbeUse::Keep));
     for b in [1u32, 3] {
         let mut settings = base;
         settings.ssrt.bounces = b;
