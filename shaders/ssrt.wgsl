@@ -3,9 +3,10 @@
 // perspective-correct depth, `ssrt_stride` px a step, at most `ssrt_max_steps`, hit when
 // the ray passes behind the depth buffer by less than thickness·depth, then bisection.
 // With FLAG_SSRT_TANGENT_PLANES the depth buffer is compared as each pixel's tangent plane;
-// with FLAG_SSRT_BACK_FACES a ray that comes out in front of a surface it was deep behind
-// hit it from behind (linear march only), and hits facing away are re-shaded as the
-// object's back.
+// a step deeper than the thickness over the surface the previous step was in front of is a
+// hit (the ray went in); with FLAG_SSRT_BACK_FACES a ray that comes out in front of a
+// surface it was deep behind hit it from behind (both in the linear march only), and hits
+// facing away are re-shaded as the object's back.
 // Output rgba: rgb = conf·radiance + (1−conf)·miss, a = travel distance (FAR when unknown).
 // miss, the fallback chain: with FLAG_PROBE the probe along the ray (parallax-corrected by
 // its distance map with FLAG_PROBE_DISTANCE, else at infinity); else the pixel's
@@ -328,8 +329,10 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
     let start = pixel_at(ray.h0, ray.delta, 0.0);
     let exits = has_flag(FLAG_SSRT_BACK_FACES);
     var t_prev = 0.0;
-    // The pixel the previous step was deep behind (by more than the thickness); x < 0: none.
+    // The pixel the previous step was deep behind (by more than the thickness), and the one
+    // it was in front of; x < 0: none.
     var deep = vec2<i32>(-1, -1);
+    var front = vec2<i32>(-1, -1);
     for (var step = 1u; step <= steps; step = step + 1u) {
         let t = min(f32(step) * dt, 1.0);
         let q = pixel_at(ray.h0, ray.delta, t);
@@ -341,28 +344,38 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
             continue;
         }
         let was_deep = deep;
+        let was_front = front;
         deep = vec2<i32>(-1, -1);
+        front = vec2<i32>(-1, -1);
         if (surface(q)) {
             let qf = ray.h0 + ray.delta * t;
             let scene_z = surface_depth(q, qf);
             let rz = ray_depth(ray, t);
-            if (rz >= scene_z && rz <= scene_z * (1.0 + params.ssrt_thickness)) {
-                if (may_hit(q, ray.dir)) {
-                    let behind = refine(ray, t_prev, t);
+            if (rz >= scene_z) {
+                let within = rz <= scene_z * (1.0 + params.ssrt_thickness);
+                // Deeper than the thickness over the surface it was in front of: it went in.
+                let went_in = !within && was_front.x >= 0 && same_surface(was_front, q, qf);
+                if (within || went_in) {
+                    if (may_hit(q, ray.dir)) {
+                        let behind = refine(ray, t_prev, t);
+                        found = true;
+                        hit_px = pixel_at(ray.h0, ray.delta, behind);
+                        hit_q = q;
+                        break;
+                    }
+                } else {
+                    deep = q;
+                }
+            } else {
+                if (exits && was_deep.x >= 0 && same_surface(was_deep, q, qf)) {
+                    // Out in front of the surface it was deep behind: it went through it.
+                    let behind = refine(ray, t, t_prev);
                     found = true;
                     hit_px = pixel_at(ray.h0, ray.delta, behind);
-                    hit_q = q;
+                    hit_q = was_deep;
                     break;
                 }
-            } else if (rz > scene_z) {
-                deep = q;
-            } else if (exits && was_deep.x >= 0 && same_surface(was_deep, q, qf)) {
-                // Out in front of the surface it was deep behind: it went through it.
-                let behind = refine(ray, t, t_prev);
-                found = true;
-                hit_px = pixel_at(ray.h0, ray.delta, behind);
-                hit_q = was_deep;
-                break;
+                front = q;
             }
         }
         t_prev = t;

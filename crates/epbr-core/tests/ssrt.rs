@@ -144,3 +144,19 @@ fn a_mirror_facing_the_camera_shows_the_backs_of_what_stands_before_it() {
     assert!(kept >= 23.0, "{kept:.2} dB against Combined");
     assert!(kept_black <= 5, "{kept_black} black mirror pixels");
 }
+
+/// A long stride crosses more than the thickness in one step where a ray meets a surface
+/// steeply: the step after one in front of the same surface is a hit however deep it
+/// lands, so a 16 px stride still finds most of the hits a 1 px march finds, at the same
+/// distances (hall: 27.5 % of the surface pixels against 35.0 %; 16.2 % when such steps
+/// marched on behind the surface). What it still misses are thin objects it strides past.
+#[test]
+fn a_long_stride_does_not_step_through_surfaces() {
+    for name in ["hall", "shopfront"] {
+        let fine = SsrtSettings { max_steps: 1024, stride_px: 1.0, ..SsrtSettings::default() };
+        let coarse = SsrtSettings { max_steps: 64, stride_px: 16.0, ..SsrtSettings::default() };
+        let (Some(f), Some(c)) = (evaluate(name, fine), evaluate(name, coarse)) else { continue };
+        assert!(c.hit_fraction > 0.7 * f.hit_fraction, "{name}: 16 px {} vs 1 px {}", c.hit_fraction, f.hit_fraction);
+        assert!(c.distance_median_rel < 0.02, "{name}: 16 px distance error {}", c.distance_median_rel);
+    }
+}

@@ -261,6 +261,10 @@ fn traced_mirror_matches_reference() {
     check("ssrt_back_faces_march_on_96x64", &scene, &march_on, Precision::F32);
     march_on.ssrt.hiz = true;
     check("ssrt_hiz_back_faces_march_on_96x64", &scene, &march_on, Precision::F32);
+    // Strides long enough to go into surfaces deeper than the thickness in one step.
+    let mut long_stride = Settings::default();
+    long_stride.ssrt.stride_px = 16.0;
+    check("ssrt_stride_16_96x64", &scene, &long_stride, Precision::F32);
     // And tracing over the radiance estimate when no radiance image is given.
     scene.channels.radiance = None;
     check("ssrt_diffuse_96x64", &scene, &Settings::default(), Precision::F32);

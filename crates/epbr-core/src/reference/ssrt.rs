@@ -493,20 +493,24 @@ fn same_surface(camera: &Camera, g: &Geometry, a: usize, b: usize, q: Vec2, s: &
 
 /// March one ray linearly; returns (hit pixel, distance, confidence).
 ///
-/// A step behind a surface by less than the thickness is a hit. With
-/// [`BackFaceHit::MirroredNormal`], so is a ray that comes out in front of a surface it was
-/// behind by more than the thickness at the step before (the same surface: it went
-/// through it from behind, so it met the object's back): the hit is where it crossed.
+/// A step behind a surface by less than the thickness is a hit, and so is a step deeper
+/// than that over the surface the previous step was in front of (the ray went into it
+/// between the two: a steep ray crosses more than the thickness in one stride). With [`BackFaceHit::MirroredNormal`], so is a
+/// ray that comes out in front of a surface it was deep behind at the step before (the
+/// same surface: it went through it from behind, so it met the object's back): the hit is
+/// where it crossed.
 fn march(scene: &Scene, g: &Geometry, ray: &ScreenRay, s: &SsrtSettings) -> Option<(usize, f32, f32)> {
     let (w, h) = (scene.channels.width, scene.channels.height);
+    let cam = &scene.camera;
     let steps_needed = (ray.screen_len / s.stride_px).ceil().max(1.0);
     let steps = steps_needed.min(s.max_steps as f32) as u32;
     let dt = 1.0 / steps_needed;
     let start_idx = ray.pixel(0.0, w, h);
     let exits = s.back_faces == BackFaceHit::MirroredNormal;
     let mut t_prev = 0.0f32;
-    // The pixel the previous step was deep behind (by more than the thickness).
-    let mut deep: Option<usize> = None;
+    // The pixel the previous step was deep behind (further than its extent), and the one
+    // it was in front of.
+    let (mut deep, mut front): (Option<usize>, Option<usize>) = (None, None);
     for step in 1..=steps {
         let t = (step as f32 * dt).min(1.0);
         let idx = ray.pixel(t, w, h)?;
@@ -514,18 +518,25 @@ fn march(scene: &Scene, g: &Geometry, ray: &ScreenRay, s: &SsrtSettings) -> Opti
             t_prev = t;
             continue;
         }
-        let was_deep = deep.take();
+        let (was_deep, was_front) = (deep.take(), front.take());
         if g.depth[idx] > 0.0 {
             let (q, rz) = (ray.at(t), ray.depth(t));
-            let z = surface_depth(&scene.camera, g, idx, q, s);
-            if rz >= z && rz <= z * (1.0 + s.thickness) {
-                if may_hit(g, idx, ray.dir, s) {
-                    return ray.refine(&scene.camera, g, (w, h), (t_prev, t), idx, s);
+            let z = surface_depth(cam, g, idx, q, s);
+            if rz >= z {
+                let within = rz <= z * (1.0 + s.thickness);
+                let went_in = !within && was_front.is_some_and(|f| same_surface(cam, g, f, idx, q, s));
+                if within || went_in {
+                    if may_hit(g, idx, ray.dir, s) {
+                        return ray.refine(cam, g, (w, h), (t_prev, t), idx, s);
+                    }
+                } else {
+                    deep = Some(idx);
                 }
-            } else if rz > z {
-                deep = Some(idx);
-            } else if let Some(d) = was_deep.filter(|&d| exits && same_surface(&scene.camera, g, d, idx, q, s)) {
-                return ray.refine(&scene.camera, g, (w, h), (t, t_prev), d, s);
+            } else {
+                if let Some(d) = was_deep.filter(|&d| exits && same_surface(cam, g, d, idx, q, s)) {
+                    return ray.refine(cam, g, (w, h), (t, t_prev), d, s);
+                }
+                front = Some(idx);
             }
         }
         t_prev = t;
