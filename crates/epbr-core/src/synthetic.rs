@@ -1,6 +1,7 @@
 //! A procedural scene at any resolution (tests and benchmarks): a floor with roughness
 //! bands, a metallic sphere, a rough glass pane and a back wall, ray-traced analytically,
-//! with procedural mirror, background and irradiance channels.
+//! with procedural mirror, background and irradiance channels; and a chrome sphere before
+//! a plane mirror that faces the camera, traced exactly ([`facing_mirror`]).
 
 use crate::camera::Camera;
 use crate::scene::{Channels, Scene};
@@ -161,4 +162,118 @@ pub fn probe(width: usize, height: usize) -> crate::probe::Probe {
         }
     }
     Probe::new(width, height, radiance, Some(distance), Vec3::ZERO, glam::Mat3::IDENTITY).0
+}
+
+// ---- A chrome sphere before a plane mirror that faces the camera ---------------------
+//
+// Ray-traced exactly, no renderer involved: every surface is a perfect mirror of
+// reflectance 1 (F = 1 at every angle), so the exact image is the mirror channel itself,
+// and the traced path can be scored against it. The wall mirror's rays come back toward
+// the camera and meet the sphere's back, which the camera never sees.
+
+const MIRROR_SPHERE_CENTRE: Vec3 = Vec3::new(-0.2, -0.2, -4.4);
+const MIRROR_SPHERE_RADIUS: f32 = 0.7;
+/// The mirror plane through (0, 0, MIRROR_WALL) (camera space), facing the camera turned
+/// 30° about the vertical: its image of the sphere's back lies beside the sphere.
+const MIRROR_WALL: f32 = -6.0;
+
+fn mirror_wall_normal() -> Vec3 {
+    let a = 30f32.to_radians();
+    Vec3::new(-a.sin(), 0.0, a.cos())
+}
+
+/// The sky: smooth, and different in every direction.
+fn mirror_sky(d: Vec3) -> Vec3 {
+    Vec3::new(0.25 + 0.75 * d.y.max(0.0), 0.35 + 0.3 * (0.5 + 0.5 * d.x), 0.5 + 0.4 * d.z * d.z)
+}
+
+/// The first surface along o + t·d: (t, normal).
+fn mirror_hit(o: Vec3, d: Vec3) -> Option<(f32, Vec3)> {
+    let mut best: Option<(f32, Vec3)> = None;
+    let oc = o - MIRROR_SPHERE_CENTRE;
+    let b = oc.dot(d);
+    let disc = b * b - (oc.length_squared() - MIRROR_SPHERE_RADIUS * MIRROR_SPHERE_RADIUS);
+    if disc > 0.0 {
+        let t = -b - disc.sqrt();
+        if t > 1e-4 {
+            best = Some((t, (o + d * t - MIRROR_SPHERE_CENTRE) / MIRROR_SPHERE_RADIUS));
+        }
+    }
+    let n = mirror_wall_normal();
+    let (along, gap) = (n.dot(d), n.dot(Vec3::new(0.0, 0.0, MIRROR_WALL) - o));
+    if along < 0.0 && gap < 0.0 {
+        let t = gap / along;
+        if best.is_none_or(|(tb, _)| t < tb) {
+            best = Some((t, n));
+        }
+    }
+    best
+}
+
+/// Radiance along o + t·d, with up to `depth` further reflections.
+fn mirror_trace(o: Vec3, d: Vec3, depth: u32) -> Vec3 {
+    match mirror_hit(o, d) {
+        Some((t, n)) if depth > 0 => {
+            let p = o + d * t;
+            mirror_trace(p + n * 1e-4, d - 2.0 * d.dot(n) * n, depth - 1)
+        }
+        Some(_) => Vec3::ZERO,
+        None => mirror_sky(d),
+    }
+}
+
+/// A chrome sphere before a plane mirror that faces the camera (turned 30°), both perfect
+/// mirrors of reflectance 1, under an analytic sky, at `width`×`height` (45° vertical field
+/// of view): the scene, with its exact mirror channel, and its exact image (the same
+/// values: F = 1).
+pub fn facing_mirror(width: usize, height: usize) -> (Scene, Vec<Vec3>) {
+    let camera = Camera::looking_down_z(width, height, 45.0);
+    let mut c = Channels::uniform(width, height, Vec3::ONE, 0.0, 1.0);
+    let mut exact = vec![Vec3::ZERO; width * height];
+    for j in 0..height {
+        for i in 0..width {
+            let idx = j * width + i;
+            let d = camera.ray_dir(i as f32, j as f32);
+            let (t, n) = mirror_hit(Vec3::ZERO, d).expect("the wall fills the view");
+            c.depth[idx] = t;
+            c.normal[idx] = n;
+            c.metallic[idx] = 1.0;
+            c.irradiance[idx] = Vec3::ZERO;
+            exact[idx] = mirror_trace(d * t + n * 1e-4, d - 2.0 * d.dot(n) * n, 8);
+        }
+    }
+    c.mirror = Some(exact.clone());
+    let (scene, _) = Scene::new(camera, c);
+    (scene, exact)
+}
+
+/// [`facing_mirror`]'s probe at the camera: radiance and first-hit distances, traced.
+pub fn facing_mirror_probe(width: usize, height: usize) -> crate::probe::Probe {
+    let mut radiance = Vec::with_capacity(width * height);
+    let mut distance = Vec::with_capacity(width * height);
+    for j in 0..height {
+        for i in 0..width {
+            let d = crate::probe::equirect_dir((i as f32 + 0.5) / width as f32, (j as f32 + 0.5) / height as f32);
+            radiance.push(mirror_trace(Vec3::ZERO, d, 8));
+            distance.push(mirror_hit(Vec3::ZERO, d).map_or(f32::INFINITY, |(t, _)| t));
+        }
+    }
+    crate::probe::Probe::new(width, height, radiance, Some(distance), Vec3::ZERO, glam::Mat3::IDENTITY).0
+}
+
+/// [`facing_mirror`]'s wall pixels whose mirror ray meets the sphere (its back, seen from the
+/// wall).
+pub fn facing_mirror_sees_the_sphere(scene: &Scene) -> Vec<usize> {
+    let c = &scene.channels;
+    (0..c.len())
+        .filter(|&idx| {
+            let d = scene.camera.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
+            let n = c.normal[idx];
+            if n.dot(mirror_wall_normal()) < 0.999 {
+                return false;
+            }
+            let p = d * c.depth[idx];
+            mirror_hit(p + n * 1e-4, d - 2.0 * d.dot(n) * n).is_some_and(|(_, m)| m.dot(mirror_wall_normal()) < 0.999)
+        })
+        .collect()
 }

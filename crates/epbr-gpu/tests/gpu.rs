@@ -319,6 +319,7 @@ fn traced_with_probe_matches_reference() {
     let mut march_on = base;
     march_on.ssrt.back_faces = epbr_core::settings::BackFaceHit::MarchOn;
     check_within("probe_back_faces_march_on_96x64", &scene, &march_on, Precision::F32, Some(3e-3));
+
     let mut at_infinity = scene.clone();
     if let Some(p) = at_infinity.probe.as_mut() {
         p.distance = None;
@@ -1146,6 +1147,42 @@ fn blender_fixture_with_its_probe_matches_reference() {
     let mut traced = facing.scene;
     traced.channels.mirror = None;
     probe_fixture_parity(ctx, "facing mirror, traced", &traced);
+    // Its analytic twin: perfect mirrors, nothing blurred, so every pixel shows its probe
+    // lookup's last-bit trigonometry and a hit decided the other way shows whole. Stated
+    // tolerance: mean relative error 3e-4, at most 0.5 % of pixels off by 1e-2 of the peak,
+    // 80 dB (measured 9.7e-5, 0.01 %, 87.5 dB).
+    let (analytic, _) = epbr_core::synthetic::facing_mirror(96, 72);
+    let mut analytic = analytic.with_probe(epbr_core::synthetic::facing_mirror_probe(256, 128));
+    analytic.channels.mirror = None;
+    for (label, settings) in [
+        ("mirrored normal", Settings::default()),
+        ("march on", {
+            let mut s = Settings::default();
+            s.ssrt.back_faces = epbr_core::settings::BackFaceHit::MarchOn;
+            s
+        }),
+    ] {
+        let gpu = epbr_gpu::composite_scene(ctx, &analytic, &settings, Precision::F32).expect("gpu");
+        let cpu = composite_scene(&analytic, &settings).expect("cpu");
+        let (_, mean, _, db) = compare(&gpu.layers.image, &cpu.layers.image);
+        let peak = cpu.layers.image.iter().map(|p| p.max_element()).fold(1e-6f32, f32::max);
+        let off = gpu
+            .layers
+            .image
+            .iter()
+            .zip(&cpu.layers.image)
+            .filter(|(g, c)| (**g - **c).abs().max_element() > 1e-2 * peak)
+            .count();
+        let share = off as f64 / cpu.layers.image.len() as f64;
+        println!(
+            "analytic facing mirror, {label}: mean rel {mean:.2e}, {:.2} % off by 1e-2 of the peak, {db:.1} dB",
+            100.0 * share
+        );
+        assert!(
+            mean <= 3e-4 && share <= 0.005 && db >= 80.0,
+            "analytic facing mirror, {label}: mean {mean:.2e}, {share}, {db:.1} dB"
+        );
+    }
     let mut without = scene.clone();
     without.probe = None;
     check("blender_fixture_without_probe", &without, &Settings::default(), Precision::F32);
