@@ -8,6 +8,10 @@
   thickness.blend       a sphere and a cylinder on a polished floor seen from low: rays
                         passing behind them must not count as hits (class 2)
   grazing_checker.blend a checker floor seen in a side mirror at a grazing angle (class 3)
+  occluded_lobe.blend   a rough glossy floor with a bright area light's highlight beside a
+                        box: part of the highlight's lobe lies behind the box (class 4)
+  kettle.blend          a brushed-steel kettle (a squashed sphere and a spout) on a glossy
+                        counter before a tiled wall (class 5)
 
 Then `blender -b OUT_DIR/X.blend -P tools/blender/epbr_passes.py -- X/ --probe --mirror`
 renders each one's channels with the mirror channel (docs/blender.md).
@@ -139,3 +143,27 @@ add("cube", "side mirror", principled("mirror", (0.95, 0.95, 0.95), 0.0, 1.0), (
 add("cube", "green box", principled("green", (0.1, 0.6, 0.15), 0.5), (-0.5, 1.2, 0.25), (0.5, 0.5, 0.5))
 camera(scene, Vector((-0.6, -2.5, 0.9)), Vector((0.6, 1.5, 0.4)), 50.0)
 save("grazing_checker.blend")
+
+# Class 4: a rough glossy floor's highlight beside a box that hides part of its lobe.
+scene = reset()
+add("cube", "floor", principled("glossy floor", (0.3, 0.3, 0.32), 0.25), (0, 0, -0.01), (8, 8, 0.02))
+add("cube", "box", principled("grey box", (0.5, 0.5, 0.5), 0.6), (0.35, 0.9, 0.4), (0.6, 0.6, 0.8))
+add("cube", "back wall", principled("wall", (0.6, 0.55, 0.5), 0.8), (0, 3.5, 1.5), (8, 0.1, 3.0))
+bpy.ops.object.light_add(type="AREA", location=(-0.1, 2.2, 1.4), rotation=(math.radians(-70.0), 0.0, 0.0))
+lamp = bpy.context.object
+lamp.data.energy = 250.0
+lamp.data.size = 0.3
+camera(scene, Vector((0.0, -2.2, 0.8)), Vector((0.0, 1.2, 0.1)), 50.0)
+save("occluded_lobe.blend")
+
+# Class 5: curved brushed metal on a glossy counter.
+scene = reset()
+add("cube", "counter", principled("glossy counter", (0.25, 0.22, 0.2), 0.15), (0, 0, -0.01), (6, 6, 0.02))
+add("cube", "tiled wall", checker("tiles", 10.0, 0.3, (0.8, 0.8, 0.75), (0.3, 0.45, 0.5)), (0, 1.5, 1.5),
+    (6, 0.1, 3.0))
+add("uv_sphere", "kettle", principled("brushed steel", (0.75, 0.75, 0.77), 0.3, 1.0), (0.0, 0.4, 0.35),
+    (0.45, 0.45, 0.35), segments=48, ring_count=24)
+add("cylinder", "spout", principled("brushed steel", (0.75, 0.75, 0.77), 0.3, 1.0), (0.5, 0.4, 0.45),
+    (0.06, 0.06, 0.2), vertices=24, rotation=(0.0, math.radians(50.0), 0.0))
+camera(scene, Vector((0.6, -2.0, 0.9)), Vector((0.0, 0.5, 0.3)), 45.0)
+save("kettle.blend")
