@@ -10,23 +10,13 @@ assigned to nothing and exercises the script's report of what it cannot map.
 """
 
 import math
+import os
 import sys
 
 import bpy
 
-
-def principled(name, base, roughness, metallic=0.0, transmission=0.0, emission=None):
-    m = bpy.data.materials.new(name)
-    m.use_nodes = True
-    b = m.node_tree.nodes["Principled BSDF"]
-    b.inputs["Base Color"].default_value = (*base, 1.0)
-    b.inputs["Roughness"].default_value = roughness
-    b.inputs["Metallic"].default_value = metallic
-    b.inputs["Transmission"].default_value = transmission
-    if emission is not None:
-        b.inputs["Emission"].default_value = (*emission, 1.0)
-        b.inputs["Emission Strength"].default_value = 4.0
-    return m
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from scene_kit import principled  # noqa: E402
 
 
 def main():

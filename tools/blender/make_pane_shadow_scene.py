@@ -8,9 +8,13 @@ Then `blender -b OUT.blend -P tools/blender/epbr_passes.py -- DIR/ --samples N` 
 its channels (docs/blender.md).
 """
 import math
+import os
 import sys
 
 import bpy
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from scene_kit import principled  # noqa: E402
 
 out = sys.argv[sys.argv.index("--") + 1]
 bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -19,17 +23,6 @@ scene.render.engine = "CYCLES"
 scene.cycles.device = "CPU"
 scene.cycles.samples = 128
 scene.render.resolution_x, scene.render.resolution_y = 320, 240
-
-
-def principled(name, color, roughness, transmission=0.0):
-    m = bpy.data.materials.new(name)
-    m.use_nodes = True
-    p = m.node_tree.nodes["Principled BSDF"]
-    p.inputs["Base Color"].default_value = (*color, 1.0)
-    p.inputs["Roughness"].default_value = roughness
-    p.inputs["Transmission"].default_value = transmission
-    p.inputs["IOR"].default_value = 1.5
-    return m
 
 
 def box(name, size, location, material):
@@ -42,9 +35,9 @@ def box(name, size, location, material):
     return o
 
 
-box("floor", (8.0, 8.0, 0.02), (0.0, 0.0, -0.01), principled("floor", (0.5, 0.5, 0.5), 0.7))
-box("pane", (2.0, 0.005, 1.4), (0.0, 0.0, 0.7), principled("glass", (1.0, 1.0, 1.0), 0.0, 1.0))
-box("red box", (0.4, 0.4, 0.4), (0.5, 1.6, 0.2), principled("red", (0.7, 0.1, 0.08), 0.5))
+box("floor", (8.0, 8.0, 0.02), (0.0, 0.0, -0.01), principled("floor", (0.5, 0.5, 0.5), 0.7, ior=1.5))
+box("pane", (2.0, 0.005, 1.4), (0.0, 0.0, 0.7), principled("glass", (1.0, 1.0, 1.0), 0.0, transmission=1.0, ior=1.5))
+box("red box", (0.4, 0.4, 0.4), (0.5, 1.6, 0.2), principled("red", (0.7, 0.1, 0.08), 0.5, ior=1.5))
 
 # A sun from the camera's side, 35° up: the pane's shadow falls on the floor behind it.
 bpy.ops.object.light_add(type="SUN", rotation=(math.radians(55.0), 0.0, math.radians(20.0)))

@@ -22,6 +22,9 @@ import sys
 
 import bpy
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from scene_kit import principled  # noqa: E402
+
 out_dir = sys.argv[sys.argv.index("--") + 1]
 os.makedirs(out_dir, exist_ok=True)
 
@@ -61,16 +64,6 @@ def reset():
     sun.data.energy = 3.0
     sun.data.angle = math.radians(2.0)
     return scene
-
-
-def principled(name, color, roughness, metallic=0.0):
-    m = bpy.data.materials.new(name)
-    m.use_nodes = True
-    p = m.node_tree.nodes["Principled BSDF"]
-    p.inputs["Base Color"].default_value = (*color, 1.0)
-    p.inputs["Roughness"].default_value = roughness
-    p.inputs["Metallic"].default_value = metallic
-    return m
 
 
 def checker(name, scale, roughness, light=(0.8, 0.8, 0.8), dark=(0.05, 0.05, 0.05)):
