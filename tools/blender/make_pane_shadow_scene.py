@@ -14,15 +14,10 @@ import sys
 import bpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from scene_kit import principled  # noqa: E402
+from scene_kit import empty_cycles_scene, principled  # noqa: E402
 
 out = sys.argv[sys.argv.index("--") + 1]
-bpy.ops.wm.read_factory_settings(use_empty=True)
-scene = bpy.context.scene
-scene.render.engine = "CYCLES"
-scene.cycles.device = "CPU"
-scene.cycles.samples = 128
-scene.render.resolution_x, scene.render.resolution_y = 320, 240
+scene = empty_cycles_scene(128, 320, 240)
 
 
 def box(name, size, location, material):

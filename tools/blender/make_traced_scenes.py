@@ -23,19 +23,14 @@ import sys
 import bpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from scene_kit import principled  # noqa: E402
+from scene_kit import empty_cycles_scene, principled  # noqa: E402
 
 out_dir = sys.argv[sys.argv.index("--") + 1]
 os.makedirs(out_dir, exist_ok=True)
 
 
 def reset():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    scene.render.engine = "CYCLES"
-    scene.cycles.device = "CPU"
-    scene.cycles.samples = 128
-    scene.render.resolution_x, scene.render.resolution_y = 160, 120
+    scene = empty_cycles_scene(128, 160, 120)
     world = bpy.data.worlds.new("sky")
     world.use_nodes = True
     nodes, links = world.node_tree.nodes, world.node_tree.links

@@ -22,3 +22,14 @@ def principled(name, base, roughness, metallic=0.0, transmission=0.0, emission=N
     if ior is not None:
         b.inputs["IOR"].default_value = ior
     return m
+
+
+def empty_cycles_scene(samples, width, height):
+    """Factory settings with nothing in them, rendered by Cycles on the CPU."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = samples
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    return scene
