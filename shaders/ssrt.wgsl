@@ -33,7 +33,7 @@ override PROBE_FILL: bool = false;   // the prefiltered fill is written (FLAG_PR
 @group(0) @binding(9) var probe_mips: texture_2d<f32>;          // box mips, level 0 = the probe
 @group(0) @binding(10) var probe_distance_tex: texture_2d<f32>;
 @group(0) @binding(11) var probe_prefiltered: texture_2d<f32>;
-@group(0) @binding(12) var hit_out: texture_storage_2d<rgba32float, write>;       // (x, y, conf, _)
+@group(0) @binding(12) var hit_out: texture_storage_2d<rgba32float, write>;       // (x, y where the ray met the surface, conf, _)
 @group(0) @binding(13) var fallback_out: texture_storage_2d<rgba32float, write>;
 @group(0) @binding(14) var fill_out: texture_storage_2d<rgba32float, write>;
 @group(0) @binding(15) var traced_in: texture_2d<f32>;       // gather_bounce
@@ -269,6 +269,44 @@ fn reshade_hit(q: vec2<i32>, r: vec3<f32>) -> vec3<f32> {
     return weight * radiance;
 }
 
+// The radiance a hit on pixel p reads where the ray met it (at, continuous pixel
+// coordinates): with FLAG_SSRT_BILINEAR_HITS bilinear over the 2×2 pixels around `at` on
+// the hit's tangent plane within the thickness of its depth, renormalized; else p's own
+// (epbr_core::reference::hit_radiance).
+fn hit_radiance(p: vec2<i32>, at: vec2<f32>) -> vec3<f32> {
+    if (!has_flag(FLAG_SSRT_BILINEAR_HITS)) {
+        return textureLoad(radiance_tex, p, 0).rgb;
+    }
+    let q = at - vec2<f32>(0.5);
+    let base = floor(q);
+    let f = q - base;
+    let n = textureLoad(normal_tex, p, 0).xyz;
+    let position = ray_dir(f32(p.x), f32(p.y)) * textureLoad(depth_tex, p, 0).r;
+    let tolerance = params.ssrt_thickness * planar_depth(p);
+    var sum = vec3<f32>(0.0);
+    var weight = 0.0;
+    for (var k = 0; k < 4; k = k + 1) {
+        let d = vec2<i32>(k & 1, k >> 1u);
+        let x = vec2<i32>(base) + d;
+        if (x.x < 0 || x.y < 0 || x.x >= i32(params.size.x) || x.y >= i32(params.size.y)) {
+            continue;
+        }
+        let depth = textureLoad(depth_tex, x, 0).r;
+        let px = ray_dir(f32(x.x), f32(x.y)) * depth;
+        if (!(depth > 0.0) || abs(dot(n, px - position)) > tolerance) {
+            continue;
+        }
+        let wx = select(1.0 - f.x, f.x, d.x == 1);
+        let wy = select(1.0 - f.y, f.y, d.y == 1);
+        sum = sum + textureLoad(radiance_tex, x, 0).rgb * (wx * wy);
+        weight = weight + wx * wy;
+    }
+    if (weight > 0.0) {
+        return sum / weight;
+    }
+    return textureLoad(radiance_tex, p, 0).rgb;
+}
+
 // Every output of one pixel: the traced value, the hit (x, y, confidence), the fallback
 // and the prefiltered fill.
 fn store_result(c: vec2<i32>, ray: ScreenRay, traced: vec4<f32>, hit: vec3<f32>) {
@@ -282,10 +320,12 @@ fn store_result(c: vec2<i32>, ray: ScreenRay, traced: vec4<f32>, hit: vec3<f32>)
 // or none. Resolves the fallback (marching the probe only where it is read) and stores
 // every output. Each entry point calls it once, so its probe code is compiled once (a
 // CPU driver runs every inlined copy of a divergent branch).
-fn resolve(c: vec2<i32>, ray_in: ScreenRay, found: bool, hit_px: vec2<i32>, q: vec2<i32>) {
+fn resolve(c: vec2<i32>, ray_in: ScreenRay, found: bool, hit_px: vec2<i32>, q: vec2<i32>, hit_at_in: vec2<f32>) {
     var hit = hit_px;
+    var hit_at = hit_at_in;
     if (hit.x < 0) {
         hit = q;
+        hit_at = vec2<f32>(q) + vec2<f32>(0.5);
     }
     let have = found && surface(hit);
     var fade = 0.0;
@@ -304,12 +344,12 @@ fn resolve(c: vec2<i32>, ray_in: ScreenRay, found: bool, hit_px: vec2<i32>, q: v
         store_result(c, ray, vec4<f32>(ray.miss, ray.miss_distance), vec3<f32>(-1.0, -1.0, 0.0));
         return;
     }
-    var hit_radiance = textureLoad(radiance_tex, hit, 0).rgb;
+    var met = hit_radiance(hit, hit_at);
     if (RESHADE) {
-        hit_radiance = hit_radiance + reshade_hit(hit, ray.dir);
+        met = met + reshade_hit(hit, ray.dir);
     }
-    let rad = hit_radiance * fade + ray.miss * (1.0 - fade);
-    store_result(c, ray, vec4<f32>(rad, dist), vec3<f32>(f32(hit.x), f32(hit.y), fade));
+    let rad = met * fade + ray.miss * (1.0 - fade);
+    store_result(c, ray, vec4<f32>(rad, dist), vec3<f32>(hit_at, fade));
 }
 
 @compute @workgroup_size(8, 8, 1)
@@ -322,6 +362,7 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
     var found = false;
     var hit_px = vec2<i32>(-1, -1);
     var hit_q = vec2<i32>(-1, -1);
+    var hit_at = vec2<f32>(0.0);
     // An invalid ray marches no step (steps = 0).
     let steps_needed = max(ceil(ray.screen_len / params.ssrt_stride), 1.0);
     let steps = select(0u, u32(min(steps_needed, f32(params.ssrt_max_steps))), ray.valid);
@@ -360,6 +401,7 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
                         let behind = refine(ray, t_prev, t);
                         found = true;
                         hit_px = pixel_at(ray.h0, ray.delta, behind);
+                        hit_at = ray.h0 + ray.delta * behind;
                         hit_q = q;
                         break;
                     }
@@ -372,6 +414,7 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
                     let behind = refine(ray, t, t_prev);
                     found = true;
                     hit_px = pixel_at(ray.h0, ray.delta, behind);
+                    hit_at = ray.h0 + ray.delta * behind;
                     hit_q = was_deep;
                     break;
                 }
@@ -380,7 +423,7 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         t_prev = t;
     }
-    resolve(c, ray, found, hit_px, hit_q);
+    resolve(c, ray, found, hit_px, hit_q, hit_at);
 }
 
 // ---- Hi-Z variant -------------------------------------------------------------------
@@ -451,6 +494,7 @@ fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
     var found = false;
     var hit_px = vec2<i32>(-1, -1);
     var hit_q = vec2<i32>(-1, -1);
+    var hit_at = vec2<f32>(0.0);
     let nudge = 1e-3 / ray.screen_len;
     let top = i32(textureNumLevels(hiz_tex)) - 1;
     let w = f32(params.size.x);
@@ -488,6 +532,7 @@ fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
                     let behind = refine(ray, t - nudge, t_exit);
                     found = true;
                     hit_px = pixel_at(ray.h0, ray.delta, behind);
+                    hit_at = ray.h0 + ray.delta * behind;
                     hit_q = cell;
                     break;
                 }
@@ -495,12 +540,13 @@ fn trace_mirror_hiz(@builtin(global_invocation_id) gid: vec3<u32>) {
             t = t_exit + nudge;
         }
     }
-    resolve(c, ray, found, hit_px, hit_q);
+    resolve(c, ray, found, hit_px, hit_q, hit_at);
 }
 
 // Pass `gather_bounce`: the next bounce's mirror from the previous bounce's composite
-// (radiance_tex) at the traced hits: conf·radiance[hit] + (1 − conf)·fallback; pixels
-// without a hit keep the traced value. a = the traced travel distance.
+// (radiance_tex) at the traced hits (hit_in: where the ray met the surface, its pixel the
+// integer part): conf·radiance(hit) + (1 − conf)·fallback; pixels without a hit keep the
+// traced value. a = the traced travel distance.
 @compute @workgroup_size(8, 8, 1)
 fn gather_bounce(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= params.size.x || gid.y >= params.size.y) {
@@ -512,7 +558,7 @@ fn gather_bounce(@builtin(global_invocation_id) gid: vec3<u32>) {
     var rgb = traced.rgb;
     if (hit.x >= 0.0) {
         let conf = hit.z;
-        rgb = textureLoad(radiance_tex, vec2<i32>(hit.xy), 0).rgb * conf + textureLoad(fallback_in, c, 0).rgb * (1.0 - conf);
+        rgb = hit_radiance(vec2<i32>(hit.xy), hit.xy) * conf + textureLoad(fallback_in, c, 0).rgb * (1.0 - conf);
     }
     textureStore(traced_out, c, vec4<f32>(rgb, traced.a));
 }

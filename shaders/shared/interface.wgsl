@@ -57,6 +57,7 @@ const FLAG_RESHADE: u32 = 16384u; // SSRT hits are re-shaded for the ray's view 
 const FLAG_COVERAGE: u32 = 32768u; // The material texture's alpha is the pixel's coverage.
 const FLAG_SSRT_TANGENT_PLANES: u32 = 65536u; // SSRT compares rays with each pixel's tangent plane (`ssrt.tangent_planes`).
 const FLAG_SSRT_BACK_FACES: u32 = 131072u; // SSRT hits on pixels facing away from the ray are kept and a ray leaving a surface from behind hits it (`BackFaceHit::MirroredNormal`); else both march on.
+const FLAG_SSRT_BILINEAR_HITS: u32 = 262144u; // SSRT hits read the radiance bilinearly where the ray met the surface (`HitFilter::Bilinear`).
 
 const ALPHA_MIN: f32 = 0.001; // epbr_core::bsdf::ALPHA_MIN
 const COS_MIN: f32 = 0.0001; // epbr_core::bsdf::COS_MIN

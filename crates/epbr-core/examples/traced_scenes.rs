@@ -16,7 +16,7 @@
 use epbr_core::io::{blender_view_layer_of, read_layer_rgb, read_rgb_exr, FolderSource};
 use epbr_core::metrics::{flip_tonemapped, psnr_tonemapped};
 use epbr_core::reference::composite_scene;
-use epbr_core::settings::{BackFaceHit, MissFallback};
+use epbr_core::settings::{BackFaceHit, HitFilter, MissFallback};
 use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
 use std::path::PathBuf;
 
@@ -165,6 +165,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut s = base;
             s.ssrt.tangent_planes = false;
             variants.push(("traced, probe, depth steps (no tangent planes)".into(), with_probe.clone(), s));
+            let mut s = base;
+            s.ssrt.hit_filter = HitFilter::Nearest;
+            variants.push(("traced, probe, nearest hit pixel".into(), with_probe.clone(), s));
             let mut s = base;
             s.ssrt.back_faces = BackFaceHit::MarchOn;
             variants.push(("traced, probe, back faces marched on".into(), with_probe.clone(), s));

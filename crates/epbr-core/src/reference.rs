@@ -19,7 +19,7 @@ use crate::lut::{LutEntry, SplitSumLut};
 use crate::plan::{Pass, Plan, SceneFeatures};
 use crate::probe::{MarchParams, Probe, ProbeFrame, ProbePyramid};
 use crate::scene::Scene;
-use crate::settings::{BackFaceHit, CoverageFill, KernelMode, MissFallback, Settings, SsrtSettings};
+use crate::settings::{BackFaceHit, CoverageFill, HitFilter, KernelMode, MissFallback, Settings, SsrtSettings};
 use glam::{Vec2, Vec3, Vec4};
 use probe::probe_march;
 use rayon::prelude::*;
@@ -194,7 +194,7 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     let mut layers = composite(scene, &lut, settings, &blur_mirror(&mirror), &blurred_background);
     if let Some(t) = traced.as_ref().filter(|_| plan.trace_radiance) {
         for _ in 1..plan.bounces {
-            mirror = gather_bounce(t, &layers.image);
+            mirror = gather_bounce(scene, t, &layers.image, settings);
             layers = composite(scene, &lut, settings, &blur_mirror(&mirror), &blurred_background);
         }
     }

@@ -152,6 +152,18 @@ pub enum BackFaceHit {
     MarchOn,
 }
 
+/// How an SSRT hit reads the radiance of the surface it met.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum HitFilter {
+    /// The hit pixel's value.
+    Nearest,
+    /// Bilinear at the point where the ray met the surface, over the neighbouring pixels on
+    /// the hit's tangent plane (within the thickness), renormalized: a reflection keeps
+    /// sub-pixel detail instead of repeating whole pixels.
+    Bilinear,
+}
+
 /// Screen-space ray tracing of the mirror channel.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SsrtSettings {
@@ -173,6 +185,10 @@ pub struct SsrtSettings {
     /// What a hit on a pixel facing away from the ray returns. Default
     /// [`BackFaceHit::MirroredNormal`].
     pub back_faces: BackFaceHit,
+    /// How a hit reads the radiance it met (in `trace_mirror` and `gather_bounce`). Cost of
+    /// [`HitFilter::Bilinear`]: three more radiance, depth and normal reads per hit.
+    /// Default bilinear.
+    pub hit_filter: HitFilter,
     /// Longest ray, in units of the farthest depth in the frame. Default 2.
     pub max_distance_scale: f32,
     /// What misses return. Default irradiance.
@@ -199,6 +215,7 @@ impl Default for SsrtSettings {
             refine_steps: 5,
             tangent_planes: true,
             back_faces: BackFaceHit::MirroredNormal,
+            hit_filter: HitFilter::Bilinear,
             max_distance_scale: 2.0,
             miss: MissFallback::Irradiance,
             hiz: false,

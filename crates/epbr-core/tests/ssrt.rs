@@ -160,3 +160,34 @@ fn a_long_stride_does_not_step_through_surfaces() {
         assert!(c.distance_median_rel < 0.02, "{name}: 16 px distance error {}", c.distance_median_rel);
     }
 }
+
+/// A hit reads the radiance bilinearly where the ray met the surface, over the pixels on
+/// the hit's plane only: halfway between two pixels of a plane it reads their mean, and a
+/// neighbour on another surface (a depth edge) is left out.
+#[test]
+fn a_hit_reads_its_surface_bilinearly_and_not_across_an_edge() {
+    use epbr_core::reference::{hit_radiance, Geometry};
+    use epbr_core::settings::HitFilter;
+    use glam::{Vec2, Vec3};
+    let camera = epbr_core::Camera::looking_down_z(4, 1, 45.0);
+    let mut c = epbr_core::Channels::uniform(4, 1, Vec3::splat(0.5), 0.5, 1.0);
+    for i in 0..4 {
+        let d = camera.ray_dir(i as f32, 0.0);
+        // Pixels 0, 1 and 3 on the plane z = −2, pixel 2 on a wall 3 m behind it.
+        let z = if i == 2 { 5.0 } else { 2.0 };
+        c.depth[i] = z / -d.z;
+        c.normal[i] = Vec3::Z;
+    }
+    let (scene, _) = epbr_core::Scene::new(camera, c);
+    let g = Geometry::of(&scene);
+    let radiance = [Vec3::splat(0.0), Vec3::splat(1.0), Vec3::splat(10.0), Vec3::splat(3.0)];
+    let s = SsrtSettings::default();
+    assert_eq!(s.hit_filter, HitFilter::Bilinear);
+    let at = |x: f32| Vec2::new(x, 0.5);
+    let read = |pixel: usize, x: f32, s: &SsrtSettings| hit_radiance(&scene, &g, &radiance, pixel, at(x), s).x;
+    assert!((read(1, 1.0, &s) - 0.5).abs() < 1e-6, "halfway between pixels 0 and 1: {}", read(1, 1.0, &s));
+    assert!((read(1, 1.25, &s) - 0.75).abs() < 1e-6, "a quarter past pixel 0's centre: {}", read(1, 1.25, &s));
+    assert!((read(1, 2.0, &s) - 1.0).abs() < 1e-6, "pixel 2 is another surface: {}", read(1, 2.0, &s));
+    let nearest = SsrtSettings { hit_filter: HitFilter::Nearest, ..SsrtSettings::default() };
+    assert_eq!(read(1, 1.0, &nearest), 1.0);
+}

@@ -53,6 +53,8 @@ flags! {
     FLAG_SSRT_TANGENT_PLANES = 65536;
     /// SSRT hits on pixels facing away from the ray are kept and a ray leaving a surface from behind hits it (`BackFaceHit::MirroredNormal`); else both march on.
     FLAG_SSRT_BACK_FACES = 131072;
+    /// SSRT hits read the radiance bilinearly where the ray met the surface (`HitFilter::Bilinear`).
+    FLAG_SSRT_BILINEAR_HITS = 262144;
 }
 
 /// Defines the uniform block once: the Rust struct, and [`GpuParams::FIELDS`] (name, WGSL
@@ -249,6 +251,9 @@ impl GpuParams {
         }
         if settings.ssrt.back_faces == epbr_core::settings::BackFaceHit::MirroredNormal {
             flags |= FLAG_SSRT_BACK_FACES;
+        }
+        if settings.ssrt.hit_filter == epbr_core::settings::HitFilter::Bilinear {
+            flags |= FLAG_SSRT_BILINEAR_HITS;
         }
         let e = settings.environment;
         Self {

@@ -261,6 +261,12 @@ fn traced_mirror_matches_reference() {
     check("ssrt_back_faces_march_on_96x64", &scene, &march_on, Precision::F32);
     march_on.ssrt.hiz = true;
     check("ssrt_hiz_back_faces_march_on_96x64", &scene, &march_on, Precision::F32);
+    // Hits that read their pixel alone.
+    let mut nearest = Settings::default();
+    nearest.ssrt.hit_filter = epbr_core::settings::HitFilter::Nearest;
+    check("ssrt_nearest_hits_96x64", &scene, &nearest, Precision::F32);
+    nearest.ssrt.bounces = 3;
+    check("ssrt_nearest_hits_3_bounces_96x64", &scene, &nearest, Precision::F32);
     // Strides long enough to go into surfaces deeper than the thickness in one step.
     let mut long_stride = Settings::default();
     long_stride.ssrt.stride_px = 16.0;

@@ -16,6 +16,9 @@ pub struct Traced {
     /// The pixel an SSRT hit landed on ([`NO_HIT`] for none): later bounces re-gather
     /// there.
     pub hit: Vec<u32>,
+    /// Where in the image the ray met the surface of its hit: continuous pixel coordinates
+    /// (pixel centres at +0.5); (−1, −1) without a hit.
+    pub hit_position: Vec<Vec2>,
     /// What the ray returns where SSRT has no (or a faded) hit: the fallback chain of
     /// [`trace_mirror`]. With a probe, a full-confidence hit (whose fallback has weight 0)
     /// is not marched for it and holds the environment colour.
@@ -155,7 +158,7 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
     let with_fill = probe.is_some_and(|p| p.pyramid.is_some());
     let reshade = probe.filter(|p| p.reshade);
     let lut = SplitSumLut::cached(settings.lut);
-    type Row = (Vec<Vec3>, Vec<f32>, Vec<f32>, Vec<u32>, Vec<Vec3>, Vec<Vec3>);
+    type Row = (Vec<Vec3>, Vec<f32>, Vec<f32>, Vec<u32>, Vec<Vec2>, Vec<Vec3>, Vec<Vec3>);
     let rows: Vec<Row> = (0..h)
         .into_par_iter()
         .map(|j| {
@@ -163,6 +166,7 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
             let mut dist = vec![f32::INFINITY; w];
             let mut conf = vec![0.0; w];
             let mut hits = vec![NO_HIT; w];
+            let mut hit_at = vec![Vec2::splat(-1.0); w];
             let mut fallback = vec![settings.environment; w];
             let mut fill = vec![Vec3::ZERO; if with_fill { w } else { 0 }];
             for i in 0..w {
@@ -180,7 +184,7 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
                 });
                 // The fallback is read only where the hit is missing or faded, the fill
                 // everywhere: march the probe only then.
-                let faded = hit.is_none_or(|(_, _, fade)| fade < 1.0);
+                let faded = hit.as_ref().is_none_or(|h| h.fade < 1.0);
                 let probe_hit = probe.filter(|_| faded || with_fill).map(|pl| (pl, pl.march_from(p, n, r)));
                 if let Some((pl, ph)) = &probe_hit {
                     if let Some(pyr) = &pl.pyramid {
@@ -201,18 +205,20 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
                 rad[i] = miss;
                 dist[i] = miss_distance;
                 fallback[i] = miss;
-                if let Some((hit_idx, t, fade)) = hit {
+                if let Some(ScreenHit { pixel, distance, fade, at }) = hit {
+                    let met = hit_radiance(scene, &geometry, radiance, pixel, at, &settings.ssrt);
                     let hit_radiance = match reshade {
-                        Some(pl) => radiance[hit_idx] + reshade_hit(scene, &geometry, pl, &lut, hit_idx, r),
-                        None => radiance[hit_idx],
+                        Some(pl) => met + reshade_hit(scene, &geometry, pl, &lut, pixel, r),
+                        None => met,
                     };
                     rad[i] = hit_radiance * fade + miss * (1.0 - fade);
-                    dist[i] = t;
+                    dist[i] = distance;
                     conf[i] = fade;
-                    hits[i] = hit_idx as u32;
+                    hits[i] = pixel as u32;
+                    hit_at[i] = at;
                 }
             }
-            (rad, dist, conf, hits, fallback, fill)
+            (rad, dist, conf, hits, hit_at, fallback, fill)
         })
         .collect();
     let mut out = Traced {
@@ -220,14 +226,16 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
         distance: Vec::with_capacity(w * h),
         confidence: Vec::with_capacity(w * h),
         hit: Vec::with_capacity(w * h),
+        hit_position: Vec::with_capacity(w * h),
         fallback: Vec::with_capacity(w * h),
         probe_fill: with_fill.then(|| Vec::with_capacity(w * h)),
     };
-    for (rad, dist, conf, hits, fallback, fill) in rows {
+    for (rad, dist, conf, hits, hit_at, fallback, fill) in rows {
         out.radiance.extend(rad);
         out.distance.extend(dist);
         out.confidence.extend(conf);
         out.hit.extend(hits);
+        out.hit_position.extend(hit_at);
         out.fallback.extend(fallback);
         if let Some(f) = out.probe_fill.as_mut() {
             f.extend(fill);
@@ -325,20 +333,59 @@ pub struct HiZ {
 }
 
 /// The `gather_bounce` pass: the next bounce's mirror radiance from the previous
-/// bounce's full composite `radiance`, at the hit pixels the trace found:
-/// conf·radiance(hit) + (1 − conf)·fallback (the fallback does not change between
-/// bounces).
-pub fn gather_bounce(traced: &Traced, radiance: &[Vec3]) -> Vec<Vec3> {
+/// bounce's full composite `radiance`, at the hits the trace found (read as
+/// [`SsrtSettings::hit_filter`] says): conf·radiance(hit) + (1 − conf)·fallback (the
+/// fallback does not change between bounces).
+pub fn gather_bounce(scene: &Scene, traced: &Traced, radiance: &[Vec3], settings: &Settings) -> Vec<Vec3> {
+    let geometry = Geometry::of(scene);
     (0..traced.hit.len())
         .into_par_iter()
         .map(|idx| match traced.hit[idx] {
             NO_HIT => traced.radiance[idx],
             hit => {
                 let conf = traced.confidence[idx];
-                radiance[hit as usize] * conf + traced.fallback[idx] * (1.0 - conf)
+                let at = traced.hit_position[idx];
+                let met = hit_radiance(scene, &geometry, radiance, hit as usize, at, &settings.ssrt);
+                met * conf + traced.fallback[idx] * (1.0 - conf)
             }
         })
         .collect()
+}
+
+/// The radiance an SSRT hit on pixel `pixel` reads where the ray met it (`at`, continuous
+/// pixel coordinates): [`HitFilter::Bilinear`] over the 2×2 pixels around `at` that lie on
+/// the hit's tangent plane within [`SsrtSettings::thickness`] of its depth, renormalized;
+/// else the pixel's own. Mirrors `hit_radiance` in ssrt.wgsl.
+pub fn hit_radiance(scene: &Scene, g: &Geometry, radiance: &[Vec3], pixel: usize, at: Vec2, s: &SsrtSettings) -> Vec3 {
+    if s.hit_filter != HitFilter::Bilinear {
+        return radiance[pixel];
+    }
+    let (w, h) = (scene.channels.width as i64, scene.channels.height as i64);
+    let q = at - Vec2::splat(0.5);
+    let (x0, y0) = (q.x.floor(), q.y.floor());
+    let (fx, fy) = (q.x - x0, q.y - y0);
+    let (p, n) = (g.position[pixel], g.normal[pixel]);
+    let tolerance = s.thickness * planar_depth(g, pixel);
+    let (mut sum, mut weight) = (Vec3::ZERO, 0.0f32);
+    for (dx, dy, wt) in
+        [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
+    {
+        let (x, y) = (x0 as i64 + dx, y0 as i64 + dy);
+        if x < 0 || y < 0 || x >= w || y >= h {
+            continue;
+        }
+        let k = (y * w + x) as usize;
+        if g.depth[k] <= 0.0 || n.dot(g.position[k] - p).abs() > tolerance {
+            continue;
+        }
+        sum += radiance[k] * wt;
+        weight += wt;
+    }
+    if weight > 0.0 {
+        sum / weight
+    } else {
+        radiance[pixel]
+    }
 }
 
 /// [`build_hiz`] from geometry already at hand.
@@ -373,6 +420,18 @@ fn build_hiz_from(scene: &Scene, g: &Geometry) -> HiZ {
         levels.push((nw, nh, next));
     }
     HiZ { levels }
+}
+
+/// Where a march met a surface.
+struct ScreenHit {
+    /// The pixel it hit.
+    pixel: usize,
+    /// Travel distance from the ray's origin to the pixel's surface point.
+    distance: f32,
+    /// Confidence: 1, fading to 0 at the screen border.
+    fade: f32,
+    /// Where it crossed the surface, in continuous pixel coordinates.
+    at: Vec2,
 }
 
 /// A mirror ray projected to the screen.
@@ -451,7 +510,7 @@ impl ScreenRay {
         (mut front, mut behind): (f32, f32),
         idx: usize,
         s: &SsrtSettings,
-    ) -> Option<(usize, f32, f32)> {
+    ) -> Option<ScreenHit> {
         for _ in 0..s.refine_steps {
             let mid = 0.5 * (front + behind);
             let Some(mi) = self.pixel(mid, w, h) else { break };
@@ -461,7 +520,10 @@ impl ScreenRay {
                 front = mid;
             }
         }
-        let hit = self.pixel(behind, w, h).unwrap_or(idx);
+        let (hit, at) = match self.pixel(behind, w, h) {
+            Some(p) => (p, self.at(behind)),
+            None => (idx, Vec2::new((idx % w) as f32 + 0.5, (idx / w) as f32 + 0.5)),
+        };
         if g.depth[hit] <= 0.0 {
             return None;
         }
@@ -471,7 +533,7 @@ impl ScreenRay {
         let (wf, hf) = (w as f32, h as f32);
         let border = hx.min(wf - 1.0 - hx).min(hy).min(hf - 1.0 - hy);
         let fade = (border / (0.05 * wf.min(hf)).max(1.0)).clamp(0.0, 1.0);
-        Some((hit, dist, fade))
+        Some(ScreenHit { pixel: hit, distance: dist, fade, at })
     }
 }
 
@@ -491,7 +553,7 @@ fn same_surface(camera: &Camera, g: &Geometry, a: usize, b: usize, q: Vec2, s: &
     (surface_depth(camera, g, a, q, &planes) - zb).abs() <= s.thickness * zb
 }
 
-/// March one ray linearly; returns (hit pixel, distance, confidence).
+/// March one ray linearly.
 ///
 /// A step behind a surface by less than the thickness is a hit, and so is a step deeper
 /// than that over the surface the previous step was in front of (the ray went into it
@@ -499,7 +561,7 @@ fn same_surface(camera: &Camera, g: &Geometry, a: usize, b: usize, q: Vec2, s: &
 /// ray that comes out in front of a surface it was deep behind at the step before (the
 /// same surface: it went through it from behind, so it met the object's back): the hit is
 /// where it crossed.
-fn march(scene: &Scene, g: &Geometry, ray: &ScreenRay, s: &SsrtSettings) -> Option<(usize, f32, f32)> {
+fn march(scene: &Scene, g: &Geometry, ray: &ScreenRay, s: &SsrtSettings) -> Option<ScreenHit> {
     let (w, h) = (scene.channels.width, scene.channels.height);
     let cam = &scene.camera;
     let steps_needed = (ray.screen_len / s.stride_px).ceil().max(1.0);
@@ -563,7 +625,7 @@ fn cell_exit(ray: &ScreenRay, cell: (usize, usize), size: f32) -> f32 {
 /// ray's whole segment through it is skipped and the walk climbs a level; otherwise it
 /// descends, and at level 0 tests the pixel as the linear march does. `max_steps`
 /// bounds the iterations (each climb, descent or pixel test is one).
-fn march_hiz(scene: &Scene, g: &Geometry, hiz: &HiZ, ray: &ScreenRay, s: &SsrtSettings) -> Option<(usize, f32, f32)> {
+fn march_hiz(scene: &Scene, g: &Geometry, hiz: &HiZ, ray: &ScreenRay, s: &SsrtSettings) -> Option<ScreenHit> {
     let (w, h) = (scene.channels.width, scene.channels.height);
     let nudge = 1e-3 / ray.screen_len;
     let top = hiz.levels.len() - 1;

@@ -176,6 +176,8 @@ pub(crate) fn record_gather_bounce(
     let (radiance_prev, mirror_next) = (view(&bounce.radiance), view(&bounce.mirror));
     let (hit, fallback) = (view(&aux.hit), view(&aux.fallback));
     let r = [
+        ("depth_tex", fp.inputs.depth),
+        ("normal_tex", fp.inputs.normal),
         ("radiance_tex", &radiance_prev),
         ("traced_out", &mirror_next),
         ("traced_in", &fp.fv.traced),
