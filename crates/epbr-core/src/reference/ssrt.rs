@@ -140,8 +140,12 @@ pub fn ray_origin(p: Vec3, n: Vec3) -> Vec3 {
 ///
 /// Linear march in screen space with perspective-correct depth (McGuire & Mara 2014),
 /// `stride_px` pixels a step, at most `max_steps`; a step whose ray depth passes behind
-/// the depth buffer by less than `thickness·depth` is a hit, refined by `refine_steps`
-/// bisections. Hits near the screen border fade (confidence) towards the fallback:
+/// the depth buffer by less than `thickness·depth` is a hit (so is a deeper one over the
+/// surface the previous step was in front of, and, with [`BackFaceHit::MirroredNormal`], a
+/// ray leaving a surface from behind: see `march`), refined by `refine_steps` bisections;
+/// with [`SsrtSettings::tangent_planes`] each pixel is compared as its tangent plane. A hit
+/// reads the radiance as [`SsrtSettings::hit_filter`] says ([`hit_radiance`]). Hits near
+/// the screen border fade (confidence) towards the fallback:
 /// 1. with a probe, the probe along the ray, parallax-corrected by its distance map
 ///    ([`probe::probe_march`]), else along r at infinity;
 /// 2. else the constant environment ([`MissFallback::Environment`]);
