@@ -451,6 +451,9 @@ fn variants(quick: bool) -> Vec<Variant> {
     let mut settings = base;
     settings.ssrt.back_faces = epbr_core::settings::BackFaceHit::MarchOn;
     out.push(traced("ssrt back faces marched on", "ssrt", settings, ProbeUse::Keep));
+    let mut settings = base;
+    settings.ssrt.hit_filter = epbr_core::settings::HitFilter::Nearest;
+    out.push(traced("ssrt nearest hit pixel", "ssrt", settings, ProbeUse::Keep));
     for b in [1u32, 3] {
         let mut settings = base;
         settings.ssrt.bounces = b;
