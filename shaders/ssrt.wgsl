@@ -363,6 +363,9 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
     var hit_px = vec2<i32>(-1, -1);
     var hit_q = vec2<i32>(-1, -1);
     var hit_at = vec2<f32>(0.0);
+    // The parameters in front of and behind the surface a hit lies between.
+    var hit_front = 0.0;
+    var hit_behind = 0.0;
     // An invalid ray marches no step (steps = 0).
     let steps_needed = max(ceil(ray.screen_len / params.ssrt_stride), 1.0);
     let steps = select(0u, u32(min(steps_needed, f32(params.ssrt_max_steps))), ray.valid);
@@ -398,10 +401,9 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let went_in = !within && was_front.x >= 0 && same_surface(was_front, q, qf);
                 if (within || went_in) {
                     if (may_hit(q, ray.dir)) {
-                        let behind = refine(ray, t_prev, t);
                         found = true;
-                        hit_px = pixel_at(ray.h0, ray.delta, behind);
-                        hit_at = ray.h0 + ray.delta * behind;
+                        hit_front = t_prev;
+                        hit_behind = t;
                         hit_q = q;
                         break;
                     }
@@ -411,10 +413,9 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
             } else {
                 if (exits && was_deep.x >= 0 && same_surface(was_deep, q, qf)) {
                     // Out in front of the surface it was deep behind: it went through it.
-                    let behind = refine(ray, t, t_prev);
                     found = true;
-                    hit_px = pixel_at(ray.h0, ray.delta, behind);
-                    hit_at = ray.h0 + ray.delta * behind;
+                    hit_front = t;
+                    hit_behind = t_prev;
                     hit_q = was_deep;
                     break;
                 }
@@ -422,6 +423,12 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         t_prev = t;
+    }
+    // Refined once, after the loop: one inlined copy of the bisection.
+    if (found) {
+        let behind = refine(ray, hit_front, hit_behind);
+        hit_px = pixel_at(ray.h0, ray.delta, behind);
+        hit_at = ray.h0 + ray.delta * behind;
     }
     resolve(c, ray, found, hit_px, hit_q, hit_at);
 }
