@@ -45,9 +45,13 @@ override PROBE_FILL: bool = false;   // the prefiltered fill is written (FLAG_PR
 @group(0) @binding(21) var lut_tex: texture_2d<f32>;
 @group(0) @binding(22) var burley_tex: texture_2d<f32>;
 
+// Camera-space position of pixel p's surface (the origin where nothing was hit).
+fn position_at(p: vec2<i32>) -> vec3<f32> {
+    return ray_dir(f32(p.x), f32(p.y)) * textureLoad(depth_tex, p, 0).r;
+}
+
 fn planar_depth(p: vec2<i32>) -> f32 {
-    let d = textureLoad(depth_tex, p, 0).r;
-    return -(ray_dir(f32(p.x), f32(p.y)) * d).z;
+    return -position_at(p).z;
 }
 
 fn pixel_at(h0: vec2<f32>, delta: vec2<f32>, t: f32) -> vec2<i32> {
@@ -62,25 +66,26 @@ fn surface(p: vec2<i32>) -> bool {
     return textureLoad(depth_tex, p, 0).r > 0.0;
 }
 
-// Planar depth of pixel p's surface at the continuous pixel position q (inside p): with
-// FLAG_SSRT_TANGENT_PLANES its tangent plane's depth there, where the camera ray through q
-// meets it within a factor 2 of the pixel's depth, else the pixel's one depth
+// Planar depth of pixel p's surface at the continuous pixel position q (inside p): its
+// tangent plane's (plane_depth) with FLAG_SSRT_TANGENT_PLANES, else the pixel's one depth
 // (epbr_core::reference::ssrt::surface_depth).
 fn surface_depth(p: vec2<i32>, q: vec2<f32>) -> f32 {
-    return surface_depth_as(p, q, has_flag(FLAG_SSRT_TANGENT_PLANES));
+    if (has_flag(FLAG_SSRT_TANGENT_PLANES)) {
+        return plane_depth(p, q);
+    }
+    return planar_depth(p);
 }
 
-fn surface_depth_as(p: vec2<i32>, q: vec2<f32>, planes: bool) -> f32 {
+// Planar depth at the continuous pixel position q of pixel p's tangent plane: where the
+// camera ray through q meets it, if within a factor 2 of the pixel's depth, else the
+// pixel's depth (epbr_core::reference::ssrt::plane_depth).
+fn plane_depth(p: vec2<i32>, q: vec2<f32>) -> f32 {
     let z = planar_depth(p);
-    if (!planes) {
-        return z;
-    }
     let n = textureLoad(normal_tex, p, 0).xyz;
-    let position = ray_dir(f32(p.x), f32(p.y)) * textureLoad(depth_tex, p, 0).r;
-    let f = params.focal_px;
-    let d = vec3<f32>((q.x - f32(params.size.x) * 0.5) / f, (f32(params.size.y) * 0.5 - q.y) / f, -1.0);
-    let along = dot(n, d);
-    let on_plane = dot(n, position) / along;
+    // The camera ray through q, scaled to planar depth 1.
+    let ray = ray_dir(q.x - 0.5, q.y - 0.5);
+    let along = dot(n, ray / -ray.z);
+    let on_plane = dot(n, position_at(p)) / along;
     if (abs(along) > 1e-6 && on_plane > 0.5 * z && on_plane < 2.0 * z) {
         return on_plane;
     }
@@ -98,7 +103,7 @@ fn may_hit(p: vec2<i32>, r: vec3<f32>) -> bool {
 // (epbr_core::reference::ssrt::same_surface).
 fn same_surface(a: vec2<i32>, b: vec2<i32>, q: vec2<f32>) -> bool {
     let zb = surface_depth(b, q);
-    return abs(surface_depth_as(a, q, true) - zb) <= params.ssrt_thickness * zb;
+    return abs(plane_depth(a, q) - zb) <= params.ssrt_thickness * zb;
 }
 
 // The mirror ray of pixel c projected to the screen, clipped to a near plane; `valid`
@@ -250,7 +255,7 @@ fn back_normal(n: vec3<f32>, p: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
 // probe (epbr_core::reference::reshade_hit).
 fn reshade_hit(q: vec2<i32>, r: vec3<f32>) -> vec3<f32> {
     let v = -r;
-    let p = ray_dir(f32(q.x), f32(q.y)) * textureLoad(depth_tex, q, 0).r;
+    let p = position_at(q);
     let n = back_normal(textureLoad(normal_tex, q, 0).xyz, p, v);
     let n_dot_v = dot(n, v);
     let material = unpack_material(textureLoad(material_tex, q, 0));
@@ -281,8 +286,8 @@ fn hit_radiance(p: vec2<i32>, at: vec2<f32>) -> vec3<f32> {
     let base = floor(q);
     let f = q - base;
     let n = textureLoad(normal_tex, p, 0).xyz;
-    let position = ray_dir(f32(p.x), f32(p.y)) * textureLoad(depth_tex, p, 0).r;
-    let tolerance = params.ssrt_thickness * planar_depth(p);
+    let position = position_at(p);
+    let tolerance = -params.ssrt_thickness * position.z;
     var sum = vec3<f32>(0.0);
     var weight = 0.0;
     for (var k = 0; k < 4; k = k + 1) {
@@ -331,7 +336,7 @@ fn resolve(c: vec2<i32>, ray_in: ScreenRay, found: bool, hit_px: vec2<i32>, q: v
     var fade = 0.0;
     var dist = FAR;
     if (have) {
-        let hp = ray_dir(f32(hit.x), f32(hit.y)) * textureLoad(depth_tex, hit, 0).r;
+        let hp = position_at(hit);
         dist = length(hp - ray_in.origin);
         // Fade hits near the screen border, where the traced data ends.
         let w = f32(params.size.x);

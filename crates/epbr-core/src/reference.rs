@@ -194,7 +194,7 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     let mut layers = composite(scene, &lut, settings, &blur_mirror(&mirror), &blurred_background);
     if let Some(t) = traced.as_ref().filter(|_| plan.trace_radiance) {
         for _ in 1..plan.bounces {
-            mirror = gather_bounce(scene, t, &layers.image, settings);
+            mirror = gather_bounce(scene, &geometry, t, &layers.image, settings);
             layers = composite(scene, &lut, settings, &blur_mirror(&mirror), &blurred_background);
         }
     }

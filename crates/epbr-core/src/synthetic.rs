@@ -53,13 +53,8 @@ pub fn scene(width: usize, height: usize) -> Scene {
             if d.y < 0.0 {
                 best = ((-1.0) / d.y, Vec3::Y, 1);
             }
-            let b = d.dot(sphere_c);
-            let disc = b * b - (sphere_c.length_squared() - sphere_r * sphere_r);
-            if disc > 0.0 {
-                let t = b - disc.sqrt();
-                if t > 0.0 && t < best.0 {
-                    best = (t, (d * t - sphere_c) / sphere_r, 2);
-                }
+            if let Some(t) = ray_sphere(Vec3::ZERO, d, sphere_c, sphere_r).filter(|&t| t > 0.0 && t < best.0) {
+                best = (t, (d * t - sphere_c) / sphere_r, 2);
             }
             if d.z < 0.0 {
                 let t = -9.0 / d.z;
@@ -124,12 +119,9 @@ pub fn scene(width: usize, height: usize) -> Scene {
             }
             let r = crate::bsdf::mirror_direction(normal, -d);
             // Mirror: the sphere seen from the floor, else the environment.
-            let b = r.dot(sphere_c - p);
-            let disc = b * b - ((sphere_c - p).length_squared() - sphere_r * sphere_r);
-            let (mr, md) = if id != 2 && disc > 0.0 && b - disc.sqrt() > 0.0 {
-                (Vec3::new(0.9, 0.6, 0.3) * 0.8, b - disc.sqrt())
-            } else {
-                (environment(p, r), f32::INFINITY)
+            let (mr, md) = match ray_sphere(p, r, sphere_c, sphere_r).filter(|&t| id != 2 && t > 0.0) {
+                Some(t) => (Vec3::new(0.9, 0.6, 0.3) * 0.8, t),
+                None => (environment(p, r), f32::INFINITY),
             };
             if let Some(m) = c.mirror.as_mut() {
                 m[idx] = mr;
@@ -187,18 +179,21 @@ fn mirror_sky(d: Vec3) -> Vec3 {
     Vec3::new(0.25 + 0.75 * d.y.max(0.0), 0.35 + 0.3 * (0.5 + 0.5 * d.x), 0.5 + 0.4 * d.z * d.z)
 }
 
+/// Where the ray o + t·d (d a unit vector) enters the sphere: the nearer root t of
+/// |o + t·d − centre| = radius (negative when the sphere lies behind o); `None` if the
+/// line misses it.
+fn ray_sphere(o: Vec3, d: Vec3, centre: Vec3, radius: f32) -> Option<f32> {
+    let oc = o - centre;
+    let b = oc.dot(d);
+    let disc = b * b - (oc.length_squared() - radius * radius);
+    (disc > 0.0).then(|| -b - disc.sqrt())
+}
+
 /// The first surface along o + t·d: (t, normal).
 fn mirror_hit(o: Vec3, d: Vec3) -> Option<(f32, Vec3)> {
-    let mut best: Option<(f32, Vec3)> = None;
-    let oc = o - MIRROR_SPHERE_CENTRE;
-    let b = oc.dot(d);
-    let disc = b * b - (oc.length_squared() - MIRROR_SPHERE_RADIUS * MIRROR_SPHERE_RADIUS);
-    if disc > 0.0 {
-        let t = -b - disc.sqrt();
-        if t > 1e-4 {
-            best = Some((t, (o + d * t - MIRROR_SPHERE_CENTRE) / MIRROR_SPHERE_RADIUS));
-        }
-    }
+    let mut best: Option<(f32, Vec3)> = ray_sphere(o, d, MIRROR_SPHERE_CENTRE, MIRROR_SPHERE_RADIUS)
+        .filter(|&t| t > 1e-4)
+        .map(|t| (t, (o + d * t - MIRROR_SPHERE_CENTRE) / MIRROR_SPHERE_RADIUS));
     let n = mirror_wall_normal();
     let (along, gap) = (n.dot(d), n.dot(Vec3::new(0.0, 0.0, MIRROR_WALL) - o));
     if along < 0.0 && gap < 0.0 {
@@ -215,7 +210,7 @@ fn mirror_trace(o: Vec3, d: Vec3, depth: u32) -> Vec3 {
     match mirror_hit(o, d) {
         Some((t, n)) if depth > 0 => {
             let p = o + d * t;
-            mirror_trace(p + n * 1e-4, d - 2.0 * d.dot(n) * n, depth - 1)
+            mirror_trace(p + n * 1e-4, crate::bsdf::mirror_direction(n, -d), depth - 1)
         }
         Some(_) => Vec3::ZERO,
         None => mirror_sky(d),
@@ -239,7 +234,7 @@ pub fn facing_mirror(width: usize, height: usize) -> (Scene, Vec<Vec3>) {
             c.normal[idx] = n;
             c.metallic[idx] = 1.0;
             c.irradiance[idx] = Vec3::ZERO;
-            exact[idx] = mirror_trace(d * t + n * 1e-4, d - 2.0 * d.dot(n) * n, 8);
+            exact[idx] = mirror_trace(d * t + n * 1e-4, crate::bsdf::mirror_direction(n, -d), 8);
         }
     }
     c.mirror = Some(exact.clone());
@@ -273,7 +268,8 @@ pub fn facing_mirror_sees_the_sphere(scene: &Scene) -> Vec<usize> {
                 return false;
             }
             let p = d * c.depth[idx];
-            mirror_hit(p + n * 1e-4, d - 2.0 * d.dot(n) * n).is_some_and(|(_, m)| m.dot(mirror_wall_normal()) < 0.999)
+            mirror_hit(p + n * 1e-4, crate::bsdf::mirror_direction(n, -d))
+                .is_some_and(|(_, m)| m.dot(mirror_wall_normal()) < 0.999)
         })
         .collect()
 }

@@ -118,8 +118,7 @@ fn traced_hits_agree_with_the_path_tracer() {
 fn a_mirror_facing_the_camera_shows_the_backs_of_what_stands_before_it() {
     use epbr_core::settings::BackFaceHit;
     use epbr_core::{ChannelSource, LoadOptions};
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../tests/fixtures/blender_facing_mirror/channels.exr");
+    let path = common::repo("tests/fixtures/blender_facing_mirror/channels.exr");
     let loaded = epbr_core::io::FolderSource::new(&path).load(&LoadOptions::default()).expect("loads");
     let (_, _, combined) = epbr_core::io::read_layer_rgb(&path, "ViewLayer.Combined", 1 << 28).expect("Combined");
     let given = loaded.scene.channels.mirror.clone().expect("the fixture's mirror layer");

@@ -152,9 +152,12 @@ pub(crate) fn map_blender(
     };
     push("depth", what, Data::Scalar(depth))?;
     push("roughness", "roughness AOV".into(), Data::Scalar(scalar("roughness", &mut note)?))?;
-    let direct = pick_rgb(path, &pass(view_layer, "DiffDir"), &mut note)?;
-    let indirect = pick_rgb(path, &pass(view_layer, "DiffInd"), &mut note)?;
-    let irradiance = direct.iter().zip(&indirect).map(|(d, i)| *d + *i).collect();
+    // Direct + indirect light of one BSDF component (ratios to its colour pass).
+    let light = |direct: &[&RawChannel], indirect: &[&RawChannel], note: &mut Option<String>| -> Result<Vec<Vec3>> {
+        let (d, i) = (pick_rgb(path, direct, note)?, pick_rgb(path, indirect, note)?);
+        Ok(d.iter().zip(&i).map(|(d, i)| *d + *i).collect())
+    };
+    let irradiance = light(&pass(view_layer, "DiffDir"), &pass(view_layer, "DiffInd"), &mut note)?;
     push("irradiance", "DiffDir + DiffInd".into(), Data::Rgb(irradiance))?;
     let mut transparent = false;
     for (canon, aov) in [("metallic", "metallic"), ("transparency", "transmission")] {
@@ -178,9 +181,7 @@ pub(crate) fn map_blender(
         (true, true) => {}
         (false, false) => {
             // Ratios to GlossCol, like DiffDir and DiffInd: the coverage cancels in them.
-            let direct = pick_rgb(path, &gloss_direct, &mut note)?;
-            let indirect = pick_rgb(path, &gloss_indirect, &mut note)?;
-            let mirror = direct.iter().zip(&indirect).map(|(d, i)| *d + *i).collect();
+            let mirror = light(&gloss_direct, &gloss_indirect, &mut note)?;
             let what = format!(
                 "view layer '{BLENDER_MIRROR_LAYER}', GlossDir + GlossInd: camera-ray hits made perfect mirrors"
             );

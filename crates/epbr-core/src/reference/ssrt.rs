@@ -303,20 +303,27 @@ fn planar_depth(geometry: &Geometry, idx: usize) -> f32 {
 }
 
 /// Planar depth of pixel `idx`'s surface at the continuous pixel position `q` (inside the
-/// pixel): with [`SsrtSettings::tangent_planes`] its tangent plane's depth there (where the
-/// camera ray through `q` meets the plane within a factor 2 of the pixel's depth), else the
-/// pixel's one depth. Mirrors `surface_depth` in ssrt.wgsl.
+/// pixel): its tangent plane's ([`plane_depth`]) with [`SsrtSettings::tangent_planes`],
+/// else the pixel's one depth. Mirrors `surface_depth` in ssrt.wgsl.
 #[inline]
 fn surface_depth(camera: &Camera, g: &Geometry, idx: usize, q: Vec2, s: &SsrtSettings) -> f32 {
-    let z = planar_depth(g, idx);
-    if !s.tangent_planes {
-        return z;
+    if s.tangent_planes {
+        plane_depth(camera, g, idx, q)
+    } else {
+        planar_depth(g, idx)
     }
+}
+
+/// Planar depth at the continuous pixel position `q` of pixel `idx`'s tangent plane: where
+/// the camera ray through `q` meets it, if within a factor 2 of the pixel's depth, else the
+/// pixel's depth. Mirrors `plane_depth` in ssrt.wgsl.
+#[inline]
+fn plane_depth(camera: &Camera, g: &Geometry, idx: usize, q: Vec2) -> f32 {
+    let z = planar_depth(g, idx);
     let (p, n) = (g.position[idx], g.normal[idx]);
-    let f = camera.focal_px();
     // The camera ray through q, scaled to planar depth 1.
-    let d = Vec3::new((q.x - camera.width as f32 * 0.5) / f, (camera.height as f32 * 0.5 - q.y) / f, -1.0);
-    let along = n.dot(d);
+    let ray = camera.ray_dir(q.x - 0.5, q.y - 0.5);
+    let along = n.dot(ray / -ray.z);
     let on_plane = n.dot(p) / along;
     if along.abs() > 1e-6 && on_plane > 0.5 * z && on_plane < 2.0 * z {
         on_plane
@@ -340,8 +347,13 @@ pub struct HiZ {
 /// bounce's full composite `radiance`, at the hits the trace found (read as
 /// [`SsrtSettings::hit_filter`] says): conf·radiance(hit) + (1 − conf)·fallback (the
 /// fallback does not change between bounces).
-pub fn gather_bounce(scene: &Scene, traced: &Traced, radiance: &[Vec3], settings: &Settings) -> Vec<Vec3> {
-    let geometry = Geometry::of(scene);
+pub fn gather_bounce(
+    scene: &Scene,
+    geometry: &Geometry,
+    traced: &Traced,
+    radiance: &[Vec3],
+    settings: &Settings,
+) -> Vec<Vec3> {
     (0..traced.hit.len())
         .into_par_iter()
         .map(|idx| match traced.hit[idx] {
@@ -349,7 +361,7 @@ pub fn gather_bounce(scene: &Scene, traced: &Traced, radiance: &[Vec3], settings
             hit => {
                 let conf = traced.confidence[idx];
                 let at = traced.hit_position[idx];
-                let met = hit_radiance(scene, &geometry, radiance, hit as usize, at, &settings.ssrt);
+                let met = hit_radiance(scene, geometry, radiance, hit as usize, at, &settings.ssrt);
                 met * conf + traced.fallback[idx] * (1.0 - conf)
             }
         })
@@ -552,19 +564,18 @@ fn may_hit(g: &Geometry, idx: usize, r: Vec3, s: &SsrtSettings) -> bool {
 /// ray through `q` (inside `b`) within the thickness of `b`'s depth there.
 #[inline]
 fn same_surface(camera: &Camera, g: &Geometry, a: usize, b: usize, q: Vec2, s: &SsrtSettings) -> bool {
-    let planes = SsrtSettings { tangent_planes: true, ..*s };
     let zb = surface_depth(camera, g, b, q, s);
-    (surface_depth(camera, g, a, q, &planes) - zb).abs() <= s.thickness * zb
+    (plane_depth(camera, g, a, q) - zb).abs() <= s.thickness * zb
 }
 
 /// March one ray linearly.
 ///
 /// A step behind a surface by less than the thickness is a hit, and so is a step deeper
 /// than that over the surface the previous step was in front of (the ray went into it
-/// between the two: a steep ray crosses more than the thickness in one stride). With [`BackFaceHit::MirroredNormal`], so is a
-/// ray that comes out in front of a surface it was deep behind at the step before (the
-/// same surface: it went through it from behind, so it met the object's back): the hit is
-/// where it crossed.
+/// between the two: a steep ray crosses more than the thickness in one stride). With
+/// [`BackFaceHit::MirroredNormal`], so is a ray that comes out in front of a surface it
+/// was deep behind at the step before (the same surface: it went through it from behind,
+/// so it met the object's back): the hit is where it crossed.
 fn march(scene: &Scene, g: &Geometry, ray: &ScreenRay, s: &SsrtSettings) -> Option<ScreenHit> {
     let (w, h) = (scene.channels.width, scene.channels.height);
     let cam = &scene.camera;
@@ -574,8 +585,8 @@ fn march(scene: &Scene, g: &Geometry, ray: &ScreenRay, s: &SsrtSettings) -> Opti
     let start_idx = ray.pixel(0.0, w, h);
     let exits = s.back_faces == BackFaceHit::MirroredNormal;
     let mut t_prev = 0.0f32;
-    // The pixel the previous step was deep behind (further than its extent), and the one
-    // it was in front of.
+    // The pixel the previous step was deep behind (by more than the thickness), and the
+    // one it was in front of.
     let (mut deep, mut front): (Option<usize>, Option<usize>) = (None, None);
     for step in 1..=steps {
         let t = (step as f32 * dt).min(1.0);
