@@ -8,7 +8,7 @@ use crate::params::{self, GpuParams};
 use crate::passes::ggx_blur::Direction;
 use crate::passes::{self, BackgroundAt, FramePass, MirrorAt, Recorder, Size, MAX_PASSES};
 use crate::probe::ProbeTextures;
-use crate::resources::{float_texture, view, FrameTextures, Needs};
+use crate::resources::{float_texture, texture_bytes, view, FrameTextures, LayerSchedule, Needs};
 use epbr_core::lut::SplitSumLut;
 use epbr_core::plan::{MeasuredFeatures, Pass, Plan};
 use epbr_core::Settings;
@@ -244,12 +244,7 @@ impl Compositor {
             total += MAX_PASSES as u64 * 2 * 8 * 2;
         }
         if let Some(p) = &self.probe {
-            let texels = |t: &wgpu::Texture| {
-                (0..t.mip_level_count())
-                    .map(|l| ((t.width() >> l).max(1) * (t.height() >> l).max(1)) as u64)
-                    .sum::<u64>()
-            };
-            total += texels(&p.mips) * 16 + texels(&p.prefiltered) * 16 + texels(&p.distance) * 4;
+            total += [&p.mips, &p.prefiltered, &p.distance, &p.irradiance].into_iter().map(texture_bytes).sum::<u64>();
         }
         total
     }
@@ -620,13 +615,14 @@ impl Compositor {
         // The mirror layer the tail's pyramid was pulled from (the blur's source).
         let mut tail_source = mirror.clone();
         let mut background_tail_source = background;
-        // The first background buffer that is not `at` (the blur's source), nor `also`.
-        let free_slot = |at: BackgroundAt, also: Option<BackgroundAt>| {
-            (0..3).find(|&k| at != BackgroundAt::Blurred(k) && also != Some(BackgroundAt::Blurred(k))).unwrap_or(0)
-        };
+        // The slot of the separable blur's first direction, which its second reads.
+        let mut temp = 0;
+        // The pooled layer each step writes: as `prepare` allocated them.
+        let schedule = LayerSchedule::of(plan);
         let composites = plan.steps.iter().filter(|s| s.pass == Pass::Composite).count();
         let mut composited = 0;
-        for step in &plan.steps {
+        for (i, step) in plan.steps.iter().enumerate() {
+            let layer = || schedule.writes[i].expect("the schedule gives every step that writes a layer its slot");
             match step.pass {
                 // Recorded by `set_probe`, once per probe.
                 Pass::ProbeDownsample | Pass::PrefilterProbe => {}
@@ -662,11 +658,18 @@ impl Compositor {
                     passes::tail::record_tail_pull(rec, encoder, &fp, &textures.tail(), true, fp.mirror(&mirror))?;
                 }
                 Pass::BlurMirrorTail => {
-                    let tail = textures.tail();
-                    let out = view(&tail.output);
-                    let (src, core) = (fp.mirror(&tail_source), fp.mirror(&mirror));
-                    passes::tail::record_blur_tail(rec, encoder, &fp, &tail, true, src, core, &out)?;
-                    mirror = MirrorAt::Tail(out);
+                    let (src, core, k) = (fp.mirror(&tail_source), fp.mirror(&mirror), layer());
+                    passes::tail::record_blur_tail(
+                        rec,
+                        encoder,
+                        &fp,
+                        &textures.tail(),
+                        true,
+                        src,
+                        core,
+                        &fv.layers[k],
+                    )?;
+                    mirror = MirrorAt::Layer(k);
                 }
                 Pass::TailPullBackground => {
                     background_tail_source = background;
@@ -674,36 +677,46 @@ impl Compositor {
                     passes::tail::record_tail_pull(rec, encoder, &fp, &textures.tail(), false, layer)?;
                 }
                 Pass::BlurBackgroundTail => {
-                    let k = free_slot(background_tail_source, Some(background));
-                    let (src, core) = (fp.background(background_tail_source), fp.background(background));
-                    let dst = &fv.background[k];
-                    passes::tail::record_blur_tail(rec, encoder, &fp, &textures.tail(), false, src, core, dst)?;
-                    background = BackgroundAt::Blurred(k);
+                    let (src, core, k) = (fp.background(background_tail_source), fp.background(background), layer());
+                    passes::tail::record_blur_tail(
+                        rec,
+                        encoder,
+                        &fp,
+                        &textures.tail(),
+                        false,
+                        src,
+                        core,
+                        &fv.layers[k],
+                    )?;
+                    background = BackgroundAt::Layer(k);
                 }
                 Pass::BlurMirrorVertical | Pass::BlurMirrorHorizontal | Pass::BlurMirrorExact2d => {
                     let fill = hole_fill.then(|| textures.hole_fill());
-                    let (direction, src, dst) = match step.pass {
-                        Pass::BlurMirrorVertical => (Direction::Vertical, fp.mirror(&mirror), &fv.temp),
-                        Pass::BlurMirrorHorizontal => (Direction::Horizontal, &fv.temp, &fv.mirror_blurred),
-                        _ => (Direction::Exact2d, fp.mirror(&mirror), &fv.mirror_blurred),
+                    let k = layer();
+                    let (direction, src) = match step.pass {
+                        Pass::BlurMirrorVertical => (Direction::Vertical, fp.mirror(&mirror)),
+                        Pass::BlurMirrorHorizontal => (Direction::Horizontal, &fv.layers[temp]),
+                        _ => (Direction::Exact2d, fp.mirror(&mirror)),
                     };
-                    passes::ggx_blur::record(rec, encoder, &fp, direction, true, fill.as_ref(), src, dst)?;
-                    if step.pass != Pass::BlurMirrorVertical {
-                        mirror = MirrorAt::Blurred;
+                    passes::ggx_blur::record(rec, encoder, &fp, direction, true, fill.as_ref(), src, &fv.layers[k])?;
+                    match step.pass {
+                        Pass::BlurMirrorVertical => temp = k,
+                        _ => mirror = MirrorAt::Layer(k),
                     }
                 }
                 Pass::BlurBackgroundVertical => {
-                    let src = fp.background(background);
-                    passes::ggx_blur::record(rec, encoder, &fp, Direction::Vertical, false, None, src, &fv.temp)?;
+                    let (src, k) = (fp.background(background), layer());
+                    passes::ggx_blur::record(rec, encoder, &fp, Direction::Vertical, false, None, src, &fv.layers[k])?;
+                    temp = k;
                 }
                 Pass::BlurBackgroundHorizontal | Pass::BlurBackgroundExact2d => {
                     let (direction, src) = match step.pass {
-                        Pass::BlurBackgroundHorizontal => (Direction::Horizontal, &fv.temp),
+                        Pass::BlurBackgroundHorizontal => (Direction::Horizontal, &fv.layers[temp]),
                         _ => (Direction::Exact2d, fp.background(background)),
                     };
-                    let k = free_slot(background, None);
-                    passes::ggx_blur::record(rec, encoder, &fp, direction, false, None, src, &fv.background[k])?;
-                    background = BackgroundAt::Blurred(k);
+                    let k = layer();
+                    passes::ggx_blur::record(rec, encoder, &fp, direction, false, None, src, &fv.layers[k])?;
+                    background = BackgroundAt::Layer(k);
                 }
                 Pass::GatherBounce => {
                     let (bounce, aux) = (textures.bounce(), textures.trace());

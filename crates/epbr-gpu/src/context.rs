@@ -198,15 +198,21 @@ struct UploadedProbe {
 
 static NEXT_PROBE_TAG: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
 
-/// A `w`×`h` `Rgba32Float` texture descriptor with `usage`.
-fn rgba32_desc(label: &str, w: u32, h: u32, usage: wgpu::TextureUsages) -> wgpu::TextureDescriptor<'_> {
+/// A `w`×`h` texture descriptor of `format` with `usage`.
+fn texture_desc(
+    label: &str,
+    w: u32,
+    h: u32,
+    format: wgpu::TextureFormat,
+    usage: wgpu::TextureUsages,
+) -> wgpu::TextureDescriptor<'_> {
     wgpu::TextureDescriptor {
         label: Some(label),
         size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
         mip_level_count: 1,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba32Float,
+        format,
         usage,
         view_formats: &[],
     }
@@ -214,12 +220,26 @@ fn rgba32_desc(label: &str, w: u32, h: u32, usage: wgpu::TextureUsages) -> wgpu:
 
 /// A `w`×`h` `Rgba32Float` texture holding `data` (row-major from the top row).
 pub fn upload(ctx: &Context, label: &'static str, w: u32, h: u32, data: &[[f32; 4]]) -> wgpu::Texture {
+    upload_as(ctx, label, w, h, wgpu::TextureFormat::Rgba32Float, bytemuck::cast_slice(data))
+}
+
+/// A `w`×`h` texture of `format` holding `bytes` (its texels, row-major from the top row):
+/// a channel of one or two numbers takes `R32Float` or `Rg32Float`, as exact as
+/// `Rgba32Float` at a quarter or half of its memory and traffic.
+pub fn upload_as(
+    ctx: &Context,
+    label: &'static str,
+    w: u32,
+    h: u32,
+    format: wgpu::TextureFormat,
+    bytes: &[u8],
+) -> wgpu::Texture {
     let usage = wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST;
     ctx.device.create_texture_with_data(
         &ctx.queue,
-        &rgba32_desc(label, w, h, usage),
+        &texture_desc(label, w, h, format, usage),
         wgpu::util::TextureDataOrder::LayerMajor,
-        bytemuck::cast_slice(data),
+        bytes,
     )
 }
 
@@ -257,8 +277,8 @@ impl GpuScene {
         if w > 0 && h > 0 {
             textures.push(("albedo", upload(ctx, "albedo", w, h, &rgb(&c.albedo))));
             textures.push(("normal", upload(ctx, "normal", w, h, &rgb(&c.normal))));
-            let depth: Vec<[f32; 4]> = c.depth.iter().map(|d| [*d, 0.0, 0.0, 0.0]).collect();
-            textures.push(("depth", upload(ctx, "depth", w, h, &depth)));
+            let depth = upload_as(ctx, "depth", w, h, wgpu::TextureFormat::R32Float, bytemuck::cast_slice(&c.depth));
+            textures.push(("depth", depth));
             let material: Vec<[f32; 4]> = (0..c.len())
                 .map(|i| {
                     let coverage = c.coverage.as_ref().map_or(1.0, |v| v[i]);
@@ -278,14 +298,15 @@ impl GpuScene {
                 }
             }
             if c.mirror_distance.is_some() || c.background_distance.is_some() {
-                let d: Vec<[f32; 4]> = (0..c.len())
+                let d: Vec<[f32; 2]> = (0..c.len())
                     .map(|i| {
                         let m = c.mirror_distance.as_ref().map_or(0.0, |d| finite_distance(d[i]));
                         let b = c.background_distance.as_ref().map_or(0.0, |d| finite_distance(d[i]));
-                        [m, b, 0.0, 0.0]
+                        [m, b]
                     })
                     .collect();
-                textures.push(("distances", upload(ctx, "distances", w, h, &d)));
+                let d = upload_as(ctx, "distances", w, h, wgpu::TextureFormat::Rg32Float, bytemuck::cast_slice(&d));
+                textures.push(("distances", d));
             }
         }
         let probe_limit = |p: &epbr_core::probe::Probe| {
@@ -304,8 +325,8 @@ impl GpuScene {
             let (pw, ph) = (p.radiance.width as u32, p.radiance.height as u32);
             let radiance = upload(ctx, "probe", pw, ph, &radiance(&p.radiance.texels));
             let distance = p.distance.as_ref().map(|d| {
-                let d: Vec<[f32; 4]> = d.iter().map(|x| [finite_distance(*x), 0.0, 0.0, 0.0]).collect();
-                upload(ctx, "probe distance", pw, ph, &d)
+                let d: Vec<f32> = d.iter().map(|x| finite_distance(*x)).collect();
+                upload_as(ctx, "probe distance", pw, ph, wgpu::TextureFormat::R32Float, bytemuck::cast_slice(&d))
             });
             UploadedProbe {
                 radiance,
@@ -390,7 +411,7 @@ pub struct GpuOutput {
 /// (`STORAGE_BINDING | COPY_SRC`).
 pub fn output_texture(ctx: &Context, label: &str, w: u32, h: u32) -> wgpu::Texture {
     let usage = wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC;
-    ctx.device.create_texture(&rgba32_desc(label, w, h, usage))
+    ctx.device.create_texture(&texture_desc(label, w, h, wgpu::TextureFormat::Rgba32Float, usage))
 }
 
 /// Read an `Rgba32Float` texture back to the CPU (rgb).

@@ -30,8 +30,8 @@ pub(crate) fn float_texture(
     })
 }
 
-/// The three RGBA32F mip chains (colour, position, normal) of a pyramid over the
-/// power-of-two padded frame: level 1 at mip 0, so mip m holds cells of 2^(m+1) pixels (as
+/// The three RGBA32F mip chains (colour, position, normal) of a `levels`-level pyramid:
+/// level 1 at mip 0, so mip m holds cells of 2^(m+1) pixels (as
 /// epbr_core::reference::fill_pull and tail_pull). `what` names them for debuggers.
 pub(crate) fn pyramid_chains(
     device: &wgpu::Device,
@@ -40,7 +40,7 @@ pub(crate) fn pyramid_chains(
     height: u32,
     levels: u32,
 ) -> [wgpu::Texture; 3] {
-    let (pw, ph) = (width.next_power_of_two(), height.next_power_of_two());
+    let [pw, ph] = pyramid_padding(width, height, levels);
     ["colour", "position", "normal"].map(|part| {
         device.create_texture(&wgpu::TextureDescriptor {
             label: Some(&format!("epbr {what} pyramid {part}")),
@@ -55,10 +55,21 @@ pub(crate) fn pyramid_chains(
     })
 }
 
-/// Bytes of a pyramid's three RGBA32F chains: 4/3 of their level 0.
-pub(crate) fn pyramid_bytes(chains: &[wgpu::Texture; 3]) -> u64 {
-    let (w, h) = (chains[0].width() as u64, chains[0].height() as u64);
-    w * h * 16 * 3 * 4 / 3
+/// The frame padded to whole cells of the pyramid's coarsest level (a multiple of
+/// 2^levels): a mip chain halves by flooring, so every level then has a cell over each
+/// pixel of the frame, and the cells past the frame are empty, as the reference's.
+/// A power of two would do too, at up to 4× the memory (2160 rows pad to 4096).
+pub(crate) fn pyramid_padding(width: u32, height: u32, levels: u32) -> [u32; 2] {
+    let cell = 1u32 << levels.max(1);
+    [width, height].map(|v| v.max(1).div_ceil(cell) * cell)
+}
+
+/// Bytes of a texture: every mip, at its format's texel size.
+pub(crate) fn texture_bytes(t: &wgpu::Texture) -> u64 {
+    let texels: u64 = (0..t.mip_level_count())
+        .map(|m| u64::from((t.width() >> m).max(1)) * u64::from((t.height() >> m).max(1)))
+        .sum();
+    texels * crate::passes::texel_bytes(t.format())
 }
 
 /// A view of one mip.
@@ -85,15 +96,15 @@ pub(crate) struct Needs {
     pub trace: bool,
     pub bounce: bool,
     pub tail: bool,
-    pub background_tail: bool,
     pub linear_depth: bool,
     /// The diffuse estimate SSRT traces (`estimate_radiance`).
     pub diffuse: bool,
-    /// The kernels and the blur's temporary (any blur), the blurred mirror, the blurred
-    /// background's buffers.
+    /// The mirror's kernels (any blur) and the background's (background blurs).
     pub blur: bool,
-    pub mirror_blur: bool,
     pub background_blur: bool,
+    /// Full-resolution layers of the intermediates' format the plan's steps write
+    /// ([`LayerSchedule::slots`]).
+    pub layers: usize,
 }
 
 impl Needs {
@@ -107,13 +118,77 @@ impl Needs {
             trace: plan.trace_radiance || plan.trace_distance_only,
             bounce: plan.bounces > 1,
             tail: plan.runs(Pass::TailPull) || plan.runs(Pass::TailPullBackground),
-            background_tail: plan.runs(Pass::BlurBackgroundTail),
             linear_depth: plan.runs(Pass::LinearizeDepth),
             diffuse: plan.runs(Pass::EstimateRadiance),
             blur: plan.runs(Pass::Footprint),
-            mirror_blur: plan.blur_mirror,
             background_blur: plan.background_blurs > 0,
+            layers: LayerSchedule::of(plan).slots,
         }
+    }
+}
+
+/// Where the plan's steps write their full-resolution layers (the separable blur's
+/// temporary, the blurred mirror and background, each with its tail): slots of one pool
+/// of textures of the intermediates' format, a slot taken again once no later step reads
+/// what it holds. Derived from the plan alone, so the frame's memory is known before
+/// anything is recorded, and every frame of one plan writes the same slots.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub(crate) struct LayerSchedule {
+    /// Per plan step: the slot it writes, where it writes a pooled layer.
+    pub writes: Vec<Option<usize>>,
+    /// Slots the frame needs: the most layers alive at once.
+    pub slots: usize,
+}
+
+impl LayerSchedule {
+    pub fn of(plan: &Plan) -> Self {
+        // What later steps may still read, by the slot holding it (None: not pooled: an
+        // input, the trace's output, the bounce's gathered mirror, the source background).
+        #[derive(Default)]
+        struct Live {
+            mirror: Option<usize>,
+            mirror_tail_source: Option<usize>,
+            background: Option<usize>,
+            background_tail_source: Option<usize>,
+            temp: Option<usize>,
+        }
+        impl Live {
+            /// The first slot nothing alive holds (the step's sources among them).
+            fn free(&self) -> usize {
+                let held =
+                    [self.mirror, self.mirror_tail_source, self.background, self.background_tail_source, self.temp];
+                (0..).find(|k| !held.contains(&Some(*k))).unwrap_or(0)
+            }
+        }
+        let mut live = Live::default();
+        let mut slots = 0;
+        let writes = plan
+            .steps
+            .iter()
+            .map(|step| {
+                let k = live.free();
+                let layer = Some(k);
+                match step.pass {
+                    Pass::TailPull => live.mirror_tail_source = live.mirror,
+                    Pass::TailPullBackground => live.background_tail_source = live.background,
+                    Pass::GatherBounce => live.mirror = None,
+                    Pass::BlurMirrorVertical | Pass::BlurBackgroundVertical => live.temp = layer,
+                    Pass::BlurMirrorHorizontal | Pass::BlurMirrorExact2d => (live.mirror, live.temp) = (layer, None),
+                    Pass::BlurBackgroundHorizontal | Pass::BlurBackgroundExact2d => {
+                        (live.background, live.temp) = (layer, None)
+                    }
+                    Pass::BlurMirrorTail => (live.mirror, live.mirror_tail_source) = (layer, None),
+                    Pass::BlurBackgroundTail => (live.background, live.background_tail_source) = (layer, None),
+                    _ => return None,
+                }
+                let writes = !matches!(step.pass, Pass::TailPull | Pass::TailPullBackground | Pass::GatherBounce);
+                writes.then(|| {
+                    slots = slots.max(k + 1);
+                    k
+                })
+            })
+            .collect();
+        Self { writes, slots }
     }
 }
 
@@ -134,13 +209,8 @@ pub(crate) struct FrameTextures {
     ellipse_background: Option<wgpu::Texture>,
     /// What a frame without background blurs writes its unused background kernels to.
     sink: wgpu::Texture,
-    temp: Option<wgpu::Texture>,
-    mirror_blurred: Option<wgpu::Texture>,
-    background_a: Option<wgpu::Texture>,
-    background_b: Option<wgpu::Texture>,
-    /// The third background buffer, for the background's tail (its source, its core and
-    /// its output are three textures).
-    background_c: Option<wgpu::Texture>,
+    /// The pool of full-resolution layers ([`LayerSchedule`]).
+    layers: Vec<wgpu::Texture>,
     /// The environment image and the radiance it holds.
     environment: Option<(glam::Vec3, wgpu::Texture)>,
     hiz: Option<wgpu::Texture>,
@@ -176,11 +246,7 @@ impl FrameTextures {
             ellipse_mirror: None,
             ellipse_background: None,
             sink: float_texture(device, "epbr unused kernels", 1, 1, wgpu::TextureFormat::Rgba32Float),
-            temp: None,
-            mirror_blurred: None,
-            background_a: None,
-            background_b: None,
-            background_c: None,
+            layers: Vec::new(),
             environment: None,
             hiz: None,
             hole_fill: None,
@@ -223,10 +289,10 @@ impl FrameTextures {
         make(&mut self.diffuse, needs.diffuse, "epbr diffuse radiance", f32s);
         make(&mut self.ellipse_mirror, needs.blur, "epbr mirror kernels", f32s);
         make(&mut self.ellipse_background, needs.background_blur, "epbr background kernels", f32s);
-        make(&mut self.temp, needs.blur, "epbr blur temp", inter);
-        make(&mut self.mirror_blurred, needs.mirror_blur, "epbr blurred mirror", inter);
-        make(&mut self.background_a, needs.background_blur, "epbr blurred background a", inter);
-        make(&mut self.background_b, needs.background_blur, "epbr blurred background b", inter);
+        while self.layers.len() < needs.layers {
+            let label = format!("epbr layer {}", self.layers.len());
+            self.layers.push(float_texture(d, &label, w, h, inter));
+        }
         if needs.trace {
             self.trace();
         }
@@ -238,9 +304,6 @@ impl FrameTextures {
         }
         if needs.tail {
             self.tail();
-        }
-        if needs.background_tail {
-            self.background_c();
         }
         if needs.hiz {
             self.hiz();
@@ -273,8 +336,8 @@ impl FrameTextures {
 
     /// The tail's pyramid and output.
     pub fn tail(&mut self) -> tail::Textures {
-        let (d, w, h, s, p) = (&self.device, self.width, self.height, &self.settings, self.precision);
-        self.tail.get_or_insert_with(|| tail::Textures::new(d, w, h, s, p)).clone()
+        let (d, w, h, s) = (&self.device, self.width, self.height, &self.settings);
+        self.tail.get_or_insert_with(|| tail::Textures::new(d, w, h, s)).clone()
     }
 
     /// Distances from an engine's hardware depth buffer.
@@ -287,11 +350,6 @@ impl FrameTextures {
     pub fn hiz(&mut self) -> wgpu::Texture {
         let (d, w, h) = (&self.device, self.width, self.height);
         self.hiz.get_or_insert_with(|| ssrt::hiz_texture(d, w, h)).clone()
-    }
-
-    fn background_c(&mut self) -> &wgpu::Texture {
-        let (d, w, h, f) = (&self.device, self.width, self.height, self.precision.texture_format());
-        self.background_c.get_or_insert_with(|| float_texture(d, "epbr blurred background c", w, h, f))
     }
 
     /// The environment colour as an image (what transparent pixels show without a
@@ -318,7 +376,6 @@ impl FrameTextures {
     /// The views every pass of a frame may read (after [`FrameTextures::prepare`]);
     /// `dummy` stands for unused bindings.
     pub fn views(&self, dummy: &wgpu::Texture) -> FrameViews {
-        let background_c = view(self.background_c.as_ref().unwrap_or(dummy));
         let environment = self.environment.as_ref().map(|(_, t)| view(t));
         let or_dummy = |t: &Option<wgpu::Texture>| view(t.as_ref().unwrap_or(dummy));
         FrameViews {
@@ -326,36 +383,31 @@ impl FrameTextures {
             diffuse: or_dummy(&self.diffuse),
             ellipse_mirror: or_dummy(&self.ellipse_mirror),
             ellipse_background: view(self.ellipse_background.as_ref().unwrap_or(&self.sink)),
-            temp: or_dummy(&self.temp),
-            mirror_blurred: or_dummy(&self.mirror_blurred),
-            background: [or_dummy(&self.background_a), or_dummy(&self.background_b), background_c],
+            layers: self.layers.iter().map(view).collect(),
             environment,
             dummy: view(dummy),
         }
     }
 
-    /// Bytes of GPU memory these textures hold.
+    /// Bytes of GPU memory these textures hold, summed over the textures themselves
+    /// (every mip, each at its format's texel size).
     pub fn bytes(&self) -> u64 {
-        let px = self.width as u64 * self.height as u64;
-        let inter = match self.precision {
-            Precision::F32 => 16,
-            Precision::F16 | Precision::F16Arithmetic => 8,
-        };
-        let held = |t: &Option<wgpu::Texture>, bytes: u64| t.as_ref().map_or(0, |_| px * bytes);
-        let mut total = held(&self.traced, 16) + held(&self.diffuse, 16);
-        total += held(&self.ellipse_mirror, 16) + held(&self.ellipse_background, 16) + 16;
-        total += held(&self.temp, inter) + held(&self.mirror_blurred, inter);
-        total += held(&self.background_a, inter) + held(&self.background_b, inter);
-        total += held(&self.background_c, inter) + self.environment.as_ref().map_or(0, |_| px * 16);
-        total += self.trace.as_ref().map_or(0, |_| px * 16 * 3) + self.bounce.as_ref().map_or(0, |_| px * 16 * 2);
-        // The Hi-Z chain: 4 bytes a texel, 4/3 of level 0 over all mips.
-        total += self.hiz.as_ref().map_or(0, |t| t.width() as u64 * t.height() as u64 * 4 * 4 / 3);
-        // The tail: three RGBA32F chains of level 1 and below, its output layer.
-        total += self.tail.as_ref().map_or(0, |t| pyramid_bytes(&t.chains) + px * inter);
-        // Pull-push: three RGBA32F chains and two full-resolution RGBA32F images.
-        total += self.hole_fill.as_ref().map_or(0, |f| pyramid_bytes(&f.chains) + px * 16 * 2);
-        total += self.linear_depth.as_ref().map_or(0, |_| px * 4);
-        total
+        let mut held: Vec<&wgpu::Texture> = vec![&self.sink];
+        held.extend(self.layers.iter());
+        let singles = [&self.traced, &self.diffuse, &self.ellipse_mirror, &self.ellipse_background, &self.hiz];
+        held.extend(singles.into_iter().flatten());
+        held.extend(self.linear_depth.iter().chain(self.environment.iter().map(|(_, t)| t)));
+        if let Some(t) = &self.trace {
+            held.extend([&t.hit, &t.fallback, &t.fill]);
+        }
+        if let Some(b) = &self.bounce {
+            held.extend([&b.radiance, &b.mirror]);
+        }
+        if let Some(f) = &self.hole_fill {
+            held.extend(f.chains.iter().chain([&f.fill, &f.fill_position]));
+        }
+        held.extend(self.tail.iter().flat_map(|t| t.chains.iter()));
+        held.into_iter().map(texture_bytes).sum()
     }
 }
 
@@ -367,9 +419,105 @@ pub(crate) struct FrameViews {
     pub diffuse: wgpu::TextureView,
     pub ellipse_mirror: wgpu::TextureView,
     pub ellipse_background: wgpu::TextureView,
-    pub temp: wgpu::TextureView,
-    pub mirror_blurred: wgpu::TextureView,
-    pub background: [wgpu::TextureView; 3],
+    /// The pool's layers, by slot ([`LayerSchedule`]).
+    pub layers: Vec<wgpu::TextureView>,
     pub environment: Option<wgpu::TextureView>,
     pub dummy: wgpu::TextureView,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use epbr_core::plan::SceneFeatures;
+    use epbr_core::settings::{KernelMode, TransmissionLobe};
+
+    /// Every value a step reads is still in its slot: the schedule replayed with the
+    /// compositor's reads, each slot holding the step that wrote it.
+    fn assert_no_clobbered_reads(plan: &Plan, schedule: &LayerSchedule) {
+        let mut held: Vec<Option<usize>> = vec![None; schedule.slots];
+        let (mut mirror, mut background, mut temp) = (None, None, None);
+        let (mut mirror_tail_source, mut background_tail_source) = (None, None);
+        for (i, step) in plan.steps.iter().enumerate() {
+            let reads: Vec<Option<(usize, usize)>> = match step.pass {
+                Pass::BlurMirrorVertical | Pass::BlurMirrorExact2d | Pass::TailPull => vec![mirror],
+                Pass::BlurBackgroundVertical | Pass::BlurBackgroundExact2d | Pass::TailPullBackground => {
+                    vec![background]
+                }
+                Pass::BlurMirrorHorizontal | Pass::BlurBackgroundHorizontal => vec![temp],
+                Pass::BlurMirrorTail => vec![mirror, mirror_tail_source],
+                Pass::BlurBackgroundTail => vec![background, background_tail_source],
+                Pass::Composite => vec![mirror, background],
+                _ => vec![],
+            };
+            for (slot, writer) in reads.into_iter().flatten() {
+                assert_eq!(
+                    held[slot],
+                    Some(writer),
+                    "step {i} ({:?}) reads slot {slot} after it was rewritten",
+                    step.pass
+                );
+            }
+            let written = schedule.writes[i].map(|k| (k, i));
+            if let Some((k, _)) = written {
+                held[k] = Some(i);
+            }
+            match step.pass {
+                Pass::TailPull => mirror_tail_source = mirror,
+                Pass::TailPullBackground => background_tail_source = background,
+                Pass::GatherBounce => mirror = None,
+                Pass::BlurMirrorVertical | Pass::BlurBackgroundVertical => temp = written,
+                Pass::BlurMirrorHorizontal | Pass::BlurMirrorExact2d | Pass::BlurMirrorTail => mirror = written,
+                Pass::BlurBackgroundHorizontal | Pass::BlurBackgroundExact2d | Pass::BlurBackgroundTail => {
+                    background = written
+                }
+                _ => assert_eq!(written, None, "{:?} writes no layer", step.pass),
+            }
+        }
+    }
+
+    #[test]
+    fn pooled_layers_are_reused_once_nothing_reads_them() {
+        let all = SceneFeatures::conservative(1 << 20);
+        let mirror_only =
+            SceneFeatures { transparent_pixels: 0, max_transparent_roughness: 0.0, mirror_given: true, ..all };
+        let glass = SceneFeatures { mirror_given: true, ..all };
+        let base = Settings::default();
+        let double = Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..base };
+        let exact = Settings { kernel_mode: KernelMode::Exact2d, ..base };
+        let no_tail = Settings { tail_levels: 0, ..base };
+        let bounces = Settings { ssrt: epbr_core::settings::SsrtSettings { bounces: 3, ..base.ssrt }, ..base };
+        // (features, settings, layers the pool holds): a texture per role held 3 for a
+        // mirror with its tail, 6 with glass (the second transmission blur keeps its source,
+        // its core and the mirror alive beside its output).
+        let cases = [
+            (mirror_only, base, 2),
+            (mirror_only, no_tail, 2),
+            (mirror_only, exact, 2),
+            (glass, base, 3),
+            (glass, double, 4),
+            (glass, exact, 3),
+            (all, bounces, 3),
+        ];
+        for (k, (features, settings, slots)) in cases.into_iter().enumerate() {
+            let plan = Plan::new(features, &settings);
+            let schedule = LayerSchedule::of(&plan);
+            assert_eq!(schedule.writes.len(), plan.steps.len());
+            assert_eq!(schedule.slots, slots, "case {k}: {:?}", plan.steps);
+            assert_no_clobbered_reads(&plan, &schedule);
+        }
+    }
+
+    #[test]
+    fn pyramids_pad_to_whole_cells_of_their_coarsest_level() {
+        assert_eq!(pyramid_padding(3840, 2160, 8), [3840, 2304]);
+        assert_eq!(pyramid_padding(1, 1, 1), [2, 2]);
+        assert_eq!(pyramid_padding(320, 240, 0), [320, 240]);
+        // Every level keeps a cell over the last pixel when its mip chain halves by flooring.
+        for (w, levels) in [(2160u32, 8u32), (241, 5), (7, 3), (1, 4)] {
+            let padded = pyramid_padding(w, w, levels)[0];
+            for level in 1..=levels {
+                assert!((padded / 2) >> (level - 1) >= w.div_ceil(1 << level), "{w} at level {level}");
+            }
+        }
+    }
 }

@@ -1827,18 +1827,13 @@ fn traffic_follows_the_dispatches_and_the_formats() {
     let px = 32 * 24;
     let composite = out.traffic.iter().find(|t| t.pass == "composite").expect("composite");
     assert_eq!((composite.invocations, composite.bytes_written), (px, px * 16));
-    // Rgba32Float inputs (albedo, normal, depth, material, irradiance and the optional
-    // images the scene has) and the image.
+    // Rgba32Float inputs (albedo, normal, material, irradiance and the optional images the
+    // scene has), the R32Float depth, the Rg32Float distances where given, and the image.
     let c = &scene.channels;
-    let optional = [
-        c.mirror.is_some(),
-        c.background.is_some(),
-        c.radiance.is_some(),
-        c.emission.is_some(),
-        c.mirror_distance.is_some() || c.background_distance.is_some(),
-    ];
-    let uploaded = 5 + optional.iter().filter(|b| **b).count() as u64;
-    assert_eq!(out.traffic_floor, px * 16 * (uploaded + 1), "{uploaded} inputs");
+    let optional = [c.mirror.is_some(), c.background.is_some(), c.radiance.is_some(), c.emission.is_some()];
+    let rgba = 4 + optional.iter().filter(|b| **b).count() as u64;
+    let distances = if c.mirror_distance.is_some() || c.background_distance.is_some() { 8 } else { 0 };
+    assert_eq!(out.traffic_floor, px * (16 * rgba + 4 + distances + 16), "{rgba} RGBA inputs");
     assert!(out.traffic.iter().all(|t| t.bytes_read > 0 && t.bytes_written > 0), "{:?}", out.traffic);
 }
 

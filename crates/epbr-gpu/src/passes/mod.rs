@@ -409,10 +409,8 @@ pub(crate) enum MirrorAt {
     Traced,
     /// The mirror gathered for the next bounce.
     BounceNext(wgpu::TextureView),
-    /// The blurred mirror.
-    Blurred,
-    /// The blurred mirror with its tail.
-    Tail(wgpu::TextureView),
+    /// Blurred (with or without its tail) into `FrameViews::layers[k]`.
+    Layer(usize),
 }
 
 /// Where the background layer that the next pass reads is.
@@ -420,8 +418,8 @@ pub(crate) enum MirrorAt {
 pub(crate) enum BackgroundAt {
     /// Unblurred: the given background, else the radiance, else the environment.
     Source,
-    /// Blurred into `FrameViews::background[k]`.
-    Blurred(usize),
+    /// Blurred (with or without its tail) into `FrameViews::layers[k]`.
+    Layer(usize),
 }
 
 /// What every pass of one frame reads.
@@ -444,8 +442,8 @@ impl<'a> FramePass<'a> {
         match at {
             MirrorAt::Input => self.inputs.mirror.unwrap_or(&self.fv.dummy),
             MirrorAt::Traced => &self.fv.traced,
-            MirrorAt::BounceNext(v) | MirrorAt::Tail(v) => v,
-            MirrorAt::Blurred => &self.fv.mirror_blurred,
+            MirrorAt::BounceNext(v) => v,
+            MirrorAt::Layer(k) => &self.fv.layers[*k],
         }
     }
 
@@ -458,7 +456,7 @@ impl<'a> FramePass<'a> {
                 .or(self.inputs.radiance)
                 .or(self.fv.environment.as_ref())
                 .unwrap_or(&self.fv.dummy),
-            BackgroundAt::Blurred(k) => &self.fv.background[k],
+            BackgroundAt::Layer(k) => &self.fv.layers[k],
         }
     }
 

@@ -3,8 +3,7 @@
 
 use super::{flag, hole_fill, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Uniforms};
 use crate::error::Result;
-use crate::frame::Precision;
-use crate::resources::{float_texture, pyramid_chains, view};
+use crate::resources::{pyramid_chains, view};
 use crate::shaders::{self, StorageFormat};
 use epbr_core::plan::Pass;
 use epbr_core::settings::{KernelMode, TailReads};
@@ -45,21 +44,16 @@ impl Key {
     }
 }
 
-/// The tail's pyramid (colour, position, normal; mip m = level m + 1) and the mirror
-/// layer with its tail.
+/// The tail's pyramid (colour, position, normal; mip m = level m + 1).
 #[derive(Clone)]
 pub(crate) struct Textures {
     pub chains: [wgpu::Texture; 3],
-    pub output: wgpu::Texture,
 }
 
 impl Textures {
-    pub fn new(device: &wgpu::Device, width: u32, height: u32, settings: &Settings, precision: Precision) -> Self {
+    pub fn new(device: &wgpu::Device, width: u32, height: u32, settings: &Settings) -> Self {
         let levels = epbr_core::pyramid::tail_levels(width as usize, height as usize, settings.tail_levels) as u32;
-        Self {
-            chains: pyramid_chains(device, "tail", width, height, levels),
-            output: float_texture(device, "epbr mirror with its tail", width, height, precision.texture_format()),
-        }
+        Self { chains: pyramid_chains(device, "tail", width, height, levels) }
     }
 }
 
