@@ -1,7 +1,9 @@
 // Passes `tail_pull_base`, `tail_pull` (the multi-scale pyramid of a layer, and for the
 // mirror its geometry) and `blur_tail` (the lobe beyond the core, gathered from it in at
-// most `params.tail_rings` rings of TAIL_TAPS taps at coarser levels). Mirrors epbr_core::reference::tail, whose module
-// docs derive the ring masses and radii.
+// most `params.tail_rings` rings of TAIL_TAPS taps at coarser levels), or with
+// `params.tail_stride` > 1 `blur_tail_coarse` (the tail alone at one pixel of each cell)
+// and `blur_tail_upsample` (spread to the cell's pixels). Mirrors epbr_core::reference::tail,
+// whose module docs derive the ring masses and radii.
 // {{STORAGE_FORMAT}} is replaced by the intermediate layers' format.
 // #import shared/common.wgsl
 // #import shared/kernel.wgsl
@@ -31,6 +33,10 @@ const SQRT2: f32 = 1.41421356;
 @group(0) @binding(10) var core_tex: texture_2d<f32>;         // the core's result
 @group(0) @binding(11) var ellipse_tex: texture_2d<f32>;
 @group(0) @binding(12) var dst: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
+@group(0) @binding(13) var coarse_out: texture_storage_2d<rgba32float, write>;     // (Σ w·rgb, Σ w) / (1 − m_core)
+@group(0) @binding(14) var coarse_counted_out: texture_storage_2d<r32float, write>; // counted mass / (1 − m_core)
+@group(0) @binding(15) var coarse_tex: texture_2d<f32>;
+@group(0) @binding(16) var coarse_counted_tex: texture_2d<f32>;
 
 struct Cell {
     color: vec4<f32>,
@@ -220,30 +226,23 @@ fn read_bilinear(level: i32, xy: vec2<f32>) -> Cell {
     return out;
 }
 
-// The core combined with the rings of the tail (tail::blur_tail, tail::tail_taps).
-@compute @workgroup_size(8, 8, 1)
-fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if (gid.x >= params.size.x || gid.y >= params.size.y) {
-        return;
-    }
-    let c = vec2<i32>(gid.xy);
-    let core = textureLoad(core_tex, c, 0);
-    let e = textureLoad(ellipse_tex, c, 0);
-    let m_core = core_mass(e);
-    if (m_core >= 1.0 - 1e-6 || e.x <= 0.0 || e.z <= 0.0) {
-        store(c, core);
-        return;
-    }
-    var d = 1.0;
-    var n = vec3<f32>(0.0);
-    if (BILATERAL) {
-        d = textureLoad(depth_tex, c, 0).r;
-        n = textureLoad(normal_tex, c, 0).xyz;
-        if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
-            store(c, core);
-            return;
-        }
-    }
+// What a pixel's taps gathered onto what it starts from: Σ w·rgb, Σ w, and the mass of the
+// taps that count toward coverage (tail::Gathered).
+struct Gathered {
+    sum: vec3<f32>,
+    weight: f32,
+    counted: f32,
+}
+
+// The tail is there: the core does not hold the lobe (tail::tail_taps' first test).
+fn has_tail(e: vec4<f32>, m_core: f32) -> bool {
+    return !(m_core >= 1.0 - 1e-6 || e.x <= 0.0 || e.z <= 0.0);
+}
+
+// The taps of pixel c (kernel e, core mass m_core, geometry d and n; tail::tail_taps)
+// gathered onto acc (tail::gather_tail).
+fn gather_tail(c: vec2<i32>, e: vec4<f32>, m_core: f32, d: f32, n: vec3<f32>, start: Gathered) -> Gathered {
+    var acc = start;
     let p = ray_dir(f32(c.x), f32(c.y)) * d;
     let levels = i32(textureNumLevels(pyramid_color));
     let reach = sqrt(f32(params.size.x * params.size.x + params.size.y * params.size.y));
@@ -257,10 +256,6 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
     let rho_end = min(disk_radius(1.0 - TAIL_LAST_MASS), reach / max(c_min, 1e-12));
     let max_rings = clamp(params.tail_rings, 1u, TAIL_MAX_RINGS);
     let q = ring_ratio(rho0, rho_end, max_rings);
-    let core_weight = m_core * core.a;
-    var sum = core.rgb * core_weight;
-    var wsum = core_weight;
-    var wall = m_core;
     var lo = rho0;
     for (var ring = 0u; ring < max_rings; ring = ring + 1u) {
         let outer = q * lo;
@@ -295,11 +290,11 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
             let y = f32(c.y) + 0.5 + offset.y;
             if (x < 0.0 || y < 0.0 || x >= f32(params.size.x) || y >= f32(params.size.y)) {
                 if (EDGES_MISSING) {
-                    wall = wall + mass;
+                    acc.counted = acc.counted + mass;
                 }
                 continue;
             }
-            wall = wall + mass;
+            acc.counted = acc.counted + mass;
             var cellv: Cell;
             if (BILINEAR) {
                 cellv = read_bilinear(level, vec2<f32>(x, y));
@@ -323,17 +318,149 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let facing = max(dot(n, n_mean), 0.0);
                 w = w * exp(-plane * plane) * pow(facing, params.normal_power);
             }
-            sum = sum + cellv.color.rgb / cellv.color.a * w;
-            wsum = wsum + w;
+            acc.sum = acc.sum + cellv.color.rgb / cellv.color.a * w;
+            acc.weight = acc.weight + w;
         }
         if (last) {
             break;
         }
         lo = outer;
     }
-    if (wsum > 0.0 && wall > 0.0) {
-        store(c, vec4<f32>(sum / wsum, wsum / wall));
-    } else {
-        store(c, core);
+    return acc;
+}
+
+// The core with what the tail gathered; the core alone where nothing was (tail::combine).
+fn combine(core: vec4<f32>, all: Gathered) -> vec4<f32> {
+    if (all.weight > 0.0 && all.counted > 0.0) {
+        return vec4<f32>(all.sum / all.weight, all.weight / all.counted);
     }
+    return core;
+}
+
+// The geometry the tail weighs by at pixel c: (depth, normal); depth 0 off a surface on
+// the mirror layer, 1 on the background layer (no weights).
+fn tail_geometry(c: vec2<i32>) -> vec4<f32> {
+    if (!BILATERAL) {
+        return vec4<f32>(1.0, 0.0, 0.0, 0.0);
+    }
+    let d = textureLoad(depth_tex, c, 0).r;
+    let n = textureLoad(normal_tex, c, 0).xyz;
+    if (!(d > 0.0) || all(n == vec3<f32>(0.0))) {
+        return vec4<f32>(0.0);
+    }
+    return vec4<f32>(d, n);
+}
+
+// The core combined with the rings of the tail (tail::blur_tail, tail::tail_taps).
+@compute @workgroup_size(8, 8, 1)
+fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let core = textureLoad(core_tex, c, 0);
+    let e = textureLoad(ellipse_tex, c, 0);
+    let m_core = core_mass(e);
+    if (!has_tail(e, m_core)) {
+        store(c, core);
+        return;
+    }
+    let g = tail_geometry(c);
+    if (!(g.x > 0.0)) {
+        store(c, core);
+        return;
+    }
+    let core_weight = m_core * core.a;
+    let start = Gathered(core.rgb * core_weight, core_weight, m_core);
+    store(c, combine(core, gather_tail(c, e, m_core, g.x, g.yzw, start)));
+}
+
+// The pixel whose tail stands for coarse cell cell (tail::tail_representative).
+fn tail_representative(cell: vec2<i32>) -> vec2<i32> {
+    let stride = i32(params.tail_stride);
+    return min(cell * stride + vec2<i32>(stride / 2), vec2<i32>(params.size) - vec2<i32>(1));
+}
+
+// The tail alone at one pixel of each tail_stride² cell, per unit of its mass
+// (tail::blur_tail_coarse).
+@compute @workgroup_size(8, 8, 1)
+fn blur_tail_coarse(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let size = textureDimensions(coarse_out);
+    if (gid.x >= size.x || gid.y >= size.y) {
+        return;
+    }
+    let cell = vec2<i32>(gid.xy);
+    let c = tail_representative(cell);
+    let e = textureLoad(ellipse_tex, c, 0);
+    let m_core = core_mass(e);
+    let g = tail_geometry(c);
+    if (!has_tail(e, m_core) || !(g.x > 0.0)) {
+        textureStore(coarse_out, cell, vec4<f32>(0.0));
+        textureStore(coarse_counted_out, cell, vec4<f32>(-1.0, 0.0, 0.0, 0.0));
+        return;
+    }
+    let gathered = gather_tail(c, e, m_core, g.x, g.yzw, Gathered(vec3<f32>(0.0), 0.0, 0.0));
+    let tail = 1.0 - m_core;
+    textureStore(coarse_out, cell, vec4<f32>(gathered.sum, gathered.weight) / tail);
+    textureStore(coarse_counted_out, cell, vec4<f32>(gathered.counted / tail, 0.0, 0.0, 0.0));
+}
+
+// Each pixel's core with the tail of the coarse cells around it on its own surface, scaled
+// by its own tail mass; its own gather where there are none (tail::blur_tail_upsample).
+@compute @workgroup_size(8, 8, 1)
+fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let core = textureLoad(core_tex, c, 0);
+    let e = textureLoad(ellipse_tex, c, 0);
+    let m_core = core_mass(e);
+    let g = tail_geometry(c);
+    if (!(g.x > 0.0) || !has_tail(e, m_core)) {
+        store(c, core);
+        return;
+    }
+    let stride = f32(params.tail_stride);
+    let half = f32(params.tail_stride / 2u);
+    let uv = (vec2<f32>(c) - vec2<f32>(half)) / stride;
+    let base = floor(uv);
+    let f = uv - base;
+    let b = vec2<i32>(base);
+    let cells = vec2<i32>(textureDimensions(coarse_tex));
+    let bw = array<f32, 4>((1.0 - f.x) * (1.0 - f.y), f.x * (1.0 - f.y), (1.0 - f.x) * f.y, f.x * f.y);
+    let p = ray_dir(f32(c.x), f32(c.y)) * g.x;
+    var colour = vec4<f32>(0.0);
+    var counted = 0.0;
+    var wsum = 0.0;
+    for (var k = 0; k < 4; k = k + 1) {
+        let cell = b + vec2<i32>(k % 2, k / 2);
+        if (bw[k] <= 0.0 || cell.x < 0 || cell.y < 0 || cell.x >= cells.x || cell.y >= cells.y) {
+            continue;
+        }
+        let share_counted = textureLoad(coarse_counted_tex, cell, 0).r;
+        if (share_counted < 0.0) {
+            continue;
+        }
+        var w = bw[k];
+        if (BILATERAL) {
+            let r = tail_representative(cell);
+            let dr = textureLoad(depth_tex, r, 0).r;
+            let nr = textureLoad(normal_tex, r, 0).xyz;
+            let plane = dot(g.yzw, ray_dir(f32(r.x), f32(r.y)) * dr - p) / (params.depth_tolerance * g.x);
+            w = w * exp(-plane * plane) * pow(max(dot(g.yzw, nr), 0.0), params.normal_power);
+        }
+        colour = colour + textureLoad(coarse_tex, cell, 0) * w;
+        counted = counted + share_counted * w;
+        wsum = wsum + w;
+    }
+    let core_weight = m_core * core.a;
+    let start = Gathered(core.rgb * core_weight, core_weight, m_core);
+    if (wsum > TAIL_UPSAMPLE_MIN_WEIGHT) {
+        let tail = (1.0 - m_core) / wsum;
+        let all = Gathered(start.sum + colour.rgb * tail, start.weight + colour.a * tail, start.counted + counted * tail);
+        store(c, combine(core, all));
+        return;
+    }
+    store(c, combine(core, gather_tail(c, e, m_core, g.x, g.yzw, start)));
 }

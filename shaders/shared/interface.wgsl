@@ -33,7 +33,7 @@ struct Params {
     probe_samples: u32, // @176: GGX samples per prefiltered texel.
     footprint_max_px: f32, // @180: The radius, px, footprints are regularized to (`Settings::footprint_max_px`).
     tail_rings: u32, // @184: Most rings of the lobe's tail (`Settings::tail_rings`).
-    pad: u32, // @188: Padding to 16 bytes.
+    tail_stride: u32, // @188: Pixels between the pixels the tail is gathered at (`Settings::tail_stride`).
     material_channels: vec4<u32>, // @192: Which channel of the material texture holds roughness, metallic, transparency and coverage (0 = r … 3 = a).
     clip_to_view: mat4x4<f32>, // @208: Clip space → camera space (the inverse projection), for a hardware depth buffer.
     depth_clear: vec4<f32>, // @272: x: the value the hardware depth buffer was cleared to (nothing hit); yzw unused.
@@ -68,5 +68,6 @@ const F16_MAX: f32 = 65504.0; // epbr_core::exposure::F16_MAX
 const TAIL_TAPS: u32 = 8u; // epbr_core::pyramid::TAIL_TAPS
 const TAIL_MAX_RINGS: u32 = 24u; // epbr_core::pyramid::TAIL_MAX_RINGS
 const TAIL_LAST_MASS: f32 = 0.01; // epbr_core::pyramid::TAIL_LAST_MASS
+const TAIL_UPSAMPLE_MIN_WEIGHT: f32 = 0.01; // epbr_core::pyramid::TAIL_UPSAMPLE_MIN_WEIGHT
 const RING_STEP: f32 = 0.70710677; // epbr_core::pyramid::RING_STEP
 const RING_HALF_STEP: vec2<f32> = vec2<f32>(0.9238795, 0.38268343); // epbr_core::pyramid::RING_HALF_STEP

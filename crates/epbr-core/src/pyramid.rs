@@ -9,6 +9,10 @@ pub const TAIL_MAX_RINGS: usize = 24;
 /// mass too): 1 % of the lobe, so rings stop at ρ ≈ 10 (GGX) however wide the footprint.
 pub const TAIL_LAST_MASS: f32 = 0.01;
 
+/// With `Settings::tail_stride` > 1, a pixel whose coarse cells around it weigh less than
+/// this in all (bilinear × plane × normal weights: none on its surface) gathers its own tail.
+pub const TAIL_UPSAMPLE_MIN_WEIGHT: f32 = 0.01;
+
 /// cos = sin of the angle between a ring's taps, 2π/8.
 pub const RING_STEP: f32 = std::f32::consts::FRAC_1_SQRT_2;
 /// (cos, sin) of half that angle: odd rings are turned by it.

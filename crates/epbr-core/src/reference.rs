@@ -2,7 +2,7 @@
 //! `shaders/<shader>.wgsl`, one function per entry point with the shader's names
 //! (`ssrt`: `trace_mirror`, `build_hiz`, `gather_bounce`; `depth`; `features`; `footprint`; `ggx_blur`:
 //! `blur_vertical`, `blur_horizontal`, `blur_exact_2d`; `hole_fill`; `tail`: `tail_pull`,
-//! `blur_tail`; `composite`; `probe`), re-exported here. This module holds what they share (`Geometry`) and the
+//! `blur_tail`, `blur_tail_coarse`, `blur_tail_upsample`; `composite`; `probe`), re-exported here. This module holds what they share (`Geometry`) and the
 //! orchestration (`convolve`, `composite_scene`). It is the oracle the GPU tests compare
 //! against.
 //!
@@ -41,7 +41,7 @@ pub use footprint::*;
 pub use ggx_blur::*;
 pub use hole_fill::*;
 pub use ssrt::*;
-pub use tail::{blur_tail, tail_pull, TailPyramid};
+pub use tail::{blur_tail, blur_tail_coarse, blur_tail_upsample, gather_the_tail, tail_pull, TailPyramid, TailShare};
 
 /// Per-pixel camera-space geometry for the bilateral weights.
 #[derive(Clone, Debug)]
@@ -173,7 +173,7 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
         let mut blurred = convolve(scene, Some(&geometry), fill.as_ref(), &src, &k, settings);
         if plan.runs(Pass::BlurMirrorTail) {
             let pyramid = tail_pull(scene, Some(&geometry), &src, settings);
-            blurred = blur_tail(scene, Some(&geometry), &pyramid, &src, &blurred, &k, settings);
+            blurred = gather_the_tail(scene, Some(&geometry), &pyramid, &src, &blurred, &k, settings);
         }
         fill_uncovered(scene, &blurred, &Settings { coverage_fill: plan.coverage_fill, ..*settings }, probe_fill)
     };
@@ -186,7 +186,7 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
             let mut blurred = convolve(scene, None, None, &src, &k, &free);
             if plan.runs(Pass::BlurBackgroundTail) {
                 let pyramid = tail_pull(scene, None, &src, &free);
-                blurred = blur_tail(scene, None, &pyramid, &src, &blurred, &k, &free);
+                blurred = gather_the_tail(scene, None, &pyramid, &src, &blurred, &k, &free);
             }
             blurred_background = blurred.iter().map(|v| v.truncate()).collect();
         }

@@ -318,6 +318,17 @@ pub struct Settings {
     /// and PSNR in the trade study (`tail nearest`).
     #[serde(default = "default_tail_reads")]
     pub tail_reads: TailReads,
+    /// Pixels between the pixels the tail is gathered at, in each axis: 1 gathers every
+    /// pixel's; s > 1 gathers it at one pixel of each s×s cell (`blur_tail_coarse`) and
+    /// spreads it to the cell's pixels (`blur_tail_upsample`: bilinear between the four
+    /// nearest gathered pixels on the pixel's own surface, by plane and normal weights on
+    /// the mirror layer, scaled by each pixel's own tail mass), and a pixel with none on
+    /// its surface gathers its own. The tail's rings read pyramid levels about as coarse as
+    /// the ring is wide, so they vary slowly from pixel to pixel. Range 1–8; default 1.
+    /// Cost: the tail's gathers fall by s², plus one full-resolution pass reading four
+    /// gathered cells. Measured: time and PSNR in the trade study (`tail stride`).
+    #[serde(default = "default_tail_stride")]
+    pub tail_stride: u32,
     /// What fills the uncovered part of a reflection lobe. Default lobe-weighted
     /// irradiance: +0.07 to +0.74 dB over renormalizing on all four shared scenes, where
     /// the plain irradiance fill loses 1.1 dB under a sun. Cost: none (the coverage rides
@@ -370,6 +381,7 @@ impl Default for Settings {
             tail_levels: 8,
             tail_rings: default_tail_rings(),
             tail_reads: default_tail_reads(),
+            tail_stride: default_tail_stride(),
             coverage_fill: CoverageFill::LobeIrradiance,
             hole_fill: HoleFill::Off,
             coverage_edges: true,
@@ -394,6 +406,10 @@ fn default_tail_rings() -> u32 {
 /// Default of [`Settings::tail_reads`].
 fn default_tail_reads() -> TailReads {
     TailReads::Bilinear
+}
+
+fn default_tail_stride() -> u32 {
+    1
 }
 
 impl Settings {
@@ -428,6 +444,9 @@ impl Settings {
         }
         if !(1..=crate::pyramid::TAIL_MAX_RINGS as u32).contains(&self.tail_rings) {
             return bad("tail_rings must be in 1..=24");
+        }
+        if !(1..=8).contains(&self.tail_stride) {
+            return bad("tail_stride must be in 1..=8");
         }
         if !(1..=256).contains(&self.taps) {
             return bad("taps must be in 1..=256");

@@ -139,8 +139,8 @@ gpu_params! {
         footprint_max_px: f32 => "f32",
         /// Most rings of the lobe's tail (`Settings::tail_rings`).
         tail_rings: u32 => "u32",
-        /// Padding to 16 bytes.
-        pad: u32 => "u32",
+        /// Pixels between the pixels the tail is gathered at (`Settings::tail_stride`).
+        tail_stride: u32 => "u32",
         /// Which channel of the material texture holds roughness, metallic, transparency
         /// and coverage (0 = r … 3 = a).
         material_channels: [u32; 4] => "vec4<u32>",
@@ -177,6 +177,11 @@ pub fn shared_constants() -> Vec<(&'static str, SharedConstant, &'static str)> {
         ("TAIL_TAPS", U32(tail::TAIL_TAPS as u32), "epbr_core::pyramid::TAIL_TAPS"),
         ("TAIL_MAX_RINGS", U32(tail::TAIL_MAX_RINGS as u32), "epbr_core::pyramid::TAIL_MAX_RINGS"),
         ("TAIL_LAST_MASS", F32(tail::TAIL_LAST_MASS), "epbr_core::pyramid::TAIL_LAST_MASS"),
+        (
+            "TAIL_UPSAMPLE_MIN_WEIGHT",
+            F32(tail::TAIL_UPSAMPLE_MIN_WEIGHT),
+            "epbr_core::pyramid::TAIL_UPSAMPLE_MIN_WEIGHT",
+        ),
         ("RING_STEP", F32(tail::RING_STEP), "epbr_core::pyramid::RING_STEP"),
         ("RING_HALF_STEP", Vec2(tail::RING_HALF_STEP.0, tail::RING_HALF_STEP.1), "epbr_core::pyramid::RING_HALF_STEP"),
     ]
@@ -291,7 +296,7 @@ impl GpuParams {
             probe_samples: settings.probe.prefilter_samples,
             footprint_max_px: settings.footprint_max_px(width as usize, height as usize),
             tail_rings: settings.tail_rings,
-            pad: 0,
+            tail_stride: settings.tail_stride.max(1),
             material_channels: [0, 1, 2, 3],
             clip_to_view: glam::Mat4::IDENTITY.to_cols_array_2d(),
             depth_clear: [1.0, 0.0, 0.0, 0.0],

@@ -178,6 +178,11 @@ fn setting_variants_match_reference() {
         ("tail_capped", Settings { tail_levels: 3, max_radius_px: 6.0, ..base }),
         ("tail_nearest", Settings { tail_levels: 8, tail_reads: epbr_core::settings::TailReads::Nearest, ..base }),
         ("tail_two_rings", Settings { tail_levels: 8, tail_rings: 2, ..base }),
+        ("tail_stride_2", Settings { tail_stride: 2, ..base }),
+        (
+            "tail_stride_4_double_lobe",
+            Settings { tail_stride: 4, transmission_lobe: TransmissionLobe::DoubleInterface, ..base },
+        ),
         (
             "tail_exact_2d",
             Settings {
@@ -199,6 +204,10 @@ fn setting_variants_match_reference() {
     ] {
         check(name, &scene, &s, Precision::F32);
     }
+    // A stride that divides neither side: the last cells are cut by the frame's edge.
+    let odd = epbr_core::synthetic::scene(61, 37);
+    check("tail_stride_3_odd_size", &odd, &Settings { tail_stride: 3, ..base }, Precision::F32);
+    check("tail_stride_2_f16", &scene, &Settings { tail_stride: 2, ..base }, Precision::F16);
     check("f16", &scene, &base, Precision::F16);
     if f16_arithmetic_available() {
         check("f16_arithmetic", &scene, &base, Precision::F16Arithmetic);

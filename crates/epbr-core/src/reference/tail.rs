@@ -37,7 +37,9 @@
 
 use super::*;
 use crate::kernel::GAUSSIAN_KAPPA;
-use crate::pyramid::{tail_levels, RING_HALF_STEP, RING_STEP, TAIL_LAST_MASS, TAIL_MAX_RINGS, TAIL_TAPS};
+use crate::pyramid::{
+    tail_levels, RING_HALF_STEP, RING_STEP, TAIL_LAST_MASS, TAIL_MAX_RINGS, TAIL_TAPS, TAIL_UPSAMPLE_MIN_WEIGHT,
+};
 use crate::settings::{KernelShape, TailReads};
 
 /// The multi-scale pyramid of one layer: `levels[ℓ − 1]` is level ℓ ≥ 1, of
@@ -340,6 +342,74 @@ impl TailLevel<'_> {
     }
 }
 
+/// What a pixel's taps gathered, accumulated onto what it starts from: Σ w·rgb, Σ w, and
+/// the mass of the taps that count toward coverage.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Gathered {
+    sum: Vec3,
+    weight: f32,
+    counted: f32,
+}
+
+/// The taps of the pixel (i, j) = `idx` gathered from the pyramid onto `acc` (tail.wgsl's
+/// `gather_tail`).
+#[allow(clippy::too_many_arguments)]
+fn gather_tail(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    pyramid: &TailPyramid,
+    src: &[Vec4],
+    settings: &Settings,
+    taps: &[TailTap],
+    (i, j, idx): (usize, usize, usize),
+    mut acc: Gathered,
+) -> Gathered {
+    let c = &scene.channels;
+    let (w, h) = (c.width, c.height);
+    for tap in taps {
+        let x = i as f32 + 0.5 + tap.offset.x;
+        let y = j as f32 + 0.5 + tap.offset.y;
+        if x < 0.0 || y < 0.0 || x >= w as f32 || y >= h as f32 {
+            if settings.coverage_edges {
+                acc.counted += tap.mass;
+            }
+            continue;
+        }
+        acc.counted += tap.mass;
+        let level = TailLevel { src, geometry, scene, pyramid, level: tap.level };
+        let [colour, position, normal] = match settings.tail_reads {
+            TailReads::Bilinear => level.bilinear(x, y),
+            TailReads::Nearest => level.nearest(x, y),
+        };
+        if colour.w <= 0.0 {
+            continue;
+        }
+        let mut weight = tap.mass * colour.w;
+        if let Some(g) = geometry {
+            if position.w <= 0.0 {
+                continue;
+            }
+            let x_mean = position.truncate() / position.w;
+            let n_mean = normal.truncate().normalize_or_zero();
+            let facing = g.normal[idx].dot(n_mean).max(0.0);
+            weight *= g.plane_weight(idx, x_mean, settings) * facing.powf(settings.normal_power);
+        }
+        acc.sum += colour.truncate() / colour.w * weight;
+        acc.weight += weight;
+    }
+    acc
+}
+
+/// The core and what the tail gathered, as `blur_tail` stores them; the core alone where
+/// nothing was gathered.
+fn combine(core: Vec4, all: Gathered) -> Vec4 {
+    if all.weight > 0.0 && all.counted > 0.0 {
+        (all.sum / all.weight).extend(all.weight / all.counted)
+    } else {
+        core
+    }
+}
+
 /// The `blur_tail` pass: the core (`core`, the separable pair's output: rgb normalized over
 /// the core's taps, alpha its coverage) combined with the tail gathered from `pyramid`
 /// (level 0: `src` and the geometry):
@@ -373,44 +443,170 @@ pub fn blur_tail(
                 continue;
             }
             let core_weight = m_core * core[idx].w;
-            let mut sum = core[idx].truncate() * core_weight;
-            let mut wsum = core_weight;
-            let mut wall = m_core;
-            for tap in &taps {
-                let x = i as f32 + 0.5 + tap.offset.x;
-                let y = j as f32 + 0.5 + tap.offset.y;
-                if x < 0.0 || y < 0.0 || x >= w as f32 || y >= h as f32 {
-                    if settings.coverage_edges {
-                        wall += tap.mass;
-                    }
-                    continue;
-                }
-                wall += tap.mass;
-                let level = TailLevel { src, geometry, scene, pyramid, level: tap.level };
-                let [colour, position, normal] = match settings.tail_reads {
-                    TailReads::Bilinear => level.bilinear(x, y),
-                    TailReads::Nearest => level.nearest(x, y),
-                };
-                if colour.w <= 0.0 {
-                    continue;
-                }
-                let mut weight = tap.mass * colour.w;
-                if let Some(g) = geometry {
-                    if position.w <= 0.0 {
-                        continue;
-                    }
-                    let x_mean = position.truncate() / position.w;
-                    let n_mean = normal.truncate().normalize_or_zero();
-                    let facing = g.normal[idx].dot(n_mean).max(0.0);
-                    weight *= g.plane_weight(idx, x_mean, settings) * facing.powf(settings.normal_power);
-                }
-                sum += colour.truncate() / colour.w * weight;
-                wsum += weight;
-            }
-            if wsum > 0.0 && wall > 0.0 {
-                *px = (sum / wsum).extend(wsum / wall);
-            }
+            let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
+            let all = gather_tail(scene, geometry, pyramid, src, settings, &taps, (i, j, idx), start);
+            *px = combine(core[idx], all);
         }
     });
     out
+}
+
+/// A pixel's tail per unit of the tail's mass 1 − m_core, as `blur_tail_coarse` stores it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TailShare {
+    /// (Σ w·rgb, Σ w) / (1 − m_core) over the tail's taps.
+    pub colour: Vec4,
+    /// The mass of the taps that count toward coverage over 1 − m_core; < 0: no tail
+    /// there (no surface, or the core holds the lobe).
+    pub counted: f32,
+}
+
+/// The pixel whose tail stands for coarse cell (ci, cj) of `stride` pixels: the cell's
+/// centre pixel (rounded down and right), inside the image.
+pub fn tail_representative(ci: usize, cj: usize, stride: usize, w: usize, h: usize) -> (usize, usize) {
+    ((ci * stride + stride / 2).min(w - 1), (cj * stride + stride / 2).min(h - 1))
+}
+
+/// The `blur_tail_coarse` pass (`Settings::tail_stride` > 1): the tail alone, gathered at
+/// one pixel of each `stride`×`stride` cell ([`tail_representative`]), per unit of its mass.
+pub fn blur_tail_coarse(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    pyramid: &TailPyramid,
+    src: &[Vec4],
+    kernels: &[Ellipse],
+    settings: &Settings,
+) -> Vec<TailShare> {
+    let c = &scene.channels;
+    let (w, h) = (c.width, c.height);
+    let stride = settings.tail_stride.max(1) as usize;
+    let (cw, ch) = (w.div_ceil(stride), h.div_ceil(stride));
+    let reach = ((w * w + h * h) as f32).sqrt();
+    let levels = pyramid.levels.len();
+    let none = TailShare { colour: Vec4::ZERO, counted: -1.0 };
+    let mut out = vec![none; cw * ch];
+    out.par_chunks_mut(cw.max(1)).enumerate().for_each(|(cj, row)| {
+        let mut taps = Vec::with_capacity(TAIL_TAPS * TAIL_MAX_RINGS);
+        for (ci, share) in row.iter_mut().enumerate() {
+            let (i, j) = tail_representative(ci, cj, stride, w, h);
+            let idx = j * w + i;
+            if geometry.is_some() && !c.is_surface(idx) {
+                continue;
+            }
+            let k = kernels[idx];
+            let m_core = core_mass(&k, settings);
+            tail_taps(&k, m_core, levels, reach, settings, &mut taps);
+            if taps.is_empty() {
+                continue;
+            }
+            let zero = Gathered { sum: Vec3::ZERO, weight: 0.0, counted: 0.0 };
+            let g = gather_tail(scene, geometry, pyramid, src, settings, &taps, (i, j, idx), zero);
+            let tail = 1.0 - m_core;
+            *share = TailShare { colour: g.sum.extend(g.weight) / tail, counted: g.counted / tail };
+        }
+    });
+    out
+}
+
+/// The `blur_tail_upsample` pass: each pixel's core combined with the tail of the coarse
+/// cells around it (bilinear in the cells' representative pixels; on the mirror layer also
+/// weighted as a tap is, by the representative's distance from the pixel's tangent plane
+/// and its normal), scaled by the pixel's own tail mass 1 − m_core. A pixel with a tail and
+/// no such cell (at an object's edge) gathers its own, as `blur_tail`.
+#[allow(clippy::too_many_arguments)]
+pub fn blur_tail_upsample(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    pyramid: &TailPyramid,
+    src: &[Vec4],
+    core: &[Vec4],
+    kernels: &[Ellipse],
+    coarse: &[TailShare],
+    settings: &Settings,
+) -> Vec<Vec4> {
+    let c = &scene.channels;
+    let (w, h) = (c.width, c.height);
+    let stride = settings.tail_stride.max(1) as usize;
+    let (cw, ch) = (w.div_ceil(stride), h.div_ceil(stride));
+    let reach = ((w * w + h * h) as f32).sqrt();
+    let levels = pyramid.levels.len();
+    let mut out = core.to_vec();
+    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
+        let mut taps = Vec::with_capacity(TAIL_TAPS * TAIL_MAX_RINGS);
+        for (i, px) in row.iter_mut().enumerate() {
+            let idx = j * w + i;
+            if geometry.is_some() && !c.is_surface(idx) {
+                continue;
+            }
+            let k = kernels[idx];
+            let m_core = core_mass(&k, settings);
+            if m_core >= 1.0 - 1e-6 || k.xx <= 0.0 || k.yy <= 0.0 {
+                continue;
+            }
+            // Cell coordinates of the pixel among the representatives' grid.
+            let half = (stride / 2) as f32;
+            let u = (i as f32 - half) / stride as f32;
+            let v = (j as f32 - half) / stride as f32;
+            let (u0, v0) = (u.floor(), v.floor());
+            let (fx, fy) = (u - u0, v - v0);
+            let mut colour = Vec4::ZERO;
+            let mut counted = 0.0;
+            let mut wsum = 0.0;
+            for (di, dj, bilinear) in
+                [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
+            {
+                let (ci, cj) = (u0 as i64 + di, v0 as i64 + dj);
+                if bilinear <= 0.0 || ci < 0 || cj < 0 || ci >= cw as i64 || cj >= ch as i64 {
+                    continue;
+                }
+                let share = coarse[cj as usize * cw + ci as usize];
+                if share.counted < 0.0 {
+                    continue;
+                }
+                let mut weight = bilinear;
+                if let Some(g) = geometry {
+                    let (ri, rj) = tail_representative(ci as usize, cj as usize, stride, w, h);
+                    let r = rj * w + ri;
+                    let facing = g.normal[idx].dot(g.normal[r]).max(0.0);
+                    weight *= g.plane_weight(idx, g.position[r], settings) * facing.powf(settings.normal_power);
+                }
+                colour += share.colour * weight;
+                counted += share.counted * weight;
+                wsum += weight;
+            }
+            let core_weight = m_core * core[idx].w;
+            let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
+            let all = if wsum > TAIL_UPSAMPLE_MIN_WEIGHT {
+                let tail = (1.0 - m_core) / wsum;
+                Gathered {
+                    sum: start.sum + colour.truncate() * tail,
+                    weight: start.weight + colour.w * tail,
+                    counted: start.counted + counted * tail,
+                }
+            } else {
+                tail_taps(&k, m_core, levels, reach, settings, &mut taps);
+                gather_tail(scene, geometry, pyramid, src, settings, &taps, (i, j, idx), start)
+            };
+            *px = combine(core[idx], all);
+        }
+    });
+    out
+}
+
+/// The tail's pass of one blur as the plan runs it: `blur_tail`, or with
+/// `Settings::tail_stride` > 1 `blur_tail_coarse` then `blur_tail_upsample`.
+pub fn gather_the_tail(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    pyramid: &TailPyramid,
+    src: &[Vec4],
+    core: &[Vec4],
+    kernels: &[Ellipse],
+    settings: &Settings,
+) -> Vec<Vec4> {
+    if settings.tail_stride <= 1 {
+        return blur_tail(scene, geometry, pyramid, src, core, kernels, settings);
+    }
+    let coarse = blur_tail_coarse(scene, geometry, pyramid, src, kernels, settings);
+    blur_tail_upsample(scene, geometry, pyramid, src, core, kernels, &coarse, settings)
 }

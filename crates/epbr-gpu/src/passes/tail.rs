@@ -1,9 +1,9 @@
 //! `shaders/tail.wgsl`: the lobe's tail beyond the blur's core, gathered from a
 //! multi-scale pyramid (`tail_pull_base`, `tail_pull`, `blur_tail`).
 
-use super::{flag, hole_fill, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Uniforms};
+use super::{flag, hole_fill, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Size, Uniforms};
 use crate::error::Result;
-use crate::resources::{pyramid_chains, view};
+use crate::resources::{float_texture, pyramid_chains, view};
 use crate::shaders::{self, StorageFormat};
 use epbr_core::plan::Pass;
 use epbr_core::settings::{KernelMode, TailReads};
@@ -13,9 +13,29 @@ use epbr_core::Settings;
 /// else the background.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub(crate) enum Key {
-    TailPullBase { bilateral: bool },
-    TailPull { bilateral: bool },
-    BlurTail { bilateral: bool, bilinear: bool, exact: bool, edges_missing: bool, storage: StorageFormat },
+    TailPullBase {
+        bilateral: bool,
+    },
+    TailPull {
+        bilateral: bool,
+    },
+    BlurTail {
+        gather: Gather,
+        bilateral: bool,
+        bilinear: bool,
+        exact: bool,
+        edges_missing: bool,
+        storage: StorageFormat,
+    },
+}
+
+/// Where the tail is gathered: at every pixel (`blur_tail`), or with `Settings::tail_stride`
+/// > 1 at one pixel a cell (`blur_tail_coarse`) and spread to the rest (`blur_tail_upsample`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(crate) enum Gather {
+    Whole,
+    Coarse,
+    Upsample,
 }
 
 impl Key {
@@ -28,8 +48,12 @@ impl Key {
                 module: Module::f32(shaders::TAIL),
                 constants: vec![("BILATERAL", flag(bilateral))],
             },
-            Key::BlurTail { bilateral, bilinear, exact, edges_missing, storage } => PassDesc {
-                entry: "blur_tail",
+            Key::BlurTail { gather, bilateral, bilinear, exact, edges_missing, storage } => PassDesc {
+                entry: match gather {
+                    Gather::Whole => "blur_tail",
+                    Gather::Coarse => "blur_tail_coarse",
+                    Gather::Upsample => "blur_tail_upsample",
+                },
                 pass: Some(if bilateral { Pass::BlurMirrorTail } else { Pass::BlurBackgroundTail }),
                 module: Module { storage, ..Module::f32(shaders::TAIL) },
                 constants: vec![
@@ -44,16 +68,26 @@ impl Key {
     }
 }
 
-/// The tail's pyramid (colour, position, normal; mip m = level m + 1).
+/// The tail's pyramid (colour, position, normal; mip m = level m + 1), and with
+/// `Settings::tail_stride` > 1 the coarse cells' tails (`RGBA32F` colour and weight,
+/// `R32F` counted mass, per unit of tail mass).
 #[derive(Clone)]
 pub(crate) struct Textures {
     pub chains: [wgpu::Texture; 3],
+    pub coarse: Option<[wgpu::Texture; 2]>,
 }
 
 impl Textures {
     pub fn new(device: &wgpu::Device, width: u32, height: u32, settings: &Settings) -> Self {
         let levels = epbr_core::pyramid::tail_levels(width as usize, height as usize, settings.tail_levels) as u32;
-        Self { chains: pyramid_chains(device, "tail", width, height, levels) }
+        let coarse = (settings.tail_stride > 1).then(|| {
+            let (cw, ch) = (width.div_ceil(settings.tail_stride), height.div_ceil(settings.tail_stride));
+            [
+                float_texture(device, "epbr tail coarse colour", cw, ch, wgpu::TextureFormat::Rgba32Float),
+                float_texture(device, "epbr tail coarse counted", cw, ch, wgpu::TextureFormat::R32Float),
+            ]
+        });
+        Self { chains: pyramid_chains(device, "tail", width, height, levels), coarse }
     }
 }
 
@@ -87,7 +121,8 @@ pub(crate) fn record_blur_tail(
 ) -> Result<()> {
     let [pc, pp, pn] = tail.chains.each_ref().map(view);
     let ellipse = if bilateral { &fp.fv.ellipse_mirror } else { &fp.fv.ellipse_background };
-    let r = [
+    let coarse = tail.coarse.as_ref().map(|c| c.each_ref().map(view));
+    let r = vec![
         ("src_tex", src),
         ("depth_tex", fp.inputs.depth),
         ("normal_tex", fp.inputs.normal),
@@ -98,12 +133,24 @@ pub(crate) fn record_blur_tail(
         ("ellipse_tex", ellipse),
         ("dst", dst),
     ];
-    let key = Key::BlurTail {
-        bilateral,
-        bilinear: fp.settings.tail_reads == TailReads::Bilinear,
-        exact: fp.settings.kernel_mode == KernelMode::Exact2d,
-        edges_missing: fp.edges_missing(bilateral),
-        storage: fp.precision.storage(),
+    let key = |gather| {
+        PipelineKey::Tail(Key::BlurTail {
+            gather,
+            bilateral,
+            bilinear: fp.settings.tail_reads == TailReads::Bilinear,
+            exact: fp.settings.kernel_mode == KernelMode::Exact2d,
+            edges_missing: fp.edges_missing(bilateral),
+            storage: fp.precision.storage(),
+        })
     };
-    rec.record(encoder, PipelineKey::Tail(key), Uniforms::Frame, &r, fp.size)
+    match (&coarse, &tail.coarse) {
+        (Some([colour, counted]), Some([cells, _])) => {
+            let cells = Size(cells.width(), cells.height());
+            let out = [r.clone(), vec![("coarse_out", colour), ("coarse_counted_out", counted)]].concat();
+            rec.record(encoder, key(Gather::Coarse), Uniforms::Frame, &out, cells)?;
+            let up = [r, vec![("coarse_tex", colour), ("coarse_counted_tex", counted)]].concat();
+            rec.record(encoder, key(Gather::Upsample), Uniforms::Frame, &up, fp.size)
+        }
+        _ => rec.record(encoder, key(Gather::Whole), Uniforms::Frame, &r, fp.size),
+    }
 }
