@@ -33,8 +33,8 @@ const SQRT2: f32 = 1.41421356;
 @group(0) @binding(10) var core_tex: texture_2d<f32>;         // the core's result
 @group(0) @binding(11) var ellipse_tex: texture_2d<f32>;
 @group(0) @binding(12) var dst: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
-@group(0) @binding(13) var coarse_out: texture_storage_2d<rgba32float, write>;     // (Σ w·rgb, Σ w) / (1 − m_core)
-@group(0) @binding(14) var coarse_counted_out: texture_storage_2d<r32float, write>; // counted mass / (1 − m_core)
+@group(0) @binding(13) var coarse_out: texture_storage_2d<rgba32float, write>;     // (Σ w·rgb, Σ w) / coarse mass
+@group(0) @binding(14) var coarse_counted_out: texture_storage_2d<r32float, write>; // counted mass / coarse mass
 @group(0) @binding(15) var coarse_tex: texture_2d<f32>;
 @group(0) @binding(16) var coarse_counted_tex: texture_2d<f32>;
 
@@ -239,12 +239,21 @@ fn has_tail(e: vec4<f32>, m_core: f32) -> bool {
     return !(m_core >= 1.0 - 1e-6 || e.x <= 0.0 || e.z <= 0.0);
 }
 
-// The taps of pixel c (kernel e, core mass m_core, geometry d and n; tail::tail_taps)
-// gathered onto acc (tail::gather_tail).
-fn gather_tail(c: vec2<i32>, e: vec4<f32>, m_core: f32, d: f32, n: vec3<f32>, start: Gathered) -> Gathered {
-    var acc = start;
-    let p = ray_dir(f32(c.x), f32(c.y)) * d;
-    let levels = i32(textureNumLevels(pyramid_color));
+// The rings of a pixel's tail (tail::tail_taps): the kernel's Cholesky factor, its
+// smallest scale, the first ring's inner radius and the ring ratio.
+struct Rings {
+    l00: f32,
+    l10: f32,
+    l11: f32,
+    c_min: f32,
+    rho0: f32,
+    q: f32,
+    max_rings: u32,
+    reach: f32,
+    levels: i32,
+}
+
+fn tail_rings(e: vec4<f32>, m_core: f32) -> Rings {
     let reach = sqrt(f32(params.size.x * params.size.x + params.size.y * params.size.y));
     let l00 = sqrt(e.x);
     let l10 = e.y / l00;
@@ -256,34 +265,97 @@ fn gather_tail(c: vec2<i32>, e: vec4<f32>, m_core: f32, d: f32, n: vec3<f32>, st
     let rho_end = min(disk_radius(1.0 - TAIL_LAST_MASS), reach / max(c_min, 1e-12));
     let max_rings = clamp(params.tail_rings, 1u, TAIL_MAX_RINGS);
     let q = ring_ratio(rho0, rho_end, max_rings);
-    var lo = rho0;
-    for (var ring = 0u; ring < max_rings; ring = ring + 1u) {
-        let outer = q * lo;
-        let last = ring + 1u == max_rings || outer * c_min > reach || 1.0 - disk_mass(outer) < TAIL_LAST_MASS;
-        var hi = outer;
-        if (last) {
-            hi = FAR;
+    return Rings(l00, l10, l11, c_min, rho0, q, max_rings, reach, i32(textureNumLevels(pyramid_color)));
+}
+
+// One ring from inner radius lo: its outer radius (the next ring's inner one), the radius
+// its taps sit at, the level they read, each tap's mass, and whether it is the last.
+struct Ring {
+    outer: f32,
+    rho: f32,
+    level: i32,
+    mass: f32,
+    last: bool,
+}
+
+fn ring_at(r: Rings, ring: u32, lo: f32) -> Ring {
+    let outer = r.q * lo;
+    let last = ring + 1u == r.max_rings || outer * r.c_min > r.reach || 1.0 - disk_mass(outer) < TAIL_LAST_MASS;
+    var hi = outer;
+    if (last) {
+        hi = FAR;
+    }
+    let mass_lo = disk_mass(lo);
+    let mass_hi = disk_mass(hi);
+    let rho = disk_radius(0.5 * (mass_lo + mass_hi));
+    let along = 6.28318531 / f32(TAIL_TAPS) * rho * r.c_min;
+    var across = 0.0;
+    if (!last) {
+        across = (hi - lo) * r.c_min;
+    }
+    let spacing = max(max(along, across), 1.0);
+    var level = i32(ceil(log2(spacing)));
+    if (BILINEAR) {
+        level = i32(round(log2(spacing)));
+    }
+    return Ring(outer, rho, min(level, r.levels), (mass_hi - mass_lo) / f32(TAIL_TAPS), last);
+}
+
+// Which of a pixel's rings gather_tail takes (tail::RingsTaken): all, those whose cells
+// are narrower than the stride (taken at the pixel), or the rest (taken at one pixel of
+// each cell and spread).
+const ALL_RINGS: u32 = 0u;
+const FINE_RINGS: u32 = 1u;
+const COARSE_RINGS: u32 = 2u;
+
+// Cells of level `level` are at least the stride wide (tail::coarse_ring).
+fn coarse_ring(level: i32) -> bool {
+    return (1u << u32(max(level, 0))) >= params.tail_stride;
+}
+
+// The mass of a pixel's coarse rings (tail::coarse_mass).
+fn coarse_mass(r: Rings) -> f32 {
+    var total = 0.0;
+    var lo = r.rho0;
+    for (var ring = 0u; ring < r.max_rings; ring = ring + 1u) {
+        let rg = ring_at(r, ring, lo);
+        if (coarse_ring(rg.level)) {
+            total = total + rg.mass * f32(TAIL_TAPS);
         }
-        let mass_lo = disk_mass(lo);
-        let mass_hi = disk_mass(hi);
-        let rho = disk_radius(0.5 * (mass_lo + mass_hi));
-        let along = 6.28318531 / f32(TAIL_TAPS) * rho * c_min;
-        var across = 0.0;
-        if (!last) {
-            across = (hi - lo) * c_min;
+        if (rg.last) {
+            break;
         }
-        let spacing = max(max(along, across), 1.0);
-        var level = i32(ceil(log2(spacing)));
-        if (BILINEAR) {
-            level = i32(round(log2(spacing)));
-        }
-        level = min(level, levels);
-        let mass = (mass_hi - mass_lo) / f32(TAIL_TAPS);
+        lo = rg.outer;
+    }
+    return total;
+}
+
+// The taps of pixel c (kernel e, core mass m_core, geometry d and n; tail::tail_taps) of
+// the rings `taken` says, gathered onto acc (tail::gather_tail).
+fn gather_tail(c: vec2<i32>, e: vec4<f32>, m_core: f32, d: f32, n: vec3<f32>, start: Gathered, taken: u32) -> Gathered {
+    var acc = start;
+    let p = ray_dir(f32(c.x), f32(c.y)) * d;
+    let r = tail_rings(e, m_core);
+    let l00 = r.l00;
+    let l10 = r.l10;
+    let l11 = r.l11;
+    var lo = r.rho0;
+    for (var ring = 0u; ring < r.max_rings; ring = ring + 1u) {
+        let rg = ring_at(r, ring, lo);
+        let last = rg.last;
+        let outer = rg.outer;
+        let rho = rg.rho;
+        let level = rg.level;
+        let mass = rg.mass;
         var dir = vec2<f32>(1.0, 0.0);
         if (ring % 2u == 1u) {
             dir = RING_HALF_STEP;
         }
-        for (var t = 0u; t < TAIL_TAPS; t = t + 1u) {
+        var taps = TAIL_TAPS;
+        if ((taken == FINE_RINGS && coarse_ring(level)) || (taken == COARSE_RINGS && !coarse_ring(level))) {
+            taps = 0u;
+        }
+        for (var t = 0u; t < taps; t = t + 1u) {
             let offset = vec2<f32>(l00 * dir.x, l10 * dir.x + l11 * dir.y) * rho;
             dir = vec2<f32>(dir.x * RING_STEP - dir.y * RING_STEP, dir.y * RING_STEP + dir.x * RING_STEP);
             let x = f32(c.x) + 0.5 + offset.x;
@@ -372,7 +444,7 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let core_weight = m_core * core.a;
     let start = Gathered(core.rgb * core_weight, core_weight, m_core);
-    store(c, combine(core, gather_tail(c, e, m_core, g.x, g.yzw, start)));
+    store(c, combine(core, gather_tail(c, e, m_core, g.x, g.yzw, start, ALL_RINGS)));
 }
 
 // The pixel whose tail stands for coarse cell cell (tail::tail_representative).
@@ -381,8 +453,8 @@ fn tail_representative(cell: vec2<i32>) -> vec2<i32> {
     return min(cell * stride + vec2<i32>(stride / 2), vec2<i32>(params.size) - vec2<i32>(1));
 }
 
-// The tail alone at one pixel of each tail_stride² cell, per unit of its mass
-// (tail::blur_tail_coarse).
+// The coarse rings of the tail at one pixel of each tail_stride² cell, per unit of their
+// mass (tail::blur_tail_coarse).
 @compute @workgroup_size(8, 8, 1)
 fn blur_tail_coarse(@builtin(global_invocation_id) gid: vec3<u32>) {
     let size = textureDimensions(coarse_out);
@@ -399,14 +471,20 @@ fn blur_tail_coarse(@builtin(global_invocation_id) gid: vec3<u32>) {
         textureStore(coarse_counted_out, cell, vec4<f32>(-1.0, 0.0, 0.0, 0.0));
         return;
     }
-    let gathered = gather_tail(c, e, m_core, g.x, g.yzw, Gathered(vec3<f32>(0.0), 0.0, 0.0));
-    let tail = 1.0 - m_core;
-    textureStore(coarse_out, cell, vec4<f32>(gathered.sum, gathered.weight) / tail);
-    textureStore(coarse_counted_out, cell, vec4<f32>(gathered.counted / tail, 0.0, 0.0, 0.0));
+    let mass = coarse_mass(tail_rings(e, m_core));
+    if (!(mass > 0.0)) {
+        textureStore(coarse_out, cell, vec4<f32>(0.0));
+        textureStore(coarse_counted_out, cell, vec4<f32>(-1.0, 0.0, 0.0, 0.0));
+        return;
+    }
+    let gathered = gather_tail(c, e, m_core, g.x, g.yzw, Gathered(vec3<f32>(0.0), 0.0, 0.0), COARSE_RINGS);
+    textureStore(coarse_out, cell, vec4<f32>(gathered.sum, gathered.weight) / mass);
+    textureStore(coarse_counted_out, cell, vec4<f32>(gathered.counted / mass, 0.0, 0.0, 0.0));
 }
 
-// Each pixel's core with the tail of the coarse cells around it on its own surface, scaled
-// by its own tail mass; its own gather where there are none (tail::blur_tail_upsample).
+// Each pixel's core with its fine rings and the coarse rings of the cells around it on its
+// own surface, scaled by its own coarse rings' mass; its own where there are none
+// (tail::blur_tail_upsample).
 @compute @workgroup_size(8, 8, 1)
 fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= params.size.x || gid.y >= params.size.y) {
@@ -419,6 +497,15 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
     let g = tail_geometry(c);
     if (!(g.x > 0.0) || !has_tail(e, m_core)) {
         store(c, core);
+        return;
+    }
+    let core_weight = m_core * core.a;
+    // The rings of cells narrower than the stride (their taps move by more than a cell
+    // across it) at the pixel; the rest from the cells around it.
+    let fine = gather_tail(c, e, m_core, g.x, g.yzw, Gathered(core.rgb * core_weight, core_weight, m_core), FINE_RINGS);
+    let mass = coarse_mass(tail_rings(e, m_core));
+    if (!(mass > 0.0)) {
+        store(c, combine(core, fine));
         return;
     }
     let stride = f32(params.tail_stride);
@@ -454,13 +541,11 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
         counted = counted + share_counted * w;
         wsum = wsum + w;
     }
-    let core_weight = m_core * core.a;
-    let start = Gathered(core.rgb * core_weight, core_weight, m_core);
     if (wsum > TAIL_UPSAMPLE_MIN_WEIGHT) {
-        let tail = (1.0 - m_core) / wsum;
-        let all = Gathered(start.sum + colour.rgb * tail, start.weight + colour.a * tail, start.counted + counted * tail);
+        let k = mass / wsum;
+        let all = Gathered(fine.sum + colour.rgb * k, fine.weight + colour.a * k, fine.counted + counted * k);
         store(c, combine(core, all));
         return;
     }
-    store(c, combine(core, gather_tail(c, e, m_core, g.x, g.yzw, start)));
+    store(c, combine(core, gather_tail(c, e, m_core, g.x, g.yzw, fine, COARSE_RINGS)));
 }

@@ -375,6 +375,9 @@ fn variants(quick: bool) -> Vec<Variant> {
         "tail",
         Settings { tail_reads: epbr_core::settings::TailReads::Nearest, ..base },
     ));
+    for stride in [2, 4] {
+        out.push(v(format!("tail stride {stride}"), "tail", Settings { tail_stride: stride, ..base }));
+    }
     out.push(v("shape gaussian".into(), "shape", Settings { kernel_shape: KernelShape::Gaussian, ..base }));
     out.push(v(
         "hole fill pull-push".into(),

@@ -351,8 +351,31 @@ struct Gathered {
     counted: f32,
 }
 
-/// The taps of the pixel (i, j) = `idx` gathered from the pyramid onto `acc` (tail.wgsl's
-/// `gather_tail`).
+/// Which of a pixel's rings `gather_tail` takes: all, those whose cells are narrower than
+/// `Settings::tail_stride` (taken at the pixel: across the stride their taps move by more
+/// than a cell), or the rest (taken at one pixel of each cell and spread).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RingsTaken {
+    All,
+    Fine,
+    Coarse,
+}
+
+/// Cells of level `level` are at least the stride wide (tail.wgsl's `coarse_ring`).
+fn coarse_ring(level: usize, stride: usize) -> bool {
+    (1usize << level) >= stride
+}
+
+/// The mass of a pixel's coarse rings (tail.wgsl's `coarse_mass`).
+fn coarse_mass(taps: &[TailTap], stride: usize) -> f32 {
+    taps.chunks(TAIL_TAPS)
+        .filter(|ring| coarse_ring(ring[0].level, stride))
+        .map(|ring| ring[0].mass * TAIL_TAPS as f32)
+        .sum()
+}
+
+/// The taps of the pixel (i, j) = `idx` in the rings `taken` says, gathered from the
+/// pyramid onto `acc` (tail.wgsl's `gather_tail`).
 #[allow(clippy::too_many_arguments)]
 fn gather_tail(
     scene: &Scene,
@@ -360,13 +383,19 @@ fn gather_tail(
     pyramid: &TailPyramid,
     src: &[Vec4],
     settings: &Settings,
-    taps: &[TailTap],
+    (taps, taken): (&[TailTap], RingsTaken),
     (i, j, idx): (usize, usize, usize),
     mut acc: Gathered,
 ) -> Gathered {
     let c = &scene.channels;
     let (w, h) = (c.width, c.height);
-    for tap in taps {
+    let stride = settings.tail_stride.max(1) as usize;
+    let wanted = |tap: &&TailTap| match taken {
+        RingsTaken::All => true,
+        RingsTaken::Fine => !coarse_ring(tap.level, stride),
+        RingsTaken::Coarse => coarse_ring(tap.level, stride),
+    };
+    for tap in taps.iter().filter(wanted) {
         let x = i as f32 + 0.5 + tap.offset.x;
         let y = j as f32 + 0.5 + tap.offset.y;
         if x < 0.0 || y < 0.0 || x >= w as f32 || y >= h as f32 {
@@ -444,20 +473,22 @@ pub fn blur_tail(
             }
             let core_weight = m_core * core[idx].w;
             let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
-            let all = gather_tail(scene, geometry, pyramid, src, settings, &taps, (i, j, idx), start);
+            let all =
+                gather_tail(scene, geometry, pyramid, src, settings, (&taps, RingsTaken::All), (i, j, idx), start);
             *px = combine(core[idx], all);
         }
     });
     out
 }
 
-/// A pixel's tail per unit of the tail's mass 1 − m_core, as `blur_tail_coarse` stores it.
+/// A pixel's coarse rings (cells at least `Settings::tail_stride` wide) per unit of their
+/// mass, as `blur_tail_coarse` stores it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TailShare {
-    /// (Σ w·rgb, Σ w) / (1 − m_core) over the tail's taps.
+    /// (Σ w·rgb, Σ w) over the coarse rings' taps, over their mass.
     pub colour: Vec4,
-    /// The mass of the taps that count toward coverage over 1 − m_core; < 0: no tail
-    /// there (no surface, or the core holds the lobe).
+    /// The mass of those taps that count toward coverage, over their mass; < 0: no coarse
+    /// ring there (no surface, the core holds the lobe, or every ring is fine).
     pub counted: f32,
 }
 
@@ -467,8 +498,9 @@ pub fn tail_representative(ci: usize, cj: usize, stride: usize, w: usize, h: usi
     ((ci * stride + stride / 2).min(w - 1), (cj * stride + stride / 2).min(h - 1))
 }
 
-/// The `blur_tail_coarse` pass (`Settings::tail_stride` > 1): the tail alone, gathered at
-/// one pixel of each `stride`×`stride` cell ([`tail_representative`]), per unit of its mass.
+/// The `blur_tail_coarse` pass (`Settings::tail_stride` > 1): the coarse rings of the tail
+/// (cells at least `stride` wide), gathered at one pixel of each `stride`×`stride` cell
+/// ([`tail_representative`]), per unit of their mass.
 pub fn blur_tail_coarse(
     scene: &Scene,
     geometry: Option<&Geometry>,
@@ -496,23 +528,25 @@ pub fn blur_tail_coarse(
             let k = kernels[idx];
             let m_core = core_mass(&k, settings);
             tail_taps(&k, m_core, levels, reach, settings, &mut taps);
-            if taps.is_empty() {
+            let mass = coarse_mass(&taps, stride);
+            if !(mass > 0.0) {
                 continue;
             }
             let zero = Gathered { sum: Vec3::ZERO, weight: 0.0, counted: 0.0 };
-            let g = gather_tail(scene, geometry, pyramid, src, settings, &taps, (i, j, idx), zero);
-            let tail = 1.0 - m_core;
-            *share = TailShare { colour: g.sum.extend(g.weight) / tail, counted: g.counted / tail };
+            let taken = (&taps[..], RingsTaken::Coarse);
+            let g = gather_tail(scene, geometry, pyramid, src, settings, taken, (i, j, idx), zero);
+            *share = TailShare { colour: g.sum.extend(g.weight) / mass, counted: g.counted / mass };
         }
     });
     out
 }
 
-/// The `blur_tail_upsample` pass: each pixel's core combined with the tail of the coarse
-/// cells around it (bilinear in the cells' representative pixels; on the mirror layer also
+/// The `blur_tail_upsample` pass: each pixel's core combined with its fine rings (cells
+/// narrower than the stride, gathered at the pixel) and the coarse rings of the cells
+/// around it (bilinear in the cells' representative pixels; on the mirror layer also
 /// weighted as a tap is, by the representative's distance from the pixel's tangent plane
-/// and its normal), scaled by the pixel's own tail mass 1 − m_core. A pixel with a tail and
-/// no such cell (at an object's edge) gathers its own, as `blur_tail`.
+/// and its normal), scaled by the mass of the pixel's own coarse rings. A pixel with coarse
+/// rings and no such cell (at an object's edge) gathers its own, as `blur_tail`.
 #[allow(clippy::too_many_arguments)]
 pub fn blur_tail_upsample(
     scene: &Scene,
@@ -540,7 +574,19 @@ pub fn blur_tail_upsample(
             }
             let k = kernels[idx];
             let m_core = core_mass(&k, settings);
-            if m_core >= 1.0 - 1e-6 || k.xx <= 0.0 || k.yy <= 0.0 {
+            tail_taps(&k, m_core, levels, reach, settings, &mut taps);
+            if taps.is_empty() {
+                continue;
+            }
+            let core_weight = m_core * core[idx].w;
+            let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
+            // The rings of cells narrower than the stride at the pixel; the rest from the
+            // cells around it.
+            let fine = (&taps[..], RingsTaken::Fine);
+            let fine = gather_tail(scene, geometry, pyramid, src, settings, fine, (i, j, idx), start);
+            let mass = coarse_mass(&taps, stride);
+            if !(mass > 0.0) {
+                *px = combine(core[idx], fine);
                 continue;
             }
             // Cell coordinates of the pixel among the representatives' grid.
@@ -574,18 +620,16 @@ pub fn blur_tail_upsample(
                 counted += share.counted * weight;
                 wsum += weight;
             }
-            let core_weight = m_core * core[idx].w;
-            let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
             let all = if wsum > TAIL_UPSAMPLE_MIN_WEIGHT {
-                let tail = (1.0 - m_core) / wsum;
+                let k = mass / wsum;
                 Gathered {
-                    sum: start.sum + colour.truncate() * tail,
-                    weight: start.weight + colour.w * tail,
-                    counted: start.counted + counted * tail,
+                    sum: fine.sum + colour.truncate() * k,
+                    weight: fine.weight + colour.w * k,
+                    counted: fine.counted + counted * k,
                 }
             } else {
-                tail_taps(&k, m_core, levels, reach, settings, &mut taps);
-                gather_tail(scene, geometry, pyramid, src, settings, &taps, (i, j, idx), start)
+                let coarse = (&taps[..], RingsTaken::Coarse);
+                gather_tail(scene, geometry, pyramid, src, settings, coarse, (i, j, idx), fine)
             };
             *px = combine(core[idx], all);
         }
