@@ -529,7 +529,7 @@ pub fn blur_tail_coarse(
             let m_core = core_mass(&k, settings);
             tail_taps(&k, m_core, levels, reach, settings, &mut taps);
             let mass = coarse_mass(&taps, stride);
-            if !(mass > 0.0) {
+            if mass.is_nan() || mass <= 0.0 {
                 continue;
             }
             let zero = Gathered { sum: Vec3::ZERO, weight: 0.0, counted: 0.0 };
@@ -585,7 +585,7 @@ pub fn blur_tail_upsample(
             let fine = (&taps[..], RingsTaken::Fine);
             let fine = gather_tail(scene, geometry, pyramid, src, settings, fine, (i, j, idx), start);
             let mass = coarse_mass(&taps, stride);
-            if !(mass > 0.0) {
+            if mass.is_nan() || mass <= 0.0 {
                 *px = combine(core[idx], fine);
                 continue;
             }
