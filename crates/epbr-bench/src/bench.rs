@@ -1114,7 +1114,7 @@ fn markdown(
         };
         let _ = writeln!(
             s,
-            "\nCost per megapixel changes ×{ratio:.2} from {:.2} to {:.2} MP: {verdict}. Memory is linear in pixels: 9 Rgba32Float inputs, 4 outputs and the intermediates.",
+            "\nCost per megapixel changes ×{ratio:.2} from {:.2} to {:.2} MP: {verdict}. Memory is linear in pixels: the uploaded channels (RGBA32F, depth R32F, travel distances RG32F), 4 outputs and the intermediates the plan allocates.",
             first.megapixels, last.megapixels
         );
     }
