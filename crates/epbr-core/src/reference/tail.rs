@@ -439,19 +439,15 @@ fn combine(core: Vec4, all: Gathered) -> Vec4 {
     }
 }
 
-/// The `blur_tail` pass: the core (`core`, the separable pair's output: rgb normalized over
-/// the core's taps, alpha its coverage) combined with the tail gathered from `pyramid`
-/// (level 0: `src` and the geometry):
-/// rgb = (m_core·a_core·rgb_core + Σ w·rgb) / (m_core·a_core + Σ w),
-/// alpha = (m_core·a_core + Σ w) / (m_core + Σ mass of the taps that count).
-pub fn blur_tail(
-    scene: &Scene,
-    geometry: Option<&Geometry>,
-    pyramid: &TailPyramid,
-    src: &[Vec4],
+/// The output of a tail pass over the full-resolution pixels: `gather(pixel, taps, start)`
+/// for each pixel with a tail (on the mirror layer a surface, and a lobe the core does not
+/// hold; `start` is its core's share: (m_core·a·rgb, m_core·a, m_core)); the core elsewhere.
+fn per_tail_pixel(
+    (scene, geometry, pyramid): (&Scene, Option<&Geometry>, &TailPyramid),
     core: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
+    gather: impl Fn((usize, usize, usize), &[TailTap], Gathered) -> Vec4 + Sync,
 ) -> Vec<Vec4> {
     let c = &scene.channels;
     let (w, h) = (c.width, c.height);
@@ -473,12 +469,30 @@ pub fn blur_tail(
             }
             let core_weight = m_core * core[idx].w;
             let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
-            let all =
-                gather_tail(scene, geometry, pyramid, src, settings, (&taps, RingsTaken::All), (i, j, idx), start);
-            *px = combine(core[idx], all);
+            *px = gather((i, j, idx), &taps, start);
         }
     });
     out
+}
+
+/// The `blur_tail` pass: the core (`core`, the separable pair's output: rgb normalized over
+/// the core's taps, alpha its coverage) combined with the tail gathered from `pyramid`
+/// (level 0: `src` and the geometry):
+/// rgb = (m_core·a_core·rgb_core + Σ w·rgb) / (m_core·a_core + Σ w),
+/// alpha = (m_core·a_core + Σ w) / (m_core + Σ mass of the taps that count).
+pub fn blur_tail(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    pyramid: &TailPyramid,
+    src: &[Vec4],
+    core: &[Vec4],
+    kernels: &[Ellipse],
+    settings: &Settings,
+) -> Vec<Vec4> {
+    per_tail_pixel((scene, geometry, pyramid), core, kernels, settings, |(i, j, idx), taps, start| {
+        let all = gather_tail(scene, geometry, pyramid, src, settings, (taps, RingsTaken::All), (i, j, idx), start);
+        combine(core[idx], all)
+    })
 }
 
 /// A pixel's coarse rings (cells at least `Settings::tail_stride` wide) per unit of their
@@ -558,83 +572,62 @@ pub fn blur_tail_upsample(
     coarse: &[TailShare],
     settings: &Settings,
 ) -> Vec<Vec4> {
-    let c = &scene.channels;
-    let (w, h) = (c.width, c.height);
+    let (w, h) = (scene.channels.width, scene.channels.height);
     let stride = settings.tail_stride.max(1) as usize;
     let (cw, ch) = (w.div_ceil(stride), h.div_ceil(stride));
-    let reach = ((w * w + h * h) as f32).sqrt();
-    let levels = pyramid.levels.len();
-    let mut out = core.to_vec();
-    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
-        let mut taps = Vec::with_capacity(TAIL_TAPS * TAIL_MAX_RINGS);
-        for (i, px) in row.iter_mut().enumerate() {
-            let idx = j * w + i;
-            if geometry.is_some() && !c.is_surface(idx) {
-                continue;
-            }
-            let k = kernels[idx];
-            let m_core = core_mass(&k, settings);
-            tail_taps(&k, m_core, levels, reach, settings, &mut taps);
-            if taps.is_empty() {
-                continue;
-            }
-            let core_weight = m_core * core[idx].w;
-            let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
-            // The rings of cells narrower than the stride at the pixel; the rest from the
-            // cells around it.
-            let fine = (&taps[..], RingsTaken::Fine);
-            let fine = gather_tail(scene, geometry, pyramid, src, settings, fine, (i, j, idx), start);
-            let mass = coarse_mass(&taps, stride);
-            if mass.is_nan() || mass <= 0.0 {
-                *px = combine(core[idx], fine);
-                continue;
-            }
-            // Cell coordinates of the pixel among the representatives' grid.
-            let half = (stride / 2) as f32;
-            let u = (i as f32 - half) / stride as f32;
-            let v = (j as f32 - half) / stride as f32;
-            let (u0, v0) = (u.floor(), v.floor());
-            let (fx, fy) = (u - u0, v - v0);
-            let mut colour = Vec4::ZERO;
-            let mut counted = 0.0;
-            let mut wsum = 0.0;
-            for (di, dj, bilinear) in
-                [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
-            {
-                let (ci, cj) = (u0 as i64 + di, v0 as i64 + dj);
-                if bilinear <= 0.0 || ci < 0 || cj < 0 || ci >= cw as i64 || cj >= ch as i64 {
-                    continue;
-                }
-                let share = coarse[cj as usize * cw + ci as usize];
-                if share.counted < 0.0 {
-                    continue;
-                }
-                let mut weight = bilinear;
-                if let Some(g) = geometry {
-                    let (ri, rj) = tail_representative(ci as usize, cj as usize, stride, w, h);
-                    let r = rj * w + ri;
-                    let facing = g.normal[idx].dot(g.normal[r]).max(0.0);
-                    weight *= g.plane_weight(idx, g.position[r], settings) * facing.powf(settings.normal_power);
-                }
-                colour += share.colour * weight;
-                counted += share.counted * weight;
-                wsum += weight;
-            }
-            let all = if wsum > TAIL_UPSAMPLE_MIN_WEIGHT {
-                let k = mass / wsum;
-                Gathered {
-                    sum: fine.sum + colour.truncate() * k,
-                    weight: fine.weight + colour.w * k,
-                    counted: fine.counted + counted * k,
-                }
-            } else {
-                let coarse = (&taps[..], RingsTaken::Coarse);
-                gather_tail(scene, geometry, pyramid, src, settings, coarse, (i, j, idx), fine)
-            };
-            *px = combine(core[idx], all);
+    per_tail_pixel((scene, geometry, pyramid), core, kernels, settings, |(i, j, idx), taps, start| {
+        // The rings of cells narrower than the stride at the pixel; the rest from the
+        // cells around it.
+        let fine = (taps, RingsTaken::Fine);
+        let fine = gather_tail(scene, geometry, pyramid, src, settings, fine, (i, j, idx), start);
+        let mass = coarse_mass(taps, stride);
+        if mass.is_nan() || mass <= 0.0 {
+            return combine(core[idx], fine);
         }
-    });
-    out
+        // Cell coordinates of the pixel among the representatives' grid.
+        let half = (stride / 2) as f32;
+        let u = (i as f32 - half) / stride as f32;
+        let v = (j as f32 - half) / stride as f32;
+        let (u0, v0) = (u.floor(), v.floor());
+        let (fx, fy) = (u - u0, v - v0);
+        let mut colour = Vec4::ZERO;
+        let mut counted = 0.0;
+        let mut wsum = 0.0;
+        for (di, dj, bilinear) in
+            [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
+        {
+            let (ci, cj) = (u0 as i64 + di, v0 as i64 + dj);
+            if bilinear <= 0.0 || ci < 0 || cj < 0 || ci >= cw as i64 || cj >= ch as i64 {
+                continue;
+            }
+            let share = coarse[cj as usize * cw + ci as usize];
+            if share.counted < 0.0 {
+                continue;
+            }
+            let mut weight = bilinear;
+            if let Some(g) = geometry {
+                let (ri, rj) = tail_representative(ci as usize, cj as usize, stride, w, h);
+                let r = rj * w + ri;
+                let facing = g.normal[idx].dot(g.normal[r]).max(0.0);
+                weight *= g.plane_weight(idx, g.position[r], settings) * facing.powf(settings.normal_power);
+            }
+            colour += share.colour * weight;
+            counted += share.counted * weight;
+            wsum += weight;
+        }
+        let all = if wsum > TAIL_UPSAMPLE_MIN_WEIGHT {
+            let k = mass / wsum;
+            Gathered {
+                sum: fine.sum + colour.truncate() * k,
+                weight: fine.weight + colour.w * k,
+                counted: fine.counted + counted * k,
+            }
+        } else {
+            let coarse = (taps, RingsTaken::Coarse);
+            gather_tail(scene, geometry, pyramid, src, settings, coarse, (i, j, idx), fine)
+        };
+        combine(core[idx], all)
+    })
 }
 
 /// The tail's pass of one blur as the plan runs it: `blur_tail`, or with
