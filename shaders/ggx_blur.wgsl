@@ -89,7 +89,7 @@ fn bilateral(ctr: Centre, t: vec2<i32>) -> vec2<f32> {
     let pt = ray_dir(f32(t.x), f32(t.y)) * dt;
     let signed_plane = plane_distance(ctr, pt);
     let facing = max(dot(ctr.n, nt), 0.0);
-    return vec2<f32>(exp(-signed_plane * signed_plane) * pow(facing, params.normal_power), signed_plane);
+    return vec2<f32>(bilateral_weight(1.0, signed_plane, facing), signed_plane);
 }
 
 // Weighted gather with coverage accounting, shared by the separable and exact passes

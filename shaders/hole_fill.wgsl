@@ -49,7 +49,7 @@ fn accumulate(acc: Acc, c: Cell, f: Cell, tol: f32) -> Acc {
         return acc;
     }
     let plane = abs(dot(f.normal, c.position - f.position)) / tol;
-    let w = c.color.a * exp(-plane * plane) * pow(max(dot(f.normal, c.normal), 0.0), params.normal_power);
+    let w = bilateral_weight(c.color.a, plane, max(dot(f.normal, c.normal), 0.0));
     return Acc(acc.rgb + c.color.rgb * w, acc.pos + c.position * w, acc.nrm + c.normal * w, acc.wsum + w);
 }
 

@@ -210,6 +210,12 @@ fn level_size(level: i32) -> vec2<i32> {
     return max(vec2<i32>(textureDimensions(pyramid_color, 0)) >> vec2<u32>(u32(level - 1)), vec2<i32>(1));
 }
 
+// The weights of the four cells around a bilinear read at fraction f past the first, in
+// the order (0, 0), (1, 0), (0, 1), (1, 1) (tail::bilinear_corners).
+fn bilinear_weights(f: vec2<f32>) -> array<f32, 4> {
+    return array<f32, 4>((1.0 - f.x) * (1.0 - f.y), f.x * (1.0 - f.y), (1.0 - f.x) * f.y, f.x * f.y);
+}
+
 // Bilinear read of level `level` at pixel position xy (tail::read_bilinear).
 fn read_bilinear(level: i32, xy: vec2<f32>) -> Cell {
     let dims = level_size(level);
@@ -217,7 +223,7 @@ fn read_bilinear(level: i32, xy: vec2<f32>) -> Cell {
     let base = floor(uv);
     let f = uv - base;
     let b = vec2<i32>(base);
-    let w = array<f32, 4>((1.0 - f.x) * (1.0 - f.y), f.x * (1.0 - f.y), (1.0 - f.x) * f.y, f.x * f.y);
+    let w = bilinear_weights(f);
     var out = Cell(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
     for (var k = 0; k < 4; k = k + 1) {
         let cell = read_cell(level, b + vec2<i32>(k % 2, k / 2), dims);
@@ -330,12 +336,11 @@ fn coarse_mass(r: Rings) -> f32 {
     return total;
 }
 
-// The taps of pixel c (kernel e, core mass m_core, geometry d and n; tail::tail_taps) of
-// the rings `taken` says, gathered onto acc (tail::gather_tail).
-fn gather_tail(c: vec2<i32>, e: vec4<f32>, m_core: f32, d: f32, n: vec3<f32>, start: Gathered, taken: u32) -> Gathered {
+// The taps of pixel c (its rings r, its geometry d and n; tail::tail_taps) of the rings
+// `taken` says, gathered onto acc (tail::gather_tail).
+fn gather_tail(c: vec2<i32>, r: Rings, d: f32, n: vec3<f32>, start: Gathered, taken: u32) -> Gathered {
     var acc = start;
     let p = ray_dir(f32(c.x), f32(c.y)) * d;
-    let r = tail_rings(e, m_core);
     let l00 = r.l00;
     let l10 = r.l10;
     let l11 = r.l11;
@@ -387,8 +392,7 @@ fn gather_tail(c: vec2<i32>, e: vec4<f32>, m_core: f32, d: f32, n: vec3<f32>, st
                     n_mean = normalize(cellv.normal.xyz);
                 }
                 let plane = dot(n, x_mean - p) / (params.depth_tolerance * d);
-                let facing = max(dot(n, n_mean), 0.0);
-                w = w * exp(-plane * plane) * pow(facing, params.normal_power);
+                w = bilateral_weight(w, plane, max(dot(n, n_mean), 0.0));
             }
             acc.sum = acc.sum + cellv.color.rgb / cellv.color.a * w;
             acc.weight = acc.weight + w;
@@ -444,7 +448,7 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let core_weight = m_core * core.a;
     let start = Gathered(core.rgb * core_weight, core_weight, m_core);
-    store(c, combine(core, gather_tail(c, e, m_core, g.x, g.yzw, start, ALL_RINGS)));
+    store(c, combine(core, gather_tail(c, tail_rings(e, m_core), g.x, g.yzw, start, ALL_RINGS)));
 }
 
 // The pixel whose tail stands for coarse cell cell (tail::tail_representative).
@@ -466,18 +470,18 @@ fn blur_tail_coarse(@builtin(global_invocation_id) gid: vec3<u32>) {
     let e = textureLoad(ellipse_tex, c, 0);
     let m_core = core_mass(e);
     let g = tail_geometry(c);
-    if (!has_tail(e, m_core) || !(g.x > 0.0)) {
-        textureStore(coarse_out, cell, vec4<f32>(0.0));
-        textureStore(coarse_counted_out, cell, vec4<f32>(-1.0, 0.0, 0.0, 0.0));
-        return;
+    var mass = 0.0;
+    var rings: Rings;
+    if (has_tail(e, m_core) && g.x > 0.0) {
+        rings = tail_rings(e, m_core);
+        mass = coarse_mass(rings);
     }
-    let mass = coarse_mass(tail_rings(e, m_core));
     if (!(mass > 0.0)) {
         textureStore(coarse_out, cell, vec4<f32>(0.0));
         textureStore(coarse_counted_out, cell, vec4<f32>(-1.0, 0.0, 0.0, 0.0));
         return;
     }
-    let gathered = gather_tail(c, e, m_core, g.x, g.yzw, Gathered(vec3<f32>(0.0), 0.0, 0.0), COARSE_RINGS);
+    let gathered = gather_tail(c, rings, g.x, g.yzw, Gathered(vec3<f32>(0.0), 0.0, 0.0), COARSE_RINGS);
     textureStore(coarse_out, cell, vec4<f32>(gathered.sum, gathered.weight) / mass);
     textureStore(coarse_counted_out, cell, vec4<f32>(gathered.counted / mass, 0.0, 0.0, 0.0));
 }
@@ -502,8 +506,9 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
     let core_weight = m_core * core.a;
     // The rings of cells narrower than the stride (their taps move by more than a cell
     // across it) at the pixel; the rest from the cells around it.
-    let fine = gather_tail(c, e, m_core, g.x, g.yzw, Gathered(core.rgb * core_weight, core_weight, m_core), FINE_RINGS);
-    let mass = coarse_mass(tail_rings(e, m_core));
+    let rings = tail_rings(e, m_core);
+    let fine = gather_tail(c, rings, g.x, g.yzw, Gathered(core.rgb * core_weight, core_weight, m_core), FINE_RINGS);
+    let mass = coarse_mass(rings);
     if (!(mass > 0.0)) {
         store(c, combine(core, fine));
         return;
@@ -515,7 +520,7 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
     let f = uv - base;
     let b = vec2<i32>(base);
     let cells = vec2<i32>(textureDimensions(coarse_tex));
-    let bw = array<f32, 4>((1.0 - f.x) * (1.0 - f.y), f.x * (1.0 - f.y), (1.0 - f.x) * f.y, f.x * f.y);
+    let bw = bilinear_weights(f);
     let p = ray_dir(f32(c.x), f32(c.y)) * g.x;
     var colour = vec4<f32>(0.0);
     var counted = 0.0;
@@ -535,7 +540,7 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
             let dr = textureLoad(depth_tex, r, 0).r;
             let nr = textureLoad(normal_tex, r, 0).xyz;
             let plane = dot(g.yzw, ray_dir(f32(r.x), f32(r.y)) * dr - p) / (params.depth_tolerance * g.x);
-            w = w * exp(-plane * plane) * pow(max(dot(g.yzw, nr), 0.0), params.normal_power);
+            w = bilateral_weight(w, plane, max(dot(g.yzw, nr), 0.0));
         }
         colour = colour + textureLoad(coarse_tex, cell, 0) * w;
         counted = counted + share_counted * w;
@@ -547,5 +552,5 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
         store(c, combine(core, all));
         return;
     }
-    store(c, combine(core, gather_tail(c, e, m_core, g.x, g.yzw, fine, COARSE_RINGS)));
+    store(c, combine(core, gather_tail(c, rings, g.x, g.yzw, fine, COARSE_RINGS)));
 }

@@ -69,3 +69,10 @@ fn ggx_d(n_dot_h: f32, alpha: f32) -> f32 {
 fn in_image(p: vec2<i32>) -> bool {
     return p.x >= 0 && p.y >= 0 && p.x < i32(params.size.x) && p.y < i32(params.size.y);
 }
+
+// w times the bilateral weight of a point `plane` tol·depth units off the centre's tangent
+// plane whose normal's cosine to the centre's is `facing` (clamped at 0 by the caller):
+// exp(−plane²)·facing^normal_power (epbr_core::reference::Geometry::bilateral).
+fn bilateral_weight(w: f32, plane: f32, facing: f32) -> f32 {
+    return w * exp(-plane * plane) * pow(facing, params.normal_power);
+}

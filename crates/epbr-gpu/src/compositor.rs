@@ -480,7 +480,9 @@ impl Compositor {
         // Transparent pixels with nothing to show through them show the environment.
         let environment = (f.transparent_pixels > 0 && inputs.background.is_none() && inputs.radiance.is_none())
             .then(|| self.settings.environment * frame.pre_exposure);
-        let needs = Needs::of(&plan, environment);
+        // The pooled layer each step writes: what `prepare` allocates and the steps record.
+        let schedule = LayerSchedule::of(&plan);
+        let needs = Needs::of(&plan, &schedule, environment);
         // Allocation failures surface here, before anything is recorded into the caller's
         // encoder: an out-of-memory frame leaves the encoder untouched.
         let allocated = self.scoped("frame intermediates", |c| {
@@ -491,7 +493,7 @@ impl Compositor {
             self.textures = None;
         }
         allocated?;
-        self.scoped("encode", |c| c.encode_steps(encoder, frame, inputs, outputs, &plan))
+        self.scoped("encode", |c| c.encode_steps(encoder, frame, inputs, outputs, &plan, &schedule))
     }
 
     /// Run `f` inside wgpu error scopes: an allocation failure becomes
@@ -583,6 +585,7 @@ impl Compositor {
         inputs: &FrameInputs,
         outputs: &FrameOutputs,
         plan: &Plan,
+        schedule: &LayerSchedule,
     ) -> Result<()> {
         let (w, h) = (frame.width, frame.height);
         let (flags, probe_views) = self.write_params(frame, inputs, plan);
@@ -617,8 +620,6 @@ impl Compositor {
         let mut background_tail_source = background;
         // The slot of the separable blur's first direction, which its second reads.
         let mut temp = 0;
-        // The pooled layer each step writes: as `prepare` allocated them.
-        let schedule = LayerSchedule::of(plan);
         let composites = plan.steps.iter().filter(|s| s.pass == Pass::Composite).count();
         let mut composited = 0;
         for (i, step) in plan.steps.iter().enumerate() {

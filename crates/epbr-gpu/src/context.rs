@@ -567,8 +567,7 @@ impl PreparedFrame {
     /// GPU memory of the uploaded scene, its probe and its outputs (the layers' once a run
     /// wrote them), in bytes.
     pub fn allocated_bytes(&self) -> u64 {
-        let bytes =
-            |t: &wgpu::Texture| u64::from(t.width()) * u64::from(t.height()) * crate::passes::texel_bytes(t.format());
+        let bytes = crate::resources::texture_bytes;
         let probe = self.gpu.probe.as_ref().map_or(0, |p| bytes(&p.radiance) + p.distance.as_ref().map_or(0, bytes));
         self.gpu.textures.iter().map(|(_, t)| bytes(t)).sum::<u64>()
             + probe

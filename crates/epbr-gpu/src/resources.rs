@@ -108,9 +108,9 @@ pub(crate) struct Needs {
 }
 
 impl Needs {
-    /// What `plan` reads; `environment`: the radiance transparent pixels with nothing to
-    /// show through them show, where there are such pixels.
-    pub fn of(plan: &Plan, environment: Option<glam::Vec3>) -> Self {
+    /// What `plan` reads, its layers placed by `schedule`; `environment`: the radiance
+    /// transparent pixels with nothing to show through them show, where there are such pixels.
+    pub fn of(plan: &Plan, schedule: &LayerSchedule, environment: Option<glam::Vec3>) -> Self {
         Self {
             environment,
             hiz: plan.runs(Pass::BuildHiz),
@@ -122,7 +122,7 @@ impl Needs {
             diffuse: plan.runs(Pass::EstimateRadiance),
             blur: plan.runs(Pass::Footprint),
             background_blur: plan.background_blurs > 0,
-            layers: LayerSchedule::of(plan).slots,
+            layers: schedule.slots,
         }
     }
 }
@@ -169,9 +169,19 @@ impl LayerSchedule {
                 let k = live.free();
                 let layer = Some(k);
                 match step.pass {
-                    Pass::TailPull => live.mirror_tail_source = live.mirror,
-                    Pass::TailPullBackground => live.background_tail_source = live.background,
-                    Pass::GatherBounce => live.mirror = None,
+                    // Steps that write no layer but change what later steps read.
+                    Pass::TailPull => {
+                        live.mirror_tail_source = live.mirror;
+                        return None;
+                    }
+                    Pass::TailPullBackground => {
+                        live.background_tail_source = live.background;
+                        return None;
+                    }
+                    Pass::GatherBounce => {
+                        live.mirror = None;
+                        return None;
+                    }
                     Pass::BlurMirrorVertical | Pass::BlurBackgroundVertical => live.temp = layer,
                     Pass::BlurMirrorHorizontal | Pass::BlurMirrorExact2d => (live.mirror, live.temp) = (layer, None),
                     Pass::BlurBackgroundHorizontal | Pass::BlurBackgroundExact2d => {
@@ -181,11 +191,8 @@ impl LayerSchedule {
                     Pass::BlurBackgroundTail => (live.background, live.background_tail_source) = (layer, None),
                     _ => return None,
                 }
-                let writes = !matches!(step.pass, Pass::TailPull | Pass::TailPullBackground | Pass::GatherBounce);
-                writes.then(|| {
-                    slots = slots.max(k + 1);
-                    k
-                })
+                slots = slots.max(k + 1);
+                Some(k)
             })
             .collect();
         Self { writes, slots }

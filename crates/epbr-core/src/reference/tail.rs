@@ -280,6 +280,12 @@ pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, settings: 
     }
 }
 
+/// The four cells around a bilinear read at fraction (fx, fy) past the first: (di, dj,
+/// weight), in the order `tail.wgsl`'s `bilinear_weights` gives them.
+fn bilinear_corners(fx: f32, fy: f32) -> [(i64, i64, f32); 4] {
+    [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
+}
+
 /// One level of the tail's pyramid as its taps read it (`tail.wgsl`'s `level_size`,
 /// `read_cell`, `read_bilinear`): level 0 is the full-resolution layer and its geometry.
 struct TailLevel<'a> {
@@ -327,9 +333,7 @@ impl TailLevel<'_> {
         let (fx, fy) = (u - i0, v - j0);
         let (i0, j0) = (i0 as i64, j0 as i64);
         let mut out = [Vec4::ZERO; 3];
-        for (di, dj, weight) in
-            [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
-        {
+        for (di, dj, weight) in bilinear_corners(fx, fy) {
             let (ci, cj) = (i0 + di, j0 + dj);
             if ci < 0 || cj < 0 || ci >= lw as i64 || cj >= lh as i64 {
                 continue;
@@ -593,9 +597,7 @@ pub fn blur_tail_upsample(
         let mut colour = Vec4::ZERO;
         let mut counted = 0.0;
         let mut wsum = 0.0;
-        for (di, dj, bilinear) in
-            [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)]
-        {
+        for (di, dj, bilinear) in bilinear_corners(fx, fy) {
             let (ci, cj) = (u0 as i64 + di, v0 as i64 + dj);
             if bilinear <= 0.0 || ci < 0 || cj < 0 || ci >= cw as i64 || cj >= ch as i64 {
                 continue;
@@ -607,9 +609,7 @@ pub fn blur_tail_upsample(
             let mut weight = bilinear;
             if let Some(g) = geometry {
                 let (ri, rj) = tail_representative(ci as usize, cj as usize, stride, w, h);
-                let r = rj * w + ri;
-                let facing = g.normal[idx].dot(g.normal[r]).max(0.0);
-                weight *= g.plane_weight(idx, g.position[r], settings) * facing.powf(settings.normal_power);
+                weight *= g.bilateral(idx, rj * w + ri, settings);
             }
             colour += share.colour * weight;
             counted += share.counted * weight;

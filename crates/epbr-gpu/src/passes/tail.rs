@@ -121,7 +121,6 @@ pub(crate) fn record_blur_tail(
 ) -> Result<()> {
     let [pc, pp, pn] = tail.chains.each_ref().map(view);
     let ellipse = if bilateral { &fp.fv.ellipse_mirror } else { &fp.fv.ellipse_background };
-    let coarse = tail.coarse.as_ref().map(|c| c.each_ref().map(view));
     let r = vec![
         ("src_tex", src),
         ("depth_tex", fp.inputs.depth),
@@ -143,14 +142,15 @@ pub(crate) fn record_blur_tail(
             storage: fp.precision.storage(),
         })
     };
-    match (&coarse, &tail.coarse) {
-        (Some([colour, counted]), Some([cells, _])) => {
-            let cells = Size(cells.width(), cells.height());
-            let out = [r.clone(), vec![("coarse_out", colour), ("coarse_counted_out", counted)]].concat();
+    match &tail.coarse {
+        Some(coarse) => {
+            let [colour, counted] = coarse.each_ref().map(view);
+            let cells = Size(coarse[0].width(), coarse[0].height());
+            let out = [r.clone(), vec![("coarse_out", &colour), ("coarse_counted_out", &counted)]].concat();
             rec.record(encoder, key(Gather::Coarse), Uniforms::Frame, &out, cells)?;
-            let up = [r, vec![("coarse_tex", colour), ("coarse_counted_tex", counted)]].concat();
+            let up = [r, vec![("coarse_tex", &colour), ("coarse_counted_tex", &counted)]].concat();
             rec.record(encoder, key(Gather::Upsample), Uniforms::Frame, &up, fp.size)
         }
-        _ => rec.record(encoder, key(Gather::Whole), Uniforms::Frame, &r, fp.size),
+        None => rec.record(encoder, key(Gather::Whole), Uniforms::Frame, &r, fp.size),
     }
 }
