@@ -58,6 +58,7 @@ const FLAG_COVERAGE: u32 = 32768u; // The material texture's alpha is the pixel'
 const FLAG_SSRT_TANGENT_PLANES: u32 = 65536u; // SSRT compares rays with each pixel's tangent plane (`ssrt.tangent_planes`).
 const FLAG_SSRT_BACK_FACES: u32 = 131072u; // SSRT hits on pixels facing away from the ray are kept and a ray leaving a surface from behind hits it (`BackFaceHit::MirroredNormal`); else both march on.
 const FLAG_SSRT_BILINEAR_HITS: u32 = 262144u; // SSRT hits read the radiance bilinearly where the ray met the surface (`HitFilter::Bilinear`).
+const FLAG_PROBE_FAR_SIDE: u32 = 524288u; // A probe march that ends hidden returns the far side of the silhouette it went behind (`HiddenRay::FarSide`); else the nearer surface at the crossing.
 
 const ALPHA_MIN: f32 = 0.001; // epbr_core::bsdf::ALPHA_MIN
 const COS_MIN: f32 = 0.0001; // epbr_core::bsdf::COS_MIN
@@ -70,4 +71,5 @@ const TAIL_MAX_RINGS: u32 = 24u; // epbr_core::pyramid::TAIL_MAX_RINGS
 const TAIL_LAST_MASS: f32 = 0.01; // epbr_core::pyramid::TAIL_LAST_MASS
 const TAIL_UPSAMPLE_MIN_WEIGHT: f32 = 0.01; // epbr_core::pyramid::TAIL_UPSAMPLE_MIN_WEIGHT
 const RING_STEP: f32 = 0.70710677; // epbr_core::pyramid::RING_STEP
+const FAR_SIDE_HALF_STEPS: u32 = 2u; // epbr_core::probe::FAR_SIDE_HALF_STEPS
 const RING_HALF_STEP: vec2<f32> = vec2<f32>(0.9238795, 0.38268343); // epbr_core::pyramid::RING_HALF_STEP

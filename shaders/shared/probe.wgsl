@@ -85,10 +85,36 @@ fn probe_inside(tex: texture_2d<f32>, x: vec3<f32>) -> bool {
 // The distance-impostor march (epbr_core::reference::probe::probe_march): from local point
 // p along unit local direction r, the first t where |p + t·r| reaches the probe's
 // distance within the SSRT thickness (else the ray passed behind a nearer surface and the
-// march goes on; a ray that ends hidden returns its first rejected crossing); t = a·s/(1 − s)
+// march goes on; a ray that ends hidden returns, with FLAG_PROBE_FAR_SIDE, the far side of
+// the first silhouette it went behind, else that first rejected crossing); t = a·s/(1 − s)
 // with s uniform up to t = a + max distance. Returns the local
 // lookup direction (xyz) and the travel distance (w, FAR when the ray escapes: along r, or
 // along its end point where the probe sees a surface along r that the ray passed by).
+// Local direction of the march's point at parameter s (t = scale·s/(1 − s)).
+fn probe_march_dir(p: vec3<f32>, r: vec3<f32>, scale: f32, s: f32) -> vec3<f32> {
+    let x = p + r * (scale * s / (1.0 - s));
+    if (dot(x, x) > 0.0) {
+        return normalize(x);
+    }
+    return r;
+}
+
+// The far side of a silhouette a ray went behind between s_prev (the last step, in the
+// open) and lo (the refined crossing's open side), seen along edge: back from lo in half
+// steps until two texels off the silhouette, at most to s_prev
+// (epbr_core::reference::probe::far_side).
+fn probe_far_side(p: vec3<f32>, r: vec3<f32>, scale: f32, edge: vec3<f32>, lo: f32, s_prev: f32, step: f32) -> vec3<f32> {
+    let two_texels = 2.0 * params.probe_start_cos * params.probe_start_cos - 1.0;
+    var s = lo;
+    for (var k = 0u; k < FAR_SIDE_HALF_STEPS; k = k + 1u) {
+        if (s <= s_prev || dot(probe_march_dir(p, r, scale, s), edge) <= two_texels) {
+            break;
+        }
+        s = max(s - 0.5 * step, s_prev);
+    }
+    return probe_march_dir(p, r, scale, s);
+}
+
 fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
     let escape = vec4<f32>(r, FAR);
     let max_distance = params.probe_origin.w;
@@ -144,7 +170,12 @@ fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
             } else if (length(hit) <= (1.0 + params.ssrt_thickness) * d_hit) {
                 return vec4<f32>(dir, t);
             } else if (!has_hidden) {
-                hidden = vec4<f32>(dir, t);
+                if (has_flag(FLAG_PROBE_FAR_SIDE)) {
+                    let step = s_end / f32(params.probe_steps);
+                    hidden = vec4<f32>(probe_far_side(p, r, scale, dir, lo, s_prev, step), t);
+                } else {
+                    hidden = vec4<f32>(dir, t);
+                }
                 has_hidden = true;
             }
         }

@@ -457,6 +457,9 @@ fn variants(quick: bool) -> Vec<Variant> {
     let mut settings = base;
     settings.ssrt.hit_filter = epbr_core::settings::HitFilter::Nearest;
     out.push(traced("ssrt nearest hit pixel", "ssrt", settings, ProbeUse::Keep));
+    let mut settings = base;
+    settings.probe.hidden_rays = epbr_core::settings::HiddenRay::Occluder;
+    out.push(traced("probe hidden rays at the occluder", "probe", settings, ProbeUse::Keep));
     for b in [1u32, 3] {
         let mut settings = base;
         settings.ssrt.bounces = b;

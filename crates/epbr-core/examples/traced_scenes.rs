@@ -16,7 +16,7 @@
 use epbr_core::io::{blender_view_layer_of, read_layer_rgb, read_rgb_exr, FolderSource};
 use epbr_core::metrics::{flip_tonemapped, psnr_tonemapped};
 use epbr_core::reference::composite_scene;
-use epbr_core::settings::{BackFaceHit, HitFilter, MissFallback};
+use epbr_core::settings::{BackFaceHit, HiddenRay, HitFilter, MissFallback};
 use epbr_core::{ChannelSource, LoadOptions, Scene, Settings};
 use std::path::PathBuf;
 
@@ -171,6 +171,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut s = base;
             s.ssrt.back_faces = BackFaceHit::MarchOn;
             variants.push(("traced, probe, back faces marched on".into(), with_probe.clone(), s));
+            let mut s = base;
+            s.probe.hidden_rays = HiddenRay::Occluder;
+            variants.push(("traced, probe, hidden rays at the occluder".into(), with_probe.clone(), s));
             for steps in [8, 16, 64] {
                 let mut s = base;
                 s.probe.march_steps = steps;

@@ -214,6 +214,9 @@ pub struct MarchParams {
     /// distance D (the SSRT thickness rule); beyond, the ray passed behind a nearer
     /// surface (as the probe sees it: a pillar, a glass pane) and the march goes on.
     pub thickness: f32,
+    /// A ray that ends hidden returns the far side of the silhouette it went behind, else
+    /// the nearer surface at its first rejected crossing ([`crate::settings::HiddenRay`]).
+    pub far_side: bool,
 }
 
 /// Where a reflected ray meets the probe's surface.
@@ -264,6 +267,11 @@ pub struct ProbePyramid {
 /// spans π); W/8 texels across (64×32 for a 512×256 probe) keep the top and bottom rows,
 /// which bilinear lookups at the poles read, within 3° of the pole.
 pub const IRRADIANCE_MIP: usize = 3;
+
+/// Half march steps a hidden ray's far side is looked for back from its crossing
+/// ([`crate::settings::HiddenRay::FarSide`]): the crossing lies within one step of the
+/// step before it, so two half steps reach that step.
+pub const FAR_SIDE_HALF_STEPS: u32 = 2;
 
 impl ProbePyramid {
     /// Prefiltered radiance along local direction `dir` for perceptual roughness `r`:

@@ -152,6 +152,21 @@ pub enum BackFaceHit {
     MarchOn,
 }
 
+/// What a probe-marched ray returns where it ends hidden: it went behind a surface the
+/// probe sees (passed beside it, not into it, by the thickness rule) and never came out, so
+/// the probe has no radiance for where it goes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum HiddenRay {
+    /// The far side of the silhouette it went behind: the probe along the ray's last march
+    /// step before the crossing (nearer the crossing once that is two texels off the
+    /// silhouette), where the probe saw past the nearer surface. What lies behind an edge is
+    /// taken to continue what lies beside it (the background side of a disocclusion).
+    FarSide,
+    /// The nearer surface at the crossing: the silhouette's own texels.
+    Occluder,
+}
+
 /// How an SSRT hit reads the radiance of the surface it met.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
@@ -256,11 +271,27 @@ pub struct ProbeSettings {
     /// hold the camera's specular). Default true. Cost: a second probe march for every
     /// pixel with an SSRT hit; saves the bounces' blurs.
     pub reshade_hits: bool,
+    /// What a ray returns where its march ends hidden behind a surface the probe sees
+    /// ([`HiddenRay`]). Default [`HiddenRay::FarSide`]. Cost: none measurable (one more
+    /// direction per hidden ray; at most 8 half-step tests).
+    #[serde(default = "default_hidden_rays")]
+    pub hidden_rays: HiddenRay,
+}
+
+fn default_hidden_rays() -> HiddenRay {
+    HiddenRay::FarSide
 }
 
 impl Default for ProbeSettings {
     fn default() -> Self {
-        Self { march_steps: 64, refine_steps: 5, prefilter_levels: 1, prefilter_samples: 64, reshade_hits: true }
+        Self {
+            march_steps: 64,
+            refine_steps: 5,
+            prefilter_levels: 1,
+            prefilter_samples: 64,
+            reshade_hits: true,
+            hidden_rays: HiddenRay::FarSide,
+        }
     }
 }
 

@@ -20,6 +20,7 @@ fn march_params(probe: &Probe, steps: u32) -> MarchParams {
         max_distance: probe.max_distance(),
         start_cos: probe.texel_angle().min(std::f32::consts::PI).cos(),
         thickness: 0.03,
+        far_side: true,
     }
 }
 
@@ -124,6 +125,28 @@ fn march_goes_behind_nearer_surfaces() {
     let hit = probe_march(&probe, &march_params(&probe, 256), p, r);
     println!("behind the pillar: distance {} (wall at {exact})", hit.distance);
     assert!((hit.distance - exact).abs() / exact < 0.03, "{}", hit.distance);
+}
+
+#[test]
+fn rays_that_end_hidden_take_the_far_side_of_the_silhouette() {
+    // Open sky with a near wall (distance 2) in the directions |u − 0.5| < 0.05 (ahead, −z).
+    // A ray from the sky's side whose direction lies within the wall's goes behind the wall
+    // past its edge and stays there: the probe has nothing for it. It returns the sky just
+    // beside the edge it went behind, not the wall's edge texels.
+    let probe = analytic_probe(512, 256, |d| if equirect_uv(d).0.abs_diff_eq_half(0.05) { 2.0 } else { f32::INFINITY });
+    let p = Vec3::new(-1.5, 0.0, -2.0);
+    let r = Vec3::new(0.3, 0.0, -1.0).normalize();
+    let far = probe_march(&probe, &march_params(&probe, 64), p, r);
+    let occluder = probe_march(&probe, &MarchParams { far_side: false, ..march_params(&probe, 64) }, p, r);
+    println!("far side {} (u {}), occluder {} (u {})", far.dir, equirect_uv(far.dir).0, occluder.dir, equirect_uv(occluder.dir).0);
+    assert!(probe.distance_along(occluder.dir).is_finite(), "the first rejected crossing lies on the wall");
+    assert!(probe.distance_along(far.dir).is_infinite(), "the far side is the sky: {}", far.dir);
+    // Beside the edge: within a few texels of it, on the side the ray came from.
+    let edge = 0.5 - 0.05;
+    let du = edge - equirect_uv(far.dir).0;
+    assert!(du > 0.0 && du < 4.0 / 512.0, "u {} against the edge {edge}", equirect_uv(far.dir).0);
+    // Both travel distances are the crossing's.
+    assert!((far.distance - occluder.distance).abs() < 1e-6);
 }
 
 trait HalfBand {

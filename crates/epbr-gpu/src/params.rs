@@ -55,6 +55,8 @@ flags! {
     FLAG_SSRT_BACK_FACES = 131072;
     /// SSRT hits read the radiance bilinearly where the ray met the surface (`HitFilter::Bilinear`).
     FLAG_SSRT_BILINEAR_HITS = 262144;
+    /// A probe march that ends hidden returns the far side of the silhouette it went behind (`HiddenRay::FarSide`); else the nearer surface at the crossing.
+    FLAG_PROBE_FAR_SIDE = 524288;
 }
 
 /// Defines the uniform block once: the Rust struct, and [`GpuParams::FIELDS`] (name, WGSL
@@ -183,6 +185,11 @@ pub fn shared_constants() -> Vec<(&'static str, SharedConstant, &'static str)> {
             "epbr_core::pyramid::TAIL_UPSAMPLE_MIN_WEIGHT",
         ),
         ("RING_STEP", F32(tail::RING_STEP), "epbr_core::pyramid::RING_STEP"),
+        (
+            "FAR_SIDE_HALF_STEPS",
+            U32(epbr_core::probe::FAR_SIDE_HALF_STEPS),
+            "epbr_core::probe::FAR_SIDE_HALF_STEPS",
+        ),
         ("RING_HALF_STEP", Vec2(tail::RING_HALF_STEP.0, tail::RING_HALF_STEP.1), "epbr_core::pyramid::RING_HALF_STEP"),
     ]
 }
@@ -259,6 +266,9 @@ impl GpuParams {
         }
         if settings.ssrt.hit_filter == epbr_core::settings::HitFilter::Bilinear {
             flags |= FLAG_SSRT_BILINEAR_HITS;
+        }
+        if settings.probe.hidden_rays == epbr_core::settings::HiddenRay::FarSide {
+            flags |= FLAG_PROBE_FAR_SIDE;
         }
         let e = settings.environment;
         Self {

@@ -20,7 +20,8 @@ use std::f32::consts::PI;
 /// behind a nearer surface and the march goes on until it comes out. A thin surface
 /// (negative distance) is hit only through its front: the point before the crossing lies
 /// in front of it in its own texels; a ray that went behind its silhouette passed beside it. A ray that ends still
-/// hidden returns its first rejected crossing; rays that end in the open (or a probe without
+/// hidden returns, with `m.far_side`, the far side of the first silhouette it went behind
+/// ([`far_side`]), else that first rejected crossing; rays that end in the open (or a probe without
 /// distances) escape: looked up along r, at infinity, or, where the probe sees a surface
 /// along r that the ray passed by, along the ray's end point (the open sky it reached).
 /// Mirrors `probe_march` in shared/probe.wgsl.
@@ -46,6 +47,7 @@ pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit
     // comes out from behind (its true surface is hidden from the probe; the nearer surface
     // in front of it is the closest known radiance, and a consistent one).
     let mut hidden: Option<ProbeHit> = None;
+    let step = s_end / m.steps as f32;
     for k in 1..=m.steps {
         let s = s_end * k as f32 / m.steps as f32;
         let x = p + r * t_of(s);
@@ -79,8 +81,13 @@ pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit
                 }
             } else if hit.length() <= (1.0 + m.thickness) * d_hit {
                 return found;
-            } else {
-                hidden = hidden.or(Some(found));
+            } else if hidden.is_none() {
+                hidden = Some(if m.far_side {
+                    let dir = |s: f32| (p + r * t_of(s)).normalize_or(r);
+                    ProbeHit { dir: far_side(m, dir, found.dir, lo, s_prev, step), distance: t }
+                } else {
+                    found
+                });
             }
         }
         was_inside = now_inside;
@@ -97,6 +104,24 @@ pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit
     } else {
         hidden.unwrap_or(escape)
     }
+}
+
+/// The far side of a silhouette a ray went behind between march parameters `s_prev` (the
+/// last step, in the open) and `lo` (the refined crossing's open side), seen along `edge`:
+/// the direction `dir(s)` from `lo` back in half steps until it is two texels off the
+/// silhouette (its texels blend both surfaces), at most back to `s_prev`. Mirrors
+/// `probe_far_side` in shared/probe.wgsl.
+pub fn far_side(m: &MarchParams, dir: impl Fn(f32) -> Vec3, edge: Vec3, lo: f32, s_prev: f32, step: f32) -> Vec3 {
+    // cos(2θ) from cos θ, θ one texel's diagonal.
+    let two_texels = 2.0 * m.start_cos * m.start_cos - 1.0;
+    let mut s = lo;
+    for _ in 0..FAR_SIDE_HALF_STEPS {
+        if s <= s_prev || dir(s).dot(edge) <= two_texels {
+            break;
+        }
+        s = (s - 0.5 * step).max(s_prev);
+    }
+    dir(s)
 }
 
 /// The `probe_import_cube` pass: a cube probe (six `size`×`size` faces, values per face

@@ -116,6 +116,7 @@ impl<'a> ProbeLookup<'a> {
             max_distance: probe.max_distance(),
             start_cos: probe.texel_angle().min(std::f32::consts::PI).cos(),
             thickness: settings.ssrt.thickness,
+            far_side: p.hidden_rays == crate::settings::HiddenRay::FarSide,
         };
         let pyramid = plan.probe_fill.then(|| probe::build_pyramid(probe, p.prefilter_levels, p.prefilter_samples));
         Some(Self { probe, frame: ProbeFrame::new(probe, &scene.camera), march, pyramid, reshade: plan.reshade_hits })
