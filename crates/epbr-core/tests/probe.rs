@@ -138,7 +138,13 @@ fn rays_that_end_hidden_take_the_far_side_of_the_silhouette() {
     let r = Vec3::new(0.3, 0.0, -1.0).normalize();
     let far = probe_march(&probe, &march_params(&probe, 64), p, r);
     let occluder = probe_march(&probe, &MarchParams { far_side: false, ..march_params(&probe, 64) }, p, r);
-    println!("far side {} (u {}), occluder {} (u {})", far.dir, equirect_uv(far.dir).0, occluder.dir, equirect_uv(occluder.dir).0);
+    println!(
+        "far side {} (u {}), occluder {} (u {})",
+        far.dir,
+        equirect_uv(far.dir).0,
+        occluder.dir,
+        equirect_uv(occluder.dir).0
+    );
     assert!(probe.distance_along(occluder.dir).is_finite(), "the first rejected crossing lies on the wall");
     assert!(probe.distance_along(far.dir).is_infinite(), "the far side is the sky: {}", far.dir);
     // Beside the edge: within a few texels of it, on the side the ray came from.

@@ -185,11 +185,7 @@ pub fn shared_constants() -> Vec<(&'static str, SharedConstant, &'static str)> {
             "epbr_core::pyramid::TAIL_UPSAMPLE_MIN_WEIGHT",
         ),
         ("RING_STEP", F32(tail::RING_STEP), "epbr_core::pyramid::RING_STEP"),
-        (
-            "FAR_SIDE_HALF_STEPS",
-            U32(epbr_core::probe::FAR_SIDE_HALF_STEPS),
-            "epbr_core::probe::FAR_SIDE_HALF_STEPS",
-        ),
+        ("FAR_SIDE_HALF_STEPS", U32(epbr_core::probe::FAR_SIDE_HALF_STEPS), "epbr_core::probe::FAR_SIDE_HALF_STEPS"),
         ("RING_HALF_STEP", Vec2(tail::RING_HALF_STEP.0, tail::RING_HALF_STEP.1), "epbr_core::pyramid::RING_HALF_STEP"),
     ]
 }
