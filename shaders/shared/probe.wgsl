@@ -82,14 +82,6 @@ fn probe_inside(tex: texture_2d<f32>, x: vec3<f32>) -> bool {
     return length(x) < probe_distance(tex, x);
 }
 
-// The distance-impostor march (epbr_core::reference::probe::probe_march): from local point
-// p along unit local direction r, the first t where |p + t·r| reaches the probe's
-// distance within the SSRT thickness (else the ray passed behind a nearer surface and the
-// march goes on; a ray that ends hidden returns, with FLAG_PROBE_FAR_SIDE, the far side of
-// the first silhouette it went behind, else that first rejected crossing); t = a·s/(1 − s)
-// with s uniform up to t = a + max distance. Returns the local
-// lookup direction (xyz) and the travel distance (w, FAR when the ray escapes: along r, or
-// along its end point where the probe sees a surface along r that the ray passed by).
 // Local direction of the march's point at parameter s (t = scale·s/(1 − s)).
 fn probe_march_dir(p: vec3<f32>, r: vec3<f32>, scale: f32, s: f32) -> vec3<f32> {
     let x = p + r * (scale * s / (1.0 - s));
@@ -115,6 +107,14 @@ fn probe_far_side(p: vec3<f32>, r: vec3<f32>, scale: f32, edge: vec3<f32>, lo: f
     return probe_march_dir(p, r, scale, s);
 }
 
+// The distance-impostor march (epbr_core::reference::probe::probe_march): from local point
+// p along unit local direction r, the first t where |p + t·r| reaches the probe's
+// distance within the SSRT thickness (else the ray passed behind a nearer surface and the
+// march goes on; a ray that ends hidden returns, with FLAG_PROBE_FAR_SIDE, the far side of
+// the first silhouette it went behind, else that first rejected crossing); t = a·s/(1 − s)
+// with s uniform up to t = a + max distance. Returns the local
+// lookup direction (xyz) and the travel distance (w, FAR when the ray escapes: along r, or
+// along its end point where the probe sees a surface along r that the ray passed by).
 fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
     let escape = vec4<f32>(r, FAR);
     let max_distance = params.probe_origin.w;

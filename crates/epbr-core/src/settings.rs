@@ -273,7 +273,8 @@ pub struct ProbeSettings {
     pub reshade_hits: bool,
     /// What a ray returns where its march ends hidden behind a surface the probe sees
     /// ([`HiddenRay`]). Default [`HiddenRay::FarSide`]. Cost: none measurable (one more
-    /// direction per hidden ray; at most 8 half-step tests).
+    /// direction per hidden ray; at most
+    /// [`crate::probe::FAR_SIDE_HALF_STEPS`] half-step tests).
     #[serde(default = "default_hidden_rays")]
     pub hidden_rays: HiddenRay,
 }
@@ -290,7 +291,7 @@ impl Default for ProbeSettings {
             prefilter_levels: 1,
             prefilter_samples: 64,
             reshade_hits: true,
-            hidden_rays: HiddenRay::FarSide,
+            hidden_rays: default_hidden_rays(),
         }
     }
 }
