@@ -17,6 +17,9 @@ override EDGES_MISSING: bool = false;
 override BILATERAL: bool = true;
 // Taps read four cells bilinearly, else the one cell under them (Settings::tail_reads).
 override BILINEAR: bool = true;
+// The finest level taps read (Settings::tail_finest_level): the full-resolution path is
+// compiled only at 0, since lavapipe runs both sides of a branch its lanes split on.
+override FINEST_LEVEL: i32 = 0;
 override STORE_MAX: f32 = 65504.0;
 
 const SQRT2: f32 = 1.41421356;
@@ -190,8 +193,10 @@ fn read_cell(level: i32, cell: vec2<i32>, dims: vec2<i32>) -> Cell {
     if (cell.x < 0 || cell.y < 0 || cell.x >= dims.x || cell.y >= dims.y) {
         return Cell(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
     }
-    if (level == 0) {
-        return level0(cell);
+    if (FINEST_LEVEL == 0) {
+        if (level == 0) {
+            return level0(cell);
+        }
     }
     let mip = level - 1;
     if (!BILATERAL) {
@@ -304,7 +309,7 @@ fn ring_at(r: Rings, ring: u32, lo: f32) -> Ring {
     if (BILINEAR) {
         level = i32(round(log2(spacing)));
     }
-    return Ring(outer, rho, min(level, r.levels), (mass_hi - mass_lo) / f32(TAIL_TAPS), last);
+    return Ring(outer, rho, min(max(level, FINEST_LEVEL), r.levels), (mass_hi - mass_lo) / f32(TAIL_TAPS), last);
 }
 
 // Which of a pixel's rings gather_tail takes (tail::RingsTaken): all, those whose cells

@@ -331,6 +331,7 @@ fn exact_reference() -> Settings {
     s.taps = 64;
     s.tail_levels = 16;
     s.tail_rings = epbr_core::pyramid::TAIL_MAX_RINGS as u32;
+    s.tail_finest_level = 0;
     s
 }
 
@@ -378,6 +379,8 @@ fn variants(quick: bool) -> Vec<Variant> {
     for stride in [2, 4] {
         out.push(v(format!("tail stride {stride}"), "tail", Settings { tail_stride: stride, ..base }));
     }
+    out.push(v("tail full resolution".into(), "tail", Settings { tail_finest_level: 0, ..base }));
+    out.push(v("tail finest level 2".into(), "tail", Settings { tail_finest_level: 2, ..base }));
     out.push(v("shape gaussian".into(), "shape", Settings { kernel_shape: KernelShape::Gaussian, ..base }));
     out.push(v(
         "hole fill pull-push".into(),

@@ -42,6 +42,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("tail-8-rings", Settings { tail_rings: 8, ..base }),
         ("tail-stride-2", Settings { tail_stride: 2, ..base }),
         ("tail-stride-4", Settings { tail_stride: 4, ..base }),
+        ("tail-full-resolution", Settings { tail_finest_level: 0, ..base }),
         ("pull-push", Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..base }),
         (
             "pull-push-renormalize",

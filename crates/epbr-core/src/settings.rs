@@ -350,6 +350,17 @@ pub struct Settings {
     /// and PSNR in the trade study (`tail nearest`).
     #[serde(default = "default_tail_reads")]
     pub tail_reads: TailReads,
+    /// The finest pyramid level the tail's taps read: a ring whose taps' spacing would
+    /// read a finer level reads this one (its cells 2^level pixels wide). 0 reads the
+    /// full-resolution layer there, rebuilding each pixel's cell from the layer, its depth
+    /// and normal; 1 reads the pyramid's first level (2×2 pixel cells), which only the
+    /// innermost rings of lobes under about 2 px wide would read finer. Range 0–16;
+    /// default 1. Cost: on lavapipe the full-resolution path doubles every tap's cost,
+    /// not only its own taps' (a branch a SIMD lane group takes both sides of).
+    /// Measured (docs/settings.md): hall frame 173 against 285 ms on lavapipe, −0.04 dB
+    /// against beauty; time and PSNR in the trade study (`tail full resolution`).
+    #[serde(default = "default_tail_finest_level")]
+    pub tail_finest_level: u32,
     /// Pixels between the pixels the tail is gathered at, in each axis: 1 gathers every
     /// pixel's; s > 1 gathers it at one pixel of each s×s cell (`blur_tail_coarse`) and
     /// spreads it to the cell's pixels (`blur_tail_upsample`: bilinear between the four
@@ -413,6 +424,7 @@ impl Default for Settings {
             tail_levels: 8,
             tail_rings: default_tail_rings(),
             tail_reads: default_tail_reads(),
+            tail_finest_level: default_tail_finest_level(),
             tail_stride: default_tail_stride(),
             coverage_fill: CoverageFill::LobeIrradiance,
             hole_fill: HoleFill::Off,
@@ -433,6 +445,11 @@ impl Default for Settings {
 /// Default of [`Settings::tail_rings`] (also for settings files written before it).
 fn default_tail_rings() -> u32 {
     4
+}
+
+/// Default of [`Settings::tail_finest_level`] (also for settings files written before it).
+fn default_tail_finest_level() -> u32 {
+    1
 }
 
 /// Default of [`Settings::tail_reads`].
@@ -476,6 +493,9 @@ impl Settings {
         }
         if !(1..=crate::pyramid::TAIL_MAX_RINGS as u32).contains(&self.tail_rings) {
             return bad("tail_rings must be in 1..=24");
+        }
+        if self.tail_finest_level > 16 {
+            return bad("tail_finest_level must be in 0..=16");
         }
         if !(1..=8).contains(&self.tail_stride) {
             return bad("tail_stride must be in 1..=8");
@@ -566,6 +586,7 @@ impl Preset {
                 s.lut.samples = 4096;
                 s.ssrt.bounces = 3;
                 s.probe.march_steps = 256;
+                s.tail_finest_level = 0;
             }
         }
         s

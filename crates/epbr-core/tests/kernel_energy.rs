@@ -126,14 +126,18 @@ fn the_energy_complete_kernel_integrates_the_emitter() {
         let (energy_nearest, profile_nearest, _) = errors(roughness, &nearest);
         let strided = Settings { tail_stride: 4, ..settings(true) };
         let (energy_strided, profile_strided, _) = errors(roughness, &strided);
+        let full_resolution = Settings { tail_finest_level: 0, ..settings(true) };
+        let (energy_full, profile_full, _) = errors(roughness, &full_resolution);
         report += &format!(
-            "r {roughness}: footprint {:.0} px | tail: energy {energy:+.3}, profile {profile:.3}, vs BRDF {brdf:+.3} | nearest reads: energy {energy_nearest:+.3}, profile {profile_nearest:.3} | stride 4: energy {energy_strided:+.3}, profile {profile_strided:.3} | core only: energy {energy_cut:+.3}, profile {profile_cut:.3}, vs BRDF {brdf_cut:+.3}\n",
+            "r {roughness}: footprint {:.0} px | tail: energy {energy:+.3}, profile {profile:.3}, vs BRDF {brdf:+.3} | nearest reads: energy {energy_nearest:+.3}, profile {profile_nearest:.3} | stride 4: energy {energy_strided:+.3}, profile {profile_strided:.3} | full-resolution taps: energy {energy_full:+.3}, profile {profile_full:.3} | core only: energy {energy_cut:+.3}, profile {profile_cut:.3}, vs BRDF {brdf_cut:+.3}\n",
             1000.0 * epbr_core::bsdf::alpha_from_roughness(roughness)
         );
         assert!(energy.abs() <= energy_tol && profile <= profile_tol, "{report}");
         // Gathering the coarse rings at every 4th pixel keeps the emitter's energy and
         // profile within the same tolerances.
         assert!(energy_strided.abs() <= energy_tol && profile_strided <= profile_tol, "{report}");
+        // So does reading full resolution where the default reads the first level.
+        assert!(energy_full.abs() <= energy_tol && profile_full <= profile_tol, "{report}");
         // Where the tail matters, bilinear reads beat the nearest cell's blocks.
         if roughness >= 0.2 {
             assert!(profile < 0.8 * profile_nearest, "{report}");
@@ -161,6 +165,7 @@ fn the_tail_has_bounded_rings_and_all_the_mass() {
                 let m_core = core_mass(&k, &settings);
                 tail_taps(&k, m_core, 12, reach, &settings, &mut taps);
                 assert!(taps.len() <= TAIL_TAPS * rings as usize, "c {c}: {} taps", taps.len());
+                assert!(taps.iter().all(|t| t.level >= settings.tail_finest_level as usize), "c {c}: a finer level");
                 let mass: f32 = taps.iter().map(|t| t.mass).sum();
                 if !taps.is_empty() {
                     assert!((mass + m_core - 1.0).abs() < 1e-4, "c {c}, {rings} rings: mass {mass} + core {m_core}");

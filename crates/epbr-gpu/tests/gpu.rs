@@ -178,6 +178,13 @@ fn setting_variants_match_reference() {
         ("tail_capped", Settings { tail_levels: 3, max_radius_px: 6.0, ..base }),
         ("tail_nearest", Settings { tail_levels: 8, tail_reads: epbr_core::settings::TailReads::Nearest, ..base }),
         ("tail_two_rings", Settings { tail_levels: 8, tail_rings: 2, ..base }),
+        ("tail_full_resolution", Settings { tail_finest_level: 0, ..base }),
+        ("tail_finest_level_3", Settings { tail_finest_level: 3, ..base }),
+        (
+            "tail_full_resolution_nearest",
+            Settings { tail_finest_level: 0, tail_reads: epbr_core::settings::TailReads::Nearest, ..base },
+        ),
+        ("tail_full_resolution_stride_2", Settings { tail_finest_level: 0, tail_stride: 2, ..base }),
         ("tail_stride_2", Settings { tail_stride: 2, ..base }),
         (
             "tail_stride_4_double_lobe",

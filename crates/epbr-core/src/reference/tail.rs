@@ -264,7 +264,7 @@ pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, settings: 
             TailReads::Bilinear => spacing.log2().round(),
             TailReads::Nearest => spacing.log2().ceil(),
         };
-        let level = (level as usize).min(levels);
+        let level = (level as usize).max(settings.tail_finest_level as usize).min(levels);
         let mass = (mass_hi - mass_lo) / TAIL_TAPS as f32;
         // Angles 2π·(t + ½·(ring mod 2))/taps by rotation (the shader's recurrence).
         let (mut cos, mut sin) = if ring % 2 == 1 { (RING_HALF_STEP.0, RING_HALF_STEP.1) } else { (1.0, 0.0) };

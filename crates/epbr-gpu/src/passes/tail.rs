@@ -23,6 +23,7 @@ pub(crate) enum Key {
         gather: Gather,
         bilateral: bool,
         bilinear: bool,
+        finest_level: u32,
         exact: bool,
         edges_missing: bool,
         storage: StorageFormat,
@@ -48,7 +49,7 @@ impl Key {
                 module: Module::f32(shaders::TAIL),
                 constants: vec![("BILATERAL", flag(bilateral))],
             },
-            Key::BlurTail { gather, bilateral, bilinear, exact, edges_missing, storage } => PassDesc {
+            Key::BlurTail { gather, bilateral, bilinear, finest_level, exact, edges_missing, storage } => PassDesc {
                 entry: match gather {
                     Gather::Whole => "blur_tail",
                     Gather::Coarse => "blur_tail_coarse",
@@ -60,6 +61,7 @@ impl Key {
                     ("STORE_MAX", store_max(storage)),
                     ("BILATERAL", flag(bilateral)),
                     ("BILINEAR", flag(bilinear)),
+                    ("FINEST_LEVEL", f64::from(finest_level)),
                     ("EXACT_CORE", flag(exact)),
                     ("EDGES_MISSING", flag(edges_missing)),
                 ],
@@ -137,6 +139,7 @@ pub(crate) fn record_blur_tail(
             gather,
             bilateral,
             bilinear: fp.settings.tail_reads == TailReads::Bilinear,
+            finest_level: fp.settings.tail_finest_level,
             exact: fp.settings.kernel_mode == KernelMode::Exact2d,
             edges_missing: fp.edges_missing(bilateral),
             storage: fp.precision.storage(),
