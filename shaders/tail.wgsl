@@ -492,8 +492,8 @@ fn blur_tail_coarse(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 // Each pixel's core with its fine rings and the coarse rings of the cells around it on its
-// own surface, scaled by its own coarse rings' mass; its own where there are none
-// (tail::blur_tail_upsample).
+// own surface, scaled by its own coarse rings' mass; where none of those cells is on its
+// surface, all its rings, as blur_tail (tail::blur_tail_upsample).
 @compute @workgroup_size(8, 8, 1)
 fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= params.size.x || gid.y >= params.size.y) {
@@ -509,53 +509,58 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let core_weight = m_core * core.a;
-    // The rings of cells narrower than the stride (their taps move by more than a cell
-    // across it) at the pixel; the rest from the cells around it.
-    let rings = tail_rings(e, m_core);
-    let fine = gather_tail(c, rings, g.x, g.yzw, Gathered(core.rgb * core_weight, core_weight, m_core), FINE_RINGS);
+    let start = Gathered(core.rgb * core_weight, core_weight, m_core);
+    var rings = tail_rings(e, m_core);
     let mass = coarse_mass(rings);
-    if (!(mass > 0.0)) {
-        store(c, combine(core, fine));
-        return;
-    }
-    let stride = f32(params.tail_stride);
-    let half = f32(params.tail_stride / 2u);
-    let uv = (vec2<f32>(c) - vec2<f32>(half)) / stride;
-    let base = floor(uv);
-    let f = uv - base;
-    let b = vec2<i32>(base);
-    let cells = vec2<i32>(textureDimensions(coarse_tex));
-    let bw = bilinear_weights(f);
-    let p = ray_dir(f32(c.x), f32(c.y)) * g.x;
-    var colour = vec4<f32>(0.0);
-    var counted = 0.0;
-    var wsum = 0.0;
-    for (var k = 0; k < 4; k = k + 1) {
-        let cell = b + vec2<i32>(k % 2, k / 2);
-        if (bw[k] <= 0.0 || cell.x < 0 || cell.y < 0 || cell.x >= cells.x || cell.y >= cells.y) {
-            continue;
+    // The cells' share of the coarse rings, if any cell is on the pixel's surface.
+    var cells = Gathered(vec3<f32>(0.0), 0.0, 0.0);
+    var taken = FINE_RINGS;
+    if (mass > 0.0) {
+        let stride = f32(params.tail_stride);
+        let half = f32(params.tail_stride / 2u);
+        let uv = (vec2<f32>(c) - vec2<f32>(half)) / stride;
+        let base = floor(uv);
+        let f = uv - base;
+        let b = vec2<i32>(base);
+        let dims = vec2<i32>(textureDimensions(coarse_tex));
+        let bw = bilinear_weights(f);
+        let p = ray_dir(f32(c.x), f32(c.y)) * g.x;
+        var colour = vec4<f32>(0.0);
+        var counted = 0.0;
+        var wsum = 0.0;
+        for (var k = 0; k < 4; k = k + 1) {
+            let cell = b + vec2<i32>(k % 2, k / 2);
+            if (bw[k] <= 0.0 || cell.x < 0 || cell.y < 0 || cell.x >= dims.x || cell.y >= dims.y) {
+                continue;
+            }
+            let share_counted = textureLoad(coarse_counted_tex, cell, 0).r;
+            if (share_counted < 0.0) {
+                continue;
+            }
+            var w = bw[k];
+            if (BILATERAL) {
+                let r = tail_representative(cell);
+                let dr = textureLoad(depth_tex, r, 0).r;
+                let nr = textureLoad(normal_tex, r, 0).xyz;
+                let plane = dot(g.yzw, ray_dir(f32(r.x), f32(r.y)) * dr - p) / (params.depth_tolerance * g.x);
+                w = bilateral_weight(w, plane, max(dot(g.yzw, nr), 0.0));
+            }
+            colour = colour + textureLoad(coarse_tex, cell, 0) * w;
+            counted = counted + share_counted * w;
+            wsum = wsum + w;
         }
-        let share_counted = textureLoad(coarse_counted_tex, cell, 0).r;
-        if (share_counted < 0.0) {
-            continue;
+        if (wsum > TAIL_UPSAMPLE_MIN_WEIGHT) {
+            let k = mass / wsum;
+            cells = Gathered(colour.rgb * k, colour.a * k, counted * k);
+        } else {
+            taken = ALL_RINGS;
         }
-        var w = bw[k];
-        if (BILATERAL) {
-            let r = tail_representative(cell);
-            let dr = textureLoad(depth_tex, r, 0).r;
-            let nr = textureLoad(normal_tex, r, 0).xyz;
-            let plane = dot(g.yzw, ray_dir(f32(r.x), f32(r.y)) * dr - p) / (params.depth_tolerance * g.x);
-            w = bilateral_weight(w, plane, max(dot(g.yzw, nr), 0.0));
-        }
-        colour = colour + textureLoad(coarse_tex, cell, 0) * w;
-        counted = counted + share_counted * w;
-        wsum = wsum + w;
     }
-    if (wsum > TAIL_UPSAMPLE_MIN_WEIGHT) {
-        let k = mass / wsum;
-        let all = Gathered(fine.sum + colour.rgb * k, fine.weight + colour.a * k, fine.counted + counted * k);
-        store(c, combine(core, all));
-        return;
+    // No ring is finer than the stride at the finest level read: only the pixels that
+    // gather all their rings run the ring loop (a loop no lane enters costs nothing).
+    if (taken == FINE_RINGS && (1u << u32(FINEST_LEVEL)) >= params.tail_stride) {
+        rings.max_rings = 0u;
     }
-    store(c, combine(core, gather_tail(c, rings, g.x, g.yzw, fine, COARSE_RINGS)));
+    let own = gather_tail(c, rings, g.x, g.yzw, start, taken);
+    store(c, combine(core, Gathered(own.sum + cells.sum, own.weight + cells.weight, own.counted + cells.counted)));
 }

@@ -580,51 +580,51 @@ pub fn blur_tail_upsample(
     let stride = settings.tail_stride.max(1) as usize;
     let (cw, ch) = (w.div_ceil(stride), h.div_ceil(stride));
     per_tail_pixel((scene, geometry, pyramid), core, kernels, settings, |(i, j, idx), taps, start| {
-        // The rings of cells narrower than the stride at the pixel; the rest from the
-        // cells around it.
-        let fine = (taps, RingsTaken::Fine);
-        let fine = gather_tail(scene, geometry, pyramid, src, settings, fine, (i, j, idx), start);
+        // The cells' share of the coarse rings, where any cell around is on the pixel's
+        // surface; else the pixel gathers all its rings.
         let mass = coarse_mass(taps, stride);
-        if mass.is_nan() || mass <= 0.0 {
-            return combine(core[idx], fine);
+        let mut cells = Gathered { sum: Vec3::ZERO, weight: 0.0, counted: 0.0 };
+        let mut taken = RingsTaken::Fine;
+        if mass > 0.0 {
+            // Cell coordinates of the pixel among the representatives' grid.
+            let half = (stride / 2) as f32;
+            let u = (i as f32 - half) / stride as f32;
+            let v = (j as f32 - half) / stride as f32;
+            let (u0, v0) = (u.floor(), v.floor());
+            let (fx, fy) = (u - u0, v - v0);
+            let mut colour = Vec4::ZERO;
+            let mut counted = 0.0;
+            let mut wsum = 0.0;
+            for (di, dj, bilinear) in bilinear_corners(fx, fy) {
+                let (ci, cj) = (u0 as i64 + di, v0 as i64 + dj);
+                if bilinear <= 0.0 || ci < 0 || cj < 0 || ci >= cw as i64 || cj >= ch as i64 {
+                    continue;
+                }
+                let share = coarse[cj as usize * cw + ci as usize];
+                if share.counted < 0.0 {
+                    continue;
+                }
+                let mut weight = bilinear;
+                if let Some(g) = geometry {
+                    let (ri, rj) = tail_representative(ci as usize, cj as usize, stride, w, h);
+                    weight *= g.bilateral(idx, rj * w + ri, settings);
+                }
+                colour += share.colour * weight;
+                counted += share.counted * weight;
+                wsum += weight;
+            }
+            if wsum > TAIL_UPSAMPLE_MIN_WEIGHT {
+                let k = mass / wsum;
+                cells = Gathered { sum: colour.truncate() * k, weight: colour.w * k, counted: counted * k };
+            } else {
+                taken = RingsTaken::All;
+            }
         }
-        // Cell coordinates of the pixel among the representatives' grid.
-        let half = (stride / 2) as f32;
-        let u = (i as f32 - half) / stride as f32;
-        let v = (j as f32 - half) / stride as f32;
-        let (u0, v0) = (u.floor(), v.floor());
-        let (fx, fy) = (u - u0, v - v0);
-        let mut colour = Vec4::ZERO;
-        let mut counted = 0.0;
-        let mut wsum = 0.0;
-        for (di, dj, bilinear) in bilinear_corners(fx, fy) {
-            let (ci, cj) = (u0 as i64 + di, v0 as i64 + dj);
-            if bilinear <= 0.0 || ci < 0 || cj < 0 || ci >= cw as i64 || cj >= ch as i64 {
-                continue;
-            }
-            let share = coarse[cj as usize * cw + ci as usize];
-            if share.counted < 0.0 {
-                continue;
-            }
-            let mut weight = bilinear;
-            if let Some(g) = geometry {
-                let (ri, rj) = tail_representative(ci as usize, cj as usize, stride, w, h);
-                weight *= g.bilateral(idx, rj * w + ri, settings);
-            }
-            colour += share.colour * weight;
-            counted += share.counted * weight;
-            wsum += weight;
-        }
-        let all = if wsum > TAIL_UPSAMPLE_MIN_WEIGHT {
-            let k = mass / wsum;
-            Gathered {
-                sum: fine.sum + colour.truncate() * k,
-                weight: fine.weight + colour.w * k,
-                counted: fine.counted + counted * k,
-            }
-        } else {
-            let coarse = (taps, RingsTaken::Coarse);
-            gather_tail(scene, geometry, pyramid, src, settings, coarse, (i, j, idx), fine)
+        let own = gather_tail(scene, geometry, pyramid, src, settings, (taps, taken), (i, j, idx), start);
+        let all = Gathered {
+            sum: own.sum + cells.sum,
+            weight: own.weight + cells.weight,
+            counted: own.counted + cells.counted,
         };
         combine(core[idx], all)
     })
