@@ -332,6 +332,7 @@ fn exact_reference() -> Settings {
     s.tail_levels = 16;
     s.tail_rings = epbr_core::pyramid::TAIL_MAX_RINGS as u32;
     s.tail_finest_level = 0;
+    s.tail_stride = 1;
     s
 }
 
@@ -376,7 +377,7 @@ fn variants(quick: bool) -> Vec<Variant> {
         "tail",
         Settings { tail_reads: epbr_core::settings::TailReads::Nearest, ..base },
     ));
-    for stride in [2, 4] {
+    for stride in [1, 2, 4].into_iter().filter(|s| *s != base.tail_stride) {
         out.push(v(format!("tail stride {stride}"), "tail", Settings { tail_stride: stride, ..base }));
     }
     out.push(v("tail full resolution".into(), "tail", Settings { tail_finest_level: 0, ..base }));

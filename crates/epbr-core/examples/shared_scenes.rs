@@ -40,8 +40,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("tail-off", Settings { tail_levels: 0, ..base }),
         ("tail-nearest", Settings { tail_reads: epbr_core::settings::TailReads::Nearest, ..base }),
         ("tail-8-rings", Settings { tail_rings: 8, ..base }),
+        ("tail-stride-1", Settings { tail_stride: 1, ..base }),
         ("tail-stride-2", Settings { tail_stride: 2, ..base }),
-        ("tail-stride-4", Settings { tail_stride: 4, ..base }),
         ("tail-full-resolution", Settings { tail_finest_level: 0, ..base }),
         ("pull-push", Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..base }),
         (

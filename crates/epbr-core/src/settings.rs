@@ -367,9 +367,11 @@ pub struct Settings {
     /// nearest gathered pixels on the pixel's own surface, by plane and normal weights on
     /// the mirror layer, scaled by each pixel's own tail mass), and a pixel with none on
     /// its surface gathers its own. The tail's rings read pyramid levels about as coarse as
-    /// the ring is wide, so they vary slowly from pixel to pixel. Range 1–8; default 1.
+    /// the ring is wide, so they vary slowly from pixel to pixel. Range 1–8; default 4.
     /// Cost: the tail's gathers fall by s², plus one full-resolution pass reading four
-    /// gathered cells. Measured: time and PSNR in the trade study (`tail stride`).
+    /// gathered cells. Measured (docs/settings.md): hall frame −15 to −20 % at 4 against
+    /// 1 on lavapipe, +0.05 dB against beauty and −0.07 dB against the exact reference
+    /// (mean of the shared scenes); time and PSNR in the trade study (`tail stride`).
     #[serde(default = "default_tail_stride")]
     pub tail_stride: u32,
     /// What fills the uncovered part of a reflection lobe. Default lobe-weighted
@@ -458,7 +460,7 @@ fn default_tail_reads() -> TailReads {
 }
 
 fn default_tail_stride() -> u32 {
-    1
+    4
 }
 
 impl Settings {
@@ -587,6 +589,7 @@ impl Preset {
                 s.ssrt.bounces = 3;
                 s.probe.march_steps = 256;
                 s.tail_finest_level = 0;
+                s.tail_stride = 1;
             }
         }
         s

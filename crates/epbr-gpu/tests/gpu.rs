@@ -553,14 +553,21 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let out = epbr_gpu::composite_scene(ctx, &opaque, &Settings::default(), Precision::F32).expect("gpu");
     // The tail's pyramid: 32×24 pads to 32×32, 5 levels (one base pull, four more).
     let tail_pull = ["tail_pull_base", "tail_pull", "tail_pull", "tail_pull", "tail_pull"];
+    // The default gathers the tail at one pixel of each 4×4 cell and spreads it.
     let tailed_blur = |v: &mut Vec<&str>| {
         v.extend(tail_pull);
-        v.extend(["blur_vertical", "blur_horizontal", "blur_tail"]);
+        v.extend(["blur_vertical", "blur_horizontal", "blur_tail_coarse", "blur_tail_upsample"]);
     };
     let mut expected = vec!["footprint"];
     tailed_blur(&mut expected);
     expected.push("composite");
     assert_eq!(out.dispatched, expected);
+    let every_pixel = Settings { tail_stride: 1, ..Settings::default() };
+    let out = epbr_gpu::composite_scene(ctx, &opaque, &every_pixel, Precision::F32).expect("gpu");
+    let mut expected = vec!["footprint"];
+    expected.extend(tail_pull);
+    expected.extend(["blur_vertical", "blur_horizontal", "blur_tail", "composite"]);
+    assert_eq!(out.dispatched, expected, "tail at every pixel");
     let untailed = Settings { tail_levels: 0, ..Settings::default() };
     let out = epbr_gpu::composite_scene(ctx, &opaque, &untailed, Precision::F32).expect("gpu");
     assert_eq!(out.dispatched, vec!["footprint", "blur_vertical", "blur_horizontal", "composite"], "tail off");
@@ -576,7 +583,7 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     epbr_gpu::context::composite_with(ctx, &mut compositor, &glass).expect("gpu");
     let passes = |p: Pass| compositor.dispatched_passes().iter().filter(|q| **q == Some(p)).count();
-    assert_eq!((passes(Pass::TailPullBackground), passes(Pass::BlurBackgroundTail)), (5, 1));
+    assert_eq!((passes(Pass::TailPullBackground), passes(Pass::BlurBackgroundTail)), (5, 2));
     assert!(!out.dispatched.contains(&"trace_mirror"), "mirror is given: no SSRT");
 
     let double = Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..Settings::default() };
@@ -686,7 +693,16 @@ fn dispatches_follow_the_plan_step_by_step() {
         let mut recorded: Vec<Pass> = Vec::new();
         for (k, p) in compositor.dispatched_passes().iter().enumerate() {
             let p = p.unwrap_or_else(|| panic!("{label}: dispatch {} has no plan step", compositor.dispatched()[k]));
-            let chain = matches!(p, Pass::BuildHiz | Pass::FillPull | Pass::TailPull | Pass::TailPullBackground);
+            // One step, several dispatches: a pyramid's levels, a strided tail's two halves.
+            let chain = matches!(
+                p,
+                Pass::BuildHiz
+                    | Pass::FillPull
+                    | Pass::TailPull
+                    | Pass::TailPullBackground
+                    | Pass::BlurMirrorTail
+                    | Pass::BlurBackgroundTail
+            );
             if !(chain && recorded.last() == Some(&p)) {
                 recorded.push(p);
             }
