@@ -17,8 +17,9 @@ override EDGES_MISSING: bool = false;
 override BILATERAL: bool = true;
 // Taps read four cells bilinearly, else the one cell under them (Settings::tail_reads).
 override BILINEAR: bool = true;
-// The finest level taps read (Settings::tail_finest_level): the full-resolution path is
-// compiled only at 0, since lavapipe runs both sides of a branch its lanes split on.
+// The finest level taps read (Settings::tail_finest_level); rings that would read finer
+// take the core. The full-resolution path is compiled only at 0, since lavapipe runs both
+// sides of a branch its lanes split on.
 override FINEST_LEVEL: i32 = 0;
 override STORE_MAX: f32 = 65504.0;
 
@@ -287,6 +288,7 @@ struct Ring {
     level: i32,
     mass: f32,
     last: bool,
+    core: bool,
 }
 
 fn ring_at(r: Rings, ring: u32, lo: f32) -> Ring {
@@ -309,7 +311,8 @@ fn ring_at(r: Rings, ring: u32, lo: f32) -> Ring {
     if (BILINEAR) {
         level = i32(round(log2(spacing)));
     }
-    return Ring(outer, rho, min(max(level, FINEST_LEVEL), r.levels), (mass_hi - mass_lo) / f32(TAIL_TAPS), last);
+    let core = level < FINEST_LEVEL;
+    return Ring(outer, rho, min(max(level, FINEST_LEVEL), r.levels), (mass_hi - mass_lo) / f32(TAIL_TAPS), last, core);
 }
 
 // Which of a pixel's rings gather_tail takes (tail::RingsTaken): all, those whose cells
@@ -319,9 +322,10 @@ const ALL_RINGS: u32 = 0u;
 const FINE_RINGS: u32 = 1u;
 const COARSE_RINGS: u32 = 2u;
 
-// Cells of level `level` are at least the stride wide (tail::coarse_ring).
-fn coarse_ring(level: i32) -> bool {
-    return (1u << u32(max(level, 0))) >= params.tail_stride;
+// The ring reads cells at least the stride wide (tail::coarse_ring); a ring that takes
+// the core is fine, taken with the core at the pixel.
+fn coarse_ring(rg: Ring) -> bool {
+    return !rg.core && (1u << u32(max(rg.level, 0))) >= params.tail_stride;
 }
 
 // The mass of a pixel's coarse rings (tail::coarse_mass).
@@ -330,7 +334,7 @@ fn coarse_mass(r: Rings) -> f32 {
     var lo = r.rho0;
     for (var ring = 0u; ring < r.max_rings; ring = ring + 1u) {
         let rg = ring_at(r, ring, lo);
-        if (coarse_ring(rg.level)) {
+        if (coarse_ring(rg)) {
             total = total + rg.mass * f32(TAIL_TAPS);
         }
         if (rg.last) {
@@ -342,8 +346,9 @@ fn coarse_mass(r: Rings) -> f32 {
 }
 
 // The taps of pixel c (its rings r, its geometry d and n; tail::tail_taps) of the rings
-// `taken` says, gathered onto acc (tail::gather_tail).
-fn gather_tail(c: vec2<i32>, r: Rings, d: f32, n: vec3<f32>, start: Gathered, taken: u32) -> Gathered {
+// `taken` says, gathered onto acc (tail::gather_tail); rings that take the core take
+// `core` (the pixel's core: rgb, coverage).
+fn gather_tail(c: vec2<i32>, r: Rings, d: f32, n: vec3<f32>, core: vec4<f32>, start: Gathered, taken: u32) -> Gathered {
     var acc = start;
     let p = ray_dir(f32(c.x), f32(c.y)) * d;
     let l00 = r.l00;
@@ -362,8 +367,22 @@ fn gather_tail(c: vec2<i32>, r: Rings, d: f32, n: vec3<f32>, start: Gathered, ta
             dir = RING_HALF_STEP;
         }
         var taps = TAIL_TAPS;
-        if ((taken == FINE_RINGS && coarse_ring(level)) || (taken == COARSE_RINGS && !coarse_ring(level))) {
+        let coarse = coarse_ring(rg);
+        if ((taken == FINE_RINGS && coarse) || (taken == COARSE_RINGS && !coarse)) {
             taps = 0u;
+        }
+        // Within the core's reach: its taps take the core's value, no reads (a loop, so
+        // that lanes outside such a ring skip it).
+        var core_taps = 0u;
+        if (rg.core) {
+            core_taps = taps;
+            taps = 0u;
+        }
+        for (var t = 0u; t < core_taps; t = t + 1u) {
+            let w = mass * core.a;
+            acc.counted = acc.counted + mass;
+            acc.sum = acc.sum + core.rgb * w;
+            acc.weight = acc.weight + w;
         }
         for (var t = 0u; t < taps; t = t + 1u) {
             let offset = vec2<f32>(l00 * dir.x, l10 * dir.x + l11 * dir.y) * rho;
@@ -453,7 +472,7 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let core_weight = m_core * core.a;
     let start = Gathered(core.rgb * core_weight, core_weight, m_core);
-    store(c, combine(core, gather_tail(c, tail_rings(e, m_core), g.x, g.yzw, start, ALL_RINGS)));
+    store(c, combine(core, gather_tail(c, tail_rings(e, m_core), g.x, g.yzw, core, start, ALL_RINGS)));
 }
 
 // The pixel whose tail stands for coarse cell cell (tail::tail_representative).
@@ -486,7 +505,8 @@ fn blur_tail_coarse(@builtin(global_invocation_id) gid: vec3<u32>) {
         textureStore(coarse_counted_out, cell, vec4<f32>(-1.0, 0.0, 0.0, 0.0));
         return;
     }
-    let gathered = gather_tail(c, rings, g.x, g.yzw, Gathered(vec3<f32>(0.0), 0.0, 0.0), COARSE_RINGS);
+    // Coarse rings never take the core.
+    let gathered = gather_tail(c, rings, g.x, g.yzw, vec4<f32>(0.0), Gathered(vec3<f32>(0.0), 0.0, 0.0), COARSE_RINGS);
     textureStore(coarse_out, cell, vec4<f32>(gathered.sum, gathered.weight) / mass);
     textureStore(coarse_counted_out, cell, vec4<f32>(gathered.counted / mass, 0.0, 0.0, 0.0));
 }
@@ -510,7 +530,7 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let core_weight = m_core * core.a;
     let start = Gathered(core.rgb * core_weight, core_weight, m_core);
-    var rings = tail_rings(e, m_core);
+    let rings = tail_rings(e, m_core);
     let mass = coarse_mass(rings);
     // The cells' share of the coarse rings, if any cell is on the pixel's surface.
     var cells = Gathered(vec3<f32>(0.0), 0.0, 0.0);
@@ -556,11 +576,6 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
             taken = ALL_RINGS;
         }
     }
-    // No ring is finer than the stride at the finest level read: only the pixels that
-    // gather all their rings run the ring loop (a loop no lane enters costs nothing).
-    if (taken == FINE_RINGS && (1u << u32(FINEST_LEVEL)) >= params.tail_stride) {
-        rings.max_rings = 0u;
-    }
-    let own = gather_tail(c, rings, g.x, g.yzw, start, taken);
+    let own = gather_tail(c, rings, g.x, g.yzw, core, start, taken);
     store(c, combine(core, Gathered(own.sum + cells.sum, own.weight + cells.weight, own.counted + cells.counted)));
 }

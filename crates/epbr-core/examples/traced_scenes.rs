@@ -148,8 +148,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut no_probe = with_probe.clone();
         no_probe.probe = None;
         let base = Settings::default();
-        let mut variants: Vec<(String, Scene, Settings)> =
-            vec![("given mirror".into(), given, base), ("traced, no probe".into(), no_probe.clone(), base)];
+        let mut variants: Vec<(String, Scene, Settings)> = vec![("given mirror".into(), given.clone(), base)];
+        let every_pixel = Settings { tail_stride: 1, ..base };
+        variants.push(("given mirror, tail at every pixel".into(), given.clone(), every_pixel));
+        let full_resolution = Settings { tail_finest_level: 0, ..every_pixel };
+        variants.push(("given mirror, tail at every pixel from full resolution".into(), given, full_resolution));
+        variants.push(("traced, no probe".into(), no_probe.clone(), base));
         if with_probe.probe.as_ref().is_some_and(|p| p.distance.is_some()) {
             variants.push(("traced, probe".into(), with_probe.clone(), base));
             variants.push(("traced, probe at infinity".into(), at_infinity, base));

@@ -205,6 +205,9 @@ pub struct TailTap {
     pub level: usize,
     /// Share of the lobe's mass.
     pub mass: f32,
+    /// The tap's ring would read a level finer than `Settings::tail_finest_level`: it lies
+    /// within the core's reach and takes the core's value instead of a pyramid read.
+    pub core: bool,
 }
 
 /// The ring ratio for a tail from ρ₀ to ρ_end in at most `max_rings` rings: √2, or wider
@@ -264,13 +267,14 @@ pub fn tail_taps(k: &Ellipse, m_core: f32, levels: usize, reach: f32, settings: 
             TailReads::Bilinear => spacing.log2().round(),
             TailReads::Nearest => spacing.log2().ceil(),
         };
+        let core = (level as u32) < settings.tail_finest_level;
         let level = (level as usize).max(settings.tail_finest_level as usize).min(levels);
         let mass = (mass_hi - mass_lo) / TAIL_TAPS as f32;
         // Angles 2π·(t + ½·(ring mod 2))/taps by rotation (the shader's recurrence).
         let (mut cos, mut sin) = if ring % 2 == 1 { (RING_HALF_STEP.0, RING_HALF_STEP.1) } else { (1.0, 0.0) };
         for _ in 0..TAIL_TAPS {
             let offset = Vec2::new(l00 * cos, l10 * cos + l11 * sin) * rho;
-            taps.push(TailTap { offset, level, mass });
+            taps.push(TailTap { offset, level, mass, core });
             (cos, sin) = (cos * RING_STEP - sin * RING_STEP, sin * RING_STEP + cos * RING_STEP);
         }
         if last {
@@ -365,21 +369,23 @@ enum RingsTaken {
     Coarse,
 }
 
-/// Cells of level `level` are at least the stride wide (tail.wgsl's `coarse_ring`).
-fn coarse_ring(level: usize, stride: usize) -> bool {
-    (1usize << level) >= stride
+/// The tap's ring reads cells at least the stride wide (tail.wgsl's `coarse_ring`); a ring
+/// that takes the core is fine, taken with the core at the pixel.
+fn coarse_ring(tap: &TailTap, stride: usize) -> bool {
+    !tap.core && (1usize << tap.level) >= stride
 }
 
 /// The mass of a pixel's coarse rings (tail.wgsl's `coarse_mass`).
 fn coarse_mass(taps: &[TailTap], stride: usize) -> f32 {
     taps.chunks(TAIL_TAPS)
-        .filter(|ring| coarse_ring(ring[0].level, stride))
+        .filter(|ring| coarse_ring(&ring[0], stride))
         .map(|ring| ring[0].mass * TAIL_TAPS as f32)
         .sum()
 }
 
 /// The taps of the pixel (i, j) = `idx` in the rings `taken` says, gathered from the
-/// pyramid onto `acc` (tail.wgsl's `gather_tail`).
+/// pyramid onto `acc` (tail.wgsl's `gather_tail`); taps that take the core take `core`
+/// (the pixel's core: rgb, coverage).
 #[allow(clippy::too_many_arguments)]
 fn gather_tail(
     scene: &Scene,
@@ -388,7 +394,7 @@ fn gather_tail(
     src: &[Vec4],
     settings: &Settings,
     (taps, taken): (&[TailTap], RingsTaken),
-    (i, j, idx): (usize, usize, usize),
+    (i, j, idx, core): (usize, usize, usize, Vec4),
     mut acc: Gathered,
 ) -> Gathered {
     let c = &scene.channels;
@@ -396,10 +402,17 @@ fn gather_tail(
     let stride = settings.tail_stride.max(1) as usize;
     let wanted = |tap: &&TailTap| match taken {
         RingsTaken::All => true,
-        RingsTaken::Fine => !coarse_ring(tap.level, stride),
-        RingsTaken::Coarse => coarse_ring(tap.level, stride),
+        RingsTaken::Fine => !coarse_ring(tap, stride),
+        RingsTaken::Coarse => coarse_ring(tap, stride),
     };
     for tap in taps.iter().filter(wanted) {
+        if tap.core {
+            let weight = tap.mass * core.w;
+            acc.counted += tap.mass;
+            acc.sum += core.truncate() * weight;
+            acc.weight += weight;
+            continue;
+        }
         let x = i as f32 + 0.5 + tap.offset.x;
         let y = j as f32 + 0.5 + tap.offset.y;
         if x < 0.0 || y < 0.0 || x >= w as f32 || y >= h as f32 {
@@ -494,7 +507,16 @@ pub fn blur_tail(
     settings: &Settings,
 ) -> Vec<Vec4> {
     per_tail_pixel((scene, geometry, pyramid), core, kernels, settings, |(i, j, idx), taps, start| {
-        let all = gather_tail(scene, geometry, pyramid, src, settings, (taps, RingsTaken::All), (i, j, idx), start);
+        let all = gather_tail(
+            scene,
+            geometry,
+            pyramid,
+            src,
+            settings,
+            (taps, RingsTaken::All),
+            (i, j, idx, core[idx]),
+            start,
+        );
         combine(core[idx], all)
     })
 }
@@ -552,7 +574,8 @@ pub fn blur_tail_coarse(
             }
             let zero = Gathered { sum: Vec3::ZERO, weight: 0.0, counted: 0.0 };
             let taken = (&taps[..], RingsTaken::Coarse);
-            let g = gather_tail(scene, geometry, pyramid, src, settings, taken, (i, j, idx), zero);
+            // Coarse rings never take the core.
+            let g = gather_tail(scene, geometry, pyramid, src, settings, taken, (i, j, idx, Vec4::ZERO), zero);
             *share = TailShare { colour: g.sum.extend(g.weight) / mass, counted: g.counted / mass };
         }
     });
@@ -620,7 +643,7 @@ pub fn blur_tail_upsample(
                 taken = RingsTaken::All;
             }
         }
-        let own = gather_tail(scene, geometry, pyramid, src, settings, (taps, taken), (i, j, idx), start);
+        let own = gather_tail(scene, geometry, pyramid, src, settings, (taps, taken), (i, j, idx, core[idx]), start);
         let all = Gathered {
             sum: own.sum + cells.sum,
             weight: own.weight + cells.weight,
