@@ -350,15 +350,15 @@ pub struct Settings {
     /// and PSNR in the trade study (`tail nearest`).
     #[serde(default = "default_tail_reads")]
     pub tail_reads: TailReads,
-    /// The finest pyramid level the tail's taps read: a ring whose taps' spacing would
-    /// read a finer level reads this one (its cells 2^level pixels wide). 0 reads the
-    /// full-resolution layer there, rebuilding each pixel's cell from the layer, its depth
-    /// and normal; 1 reads the pyramid's first level (2×2 pixel cells), which only the
-    /// innermost rings of lobes under about 2 px wide would read finer. Range 0–16;
-    /// default 1. Cost: on lavapipe the full-resolution path doubles every tap's cost,
-    /// not only its own taps' (a branch a SIMD lane group takes both sides of).
-    /// Measured (docs/settings.md): hall frame 173 against 285 ms on lavapipe, −0.04 dB
-    /// against beauty; time and PSNR in the trade study (`tail full resolution`).
+    /// The finest pyramid level the tail's taps read. A ring whose taps' spacing would read
+    /// a finer level lies within the core's reach (its taps are closer than 2^level
+    /// pixels): its taps take the pixel's core instead of a read, so a mirror's innermost
+    /// tail stays as sharp as its core. 0 reads full resolution there, rebuilding each
+    /// pixel's cell from the layer, its depth and normal. Range 0–16; default 1 (rings
+    /// finer than 1.4 px take the core). Cost: on lavapipe the full-resolution path doubles
+    /// every tap's cost, not only its own taps' (lanes that split on a branch run both
+    /// sides); the core's taps read nothing. Measured (docs/settings.md): time and PSNR in
+    /// the trade study (`tail full resolution`), `traced_scenes`' given-mirror variants.
     #[serde(default = "default_tail_finest_level")]
     pub tail_finest_level: u32,
     /// Pixels between the pixels the tail is gathered at, in each axis: 1 gathers every
