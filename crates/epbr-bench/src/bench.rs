@@ -381,7 +381,7 @@ fn variants(quick: bool) -> Vec<Variant> {
         out.push(v(format!("tail stride {stride}"), "tail", Settings { tail_stride: stride, ..base }));
     }
     out.push(v("tail full resolution".into(), "tail", Settings { tail_finest_level: 0, ..base }));
-    out.push(v("tail finest level 2".into(), "tail", Settings { tail_finest_level: 2, ..base }));
+    out.push(v("tail finest level 1".into(), "tail", Settings { tail_finest_level: 1, ..base }));
     out.push(v("shape gaussian".into(), "shape", Settings { kernel_shape: KernelShape::Gaussian, ..base }));
     out.push(v(
         "hole fill pull-push".into(),

@@ -43,6 +43,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("tail-stride-1", Settings { tail_stride: 1, ..base }),
         ("tail-stride-2", Settings { tail_stride: 2, ..base }),
         ("tail-full-resolution", Settings { tail_finest_level: 0, ..base }),
+        ("tail-finest-level-1", Settings { tail_finest_level: 1, ..base }),
         ("pull-push", Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..base }),
         (
             "pull-push-renormalize",

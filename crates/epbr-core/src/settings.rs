@@ -354,11 +354,13 @@ pub struct Settings {
     /// a finer level lies within the core's reach (its taps are closer than 2^level
     /// pixels): its taps take the pixel's core instead of a read, so a mirror's innermost
     /// tail stays as sharp as its core. 0 reads full resolution there, rebuilding each
-    /// pixel's cell from the layer, its depth and normal. Range 0–16; default 1 (rings
-    /// finer than 1.4 px take the core). Cost: on lavapipe the full-resolution path doubles
-    /// every tap's cost, not only its own taps' (lanes that split on a branch run both
-    /// sides); the core's taps read nothing. Measured (docs/settings.md): time and PSNR in
-    /// the trade study (`tail full resolution`), `traced_scenes`' given-mirror variants.
+    /// pixel's cell from the layer, its depth and normal. Range 0–16; default 2 (rings whose
+    /// taps are closer than 2.8 px, within about 3.6 px of the pixel, take the core; with
+    /// `tail_stride` 4 no ring is then gathered at every pixel). Cost: on lavapipe the
+    /// full-resolution path doubles every tap's cost, not only its own taps' (lanes that
+    /// split on a branch run both sides); the core's taps read nothing. Measured
+    /// (docs/settings.md): time and PSNR in the trade study (`tail full resolution`,
+    /// `tail finest level 1`), `traced_scenes`' given-mirror variants.
     #[serde(default = "default_tail_finest_level")]
     pub tail_finest_level: u32,
     /// Pixels between the pixels the tail is gathered at, in each axis: 1 gathers every
@@ -451,7 +453,7 @@ fn default_tail_rings() -> u32 {
 
 /// Default of [`Settings::tail_finest_level`] (also for settings files written before it).
 fn default_tail_finest_level() -> u32 {
-    1
+    2
 }
 
 /// Default of [`Settings::tail_reads`].

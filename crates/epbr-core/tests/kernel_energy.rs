@@ -128,16 +128,19 @@ fn the_energy_complete_kernel_integrates_the_emitter() {
         let (energy_every, profile_every, _) = errors(roughness, &every_pixel);
         let full_resolution = Settings { tail_finest_level: 0, ..settings(true) };
         let (energy_full, profile_full, _) = errors(roughness, &full_resolution);
+        let first_level = Settings { tail_finest_level: 1, ..settings(true) };
+        let (energy_first, profile_first, _) = errors(roughness, &first_level);
         report += &format!(
-            "r {roughness}: footprint {:.0} px | tail: energy {energy:+.3}, profile {profile:.3}, vs BRDF {brdf:+.3} | nearest reads: energy {energy_nearest:+.3}, profile {profile_nearest:.3} | gathered at every pixel: energy {energy_every:+.3}, profile {profile_every:.3} | full-resolution taps: energy {energy_full:+.3}, profile {profile_full:.3} | core only: energy {energy_cut:+.3}, profile {profile_cut:.3}, vs BRDF {brdf_cut:+.3}\n",
+            "r {roughness}: footprint {:.0} px | tail: energy {energy:+.3}, profile {profile:.3}, vs BRDF {brdf:+.3} | nearest reads: energy {energy_nearest:+.3}, profile {profile_nearest:.3} | gathered at every pixel: energy {energy_every:+.3}, profile {profile_every:.3} | full-resolution taps: energy {energy_full:+.3}, profile {profile_full:.3} | from level 1: energy {energy_first:+.3}, profile {profile_first:.3} | core only: energy {energy_cut:+.3}, profile {profile_cut:.3}, vs BRDF {brdf_cut:+.3}\n",
             1000.0 * epbr_core::bsdf::alpha_from_roughness(roughness)
         );
         assert!(energy.abs() <= energy_tol && profile <= profile_tol, "{report}");
         // Gathering the tail at every pixel (the default gathers its coarse rings at every
         // 4th) keeps the emitter's energy and profile within the same tolerances.
         assert!(energy_every.abs() <= energy_tol && profile_every <= profile_tol, "{report}");
-        // So does reading full resolution where the default reads the first level.
+        // So do reading full resolution and the first level where the default takes the core.
         assert!(energy_full.abs() <= energy_tol && profile_full <= profile_tol, "{report}");
+        assert!(energy_first.abs() <= energy_tol && profile_first <= profile_tol, "{report}");
         // Where the tail matters, bilinear reads beat the nearest cell's blocks.
         if roughness >= 0.2 {
             assert!(profile < 0.8 * profile_nearest, "{report}");

@@ -180,6 +180,7 @@ fn setting_variants_match_reference() {
         ("tail_two_rings", Settings { tail_levels: 8, tail_rings: 2, ..base }),
         ("tail_full_resolution", Settings { tail_finest_level: 0, ..base }),
         ("tail_finest_level_3", Settings { tail_finest_level: 3, ..base }),
+        ("tail_finest_level_1", Settings { tail_finest_level: 1, ..base }),
         (
             "tail_full_resolution_nearest",
             Settings { tail_finest_level: 0, tail_reads: epbr_core::settings::TailReads::Nearest, ..base },
