@@ -328,14 +328,20 @@ fn coarse_ring(rg: Ring) -> bool {
     return !rg.core && (1u << u32(max(rg.level, 0))) >= params.tail_stride;
 }
 
-// The mass of a pixel's coarse rings (tail::coarse_mass).
-fn coarse_mass(r: Rings) -> f32 {
-    var total = 0.0;
+// The mass of a pixel's rings by how they are taken (tail::ring_masses): (coarse, those
+// that take the core, fine ones that read the pyramid).
+fn ring_masses(r: Rings) -> vec3<f32> {
+    var total = vec3<f32>(0.0);
     var lo = r.rho0;
     for (var ring = 0u; ring < r.max_rings; ring = ring + 1u) {
         let rg = ring_at(r, ring, lo);
+        let m = rg.mass * f32(TAIL_TAPS);
         if (coarse_ring(rg)) {
-            total = total + rg.mass * f32(TAIL_TAPS);
+            total.x = total.x + m;
+        } else if (rg.core) {
+            total.y = total.y + m;
+        } else {
+            total.z = total.z + m;
         }
         if (rg.last) {
             break;
@@ -498,7 +504,7 @@ fn blur_tail_coarse(@builtin(global_invocation_id) gid: vec3<u32>) {
     var rings: Rings;
     if (has_tail(e, m_core) && g.x > 0.0) {
         rings = tail_rings(e, m_core);
-        mass = coarse_mass(rings);
+        mass = ring_masses(rings).x;
     }
     if (!(mass > 0.0)) {
         textureStore(coarse_out, cell, vec4<f32>(0.0));
@@ -531,7 +537,8 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
     let core_weight = m_core * core.a;
     let start = Gathered(core.rgb * core_weight, core_weight, m_core);
     let rings = tail_rings(e, m_core);
-    let mass = coarse_mass(rings);
+    let masses = ring_masses(rings);
+    let mass = masses.x;
     // The cells' share of the coarse rings, if any cell is on the pixel's surface.
     var cells = Gathered(vec3<f32>(0.0), 0.0, 0.0);
     var taken = FINE_RINGS;
@@ -576,6 +583,13 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
             taken = ALL_RINGS;
         }
     }
-    let own = gather_tail(c, rings, g.x, g.yzw, core, start, taken);
+    var own = start;
+    if (taken == ALL_RINGS || masses.z > 0.0) {
+        own = gather_tail(c, rings, g.x, g.yzw, core, start, taken);
+    } else {
+        // The only fine rings take the core: their mass, no ring loop.
+        let w = masses.y * core.a;
+        own = Gathered(start.sum + core.rgb * w, start.weight + w, start.counted + masses.y);
+    }
     store(c, combine(core, Gathered(own.sum + cells.sum, own.weight + cells.weight, own.counted + cells.counted)));
 }

@@ -375,12 +375,21 @@ fn coarse_ring(tap: &TailTap, stride: usize) -> bool {
     !tap.core && (1usize << tap.level) >= stride
 }
 
-/// The mass of a pixel's coarse rings (tail.wgsl's `coarse_mass`).
-fn coarse_mass(taps: &[TailTap], stride: usize) -> f32 {
-    taps.chunks(TAIL_TAPS)
-        .filter(|ring| coarse_ring(&ring[0], stride))
-        .map(|ring| ring[0].mass * TAIL_TAPS as f32)
-        .sum()
+/// The mass of a pixel's rings by how they are taken (tail.wgsl's `ring_masses`):
+/// (coarse, those that take the core, fine ones that read the pyramid).
+fn ring_masses(taps: &[TailTap], stride: usize) -> Vec3 {
+    let mut total = Vec3::ZERO;
+    for ring in taps.chunks(TAIL_TAPS) {
+        let m = ring[0].mass * TAIL_TAPS as f32;
+        if coarse_ring(&ring[0], stride) {
+            total.x += m;
+        } else if ring[0].core {
+            total.y += m;
+        } else {
+            total.z += m;
+        }
+    }
+    total
 }
 
 /// The taps of the pixel (i, j) = `idx` in the rings `taken` says, gathered from the
@@ -568,7 +577,7 @@ pub fn blur_tail_coarse(
             let k = kernels[idx];
             let m_core = core_mass(&k, settings);
             tail_taps(&k, m_core, levels, reach, settings, &mut taps);
-            let mass = coarse_mass(&taps, stride);
+            let mass = ring_masses(&taps, stride).x;
             if mass.is_nan() || mass <= 0.0 {
                 continue;
             }
@@ -605,7 +614,8 @@ pub fn blur_tail_upsample(
     per_tail_pixel((scene, geometry, pyramid), core, kernels, settings, |(i, j, idx), taps, start| {
         // The cells' share of the coarse rings, where any cell around is on the pixel's
         // surface; else the pixel gathers all its rings.
-        let mass = coarse_mass(taps, stride);
+        let masses = ring_masses(taps, stride);
+        let mass = masses.x;
         let mut cells = Gathered { sum: Vec3::ZERO, weight: 0.0, counted: 0.0 };
         let mut taken = RingsTaken::Fine;
         if mass > 0.0 {
@@ -643,7 +653,17 @@ pub fn blur_tail_upsample(
                 taken = RingsTaken::All;
             }
         }
-        let own = gather_tail(scene, geometry, pyramid, src, settings, (taps, taken), (i, j, idx, core[idx]), start);
+        let own = if matches!(taken, RingsTaken::All) || masses.z > 0.0 {
+            gather_tail(scene, geometry, pyramid, src, settings, (taps, taken), (i, j, idx, core[idx]), start)
+        } else {
+            // The only fine rings take the core: their mass, no ring loop.
+            let weight = masses.y * core[idx].w;
+            Gathered {
+                sum: start.sum + core[idx].truncate() * weight,
+                weight: start.weight + weight,
+                counted: start.counted + masses.y,
+            }
+        };
         let all = Gathered {
             sum: own.sum + cells.sum,
             weight: own.weight + cells.weight,
