@@ -38,9 +38,9 @@ const SQRT2: f32 = 1.41421356;
 @group(0) @binding(11) var ellipse_tex: texture_2d<f32>;
 @group(0) @binding(12) var dst: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
 @group(0) @binding(13) var coarse_out: texture_storage_2d<rgba32float, write>;     // (Σ w·rgb, Σ w) / coarse mass
-@group(0) @binding(14) var coarse_counted_out: texture_storage_2d<r32float, write>; // counted mass / coarse mass
+@group(0) @binding(14) var coarse_geometry_out: texture_storage_2d<rgba32float, write>; // (counted mass / coarse mass, depth, octahedral normal) of the representative
 @group(0) @binding(15) var coarse_tex: texture_2d<f32>;
-@group(0) @binding(16) var coarse_counted_tex: texture_2d<f32>;
+@group(0) @binding(16) var coarse_geometry_tex: texture_2d<f32>;
 
 struct Cell {
     color: vec4<f32>,
@@ -481,6 +481,28 @@ fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
     store(c, combine(core, gather_tail(c, tail_rings(e, m_core), g.x, g.yzw, core, start, ALL_RINGS)));
 }
 
+// A unit normal as two numbers, its octahedral map (tail::oct_encode); 0 stays 0.
+fn oct_encode(n: vec3<f32>) -> vec2<f32> {
+    let l1 = abs(n.x) + abs(n.y) + abs(n.z);
+    if (!(l1 > 0.0)) {
+        return vec2<f32>(0.0);
+    }
+    let p = n.xy / l1;
+    if (n.z >= 0.0) {
+        return p;
+    }
+    return (vec2<f32>(1.0) - abs(p.yx)) * select(vec2<f32>(-1.0), vec2<f32>(1.0), p >= vec2<f32>(0.0));
+}
+
+// The unit normal of an octahedral map (tail::oct_decode).
+fn oct_decode(e: vec2<f32>) -> vec3<f32> {
+    var v = vec3<f32>(e, 1.0 - abs(e.x) - abs(e.y));
+    if (v.z < 0.0) {
+        v = vec3<f32>((vec2<f32>(1.0) - abs(e.yx)) * select(vec2<f32>(-1.0), vec2<f32>(1.0), e >= vec2<f32>(0.0)), v.z);
+    }
+    return normalize(v);
+}
+
 // The pixel whose tail stands for coarse cell cell (tail::tail_representative).
 fn tail_representative(cell: vec2<i32>) -> vec2<i32> {
     let stride = i32(params.tail_stride);
@@ -508,13 +530,14 @@ fn blur_tail_coarse(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     if (!(mass > 0.0)) {
         textureStore(coarse_out, cell, vec4<f32>(0.0));
-        textureStore(coarse_counted_out, cell, vec4<f32>(-1.0, 0.0, 0.0, 0.0));
+        textureStore(coarse_geometry_out, cell, vec4<f32>(-1.0, 0.0, 0.0, 0.0));
         return;
     }
     // Coarse rings never take the core.
     let gathered = gather_tail(c, rings, g.x, g.yzw, vec4<f32>(0.0), Gathered(vec3<f32>(0.0), 0.0, 0.0), COARSE_RINGS);
     textureStore(coarse_out, cell, vec4<f32>(gathered.sum, gathered.weight) / mass);
-    textureStore(coarse_counted_out, cell, vec4<f32>(gathered.counted / mass, 0.0, 0.0, 0.0));
+    // The representative's geometry beside it, so that the upsample weighs a cell by one read.
+    textureStore(coarse_geometry_out, cell, vec4<f32>(gathered.counted / mass, g.x, oct_encode(g.yzw)));
 }
 
 // Each pixel's core with its fine rings and the coarse rings of the cells around it on its
@@ -560,20 +583,18 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (bw[k] <= 0.0 || cell.x < 0 || cell.y < 0 || cell.x >= dims.x || cell.y >= dims.y) {
                 continue;
             }
-            let share_counted = textureLoad(coarse_counted_tex, cell, 0).r;
-            if (share_counted < 0.0) {
+            let share = textureLoad(coarse_geometry_tex, cell, 0);
+            if (share.x < 0.0) {
                 continue;
             }
             var w = bw[k];
             if (BILATERAL) {
                 let r = tail_representative(cell);
-                let dr = textureLoad(depth_tex, r, 0).r;
-                let nr = textureLoad(normal_tex, r, 0).xyz;
-                let plane = dot(g.yzw, ray_dir(f32(r.x), f32(r.y)) * dr - p) / (params.depth_tolerance * g.x);
-                w = bilateral_weight(w, plane, max(dot(g.yzw, nr), 0.0));
+                let plane = dot(g.yzw, ray_dir(f32(r.x), f32(r.y)) * share.y - p) / (params.depth_tolerance * g.x);
+                w = bilateral_weight(w, plane, max(dot(g.yzw, oct_decode(share.zw)), 0.0));
             }
             colour = colour + textureLoad(coarse_tex, cell, 0) * w;
-            counted = counted + share_counted * w;
+            counted = counted + share.x * w;
             wsum = wsum + w;
         }
         if (wsum > TAIL_UPSAMPLE_MIN_WEIGHT) {

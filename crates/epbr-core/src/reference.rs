@@ -86,11 +86,17 @@ impl Geometry {
     /// Bilateral weight of tap `t` for centre `c`.
     #[inline]
     pub fn bilateral(&self, c: usize, t: usize, settings: &Settings) -> f32 {
-        if self.depth[t] <= 0.0 {
+        self.bilateral_to(c, (self.depth[t], self.position[t], self.normal[t]), settings)
+    }
+
+    /// Bilateral weight for centre `c` of a point at `depth` and `position` with `normal`.
+    #[inline]
+    pub fn bilateral_to(&self, c: usize, (depth, position, normal): (f32, Vec3, Vec3), settings: &Settings) -> f32 {
+        if depth <= 0.0 {
             return 0.0;
         }
-        let facing = self.normal[c].dot(self.normal[t]).max(0.0);
-        self.plane_weight(c, self.position[t], settings) * facing.powf(settings.normal_power)
+        let facing = self.normal[c].dot(normal).max(0.0);
+        self.plane_weight(c, position, settings) * facing.powf(settings.normal_power)
     }
 }
 

@@ -539,6 +539,36 @@ pub struct TailShare {
     /// The mass of those taps that count toward coverage, over their mass; < 0: no coarse
     /// ring there (no surface, the core holds the lobe, or every ring is fine).
     pub counted: f32,
+    /// The representative pixel's depth, which the upsample weighs the cell by (1 on the
+    /// background layer, which is not weighed).
+    pub depth: f32,
+    /// The representative pixel's normal as its octahedral map ([`oct_encode`]; 0 on the
+    /// background layer).
+    pub normal: Vec2,
+}
+
+/// A unit normal as two numbers, its octahedral map (`tail.wgsl`'s `oct_encode`); 0 stays 0.
+pub fn oct_encode(n: Vec3) -> Vec2 {
+    let l1 = n.x.abs() + n.y.abs() + n.z.abs();
+    if !(l1 > 0.0) {
+        return Vec2::ZERO;
+    }
+    let p = Vec2::new(n.x, n.y) / l1;
+    if n.z >= 0.0 {
+        return p;
+    }
+    (Vec2::ONE - Vec2::new(p.y.abs(), p.x.abs())) * sign_not_zero(p)
+}
+
+/// The unit normal of an octahedral map (`tail.wgsl`'s `oct_decode`).
+pub fn oct_decode(e: Vec2) -> Vec3 {
+    let z = 1.0 - e.x.abs() - e.y.abs();
+    let xy = if z < 0.0 { (Vec2::ONE - Vec2::new(e.y.abs(), e.x.abs())) * sign_not_zero(e) } else { e };
+    xy.extend(z).normalize()
+}
+
+fn sign_not_zero(v: Vec2) -> Vec2 {
+    Vec2::new(if v.x >= 0.0 { 1.0 } else { -1.0 }, if v.y >= 0.0 { 1.0 } else { -1.0 })
 }
 
 /// The pixel whose tail stands for coarse cell (ci, cj) of `stride` pixels: the cell's
@@ -564,7 +594,7 @@ pub fn blur_tail_coarse(
     let (cw, ch) = (w.div_ceil(stride), h.div_ceil(stride));
     let reach = ((w * w + h * h) as f32).sqrt();
     let levels = pyramid.levels.len();
-    let none = TailShare { colour: Vec4::ZERO, counted: -1.0 };
+    let none = TailShare { colour: Vec4::ZERO, counted: -1.0, depth: 0.0, normal: Vec2::ZERO };
     let mut out = vec![none; cw * ch];
     out.par_chunks_mut(cw.max(1)).enumerate().for_each(|(cj, row)| {
         let mut taps = Vec::with_capacity(TAIL_TAPS * TAIL_MAX_RINGS);
@@ -585,7 +615,12 @@ pub fn blur_tail_coarse(
             let taken = (&taps[..], RingsTaken::Coarse);
             // Coarse rings never take the core.
             let g = gather_tail(scene, geometry, pyramid, src, settings, taken, (i, j, idx, Vec4::ZERO), zero);
-            *share = TailShare { colour: g.sum.extend(g.weight) / mass, counted: g.counted / mass };
+            // The representative's geometry beside it, so that the upsample weighs a cell by one read.
+            let (depth, normal) = match geometry {
+                Some(_) => (c.depth[idx], oct_encode(c.normal[idx])),
+                None => (1.0, Vec2::ZERO),
+            };
+            *share = TailShare { colour: g.sum.extend(g.weight) / mass, counted: g.counted / mass, depth, normal };
         }
     });
     out
@@ -640,7 +675,8 @@ pub fn blur_tail_upsample(
                 let mut weight = bilinear;
                 if let Some(g) = geometry {
                     let (ri, rj) = tail_representative(ci as usize, cj as usize, stride, w, h);
-                    weight *= g.bilateral(idx, rj * w + ri, settings);
+                    let position = scene.camera.ray_dir(ri as f32, rj as f32) * share.depth;
+                    weight *= g.bilateral_to(idx, (share.depth, position, oct_decode(share.normal)), settings);
                 }
                 colour += share.colour * weight;
                 counted += share.counted * weight;
@@ -689,4 +725,28 @@ pub fn gather_the_tail(
     }
     let coarse = blur_tail_coarse(scene, geometry, pyramid, src, kernels, settings);
     blur_tail_upsample(scene, geometry, pyramid, src, core, kernels, &coarse, settings)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The octahedral map keeps a normal to 1e-6 on every face, the poles, the equator's
+    /// seams and axes included; the zero normal stays zero.
+    #[test]
+    fn octahedral_normals_round_trip() {
+        let mut worst = 0.0f32;
+        for i in 0..=32 {
+            for j in 0..=64 {
+                let (theta, phi) = (std::f32::consts::PI * i as f32 / 32.0, std::f32::consts::TAU * j as f32 / 64.0);
+                let n = Vec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos());
+                worst = worst.max((oct_decode(oct_encode(n)) - n).length());
+            }
+        }
+        for n in [Vec3::X, -Vec3::X, Vec3::Y, -Vec3::Y, Vec3::Z, -Vec3::Z] {
+            worst = worst.max((oct_decode(oct_encode(n)) - n).length());
+        }
+        assert!(worst < 1e-6, "worst round-trip error {worst}");
+        assert_eq!(oct_encode(Vec3::ZERO), Vec2::ZERO);
+    }
 }

@@ -71,8 +71,9 @@ impl Key {
 }
 
 /// The tail's pyramid (colour, position, normal; mip m = level m + 1), and with
-/// `Settings::tail_stride` > 1 the coarse cells' tails (`RGBA32F` colour and weight,
-/// `R32F` counted mass, per unit of tail mass).
+/// `Settings::tail_stride` > 1 the coarse cells' tails (`RGBA32F` colour and weight per
+/// unit of tail mass; `RGBA32F` counted mass per unit of tail mass, the representative's
+/// depth and octahedral normal).
 #[derive(Clone)]
 pub(crate) struct Textures {
     pub chains: [wgpu::Texture; 3],
@@ -86,7 +87,7 @@ impl Textures {
             let (cw, ch) = (width.div_ceil(settings.tail_stride), height.div_ceil(settings.tail_stride));
             [
                 float_texture(device, "epbr tail coarse colour", cw, ch, wgpu::TextureFormat::Rgba32Float),
-                float_texture(device, "epbr tail coarse counted", cw, ch, wgpu::TextureFormat::R32Float),
+                float_texture(device, "epbr tail coarse geometry", cw, ch, wgpu::TextureFormat::Rgba32Float),
             ]
         });
         Self { chains: pyramid_chains(device, "tail", width, height, levels), coarse }
@@ -147,11 +148,11 @@ pub(crate) fn record_blur_tail(
     };
     match &tail.coarse {
         Some(coarse) => {
-            let [colour, counted] = coarse.each_ref().map(view);
+            let [colour, geometry] = coarse.each_ref().map(view);
             let cells = Size(coarse[0].width(), coarse[0].height());
-            let out = [r.clone(), vec![("coarse_out", &colour), ("coarse_counted_out", &counted)]].concat();
+            let out = [r.clone(), vec![("coarse_out", &colour), ("coarse_geometry_out", &geometry)]].concat();
             rec.record(encoder, key(Gather::Coarse), Uniforms::Frame, &out, cells)?;
-            let up = [r, vec![("coarse_tex", &colour), ("coarse_counted_tex", &counted)]].concat();
+            let up = [r, vec![("coarse_tex", &colour), ("coarse_geometry_tex", &geometry)]].concat();
             rec.record(encoder, key(Gather::Upsample), Uniforms::Frame, &up, fp.size)
         }
         None => rec.record(encoder, key(Gather::Whole), Uniforms::Frame, &r, fp.size),
