@@ -550,7 +550,8 @@ pub struct TailShare {
 /// A unit normal as two numbers, its octahedral map (`tail.wgsl`'s `oct_encode`); 0 stays 0.
 pub fn oct_encode(n: Vec3) -> Vec2 {
     let l1 = n.x.abs() + n.y.abs() + n.z.abs();
-    if !(l1 > 0.0) {
+    // NaN as well as zero maps to zero.
+    if l1.is_nan() || l1 <= 0.0 {
         return Vec2::ZERO;
     }
     let p = Vec2::new(n.x, n.y) / l1;
