@@ -82,13 +82,17 @@ fn probe_inside(tex: texture_2d<f32>, x: vec3<f32>) -> bool {
     return length(x) < probe_distance(tex, x);
 }
 
-// Local direction of the march's point at parameter s (t = scale·s/(1 − s)).
-fn probe_march_dir(p: vec3<f32>, r: vec3<f32>, scale: f32, s: f32) -> vec3<f32> {
-    let x = p + r * (scale * s / (1.0 - s));
+// x normalized, else fallback where x is zero (glam's Vec3::normalize_or).
+fn normalize_or(x: vec3<f32>, fallback: vec3<f32>) -> vec3<f32> {
     if (dot(x, x) > 0.0) {
         return normalize(x);
     }
-    return r;
+    return fallback;
+}
+
+// Local direction of the march's point at parameter s (t = scale·s/(1 − s)).
+fn probe_march_dir(p: vec3<f32>, r: vec3<f32>, scale: f32, s: f32) -> vec3<f32> {
+    return normalize_or(p + r * (scale * s / (1.0 - s)), r);
 }
 
 // The far side of a silhouette a ray went behind between s_prev (the last step, in the
@@ -133,11 +137,7 @@ fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
     for (var k = 1u; k <= params.probe_steps; k = k + 1u) {
         let s = s_end * f32(k) / f32(params.probe_steps);
         let x = p + r * (scale * s / (1.0 - s));
-        var xn = r;
-        if (dot(x, x) > 0.0) {
-            xn = normalize(x);
-        }
-        if (a > 0.0 && dot(xn, start) > params.probe_start_cos) {
+        if (a > 0.0 && dot(normalize_or(x, r), start) > params.probe_start_cos) {
             s_prev = s;
             continue;
         }
@@ -155,10 +155,7 @@ fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
             }
             let t = scale * hi / (1.0 - hi);
             let hit = p + r * t;
-            var dir = r;
-            if (dot(hit, hit) > 0.0) {
-                dir = normalize(hit);
-            }
+            let dir = normalize_or(hit, r);
             let d_hit = probe_signed_distance(tex, hit);
             if (d_hit < 0.0) {
                 // A thin surface is hit only through its front (Probe::probe_march).
@@ -186,10 +183,7 @@ fn probe_march(tex: texture_2d<f32>, p: vec3<f32>, r: vec3<f32>) -> vec4<f32> {
         // In the open at the end: the sky along r, unless the probe sees a surface along r
         // that the ray passed by; then the open sky where the ray ends.
         if (probe_distance(tex, r) < FAR) {
-            let x_end = p + r * t_end;
-            if (dot(x_end, x_end) > 0.0) {
-                return vec4<f32>(normalize(x_end), FAR);
-            }
+            return vec4<f32>(normalize_or(p + r * t_end, r), FAR);
         }
         return escape;
     }
