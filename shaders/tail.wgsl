@@ -351,6 +351,12 @@ fn ring_masses(r: Rings) -> vec3<f32> {
     return total;
 }
 
+// acc with `mass` of the lobe taking the pixel's core (rgb, coverage) (tail::take_core).
+fn take_core(acc: Gathered, core: vec4<f32>, mass: f32) -> Gathered {
+    let w = mass * core.a;
+    return Gathered(acc.sum + core.rgb * w, acc.weight + w, acc.counted + mass);
+}
+
 // The taps of pixel c (its rings r, its geometry d and n; tail::tail_taps) of the rings
 // `taken` says, gathered onto acc (tail::gather_tail); rings that take the core take
 // `core` (the pixel's core: rgb, coverage).
@@ -385,10 +391,7 @@ fn gather_tail(c: vec2<i32>, r: Rings, d: f32, n: vec3<f32>, core: vec4<f32>, st
             taps = 0u;
         }
         for (var t = 0u; t < core_taps; t = t + 1u) {
-            let w = mass * core.a;
-            acc.counted = acc.counted + mass;
-            acc.sum = acc.sum + core.rgb * w;
-            acc.weight = acc.weight + w;
+            acc = take_core(acc, core, mass);
         }
         for (var t = 0u; t < taps; t = t + 1u) {
             let offset = vec2<f32>(l00 * dir.x, l10 * dir.x + l11 * dir.y) * rho;
@@ -604,13 +607,12 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
             taken = ALL_RINGS;
         }
     }
-    var own = start;
+    var own: Gathered;
     if (taken == ALL_RINGS || masses.z > 0.0) {
         own = gather_tail(c, rings, g.x, g.yzw, core, start, taken);
     } else {
         // The only fine rings take the core: their mass, no ring loop.
-        let w = masses.y * core.a;
-        own = Gathered(start.sum + core.rgb * w, start.weight + w, start.counted + masses.y);
+        own = take_core(start, core, masses.y);
     }
     store(c, combine(core, Gathered(own.sum + cells.sum, own.weight + cells.weight, own.counted + cells.counted)));
 }

@@ -392,6 +392,13 @@ fn ring_masses(taps: &[TailTap], stride: usize) -> Vec3 {
     total
 }
 
+/// `acc` with `mass` of the lobe taking the pixel's `core` (rgb, coverage) (tail.wgsl's
+/// `take_core`).
+fn take_core(acc: Gathered, core: Vec4, mass: f32) -> Gathered {
+    let weight = mass * core.w;
+    Gathered { sum: acc.sum + core.truncate() * weight, weight: acc.weight + weight, counted: acc.counted + mass }
+}
+
 /// The taps of the pixel (i, j) = `idx` in the rings `taken` says, gathered from the
 /// pyramid onto `acc` (tail.wgsl's `gather_tail`); taps that take the core take `core`
 /// (the pixel's core: rgb, coverage).
@@ -416,10 +423,7 @@ fn gather_tail(
     };
     for tap in taps.iter().filter(wanted) {
         if tap.core {
-            let weight = tap.mass * core.w;
-            acc.counted += tap.mass;
-            acc.sum += core.truncate() * weight;
-            acc.weight += weight;
+            acc = take_core(acc, core, tap.mass);
             continue;
         }
         let x = i as f32 + 0.5 + tap.offset.x;
@@ -694,12 +698,7 @@ pub fn blur_tail_upsample(
             gather_tail(scene, geometry, pyramid, src, settings, (taps, taken), (i, j, idx, core[idx]), start)
         } else {
             // The only fine rings take the core: their mass, no ring loop.
-            let weight = masses.y * core[idx].w;
-            Gathered {
-                sum: start.sum + core[idx].truncate() * weight,
-                weight: start.weight + weight,
-                counted: start.counted + masses.y,
-            }
+            take_core(start, core[idx], masses.y)
         };
         let all = Gathered {
             sum: own.sum + cells.sum,
