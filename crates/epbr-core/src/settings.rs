@@ -371,9 +371,9 @@ pub struct Settings {
     /// its surface gathers its own. The tail's rings read pyramid levels about as coarse as
     /// the ring is wide, so they vary slowly from pixel to pixel. Range 1–8; default 4.
     /// Cost: the tail's gathers fall by s², plus one full-resolution pass reading four
-    /// gathered cells. Measured (docs/settings.md): hall frame −15 to −20 % at 4 against
-    /// 1 on lavapipe, +0.05 dB against beauty and −0.07 dB against the exact reference
-    /// (mean of the shared scenes); time and PSNR in the trade study (`tail stride`).
+    /// gathered cells. Measured (docs/settings.md): hall frame 65.9 against 110.1 ms at 1
+    /// on lavapipe; against the exact reference −0.20 dB and against beauty +0.07 dB (means
+    /// of the shared scenes); time and PSNR in the trade study (`tail stride`).
     #[serde(default = "default_tail_stride")]
     pub tail_stride: u32,
     /// What fills the uncovered part of a reflection lobe. Default lobe-weighted
