@@ -1,8 +1,9 @@
 // Passes `tail_pull_base`, `tail_pull` (the multi-scale pyramid of a layer, and for the
 // mirror its geometry) and `blur_tail` (the lobe beyond the core, gathered from it in at
 // most `params.tail_rings` rings of TAIL_TAPS taps at coarser levels), or with
-// `params.tail_stride` > 1 `blur_tail_coarse` (the tail alone at one pixel of each cell)
-// and `blur_tail_upsample` (spread to the cell's pixels). Mirrors epbr_core::reference::tail,
+// `params.tail_stride` > 1 `blur_tail_coarse` (the tail alone at one pixel of each cell),
+// `blur_tail_upsample` (spread to the cell's pixels) and `blur_tail_fallback` (the pixels
+// with no cell on their surface, listed by the upsample). Mirrors epbr_core::reference::tail,
 // whose module docs derive the ring masses and radii.
 // {{STORAGE_FORMAT}} is replaced by the intermediate layers' format.
 // #import shared/common.wgsl
@@ -21,6 +22,10 @@ override BILINEAR: bool = true;
 // take the core. The full-resolution path is compiled only at 0, since lavapipe runs both
 // sides of a branch its lanes split on.
 override FINEST_LEVEL: i32 = 0;
+// Some fine ring reads the pyramid (a cell of the finest level read is narrower than the
+// stride): the upsample gathers those rings at the pixel. Off, its ring loop is not built:
+// lavapipe runs a branch's code even where no lane takes it.
+override FINE_READS: bool = true;
 override STORE_MAX: f32 = 65504.0;
 
 const SQRT2: f32 = 1.41421356;
@@ -41,6 +46,22 @@ const SQRT2: f32 = 1.41421356;
 @group(0) @binding(14) var coarse_geometry_out: texture_storage_2d<rgba32float, write>; // (counted mass / coarse mass, depth, octahedral normal) of the representative
 @group(0) @binding(15) var coarse_tex: texture_2d<f32>;
 @group(0) @binding(16) var coarse_geometry_tex: texture_2d<f32>;
+
+// The pixels the upsample leaves to `blur_tail_fallback` (linear indices), and that
+// dispatch's workgroup counts, which the upsample raises as it lists them.
+struct FallbackList {
+    count: atomic<u32>,
+    pixels: array<u32>,
+}
+struct DispatchArgs {
+    x: atomic<u32>,
+    y: u32,
+    z: u32,
+}
+@group(0) @binding(17) var<storage, read_write> fallback_list: FallbackList;
+@group(0) @binding(18) var<storage, read_write> fallback_args: DispatchArgs;
+const FALLBACK_GROUP: u32 = 64u;
+const MAX_GROUPS: u32 = 65535u;
 
 struct Cell {
     color: vec4<f32>,
@@ -460,28 +481,31 @@ fn tail_geometry(c: vec2<i32>) -> vec4<f32> {
     return vec4<f32>(d, n);
 }
 
-// The core combined with the rings of the tail (tail::blur_tail, tail::tail_taps).
+// Pixel c's core combined with all the rings of its tail (tail::whole_tail).
+fn whole_tail(c: vec2<i32>) -> vec4<f32> {
+    let core = textureLoad(core_tex, c, 0);
+    let e = textureLoad(ellipse_tex, c, 0);
+    let m_core = core_mass(e);
+    if (!has_tail(e, m_core)) {
+        return core;
+    }
+    let g = tail_geometry(c);
+    if (!(g.x > 0.0)) {
+        return core;
+    }
+    let core_weight = m_core * core.a;
+    let start = Gathered(core.rgb * core_weight, core_weight, m_core);
+    return combine(core, gather_tail(c, tail_rings(e, m_core), g.x, g.yzw, core, start, ALL_RINGS));
+}
+
+// The core combined with the rings of the tail at every pixel (tail::blur_tail).
 @compute @workgroup_size(8, 8, 1)
 fn blur_tail(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= params.size.x || gid.y >= params.size.y) {
         return;
     }
     let c = vec2<i32>(gid.xy);
-    let core = textureLoad(core_tex, c, 0);
-    let e = textureLoad(ellipse_tex, c, 0);
-    let m_core = core_mass(e);
-    if (!has_tail(e, m_core)) {
-        store(c, core);
-        return;
-    }
-    let g = tail_geometry(c);
-    if (!(g.x > 0.0)) {
-        store(c, core);
-        return;
-    }
-    let core_weight = m_core * core.a;
-    let start = Gathered(core.rgb * core_weight, core_weight, m_core);
-    store(c, combine(core, gather_tail(c, tail_rings(e, m_core), g.x, g.yzw, core, start, ALL_RINGS)));
+    store(c, whole_tail(c));
 }
 
 // A unit normal as two numbers, its octahedral map (tail::oct_encode); 0 stays 0.
@@ -607,12 +631,30 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
             taken = ALL_RINGS;
         }
     }
-    var own: Gathered;
-    if (taken == ALL_RINGS || masses.z > 0.0) {
+    if (taken == ALL_RINGS) {
+        // No cell on its surface: listed for blur_tail_fallback, which gathers all its rings.
+        let k = atomicAdd(&fallback_list.count, 1u);
+        fallback_list.pixels[k] = u32(c.y) * params.size.x + u32(c.x);
+        atomicMax(&fallback_args.x, min(k / FALLBACK_GROUP + 1u, MAX_GROUPS));
+        return;
+    }
+    // The fine rings that take the core: their mass, no ring loop.
+    var own = take_core(start, core, masses.y);
+    if (FINE_READS && masses.z > 0.0) {
         own = gather_tail(c, rings, g.x, g.yzw, core, start, taken);
-    } else {
-        // The only fine rings take the core: their mass, no ring loop.
-        own = take_core(start, core, masses.y);
     }
     store(c, combine(core, Gathered(own.sum + cells.sum, own.weight + cells.weight, own.counted + cells.counted)));
+}
+
+// The pixels blur_tail_upsample listed, each its core with all its rings, as blur_tail
+// (tail::blur_tail_fallback). Dispatched indirectly, one workgroup per FALLBACK_GROUP
+// listed pixels (at most MAX_GROUPS; the invocations stride over the rest).
+@compute @workgroup_size(64, 1, 1)
+fn blur_tail_fallback(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let count = atomicLoad(&fallback_list.count);
+    for (var k = gid.x; k < count; k = k + groups.x * FALLBACK_GROUP) {
+        let i = fallback_list.pixels[k];
+        let c = vec2<i32>(i32(i % params.size.x), i32(i / params.size.x));
+        store(c, whole_tail(c));
+    }
 }

@@ -2,7 +2,7 @@
 //! `shaders/<shader>.wgsl`, one function per entry point with the shader's names
 //! (`ssrt`: `trace_mirror`, `build_hiz`, `gather_bounce`; `depth`; `features`; `footprint`; `ggx_blur`:
 //! `blur_vertical`, `blur_horizontal`, `blur_exact_2d`; `hole_fill`; `tail`: `tail_pull`,
-//! `blur_tail`, `blur_tail_coarse`, `blur_tail_upsample`; `composite`; `probe`), re-exported here. This module holds what they share (`Geometry`) and the
+//! `blur_tail`, `blur_tail_coarse`, `blur_tail_upsample`, `blur_tail_fallback`; `composite`; `probe`), re-exported here. This module holds what they share (`Geometry`) and the
 //! orchestration (`convolve`, `composite_scene`). It is the oracle the GPU tests compare
 //! against.
 //!
@@ -41,7 +41,10 @@ pub use footprint::*;
 pub use ggx_blur::*;
 pub use hole_fill::*;
 pub use ssrt::*;
-pub use tail::{blur_tail, blur_tail_coarse, blur_tail_upsample, gather_the_tail, tail_pull, TailPyramid, TailShare};
+pub use tail::{
+    blur_tail, blur_tail_coarse, blur_tail_fallback, blur_tail_upsample, gather_the_tail, tail_pull, TailPyramid,
+    TailShare, TailUpsample,
+};
 
 /// Per-pixel camera-space geometry for the bilateral weights.
 #[derive(Clone, Debug)]

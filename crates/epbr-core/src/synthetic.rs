@@ -139,6 +139,24 @@ pub fn scene(width: usize, height: usize) -> Scene {
     Scene::new(camera, c).0
 }
 
+/// `scene` with no glass and a hole (depth and normal 0: no surface) at the representative
+/// pixel of every `stride`×`stride` tail cell (`reference::tail::tail_representative`):
+/// no cell is then on any pixel's surface, so every pixel with a tail is left to
+/// `blur_tail_fallback` (its worst case: most of the frame).
+pub fn without_tail_representatives(mut scene: Scene, stride: usize) -> Scene {
+    let c = &mut scene.channels;
+    let (w, h) = (c.width, c.height);
+    c.transparency.iter_mut().for_each(|t| *t = 0.0);
+    for cj in 0..h.div_ceil(stride) {
+        for ci in 0..w.div_ceil(stride) {
+            let (i, j) = crate::reference::tail::tail_representative(ci, cj, stride, w, h);
+            c.depth[j * w + i] = 0.0;
+            c.normal[j * w + i] = Vec3::ZERO;
+        }
+    }
+    scene
+}
+
 /// The procedural environment as a radiance probe at the synthetic camera (the origin):
 /// `width`×`height` equirect, each texel sampled at its centre, with the distance to the
 /// ground plane y = −1 (+∞ above the horizon).

@@ -211,12 +211,14 @@ pub struct FrameOutputs<'a> {
 /// texture it binds read once per invocation (its format's bytes per texel), every storage
 /// texture written once, storage buffers read and written whole; uniforms are not counted.
 /// Caches make real traffic lower for the blurs' repeated taps and higher where they miss:
-/// a roofline figure, derived from the plan and the formats, not a measurement.
+/// a roofline figure, derived from the plan and the formats, not a measurement. An indirect
+/// dispatch (`blur_tail_fallback`, over the pixels the upsample listed) runs as many
+/// invocations as the GPU decides: the model counts none, and only its buffers.
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct PassTraffic {
     /// The entry point.
     pub pass: &'static str,
-    /// Invocations (the dispatch's width × height).
+    /// Invocations (the dispatch's width × height; 0 for an indirect dispatch).
     pub invocations: u64,
     /// Bytes read.
     pub bytes_read: u64,

@@ -413,8 +413,7 @@ impl FrameTextures {
         if let Some(f) = &self.hole_fill {
             held.extend(f.chains.iter().chain([&f.fill, &f.fill_position]));
         }
-        held.extend(self.tail.iter().flat_map(|t| t.chains.iter()));
-        held.into_iter().map(texture_bytes).sum()
+        held.into_iter().map(texture_bytes).sum::<u64>() + self.tail.as_ref().map_or(0, tail::Textures::bytes)
     }
 }
 

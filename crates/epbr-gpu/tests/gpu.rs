@@ -216,6 +216,10 @@ fn setting_variants_match_reference() {
     let odd = epbr_core::synthetic::scene(61, 37);
     check("tail_stride_3_odd_size", &odd, &Settings { tail_stride: 3, ..base }, Precision::F32);
     check("tail_stride_2_f16", &scene, &Settings { tail_stride: 2, ..base }, Precision::F16);
+    // No cell on any pixel's surface: most of the frame takes the upsample's fallback list
+    // (many workgroups of the indirect dispatch).
+    let sieve = epbr_core::synthetic::without_tail_representatives(epbr_core::synthetic::scene(64, 48), 4);
+    check("tail_fallback_everywhere", &sieve, &base, Precision::F32);
     check("f16", &scene, &base, Precision::F16);
     if f16_arithmetic_available() {
         check("f16_arithmetic", &scene, &base, Precision::F16Arithmetic);
@@ -554,10 +558,11 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let out = epbr_gpu::composite_scene(ctx, &opaque, &Settings::default(), Precision::F32).expect("gpu");
     // The tail's pyramid: 32×24 pads to 32×32, 5 levels (one base pull, four more).
     let tail_pull = ["tail_pull_base", "tail_pull", "tail_pull", "tail_pull", "tail_pull"];
-    // The default gathers the tail at one pixel of each 4×4 cell and spreads it.
+    // The default gathers the tail at one pixel of each 4×4 cell and spreads it; the
+    // pixels with no cell on their surface gather their own (one indirect dispatch).
     let tailed_blur = |v: &mut Vec<&str>| {
         v.extend(tail_pull);
-        v.extend(["blur_vertical", "blur_horizontal", "blur_tail_coarse", "blur_tail_upsample"]);
+        v.extend(["blur_vertical", "blur_horizontal", "blur_tail_coarse", "blur_tail_upsample", "blur_tail_fallback"]);
     };
     let mut expected = vec!["footprint"];
     tailed_blur(&mut expected);
@@ -584,7 +589,7 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     epbr_gpu::context::composite_with(ctx, &mut compositor, &glass).expect("gpu");
     let passes = |p: Pass| compositor.dispatched_passes().iter().filter(|q| **q == Some(p)).count();
-    assert_eq!((passes(Pass::TailPullBackground), passes(Pass::BlurBackgroundTail)), (5, 2));
+    assert_eq!((passes(Pass::TailPullBackground), passes(Pass::BlurBackgroundTail)), (5, 3));
     assert!(!out.dispatched.contains(&"trace_mirror"), "mirror is given: no SSRT");
 
     let double = Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..Settings::default() };

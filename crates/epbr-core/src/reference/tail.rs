@@ -471,38 +471,62 @@ fn combine(core: Vec4, all: Gathered) -> Vec4 {
 
 /// The output of a tail pass over the full-resolution pixels: `gather(pixel, taps, start)`
 /// for each pixel with a tail (on the mirror layer a surface, and a lobe the core does not
-/// hold; `start` is its core's share: (m_core·a·rgb, m_core·a, m_core)); the core elsewhere.
+/// hold; `start` is its core's share: (m_core·a·rgb, m_core·a, m_core)); the core elsewhere
+/// and where `gather` returns `None`, which it lists (ascending).
 fn per_tail_pixel(
     (scene, geometry, pyramid): (&Scene, Option<&Geometry>, &TailPyramid),
     core: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
-    gather: impl Fn((usize, usize, usize), &[TailTap], Gathered) -> Vec4 + Sync,
-) -> Vec<Vec4> {
+    gather: impl Fn((usize, usize, usize), &[TailTap], Gathered) -> Option<Vec4> + Sync,
+) -> (Vec<Vec4>, Vec<usize>) {
     let c = &scene.channels;
     let (w, h) = (c.width, c.height);
     let reach = ((w * w + h * h) as f32).sqrt();
     let levels = pyramid.levels.len();
     let mut out = core.to_vec();
-    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
-        let mut taps = Vec::with_capacity(TAIL_TAPS * TAIL_MAX_RINGS);
-        for (i, px) in row.iter_mut().enumerate() {
-            let idx = j * w + i;
-            if geometry.is_some() && !c.is_surface(idx) {
-                continue;
+    let listed: Vec<Vec<usize>> = out
+        .par_chunks_mut(w.max(1))
+        .enumerate()
+        .map(|(j, row)| {
+            let mut listed = Vec::new();
+            let mut taps = Vec::with_capacity(TAIL_TAPS * TAIL_MAX_RINGS);
+            for (i, px) in row.iter_mut().enumerate() {
+                let idx = j * w + i;
+                if geometry.is_some() && !c.is_surface(idx) {
+                    continue;
+                }
+                let k = kernels[idx];
+                let m_core = core_mass(&k, settings);
+                tail_taps(&k, m_core, levels, reach, settings, &mut taps);
+                if taps.is_empty() {
+                    continue;
+                }
+                let core_weight = m_core * core[idx].w;
+                let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
+                match gather((i, j, idx), &taps, start) {
+                    Some(v) => *px = v,
+                    None => listed.push(idx),
+                }
             }
-            let k = kernels[idx];
-            let m_core = core_mass(&k, settings);
-            tail_taps(&k, m_core, levels, reach, settings, &mut taps);
-            if taps.is_empty() {
-                continue;
-            }
-            let core_weight = m_core * core[idx].w;
-            let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
-            *px = gather((i, j, idx), &taps, start);
-        }
-    });
-    out
+            listed
+        })
+        .collect();
+    (out, listed.concat())
+}
+
+/// Pixel (i, j)'s core combined with all the rings of its tail, as `blur_tail` stores it
+/// (`tail.wgsl`'s `whole_tail`).
+fn whole_tail(
+    (scene, geometry, pyramid, src): (&Scene, Option<&Geometry>, &TailPyramid, &[Vec4]),
+    (i, j, idx): (usize, usize, usize),
+    core: Vec4,
+    taps: &[TailTap],
+    start: Gathered,
+    settings: &Settings,
+) -> Vec4 {
+    let taken = (taps, RingsTaken::All);
+    combine(core, gather_tail(scene, geometry, pyramid, src, settings, taken, (i, j, idx, core), start))
 }
 
 /// The `blur_tail` pass: the core (`core`, the separable pair's output: rgb normalized over
@@ -519,19 +543,11 @@ pub fn blur_tail(
     kernels: &[Ellipse],
     settings: &Settings,
 ) -> Vec<Vec4> {
-    per_tail_pixel((scene, geometry, pyramid), core, kernels, settings, |(i, j, idx), taps, start| {
-        let all = gather_tail(
-            scene,
-            geometry,
-            pyramid,
-            src,
-            settings,
-            (taps, RingsTaken::All),
-            (i, j, idx, core[idx]),
-            start,
-        );
-        combine(core[idx], all)
+    let layer = (scene, geometry, pyramid, src);
+    per_tail_pixel((scene, geometry, pyramid), core, kernels, settings, |px, taps, start| {
+        Some(whole_tail(layer, px, core[px.2], taps, start, settings))
     })
+    .0
 }
 
 /// A pixel's coarse rings (cells at least `Settings::tail_stride` wide) per unit of their
@@ -631,12 +647,22 @@ pub fn blur_tail_coarse(
     out
 }
 
+/// What `blur_tail_upsample` leaves: the image, and the pixels it lists for
+/// `blur_tail_fallback` (ascending linear indices; their core in `image`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TailUpsample {
+    /// The layer, the listed pixels' core.
+    pub image: Vec<Vec4>,
+    /// The pixels with coarse rings and no cell on their surface.
+    pub fallback: Vec<usize>,
+}
+
 /// The `blur_tail_upsample` pass: each pixel's core combined with its fine rings (cells
 /// narrower than the stride, gathered at the pixel) and the coarse rings of the cells
 /// around it (bilinear in the cells' representative pixels; on the mirror layer also
 /// weighted as a tap is, by the representative's distance from the pixel's tangent plane
 /// and its normal), scaled by the mass of the pixel's own coarse rings. A pixel with coarse
-/// rings and no such cell (at an object's edge) gathers its own, as `blur_tail`.
+/// rings and no such cell (at an object's edge) is listed for `blur_tail_fallback`.
 #[allow(clippy::too_many_arguments)]
 pub fn blur_tail_upsample(
     scene: &Scene,
@@ -647,70 +673,108 @@ pub fn blur_tail_upsample(
     kernels: &[Ellipse],
     coarse: &[TailShare],
     settings: &Settings,
-) -> Vec<Vec4> {
+) -> TailUpsample {
     let (w, h) = (scene.channels.width, scene.channels.height);
     let stride = settings.tail_stride.max(1) as usize;
     let (cw, ch) = (w.div_ceil(stride), h.div_ceil(stride));
-    per_tail_pixel((scene, geometry, pyramid), core, kernels, settings, |(i, j, idx), taps, start| {
-        // The cells' share of the coarse rings, where any cell around is on the pixel's
-        // surface; else the pixel gathers all its rings.
-        let masses = ring_masses(taps, stride);
-        let mass = masses.x;
-        let mut cells = Gathered { sum: Vec3::ZERO, weight: 0.0, counted: 0.0 };
-        let mut taken = RingsTaken::Fine;
-        if mass > 0.0 {
-            // Cell coordinates of the pixel among the representatives' grid.
-            let half = (stride / 2) as f32;
-            let u = (i as f32 - half) / stride as f32;
-            let v = (j as f32 - half) / stride as f32;
-            let (u0, v0) = (u.floor(), v.floor());
-            let (fx, fy) = (u - u0, v - v0);
-            let mut colour = Vec4::ZERO;
-            let mut counted = 0.0;
-            let mut wsum = 0.0;
-            for (di, dj, bilinear) in bilinear_corners(fx, fy) {
-                let (ci, cj) = (u0 as i64 + di, v0 as i64 + dj);
-                if bilinear <= 0.0 || ci < 0 || cj < 0 || ci >= cw as i64 || cj >= ch as i64 {
-                    continue;
+    let (image, fallback) =
+        per_tail_pixel((scene, geometry, pyramid), core, kernels, settings, |(i, j, idx), taps, start| {
+            // The cells' share of the coarse rings, where any cell around is on the pixel's
+            // surface; else the pixel gathers all its rings.
+            let masses = ring_masses(taps, stride);
+            let mass = masses.x;
+            let mut cells = Gathered { sum: Vec3::ZERO, weight: 0.0, counted: 0.0 };
+            let mut taken = RingsTaken::Fine;
+            if mass > 0.0 {
+                // Cell coordinates of the pixel among the representatives' grid.
+                let half = (stride / 2) as f32;
+                let u = (i as f32 - half) / stride as f32;
+                let v = (j as f32 - half) / stride as f32;
+                let (u0, v0) = (u.floor(), v.floor());
+                let (fx, fy) = (u - u0, v - v0);
+                let mut colour = Vec4::ZERO;
+                let mut counted = 0.0;
+                let mut wsum = 0.0;
+                for (di, dj, bilinear) in bilinear_corners(fx, fy) {
+                    let (ci, cj) = (u0 as i64 + di, v0 as i64 + dj);
+                    if bilinear <= 0.0 || ci < 0 || cj < 0 || ci >= cw as i64 || cj >= ch as i64 {
+                        continue;
+                    }
+                    let share = coarse[cj as usize * cw + ci as usize];
+                    if share.counted < 0.0 {
+                        continue;
+                    }
+                    let mut weight = bilinear;
+                    if let Some(g) = geometry {
+                        let (ri, rj) = tail_representative(ci as usize, cj as usize, stride, w, h);
+                        let position = scene.camera.ray_dir(ri as f32, rj as f32) * share.depth;
+                        weight *= g.bilateral_to(idx, (share.depth, position, oct_decode(share.normal)), settings);
+                    }
+                    colour += share.colour * weight;
+                    counted += share.counted * weight;
+                    wsum += weight;
                 }
-                let share = coarse[cj as usize * cw + ci as usize];
-                if share.counted < 0.0 {
-                    continue;
+                if wsum > TAIL_UPSAMPLE_MIN_WEIGHT {
+                    let k = mass / wsum;
+                    cells = Gathered { sum: colour.truncate() * k, weight: colour.w * k, counted: counted * k };
+                } else {
+                    taken = RingsTaken::All;
                 }
-                let mut weight = bilinear;
-                if let Some(g) = geometry {
-                    let (ri, rj) = tail_representative(ci as usize, cj as usize, stride, w, h);
-                    let position = scene.camera.ray_dir(ri as f32, rj as f32) * share.depth;
-                    weight *= g.bilateral_to(idx, (share.depth, position, oct_decode(share.normal)), settings);
-                }
-                colour += share.colour * weight;
-                counted += share.counted * weight;
-                wsum += weight;
             }
-            if wsum > TAIL_UPSAMPLE_MIN_WEIGHT {
-                let k = mass / wsum;
-                cells = Gathered { sum: colour.truncate() * k, weight: colour.w * k, counted: counted * k };
+            if matches!(taken, RingsTaken::All) {
+                // No cell on its surface: listed for blur_tail_fallback.
+                return None;
+            }
+            let own = if masses.z > 0.0 {
+                gather_tail(scene, geometry, pyramid, src, settings, (taps, taken), (i, j, idx, core[idx]), start)
             } else {
-                taken = RingsTaken::All;
-            }
-        }
-        let own = if matches!(taken, RingsTaken::All) || masses.z > 0.0 {
-            gather_tail(scene, geometry, pyramid, src, settings, (taps, taken), (i, j, idx, core[idx]), start)
-        } else {
-            // The only fine rings take the core: their mass, no ring loop.
-            take_core(start, core[idx], masses.y)
-        };
-        let all = Gathered {
-            sum: own.sum + cells.sum,
-            weight: own.weight + cells.weight,
-            counted: own.counted + cells.counted,
-        };
-        combine(core[idx], all)
-    })
+                // The only fine rings take the core: their mass, no ring loop.
+                take_core(start, core[idx], masses.y)
+            };
+            let all = Gathered {
+                sum: own.sum + cells.sum,
+                weight: own.weight + cells.weight,
+                counted: own.counted + cells.counted,
+            };
+            Some(combine(core[idx], all))
+        });
+    TailUpsample { image, fallback }
+}
+
+/// The `blur_tail_fallback` pass: the pixels `blur_tail_upsample` listed, each its core
+/// combined with all the rings of its tail, as `blur_tail`.
+#[allow(clippy::too_many_arguments)]
+pub fn blur_tail_fallback(
+    scene: &Scene,
+    geometry: Option<&Geometry>,
+    pyramid: &TailPyramid,
+    src: &[Vec4],
+    core: &[Vec4],
+    kernels: &[Ellipse],
+    upsampled: TailUpsample,
+    settings: &Settings,
+) -> Vec<Vec4> {
+    let c = &scene.channels;
+    let (w, h) = (c.width, c.height);
+    let reach = ((w * w + h * h) as f32).sqrt();
+    let levels = pyramid.levels.len();
+    let TailUpsample { mut image, fallback } = upsampled;
+    let layer = (scene, geometry, pyramid, src);
+    let mut taps = Vec::with_capacity(TAIL_TAPS * TAIL_MAX_RINGS);
+    for idx in fallback {
+        let k = kernels[idx];
+        let m_core = core_mass(&k, settings);
+        tail_taps(&k, m_core, levels, reach, settings, &mut taps);
+        let core_weight = m_core * core[idx].w;
+        let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
+        image[idx] = whole_tail(layer, (idx % w, idx / w, idx), core[idx], &taps, start, settings);
+    }
+    image
 }
 
 /// The tail's pass of one blur as the plan runs it: `blur_tail`, or with
-/// `Settings::tail_stride` > 1 `blur_tail_coarse` then `blur_tail_upsample`.
+/// `Settings::tail_stride` > 1 `blur_tail_coarse`, `blur_tail_upsample` and
+/// `blur_tail_fallback`.
 pub fn gather_the_tail(
     scene: &Scene,
     geometry: Option<&Geometry>,
@@ -724,12 +788,37 @@ pub fn gather_the_tail(
         return blur_tail(scene, geometry, pyramid, src, core, kernels, settings);
     }
     let coarse = blur_tail_coarse(scene, geometry, pyramid, src, kernels, settings);
-    blur_tail_upsample(scene, geometry, pyramid, src, core, kernels, &coarse, settings)
+    let upsampled = blur_tail_upsample(scene, geometry, pyramid, src, core, kernels, &coarse, settings);
+    blur_tail_fallback(scene, geometry, pyramid, src, core, kernels, upsampled, settings)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Where no cell is on any pixel's surface, every pixel with a tail is left to the
+    /// fallback, which gathers all its rings: the strided tail is then the tail at every
+    /// pixel, to rounding (a core-taking ring's mass is added in one sum, not tap by tap).
+    /// On the scene with its cells the two differ.
+    #[test]
+    fn the_fallback_gathers_the_whole_tail() {
+        let strided = Settings::default();
+        assert!(strided.tail_stride > 1 && strided.tail_levels > 0);
+        let every_pixel = Settings { tail_stride: 1, ..strided };
+        let image = |scene: &Scene, s: &Settings| composite_scene(scene, s).expect("composite").layers.image;
+        // Relative differences above 1e-5: (count, worst).
+        let differences = |scene: &Scene| {
+            let (a, b) = (image(scene, &strided), image(scene, &every_pixel));
+            let relative = |(x, y): (&Vec3, &Vec3)| ((*x - *y).abs() / y.abs().max(Vec3::splat(1e-6))).max_element();
+            let d: Vec<f32> = a.iter().zip(&b).map(relative).collect();
+            (d.iter().filter(|e| **e > 1e-5).count(), d.iter().copied().fold(0.0f32, f32::max))
+        };
+        let sieve = crate::synthetic::without_tail_representatives(crate::synthetic::scene(64, 48), 4);
+        let (count, worst) = differences(&sieve);
+        assert!(count == 0 && worst < 4e-6, "{count} pixels differ, worst {worst}");
+        let (count, worst) = differences(&crate::synthetic::scene(64, 48));
+        assert!(count > 64 * 48 / 4 && worst > 1e-3, "{count} pixels differ, worst {worst}");
+    }
 
     /// The octahedral map keeps a normal to 1e-6 on every face, the poles, the equator's
     /// seams and axes included; the zero normal stays zero.

@@ -3,7 +3,7 @@
 //! encode: the features the caller stated are checked one frame late, and later frames are
 //! planned with what the pixels held.
 
-use super::{FramePass, Module, PassDesc, PipelineKey, Recorder, Uniforms};
+use super::{FramePass, Module, PassDesc, PipelineKey, Recorder, Uniforms, Work};
 use crate::error::Result;
 use crate::frame::FeatureWarning;
 use crate::shaders;
@@ -122,7 +122,7 @@ impl FeatureCheck {
             Uniforms::Frame,
             &r,
             &[("measured", &self.counts)],
-            fp.size,
+            Work::Grid(fp.size),
         )?;
         if scratch || rec.dispatched.len() == before {
             return Ok(());

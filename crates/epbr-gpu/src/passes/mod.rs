@@ -141,6 +141,16 @@ pub(crate) enum Uniforms {
 #[derive(Clone, Copy)]
 pub(crate) struct Size(pub u32, pub u32);
 
+/// How many invocations a dispatch runs.
+#[derive(Clone, Copy)]
+pub(crate) enum Work<'a> {
+    /// One per texel of a `width × height` target, in 8×8 workgroups.
+    Grid(Size),
+    /// The workgroup counts an earlier pass wrote into the buffer (three `u32` at offset
+    /// 0): how many run is decided on the GPU, so the traffic model counts no invocations.
+    Indirect(&'a wgpu::Buffer),
+}
+
 /// Per-pass GPU timestamps.
 pub(crate) struct Timestamps {
     pub query_set: wgpu::QuerySet,
@@ -305,7 +315,7 @@ impl Recorder {
         resources: &[(&str, &wgpu::TextureView)],
         size: Size,
     ) -> Result<()> {
-        self.record_with_buffers(encoder, key, uniforms, resources, &[], size)
+        self.record_with_buffers(encoder, key, uniforms, resources, &[], Work::Grid(size))
     }
 
     /// [`Recorder::record`] with storage buffers bound by WGSL name too.
@@ -316,7 +326,7 @@ impl Recorder {
         uniforms: Uniforms,
         resources: &[(&str, &wgpu::TextureView)],
         buffers: &[(&str, &wgpu::Buffer)],
-        Size(w, h): Size,
+        work: Work,
     ) -> Result<()> {
         if self.dispatch_limit.is_some_and(|limit| self.dispatched.len() >= limit) {
             return Ok(());
@@ -333,7 +343,10 @@ impl Recorder {
             Uniforms::Probe => &self.probe_params,
         };
         let mut entries = Vec::with_capacity(built.bindings.used.len());
-        let invocations = u64::from(w) * u64::from(h);
+        let invocations = match work {
+            Work::Grid(Size(w, h)) => u64::from(w) * u64::from(h),
+            Work::Indirect(_) => 0,
+        };
         let (mut bytes_read, mut bytes_written) = (0u64, 0u64);
         for b in &built.bindings.used {
             match b.kind {
@@ -391,7 +404,10 @@ impl Recorder {
             encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(entry), timestamp_writes });
         pass.set_pipeline(&built.pipeline);
         pass.set_bind_group(0, &group, &[]);
-        pass.dispatch_workgroups(w.div_ceil(8), h.div_ceil(8), 1);
+        match work {
+            Work::Grid(Size(w, h)) => pass.dispatch_workgroups(w.div_ceil(8), h.div_ceil(8), 1),
+            Work::Indirect(args) => pass.dispatch_workgroups_indirect(args, 0),
+        }
         drop(pass);
         self.dispatched.push(entry);
         self.dispatched_passes.push(built.pass);

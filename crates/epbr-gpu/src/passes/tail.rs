@@ -1,13 +1,15 @@
 //! `shaders/tail.wgsl`: the lobe's tail beyond the blur's core, gathered from a
-//! multi-scale pyramid (`tail_pull_base`, `tail_pull`, `blur_tail`).
+//! multi-scale pyramid (`tail_pull_base`, `tail_pull`, `blur_tail`, or `blur_tail_coarse`,
+//! `blur_tail_upsample` and `blur_tail_fallback`).
 
-use super::{flag, hole_fill, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Size, Uniforms};
+use super::{flag, hole_fill, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Size, Uniforms, Work};
 use crate::error::Result;
-use crate::resources::{float_texture, pyramid_chains, view};
+use crate::resources::{float_texture, pyramid_chains, texture_bytes, view};
 use crate::shaders::{self, StorageFormat};
 use epbr_core::plan::Pass;
 use epbr_core::settings::{KernelMode, TailReads};
 use epbr_core::Settings;
+use wgpu::util::DeviceExt;
 
 /// The pipelines of `tail.wgsl`; `bilateral`: the mirror layer (depth/normal weights),
 /// else the background.
@@ -24,19 +26,22 @@ pub(crate) enum Key {
         bilateral: bool,
         bilinear: bool,
         finest_level: u32,
+        fine_reads: bool,
         exact: bool,
         edges_missing: bool,
         storage: StorageFormat,
     },
 }
 
-/// Where the tail is gathered: at every pixel (`blur_tail`), or with `Settings::tail_stride`
-/// > 1 at one pixel a cell (`blur_tail_coarse`) and spread to the rest (`blur_tail_upsample`).
+/// Where the tail is gathered: at every pixel (`blur_tail`), or with a `Settings::tail_stride`
+/// above 1 at one pixel a cell (`blur_tail_coarse`), spread to the rest
+/// (`blur_tail_upsample`), and at the pixels the upsample listed (`blur_tail_fallback`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub(crate) enum Gather {
     Whole,
     Coarse,
     Upsample,
+    Fallback,
 }
 
 impl Key {
@@ -49,23 +54,27 @@ impl Key {
                 module: Module::f32(shaders::TAIL),
                 constants: vec![("BILATERAL", flag(bilateral))],
             },
-            Key::BlurTail { gather, bilateral, bilinear, finest_level, exact, edges_missing, storage } => PassDesc {
-                entry: match gather {
-                    Gather::Whole => "blur_tail",
-                    Gather::Coarse => "blur_tail_coarse",
-                    Gather::Upsample => "blur_tail_upsample",
-                },
-                pass: Some(if bilateral { Pass::BlurMirrorTail } else { Pass::BlurBackgroundTail }),
-                module: Module { storage, ..Module::f32(shaders::TAIL) },
-                constants: vec![
-                    ("STORE_MAX", store_max(storage)),
-                    ("BILATERAL", flag(bilateral)),
-                    ("BILINEAR", flag(bilinear)),
-                    ("FINEST_LEVEL", f64::from(finest_level)),
-                    ("EXACT_CORE", flag(exact)),
-                    ("EDGES_MISSING", flag(edges_missing)),
-                ],
-            },
+            Key::BlurTail { gather, bilateral, bilinear, finest_level, fine_reads, exact, edges_missing, storage } => {
+                PassDesc {
+                    entry: match gather {
+                        Gather::Whole => "blur_tail",
+                        Gather::Coarse => "blur_tail_coarse",
+                        Gather::Upsample => "blur_tail_upsample",
+                        Gather::Fallback => "blur_tail_fallback",
+                    },
+                    pass: Some(if bilateral { Pass::BlurMirrorTail } else { Pass::BlurBackgroundTail }),
+                    module: Module { storage, ..Module::f32(shaders::TAIL) },
+                    constants: vec![
+                        ("STORE_MAX", store_max(storage)),
+                        ("BILATERAL", flag(bilateral)),
+                        ("BILINEAR", flag(bilinear)),
+                        ("FINEST_LEVEL", f64::from(finest_level)),
+                        ("FINE_READS", flag(fine_reads)),
+                        ("EXACT_CORE", flag(exact)),
+                        ("EDGES_MISSING", flag(edges_missing)),
+                    ],
+                }
+            }
         }
     }
 }
@@ -73,11 +82,21 @@ impl Key {
 /// The tail's pyramid (colour, position, normal; mip m = level m + 1), and with
 /// `Settings::tail_stride` > 1 the coarse cells' tails (`RGBA32F` colour and weight per
 /// unit of tail mass; `RGBA32F` counted mass per unit of tail mass, the representative's
-/// depth and octahedral normal).
+/// depth and octahedral normal) and the fallback's list.
 #[derive(Clone)]
 pub(crate) struct Textures {
     pub chains: [wgpu::Texture; 3],
-    pub coarse: Option<[wgpu::Texture; 2]>,
+    pub coarse: Option<Coarse>,
+}
+
+/// What the strided tail adds: the coarse cells' tails, and the pixels the upsample lists
+/// for `blur_tail_fallback` (a count and one linear index per pixel, capacity for every
+/// pixel) with that dispatch's workgroup counts (x raised by the upsample; y, z = 1).
+#[derive(Clone)]
+pub(crate) struct Coarse {
+    pub cells: [wgpu::Texture; 2],
+    pub fallback_list: wgpu::Buffer,
+    pub fallback_args: wgpu::Buffer,
 }
 
 impl Textures {
@@ -85,12 +104,33 @@ impl Textures {
         let levels = epbr_core::pyramid::tail_levels(width as usize, height as usize, settings.tail_levels) as u32;
         let coarse = (settings.tail_stride > 1).then(|| {
             let (cw, ch) = (width.div_ceil(settings.tail_stride), height.div_ceil(settings.tail_stride));
-            [
-                float_texture(device, "epbr tail coarse colour", cw, ch, wgpu::TextureFormat::Rgba32Float),
-                float_texture(device, "epbr tail coarse geometry", cw, ch, wgpu::TextureFormat::Rgba32Float),
-            ]
+            let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
+            Coarse {
+                cells: [
+                    float_texture(device, "epbr tail coarse colour", cw, ch, wgpu::TextureFormat::Rgba32Float),
+                    float_texture(device, "epbr tail coarse geometry", cw, ch, wgpu::TextureFormat::Rgba32Float),
+                ],
+                fallback_list: device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("epbr tail fallback list"),
+                    size: 4 * (1 + u64::from(width) * u64::from(height)),
+                    usage: storage,
+                    mapped_at_creation: false,
+                }),
+                fallback_args: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("epbr tail fallback dispatch"),
+                    contents: bytemuck::cast_slice(&[0u32, 1, 1]),
+                    usage: storage | wgpu::BufferUsages::INDIRECT,
+                }),
+            }
         });
         Self { chains: pyramid_chains(device, "tail", width, height, levels), coarse }
+    }
+
+    /// Bytes of GPU memory held (every mip and buffer).
+    pub fn bytes(&self) -> u64 {
+        let textures = self.chains.iter().chain(self.coarse.iter().flat_map(|c| c.cells.iter()));
+        let buffers = self.coarse.iter().map(|c| c.fallback_list.size() + c.fallback_args.size());
+        textures.map(texture_bytes).sum::<u64>() + buffers.sum::<u64>()
     }
 }
 
@@ -135,12 +175,17 @@ pub(crate) fn record_blur_tail(
         ("ellipse_tex", ellipse),
         ("dst", dst),
     ];
+    let levels = tail.chains[0].mip_level_count();
+    let stride = fp.settings.tail_stride;
     let key = |gather| {
         PipelineKey::Tail(Key::BlurTail {
             gather,
             bilateral,
             bilinear: fp.settings.tail_reads == TailReads::Bilinear,
             finest_level: fp.settings.tail_finest_level,
+            // A ring that does not take the core reads a level of at least
+            // min(finest, levels): narrower than the stride, the upsample gathers it.
+            fine_reads: 1u64 << fp.settings.tail_finest_level.min(levels) < u64::from(stride),
             exact: fp.settings.kernel_mode == KernelMode::Exact2d,
             edges_missing: fp.edges_missing(bilateral),
             storage: fp.precision.storage(),
@@ -148,12 +193,26 @@ pub(crate) fn record_blur_tail(
     };
     match &tail.coarse {
         Some(coarse) => {
-            let [colour, geometry] = coarse.each_ref().map(view);
-            let cells = Size(coarse[0].width(), coarse[0].height());
+            let [colour, geometry] = coarse.cells.each_ref().map(view);
+            let cells = Size(coarse.cells[0].width(), coarse.cells[0].height());
             let out = [r.clone(), vec![("coarse_out", &colour), ("coarse_geometry_out", &geometry)]].concat();
             rec.record(encoder, key(Gather::Coarse), Uniforms::Frame, &out, cells)?;
-            let up = [r, vec![("coarse_tex", &colour), ("coarse_geometry_tex", &geometry)]].concat();
-            rec.record(encoder, key(Gather::Upsample), Uniforms::Frame, &up, fp.size)
+            // The list's count and the fallback's workgroups start at 0 for each tail.
+            encoder.clear_buffer(&coarse.fallback_list, 0, Some(4));
+            encoder.clear_buffer(&coarse.fallback_args, 0, Some(4));
+            let list = [("fallback_list", &coarse.fallback_list)];
+            let up = [r.clone(), vec![("coarse_tex", &colour), ("coarse_geometry_tex", &geometry)]].concat();
+            let buffers = [list[0], ("fallback_args", &coarse.fallback_args)];
+            rec.record_with_buffers(
+                encoder,
+                key(Gather::Upsample),
+                Uniforms::Frame,
+                &up,
+                &buffers,
+                Work::Grid(fp.size),
+            )?;
+            let work = Work::Indirect(&coarse.fallback_args);
+            rec.record_with_buffers(encoder, key(Gather::Fallback), Uniforms::Frame, &r, &list, work)
         }
         None => rec.record(encoder, key(Gather::Whole), Uniforms::Frame, &r, fp.size),
     }
