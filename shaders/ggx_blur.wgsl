@@ -43,7 +43,7 @@ override STORE_MAX: f32 = 65504.0;
 
 fn weight_1d(u: f32) -> f32 {
     let u2 = u * u;
-    if (params.kernel_shape == 0u) {
+    if (KERNEL_SHAPE == 0u) {
         return exp(-u2 / (2.0 * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA));
     }
     let t = 1.0 / (1.0 + u2);

@@ -137,7 +137,7 @@ fn erf(x: f32) -> f32 {
 }
 
 fn marginal_mass(u: f32) -> f32 {
-    if (params.kernel_shape == 0u) {
+    if (KERNEL_SHAPE == 0u) {
         return erf(u / (GAUSSIAN_KAPPA * 1.41421356));
     }
     return u / sqrt(1.0 + u * u);
@@ -147,7 +147,7 @@ fn disk_mass(rho: f32) -> f32 {
     if (rho >= FAR) {
         return 1.0;
     }
-    if (params.kernel_shape == 0u) {
+    if (KERNEL_SHAPE == 0u) {
         return 1.0 - exp(-rho * rho / (2.0 * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA));
     }
     return rho * rho / (1.0 + rho * rho);
@@ -155,7 +155,7 @@ fn disk_mass(rho: f32) -> f32 {
 
 fn disk_radius(mass: f32) -> f32 {
     let m = clamp(mass, 0.0, 1.0 - 1e-7);
-    if (params.kernel_shape == 0u) {
+    if (KERNEL_SHAPE == 0u) {
         return GAUSSIAN_KAPPA * sqrt(-2.0 * log(1.0 - m));
     }
     return sqrt(m / (1.0 - m));
@@ -181,7 +181,7 @@ fn core_mass(e: vec4<f32>) -> f32 {
             }
         }
         var integral = PI;
-        if (params.kernel_shape == 0u) {
+        if (KERNEL_SHAPE == 0u) {
             integral = 2.0 * PI * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA;
         }
         return min(sum / (integral * sqrt(det)), 1.0);

@@ -7,7 +7,7 @@ struct Params {
     max_depth: f32, // @12: Farthest surface distance in the frame.
     environment: vec4<f32>, // @16: Environment radiance (rgb, a unused).
     taps: u32, // @32: Taps per side of a separable pass.
-    kernel_shape: u32, // @36: 0 Gaussian, 1 GGX.
+    reserved: u32, // @36: Unused (the kernel profile is the blur and tail pipelines' `KERNEL_SHAPE` constant); keeps the vec4 fields 16-byte aligned.
     radius_scale: f32, // @40: Radius in units of the lobe scale.
     max_radius_px: f32, // @44: Largest radius, px.
     depth_tolerance: f32, // @48: Bilateral plane tolerance.

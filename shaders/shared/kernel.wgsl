@@ -3,6 +3,11 @@
 // (C_xx, C_xy, C_yy, _).
 // #import shared/common.wgsl
 
+// The kernel profile (Settings::kernel_shape): 0 Gaussian, 1 GGX. A pipeline constant, so
+// that the other profile's code is not built: lavapipe runs both sides of a branch on a
+// uniform value.
+override KERNEL_SHAPE: u32 = 1u;
+
 // The core kernel's radius, px, along an axis of scale c (epbr_core::kernel::radius_px;
 // params.max_radius_px is Settings::core_max_radius_px).
 fn radius_px(c: f32) -> f32 {
@@ -11,7 +16,7 @@ fn radius_px(c: f32) -> f32 {
 
 // 2D kernel weight at squared Mahalanobis radius q: GGX (1 + q)⁻², or the Gaussian.
 fn weight_2d(q: f32) -> f32 {
-    if (params.kernel_shape == 0u) {
+    if (KERNEL_SHAPE == 0u) {
         return exp(-q / (2.0 * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA));
     }
     let t = 1.0 / (1.0 + q);

@@ -368,10 +368,11 @@ pub struct Settings {
     /// spreads it to the cell's pixels (`blur_tail_upsample`: bilinear between the four
     /// nearest gathered pixels on the pixel's own surface, by plane and normal weights on
     /// the mirror layer, scaled by each pixel's own tail mass), and a pixel with none on
-    /// its surface gathers its own. The tail's rings read pyramid levels about as coarse as
-    /// the ring is wide, so they vary slowly from pixel to pixel. Range 1–8; default 4.
-    /// Cost: the tail's gathers fall by s², plus one full-resolution pass reading four
-    /// gathered cells. Measured (docs/settings.md): hall frame 65.9 against 110.1 ms at 1
+    /// its surface gathers all its rings (`blur_tail_fallback`, over the pixels the
+    /// upsample lists). The tail's rings read pyramid levels about as coarse as the ring is
+    /// wide, so they vary slowly from pixel to pixel. Range 1–8; default 4. Cost: the
+    /// tail's gathers fall by s², plus one full-resolution pass reading four gathered cells
+    /// and 4 bytes a pixel for the fallback's list. Measured (docs/settings.md): hall frame 65.9 against 110.1 ms at 1
     /// on lavapipe; against the exact reference −0.20 dB and against beauty +0.07 dB (means
     /// of the shared scenes); time and PSNR in the trade study (`tail stride`).
     #[serde(default = "default_tail_stride")]

@@ -4,7 +4,7 @@
 
 use bytemuck::{Pod, Zeroable};
 use epbr_core::bsdf::{DiffuseModel, ThinSlab};
-use epbr_core::settings::{KernelShape, Settings};
+use epbr_core::settings::Settings;
 
 /// Defines the `FLAG_*` bits once: Rust constants, and [`FLAGS`] (name, bit, meaning) from
 /// which the WGSL constants are generated.
@@ -88,8 +88,9 @@ gpu_params! {
         environment: [f32; 4] => "vec4<f32>",
         /// Taps per side of a separable pass.
         taps: u32 => "u32",
-        /// 0 Gaussian, 1 GGX.
-        kernel_shape: u32 => "u32",
+        /// Unused (the kernel profile is the blur and tail pipelines' `KERNEL_SHAPE`
+        /// constant); keeps the vec4 fields 16-byte aligned.
+        reserved: u32 => "u32",
         /// Radius in units of the lobe scale.
         radius_scale: f32 => "f32",
         /// Largest radius, px.
@@ -273,10 +274,7 @@ impl GpuParams {
             max_depth,
             environment: [e.x, e.y, e.z, 0.0],
             taps: settings.taps,
-            kernel_shape: match settings.kernel_shape {
-                KernelShape::Gaussian => 0,
-                _ => 1,
-            },
+            reserved: 0,
             radius_scale: settings.radius_scale,
             max_radius_px: settings.core_max_radius_px(),
             depth_tolerance: settings.depth_tolerance,

@@ -2,12 +2,13 @@
 //! `blur_horizontal`) or the exact 2D kernel (`blur_exact_2d`), over the mirror layer
 //! (bilateral) or the background layer.
 
-use super::{flag, hole_fill, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Uniforms};
+use super::{flag, hole_fill, kernel_shape, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Uniforms};
 use crate::error::Result;
 use crate::frame::Precision;
 use crate::resources::view;
 use crate::shaders::{self, StorageFormat};
 use epbr_core::plan::Pass;
+use epbr_core::settings::KernelShape;
 
 /// Which blur entry point.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -27,11 +28,12 @@ pub(crate) struct Key {
     hole_fill: bool,
     storage: StorageFormat,
     f16_accumulator: bool,
+    shape: KernelShape,
 }
 
 impl Key {
     pub fn describe(self) -> PassDesc {
-        let Key { direction, bilateral, edges_missing, hole_fill, storage, f16_accumulator } = self;
+        let Key { direction, bilateral, edges_missing, hole_fill, storage, f16_accumulator, shape } = self;
         let (entry, pass) = match (direction, bilateral) {
             (Direction::Vertical, true) => ("blur_vertical", Pass::BlurMirrorVertical),
             (Direction::Horizontal, true) => ("blur_horizontal", Pass::BlurMirrorHorizontal),
@@ -52,6 +54,7 @@ impl Key {
                 ("EDGES_MISSING", flag(edges_missing)),
                 ("HOLE_FILL", flag(hole_fill)),
                 ("F16_ACCUMULATOR", flag(f16_accumulator)),
+                ("KERNEL_SHAPE", kernel_shape(shape)),
             ],
         }
     }
@@ -95,6 +98,7 @@ pub(crate) fn record(
         // f16 sums over (2R+1)² taps lose ~1e-2 (measured p99.9 8.8e-3 at R = 16): the
         // exact kernel keeps f32 accumulators in every precision.
         f16_accumulator: fp.precision == Precision::F16Arithmetic && direction != Direction::Exact2d,
+        shape: fp.settings.kernel_shape,
     };
     rec.record(encoder, PipelineKey::Blur(key), Uniforms::Frame, &r, fp.size)
 }

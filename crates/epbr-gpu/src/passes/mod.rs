@@ -109,6 +109,14 @@ pub(crate) fn flag(v: bool) -> f64 {
     f64::from(u8::from(v))
 }
 
+/// The WGSL `KERNEL_SHAPE` override value of a kernel profile (`shared/kernel.wgsl`).
+pub(crate) fn kernel_shape(shape: epbr_core::settings::KernelShape) -> f64 {
+    match shape {
+        epbr_core::settings::KernelShape::Gaussian => 0.0,
+        _ => 1.0,
+    }
+}
+
 /// The largest value a pass stores into a layer of `storage` (WGSL override `STORE_MAX`):
 /// f16's largest finite for f16 layers, else f32's (no clamp, as the CPU reference).
 pub(crate) fn store_max(storage: StorageFormat) -> f64 {

@@ -2,12 +2,14 @@
 //! multi-scale pyramid (`tail_pull_base`, `tail_pull`, `blur_tail`, or `blur_tail_coarse`,
 //! `blur_tail_upsample` and `blur_tail_fallback`).
 
-use super::{flag, hole_fill, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Size, Uniforms, Work};
+use super::{
+    flag, hole_fill, kernel_shape, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Size, Uniforms, Work,
+};
 use crate::error::Result;
 use crate::resources::{float_texture, pyramid_chains, texture_bytes, view};
 use crate::shaders::{self, StorageFormat};
 use epbr_core::plan::Pass;
-use epbr_core::settings::{KernelMode, TailReads};
+use epbr_core::settings::{KernelMode, KernelShape, TailReads};
 use epbr_core::Settings;
 use wgpu::util::DeviceExt;
 
@@ -30,6 +32,7 @@ pub(crate) enum Key {
         exact: bool,
         edges_missing: bool,
         storage: StorageFormat,
+        shape: KernelShape,
     },
 }
 
@@ -54,27 +57,36 @@ impl Key {
                 module: Module::f32(shaders::TAIL),
                 constants: vec![("BILATERAL", flag(bilateral))],
             },
-            Key::BlurTail { gather, bilateral, bilinear, finest_level, fine_reads, exact, edges_missing, storage } => {
-                PassDesc {
-                    entry: match gather {
-                        Gather::Whole => "blur_tail",
-                        Gather::Coarse => "blur_tail_coarse",
-                        Gather::Upsample => "blur_tail_upsample",
-                        Gather::Fallback => "blur_tail_fallback",
-                    },
-                    pass: Some(if bilateral { Pass::BlurMirrorTail } else { Pass::BlurBackgroundTail }),
-                    module: Module { storage, ..Module::f32(shaders::TAIL) },
-                    constants: vec![
-                        ("STORE_MAX", store_max(storage)),
-                        ("BILATERAL", flag(bilateral)),
-                        ("BILINEAR", flag(bilinear)),
-                        ("FINEST_LEVEL", f64::from(finest_level)),
-                        ("FINE_READS", flag(fine_reads)),
-                        ("EXACT_CORE", flag(exact)),
-                        ("EDGES_MISSING", flag(edges_missing)),
-                    ],
-                }
-            }
+            Key::BlurTail {
+                gather,
+                bilateral,
+                bilinear,
+                finest_level,
+                fine_reads,
+                exact,
+                edges_missing,
+                storage,
+                shape,
+            } => PassDesc {
+                entry: match gather {
+                    Gather::Whole => "blur_tail",
+                    Gather::Coarse => "blur_tail_coarse",
+                    Gather::Upsample => "blur_tail_upsample",
+                    Gather::Fallback => "blur_tail_fallback",
+                },
+                pass: Some(if bilateral { Pass::BlurMirrorTail } else { Pass::BlurBackgroundTail }),
+                module: Module { storage, ..Module::f32(shaders::TAIL) },
+                constants: vec![
+                    ("STORE_MAX", store_max(storage)),
+                    ("BILATERAL", flag(bilateral)),
+                    ("BILINEAR", flag(bilinear)),
+                    ("FINEST_LEVEL", f64::from(finest_level)),
+                    ("FINE_READS", flag(fine_reads)),
+                    ("EXACT_CORE", flag(exact)),
+                    ("EDGES_MISSING", flag(edges_missing)),
+                    ("KERNEL_SHAPE", kernel_shape(shape)),
+                ],
+            },
         }
     }
 }
@@ -189,6 +201,7 @@ pub(crate) fn record_blur_tail(
             exact: fp.settings.kernel_mode == KernelMode::Exact2d,
             edges_missing: fp.edges_missing(bilateral),
             storage: fp.precision.storage(),
+            shape: fp.settings.kernel_shape,
         })
     };
     match &tail.coarse {
