@@ -372,7 +372,7 @@ pub struct Settings {
     /// upsample lists). The tail's rings read pyramid levels about as coarse as the ring is
     /// wide, so they vary slowly from pixel to pixel. Range 1–8; default 4. Cost: the
     /// tail's gathers fall by s², plus one full-resolution pass reading four gathered cells
-    /// and 4 bytes a pixel for the fallback's list. Measured (docs/settings.md): hall frame 65.9 against 110.1 ms at 1
+    /// and 4 bytes a pixel for the fallback's list. Measured (docs/settings.md): hall frame 55.7 against 105.2 ms at 1
     /// on lavapipe; against the exact reference −0.20 dB and against beauty +0.07 dB (means
     /// of the shared scenes); time and PSNR in the trade study (`tail stride`).
     #[serde(default = "default_tail_stride")]
