@@ -496,15 +496,11 @@ fn per_tail_pixel(
                 if geometry.is_some() && !c.is_surface(idx) {
                     continue;
                 }
-                let k = kernels[idx];
-                let m_core = core_mass(&k, settings);
-                tail_taps(&k, m_core, levels, reach, settings, &mut taps);
+                let m_core = taps_of(kernels, idx, (levels, reach), settings, &mut taps);
                 if taps.is_empty() {
                     continue;
                 }
-                let core_weight = m_core * core[idx].w;
-                let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
-                match gather((i, j, idx), &taps, start) {
+                match gather((i, j, idx), &taps, core_share(core[idx], m_core)) {
                     Some(v) => *px = v,
                     None => listed.push(idx),
                 }
@@ -513,6 +509,27 @@ fn per_tail_pixel(
         })
         .collect();
     (out, listed.concat())
+}
+
+/// Pixel `idx`'s core mass, with its tail's taps in `taps` (`tail_taps` of its kernel in a
+/// pyramid of `levels` levels and a frame `reach` pixels across).
+fn taps_of(
+    kernels: &[Ellipse],
+    idx: usize,
+    (levels, reach): (usize, f32),
+    settings: &Settings,
+    taps: &mut Vec<TailTap>,
+) -> f32 {
+    let k = kernels[idx];
+    let m_core = core_mass(&k, settings);
+    tail_taps(&k, m_core, levels, reach, settings, taps);
+    m_core
+}
+
+/// The core's share that a pixel's gather starts from: (m_core·a·rgb, m_core·a, m_core).
+fn core_share(core: Vec4, m_core: f32) -> Gathered {
+    let core_weight = m_core * core.w;
+    Gathered { sum: core.truncate() * core_weight, weight: core_weight, counted: m_core }
 }
 
 /// Pixel (i, j)'s core combined with all the rings of its tail, as `blur_tail` stores it
@@ -625,9 +642,7 @@ pub fn blur_tail_coarse(
             if geometry.is_some() && !c.is_surface(idx) {
                 continue;
             }
-            let k = kernels[idx];
-            let m_core = core_mass(&k, settings);
-            tail_taps(&k, m_core, levels, reach, settings, &mut taps);
+            taps_of(kernels, idx, (levels, reach), settings, &mut taps);
             let mass = ring_masses(&taps, stride).x;
             if mass.is_nan() || mass <= 0.0 {
                 continue;
@@ -762,12 +777,9 @@ pub fn blur_tail_fallback(
     let layer = (scene, geometry, pyramid, src);
     let mut taps = Vec::with_capacity(TAIL_TAPS * TAIL_MAX_RINGS);
     for idx in fallback {
-        let k = kernels[idx];
-        let m_core = core_mass(&k, settings);
-        tail_taps(&k, m_core, levels, reach, settings, &mut taps);
-        let core_weight = m_core * core[idx].w;
-        let start = Gathered { sum: core[idx].truncate() * core_weight, weight: core_weight, counted: m_core };
-        image[idx] = whole_tail(layer, (idx % w, idx / w, idx), core[idx], &taps, start, settings);
+        let m_core = taps_of(kernels, idx, (levels, reach), settings, &mut taps);
+        image[idx] =
+            whole_tail(layer, (idx % w, idx / w, idx), core[idx], &taps, core_share(core[idx], m_core), settings);
     }
     image
 }
