@@ -372,6 +372,13 @@ fn ring_masses(r: Rings) -> vec3<f32> {
     return total;
 }
 
+// The core's share a pixel's gather starts from: (m_core·a·rgb, m_core·a, m_core)
+// (tail::core_share).
+fn core_share(core: vec4<f32>, m_core: f32) -> Gathered {
+    let core_weight = m_core * core.a;
+    return Gathered(core.rgb * core_weight, core_weight, m_core);
+}
+
 // acc with `mass` of the lobe taking the pixel's core (rgb, coverage) (tail::take_core).
 fn take_core(acc: Gathered, core: vec4<f32>, mass: f32) -> Gathered {
     let w = mass * core.a;
@@ -493,8 +500,7 @@ fn whole_tail(c: vec2<i32>) -> vec4<f32> {
     if (!(g.x > 0.0)) {
         return core;
     }
-    let core_weight = m_core * core.a;
-    let start = Gathered(core.rgb * core_weight, core_weight, m_core);
+    let start = core_share(core, m_core);
     return combine(core, gather_tail(c, tail_rings(e, m_core), g.x, g.yzw, core, start, ALL_RINGS));
 }
 
@@ -584,14 +590,12 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
         store(c, core);
         return;
     }
-    let core_weight = m_core * core.a;
-    let start = Gathered(core.rgb * core_weight, core_weight, m_core);
+    let start = core_share(core, m_core);
     let rings = tail_rings(e, m_core);
     let masses = ring_masses(rings);
     let mass = masses.x;
     // The cells' share of the coarse rings, if any cell is on the pixel's surface.
     var cells = Gathered(vec3<f32>(0.0), 0.0, 0.0);
-    var taken = FINE_RINGS;
     if (mass > 0.0) {
         let stride = f32(params.tail_stride);
         let half = f32(params.tail_stride / 2u);
@@ -624,24 +628,22 @@ fn blur_tail_upsample(@builtin(global_invocation_id) gid: vec3<u32>) {
             counted = counted + share.x * w;
             wsum = wsum + w;
         }
-        if (wsum > TAIL_UPSAMPLE_MIN_WEIGHT) {
-            let k = mass / wsum;
-            cells = Gathered(colour.rgb * k, colour.a * k, counted * k);
-        } else {
-            taken = ALL_RINGS;
+        if (!(wsum > TAIL_UPSAMPLE_MIN_WEIGHT)) {
+            // No cell on its surface: listed for blur_tail_fallback, which gathers all its rings.
+            let k = atomicAdd(&fallback_list.count, 1u);
+            fallback_list.pixels[k] = u32(c.y) * params.size.x + u32(c.x);
+            atomicMax(&fallback_args.x, min(k / FALLBACK_GROUP + 1u, MAX_GROUPS));
+            return;
         }
+        let k = mass / wsum;
+        cells = Gathered(colour.rgb * k, colour.a * k, counted * k);
     }
-    if (taken == ALL_RINGS) {
-        // No cell on its surface: listed for blur_tail_fallback, which gathers all its rings.
-        let k = atomicAdd(&fallback_list.count, 1u);
-        fallback_list.pixels[k] = u32(c.y) * params.size.x + u32(c.x);
-        atomicMax(&fallback_args.x, min(k / FALLBACK_GROUP + 1u, MAX_GROUPS));
-        return;
-    }
-    // The fine rings that take the core: their mass, no ring loop.
-    var own = take_core(start, core, masses.y);
+    var own: Gathered;
     if (FINE_READS && masses.z > 0.0) {
-        own = gather_tail(c, rings, g.x, g.yzw, core, start, taken);
+        own = gather_tail(c, rings, g.x, g.yzw, core, start, FINE_RINGS);
+    } else {
+        // The only fine rings take the core: their mass, no ring loop.
+        own = take_core(start, core, masses.y);
     }
     store(c, combine(core, Gathered(own.sum + cells.sum, own.weight + cells.weight, own.counted + cells.counted)));
 }

@@ -695,11 +695,10 @@ pub fn blur_tail_upsample(
     let (image, fallback) =
         per_tail_pixel((scene, geometry, pyramid), core, kernels, settings, |(i, j, idx), taps, start| {
             // The cells' share of the coarse rings, where any cell around is on the pixel's
-            // surface; else the pixel gathers all its rings.
+            // surface; else the pixel is listed to gather all its rings.
             let masses = ring_masses(taps, stride);
             let mass = masses.x;
             let mut cells = Gathered { sum: Vec3::ZERO, weight: 0.0, counted: 0.0 };
-            let mut taken = RingsTaken::Fine;
             if mass > 0.0 {
                 // Cell coordinates of the pixel among the representatives' grid.
                 let half = (stride / 2) as f32;
@@ -729,19 +728,16 @@ pub fn blur_tail_upsample(
                     counted += share.counted * weight;
                     wsum += weight;
                 }
-                if wsum > TAIL_UPSAMPLE_MIN_WEIGHT {
-                    let k = mass / wsum;
-                    cells = Gathered { sum: colour.truncate() * k, weight: colour.w * k, counted: counted * k };
-                } else {
-                    taken = RingsTaken::All;
+                if wsum.is_nan() || wsum <= TAIL_UPSAMPLE_MIN_WEIGHT {
+                    // No cell on its surface: listed for blur_tail_fallback.
+                    return None;
                 }
-            }
-            if matches!(taken, RingsTaken::All) {
-                // No cell on its surface: listed for blur_tail_fallback.
-                return None;
+                let k = mass / wsum;
+                cells = Gathered { sum: colour.truncate() * k, weight: colour.w * k, counted: counted * k };
             }
             let own = if masses.z > 0.0 {
-                gather_tail(scene, geometry, pyramid, src, settings, (taps, taken), (i, j, idx, core[idx]), start)
+                let taken = (taps, RingsTaken::Fine);
+                gather_tail(scene, geometry, pyramid, src, settings, taken, (i, j, idx, core[idx]), start)
             } else {
                 // The only fine rings take the core: their mass, no ring loop.
                 take_core(start, core[idx], masses.y)
