@@ -92,7 +92,8 @@ fn gpu_frame(c: &mut Criterion) {
     g.sample_size(10);
     for (w, h) in [(320usize, 240usize), (1280, 720)] {
         let scene = epbr_core::synthetic::scene(w, h);
-        let frame = epbr_gpu::context::PreparedFrame::new(&ctx, &scene, &Settings::default()).expect("upload");
+        let frame = epbr_gpu::context::PreparedFrame::new(&ctx, &scene, &Settings::default(), epbr_gpu::Precision::F32)
+            .expect("upload");
         for (label, settings) in [
             ("composite", Settings::default()),
             (
@@ -120,7 +121,8 @@ fn gpu_feature_check(c: &mut Criterion) {
     g.sample_size(10);
     for (w, h) in [(320usize, 240usize), (1280, 720)] {
         let scene = epbr_core::synthetic::scene(w, h);
-        let frame = epbr_gpu::context::PreparedFrame::new(&ctx, &scene, &Settings::default()).expect("upload");
+        let frame = epbr_gpu::context::PreparedFrame::new(&ctx, &scene, &Settings::default(), epbr_gpu::Precision::F32)
+            .expect("upload");
         let inputs = frame.inputs().expect("inputs");
         let out = ctx.device.create_texture(&wgpu::TextureDescriptor {
             label: Some("image"),

@@ -145,9 +145,10 @@ fn composite(@builtin(global_invocation_id) gid: vec3<u32>) {
 // (the caller's), else no clamp.
 override STORE_MAX: f32 = 65504.0;
 
+// What an output keeps of v: saturated and rounded to nearest for an f16 output.
 fn stored(v: vec3<f32>) -> vec3<f32> {
     if (STORE_MAX < 65505.0) {
-        return min(v, vec3<f32>(STORE_MAX));
+        return f16_nearest(vec4<f32>(min(v, vec3<f32>(STORE_MAX)), 0.0)).rgb;
     }
     return v;
 }

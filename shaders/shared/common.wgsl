@@ -15,6 +15,15 @@ fn unpack_material(m: vec4<f32>) -> vec4<f32> {
     return vec4<f32>(m[k.x], m[k.y], m[k.z], m[k.w]);
 }
 
+// v rounded to the nearest f16 value (ties to even), as f32, for |v| ≤ 65504: exactly
+// representable, so an f16 store keeps it whatever rounding the device's conversion uses
+// (WGSL leaves that open; lavapipe truncates, which biases every f16 store low by about
+// 2⁻¹² of the value). Below f16's normal range the step stays 2⁻²⁴, as its subnormals'.
+fn f16_nearest(v: vec4<f32>) -> vec4<f32> {
+    let step = ldexp(vec4<f32>(1.0), max(frexp(v).exp, vec4<i32>(-13)) - 11);
+    return round(v / step) * step;
+}
+
 fn has_flag(f: u32) -> bool {
     return (params.flags & f) != 0u;
 }

@@ -221,7 +221,7 @@ impl Runner {
                     v.settings,
                     v.precision,
                 )?),
-                frame: Box::new(epbr_gpu::context::PreparedFrame::new(ctx, scene, &v.settings)?),
+                frame: Box::new(epbr_gpu::context::PreparedFrame::new(ctx, scene, &v.settings, v.precision)?),
             },
         })
     }
@@ -523,7 +523,7 @@ fn probe_preparation_ms(timer: &Timer, scene: &Scene, settings: &Settings) -> Re
             Ok(Some(ms))
         }
         Timer::Gpu(ctx) => {
-            let uploaded = epbr_gpu::context::GpuScene::upload(ctx, scene, settings)?;
+            let uploaded = epbr_gpu::context::GpuScene::upload(ctx, scene, settings, epbr_gpu::Precision::F32)?;
             let mut times = Vec::new();
             for _ in 0..4 {
                 let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, *settings)?;
@@ -1233,7 +1233,7 @@ fn pass_profiles(timer: &Timer, scenes: &[SceneData], repeats: usize) -> Result<
             base,
             Precision::of_preset(Preset::Balanced),
         )?;
-        let frame = epbr_gpu::context::PreparedFrame::new(ctx, &sd.scene, &base)?;
+        let frame = epbr_gpu::context::PreparedFrame::new(ctx, &sd.scene, &base, compositor.precision())?;
         frame.run(ctx, &mut compositor, false)?;
         let names: Vec<&'static str> = compositor.dispatched().to_vec();
         let pixels = (sd.scene.channels.width * sd.scene.channels.height).max(1) as f64;

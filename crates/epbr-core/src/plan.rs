@@ -121,6 +121,19 @@ impl SceneFeatures {
         s
     }
 
+    /// Whether compositing reads the given background image: transparent pixels show it
+    /// through their surface, pixels without a surface show it, and partly covered pixels
+    /// show it past their surface. A scene with none of those never reads it.
+    pub fn background_read(&self) -> bool {
+        self.background_given && (self.transparent_pixels > 0 || self.sky_pixels > 0 || self.coverage_given)
+    }
+
+    /// Whether compositing reads the given background distances: only the background
+    /// blur of transparent pixels does.
+    pub fn background_distance_read(&self) -> bool {
+        self.background_distance_given && self.transparent_pixels > 0
+    }
+
     /// Derive the features of a scene: its channels and its probe.
     pub fn of_scene(scene: &crate::Scene) -> Self {
         let mut f = Self::from_channels(&scene.channels);

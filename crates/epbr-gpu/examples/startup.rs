@@ -27,7 +27,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     lap("compositor (tables)");
     let scene = epbr_core::io::FolderSource::new(dir).load(&LoadOptions::default())?.scene;
     lap("load");
-    let prepared = epbr_gpu::context::PreparedFrame::new(&ctx, &scene, compositor.settings())?;
+    let prepared = epbr_gpu::context::PreparedFrame::new(&ctx, &scene, compositor.settings(), compositor.precision())?;
     lap("upload");
     prepared.run(&ctx, &mut compositor, false)?;
     lap("first frame (pipelines built)");

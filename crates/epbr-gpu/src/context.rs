@@ -184,6 +184,9 @@ pub struct GpuScene {
     pub range: RadianceRange,
     textures: Vec<(&'static str, wgpu::Texture)>,
     probe: Option<UploadedProbe>,
+    /// The colour channels (albedo and the radiance inputs) are `Rgba16Float`
+    /// ([`GpuScene::upload`]).
+    narrow: bool,
 }
 
 /// A scene's radiance probe on the GPU.
@@ -223,6 +226,24 @@ pub fn upload(ctx: &Context, label: &'static str, w: u32, h: u32, data: &[[f32; 
     upload_as(ctx, label, w, h, wgpu::TextureFormat::Rgba32Float, bytemuck::cast_slice(data))
 }
 
+/// A `w`×`h` texture holding `data`: `Rgba16Float` (rounded to nearest, saturated at
+/// ±65504, never ±Inf) when `narrow`, else `Rgba32Float`.
+pub fn upload_rgba(
+    ctx: &Context,
+    label: &'static str,
+    w: u32,
+    h: u32,
+    data: &[[f32; 4]],
+    narrow: bool,
+) -> wgpu::Texture {
+    if !narrow {
+        return upload(ctx, label, w, h, data);
+    }
+    let max = epbr_core::exposure::F16_MAX;
+    let halves: Vec<u16> = data.iter().flatten().map(|v| half::f16::from_f32(v.clamp(-max, max)).to_bits()).collect();
+    upload_as(ctx, label, w, h, wgpu::TextureFormat::Rgba16Float, bytemuck::cast_slice(&halves))
+}
+
 /// A `w`×`h` texture of `format` holding `bytes` (its texels, row-major from the top row):
 /// a channel of one or two numbers takes `R32Float` or `Rg32Float`, as exact as
 /// `Rgba32Float` at a quarter or half of its memory and traffic.
@@ -253,14 +274,27 @@ fn finite_distance(d: f32) -> f32 {
 }
 
 impl GpuScene {
-    /// Upload a normalized scene's channels as `Rgba32Float` textures, its radiance inputs
-    /// and probe pre-exposed ([`RadianceRange::pre_exposure`] of the scene and of the
-    /// constant `settings.environment`; exact: a power of two).
-    pub fn upload(ctx: &Context, scene: &Scene, settings: &Settings) -> Result<Self> {
-        ctx.checked("upload", Self::upload_unchecked(ctx, scene, settings.environment))
+    /// Upload a normalized scene's channels for a compositor of `precision`, its radiance
+    /// inputs and probe pre-exposed ([`RadianceRange::pre_exposure`] of the scene and of
+    /// the constant `settings.environment`; exact: a power of two). Depth is `R32Float`,
+    /// the travel distances `Rg32Float` (mirror, background), `R32Float` where only the
+    /// mirror's are read, normal and material `Rgba32Float`; the colour channels (albedo,
+    /// irradiance, mirror, background, radiance, emission) are `Rgba16Float` where the frame keeps f16 layers
+    /// (`precision.for_range` of the scene's range: the pre-exposed radiance fits f16 at
+    /// full precision), else `Rgba32Float`. The probe stays f32. A background image or
+    /// background distances nothing reads ([`SceneFeatures::background_read`],
+    /// [`SceneFeatures::background_distance_read`]) are not uploaded, and the frame's
+    /// features say they are not given.
+    pub fn upload(ctx: &Context, scene: &Scene, settings: &Settings, precision: Precision) -> Result<Self> {
+        ctx.checked("upload", Self::upload_unchecked(ctx, scene, settings.environment, precision))
     }
 
-    fn upload_unchecked(ctx: &Context, scene: &Scene, environment: Vec3) -> Result<Self> {
+    /// Whether the colour channels were uploaded as `Rgba16Float`.
+    pub fn narrow(&self) -> bool {
+        self.narrow
+    }
+
+    fn upload_unchecked(ctx: &Context, scene: &Scene, environment: Vec3, precision: Precision) -> Result<Self> {
         let c = &scene.channels;
         let (w, h) = (c.width as u32, c.height as u32);
         let limit = ctx.device.limits().max_texture_dimension_2d;
@@ -270,12 +304,20 @@ impl GpuScene {
             }
         }
         let range = RadianceRange::of_scene(scene, environment);
+        let narrow = precision.for_range(&range).f16_layers();
+        // What nothing reads is not uploaded, and the frame's features say it is not given.
+        let mut features = SceneFeatures::of_scene(scene);
+        let background = c.background.as_ref().filter(|_| features.background_read());
+        let background_distance = c.background_distance.as_ref().filter(|_| features.background_distance_read());
+        features.background_given = background.is_some();
+        features.background_distance_given = background_distance.is_some();
         let s = range.pre_exposure();
         let rgb = |v: &[Vec3]| v.iter().map(|x| [x.x, x.y, x.z, 1.0]).collect::<Vec<_>>();
         let radiance = |v: &[Vec3]| v.iter().map(|x| [x.x * s, x.y * s, x.z * s, 1.0]).collect::<Vec<_>>();
         let mut textures = Vec::new();
         if w > 0 && h > 0 {
-            textures.push(("albedo", upload(ctx, "albedo", w, h, &rgb(&c.albedo))));
+            textures.push(("albedo", upload_rgba(ctx, "albedo", w, h, &rgb(&c.albedo), narrow)));
+            // Normals stay f32: f16's 2⁻¹¹ moves n·v at grazing angles, and traced rays there.
             textures.push(("normal", upload(ctx, "normal", w, h, &rgb(&c.normal))));
             let depth = upload_as(ctx, "depth", w, h, wgpu::TextureFormat::R32Float, bytemuck::cast_slice(&c.depth));
             textures.push(("depth", depth));
@@ -285,28 +327,34 @@ impl GpuScene {
                     [c.roughness[i], c.metallic[i], c.transparency[i], coverage]
                 })
                 .collect();
+            // Material stays f32 too: its roughness decides tap counts and radii, and f16's
+            // steps move those decisions off the CPU reference's (1.6e-2 at single pixels).
             textures.push(("material", upload(ctx, "material", w, h, &material)));
-            textures.push(("irradiance", upload(ctx, "irradiance", w, h, &radiance(&c.irradiance))));
+            textures.push(("irradiance", upload_rgba(ctx, "irradiance", w, h, &radiance(&c.irradiance), narrow)));
             for (name, img) in [
-                ("mirror", &c.mirror),
-                ("background", &c.background),
-                ("radiance", &c.radiance),
-                ("emission", &c.emission),
+                ("mirror", c.mirror.as_ref()),
+                ("background", background),
+                ("radiance", c.radiance.as_ref()),
+                ("emission", c.emission.as_ref()),
             ] {
                 if let Some(i) = img {
-                    textures.push((name, upload(ctx, name, w, h, &radiance(i))));
+                    textures.push((name, upload_rgba(ctx, name, w, h, &radiance(i), narrow)));
                 }
             }
-            if c.mirror_distance.is_some() || c.background_distance.is_some() {
-                let d: Vec<[f32; 2]> = (0..c.len())
-                    .map(|i| {
-                        let m = c.mirror_distance.as_ref().map_or(0.0, |d| finite_distance(d[i]));
-                        let b = c.background_distance.as_ref().map_or(0.0, |d| finite_distance(d[i]));
-                        [m, b]
-                    })
-                    .collect();
-                let d = upload_as(ctx, "distances", w, h, wgpu::TextureFormat::Rg32Float, bytemuck::cast_slice(&d));
-                textures.push(("distances", d));
+            // Mirror distances alone are R32Float (the background's, in g, then read as 0).
+            let distance = |d: Option<&Vec<f32>>, i: usize| d.map_or(0.0, |d| finite_distance(d[i]));
+            match (c.mirror_distance.as_ref(), background_distance) {
+                (None, None) => {}
+                (Some(m), None) => {
+                    let d: Vec<f32> = m.iter().map(|d| finite_distance(*d)).collect();
+                    let f = wgpu::TextureFormat::R32Float;
+                    textures.push(("distances", upload_as(ctx, "distances", w, h, f, bytemuck::cast_slice(&d))));
+                }
+                (m, b) => {
+                    let d: Vec<[f32; 2]> = (0..c.len()).map(|i| [distance(m, i), distance(b, i)]).collect();
+                    let f = wgpu::TextureFormat::Rg32Float;
+                    textures.push(("distances", upload_as(ctx, "distances", w, h, f, bytemuck::cast_slice(&d))));
+                }
             }
         }
         let probe_limit = |p: &epbr_core::probe::Probe| {
@@ -343,12 +391,12 @@ impl GpuScene {
             height: h,
             fov_y: scene.camera.fov_y,
             max_depth,
-            features: SceneFeatures::of_scene(scene),
+            features,
             camera_to_world: scene.camera.camera_to_world,
             hardware_depth: None,
             pre_exposure: s,
         };
-        Ok(Self { frame, range, textures, probe })
+        Ok(Self { frame, range, textures, probe, narrow })
     }
 
     /// Install this scene's probe in `compositor` (a no-op without one, or when it is
@@ -526,18 +574,21 @@ const INPUTS: [&str; 10] = [
 ];
 
 impl PreparedFrame {
-    /// Upload `scene` (pre-exposed for `settings.environment`: see [`GpuScene::upload`])
-    /// and create the image output (the layer outputs are made by the first run that
-    /// writes them).
-    pub fn new(ctx: &Context, scene: &Scene, settings: &Settings) -> Result<Self> {
-        let gpu = GpuScene::upload(ctx, scene, settings)?;
+    /// Upload `scene` for compositors of `precision` (pre-exposed for
+    /// `settings.environment`, its colour channels f16 where the frame keeps f16 layers:
+    /// see [`GpuScene::upload`]) and create the image output: `Rgba16Float` with f16
+    /// inputs (stores round to nearest), else `Rgba32Float` (the layer outputs, of the same
+    /// format, are made by the first run that writes them). A frame with f16 inputs runs
+    /// only at f16 precision.
+    pub fn new(ctx: &Context, scene: &Scene, settings: &Settings, precision: Precision) -> Result<Self> {
+        let gpu = GpuScene::upload(ctx, scene, settings, precision)?;
         let prepared = Self::with_outputs(ctx, gpu);
         ctx.checked("output textures", Ok(prepared))
     }
 
     fn with_outputs(ctx: &Context, gpu: GpuScene) -> Self {
         let views = INPUTS.iter().map(|n| gpu.view(n)).collect();
-        let image = Self::output_texture(ctx, &gpu.frame, "image");
+        let image = Self::output_texture(ctx, &gpu, "image");
         Self {
             gpu,
             views,
@@ -547,16 +598,21 @@ impl PreparedFrame {
         }
     }
 
-    fn output_texture(ctx: &Context, frame: &Frame, label: &str) -> (wgpu::Texture, wgpu::TextureView) {
-        let t = output_texture(ctx, label, frame.width.max(1), frame.height.max(1));
+    fn output_texture(ctx: &Context, gpu: &GpuScene, label: &str) -> (wgpu::Texture, wgpu::TextureView) {
+        let (w, h) = (gpu.frame.width.max(1), gpu.frame.height.max(1));
+        let t = if gpu.narrow {
+            let usage = wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC;
+            ctx.device.create_texture(&texture_desc(label, w, h, wgpu::TextureFormat::Rgba16Float, usage))
+        } else {
+            output_texture(ctx, label, w, h)
+        };
         let v = t.create_view(&Default::default());
         (t, v)
     }
 
     fn layer_outputs(&self, ctx: &Context) -> &[(wgpu::Texture, wgpu::TextureView); 3] {
-        self.layer_outputs.get_or_init(|| {
-            ["diffuse", "specular", "transmission"].map(|l| Self::output_texture(ctx, &self.gpu.frame, l))
-        })
+        self.layer_outputs
+            .get_or_init(|| ["diffuse", "specular", "transmission"].map(|l| Self::output_texture(ctx, &self.gpu, l)))
     }
 
     /// The frame description.
@@ -595,6 +651,14 @@ impl PreparedFrame {
     ) -> Result<T> {
         let (asked, check) = (compositor.precision(), compositor.feature_check());
         let used = self.precision(asked);
+        if self.gpu.narrow && !used.f16_layers() {
+            return Err(GpuError::InvalidTexture {
+                name: "inputs",
+                reason: format!(
+                    "uploaded in f16 for a compositor of f16 layers, composited at {used:?}: prepare the frame with the compositor's precision"
+                ),
+            });
+        }
         compositor.set_feature_check(false);
         if used != asked {
             compositor.set_precision(used)?;
@@ -754,7 +818,7 @@ pub fn composite_image_with(ctx: &Context, compositor: &mut Compositor, scene: &
 }
 
 fn composite_outputs(ctx: &Context, compositor: &mut Compositor, scene: &Scene, layers: bool) -> Result<GpuOutput> {
-    let prepared = PreparedFrame::new(ctx, scene, compositor.settings())?;
+    let prepared = PreparedFrame::new(ctx, scene, compositor.settings(), compositor.precision())?;
     let (wall_ms, timings) = prepared.run(ctx, compositor, layers)?;
     let layers = if layers {
         prepared.layers(ctx)?

@@ -13,11 +13,14 @@ pub enum Precision {
     #[default]
     F32,
     /// 16-bit float intermediates: half the memory traffic of the blur passes; relative
-    /// rounding error 2⁻¹¹ per pass for values in f16's normal range [2⁻¹⁴, 65504]. Values
+    /// rounding error 2⁻¹¹ per pass for values in f16's normal range [2⁻¹⁴, 65504] (each
+    /// store rounds to nearest in the shader, whatever the device's conversion does). Values
     /// above 65504 are clamped before each store (saturate, never +Inf); below 2⁻¹⁴ they
     /// lose precision (subnormals step by 2⁻²⁴). The frame is kept inside that range by
     /// pre-exposure ([`Frame::pre_exposure`]; the scene path chooses it from the data and
-    /// falls back to F32 for a frame wider than 2²⁶, see [`Precision::for_range`]).
+    /// falls back to F32 for a frame wider than 2²⁶, see [`Precision::for_range`]). The
+    /// scene path also uploads the colour channels and writes the image in f16
+    /// ([`crate::context::PreparedFrame::new`]).
     F16,
     /// As [`Precision::F16`], and the separable blur passes also accumulate in f16 (WGSL `f16`,
     /// device feature `SHADER_F16`; [`crate::Compositor::with_precision`] returns

@@ -632,7 +632,8 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
     let mut prefiltered = Settings::default();
     prefiltered.probe.prefilter_levels = 6;
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, prefiltered).expect("compositor");
-    let uploaded = epbr_gpu::context::GpuScene::upload(ctx, &with_probe, &Settings::default()).expect("upload");
+    let uploaded =
+        epbr_gpu::context::GpuScene::upload(ctx, &with_probe, &Settings::default(), Precision::F32).expect("upload");
     uploaded.install_probe(ctx, &mut compositor).expect("probe");
     let mut expected = vec!["probe_import"];
     expected.extend(["probe_downsample"; 6]);
@@ -740,7 +741,8 @@ fn timestamps_name_every_pass() {
     s.probe.reshade_hits = false;
     s.probe.prefilter_levels = 4;
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, s).expect("compositor");
-    let uploaded = epbr_gpu::context::GpuScene::upload(ctx, &traced, &Settings::default()).expect("upload");
+    let uploaded =
+        epbr_gpu::context::GpuScene::upload(ctx, &traced, &Settings::default(), Precision::F32).expect("upload");
     uploaded.install_probe(ctx, &mut compositor).expect("probe");
     let mut names: Vec<&str> = compositor.dispatched().to_vec();
     let out = epbr_gpu::context::composite_with(ctx, &mut compositor, &traced).expect("gpu");
@@ -988,7 +990,8 @@ fn a_lost_device_is_a_typed_error() {
     let ctx = Context::headless().expect("a second device");
     let scene = epbr_core::synthetic::scene(16, 12);
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
-    let prepared = epbr_gpu::context::PreparedFrame::new(&ctx, &scene, &Settings::default()).expect("upload");
+    let prepared =
+        epbr_gpu::context::PreparedFrame::new(&ctx, &scene, &Settings::default(), Precision::F32).expect("upload");
     prepared.run(&ctx, &mut compositor, true).expect("a frame before the loss");
     ctx.device.destroy();
     let lost = |r: Result<(), epbr_gpu::GpuError>, what: &str| match r {
@@ -1276,7 +1279,8 @@ fn conservative_features_are_safe_and_prepare_builds_the_pipelines() {
     scene.channels.transparency.iter_mut().for_each(|t| *t = 0.0);
     let settings = Settings::default();
     let exact = epbr_gpu::composite_scene(ctx, &scene, &settings, Precision::F32).expect("exact features");
-    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default()).expect("prepare frame");
+    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default(), Precision::F32)
+        .expect("prepare frame");
     let given = prepared.frame_mut().features;
     let stated = epbr_gpu::SceneFeatures {
         background_given: given.background_given,
@@ -1330,15 +1334,17 @@ fn a_cube_declared_as_equirect_is_refused_and_records_nothing() {
     ctx.queue.submit([encoder.finish()]);
 }
 
-/// An engine's Rgba16Float output: the same image as Rgba32Float to f16's rounding
-/// (2⁻¹¹ relative), values above 65504 written as 65504, never +Inf.
+/// An engine's Rgba16Float output: the Rgba32Float image rounded to the nearest f16 at
+/// every texel (lavapipe's own conversion truncates), values above 65504 written as 65504,
+/// never +Inf.
 #[test]
 fn rgba16float_outputs_hold_the_image_to_f16_rounding() {
     let Some(ctx) = context() else { return };
     let mut scene = epbr_core::synthetic::scene(24, 16);
     // A row lit 1e7: beyond f16's range in scene units.
     scene.channels.irradiance[24 * 8..24 * 9].iter_mut().for_each(|e| *e = Vec3::splat(1e7));
-    let prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default()).expect("frame");
+    let prepared =
+        epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default(), Precision::F32).expect("frame");
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     prepared.run(ctx, &mut compositor, false).expect("f32 frame");
     let f32_image = prepared.layers(ctx).expect("layers").image;
@@ -1362,15 +1368,19 @@ fn rgba16float_outputs_hold_the_image_to_f16_rounding() {
     };
     // The scene path pre-exposes the frame into f16's range: the f16 output holds the
     // image × pre-exposure to f16 rounding, nothing saturates.
+    // Each texel is the f32 frame's value rounded to the nearest f16, ties to even (the
+    // shader rounds before the store, whatever the device's conversion does).
     let s = prepared.frame().pre_exposure;
     let exposed = f16_frame(prepared.frame(), None);
     let mut worst = 0.0f32;
     for (h, f) in exposed.iter().zip(&f32_image) {
         assert!(h.is_finite() && h.max_element() < 65504.0, "{h:?}");
         let expect = *f * s;
+        let nearest = expect.to_array().map(|v| half::f16::from_f32(v).to_f32());
+        assert_eq!(h.to_array(), nearest, "f32 {expect:?}");
         worst = worst.max(((*h - expect).abs() / expect.abs().max(Vec3::splat(1e-4))).max_element());
     }
-    assert!(worst <= 1.0 / 1024.0, "worst relative difference {worst:.2e}");
+    assert!(worst <= 1.0 / 2048.0, "worst relative difference {worst:.2e}");
     // An engine that states its frame in scene units (pre-exposure 1): the highlight
     // saturates at 65504 instead of overflowing to +Inf.
     let engine = EngineTextures::upload(ctx, &scene);
@@ -1382,6 +1392,84 @@ fn rgba16float_outputs_hold_the_image_to_f16_rounding() {
     let unexposed = f16_frame(&stated, Some(&inputs));
     assert!(unexposed.iter().all(|p| p.is_finite() && p.max_element() <= 65504.0));
     assert!(unexposed.iter().any(|p| p.max_element() == 65504.0), "the highlight saturates");
+}
+
+/// A frame prepared for f16 layers uploads its colour channels (albedo and the radiance
+/// inputs) as `Rgba16Float`, normal, material and depth staying f32, and writes an
+/// `Rgba16Float` image: 8 bytes a pixel less each, its image within f16 rounding of the
+/// frame uploaded in f32, and a compositor of f32 layers is refused. A frame f16 cannot hold is uploaded in f32 whatever was asked. A
+/// background nothing reads (no glass, no sky, no coverage) is not uploaded, nor are
+/// background distances without glass.
+#[test]
+fn f16_frames_upload_narrow_channels_and_only_what_is_read() {
+    use epbr_gpu::context::PreparedFrame;
+    let Some(ctx) = context() else { return };
+    let settings = Settings::default();
+    let scene = epbr_core::synthetic::scene(32, 24);
+    let px = 32 * 24u64;
+    let wide = PreparedFrame::new(ctx, &scene, &settings, Precision::F32).expect("f32 upload");
+    let narrow = PreparedFrame::new(ctx, &scene, &settings, Precision::F16).expect("f16 upload");
+    let c = &scene.channels;
+    let given = [c.mirror.is_some(), c.background.is_some(), c.radiance.is_some(), c.emission.is_some()];
+    let colour = 2 + given.iter().filter(|b| **b).count() as u64;
+    assert_eq!(
+        wide.allocated_bytes() - narrow.allocated_bytes(),
+        px * 8 * (colour + 1),
+        "{colour} channels, the image"
+    );
+    let mut f16 =
+        epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, settings, Precision::F16).expect("compositor");
+    wide.run(ctx, &mut f16, false).expect("f32 inputs");
+    let from_wide = wide.image(ctx).expect("image");
+    narrow.run(ctx, &mut f16, false).expect("f16 inputs");
+    let from_narrow = narrow.image(ctx).expect("image");
+    let (max, mean, p999, db) = compare(&from_narrow, &from_wide);
+    println!(
+        "f16 inputs against f32 inputs, f16 layers: max rel {max:.2e}, mean {mean:.2e}, p99.9 {p999:.2e}, {db:.1} dB"
+    );
+    // Both frames share their f16 layers; the narrow one also rounds its albedo, its
+    // radiance inputs and its image, each to 2⁻¹¹ relative at most.
+    let step = 2f32.powi(-11);
+    assert!(p999 <= 4.0 * step && mean <= 2.0 * step, "p99.9 {p999:.2e}, mean {mean:.2e}");
+    let mut f32 = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, settings).expect("compositor");
+    match narrow.run(ctx, &mut f32, false) {
+        Err(epbr_gpu::GpuError::InvalidTexture { name: "inputs", .. }) => {}
+        other => panic!("f16 inputs at f32 layers: {:?}", other.map(|_| ())),
+    }
+    // 5 % of the irradiance 2^-40 of the rest: beyond f16 after pre-exposure.
+    let mut span = scene.clone();
+    span.channels.irradiance.iter_mut().step_by(20).for_each(|e| *e = Vec3::splat(1e-12));
+    let asked_f16 = PreparedFrame::new(ctx, &span, &settings, Precision::F16).expect("upload");
+    let asked_f32 = PreparedFrame::new(ctx, &span, &settings, Precision::F32).expect("upload");
+    assert_eq!(asked_f16.precision(Precision::F16), Precision::F32);
+    assert_eq!(asked_f16.allocated_bytes(), asked_f32.allocated_bytes());
+    asked_f16.run(ctx, &mut f16, false).expect("falls back to f32 layers");
+
+    let mut opaque = scene.clone();
+    opaque.channels.transparency.iter_mut().for_each(|t| *t = 0.0);
+    let stated = SceneFeatures::of_scene(&opaque);
+    assert!(stated.background_given && stated.sky_pixels == 0 && !stated.background_read());
+    assert!(stated.background_distance_given && !stated.background_distance_read());
+    let frame = PreparedFrame::new(ctx, &opaque, &settings, Precision::F32).expect("upload");
+    let f = frame.frame().features;
+    assert!(!f.background_given && !f.background_distance_given);
+    let mut without = opaque.clone();
+    without.channels.background = None;
+    without.channels.background_distance = None;
+    let frame_without = PreparedFrame::new(ctx, &without, &settings, Precision::F32).expect("upload");
+    assert_eq!(frame.allocated_bytes(), frame_without.allocated_bytes());
+    // The mirror's distances alone: R32Float, 4 bytes a pixel less than the pair.
+    assert_eq!(wide.allocated_bytes() - frame.allocated_bytes(), px * (16 + 4));
+    frame.run(ctx, &mut f32, false).expect("opaque frame");
+    let cpu = composite_scene(&opaque, &settings).expect("cpu");
+    let (max, _, p999, db) = compare(&frame.image(ctx).expect("image"), &cpu.layers.image);
+    assert!(p999 <= 1e-3 && db >= 70.0, "opaque frame against the CPU: max {max:.2e}, p99.9 {p999:.2e}, {db:.1} dB");
+    // With sky pixels the background is read.
+    let mut open = opaque.clone();
+    open.channels.depth[0] = 0.0;
+    open.channels.normal[0] = Vec3::ZERO;
+    let frame_open = PreparedFrame::new(ctx, &open, &settings, Precision::F32).expect("upload");
+    assert!(frame_open.frame().features.background_given);
 }
 
 /// An engine's own material packing — (metallic, transparency, coverage, roughness) in
@@ -1396,7 +1484,8 @@ fn an_engines_material_packing_is_read_as_declared() {
     let texels: Vec<[f32; 4]> = (0..c.len()).map(|i| [c.metallic[i], c.transparency[i], 1.0, c.roughness[i]]).collect();
     let packed = epbr_gpu::context::upload(ctx, "engine material", 24, 16, &texels);
     let channels = epbr_gpu::MaterialChannels { roughness: 3, metallic: 0, transparency: 1, coverage: 2 };
-    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default()).expect("frame");
+    let mut prepared =
+        epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default(), Precision::F32).expect("frame");
     prepared.set_material(packed.create_view(&Default::default()), channels);
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     prepared.run(ctx, &mut compositor, false).expect("packed");
@@ -1440,7 +1529,8 @@ fn hardware_depth_buffers_give_the_image_distances_give() {
         }
         let texels: Vec<[f32; 4]> = z.iter().map(|z| [*z, 0.0, 0.0, 0.0]).collect();
         let hardware = epbr_gpu::context::upload(ctx, "hardware depth (z/w)", w, h, &texels);
-        let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default()).expect("frame");
+        let mut prepared =
+            epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default(), Precision::F32).expect("frame");
         prepared.set_depth(hardware.create_view(&Default::default()));
         prepared.frame_mut().hardware_depth =
             Some(epbr_gpu::HardwareDepth { clip_to_view: projection.inverse(), clear });
@@ -1476,7 +1566,8 @@ fn hardware_depth_buffers_give_the_image_distances_give() {
         multiview_mask: None,
     }));
     ctx.queue.submit([encoder.finish()]);
-    let mut prepared = epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default()).expect("frame");
+    let mut prepared =
+        epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default(), Precision::F32).expect("frame");
     prepared.set_depth(depth_view);
     let projection = glam::Mat4::perspective_rh(scene.camera.fov_y, aspect, 0.1, 100.0);
     prepared.frame_mut().hardware_depth =
