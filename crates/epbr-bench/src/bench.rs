@@ -828,7 +828,7 @@ fn cost_scaling(timer: &Timer, mps: Vec<f32>, repeats: usize) -> Result<Vec<Scal
             label: "balanced".into(),
             knob: "preset",
             settings: Settings::default(),
-            precision: Precision::F32,
+            precision: Precision::of_preset(Preset::Balanced),
             traced: false,
             probe: ProbeUse::Keep,
         };
@@ -836,13 +836,12 @@ fn cost_scaling(timer: &Timer, mps: Vec<f32>, repeats: usize) -> Result<Vec<Scal
         let real_mp = (w * h) as f64 / 1e6;
         let (ms, _) = t.ms();
         let passes = t.passes;
-        // Bytes: the compositor's own textures plus the uploaded inputs (9 Rgba32Float).
-        let inputs = (w * h) as u64 * 16 * 9;
-        let own = match timer {
+        // Bytes: the whole frame as `--stats` reports it (the compositor's textures, the
+        // uploaded channels and the image); none on the CPU.
+        let gpu_bytes = match timer {
             Timer::Gpu(ctx) => {
-                let mut c = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default())?;
-                epbr_gpu::context::composite_with(ctx, &mut c, &scene)?;
-                c.allocated_bytes()
+                let mut c = epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, v.settings, v.precision)?;
+                epbr_gpu::context::composite_image_with(ctx, &mut c, &scene)?.gpu_bytes
             }
             Timer::Cpu => 0,
         };
@@ -853,7 +852,7 @@ fn cost_scaling(timer: &Timer, mps: Vec<f32>, repeats: usize) -> Result<Vec<Scal
             ms,
             ms_per_megapixel: ms / real_mp,
             passes_ms_per_megapixel: passes.into_iter().map(|(n, t)| (n, t / real_mp)).collect(),
-            gpu_bytes: own + inputs,
+            gpu_bytes,
         });
         eprintln!("  scaling {w}x{h}: {ms:.2} ms");
     }
@@ -1121,7 +1120,7 @@ fn markdown(
         };
         let _ = writeln!(
             s,
-            "\nCost per megapixel changes ×{ratio:.2} from {:.2} to {:.2} MP: {verdict}. Memory is linear in pixels: the uploaded channels (RGBA32F, depth R32F, travel distances RG32F), 4 outputs and the intermediates the plan allocates.",
+            "\nCost per megapixel changes ×{ratio:.2} from {:.2} to {:.2} MP: {verdict}. GPU bytes are the whole frame (`epbr composite --stats`' `gpu_bytes_peak`), linear in pixels: the uploaded channels (with f16 layers albedo and radiance inputs Rgba16Float, normal and material Rgba32Float, depth R32Float, travel distances Rg32Float), the image (Rgba16Float) and the intermediates the plan allocates.",
             first.megapixels, last.megapixels
         );
     }
