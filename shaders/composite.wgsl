@@ -145,10 +145,11 @@ fn composite(@builtin(global_invocation_id) gid: vec3<u32>) {
 // (the caller's), else no clamp.
 override STORE_MAX: f32 = 65504.0;
 
-// What an output keeps of v: saturated and rounded to nearest for an f16 output.
+// What an output keeps of v: saturated and rounded to nearest for an f16 output; an f32
+// output keeps v unclamped, as the CPU reference.
 fn stored(v: vec3<f32>) -> vec3<f32> {
     if (STORE_MAX < 65505.0) {
-        return f16_nearest(vec4<f32>(min(v, vec3<f32>(STORE_MAX)), 0.0)).rgb;
+        return layer_value(vec4<f32>(v, 0.0), STORE_MAX).rgb;
     }
     return v;
 }

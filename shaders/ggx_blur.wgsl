@@ -156,12 +156,7 @@ fn gather_tap(g_in: Gather, ctr: Centre, t: vec2<i32>, w0: f32) -> Gather {
 }
 
 fn store(c: vec2<i32>, v: vec4<f32>) {
-    let kept = min(v, vec4<f32>(STORE_MAX));
-    if (STORE_MAX < 65505.0) {
-        textureStore(dst, c, f16_nearest(kept));
-    } else {
-        textureStore(dst, c, kept);
-    }
+    textureStore(dst, c, layer_value(v, STORE_MAX));
 }
 
 fn blur(gid: vec3<u32>, axis: vec2<i32>) {

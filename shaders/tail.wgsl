@@ -198,12 +198,7 @@ fn core_mass(e: vec4<f32>) -> f32 {
 }
 
 fn store(c: vec2<i32>, v: vec4<f32>) {
-    let kept = min(v, vec4<f32>(STORE_MAX));
-    if (STORE_MAX < 65505.0) {
-        textureStore(dst, c, f16_nearest(kept));
-    } else {
-        textureStore(dst, c, kept);
-    }
+    textureStore(dst, c, layer_value(v, STORE_MAX));
 }
 
 // The ring ratio from ρ₀ to ρ_end in at most `max_rings` rings (tail::ring_ratio).

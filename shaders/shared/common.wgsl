@@ -24,6 +24,16 @@ fn f16_nearest(v: vec4<f32>) -> vec4<f32> {
     return round(v / step) * step;
 }
 
+// What a store into a layer whose largest value is `store_max` (a pass's STORE_MAX) keeps
+// of v: saturated there, and rounded to the nearest f16 in an f16 layer (store_max ≤ 65504).
+fn layer_value(v: vec4<f32>, store_max: f32) -> vec4<f32> {
+    let kept = min(v, vec4<f32>(store_max));
+    if (store_max < 65505.0) {
+        return f16_nearest(kept);
+    }
+    return kept;
+}
+
 fn has_flag(f: u32) -> bool {
     return (params.flags & f) != 0u;
 }

@@ -228,14 +228,7 @@ pub fn upload(ctx: &Context, label: &'static str, w: u32, h: u32, data: &[[f32; 
 
 /// A `w`×`h` texture holding `data`: `Rgba16Float` (rounded to nearest, saturated at
 /// ±65504, never ±Inf) when `narrow`, else `Rgba32Float`.
-pub fn upload_rgba(
-    ctx: &Context,
-    label: &'static str,
-    w: u32,
-    h: u32,
-    data: &[[f32; 4]],
-    narrow: bool,
-) -> wgpu::Texture {
+fn upload_rgba(ctx: &Context, label: &'static str, w: u32, h: u32, data: &[[f32; 4]], narrow: bool) -> wgpu::Texture {
     if !narrow {
         return upload(ctx, label, w, h, data);
     }
@@ -289,11 +282,6 @@ impl GpuScene {
         ctx.checked("upload", Self::upload_unchecked(ctx, scene, settings.environment, precision))
     }
 
-    /// Whether the colour channels were uploaded as `Rgba16Float`.
-    pub fn narrow(&self) -> bool {
-        self.narrow
-    }
-
     fn upload_unchecked(ctx: &Context, scene: &Scene, environment: Vec3, precision: Precision) -> Result<Self> {
         let c = &scene.channels;
         let (w, h) = (c.width as u32, c.height as u32);
@@ -342,19 +330,16 @@ impl GpuScene {
                 }
             }
             // Mirror distances alone are R32Float (the background's, in g, then read as 0).
-            let distance = |d: Option<&Vec<f32>>, i: usize| d.map_or(0.0, |d| finite_distance(d[i]));
-            match (c.mirror_distance.as_ref(), background_distance) {
-                (None, None) => {}
-                (Some(m), None) => {
-                    let d: Vec<f32> = m.iter().map(|d| finite_distance(*d)).collect();
-                    let f = wgpu::TextureFormat::R32Float;
-                    textures.push(("distances", upload_as(ctx, "distances", w, h, f, bytemuck::cast_slice(&d))));
-                }
-                (m, b) => {
-                    let d: Vec<[f32; 2]> = (0..c.len()).map(|i| [distance(m, i), distance(b, i)]).collect();
-                    let f = wgpu::TextureFormat::Rg32Float;
-                    textures.push(("distances", upload_as(ctx, "distances", w, h, f, bytemuck::cast_slice(&d))));
-                }
+            let mirror = c.mirror_distance.as_ref();
+            if mirror.is_some() || background_distance.is_some() {
+                let at = |d: Option<&Vec<f32>>, i: usize| d.map_or(0.0, |d| finite_distance(d[i]));
+                let (format, d): (_, Vec<f32>) = match background_distance {
+                    None => (wgpu::TextureFormat::R32Float, (0..c.len()).map(|i| at(mirror, i)).collect()),
+                    b => {
+                        (wgpu::TextureFormat::Rg32Float, (0..c.len()).flat_map(|i| [at(mirror, i), at(b, i)]).collect())
+                    }
+                };
+                textures.push(("distances", upload_as(ctx, "distances", w, h, format, bytemuck::cast_slice(&d))));
             }
         }
         let probe_limit = |p: &epbr_core::probe::Probe| {
@@ -458,8 +443,13 @@ pub struct GpuOutput {
 /// A `w`×`h` `Rgba32Float` output a frame can be composited into and downloaded from
 /// (`STORAGE_BINDING | COPY_SRC`).
 pub fn output_texture(ctx: &Context, label: &str, w: u32, h: u32) -> wgpu::Texture {
+    output_texture_as(ctx, label, w, h, wgpu::TextureFormat::Rgba32Float)
+}
+
+/// As [`output_texture`], of `format` (`Rgba32Float` or `Rgba16Float`).
+fn output_texture_as(ctx: &Context, label: &str, w: u32, h: u32, format: wgpu::TextureFormat) -> wgpu::Texture {
     let usage = wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC;
-    ctx.device.create_texture(&texture_desc(label, w, h, wgpu::TextureFormat::Rgba32Float, usage))
+    ctx.device.create_texture(&texture_desc(label, w, h, format, usage))
 }
 
 /// Read an `Rgba32Float` texture back to the CPU (rgb).
@@ -599,13 +589,8 @@ impl PreparedFrame {
     }
 
     fn output_texture(ctx: &Context, gpu: &GpuScene, label: &str) -> (wgpu::Texture, wgpu::TextureView) {
-        let (w, h) = (gpu.frame.width.max(1), gpu.frame.height.max(1));
-        let t = if gpu.narrow {
-            let usage = wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC;
-            ctx.device.create_texture(&texture_desc(label, w, h, wgpu::TextureFormat::Rgba16Float, usage))
-        } else {
-            output_texture(ctx, label, w, h)
-        };
+        let format = if gpu.narrow { wgpu::TextureFormat::Rgba16Float } else { wgpu::TextureFormat::Rgba32Float };
+        let t = output_texture_as(ctx, label, gpu.frame.width.max(1), gpu.frame.height.max(1), format);
         let v = t.create_view(&Default::default());
         (t, v)
     }
