@@ -179,7 +179,8 @@ pub struct Summary {
     pub skipped: usize,
     /// The errors of the items that failed, in order.
     pub failed: Vec<anyhow::Error>,
-    /// Seconds from the first decode to the last commit.
+    /// Seconds from the first decode to the last commit (with `--prefetch`, opening the
+    /// engine overlaps the first decode and is inside it).
     pub wall_s: f64,
     /// Stage milliseconds summed over the items done.
     pub stages: Stages,
@@ -339,16 +340,19 @@ pub struct Files {
     pub shard: Option<String>,
 }
 
-/// Composite every item; `single`: OUT is one image (no progress bar, the caller reports
-/// the error).
+/// Composite every item on the engine `open` opens; `single`: OUT is one image (no
+/// progress bar, the caller reports the error). With `--prefetch`, the engine is opened
+/// while the first frame decodes: opening a device, building the compositor's tables and
+/// reading a frame take similar times, and neither waits for the other. Returns the tally
+/// and the engine.
 pub fn run(
     items: &[Item],
     args: &CompositeArgs,
-    engine: &mut Engine,
+    open: impl FnOnce() -> Result<Engine>,
     edits: &[Edit],
     files: Files,
     single: bool,
-) -> Result<Summary> {
+) -> Result<(Summary, Engine)> {
     let bar = (!single && std::io::stderr().is_terminal()).then(|| {
         let b = indicatif::ProgressBar::new(items.len() as u64);
         b.set_style(
@@ -368,17 +372,20 @@ pub fn run(
         prefetch: args.prefetch,
     };
     let mut writer = Writer { args, log: files.log, stats: files.stats, shard: files.shard, bar, single, summary };
-    let start = Instant::now();
-    if args.prefetch == 0 {
+    let mut start = Instant::now();
+    let engine = if args.prefetch == 0 {
+        let mut engine = open()?;
+        start = Instant::now();
         for item in items {
             if let Some(b) = &writer.bar {
                 b.set_message(item.input.display().to_string());
             }
-            let outcome = composite(engine, item, decode(item, args, edits, quiet), layers);
+            let outcome = composite(&mut engine, item, decode(item, args, edits, quiet), layers);
             writer.take(item, outcome)?;
         }
+        engine
     } else {
-        std::thread::scope(|scope| -> Result<()> {
+        std::thread::scope(|scope| -> Result<Engine> {
             let (decoded_tx, decoded_rx) = mpsc::sync_channel::<Decoded>(args.prefetch);
             let (outcome_tx, outcome_rx) = mpsc::sync_channel::<Outcome>(1);
             scope.spawn(move || {
@@ -399,18 +406,20 @@ pub fn run(
                 }
                 Ok(())
             });
+            let mut engine = open()?;
             for (item, decoded) in items.iter().zip(decoded_rx) {
-                if outcome_tx.send(composite(engine, item, decoded, layers)).is_err() {
+                if outcome_tx.send(composite(&mut engine, item, decoded, layers)).is_err() {
                     break;
                 }
             }
             drop(outcome_tx);
-            written.join().map_err(|_| anyhow::anyhow!("the writer thread panicked"))?
-        })?;
-    }
+            written.join().map_err(|_| anyhow::anyhow!("the writer thread panicked"))??;
+            Ok(engine)
+        })?
+    };
     if let Some(b) = writer.bar.take() {
         b.finish_and_clear();
     }
     writer.summary.wall_s = start.elapsed().as_secs_f64();
-    Ok(writer.summary)
+    Ok((writer.summary, engine))
 }

@@ -60,6 +60,10 @@ impl Engine {
     /// Open the engine. Without an explicit `--backend`, a machine with no GPU adapter
     /// falls back to the CPU reference with a warning; `--backend gpu` makes it an error.
     pub fn open(backend: Option<Backend>, settings: Settings, precision: epbr_gpu::Precision) -> Result<Self> {
+        // Both engines read the split-sum tables, which take about as long to integrate as
+        // a device takes to open: integrate them meanwhile (the table cache makes a caller
+        // that comes first wait for them, not integrate them twice).
+        std::thread::spawn(move || epbr_core::lut::SplitSumLut::cached(settings.lut));
         match backend.unwrap_or(Backend::Gpu) {
             Backend::Cpu => Ok(Engine::Cpu(settings)),
             Backend::Gpu => match epbr_gpu::Context::headless() {
@@ -803,8 +807,8 @@ pub fn composite(args: CompositeArgs) -> Result<ExitCode> {
         shard: shard_said.clone(),
     };
     output::remove_staging_on_signals();
-    let mut engine = Engine::open(args.backend, settings, precision)?;
-    let summary = crate::batch::run(&items, &args, &mut engine, &edits, files, !to_folder)?;
+    let open = || Engine::open(args.backend, settings, precision);
+    let (summary, engine) = crate::batch::run(&items, &args, open, &edits, files, !to_folder)?;
     if !to_folder {
         match summary.failed.into_iter().next() {
             Some(e) => return Err(e),

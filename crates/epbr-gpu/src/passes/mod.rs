@@ -21,6 +21,8 @@ use crate::shaders::{self, StorageFormat};
 use epbr_core::plan::Pass;
 use epbr_core::Settings;
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 /// The most dispatches a frame times (two timestamps each).
 pub(crate) const MAX_PASSES: u32 = 64;
@@ -96,6 +98,57 @@ impl PipelineKey {
             PipelineKey::Probe(k) => k.describe(),
         }
     }
+}
+
+/// Build the pipeline `desc` describes from its module, with the bind-group layout naga
+/// reflected from its entry point.
+fn build(
+    device: &wgpu::Device,
+    cache: Option<&wgpu::PipelineCache>,
+    (reflected, module): &(reflect::Reflected, wgpu::ShaderModule),
+    desc: PassDesc,
+) -> Result<Built> {
+    let entry = desc.entry;
+    let bindings = reflected.bindings(entry)?;
+    let entries: Vec<_> = bindings.used.iter().map(reflect::Binding::layout_entry).collect();
+    let layout =
+        device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(entry), entries: &entries });
+    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(entry),
+        bind_group_layouts: &[Some(&layout)],
+        immediate_size: 0,
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(entry),
+        layout: Some(&pipeline_layout),
+        module,
+        entry_point: Some(entry),
+        compilation_options: wgpu::PipelineCompilationOptions { constants: &desc.constants, ..Default::default() },
+        cache,
+    });
+    Ok(Built { pipeline, layout, bindings, entry, pass: desc.pass })
+}
+
+/// [`build`] on a worker thread, inside its own error scopes: what the device reports
+/// becomes a typed error, as `Compositor::encode`'s scopes make it on the caller's thread.
+fn scoped_build(
+    device: &wgpu::Device,
+    cache: Option<&wgpu::PipelineCache>,
+    module: &(reflect::Reflected, wgpu::ShaderModule),
+    desc: PassDesc,
+) -> Result<Built> {
+    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let built = build(device, cache, module, desc);
+    let validation = pollster::block_on(validation.pop());
+    let oom = pollster::block_on(oom.pop());
+    if oom.is_some() {
+        return Err(GpuError::OutOfMemory { what: "pipelines", bytes: 0 });
+    }
+    if let Some(e) = validation {
+        return Err(GpuError::Validation { during: "pipelines", message: e.to_string() });
+    }
+    built
 }
 
 /// Bytes per texel of `format` (a depth format's depth aspect).
@@ -225,6 +278,9 @@ pub(crate) struct Recorder {
     pub cache: Option<wgpu::PipelineCache>,
     /// Each module source parsed, validated and made a shader module once.
     modules: HashMap<String, (reflect::Reflected, wgpu::ShaderModule)>,
+    /// While `Some`, recording only lists the pipelines it would use (`Compositor::encode`
+    /// walks a new plan so to build them together, [`Recorder::build_all`]).
+    pub pending: Option<Vec<PipelineKey>>,
 }
 
 impl Recorder {
@@ -254,6 +310,7 @@ impl Recorder {
             dispatch_limit: None,
             cache: None,
             modules: HashMap::new(),
+            pending: None,
         }
     }
 
@@ -274,41 +331,71 @@ impl Recorder {
     fn pipeline(&mut self, key: PipelineKey) -> Result<&Built> {
         if !self.pipelines.contains_key(&key) {
             let desc = key.describe();
-            let (src, entry) = (desc.module.source(), desc.entry);
-            // One parse, validation and shader module per source, shared by its entry points.
-            if !self.modules.contains_key(&src) {
-                let reflected = reflect::Reflected::new(&src).map_err(|e| GpuError::Shader(format!("{entry}: {e}")))?;
-                let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                    label: Some(entry),
-                    source: wgpu::ShaderSource::Wgsl(src.as_str().into()),
-                });
-                self.modules.insert(src.clone(), (reflected, module));
-            }
-            let (reflected, module) = &self.modules[&src];
-            let bindings = reflected.bindings(entry)?;
-            let entries: Vec<_> = bindings.used.iter().map(reflect::Binding::layout_entry).collect();
-            let layout = self
-                .device
-                .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(entry), entries: &entries });
-            let pipeline_layout = self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some(entry),
-                bind_group_layouts: &[Some(&layout)],
-                immediate_size: 0,
-            });
-            let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(entry),
-                layout: Some(&pipeline_layout),
-                module,
-                entry_point: Some(entry),
-                compilation_options: wgpu::PipelineCompilationOptions {
-                    constants: &desc.constants,
-                    ..Default::default()
-                },
-                cache: self.cache.as_ref(),
-            });
-            self.pipelines.insert(key, Built { pipeline, layout, bindings, entry, pass: desc.pass });
+            let src = self.module(&desc)?;
+            let built = build(&self.device, self.cache.as_ref(), &self.modules[&src], desc)?;
+            self.pipelines.insert(key, built);
         }
         Ok(&self.pipelines[&key])
+    }
+
+    /// The source of `desc`'s module, parsed, validated and made a shader module once and
+    /// shared by its entry points.
+    fn module(&mut self, desc: &PassDesc) -> Result<String> {
+        let src = desc.module.source();
+        if !self.modules.contains_key(&src) {
+            let entry = desc.entry;
+            let reflected = reflect::Reflected::new(&src).map_err(|e| GpuError::Shader(format!("{entry}: {e}")))?;
+            let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(entry),
+                source: wgpu::ShaderSource::Wgsl(src.as_str().into()),
+            });
+            self.modules.insert(src.clone(), (reflected, module));
+        }
+        Ok(src)
+    }
+
+    /// Build the pipelines of `keys` not built yet, on as many threads as there are cores
+    /// (at most one per pipeline): creating a pipeline is CPU work in naga and the driver,
+    /// which a first frame would otherwise wait for one pipeline after another. Each thread
+    /// captures its own errors (error scopes are per thread).
+    pub fn build_all(&mut self, keys: &[PipelineKey]) -> Result<()> {
+        // Each job is taken once, by whichever thread comes to it.
+        let mut jobs: Vec<(PipelineKey, Mutex<Option<PassDesc>>, String)> = Vec::new();
+        for &key in keys {
+            if !self.pipelines.contains_key(&key) && !jobs.iter().any(|j| j.0 == key) {
+                let desc = key.describe();
+                let src = self.module(&desc)?;
+                jobs.push((key, Mutex::new(Some(desc)), src));
+            }
+        }
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len());
+        let (device, cache, modules) = (&self.device, self.cache.as_ref(), &self.modules);
+        let next = AtomicUsize::new(0);
+        let work = || {
+            let mut built = Vec::new();
+            loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some((_, desc, src)) = jobs.get(i) else { break built };
+                if let Some(desc) = desc.lock().ok().and_then(|mut d| d.take()) {
+                    built.push((i, scoped_build(device, cache, &modules[src], desc)));
+                }
+            }
+        };
+        let built: Vec<(usize, Result<Built>)> = if threads <= 1 {
+            work()
+        } else {
+            std::thread::scope(|scope| {
+                let workers: Vec<_> = (0..threads).map(|_| scope.spawn(work)).collect();
+                workers.into_iter().flat_map(|w| w.join().unwrap_or_default()).collect()
+            })
+        };
+        if built.len() < jobs.len() {
+            return Err(GpuError::Shader("a pipeline-building thread panicked".into()));
+        }
+        for (i, result) in built {
+            self.pipelines.insert(jobs[i].0, result?);
+        }
+        Ok(())
     }
 
     /// Record one pass: the pipeline of `key`, its bindings by WGSL name (uniform blocks
@@ -337,6 +424,10 @@ impl Recorder {
         work: Work,
     ) -> Result<()> {
         if self.dispatch_limit.is_some_and(|limit| self.dispatched.len() >= limit) {
+            return Ok(());
+        }
+        if let Some(pending) = self.pending.as_mut() {
+            pending.push(key);
             return Ok(());
         }
         self.pipeline(key)?;
