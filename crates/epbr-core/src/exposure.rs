@@ -8,7 +8,9 @@
 //! rounds exactly as the unscaled one (outside f32's subnormals), so pre-exposure changes
 //! what f16 layers can hold and nothing else.
 
+use crate::plan::{Plan, SceneFeatures};
 use crate::scene::Scene;
+use crate::settings::Settings;
 use glam::Vec3;
 
 /// f16's largest finite value.
@@ -43,19 +45,26 @@ pub struct RadianceRange {
 }
 
 impl RadianceRange {
-    /// The range of `scene`'s radiance inputs (irradiance, mirror, background, radiance,
-    /// emission, the probe) and of the constant `environment`.
-    pub fn of_scene(scene: &Scene, environment: Vec3) -> Self {
+    /// The range of the radiance inputs compositing `scene` with `settings` reads:
+    /// irradiance, mirror, radiance and emission; the background where anything reads it
+    /// ([`SceneFeatures::background_read`]); the probe where the plan traces radiance
+    /// through it ([`Plan::reads_probe`], [`Plan::trace_radiance`]); and the constant `settings.environment`. What nothing reads
+    /// does not decide the pre-exposure or whether f16 layers hold the frame.
+    pub fn of_scene(scene: &Scene, settings: &Settings) -> Self {
         let c = &scene.channels;
+        let features = SceneFeatures::of_scene(scene);
+        let plan = Plan::new(features, &features.settings(settings));
+        let background = c.background.as_ref().filter(|_| features.background_read());
         let mut acc = Accumulator::default();
         acc.add(&c.irradiance);
-        for v in [&c.mirror, &c.background, &c.radiance, &c.emission].into_iter().flatten() {
+        for v in [c.mirror.as_ref(), background, c.radiance.as_ref(), c.emission.as_ref()].into_iter().flatten() {
             acc.add(v);
         }
-        if let Some(p) = &scene.probe {
+        // A trace for travel distances alone reads the probe's distances, not its radiance.
+        if let Some(p) = scene.probe.as_ref().filter(|_| plan.reads_probe && plan.trace_radiance) {
             acc.add(&p.radiance.texels);
         }
-        acc.add(&[environment]);
+        acc.add(&[settings.environment]);
         acc.finish()
     }
 
@@ -149,6 +158,36 @@ mod tests {
     fn range(values: &[f32]) -> RadianceRange {
         let v: Vec<Vec3> = values.iter().map(|x| Vec3::splat(*x)).collect();
         RadianceRange::of_images(&[&v])
+    }
+
+    #[test]
+    fn what_compositing_does_not_read_does_not_decide_the_range() {
+        use crate::camera::Camera;
+        use crate::scene::Channels;
+        let (w, h) = (4, 3);
+        let camera = Camera::looking_down_z(w, h, 45.0);
+        // Opaque surfaces everywhere, the mirror given: no pixel shows the background, and
+        // the trace for the mirror's travel distances reads the probe's distances only.
+        let mut c = Channels::uniform(w, h, Vec3::splat(0.5), 0.5, 2.0);
+        c.background = Some(vec![Vec3::splat(1e9); w * h]);
+        let probe = crate::synthetic::probe(16, 8);
+        let probe_max = probe.radiance.texels.iter().map(|v| v.max_element()).fold(0.0, f32::max);
+        assert!(probe_max > 2.0, "the probe is brighter than the channels ({probe_max})");
+        let settings = Settings { environment: Vec3::ZERO, ..Settings::default() };
+        let opaque = Scene::new(camera, c.clone()).0.with_probe(probe.clone());
+        let r = RadianceRange::of_scene(&opaque, &settings);
+        assert_eq!(r.max, 1.0, "irradiance and mirror alone: {r:?}");
+        assert!(r.fits_f16());
+        // One transparent pixel shows the background: it is read, and it counts.
+        let mut glass = c.clone();
+        glass.transparency[5] = 1.0;
+        let r = RadianceRange::of_scene(&Scene::new(camera, glass).0, &settings);
+        assert_eq!(r.max, 1e9);
+        // Without the mirror the frame is traced, and the trace reads the probe.
+        let mut traced = c;
+        traced.mirror = None;
+        let r = RadianceRange::of_scene(&Scene::new(camera, traced).0.with_probe(probe), &settings);
+        assert_eq!(r.max, probe_max);
     }
 
     #[test]

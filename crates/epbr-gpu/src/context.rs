@@ -268,8 +268,8 @@ fn finite_distance(d: f32) -> f32 {
 
 impl GpuScene {
     /// Upload a normalized scene's channels for a compositor of `precision`, its radiance
-    /// inputs and probe pre-exposed ([`RadianceRange::pre_exposure`] of the scene and of
-    /// the constant `settings.environment`; exact: a power of two). Depth is `R32Float`,
+    /// inputs and probe pre-exposed ([`RadianceRange::pre_exposure`] of what the frame
+    /// reads, [`RadianceRange::of_scene`]; exact: a power of two). Depth is `R32Float`,
     /// the travel distances `Rg32Float` (mirror, background), `R32Float` where only the
     /// mirror's are read, normal and material `Rgba32Float`; the colour channels (albedo,
     /// irradiance, mirror, background, radiance, emission) are `Rgba16Float` where the frame keeps f16 layers
@@ -279,10 +279,10 @@ impl GpuScene {
     /// [`SceneFeatures::background_distance_read`]) are not uploaded, and the frame's
     /// features say they are not given.
     pub fn upload(ctx: &Context, scene: &Scene, settings: &Settings, precision: Precision) -> Result<Self> {
-        ctx.checked("upload", Self::upload_unchecked(ctx, scene, settings.environment, precision))
+        ctx.checked("upload", Self::upload_unchecked(ctx, scene, settings, precision))
     }
 
-    fn upload_unchecked(ctx: &Context, scene: &Scene, environment: Vec3, precision: Precision) -> Result<Self> {
+    fn upload_unchecked(ctx: &Context, scene: &Scene, settings: &Settings, precision: Precision) -> Result<Self> {
         let c = &scene.channels;
         let (w, h) = (c.width as u32, c.height as u32);
         let limit = ctx.device.limits().max_texture_dimension_2d;
@@ -291,7 +291,7 @@ impl GpuScene {
                 return Err(GpuError::LimitsExceeded { what, value: v as u64, limit: limit as u64 });
             }
         }
-        let range = RadianceRange::of_scene(scene, environment);
+        let range = RadianceRange::of_scene(scene, settings);
         let narrow = precision.for_range(&range).f16_layers();
         // What nothing reads is not uploaded, and the frame's features say it is not given.
         let mut features = SceneFeatures::of_scene(scene);
