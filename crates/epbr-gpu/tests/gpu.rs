@@ -90,7 +90,9 @@ fn dump(name: &str, scene: &Scene, gpu: &[Vec3], cpu: &[Vec3]) {
 
 /// GPU vs CPU reference with the stated tolerance: 99.9% of pixels within 1e-3 relative,
 /// mean within 1e-4, max abs error within 1e-3 of the image's peak on 99.9% of pixels,
-/// PSNR ≥ 70 dB, FLIP mean ≤ 1e-3 (f16: 4e-3, 1e-3, 55 dB, FLIP 5e-3). (Isolated pixels
+/// PSNR ≥ 70 dB, FLIP mean ≤ 1e-3 (f16: 4e-3, 1e-3, 55 dB, FLIP 5e-3), the FLIP bound at
+/// least twice what one sRGB code in one pixel scores at the frame's size ([`flip_of_one_code`]:
+/// tiny frames). (Isolated pixels
 /// may differ more where a float comparison — an SSRT hit, a same-surface test — tips
 /// the other way; the max relative error is reported.)
 fn check(name: &str, scene: &Scene, settings: &Settings, precision: Precision) -> Option<(f32, f32, f32, f64)> {
@@ -133,6 +135,8 @@ fn check_within(
         tol_p = b;
         tol_mean = f32::max(tol_mean, 0.1 * b);
     }
+    // On a tiny frame a code step or two of 8-bit sRGB in one pixel is already that much.
+    let tol_flip = tol_flip.max(2.0 * flip_of_one_code(w, h));
     if !(p999 <= tol_p && mean <= tol_mean && db >= tol_db && flip <= tol_flip && abs_p999 <= tol_abs) {
         dump(name, scene, &gpu.layers.image, &cpu.layers.image);
         panic!("{name}: GPU differs from the CPU reference (p99.9 {p999:.2e}, mean {mean:.2e}, abs p99.9 {abs_p999:.2e} of peak, {db:.1} dB); images in target/test-output");
@@ -144,8 +148,25 @@ fn check_within(
 fn synthetic_scenes_match_reference_at_odd_sizes() {
     for (w, h) in [(1, 1), (7, 3), (17, 9), (160, 90)] {
         let scene = epbr_core::synthetic::scene(w, h);
-        check(&format!("synthetic_{w}x{h}"), &scene, &Settings::default(), Precision::F32);
+        for precision in [Precision::F32, Precision::F16] {
+            check(&format!("synthetic_{w}x{h}_{precision:?}"), &scene, &Settings::default(), precision);
+        }
     }
+}
+
+/// FLIP's mean over a `width`×`height` mid-grey image with one pixel one sRGB code
+/// brighter: the least mean a frame of that size can score above 0 (at 7×3 it is 2.9e-3,
+/// at 160×90 5.4e-6), so a FLIP bound below a small multiple of it cannot be asserted.
+fn flip_of_one_code(width: usize, height: usize) -> f32 {
+    let reference = vec![Vec3::splat(0.18); width * height];
+    let k = epbr_core::metrics::tonemap_scale(&reference);
+    let centre = (height / 2) * width + width / 2;
+    let code = |v: Vec3| epbr_core::io::to_srgb8(&[v], k)[0];
+    let mut test = reference.clone();
+    while code(test[centre]) == code(reference[centre]) {
+        test[centre] *= 1.0005;
+    }
+    epbr_core::metrics::flip_tonemapped(&test, &reference, width, height).mean
 }
 
 #[test]
