@@ -81,6 +81,9 @@ pub struct EntryBindings {
     /// name outside it is a typo and an error, a declared one this entry point ignores is
     /// skipped (one resource list can serve several specializations).
     pub declared: Vec<String>,
+    /// The entry point's `@workgroup_size`: a dispatch over a grid runs one workgroup per
+    /// block of this many texels.
+    pub workgroup_size: [u32; 3],
 }
 
 fn reflect_error(entry: &str, why: impl std::fmt::Display) -> GpuError {
@@ -179,6 +182,6 @@ impl Reflected {
             used.push(Binding { name, binding: binding.binding, kind });
         }
         used.sort_by_key(|b| b.binding);
-        Ok(EntryBindings { used, declared })
+        Ok(EntryBindings { used, declared, workgroup_size: module.entry_points[index].workgroup_size })
     }
 }

@@ -205,7 +205,8 @@ pub(crate) struct Size(pub u32, pub u32);
 /// How many invocations a dispatch runs.
 #[derive(Clone, Copy)]
 pub(crate) enum Work<'a> {
-    /// One per texel of a `width × height` target, in 8×8 workgroups.
+    /// One per texel of a `width × height` target, in workgroups of the entry point's
+    /// `@workgroup_size`.
     Grid(Size),
     /// The workgroup counts an earlier pass wrote into the buffer (three `u32` at offset
     /// 0): how many run is decided on the GPU, so the traffic model counts no invocations.
@@ -504,7 +505,10 @@ impl Recorder {
         pass.set_pipeline(&built.pipeline);
         pass.set_bind_group(0, &group, &[]);
         match work {
-            Work::Grid(Size(w, h)) => pass.dispatch_workgroups(w.div_ceil(8), h.div_ceil(8), 1),
+            Work::Grid(Size(w, h)) => {
+                let [x, y, _] = built.bindings.workgroup_size;
+                pass.dispatch_workgroups(w.div_ceil(x.max(1)), h.div_ceil(y.max(1)), 1)
+            }
             Work::Indirect(args) => pass.dispatch_workgroups_indirect(args, 0),
         }
         drop(pass);
