@@ -368,6 +368,7 @@ fn variants(quick: bool) -> Vec<Variant> {
     // The energy-complete kernel: the lobe's tail from the multi-scale pyramid (on by
     // default), against the core alone, truncated at 3c and 64 px and renormalized.
     out.push(v("tail off (truncated kernel)".into(), "tail", Settings { tail_levels: 0, ..base }));
+    out.push(v("tail mirror only".into(), "tail", Settings { tail_background: false, ..base }));
     out.push(v("tail 4 levels".into(), "tail", Settings { tail_levels: 4, ..base }));
     out.push(v("tail 2 rings".into(), "tail", Settings { tail_rings: 2, ..base }));
     out.push(v("tail 8 rings".into(), "tail", Settings { tail_rings: 8, ..base }));

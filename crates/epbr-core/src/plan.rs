@@ -311,6 +311,7 @@ impl Plan {
             }
         };
         blur_mirror_steps(&mut add, &format!("roughness up to {:.3} > {:.3}", features.max_roughness, rmin));
+        let background_tail = tail && settings.tail_background;
         for k in 0..background_blurs {
             let why = format!(
                 "{} transparent pixels, roughness up to {:.3} (blur {} of {})",
@@ -319,7 +320,7 @@ impl Plan {
                 k + 1,
                 background_blurs
             );
-            if tail {
+            if background_tail {
                 add(Pass::TailPullBackground, tail_why(&why));
             }
             if exact {
@@ -328,7 +329,7 @@ impl Plan {
                 add(Pass::BlurBackgroundVertical, why.clone());
                 add(Pass::BlurBackgroundHorizontal, why.clone());
             }
-            if tail {
+            if background_tail {
                 add(Pass::BlurBackgroundTail, tail_why(&why));
             }
         }
@@ -506,5 +507,20 @@ mod tests {
         assert!(measured.understated(&conservative, &settings).is_empty());
         assert_eq!(measured_roughness(f32::NAN), 1.0);
         assert_eq!(measured_roughness(-2.0), 0.0);
+    }
+
+    #[test]
+    fn the_background_tail_is_planned_only_for_glass_and_when_asked() {
+        let glass = SceneFeatures::of_scene(&crate::synthetic::scene(24, 16));
+        assert!(glass.transparent_pixels > 0);
+        let background_tail = |p: &Plan| [Pass::TailPullBackground, Pass::BlurBackgroundTail].map(|pass| p.runs(pass));
+        let both = Plan::new(glass, &Settings::default());
+        assert_eq!(background_tail(&both), [true, true]);
+        let mirror_only = Plan::new(glass, &Settings { tail_background: false, ..Settings::default() });
+        assert_eq!(background_tail(&mirror_only), [false, false]);
+        // The mirror's tail stays, and so does the background's core.
+        assert!(mirror_only.runs(Pass::BlurMirrorTail) && mirror_only.runs(Pass::BlurBackgroundVertical));
+        let opaque = SceneFeatures { transparent_pixels: 0, max_transparent_roughness: 0.0, ..glass };
+        assert_eq!(background_tail(&Plan::new(opaque, &Settings::default())), [false, false]);
     }
 }

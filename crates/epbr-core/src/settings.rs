@@ -377,6 +377,13 @@ pub struct Settings {
     /// of the shared scenes); time and PSNR in the trade study (`tail stride`).
     #[serde(default = "default_tail_stride")]
     pub tail_stride: u32,
+    /// Gather the background layer's tail too: the transmitted lobe beyond the core, behind
+    /// glass (with `tail_levels` > 0; the mirror layer's tail is gathered either way). Off,
+    /// the background's core is renormalized as with `tail_levels` 0. Cost: one pyramid
+    /// pull and one tail gather per background blur, over the whole frame. Default true.
+    /// Measured (docs/settings.md): time and PSNR in the trade study (`tail mirror only`).
+    #[serde(default = "default_true")]
+    pub tail_background: bool,
     /// What fills the uncovered part of a reflection lobe. Default lobe-weighted
     /// irradiance: +0.07 to +0.74 dB over renormalizing on all four shared scenes, where
     /// the plain irradiance fill loses 1.1 dB under a sun. Cost: none (the coverage rides
@@ -431,6 +438,7 @@ impl Default for Settings {
             tail_reads: default_tail_reads(),
             tail_finest_level: default_tail_finest_level(),
             tail_stride: default_tail_stride(),
+            tail_background: true,
             coverage_fill: CoverageFill::LobeIrradiance,
             hole_fill: HoleFill::Off,
             coverage_edges: true,
@@ -464,6 +472,11 @@ fn default_tail_reads() -> TailReads {
 
 fn default_tail_stride() -> u32 {
     4
+}
+
+/// Default of the switches that are on (also for settings files written before them).
+fn default_true() -> bool {
+    true
 }
 
 impl Settings {

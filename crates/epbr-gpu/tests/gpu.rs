@@ -199,6 +199,7 @@ fn setting_variants_match_reference() {
         ("tail_capped", Settings { tail_levels: 3, max_radius_px: 6.0, ..base }),
         ("tail_nearest", Settings { tail_levels: 8, tail_reads: epbr_core::settings::TailReads::Nearest, ..base }),
         ("tail_two_rings", Settings { tail_levels: 8, tail_rings: 2, ..base }),
+        ("tail_mirror_only", Settings { tail_background: false, ..base }),
         ("tail_full_resolution", Settings { tail_finest_level: 0, ..base }),
         ("tail_finest_level_3", Settings { tail_finest_level: 3, ..base }),
         ("tail_finest_level_1", Settings { tail_finest_level: 1, ..base }),
