@@ -22,7 +22,6 @@ use epbr_core::plan::Pass;
 use epbr_core::Settings;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 
 /// The most dispatches a frame times (two timestamps each).
 pub(crate) const MAX_PASSES: u32 = 64;
@@ -327,8 +326,8 @@ impl Recorder {
         self.traffic.clear();
     }
 
-    /// The pipeline of `key`, built on first use (the only time the key is described)
-    /// with the bind-group layout that naga reflects from its entry point.
+    /// The pipeline of `key`, built on first use with the bind-group layout that naga
+    /// reflects from its entry point.
     fn pipeline(&mut self, key: PipelineKey) -> Result<&Built> {
         if !self.pipelines.contains_key(&key) {
             let desc = key.describe();
@@ -360,29 +359,25 @@ impl Recorder {
     /// which a first frame would otherwise wait for one pipeline after another. Each thread
     /// captures its own errors (error scopes are per thread).
     pub fn build_all(&mut self, keys: &[PipelineKey]) -> Result<()> {
-        // Each job is taken once, by whichever thread comes to it.
-        let mut jobs: Vec<(PipelineKey, Mutex<Option<PassDesc>>, String)> = Vec::new();
+        let mut jobs: Vec<(PipelineKey, String)> = Vec::new();
         for &key in keys {
             if !self.pipelines.contains_key(&key) && !jobs.iter().any(|j| j.0 == key) {
-                let desc = key.describe();
-                let src = self.module(&desc)?;
-                jobs.push((key, Mutex::new(Some(desc)), src));
+                let src = self.module(&key.describe())?;
+                jobs.push((key, src));
             }
         }
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len());
         let (device, cache, modules) = (&self.device, self.cache.as_ref(), &self.modules);
+        // Each job is taken once, by whichever thread comes to it.
         let next = AtomicUsize::new(0);
         let work = || {
             let mut built = Vec::new();
-            loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                let Some((_, desc, src)) = jobs.get(i) else { break built };
-                if let Some(desc) = desc.lock().ok().and_then(|mut d| d.take()) {
-                    built.push((i, scoped_build(device, cache, &modules[src], desc)));
-                }
+            while let Some((key, src)) = jobs.get(next.fetch_add(1, Ordering::Relaxed)) {
+                built.push((*key, scoped_build(device, cache, &modules[src], key.describe())));
             }
+            built
         };
-        let built: Vec<(usize, Result<Built>)> = if threads <= 1 {
+        let built: Vec<(PipelineKey, Result<Built>)> = if threads <= 1 {
             work()
         } else {
             std::thread::scope(|scope| {
@@ -393,8 +388,8 @@ impl Recorder {
         if built.len() < jobs.len() {
             return Err(GpuError::Shader("a pipeline-building thread panicked".into()));
         }
-        for (i, result) in built {
-            self.pipelines.insert(jobs[i].0, result?);
+        for (key, result) in built {
+            self.pipelines.insert(key, result?);
         }
         Ok(())
     }
