@@ -185,3 +185,32 @@ impl Reflected {
         Ok(EntryBindings { used, declared, workgroup_size: module.entry_points[index].workgroup_size })
     }
 }
+
+/// The compute pipeline of `entry` in `module` (parsed as `reflected`), with a bind-group
+/// layout of exactly the bindings the entry point uses, and those bindings.
+pub(crate) fn compute_pipeline(
+    device: &wgpu::Device,
+    cache: Option<&wgpu::PipelineCache>,
+    (reflected, module): (&Reflected, &wgpu::ShaderModule),
+    entry: &str,
+    constants: &[(&str, f64)],
+) -> Result<(wgpu::ComputePipeline, wgpu::BindGroupLayout, EntryBindings)> {
+    let bindings = reflected.bindings(entry)?;
+    let entries: Vec<_> = bindings.used.iter().map(Binding::layout_entry).collect();
+    let layout =
+        device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(entry), entries: &entries });
+    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(entry),
+        bind_group_layouts: &[Some(&layout)],
+        immediate_size: 0,
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(entry),
+        layout: Some(&pipeline_layout),
+        module,
+        entry_point: Some(entry),
+        compilation_options: wgpu::PipelineCompilationOptions { constants, ..Default::default() },
+        cache,
+    });
+    Ok((pipeline, layout, bindings))
+}

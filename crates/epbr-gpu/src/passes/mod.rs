@@ -108,23 +108,8 @@ fn build(
     desc: PassDesc,
 ) -> Result<Built> {
     let entry = desc.entry;
-    let bindings = reflected.bindings(entry)?;
-    let entries: Vec<_> = bindings.used.iter().map(reflect::Binding::layout_entry).collect();
-    let layout =
-        device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(entry), entries: &entries });
-    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some(entry),
-        bind_group_layouts: &[Some(&layout)],
-        immediate_size: 0,
-    });
-    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some(entry),
-        layout: Some(&pipeline_layout),
-        module,
-        entry_point: Some(entry),
-        compilation_options: wgpu::PipelineCompilationOptions { constants: &desc.constants, ..Default::default() },
-        cache,
-    });
+    let (pipeline, layout, bindings) =
+        reflect::compute_pipeline(device, cache, (reflected, module), entry, &desc.constants)?;
     Ok(Built { pipeline, layout, bindings, entry, pass: desc.pass })
 }
 
