@@ -90,6 +90,35 @@ fn gpu_and_cpu_backends_agree() {
     assert!(worst < 1e-2, "worst relative difference {worst}");
 }
 
+/// Without an adapter (`WGPU_BACKEND` naming one that is not built in), `--backend gpu` is
+/// an error that writes nothing, whether the engine opens while the first frame decodes
+/// (`--prefetch`, the default) or before it; without `--backend` the CPU reference
+/// composites the frame and says so.
+#[test]
+fn no_adapter_is_an_error_with_backend_gpu_and_a_said_fallback_without() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene = scene_folder(tmp.path());
+    let out_dir = tmp.path().join("out");
+    std::fs::create_dir_all(&out_dir).expect("out dir");
+    let out = out_dir.join("a.exr");
+    let (scene, out_path) = (scene.to_str().expect("utf8"), out.to_str().expect("utf8"));
+    for prefetch in ["0", "2"] {
+        let args = ["composite", scene, "-o", out_path, "--backend", "gpu", "--prefetch", prefetch];
+        let before = std::fs::read_dir(&out_dir).expect("out dir").count();
+        let run = epbr().args(args).env("WGPU_BACKEND", "metal").output().expect("run epbr");
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(1), "--prefetch {prefetch}: {stderr}");
+        assert!(stderr.contains("--backend gpu") && stderr.contains("no GPU adapter"), "{stderr}");
+        assert_eq!(std::fs::read_dir(&out_dir).expect("out dir").count(), before, "output left behind");
+    }
+    let run = epbr().args(["composite", scene, "-o", out_path]).env("WGPU_BACKEND", "metal").output().expect("run");
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert!(stderr.contains("compositing on the CPU reference instead"), "{stderr}");
+    let (w, h, _) = epbr_core::io::read_rgb_exr(&out, 1 << 20).expect("read back");
+    assert_eq!((w, h), (16, 12));
+}
+
 #[test]
 fn material_edits_change_the_image_and_respect_the_mask() {
     let tmp = tempfile::tempdir().expect("tmp");
