@@ -323,9 +323,10 @@ pub struct Settings {
     /// and for distant reflections.
     pub max_radius_px: f32,
     /// Levels of the multi-scale pyramids the lobes' tails beyond the core (`radius_scale`,
-    /// and `taps` pixels) are gathered from, for the mirror and the background layer, in
-    /// rings of 8 bilinear taps at coarser levels (`reference::tail`): the kernel then
-    /// integrates the lobe's full energy, with no cap short of the frame. 0 turns it off
+    /// and `taps` pixels) are gathered from, for the mirror and (with `tail_background`)
+    /// the background layer, in rings of 8 bilinear taps at coarser levels
+    /// (`reference::tail`): the kernel then integrates the lobe's full energy, with no cap
+    /// short of the frame. 0 turns it off
     /// (the core is renormalized: its missing mass, 10 % at `radius_scale` 3 and more where
     /// `max_radius_px` cuts a wide lobe, goes into the core, and footprints are capped at
     /// `max_radius_px`). Range 0–16; default 8 (cells up to 256 px). Cost: one pyramid pass
