@@ -26,6 +26,9 @@ override EDGES_MISSING: bool = false;
 // plane (an occluder) gives its rejected weight to the hidden surface's estimate from
 // fill_push, where that lies on the centre's plane.
 override HOLE_FILL: bool = false;
+// normal_tex's alpha holds the distances (Frame::depth_in_normal_w): a tap reads one
+// texture for its depth and normal instead of two.
+override DEPTH_IN_NORMAL: bool = false;
 
 @group(0) @binding(1) var src_tex: texture_2d<f32>;
 @group(0) @binding(2) var ellipse_tex: texture_2d<f32>;
@@ -81,11 +84,22 @@ fn plane_distance(ctr: Centre, x: vec3<f32>) -> f32 {
 // Bilateral weight of tap t and its signed plane distance in units of tol·depth
 // (> 1: the tap is an occluder in front of the centre's plane).
 fn bilateral(ctr: Centre, t: vec2<i32>) -> vec2<f32> {
-    let dt = textureLoad(depth_tex, t, 0).r;
-    if (dt <= 0.0) {
-        return vec2<f32>(0.0, -1.0);
+    var dt: f32;
+    var nt: vec3<f32>;
+    if (DEPTH_IN_NORMAL) {
+        let g = textureLoad(normal_tex, t, 0);
+        dt = g.w;
+        nt = g.xyz;
+        if (dt <= 0.0) {
+            return vec2<f32>(0.0, -1.0);
+        }
+    } else {
+        dt = textureLoad(depth_tex, t, 0).r;
+        if (dt <= 0.0) {
+            return vec2<f32>(0.0, -1.0);
+        }
+        nt = textureLoad(normal_tex, t, 0).xyz;
     }
-    let nt = textureLoad(normal_tex, t, 0).xyz;
     let pt = ray_dir(f32(t.x), f32(t.y)) * dt;
     let signed_plane = plane_distance(ctr, pt);
     let facing = max(dot(ctr.n, nt), 0.0);

@@ -141,6 +141,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         features,
         camera_to_world: scene.camera.camera_to_world,
         hardware_depth: Some(HardwareDepth { clip_to_view: projection.inverse(), clear: 1.0 }),
+        depth_in_normal_w: false,
         pre_exposure: 1.0,
     };
 

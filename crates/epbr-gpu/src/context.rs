@@ -306,7 +306,10 @@ impl GpuScene {
         if w > 0 && h > 0 {
             textures.push(("albedo", upload_rgba(ctx, "albedo", w, h, &rgb(&c.albedo), narrow)));
             // Normals stay f32: f16's 2⁻¹¹ moves n·v at grazing angles, and traced rays there.
-            textures.push(("normal", upload(ctx, "normal", w, h, &rgb(&c.normal))));
+            // The normal's alpha carries the distance, so that the mirror blur's taps read
+            // one texture for both (`Frame::depth_in_normal_w`).
+            let normal: Vec<[f32; 4]> = c.normal.iter().zip(&c.depth).map(|(n, d)| [n.x, n.y, n.z, *d]).collect();
+            textures.push(("normal", upload(ctx, "normal", w, h, &normal)));
             let depth = upload_as(ctx, "depth", w, h, wgpu::TextureFormat::R32Float, bytemuck::cast_slice(&c.depth));
             textures.push(("depth", depth));
             let material: Vec<[f32; 4]> = (0..c.len())
@@ -379,6 +382,8 @@ impl GpuScene {
             features,
             camera_to_world: scene.camera.camera_to_world,
             hardware_depth: None,
+            // The normal's alpha carries the distances (uploaded above).
+            depth_in_normal_w: true,
             pre_exposure: s,
         };
         Ok(Self { frame, range, textures, probe, narrow })
@@ -660,6 +665,7 @@ impl PreparedFrame {
     /// buffer) instead of the uploaded distances.
     pub fn set_depth(&mut self, view: wgpu::TextureView) {
         self.views[2] = Some(view);
+        self.gpu.frame.depth_in_normal_w = false;
     }
 
     /// Read the material from `view`, packed as `channels` say (an engine's own packing),

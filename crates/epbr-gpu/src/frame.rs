@@ -95,6 +95,11 @@ pub struct Frame {
     /// or any float format holding z/w), turned into distances first (one
     /// `linearize_depth` pass, 4 bytes a pixel); `None`: it holds distances.
     pub hardware_depth: Option<HardwareDepth>,
+    /// `FrameInputs::normal` is `Rgba32Float` and its alpha holds the same distances as
+    /// `FrameInputs::depth`: the mirror blur's bilateral taps then read one texture for
+    /// both instead of two (their own pipeline variants). Ignored with `hardware_depth`,
+    /// whose buffer is not a distance until `linearize_depth`. False: the alpha is not read.
+    pub depth_in_normal_w: bool,
     /// The factor the frame's radiance inputs carry (irradiance, mirror, background,
     /// radiance, emission and the installed probe), as an engine's pre-exposed lighting
     /// does; 1 for radiance in scene units. `Settings::environment` (scene units) is

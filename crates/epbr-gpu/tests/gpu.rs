@@ -796,6 +796,7 @@ fn too_large_frames_are_refused() {
         )),
         camera_to_world: glam::Mat4::IDENTITY,
         hardware_depth: None,
+        depth_in_normal_w: false,
         pre_exposure: 1.0,
     };
     let t = plain_texture(
@@ -836,6 +837,7 @@ fn unusable_textures_are_typed_errors() {
         features: epbr_core::plan::SceneFeatures::from_channels(&scene.channels),
         camera_to_world: glam::Mat4::IDENTITY,
         hardware_depth: None,
+        depth_in_normal_w: false,
         pre_exposure: 1.0,
     };
     let texture = |w: u32, h: u32, format: wgpu::TextureFormat, usage: wgpu::TextureUsages| {
@@ -886,6 +888,14 @@ fn unusable_textures_are_typed_errors() {
         &epbr_gpu::FrameOutputs { image: &out_bad, layers: None },
     );
     assert!(matches!(r, Err(epbr_gpu::GpuError::InvalidTexture { name: "image", .. })), "{:?}", r.err());
+    // Distances in an f16 normal's alpha would lose precision: refused.
+    let r = compositor.encode(
+        &mut encoder,
+        &epbr_gpu::Frame { depth_in_normal_w: true, ..frame },
+        &inputs(&good),
+        &epbr_gpu::FrameOutputs { image: &out_ok, layers: None },
+    );
+    assert!(matches!(r, Err(epbr_gpu::GpuError::InvalidTexture { name: "normal", .. })), "{:?}", r.err());
     // The same texture as an input and the output: refused before anything is recorded
     // (wgpu would report the usage conflict only when the caller's encoder is finished).
     let both = plain_texture(
@@ -1518,6 +1528,29 @@ fn an_engines_material_packing_is_read_as_declared() {
     assert!(matches!(r, Err(epbr_gpu::GpuError::InvalidTexture { name: "material", .. })), "{:?}", r.err());
 }
 
+/// The scene path's normal carries the distance in its alpha (`Frame::depth_in_normal_w`),
+/// which the mirror blur's taps read instead of the depth texture: the image is the one
+/// separate textures give, bit for bit, on the synthetic scene (glass, a mirror, a tail).
+#[test]
+fn distances_in_the_normals_alpha_give_the_image_the_depth_texture_gives() {
+    let Some(ctx) = context() else { return };
+    let scene = epbr_core::synthetic::scene(24, 16);
+    let mut prepared =
+        epbr_gpu::context::PreparedFrame::new(ctx, &scene, &Settings::default(), Precision::F32).expect("frame");
+    assert!(prepared.frame().depth_in_normal_w);
+    let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
+    prepared.run(ctx, &mut compositor, false).expect("packed");
+    let packed = prepared.image(ctx).expect("image");
+    let texels: Vec<[f32; 4]> = scene.channels.depth.iter().map(|d| [*d, 0.0, 0.0, 0.0]).collect();
+    let depth = epbr_gpu::context::upload(ctx, "depth", 24, 16, &texels);
+    prepared.set_depth(depth.create_view(&Default::default()));
+    assert!(!prepared.frame().depth_in_normal_w, "a depth of its own unpacks the normal");
+    let built = compositor.pipelines_built();
+    prepared.run(ctx, &mut compositor, false).expect("separate");
+    assert_eq!(compositor.pipelines_built(), built + 2, "the two blur directions' unpacked variants");
+    assert_eq!(prepared.image(ctx).expect("image"), packed);
+}
+
 /// An engine's hardware depth (z/w of its projection, standard or reversed Z with an
 /// infinite far plane) gives the image the distances give; the CPU twin inverts the same
 /// projection to 1e-4; a `Depth32Float` buffer binds as it is.
@@ -1681,6 +1714,7 @@ fn an_engine_frame_end_to_end() {
         features,
         camera_to_world: scene.camera.camera_to_world,
         hardware_depth: Some(epbr_gpu::HardwareDepth { clip_to_view: projection.inverse(), clear: 0.0 }),
+        depth_in_normal_w: false,
         pre_exposure: 1.0,
     };
     let mut compositor = epbr_gpu::Compositor::new(device, queue, Settings::default()).expect("compositor");
@@ -1905,6 +1939,7 @@ fn understated_features_are_measured_reported_and_widened() {
         features: SceneFeatures { mirror_distance_given: false, background_distance_given: false, ..features },
         camera_to_world: scene.camera.camera_to_world,
         hardware_depth: None,
+        depth_in_normal_w: false,
         pre_exposure: 1.0,
     };
     let understated = SceneFeatures { transparent_pixels: 0, max_transparent_roughness: 0.0, ..exact_features };

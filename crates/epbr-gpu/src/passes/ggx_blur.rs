@@ -29,11 +29,14 @@ pub(crate) struct Key {
     storage: StorageFormat,
     f16_accumulator: bool,
     shape: KernelShape,
+    /// The normal's alpha holds the distances: the bilateral taps read no depth texture.
+    depth_in_normal: bool,
 }
 
 impl Key {
     pub fn describe(self) -> PassDesc {
-        let Key { direction, bilateral, edges_missing, hole_fill, storage, f16_accumulator, shape } = self;
+        let Key { direction, bilateral, edges_missing, hole_fill, storage, f16_accumulator, shape, depth_in_normal } =
+            self;
         let (entry, pass) = match (direction, bilateral) {
             (Direction::Vertical, true) => ("blur_vertical", Pass::BlurMirrorVertical),
             (Direction::Horizontal, true) => ("blur_horizontal", Pass::BlurMirrorHorizontal),
@@ -55,6 +58,7 @@ impl Key {
                 ("HOLE_FILL", flag(hole_fill)),
                 ("F16_ACCUMULATOR", flag(f16_accumulator)),
                 ("KERNEL_SHAPE", kernel_shape(shape)),
+                ("DEPTH_IN_NORMAL", flag(depth_in_normal)),
             ],
         }
     }
@@ -99,6 +103,8 @@ pub(crate) fn record(
         // exact kernel keeps f32 accumulators in every precision.
         f16_accumulator: fp.precision == Precision::F16Arithmetic && direction != Direction::Exact2d,
         shape: fp.settings.kernel_shape,
+        // Only the mirror's blur reads depth and normal at its taps.
+        depth_in_normal: bilateral && fp.depth_in_normal,
     };
     rec.record(encoder, PipelineKey::Blur(key), Uniforms::Frame, &r, fp.size)
 }

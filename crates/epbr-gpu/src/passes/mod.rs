@@ -529,6 +529,9 @@ pub(crate) struct FramePass<'a> {
     pub flags: u32,
     pub settings: &'a Settings,
     pub precision: Precision,
+    /// The normal's alpha holds the distances (`Frame::depth_in_normal_w`, not with a
+    /// hardware depth buffer).
+    pub depth_in_normal: bool,
     /// The split-sum table.
     pub lut: wgpu::TextureView,
     /// Burley's diffuse table.

@@ -367,6 +367,7 @@ impl SceneRenderer {
             features,
             camera_to_world,
             hardware_depth: None,
+            depth_in_normal_w: false,
             pre_exposure: 1.0,
         };
         self.lit = Some(frame);
