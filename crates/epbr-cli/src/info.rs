@@ -48,7 +48,7 @@ pub fn info(args: InfoArgs) -> Result<ExitCode> {
     let settings = Settings::default();
     let plan = Plan::new(features, &settings);
     let miss = epbr_core::reference::MissSource::of(&loaded.scene, &settings);
-    let radiance = epbr_core::exposure::RadianceRange::of_scene(&loaded.scene, &settings);
+    let radiance = epbr_core::exposure::RadianceRange::of_scene(&loaded.scene, &features, &settings);
     let numeric = serde_json::json!({
         "max": radiance.max,
         "low": radiance.low,

@@ -45,15 +45,16 @@ pub struct RadianceRange {
 }
 
 impl RadianceRange {
-    /// The range of the radiance inputs compositing `scene` with `settings` reads:
-    /// irradiance, mirror, radiance and emission; the background where anything reads it
+    /// The range of the radiance inputs compositing `scene` (whose features are
+    /// `features`, [`SceneFeatures::of_scene`]) with `settings` reads: irradiance, mirror,
+    /// radiance and emission; the background where anything reads it
     /// ([`SceneFeatures::background_read`]); the probe where the plan traces radiance
-    /// through it ([`Plan::reads_probe`], [`Plan::trace_radiance`]); and the constant `settings.environment`. What nothing reads
-    /// does not decide the pre-exposure or whether f16 layers hold the frame.
-    pub fn of_scene(scene: &Scene, settings: &Settings) -> Self {
+    /// through it ([`Plan::reads_probe`], [`Plan::trace_radiance`]); and the constant
+    /// `settings.environment`. What nothing reads does not decide the pre-exposure or
+    /// whether f16 layers hold the frame.
+    pub fn of_scene(scene: &Scene, features: &SceneFeatures, settings: &Settings) -> Self {
         let c = &scene.channels;
-        let features = SceneFeatures::of_scene(scene);
-        let plan = Plan::new(features, &features.settings(settings));
+        let plan = Plan::new(*features, &features.settings(settings));
         let background = c.background.as_ref().filter(|_| features.background_read());
         let mut acc = Accumulator::default();
         acc.add(&c.irradiance);
@@ -175,18 +176,20 @@ mod tests {
         assert!(probe_max > 2.0, "the probe is brighter than the channels ({probe_max})");
         let settings = Settings { environment: Vec3::ZERO, ..Settings::default() };
         let opaque = Scene::new(camera, c.clone()).0.with_probe(probe.clone());
-        let r = RadianceRange::of_scene(&opaque, &settings);
+        let r = RadianceRange::of_scene(&opaque, &SceneFeatures::of_scene(&opaque), &settings);
         assert_eq!(r.max, 1.0, "irradiance and mirror alone: {r:?}");
         assert!(r.fits_f16());
         // One transparent pixel shows the background: it is read, and it counts.
         let mut glass = c.clone();
         glass.transparency[5] = 1.0;
-        let r = RadianceRange::of_scene(&Scene::new(camera, glass).0, &settings);
+        let glass = Scene::new(camera, glass).0;
+        let r = RadianceRange::of_scene(&glass, &SceneFeatures::of_scene(&glass), &settings);
         assert_eq!(r.max, 1e9);
         // Without the mirror the frame is traced, and the trace reads the probe.
         let mut traced = c;
         traced.mirror = None;
-        let r = RadianceRange::of_scene(&Scene::new(camera, traced).0.with_probe(probe), &settings);
+        let traced = Scene::new(camera, traced).0.with_probe(probe);
+        let r = RadianceRange::of_scene(&traced, &SceneFeatures::of_scene(&traced), &settings);
         assert_eq!(r.max, probe_max);
     }
 

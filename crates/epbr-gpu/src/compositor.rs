@@ -506,10 +506,11 @@ impl Compositor {
             self.textures = None;
         }
         allocated?;
-        let walk = (plan.clone(), self.precision, frame.depth_in_normal_w);
-        if self.walked.as_ref() != Some(&walk) {
+        // Compared in place: a frame like the last one clones no plan.
+        let (precision, packed) = (self.precision, frame.depth_in_normal_w);
+        if !self.walked.as_ref().is_some_and(|w| w.0 == plan && w.1 == precision && w.2 == packed) {
             self.build_pipelines(frame, inputs, outputs, &plan, &schedule)?;
-            self.walked = Some(walk);
+            self.walked = Some((plan.clone(), precision, packed));
         }
         self.scoped("encode", |c| c.encode_steps(encoder, frame, inputs, outputs, &plan, &schedule))
     }
@@ -543,18 +544,8 @@ impl Compositor {
     /// its resources invalid, so it surfaces as a validation error here; the headless
     /// [`crate::Context`] reports it as [`GpuError::DeviceLost`].
     pub(crate) fn scoped<T>(&mut self, during: &'static str, f: impl FnOnce(&mut Self) -> Result<T>) -> Result<T> {
-        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let result = f(self);
-        let validation = pollster::block_on(validation.pop());
-        let oom = pollster::block_on(oom.pop());
-        if oom.is_some() {
-            return Err(GpuError::OutOfMemory { what: during, bytes: self.allocated_bytes() });
-        }
-        if let Some(e) = validation {
-            return Err(GpuError::Validation { during, message: e.to_string() });
-        }
-        result
+        let device = self.device.clone();
+        crate::error::error_scoped(&device, during, self, f, Self::allocated_bytes)
     }
 
     /// The frame's `FLAG_*` bits: from its plan, its inputs and the installed probe.

@@ -291,10 +291,10 @@ impl GpuScene {
                 return Err(GpuError::LimitsExceeded { what, value: v as u64, limit: limit as u64 });
             }
         }
-        let range = RadianceRange::of_scene(scene, settings);
+        let mut features = SceneFeatures::of_scene(scene);
+        let range = RadianceRange::of_scene(scene, &features, settings);
         let narrow = precision.for_range(&range).f16_layers();
         // What nothing reads is not uploaded, and the frame's features say it is not given.
-        let mut features = SceneFeatures::of_scene(scene);
         let background = c.background.as_ref().filter(|_| features.background_read());
         let background_distance = c.background_distance.as_ref().filter(|_| features.background_distance_read());
         features.background_given = background.is_some();

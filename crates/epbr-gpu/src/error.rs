@@ -76,3 +76,28 @@ pub enum GpuError {
 
 /// Result with [`GpuError`].
 pub type Result<T, E = GpuError> = std::result::Result<T, E>;
+
+/// Run `f(state)` inside the device's out-of-memory and validation error scopes (wgpu keeps
+/// them per thread): an allocation failure becomes [`GpuError::OutOfMemory`] of `during`,
+/// holding `bytes(state)` read after `f`, and a validation error [`GpuError::Validation`],
+/// instead of the uncaptured-error handler, which panics by default; else `f`'s result.
+pub(crate) fn error_scoped<S, T>(
+    device: &wgpu::Device,
+    during: &'static str,
+    state: &mut S,
+    f: impl FnOnce(&mut S) -> Result<T>,
+    bytes: impl FnOnce(&S) -> u64,
+) -> Result<T> {
+    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let result = f(state);
+    let validation = pollster::block_on(validation.pop());
+    let oom = pollster::block_on(oom.pop());
+    if oom.is_some() {
+        return Err(GpuError::OutOfMemory { what: during, bytes: bytes(state) });
+    }
+    if let Some(e) = validation {
+        return Err(GpuError::Validation { during, message: e.to_string() });
+    }
+    result
+}

@@ -121,18 +121,7 @@ fn scoped_build(
     module: &(reflect::Reflected, wgpu::ShaderModule),
     desc: PassDesc,
 ) -> Result<Built> {
-    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-    let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
-    let built = build(device, cache, module, desc);
-    let validation = pollster::block_on(validation.pop());
-    let oom = pollster::block_on(oom.pop());
-    if oom.is_some() {
-        return Err(GpuError::OutOfMemory { what: "pipelines", bytes: 0 });
-    }
-    if let Some(e) = validation {
-        return Err(GpuError::Validation { during: "pipelines", message: e.to_string() });
-    }
-    built
+    crate::error::error_scoped(device, "pipelines", &mut (), |_| build(device, cache, module, desc), |_| 0)
 }
 
 /// Bytes per texel of `format` (a depth format's depth aspect).
