@@ -60,10 +60,13 @@ impl Engine {
     /// Open the engine. Without an explicit `--backend`, a machine with no GPU adapter
     /// falls back to the CPU reference with a warning; `--backend gpu` makes it an error.
     pub fn open(backend: Option<Backend>, settings: Settings, precision: epbr_gpu::Precision) -> Result<Self> {
-        // Both engines read the split-sum tables, which take about as long to integrate as
-        // a device takes to open: integrate them meanwhile (the table cache makes a caller
-        // that comes first wait for them, not integrate them twice).
-        std::thread::spawn(move || epbr_core::lut::SplitSumLut::cached(settings.lut));
+        // Both engines read the split-sum tables. The default ones are committed; others
+        // take about as long to integrate as a device takes to open: integrate them
+        // meanwhile (the table cache makes a caller that comes first wait for them, not
+        // integrate them twice).
+        if settings.lut != epbr_core::lut::LutSettings::default() {
+            std::thread::spawn(move || epbr_core::lut::SplitSumLut::cached(settings.lut));
+        }
         match backend.unwrap_or(Backend::Gpu) {
             Backend::Cpu => Ok(Engine::Cpu(settings)),
             Backend::Gpu => match epbr_gpu::Context::headless() {

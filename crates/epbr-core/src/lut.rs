@@ -25,11 +25,15 @@ use rayon::prelude::*;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
 
+/// [`SplitSumLut::committed`]'s bytes: the default settings' table.
+const COMMITTED_TABLE: &[u8] = include_bytes!("../../../assets/lut/split_sum_32x1024_smith_ggx.f32le");
+
 /// Table resolution and quadrature.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub struct LutSettings {
-    /// Grid points per axis (n·v and roughness). Range 2–256; default 32. Cost: size² ×
-    /// samples BSDF evaluations once per process (32² × 1024 ≈ 1 M, about 20 ms).
+    /// Grid points per axis (n·v and roughness). Range 2–256; default 32. Cost: none for
+    /// the default settings (their table is committed), else size² × samples BSDF
+    /// evaluations once per process (32² × 1024: about 100 ms of CPU time).
     pub size: u32,
     /// Quadrature samples per grid point. Range 16–65536; default 1024. Error ~ 1/samples
     /// (low-discrepancy): 1024 keeps entries within 1e-3 of exact quadrature.
@@ -121,7 +125,8 @@ impl SplitSumLut {
         Self { settings: LutSettings { size, samples, masking: settings.masking }, entries }
     }
 
-    /// The process-wide cached table for `settings` (generated on first use).
+    /// The process-wide cached table for `settings`: the committed table for the default
+    /// settings ([`SplitSumLut::committed`]), else generated on first use.
     pub fn cached(settings: LutSettings) -> Arc<SplitSumLut> {
         static CACHE: OnceLock<Mutex<HashMap<LutSettings, Arc<SplitSumLut>>>> = OnceLock::new();
         let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
@@ -129,7 +134,53 @@ impl SplitSumLut {
             Ok(m) => m,
             Err(poisoned) => poisoned.into_inner(),
         };
-        map.entry(settings).or_insert_with(|| Arc::new(Self::generate(settings))).clone()
+        map.entry(settings)
+            .or_insert_with(|| {
+                Arc::new(
+                    Self::committed()
+                        .filter(|lut| lut.settings == settings)
+                        .unwrap_or_else(|| Self::generate(settings)),
+                )
+            })
+            .clone()
+    }
+
+    /// The default settings' table as [`SplitSumLut::generate`] makes it, committed in
+    /// `assets/lut/` so that no process integrates it (about 100 ms of CPU time): the test
+    /// `committed_table_is_what_generate_makes` checks it, and `EPBR_BLESS=1 cargo test
+    /// --release -p epbr-core --lib committed_table` rewrites it. `None` if the file does not
+    /// hold a whole table.
+    pub fn committed() -> Option<Self> {
+        Self::from_bytes(LutSettings::default(), COMMITTED_TABLE)
+    }
+
+    /// The entries as little-endian f32, five per entry in [`LutEntry`]'s field order.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        self.entries
+            .iter()
+            .flat_map(|e| [e.a, e.b, e.transmit_two, e.transmit_single, e.burley])
+            .flat_map(f32::to_le_bytes)
+            .collect()
+    }
+
+    /// The table of `settings` from [`SplitSumLut::to_bytes`]'s layout; `None` unless
+    /// `bytes` holds exactly size² entries.
+    pub fn from_bytes(settings: LutSettings, bytes: &[u8]) -> Option<Self> {
+        let count = (settings.size as usize).pow(2);
+        if settings.size != settings.size.clamp(2, 256) || bytes.len() != count * 20 {
+            return None;
+        }
+        let float = |k: usize| f32::from_le_bytes([bytes[4 * k], bytes[4 * k + 1], bytes[4 * k + 2], bytes[4 * k + 3]]);
+        let entries = (0..count)
+            .map(|i| LutEntry {
+                a: float(5 * i),
+                b: float(5 * i + 1),
+                transmit_two: float(5 * i + 2),
+                transmit_single: float(5 * i + 3),
+                burley: float(5 * i + 4),
+            })
+            .collect();
+        Some(Self { settings, entries })
     }
 
     /// Bilinear lookup at (n·v, roughness), both clamped to [0, 1]; NaN reads as 0.
@@ -230,6 +281,44 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The committed table is the default settings' generated one, to 1e-6 (entries are in
+    /// [0, 1]; a changed integrator moves them by far more). `EPBR_BLESS=1` rewrites it.
+    #[test]
+    fn committed_table_is_what_generate_makes() {
+        let generated = SplitSumLut::generate(LutSettings::default());
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/lut/split_sum_32x1024_smith_ggx.f32le");
+        if std::env::var("EPBR_BLESS").is_ok_and(|v| v == "1") {
+            std::fs::write(path, generated.to_bytes()).expect("write the committed table");
+        }
+        let committed = SplitSumLut::from_bytes(LutSettings::default(), &std::fs::read(path).expect("read the table"))
+            .expect("assets/lut holds a whole 32×32 table");
+        let worst = generated
+            .entries
+            .iter()
+            .zip(&committed.entries)
+            .flat_map(|(g, c)| {
+                [
+                    g.a - c.a,
+                    g.b - c.b,
+                    g.transmit_two - c.transmit_two,
+                    g.transmit_single - c.transmit_single,
+                    g.burley - c.burley,
+                ]
+            })
+            .fold(0.0f32, |m, d| m.max(d.abs()));
+        assert!(
+            worst <= 1e-6,
+            "assets/lut is stale ({worst:e}): EPBR_BLESS=1 cargo test --release -p epbr-core --lib committed_table"
+        );
+        // What `cached` serves for the default settings is that file (it is compiled in).
+        let served = SplitSumLut::cached(LutSettings::default());
+        assert_eq!(served.to_bytes(), committed.to_bytes());
+        // Other settings are generated, and a wrong length is no table.
+        let small = LutSettings { size: 8, samples: 64, masking: Masking::SmithGgx };
+        assert_eq!(SplitSumLut::cached(small).entries, SplitSumLut::generate(small).entries);
+        assert!(SplitSumLut::from_bytes(LutSettings::default(), &committed.to_bytes()[4..]).is_none());
     }
 
     #[test]

@@ -46,8 +46,8 @@ pub struct Compositor {
 }
 
 impl Compositor {
-    /// A compositor on the caller's device and queue. Builds the split-sum tables (cached
-    /// per process) and uploads them; pipelines are built on first use by a frame whose
+    /// A compositor on the caller's device and queue. Uploads the split-sum tables (the
+    /// committed ones for the default `settings.lut`, else integrated once per process); pipelines are built on first use by a frame whose
     /// plan needs them.
     pub fn new(device: &wgpu::Device, queue: &wgpu::Queue, settings: Settings) -> Result<Self> {
         Self::with_precision(device, queue, settings, Precision::F32)

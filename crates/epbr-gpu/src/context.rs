@@ -8,6 +8,7 @@ use epbr_core::plan::SceneFeatures;
 use epbr_core::reference::Layers;
 use epbr_core::{Scene, Settings};
 use glam::Vec3;
+use rayon::prelude::*;
 use wgpu::util::DeviceExt;
 
 /// A headless wgpu device and queue.
@@ -302,26 +303,37 @@ impl GpuScene {
         let s = range.pre_exposure();
         let rgb = |v: &[Vec3]| v.iter().map(|x| [x.x, x.y, x.z, 1.0]).collect::<Vec<_>>();
         let radiance = |v: &[Vec3]| v.iter().map(|x| [x.x * s, x.y * s, x.z * s, 1.0]).collect::<Vec<_>>();
-        let mut textures = Vec::new();
+        // Each texture is converted and created on its own job, side by side: at 1920×1080
+        // the conversions and the copies are most of an upload. Errors from any thread reach
+        // the device's log, which `checked` reads.
+        type Job<'a> = Box<dyn Fn() -> (&'static str, wgpu::Texture) + Send + Sync + 'a>;
+        let mut jobs: Vec<Job> = Vec::new();
         if w > 0 && h > 0 {
-            textures.push(("albedo", upload_rgba(ctx, "albedo", w, h, &rgb(&c.albedo), narrow)));
+            jobs.push(Box::new(|| ("albedo", upload_rgba(ctx, "albedo", w, h, &rgb(&c.albedo), narrow))));
             // Normals stay f32: f16's 2⁻¹¹ moves n·v at grazing angles, and traced rays there.
             // The normal's alpha carries the distance, so that the mirror blur's taps read
             // one texture for both (`Frame::depth_in_normal_w`).
-            let normal: Vec<[f32; 4]> = c.normal.iter().zip(&c.depth).map(|(n, d)| [n.x, n.y, n.z, *d]).collect();
-            textures.push(("normal", upload(ctx, "normal", w, h, &normal)));
-            let depth = upload_as(ctx, "depth", w, h, wgpu::TextureFormat::R32Float, bytemuck::cast_slice(&c.depth));
-            textures.push(("depth", depth));
-            let material: Vec<[f32; 4]> = (0..c.len())
-                .map(|i| {
-                    let coverage = c.coverage.as_ref().map_or(1.0, |v| v[i]);
-                    [c.roughness[i], c.metallic[i], c.transparency[i], coverage]
-                })
-                .collect();
+            jobs.push(Box::new(|| {
+                let normal: Vec<[f32; 4]> = c.normal.iter().zip(&c.depth).map(|(n, d)| [n.x, n.y, n.z, *d]).collect();
+                ("normal", upload(ctx, "normal", w, h, &normal))
+            }));
+            jobs.push(Box::new(|| {
+                ("depth", upload_as(ctx, "depth", w, h, wgpu::TextureFormat::R32Float, bytemuck::cast_slice(&c.depth)))
+            }));
             // Material stays f32 too: its roughness decides tap counts and radii, and f16's
             // steps move those decisions off the CPU reference's (1.6e-2 at single pixels).
-            textures.push(("material", upload(ctx, "material", w, h, &material)));
-            textures.push(("irradiance", upload_rgba(ctx, "irradiance", w, h, &radiance(&c.irradiance), narrow)));
+            jobs.push(Box::new(|| {
+                let material: Vec<[f32; 4]> = (0..c.len())
+                    .map(|i| {
+                        let coverage = c.coverage.as_ref().map_or(1.0, |v| v[i]);
+                        [c.roughness[i], c.metallic[i], c.transparency[i], coverage]
+                    })
+                    .collect();
+                ("material", upload(ctx, "material", w, h, &material))
+            }));
+            jobs.push(Box::new(|| {
+                ("irradiance", upload_rgba(ctx, "irradiance", w, h, &radiance(&c.irradiance), narrow))
+            }));
             for (name, img) in [
                 ("mirror", c.mirror.as_ref()),
                 ("background", background),
@@ -329,22 +341,26 @@ impl GpuScene {
                 ("emission", c.emission.as_ref()),
             ] {
                 if let Some(i) = img {
-                    textures.push((name, upload_rgba(ctx, name, w, h, &radiance(i), narrow)));
+                    jobs.push(Box::new(move || (name, upload_rgba(ctx, name, w, h, &radiance(i), narrow))));
                 }
             }
             // Mirror distances alone are R32Float (the background's, in g, then read as 0).
             let mirror = c.mirror_distance.as_ref();
             if mirror.is_some() || background_distance.is_some() {
-                let at = |d: Option<&Vec<f32>>, i: usize| d.map_or(0.0, |d| finite_distance(d[i]));
-                let (format, d): (_, Vec<f32>) = match background_distance {
-                    None => (wgpu::TextureFormat::R32Float, (0..c.len()).map(|i| at(mirror, i)).collect()),
-                    b => {
-                        (wgpu::TextureFormat::Rg32Float, (0..c.len()).flat_map(|i| [at(mirror, i), at(b, i)]).collect())
-                    }
-                };
-                textures.push(("distances", upload_as(ctx, "distances", w, h, format, bytemuck::cast_slice(&d))));
+                jobs.push(Box::new(move || {
+                    let at = |d: Option<&Vec<f32>>, i: usize| d.map_or(0.0, |d| finite_distance(d[i]));
+                    let (format, d): (_, Vec<f32>) = match background_distance {
+                        None => (wgpu::TextureFormat::R32Float, (0..c.len()).map(|i| at(mirror, i)).collect()),
+                        b => (
+                            wgpu::TextureFormat::Rg32Float,
+                            (0..c.len()).flat_map(|i| [at(mirror, i), at(b, i)]).collect(),
+                        ),
+                    };
+                    ("distances", upload_as(ctx, "distances", w, h, format, bytemuck::cast_slice(&d)))
+                }));
             }
         }
+        let textures: Vec<(&'static str, wgpu::Texture)> = jobs.par_iter().map(|job| job()).collect();
         let probe_limit = |p: &epbr_core::probe::Probe| {
             let (pw, ph) = (p.radiance.width as u32, p.radiance.height as u32);
             match pw.max(ph) {
