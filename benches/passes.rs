@@ -14,7 +14,7 @@ use glam::Vec4;
 fn cpu_passes(c: &mut Criterion) {
     let scene = epbr_core::synthetic::scene(320, 240);
     let settings = Settings::default();
-    let (dm, db) = reference::travel_distances(&scene, &settings, None);
+    let (dm, db) = reference::travel_distances(&scene, &settings, None, None);
     let fp = reference::footprint(&scene, &settings, &dm, &db);
     let kernels: Vec<_> = fp.iter().map(|f| f.mirror).collect();
     let geometry = Geometry::of(&scene);

@@ -9,6 +9,7 @@
 @group(0) @binding(5) var traced_tex: texture_2d<f32>;        // a: SSRT hit distance
 @group(0) @binding(6) var mirror_out: texture_storage_2d<rgba32float, write>;
 @group(0) @binding(7) var background_out: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(8) var distance_cells_tex: texture_2d<f32>; // FLAG_DISTANCE_CELLS: (distance, depth of the casting pixel) per 2×2 cell
 
 fn surface_at(p: vec2<i32>) -> bool {
     return textureLoad(depth_tex, p, 0).r > 0.0 && any(textureLoad(normal_tex, p, 0).xyz != vec3<f32>(0.0));
@@ -90,6 +91,67 @@ fn parallax(d_v: f32, d: f32) -> f32 {
     return d_v / max(max(d, 1e-4 * d_v), 1e-12);
 }
 
+// The travel distance surface pixel c (at p, normal n, depth d) takes from the 2×2 cells:
+// bilinear between the rays of the cells around it, as if each were cast from its cell's
+// first pixel, over the cells whose ray was cast from c's own surface (the casting depth
+// within the SSRT thickness of c's tangent plane there), FAR where escaped rays weigh more
+// than the rest; without such a cell, that of the cell, its own or the nearest one across
+// each of its sides and corner, cast from the depth nearest d
+// (epbr_core::reference::footprint::cell_distance).
+fn cell_distance(c: vec2<i32>, p: vec3<f32>, n: vec3<f32>, d: f32) -> f32 {
+    let cell = c / 2;
+    let odd = (c & vec2<i32>(1)) == vec2<i32>(1);
+    let f = select(vec2<f32>(0.0), vec2<f32>(0.5), odd);
+    let cells = vec2<i32>((params.size.xy + vec2<u32>(1u)) / 2u);
+    var sum = 0.0;
+    var finite = 0.0;
+    var escaped = 0.0;
+    for (var k = 0; k < 4; k = k + 1) {
+        let o = vec2<i32>(k & 1, k >> 1u);
+        let q = cell + o;
+        let w2 = select(vec2<f32>(1.0) - f, f, o == vec2<i32>(1));
+        let weight = w2.x * w2.y;
+        if (weight == 0.0 || any(q >= cells)) {
+            continue;
+        }
+        let cell_ray = textureLoad(distance_cells_tex, q, 0).rg;
+        let ray = ray_dir(f32(2 * q.x), f32(2 * q.y));
+        let along = dot(n, ray);
+        let on_plane = dot(n, p) / along;
+        if (!(cell_ray.y > 0.0) || abs(along) <= 1e-6 || abs(cell_ray.y - on_plane) > params.ssrt_thickness * on_plane) {
+            continue;
+        }
+        if (cell_ray.x < DISTANCE_ESCAPE) {
+            sum = sum + weight * cell_ray.x;
+            finite = finite + weight;
+        } else {
+            escaped = escaped + weight;
+        }
+    }
+    if (finite > 0.0 && finite >= escaped) {
+        return sum / finite;
+    }
+    if (escaped > 0.0) {
+        return FAR;
+    }
+    let toward = select(vec2<i32>(-1), vec2<i32>(1), odd);
+    var best_gap = FAR;
+    var best = FAR;
+    for (var k = 0; k < 4; k = k + 1) {
+        let q = cell + toward * vec2<i32>(k & 1, k >> 1u);
+        if (any(q < vec2<i32>(0)) || any(q >= cells)) {
+            continue;
+        }
+        let cell_ray = textureLoad(distance_cells_tex, q, 0).rg;
+        let gap = abs(cell_ray.y - d);
+        if (cell_ray.y > 0.0 && gap < best_gap) {
+            best_gap = gap;
+            best = cell_ray.x;
+        }
+    }
+    return best;
+}
+
 @compute @workgroup_size(8, 8, 1)
 fn footprint(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= params.size.x || gid.y >= params.size.y) {
@@ -128,6 +190,9 @@ fn footprint(@builtin(global_invocation_id) gid: vec3<u32>) {
         d_m = textureLoad(distance_tex, c, 0).r;
     } else if (has_flag(FLAG_TRACED_DISTANCE)) {
         let t = textureLoad(traced_tex, c, 0).a;
+        d_m = select(params.fallback_far, t, t < DISTANCE_ESCAPE);
+    } else if (has_flag(FLAG_DISTANCE_CELLS)) {
+        let t = cell_distance(c, p, n, d_v);
         d_m = select(params.fallback_far, t, t < DISTANCE_ESCAPE);
     }
     let pm = parallax(d_v, d_m);

@@ -12,7 +12,9 @@
 // its distance map with FLAG_PROBE_DISTANCE, else at infinity); else the pixel's
 // irradiance with FLAG_MISS_IRRADIANCE; else the environment. Also written: the hit pixel
 // and confidence (hit_out), the fallback (fallback_out) and, with FLAG_PROBE_FILL, the
-// prefiltered probe at the pixel's roughness (fill_out). Entry point `gather_bounce`
+// prefiltered probe at the pixel's roughness (fill_out). Entry point
+// `trace_distance_cells` marches the same way for travel distances only, a ray per 2×2
+// cell (DistanceResolution::Half). Entry point `gather_bounce`
 // (epbr_core::reference::gather_bounce) re-gathers a further bounce at those hits.
 // #import shared/common.wgsl
 // #import shared/lut.wgsl
@@ -44,6 +46,7 @@ override PROBE_FILL: bool = false;   // the prefiltered fill is written (FLAG_PR
 @group(0) @binding(20) var albedo_tex: texture_2d<f32>;        // FLAG_RESHADE
 @group(0) @binding(21) var lut_tex: texture_2d<f32>;
 @group(0) @binding(22) var burley_tex: texture_2d<f32>;
+@group(0) @binding(23) var distance_cells_out: texture_storage_2d<rg32float, write>;  // trace_distance_cells: (distance, depth of the casting pixel)
 
 // Camera-space position of pixel p's surface (the origin where nothing was hit).
 fn position_at(p: vec2<i32>) -> vec3<f32> {
@@ -357,20 +360,20 @@ fn resolve(c: vec2<i32>, ray_in: ScreenRay, found: bool, hit_px: vec2<i32>, q: v
     store_result(c, ray, vec4<f32>(rad, dist), vec3<f32>(hit_at, fade));
 }
 
-@compute @workgroup_size(8, 8, 1)
-fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if (gid.x >= params.size.x || gid.y >= params.size.y) {
-        return;
-    }
-    let c = vec2<i32>(gid.xy);
-    let ray = screen_ray(c);
-    var found = false;
-    var hit_px = vec2<i32>(-1, -1);
-    var hit_q = vec2<i32>(-1, -1);
-    var hit_at = vec2<f32>(0.0);
-    // The parameters in front of and behind the surface a hit lies between.
-    var hit_front = 0.0;
-    var hit_behind = 0.0;
+// The linear march's outcome: a hit between the parameters in front of and behind the
+// surface, at pixel q (found), or none.
+struct LinearMarch {
+    found: bool,
+    front: f32,
+    behind: f32,
+    q: vec2<i32>,
+}
+
+// The linear march of `ray` (trace_mirror, trace_distance_cells), before refinement.
+fn march_linear(ray: ScreenRay) -> LinearMarch {
+    var out: LinearMarch;
+    out.found = false;
+    out.q = vec2<i32>(-1, -1);
     // An invalid ray marches no step (steps = 0).
     let steps_needed = max(ceil(ray.screen_len / params.ssrt_stride), 1.0);
     let steps = select(0u, u32(min(steps_needed, f32(params.ssrt_max_steps))), ray.valid);
@@ -406,10 +409,10 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let went_in = !within && was_front.x >= 0 && same_surface(was_front, q, qf);
                 if (within || went_in) {
                     if (may_hit(q, ray.dir)) {
-                        found = true;
-                        hit_front = t_prev;
-                        hit_behind = t;
-                        hit_q = q;
+                        out.found = true;
+                        out.front = t_prev;
+                        out.behind = t;
+                        out.q = q;
                         break;
                     }
                 } else {
@@ -418,10 +421,10 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
             } else {
                 if (exits && was_deep.x >= 0 && same_surface(was_deep, q, qf)) {
                     // Out in front of the surface it was deep behind: it went through it.
-                    found = true;
-                    hit_front = t;
-                    hit_behind = t_prev;
-                    hit_q = was_deep;
+                    out.found = true;
+                    out.front = t;
+                    out.behind = t_prev;
+                    out.q = was_deep;
                     break;
                 }
                 front = q;
@@ -429,13 +432,68 @@ fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         t_prev = t;
     }
+    return out;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn trace_mirror(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.size.x || gid.y >= params.size.y) {
+        return;
+    }
+    let c = vec2<i32>(gid.xy);
+    let ray = screen_ray(c);
+    let m = march_linear(ray);
+    var hit_px = vec2<i32>(-1, -1);
+    var hit_at = vec2<f32>(0.0);
     // Refined once, after the loop: one inlined copy of the bisection.
-    if (found) {
-        let behind = refine(ray, hit_front, hit_behind);
+    if (m.found) {
+        let behind = refine(ray, m.front, m.behind);
         hit_px = pixel_at(ray.h0, ray.delta, behind);
         hit_at = ray.h0 + ray.delta * behind;
     }
-    resolve(c, ray, found, hit_px, hit_q, hit_at);
+    resolve(c, ray, m.found, hit_px, m.q, hit_at);
+}
+
+// Pass `trace_distance_cells` (epbr_core::reference::trace_distance_cells): travel
+// distances only, one ray per 2×2 cell, cast from its first surface pixel in row order;
+// a ray that finds nothing takes the probe's distance with PROBE, else FAR.
+@compute @workgroup_size(8, 8, 1)
+fn trace_distance_cells(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let cells = (params.size.xy + vec2<u32>(1u)) / 2u;
+    if (gid.x >= cells.x || gid.y >= cells.y) {
+        return;
+    }
+    let cell = vec2<i32>(gid.xy);
+    var c = vec2<i32>(-1, -1);
+    for (var k = 0; k < 4; k = k + 1) {
+        let p = 2 * cell + vec2<i32>(k & 1, k >> 1u);
+        if (c.x < 0 && p.x < i32(params.size.x) && p.y < i32(params.size.y) && surface(p)) {
+            c = p;
+        }
+    }
+    if (c.x < 0) {
+        textureStore(distance_cells_out, cell, vec4<f32>(FAR, 0.0, 0.0, 0.0));
+        return;
+    }
+    let ray = screen_ray(c);
+    let m = march_linear(ray);
+    var dist = FAR;
+    var have = false;
+    if (m.found) {
+        var hit = pixel_at(ray.h0, ray.delta, refine(ray, m.front, m.behind));
+        if (hit.x < 0) {
+            hit = m.q;
+        }
+        have = surface(hit);
+        dist = length(position_at(hit) - ray.origin);
+    }
+    if (!have) {
+        dist = FAR;
+        if (PROBE) {
+            dist = probe_march_from(ray.origin, ray.dir).w;
+        }
+    }
+    textureStore(distance_cells_out, cell, vec4<f32>(dist, textureLoad(depth_tex, c, 0).r, 0.0, 0.0));
 }
 
 // ---- Hi-Z variant -------------------------------------------------------------------

@@ -59,6 +59,7 @@ const FLAG_SSRT_TANGENT_PLANES: u32 = 65536u; // SSRT compares rays with each pi
 const FLAG_SSRT_BACK_FACES: u32 = 131072u; // SSRT hits on pixels facing away from the ray are kept and a ray leaving a surface from behind hits it (`BackFaceHit::MirroredNormal`); else both march on.
 const FLAG_SSRT_BILINEAR_HITS: u32 = 262144u; // SSRT hits read the radiance bilinearly where the ray met the surface (`HitFilter::Bilinear`).
 const FLAG_PROBE_FAR_SIDE: u32 = 524288u; // A probe march that ends hidden returns the far side of the silhouette it went behind (`HiddenRay::FarSide`); else the nearer surface at the crossing.
+const FLAG_DISTANCE_CELLS: u32 = 1048576u; // The mirror's travel distances are per 2×2 cell (`trace_distance_cells`, `DistanceResolution::Half`).
 
 const ALPHA_MIN: f32 = 0.001; // epbr_core::bsdf::ALPHA_MIN
 const COS_MIN: f32 = 0.0001; // epbr_core::bsdf::COS_MIN

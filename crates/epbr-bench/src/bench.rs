@@ -365,6 +365,9 @@ fn variants(quick: bool) -> Vec<Variant> {
         out.push(v(format!("taps {t}"), "taps", Settings { taps: t, ..base }));
     }
     out.push(v("kernel exact 2D".into(), "kernel", Settings { kernel_mode: KernelMode::Exact2d, ..base }));
+    // A given mirror's travel distances, where a scene has none (studio): every pixel's ray.
+    let full = epbr_core::settings::DistanceResolution::Full;
+    out.push(v("distances full resolution".into(), "distance", Settings { distance_resolution: full, ..base }));
     // The energy-complete kernel: the lobe's tail from the multi-scale pyramid (on by
     // default), against the core alone, truncated at 3c and 64 px and renormalized.
     out.push(v("tail off (truncated kernel)".into(), "tail", Settings { tail_levels: 0, ..base }));

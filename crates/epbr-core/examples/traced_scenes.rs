@@ -149,6 +149,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         no_probe.probe = None;
         let base = Settings::default();
         let mut variants: Vec<(String, Scene, Settings)> = vec![("given mirror".into(), given.clone(), base)];
+        let full = Settings { distance_resolution: epbr_core::settings::DistanceResolution::Full, ..base };
+        variants.push(("given mirror, distances at full resolution".into(), given.clone(), full));
         let every_pixel = Settings { tail_stride: 1, ..base };
         variants.push(("given mirror, tail at every pixel".into(), given.clone(), every_pixel));
         let full_resolution = Settings { tail_finest_level: 0, ..every_pixel };

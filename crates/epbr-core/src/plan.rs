@@ -159,6 +159,9 @@ pub enum Pass {
     BuildHiz,
     /// SSRT of the mirror direction (radiance and/or travel distance).
     TraceMirror,
+    /// SSRT of the mirror direction for travel distances only, one ray per 2×2 cell
+    /// ([`crate::settings::DistanceResolution::Half`]).
+    TraceDistanceCells,
     /// Per-pixel kernel ellipses.
     Footprint,
     /// Farther-surface pyramid of the mirror layer (one dispatch per level on the GPU).
@@ -216,6 +219,8 @@ pub struct Plan {
     pub trace_radiance: bool,
     /// SSRT runs only to measure travel distances (mirror given, distance not).
     pub trace_distance_only: bool,
+    /// That distance trace casts one ray per 2×2 cell (`Pass::TraceDistanceCells`).
+    pub trace_distance_cells: bool,
     /// The mirror layer is blurred.
     pub blur_mirror: bool,
     /// Number of background blurs (0, 1 or 2).
@@ -247,6 +252,9 @@ impl Plan {
         let trace_radiance = any_surface && !features.mirror_given;
         let trace_distance_only =
             !trace_radiance && blur_mirror && !features.mirror_distance_given && settings.trace_missing_distance;
+        let trace_distance_cells = trace_distance_only
+            && settings.distance_resolution == crate::settings::DistanceResolution::Half
+            && !settings.ssrt.hiz;
         let background_blurs = if features.transparent_pixels > 0
             && settings.transmission_lobe.lobe_roughness(features.max_transparent_roughness) > rmin
         {
@@ -280,6 +288,9 @@ impl Plan {
         }
         if trace_radiance {
             add(Pass::TraceMirror, "no mirror image: trace mirror reflectance by SSRT".into());
+        } else if trace_distance_cells {
+            let why = "mirror image given without mirror_distance: trace travel distances, a ray per 2×2 cell";
+            add(Pass::TraceDistanceCells, why.into());
         } else if trace_distance_only {
             add(Pass::TraceMirror, "mirror image given without mirror_distance: trace for travel distance".into());
         }
@@ -350,6 +361,7 @@ impl Plan {
             features,
             trace_radiance,
             trace_distance_only,
+            trace_distance_cells,
             blur_mirror,
             background_blurs,
             bounces,

@@ -1,6 +1,6 @@
 //! The CPU reference compositor: one module per shader, `reference/<shader>.rs` for
 //! `shaders/<shader>.wgsl`, one function per entry point with the shader's names
-//! (`ssrt`: `trace_mirror`, `build_hiz`, `gather_bounce`; `depth`; `features`; `footprint`; `ggx_blur`:
+//! (`ssrt`: `trace_mirror`, `trace_distance_cells`, `build_hiz`, `gather_bounce`; `depth`; `features`; `footprint`; `ggx_blur`:
 //! `blur_vertical`, `blur_horizontal`, `blur_exact_2d`; `hole_fill`; `tail`: `tail_pull`,
 //! `blur_tail`, `blur_tail_coarse`, `blur_tail_upsample`, `blur_tail_fallback`; `composite`; `probe`), re-exported here. This module holds what they share (`Geometry`) and the
 //! orchestration (`convolve`, `composite_scene`). It is the oracle the GPU tests compare
@@ -147,7 +147,8 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     let plan = Plan::new(features, settings);
     let geometry = Geometry::of(scene);
     let probe = if plan.reads_probe { ProbeLookup::for_plan(scene, settings, &plan) } else { None };
-    let traced = if plan.trace_radiance || plan.trace_distance_only {
+    let cells = plan.trace_distance_cells.then(|| trace_distance_cells(scene, settings, probe.as_ref()));
+    let traced = if plan.trace_radiance || (plan.trace_distance_only && !plan.trace_distance_cells) {
         let radiance = match &c.radiance {
             Some(r) => r.clone(),
             None => estimate_radiance(scene, &lut, settings),
@@ -166,7 +167,7 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
         (None, Some(r)) => r.clone(),
         (None, None) => vec![settings.environment; c.len()],
     };
-    let (dm, db) = travel_distances(scene, settings, traced.as_ref());
+    let (dm, db) = travel_distances(scene, settings, traced.as_ref(), cells.as_ref());
     let fp =
         if plan.blur_mirror || plan.background_blurs > 0 { footprint(scene, settings, &dm, &db) } else { Vec::new() };
     let probe_fill = traced.as_ref().filter(|_| plan.trace_radiance).and_then(|t| t.probe_fill.as_deref());

@@ -179,6 +179,22 @@ pub enum HitFilter {
     Bilinear,
 }
 
+/// Rays of the trace that measures a given mirror's travel distances
+/// ([`Settings::trace_missing_distance`]); a distance only sizes a pixel's blur footprint,
+/// which changes slowly across a surface.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum DistanceResolution {
+    /// Every surface pixel casts its ray.
+    Full,
+    /// One ray per 2×2 cell, cast from the cell's first surface pixel in row order; a
+    /// pixel takes the distance of whichever cell, its own or one of the three nearest,
+    /// cast its ray from the depth nearest its own (`trace_distance_cells`, then
+    /// `footprint`). A quarter of the rays and a half-resolution `Rg32Float` image instead
+    /// of four full-resolution `Rgba32Float` ones; the linear march only (with `ssrt.hiz`
+    /// every pixel casts its ray).
+    Half,
+}
+
 /// Screen-space ray tracing of the mirror channel.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SsrtSettings {
@@ -411,6 +427,8 @@ pub struct Settings {
     /// Trace the mirror direction by SSRT to estimate the travel distance when the
     /// folder gives a mirror image but no `mirror_distance`. Default true.
     pub trace_missing_distance: bool,
+    /// How many rays that distance trace casts ([`DistanceResolution`]). Default half.
+    pub distance_resolution: DistanceResolution,
     /// SSRT parameters.
     pub ssrt: SsrtSettings,
     /// Radiance-probe parameters.
@@ -448,6 +466,7 @@ impl Default for Settings {
             fallback_distance_scale: 2.0,
             background_distance_fallback: 1.0,
             trace_missing_distance: true,
+            distance_resolution: DistanceResolution::Half,
             ssrt: SsrtSettings::default(),
             probe: ProbeSettings::default(),
             environment: Vec3::ZERO,

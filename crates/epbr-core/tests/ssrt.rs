@@ -190,3 +190,65 @@ fn a_hit_reads_its_surface_bilinearly_and_not_across_an_edge() {
     let nearest = SsrtSettings { hit_filter: HitFilter::Nearest, ..SsrtSettings::default() };
     assert_eq!(read(1, 1.0, &nearest), 1.0);
 }
+
+/// A floor (y = −1) and a wall (z = −6) seen from the origin down −z: a mirror's travel
+/// distances vary smoothly over each.
+fn floor_and_wall(w: usize, h: usize) -> epbr_core::Scene {
+    use glam::Vec3;
+    let camera = epbr_core::Camera::looking_down_z(w, h, 45.0);
+    let mut c = epbr_core::Channels::uniform(w, h, Vec3::splat(0.5), 0.4, 1.0);
+    c.mirror = Some(vec![Vec3::ZERO; w * h]);
+    for idx in 0..w * h {
+        let d = camera.ray_dir((idx % w) as f32, (idx / w) as f32);
+        let floor = if d.y < 0.0 { -1.0 / d.y } else { f32::INFINITY };
+        let wall = -6.0 / d.z;
+        (c.depth[idx], c.normal[idx]) = if floor < wall { (floor, Vec3::Y) } else { (wall, Vec3::Z) };
+    }
+    epbr_core::Scene::new(camera, c).0
+}
+
+/// A given mirror's travel distances traced a ray per 2×2 cell
+/// (`DistanceResolution::Half`): each cell's ray is the full trace's ray of the cell's first
+/// surface pixel, bit for bit, and where distances vary smoothly (a floor and a wall) a
+/// pixel's interpolated distance is within 0.5 % of its own ray's at the median and 5 % at
+/// 90 % of the pixels whose ray found a surface. Odd sizes have partial cells.
+#[test]
+fn distance_cells_cast_the_first_surface_pixels_ray_and_interpolate_over_a_surface() {
+    use epbr_core::reference::{cell_distance, cell_pixel, trace_distance_cells};
+    let settings = Settings::default();
+    for (w, h) in [(64, 48), (1, 1), (3, 1), (5, 3)] {
+        let mut scene = epbr_core::synthetic::scene(w, h);
+        scene.channels.mirror_distance = None;
+        let full = trace_mirror(&scene, &vec![glam::Vec3::ONE; w * h], &settings, None);
+        let cells = trace_distance_cells(&scene, &settings, None);
+        assert_eq!((cells.width, cells.height), (w.div_ceil(2), h.div_ceil(2)));
+        for k in 0..cells.width * cells.height {
+            match cell_pixel(&scene, k % cells.width, k / cells.width) {
+                Some(p) => {
+                    assert_eq!(cells.distance[k].to_bits(), full.distance[p].to_bits(), "{w}x{h} cell {k}");
+                    assert_eq!(cells.depth[k], scene.channels.depth[p]);
+                }
+                None => assert_eq!(cells.depth[k], 0.0, "{w}x{h} cell {k} holds no surface"),
+            }
+        }
+    }
+    let (w, h) = (64, 48);
+    let scene = floor_and_wall(w, h);
+    let full = trace_mirror(&scene, &vec![glam::Vec3::ONE; w * h], &settings, None);
+    let cells = trace_distance_cells(&scene, &settings, None);
+    let c = &scene.channels;
+    let mut errors: Vec<f32> = (0..w * h)
+        .filter(|&i| c.is_surface(i) && full.distance[i].is_finite())
+        .map(|i| {
+            ((cell_distance(&scene, &cells, i, settings.ssrt.thickness) - full.distance[i]) / full.distance[i]).abs()
+        })
+        .collect();
+    errors.sort_by(f32::total_cmp);
+    let n = errors.len();
+    assert!(n > 500, "{n} pixels found a surface");
+    // Measured: median 0.13 %, 94 % within 5 %; the rest are the floor's rows beside the
+    // wall, whose cells' rays were cast from the wall or a row farther from it.
+    assert!(errors[n / 2] < 0.005, "median {}", errors[n / 2]);
+    let within = errors.iter().filter(|e| **e < 0.05).count();
+    assert!(within as f64 >= 0.9 * n as f64, "{within} of {n} within 5 %");
+}

@@ -559,7 +559,8 @@ impl Compositor {
         };
         set(f.mirror_distance_given, params::FLAG_MIRROR_DISTANCE);
         set(f.background_distance_given, params::FLAG_BACKGROUND_DISTANCE);
-        set(plan.trace_radiance || plan.trace_distance_only, params::FLAG_TRACED_DISTANCE);
+        set(plan.runs(Pass::TraceMirror), params::FLAG_TRACED_DISTANCE);
+        set(plan.trace_distance_cells, params::FLAG_DISTANCE_CELLS);
         set(inputs.background.is_some(), params::FLAG_BACKGROUND_GIVEN);
         set(f.emission_given, params::FLAG_EMISSION);
         set(f.coverage_given, params::FLAG_COVERAGE);
@@ -681,6 +682,10 @@ impl Compositor {
                         hiz.as_ref(),
                         &probe_views,
                     )?
+                }
+                Pass::TraceDistanceCells => {
+                    let cells = textures.distance_cells();
+                    passes::ssrt::record_distance_cells(rec, encoder, &fp, &cells, &probe_views)?
                 }
                 Pass::Footprint => passes::footprint::record(rec, encoder, &fp)?,
                 Pass::FillPull => {

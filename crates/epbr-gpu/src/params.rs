@@ -57,6 +57,8 @@ flags! {
     FLAG_SSRT_BILINEAR_HITS = 262144;
     /// A probe march that ends hidden returns the far side of the silhouette it went behind (`HiddenRay::FarSide`); else the nearer surface at the crossing.
     FLAG_PROBE_FAR_SIDE = 524288;
+    /// The mirror's travel distances are per 2×2 cell (`trace_distance_cells`, `DistanceResolution::Half`).
+    FLAG_DISTANCE_CELLS = 1048576;
 }
 
 /// Defines the uniform block once: the Rust struct, and [`GpuParams::FIELDS`] (name, WGSL

@@ -94,6 +94,7 @@ pub(crate) struct Needs {
     pub hiz: bool,
     pub hole_fill: bool,
     pub trace: bool,
+    pub distance_cells: bool,
     pub bounce: bool,
     pub tail: bool,
     pub linear_depth: bool,
@@ -115,7 +116,8 @@ impl Needs {
             environment,
             hiz: plan.runs(Pass::BuildHiz),
             hole_fill: plan.runs(Pass::FillPush),
-            trace: plan.trace_radiance || plan.trace_distance_only,
+            trace: plan.runs(Pass::TraceMirror),
+            distance_cells: plan.runs(Pass::TraceDistanceCells),
             bounce: plan.bounces > 1,
             tail: plan.runs(Pass::TailPull) || plan.runs(Pass::TailPullBackground),
             linear_depth: plan.runs(Pass::LinearizeDepth),
@@ -209,6 +211,8 @@ pub(crate) struct FrameTextures {
     pub precision: Precision,
     /// The trace's radiance and hit distance (traced frames).
     traced: Option<wgpu::Texture>,
+    /// The per-cell travel distances (`trace_distance_cells`).
+    distance_cells: Option<wgpu::Texture>,
     /// The diffuse estimate SSRT traces (frames without a radiance image).
     diffuse: Option<wgpu::Texture>,
     /// The kernels of the mirror and background layers (frames that blur).
@@ -249,6 +253,7 @@ impl FrameTextures {
             height,
             precision,
             traced: None,
+            distance_cells: None,
             diffuse: None,
             ellipse_mirror: None,
             ellipse_background: None,
@@ -303,6 +308,9 @@ impl FrameTextures {
         if needs.trace {
             self.trace();
         }
+        if needs.distance_cells {
+            self.distance_cells();
+        }
         if needs.bounce {
             self.bounce();
         }
@@ -327,6 +335,12 @@ impl FrameTextures {
     pub fn trace(&mut self) -> ssrt::TraceTextures {
         let (d, w, h) = (&self.device, self.width, self.height);
         self.trace.get_or_insert_with(|| ssrt::TraceTextures::new(d, w, h)).clone()
+    }
+
+    /// The per-cell travel distances.
+    pub fn distance_cells(&mut self) -> wgpu::Texture {
+        let (d, w, h) = (&self.device, self.width, self.height);
+        self.distance_cells.get_or_insert_with(|| ssrt::distance_cells_texture(d, w, h)).clone()
     }
 
     /// The bounce's radiance and mirror.
@@ -387,6 +401,7 @@ impl FrameTextures {
         let or_dummy = |t: &Option<wgpu::Texture>| view(t.as_ref().unwrap_or(dummy));
         FrameViews {
             traced: or_dummy(&self.traced),
+            distance_cells: or_dummy(&self.distance_cells),
             diffuse: or_dummy(&self.diffuse),
             ellipse_mirror: or_dummy(&self.ellipse_mirror),
             ellipse_background: view(self.ellipse_background.as_ref().unwrap_or(&self.sink)),
@@ -401,7 +416,14 @@ impl FrameTextures {
     pub fn bytes(&self) -> u64 {
         let mut held: Vec<&wgpu::Texture> = vec![&self.sink];
         held.extend(self.layers.iter());
-        let singles = [&self.traced, &self.diffuse, &self.ellipse_mirror, &self.ellipse_background, &self.hiz];
+        let singles = [
+            &self.traced,
+            &self.distance_cells,
+            &self.diffuse,
+            &self.ellipse_mirror,
+            &self.ellipse_background,
+            &self.hiz,
+        ];
         held.extend(singles.into_iter().flatten());
         held.extend(self.linear_depth.iter().chain(self.environment.iter().map(|(_, t)| t)));
         if let Some(t) = &self.trace {
@@ -422,6 +444,7 @@ impl FrameTextures {
 /// the textures alive without borrowing the compositor while passes are recorded.
 pub(crate) struct FrameViews {
     pub traced: wgpu::TextureView,
+    pub distance_cells: wgpu::TextureView,
     pub diffuse: wgpu::TextureView,
     pub ellipse_mirror: wgpu::TextureView,
     pub ellipse_background: wgpu::TextureView,

@@ -249,6 +249,64 @@ pub fn trace_mirror(scene: &Scene, radiance: &[Vec3], settings: &Settings, probe
     out
 }
 
+/// A given mirror's travel distances, one ray per 2×2 cell ([`DistanceResolution::Half`]).
+///
+/// [`DistanceResolution::Half`]: crate::settings::DistanceResolution::Half
+#[derive(Clone, Debug, PartialEq)]
+pub struct DistanceCells {
+    /// Cells per row, ⌈width / 2⌉.
+    pub width: usize,
+    /// Rows of cells, ⌈height / 2⌉.
+    pub height: usize,
+    /// Per cell: its ray's travel distance (+∞ where nothing was found).
+    pub distance: Vec<f32>,
+    /// Per cell: the depth of the pixel that cast its ray (0: the cell holds no surface).
+    pub depth: Vec<f32>,
+}
+
+/// The pixel that casts cell (ci, cj)'s ray: the cell's first surface pixel in row order.
+pub fn cell_pixel(scene: &Scene, ci: usize, cj: usize) -> Option<usize> {
+    let c = &scene.channels;
+    [(0, 0), (1, 0), (0, 1), (1, 1)]
+        .into_iter()
+        .map(|(dx, dy)| (2 * ci + dx, 2 * cj + dy))
+        .filter(|&(x, y)| x < c.width && y < c.height)
+        .map(|(x, y)| y * c.width + x)
+        .find(|&idx| c.is_surface(idx))
+}
+
+/// The `trace_distance_cells` pass: [`trace_mirror`]'s linear march for travel distances
+/// only, from each 2×2 cell's [`cell_pixel`]; a ray that finds nothing takes the probe's
+/// distance along it where a probe is read, else +∞. Pixels take a cell's distance in
+/// `footprint` ([`crate::reference::footprint::cell_distance`]).
+pub fn trace_distance_cells(scene: &Scene, settings: &Settings, probe: Option<&ProbeLookup>) -> DistanceCells {
+    let c = &scene.channels;
+    let (width, height) = (c.width.div_ceil(2), c.height.div_ceil(2));
+    let max_depth = c.depth.iter().copied().fold(0.0f32, f32::max);
+    let geometry = Geometry::of(scene);
+    let cells: Vec<(f32, f32)> = (0..width * height)
+        .into_par_iter()
+        .map(|k| {
+            let Some(idx) = cell_pixel(scene, k % width, k / width) else {
+                return (f32::INFINITY, 0.0);
+            };
+            let (p, n) = (geometry.position[idx], geometry.normal[idx]);
+            let v = -scene.camera.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
+            let r = mirror_direction(n, v).normalize_or(n);
+            let hit = ScreenRay::new(scene, p, n, r, max_depth, &settings.ssrt)
+                .and_then(|ray| march(scene, &geometry, &ray, &settings.ssrt));
+            let distance = match (hit, probe) {
+                (Some(hit), _) => hit.distance,
+                (None, Some(pl)) => pl.march_from(p, n, r).distance,
+                (None, None) => f32::INFINITY,
+            };
+            (distance, c.depth[idx])
+        })
+        .collect();
+    let (distance, depth) = cells.into_iter().unzip();
+    DistanceCells { width, height, distance, depth }
+}
+
 /// The specular term of hit pixel `q` for the view along the ray `r` that hit it:
 /// (A_lut·F0 + B_lut)(n·v′, R)·P_R(d) with v′ = −r, d the probe direction found by marching
 /// from the hit along reflect(−v′, n), P_R the probe prefiltered at the hit's roughness (the

@@ -19,6 +19,7 @@ pub(crate) fn describe() -> PassDesc {
 pub(crate) fn record(rec: &mut Recorder, encoder: &mut wgpu::CommandEncoder, fp: &FramePass) -> Result<()> {
     let (inputs, fv) = (fp.inputs, fp.fv);
     let traced_distance = fp.flags & params::FLAG_TRACED_DISTANCE != 0;
+    let cells = fp.flags & params::FLAG_DISTANCE_CELLS != 0;
     let r = [
         ("depth_tex", inputs.depth),
         ("normal_tex", inputs.normal),
@@ -27,6 +28,7 @@ pub(crate) fn record(rec: &mut Recorder, encoder: &mut wgpu::CommandEncoder, fp:
         ("traced_tex", if traced_distance { &fv.traced } else { &fv.dummy }),
         ("mirror_out", &fv.ellipse_mirror),
         ("background_out", &fv.ellipse_background),
+        ("distance_cells_tex", if cells { &fv.distance_cells } else { &fv.dummy }),
     ];
     rec.record(encoder, PipelineKey::Footprint, Uniforms::Frame, &r, fp.size)
 }

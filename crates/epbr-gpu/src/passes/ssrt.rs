@@ -1,5 +1,6 @@
 //! `shaders/ssrt.wgsl`: the Hi-Z pyramid (`build_hiz`, `build_hiz_level`), the mirror
-//! trace (`trace_mirror`, `trace_mirror_hiz`) and further bounces (`gather_bounce`).
+//! trace (`trace_mirror`, `trace_mirror_hiz`), the per-cell distance trace
+//! (`trace_distance_cells`) and further bounces (`gather_bounce`).
 
 use super::{flag, FramePass, Module, PassDesc, PipelineKey, Recorder, Size, Uniforms};
 use crate::error::Result;
@@ -31,6 +32,7 @@ impl ProbeVariant {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub(crate) enum Key {
     TraceMirror { hiz: bool, probe: ProbeVariant },
+    TraceDistanceCells { probe: bool },
     BuildHiz,
     BuildHizLevel,
     GatherBounce,
@@ -44,6 +46,9 @@ impl Key {
                 Pass::TraceMirror,
                 vec![("PROBE", flag(probe.probe)), ("RESHADE", flag(probe.reshade)), ("PROBE_FILL", flag(probe.fill))],
             ),
+            Key::TraceDistanceCells { probe } => {
+                ("trace_distance_cells", Pass::TraceDistanceCells, vec![("PROBE", flag(probe))])
+            }
             Key::BuildHiz => ("build_hiz", Pass::BuildHiz, Vec::new()),
             Key::BuildHizLevel => ("build_hiz_level", Pass::BuildHiz, Vec::new()),
             Key::GatherBounce => ("gather_bounce", Pass::GatherBounce, Vec::new()),
@@ -162,6 +167,36 @@ pub(crate) fn record_trace(
     }
     let key = PipelineKey::Ssrt(Key::TraceMirror { hiz: all_hiz.is_some(), probe: ProbeVariant::of_flags(fp.flags) });
     rec.record(encoder, key, Uniforms::Frame, &r, fp.size)
+}
+
+/// The per-cell travel distances of `trace_distance_cells`: ⌈w/2⌉ × ⌈h/2⌉, (distance,
+/// depth of the pixel that cast the cell's ray).
+pub(crate) fn distance_cells_texture(device: &wgpu::Device, width: u32, height: u32) -> wgpu::Texture {
+    let format = wgpu::TextureFormat::Rg32Float;
+    float_texture(device, "epbr distance cells", width.div_ceil(2), height.div_ceil(2), format)
+}
+
+/// `Pass::TraceDistanceCells`: a given mirror's travel distances, one ray per 2×2 cell,
+/// into `cells` ([`distance_cells_texture`]); misses read the probe's distance map where
+/// the frame reads the probe.
+pub(crate) fn record_distance_cells(
+    rec: &mut Recorder,
+    encoder: &mut wgpu::CommandEncoder,
+    fp: &FramePass,
+    cells: &wgpu::Texture,
+    probe: &[wgpu::TextureView; 4],
+) -> Result<()> {
+    let inputs = fp.inputs;
+    let out = view(cells);
+    let r = [
+        ("depth_tex", inputs.depth),
+        ("normal_tex", inputs.normal),
+        ("irradiance_tex", inputs.irradiance),
+        ("probe_distance_tex", &probe[1]),
+        ("distance_cells_out", &out),
+    ];
+    let key = PipelineKey::Ssrt(Key::TraceDistanceCells { probe: fp.flags & params::FLAG_PROBE != 0 });
+    rec.record(encoder, key, Uniforms::Frame, &r, Size(cells.width(), cells.height()))
 }
 
 /// `Pass::GatherBounce`: the previous composite re-gathered at the traced hits, into the
