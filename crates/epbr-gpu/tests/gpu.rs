@@ -279,6 +279,25 @@ fn f16_arithmetic_available() -> bool {
     has
 }
 
+/// A given mirror without travel distances: traced a ray per 2×2 cell (the default) and
+/// with every pixel's ray, without a probe and with a probe whose distance map answers the
+/// rays that find nothing, at an even and an odd size (partial cells).
+#[test]
+fn given_mirror_distances_match_reference() {
+    use epbr_core::settings::DistanceResolution;
+    let full = Settings { distance_resolution: DistanceResolution::Full, ..Settings::default() };
+    for (w, h) in [(64, 48), (37, 23)] {
+        let mut scene = epbr_core::synthetic::scene(w, h);
+        scene.channels.mirror_distance = None;
+        let plan = epbr_core::plan::Plan::of_scene(&scene, &Settings::default());
+        assert!(plan.runs(epbr_core::plan::Pass::TraceDistanceCells) && !plan.runs(epbr_core::plan::Pass::TraceMirror));
+        check(&format!("distance_cells_{w}x{h}"), &scene, &Settings::default(), Precision::F32);
+        check(&format!("distances_full_{w}x{h}"), &scene, &full, Precision::F32);
+        let probed = scene.clone().with_probe(epbr_core::synthetic::probe(64, 32));
+        check(&format!("distance_cells_probe_{w}x{h}"), &probed, &Settings::default(), Precision::F32);
+    }
+}
+
 #[test]
 fn traced_mirror_matches_reference() {
     let mut scene = epbr_core::synthetic::scene(96, 64);
