@@ -252,9 +252,8 @@ impl Plan {
         let trace_radiance = any_surface && !features.mirror_given;
         let trace_distance_only =
             !trace_radiance && blur_mirror && !features.mirror_distance_given && settings.trace_missing_distance;
-        let trace_distance_cells = trace_distance_only
-            && settings.distance_resolution == crate::settings::DistanceResolution::Half
-            && !settings.ssrt.hiz;
+        let trace_distance_cells =
+            trace_distance_only && settings.distance_resolution == crate::settings::DistanceResolution::Half;
         let background_blurs = if features.transparent_pixels > 0
             && settings.transmission_lobe.lobe_roughness(features.max_transparent_roughness) > rmin
         {
@@ -280,7 +279,7 @@ impl Plan {
             add(Pass::ProbeDownsample, why.clone());
             add(Pass::PrefilterProbe, why);
         }
-        if (trace_radiance || trace_distance_only) && settings.ssrt.hiz {
+        if (trace_radiance || (trace_distance_only && !trace_distance_cells)) && settings.ssrt.hiz {
             add(Pass::BuildHiz, "SSRT traces through a min-depth pyramid (ssrt.hiz)".into());
         }
         if trace_radiance && !features.radiance_given {

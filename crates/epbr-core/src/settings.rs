@@ -190,8 +190,8 @@ pub enum DistanceResolution {
     /// pixel takes the distance of whichever cell, its own or one of the three nearest,
     /// cast its ray from the depth nearest its own (`trace_distance_cells`, then
     /// `footprint`). A quarter of the rays and a half-resolution `Rg32Float` image instead
-    /// of four full-resolution `Rgba32Float` ones; the linear march only (with `ssrt.hiz`
-    /// every pixel casts its ray).
+    /// of four full-resolution `Rgba32Float` ones. The cells' rays march linearly whatever
+    /// `ssrt.hiz` says (a quarter of the rays needs no pyramid).
     Half,
 }
 

@@ -295,6 +295,12 @@ fn given_mirror_distances_match_reference() {
         check(&format!("distances_full_{w}x{h}"), &scene, &full, Precision::F32);
         let probed = scene.clone().with_probe(epbr_core::synthetic::probe(64, 32));
         check(&format!("distance_cells_probe_{w}x{h}"), &probed, &Settings::default(), Precision::F32);
+        // The cells march linearly whatever `ssrt.hiz` says: no pyramid is built for them.
+        let mut hiz = Settings::default();
+        hiz.ssrt.hiz = true;
+        let plan = epbr_core::plan::Plan::of_scene(&scene, &hiz);
+        assert!(plan.runs(epbr_core::plan::Pass::TraceDistanceCells) && !plan.runs(epbr_core::plan::Pass::BuildHiz));
+        check(&format!("distance_cells_hiz_{w}x{h}"), &scene, &hiz, Precision::F32);
     }
 }
 
