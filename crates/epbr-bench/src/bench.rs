@@ -313,8 +313,8 @@ fn measure(timer: &Timer, scene: &Scene, v: &Variant, repeats: usize) -> Result<
 /// The one exact reference every variant is scored against: each knob the study sweeps
 /// set past the largest value any variant uses (exact 2D kernel out to 64 px with the
 /// tail beyond from 16 pyramid levels, f32 on the CPU, 128² split-sum tables of 8192
-/// samples, 512 SSRT steps at a 1 px stride, 512 probe-march steps with 8 refinements,
-/// 4 bounces). No variant, the `reference` preset included,
+/// samples, 512 SSRT steps at a 1 px stride, every pixel's distance ray, 512 probe-march
+/// steps with 8 refinements, 4 bounces). No variant, the `reference` preset included,
 /// shares its settings, so none is on the front by construction.
 fn exact_reference() -> Settings {
     let mut s = Preset::Reference.settings();
@@ -1057,7 +1057,7 @@ fn markdown(
 ) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# epbr speed–accuracy report\n");
-    let _ = writeln!(s, "- adapter: **{adapter}**\n- machine: {}\n- scenes: {}\n- {} timed runs per point after one warm-up (median; one run where the warm-up took over a second), interleaved: per scene, every variant runs once per round; ± is the standard error of the median (1.2533·1.4826·MAD/√n), and two times closer than twice their combined error are a tie on the Pareto front{}\n- accuracy: against one fixed exact CPU reference per scene (exact 2D kernel out to 64 px and the lobe's tail beyond it from 16 pyramid levels in up to 24 rings, f32, 128² tables of 8192 samples, 512 SSRT and probe-march steps, 8 refinements, 4 bounces: every swept knob past its largest value in the study), the same for every variant\n- time: GPU timestamps summed over passes on a hardware adapter; wall time per frame (encode → GPU idle) on a software adapter such as lavapipe, whose timestamps do not time individual passes (per-pass columns are then its timestamps, for what they are worth)\n",
+    let _ = writeln!(s, "- adapter: **{adapter}**\n- machine: {}\n- scenes: {}\n- {} timed runs per point after one warm-up (median; one run where the warm-up took over a second), interleaved: per scene, every variant runs once per round; ± is the standard error of the median (1.2533·1.4826·MAD/√n), and two times closer than twice their combined error are a tie on the Pareto front{}\n- accuracy: against one fixed exact CPU reference per scene (exact 2D kernel out to 64 px and the lobe's tail beyond it from 16 pyramid levels in up to 24 rings, f32, 128² tables of 8192 samples, 512 SSRT and probe-march steps, every pixel's distance ray, 8 refinements, 4 bounces: every swept knob past its largest value in the study), the same for every variant\n- time: GPU timestamps summed over passes on a hardware adapter; wall time per frame (encode → GPU idle) on a software adapter such as lavapipe, whose timestamps do not time individual passes (per-pass columns are then its timestamps, for what they are worth)\n",
         machine(), scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "), repeats, if quick { "; **quick** study" } else { "" });
     let _ = writeln!(s, "## Presets and knobs (means over scenes)\n");
     let _ = writeln!(s, "| variant | ms | ± ms | PSNR vs exact CPU reference | PSNR vs beauty | FLIP mean | Pareto |\n|---|---|---|---|---|---|---|");

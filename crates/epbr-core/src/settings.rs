@@ -589,7 +589,7 @@ pub enum Preset {
     #[default]
     Balanced,
     /// Exact 2D kernel, GGX profile, 256 SSRT steps of 1 px, 64² tables × 4096 samples,
-    /// 3 bounces, 256 probe-march steps, f32 layers.
+    /// 3 bounces, 256 probe-march steps, every pixel's distance ray, f32 layers.
     Reference,
 }
 
@@ -626,6 +626,7 @@ impl Preset {
                 s.probe.march_steps = 256;
                 s.tail_finest_level = 0;
                 s.tail_stride = 1;
+                s.distance_resolution = DistanceResolution::Full;
             }
         }
         s
