@@ -477,21 +477,21 @@ fn trace_distance_cells(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let ray = screen_ray(c);
     let m = march_linear(ray);
-    var dist = FAR;
     var have = false;
+    var dist = FAR;
     if (m.found) {
+        // Where refinement left the image, the hit is the pixel the march stopped at.
         var hit = pixel_at(ray.h0, ray.delta, refine(ray, m.front, m.behind));
         if (hit.x < 0) {
             hit = m.q;
         }
         have = surface(hit);
-        dist = length(position_at(hit) - ray.origin);
-    }
-    if (!have) {
-        dist = FAR;
-        if (PROBE) {
-            dist = probe_march_from(ray.origin, ray.dir).w;
+        if (have) {
+            dist = length(position_at(hit) - ray.origin);
         }
+    }
+    if (!have && PROBE) {
+        dist = probe_march_from(ray.origin, ray.dir).w;
     }
     textureStore(distance_cells_out, cell, vec4<f32>(dist, textureLoad(depth_tex, c, 0).r, 0.0, 0.0));
 }

@@ -219,8 +219,6 @@ pub struct Plan {
     pub trace_radiance: bool,
     /// SSRT runs only to measure travel distances (mirror given, distance not).
     pub trace_distance_only: bool,
-    /// That distance trace casts one ray per 2×2 cell (`Pass::TraceDistanceCells`).
-    pub trace_distance_cells: bool,
     /// The mirror layer is blurred.
     pub blur_mirror: bool,
     /// Number of background blurs (0, 1 or 2).
@@ -360,7 +358,6 @@ impl Plan {
             features,
             trace_radiance,
             trace_distance_only,
-            trace_distance_cells,
             blur_mirror,
             background_blurs,
             bounces,

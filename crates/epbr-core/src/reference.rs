@@ -147,8 +147,8 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
     let plan = Plan::new(features, settings);
     let geometry = Geometry::of(scene);
     let probe = if plan.reads_probe { ProbeLookup::for_plan(scene, settings, &plan) } else { None };
-    let cells = plan.trace_distance_cells.then(|| trace_distance_cells(scene, settings, probe.as_ref()));
-    let traced = if plan.trace_radiance || (plan.trace_distance_only && !plan.trace_distance_cells) {
+    let cells = plan.runs(Pass::TraceDistanceCells).then(|| trace_distance_cells(scene, settings, probe.as_ref()));
+    let traced = if plan.runs(Pass::TraceMirror) {
         let radiance = match &c.radiance {
             Some(r) => r.clone(),
             None => estimate_radiance(scene, &lut, settings),

@@ -47,8 +47,8 @@ pub struct Compositor {
 
 impl Compositor {
     /// A compositor on the caller's device and queue. Uploads the split-sum tables (the
-    /// committed ones for the default `settings.lut`, else integrated once per process); pipelines are built on first use by a frame whose
-    /// plan needs them.
+    /// committed ones for the default `settings.lut`, else integrated once per process);
+    /// pipelines are built on first use by a frame whose plan needs them.
     pub fn new(device: &wgpu::Device, queue: &wgpu::Queue, settings: Settings) -> Result<Self> {
         Self::with_precision(device, queue, settings, Precision::F32)
     }
@@ -560,7 +560,7 @@ impl Compositor {
         set(f.mirror_distance_given, params::FLAG_MIRROR_DISTANCE);
         set(f.background_distance_given, params::FLAG_BACKGROUND_DISTANCE);
         set(plan.runs(Pass::TraceMirror), params::FLAG_TRACED_DISTANCE);
-        set(plan.trace_distance_cells, params::FLAG_DISTANCE_CELLS);
+        set(plan.runs(Pass::TraceDistanceCells), params::FLAG_DISTANCE_CELLS);
         set(inputs.background.is_some(), params::FLAG_BACKGROUND_GIVEN);
         set(f.emission_given, params::FLAG_EMISSION);
         set(f.coverage_given, params::FLAG_COVERAGE);
