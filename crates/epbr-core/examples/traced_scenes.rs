@@ -181,8 +181,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             s.probe.hidden_rays = HiddenRay::Occluder;
             variants.push(("traced, probe, hidden rays at the occluder".into(), with_probe.clone(), s));
             let mut s = base;
-            s.ssrt.hiz = true;
-            variants.push(("traced, probe, Hi-Z march".into(), with_probe.clone(), s));
+            s.ssrt.hiz = false;
+            variants.push(("traced, probe, linear march".into(), with_probe.clone(), s));
             for steps in [8, 16, 64] {
                 let mut s = base;
                 s.probe.march_steps = steps;

@@ -226,7 +226,10 @@ pub struct SsrtSettings {
     pub miss: MissFallback,
     /// Trace through a hierarchical min-depth pyramid (Hi-Z) instead of marching
     /// linearly: skips empty space, so long rays cost O(log) cells; `max_steps` then
-    /// bounds cell visits. Costs one `build_hiz` pass per level. Default false.
+    /// bounds cell visits. Costs one `build_hiz` pass per level. Off, the march is linear
+    /// (`stride_px` per step), which also detects a ray leaving a surface it went behind
+    /// (`back_faces`) and a ray going in within one stride. Default true: at 64 steps it
+    /// scores better on every traced scene measured (docs/accuracy.md).
     pub hiz: bool,
     /// Light bounces through the traced mirror: 1 traces over the composite without its
     /// specular term; each further bounce re-gathers the previous bounce's full composite
@@ -249,7 +252,7 @@ impl Default for SsrtSettings {
             hit_filter: HitFilter::Bilinear,
             max_distance_scale: 2.0,
             miss: MissFallback::Irradiance,
-            hiz: false,
+            hiz: true,
             bounces: 2,
         }
     }
@@ -608,6 +611,8 @@ impl Preset {
                 s.kernel_shape = KernelShape::Gaussian;
                 s.ssrt.max_steps = 24;
                 s.ssrt.stride_px = 4.0;
+                // Below about 32 steps the linear march scores better (trade study).
+                s.ssrt.hiz = false;
                 s.lut.size = 16;
                 s.lut.samples = 256;
                 s.ssrt.bounces = 1;
@@ -620,6 +625,8 @@ impl Preset {
                 s.kernel_mode = KernelMode::Exact2d;
                 s.ssrt.max_steps = 256;
                 s.ssrt.stride_px = 1.0;
+                // Every pixel along the ray, each one tested.
+                s.ssrt.hiz = false;
                 s.lut.size = 64;
                 s.lut.samples = 4096;
                 s.ssrt.bounces = 3;

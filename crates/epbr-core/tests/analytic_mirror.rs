@@ -19,23 +19,28 @@ fn a_sphere_before_a_mirror_that_faces_the_camera() {
     let with_given = psnr_tonemapped(&out.layers.image, &exact);
     let mut traced = given.clone().with_probe(facing_mirror_probe(512, 256));
     traced.channels.mirror = None;
-    let score = |back_faces: BackFaceHit| {
-        let settings = Settings { ssrt: SsrtSettings { back_faces, ..SsrtSettings::default() }, ..Settings::default() };
-        let out = composite_scene(&traced, &settings).expect("composites");
-        let pick = |v: &[Vec3]| back.iter().map(|&i| v[i]).collect::<Vec<_>>();
-        let dark = back.iter().filter(|&&i| out.mirror[i].max_element() < 0.05).count();
-        (psnr_tonemapped(&out.layers.image, &exact), psnr_tonemapped(&pick(&out.layers.image), &pick(&exact)), dark)
-    };
-    let (kept, kept_back, kept_dark) = score(BackFaceHit::MirroredNormal);
-    let (passed, passed_back, passed_dark) = score(BackFaceHit::MarchOn);
-    eprintln!(
-        "given {with_given:.2} dB; traced: mirrored normal {kept:.2} dB ({kept_back:.2} dB on the {} pixels that see the sphere's back, {kept_dark} dark), march on {passed:.2} dB ({passed_back:.2} dB, {passed_dark} dark)",
-        back.len()
-    );
-    // Measured: given 126.8 dB; traced 34.13 dB (19.75 on the back pixels) kept and
-    // re-shaded as backs, 32.06 (17.45) marched past.
-    assert!(with_given >= 40.0, "given mirror {with_given:.2} dB");
-    assert!(kept >= 33.0 && kept >= passed + 1.0, "traced {kept:.2} dB against {passed:.2} marched past");
-    assert!(kept_back >= passed_back + 1.5, "back pixels {kept_back:.2} dB against {passed_back:.2}");
-    assert!(kept_dark == 0, "{kept_dark} pixels that see the sphere's back are dark");
+    // Both marches: the Hi-Z walk (the default) and the linear march, which also detects
+    // the exits of rays that went through the sphere.
+    for hiz in [true, false] {
+        let score = |back_faces: BackFaceHit| {
+            let ssrt = SsrtSettings { back_faces, hiz, ..SsrtSettings::default() };
+            let out = composite_scene(&traced, &Settings { ssrt, ..Settings::default() }).expect("composites");
+            let pick = |v: &[Vec3]| back.iter().map(|&i| v[i]).collect::<Vec<_>>();
+            let dark = back.iter().filter(|&&i| out.mirror[i].max_element() < 0.05).count();
+            (psnr_tonemapped(&out.layers.image, &exact), psnr_tonemapped(&pick(&out.layers.image), &pick(&exact)), dark)
+        };
+        let (kept, kept_back, kept_dark) = score(BackFaceHit::MirroredNormal);
+        let (passed, passed_back, passed_dark) = score(BackFaceHit::MarchOn);
+        let march = if hiz { "Hi-Z" } else { "linear" };
+        eprintln!(
+            "given {with_given:.2} dB; traced, {march}: mirrored normal {kept:.2} dB ({kept_back:.2} dB on the {} pixels that see the sphere's back, {kept_dark} dark), march on {passed:.2} dB ({passed_back:.2} dB, {passed_dark} dark)",
+            back.len()
+        );
+        // Measured: given 126.8 dB; kept and re-shaded as backs, Hi-Z 34.87 dB (20.64 on
+        // the back pixels), linear 34.04 (19.65); marched past 32.29 (17.68) and 32.06 (17.45).
+        assert!(with_given >= 40.0, "given mirror {with_given:.2} dB");
+        assert!(kept >= 33.0 && kept >= passed + 1.0, "{march}: traced {kept:.2} dB against {passed:.2} marched past");
+        assert!(kept_back >= passed_back + 1.5, "{march}: back pixels {kept_back:.2} dB against {passed_back:.2}");
+        assert!(kept_dark == 0, "{march}: {kept_dark} pixels that see the sphere's back are dark");
+    }
 }

@@ -74,8 +74,9 @@ fn evaluate(name: &str, ssrt: SsrtSettings) -> Option<Report> {
 #[test]
 fn traced_hits_agree_with_the_path_tracer() {
     // (scene, max median distance error, max median radiance error), about 1.5× the
-    // measured medians (hall 0.006 / 0.030, shopfront 0.003 / 0.152, table 0.081 / 0.452
-    // with hits re-shaded from the probe). In `table` most hits land on the glass top:
+    // linear march's measured medians (hall 0.006 / 0.030, shopfront 0.003 / 0.152, table
+    // 0.081 / 0.452 with hits re-shaded from the probe; the default Hi-Z walk 0.005 / 0.031,
+    // 0.002 / 0.134, 0.063 / 0.071). In `table` most hits land on the glass top:
     // SSRT stops at the pane, whose composite is what the camera sees through it, while the
     // path tracer's mirror ray passes through it; hence its looser bounds.
     for (name, max_d, max_l) in [("hall", 0.01, 0.05), ("table", 0.12, 0.6), ("shopfront", 0.01, 0.25)] {
@@ -95,7 +96,7 @@ fn traced_hits_agree_with_the_path_tracer() {
     // accurately.
     for name in ["hall", "shopfront"] {
         let hiz = SsrtSettings { hiz: true, max_steps: 48, ..SsrtSettings::default() };
-        let linear = SsrtSettings { max_steps: 256, stride_px: 1.0, ..SsrtSettings::default() };
+        let linear = SsrtSettings { max_steps: 256, stride_px: 1.0, hiz: false, ..SsrtSettings::default() };
         if let (Some(h), Some(l)) = (evaluate(name, hiz), evaluate(name, linear)) {
             assert!(
                 h.hit_fraction > 0.8 * l.hit_fraction,
@@ -112,7 +113,7 @@ fn traced_hits_agree_with_the_path_tracer() {
 /// fixture `tests/fixtures/blender_facing_mirror`, Cycles' Combined as the reference): its
 /// rays come back toward the camera and meet the backs of the ball and the box, which SSRT
 /// finds as their fronts' pixels from behind. Kept and re-shaded as backs
-/// (`BackFaceHit::MirroredNormal`, with the exits of rays that went through a surface) they
+/// (`BackFaceHit::MirroredNormal`, with the linear march the exits of rays that went through a surface) they
 /// must beat marching past them, and no mirror pixel may go black where Cycles' is lit.
 #[test]
 fn a_mirror_facing_the_camera_shows_the_backs_of_what_stands_before_it() {
@@ -125,8 +126,9 @@ fn a_mirror_facing_the_camera_shows_the_backs_of_what_stands_before_it() {
     let mut scene = loaded.scene.clone();
     scene.channels.mirror = None;
     let c = &scene.channels;
-    let run = |back_faces: BackFaceHit| {
-        let settings = Settings { ssrt: SsrtSettings { back_faces, ..SsrtSettings::default() }, ..Settings::default() };
+    let run = |back_faces: BackFaceHit, hiz: bool| {
+        let settings =
+            Settings { ssrt: SsrtSettings { back_faces, hiz, ..SsrtSettings::default() }, ..Settings::default() };
         let out = epbr_core::reference::composite_scene(&scene, &settings).expect("composites");
         let psnr = epbr_core::metrics::psnr_tonemapped(&out.layers.image, &combined);
         // Mirror pixels (metallic, smooth) lit in Cycles' mirror channel whose trace is black.
@@ -136,12 +138,19 @@ fn a_mirror_facing_the_camera_shows_the_backs_of_what_stands_before_it() {
             .count();
         (psnr, black)
     };
-    let (kept, kept_black) = run(BackFaceHit::MirroredNormal);
-    let (passed, passed_black) = run(BackFaceHit::MarchOn);
-    eprintln!("mirrored normal {kept:.2} dB ({kept_black} black), march on {passed:.2} dB ({passed_black} black)");
-    assert!(kept >= passed + 0.8, "mirrored normal {kept:.2} dB against march on {passed:.2} dB");
-    assert!(kept >= 23.0, "{kept:.2} dB against Combined");
-    assert!(kept_black <= 5, "{kept_black} black mirror pixels");
+    // Both marches: the Hi-Z walk (the default; measured 24.09 against 22.54 dB) and the
+    // linear one, which also detects exits (23.91 against 22.55 dB).
+    for hiz in [true, false] {
+        let march = if hiz { "Hi-Z" } else { "linear" };
+        let (kept, kept_black) = run(BackFaceHit::MirroredNormal, hiz);
+        let (passed, passed_black) = run(BackFaceHit::MarchOn, hiz);
+        eprintln!(
+            "{march}: mirrored normal {kept:.2} dB ({kept_black} black), march on {passed:.2} dB ({passed_black} black)"
+        );
+        assert!(kept >= passed + 0.8, "{march}: mirrored normal {kept:.2} dB against march on {passed:.2} dB");
+        assert!(kept >= 23.0, "{march}: {kept:.2} dB against Combined");
+        assert!(kept_black <= 5, "{march}: {kept_black} black mirror pixels");
+    }
 }
 
 /// A long stride crosses more than the thickness in one step where a ray meets a surface
@@ -149,11 +158,12 @@ fn a_mirror_facing_the_camera_shows_the_backs_of_what_stands_before_it() {
 /// lands, so a 16 px stride still finds most of the hits a 1 px march finds, at the same
 /// distances (hall: 27.5 % of the surface pixels against 35.0 %; 16.2 % when such steps
 /// marched on behind the surface). What it still misses are thin objects it strides past.
+/// The linear march's (the Hi-Z walk has no stride).
 #[test]
 fn a_long_stride_does_not_step_through_surfaces() {
     for name in ["hall", "shopfront"] {
-        let fine = SsrtSettings { max_steps: 1024, stride_px: 1.0, ..SsrtSettings::default() };
-        let coarse = SsrtSettings { max_steps: 64, stride_px: 16.0, ..SsrtSettings::default() };
+        let fine = SsrtSettings { max_steps: 1024, stride_px: 1.0, hiz: false, ..SsrtSettings::default() };
+        let coarse = SsrtSettings { max_steps: 64, stride_px: 16.0, hiz: false, ..SsrtSettings::default() };
         let (Some(f), Some(c)) = (evaluate(name, fine), evaluate(name, coarse)) else { continue };
         assert!(c.hit_fraction > 0.7 * f.hit_fraction, "{name}: 16 px {} vs 1 px {}", c.hit_fraction, f.hit_fraction);
         assert!(c.distance_median_rel < 0.02, "{name}: 16 px distance error {}", c.distance_median_rel);
@@ -211,11 +221,13 @@ fn floor_and_wall(w: usize, h: usize) -> epbr_core::Scene {
 /// (`DistanceResolution::Half`): each cell's ray is the full trace's ray of the cell's first
 /// surface pixel, bit for bit, and where distances vary smoothly (a floor and a wall) a
 /// pixel's interpolated distance is within 0.5 % of its own ray's at the median and 5 % at
-/// 90 % of the pixels whose ray found a surface. Odd sizes have partial cells.
+/// 90 % of the pixels whose ray found a surface. Odd sizes have partial cells. The cells
+/// march linearly whatever `ssrt.hiz` says: they are compared with a linear full trace.
 #[test]
 fn distance_cells_cast_the_first_surface_pixels_ray_and_interpolate_over_a_surface() {
     use epbr_core::reference::{cell_distance, cell_pixel, trace_distance_cells};
-    let settings = Settings::default();
+    let mut settings = Settings::default();
+    settings.ssrt.hiz = false;
     for (w, h) in [(64, 48), (1, 1), (3, 1), (5, 3)] {
         let mut scene = epbr_core::synthetic::scene(w, h);
         scene.channels.mirror_distance = None;

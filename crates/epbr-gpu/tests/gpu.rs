@@ -666,8 +666,16 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
 
     let mut traced = opaque.clone();
     traced.channels.mirror = None;
+    // The Hi-Z march (the default) first builds its min-depth pyramid: 32×24 pads to
+    // 32×32, its base and five more levels.
+    let hiz_trace = ["build_hiz", "build_hiz_level", "build_hiz_level", "build_hiz_level", "build_hiz_level"];
+    let hiz_trace: Vec<&str> = hiz_trace.into_iter().chain(["build_hiz_level", "trace_mirror_hiz"]).collect();
     let out = epbr_gpu::composite_scene(ctx, &traced, &Settings::default(), Precision::F32).expect("gpu");
-    assert_eq!(out.dispatched[0], "trace_mirror", "radiance given: no diffuse pre-pass");
+    assert_eq!(out.dispatched[..hiz_trace.len()], hiz_trace, "radiance given: no diffuse pre-pass");
+    let mut linear = Settings::default();
+    linear.ssrt.hiz = false;
+    let out = epbr_gpu::composite_scene(ctx, &traced, &linear, Precision::F32).expect("gpu");
+    assert_eq!(out.dispatched[0], "trace_mirror", "linear march: no pyramid, no diffuse pre-pass");
 
     let mut compositor = epbr_gpu::Compositor::new(&ctx.device, &ctx.queue, Settings::default()).expect("compositor");
     epbr_gpu::context::composite_with(ctx, &mut compositor, &smooth).expect("gpu");
@@ -692,7 +700,8 @@ fn passes_a_scene_does_not_need_are_not_dispatched() {
         let mut s = Settings::default();
         s.ssrt.bounces = bounces;
         let out = epbr_gpu::composite_scene(ctx, &with_probe, &s, Precision::F32).expect("gpu");
-        let mut expected = vec!["trace_mirror", "footprint"];
+        let mut expected = hiz_trace.clone();
+        expected.push("footprint");
         tailed_blur(&mut expected);
         expected.push("composite");
         for _ in 1..bounces {
