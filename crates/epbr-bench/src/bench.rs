@@ -313,7 +313,7 @@ fn measure(timer: &Timer, scene: &Scene, v: &Variant, repeats: usize) -> Result<
 /// The one exact reference every variant is scored against: each knob the study sweeps
 /// set past the largest value any variant uses (exact 2D kernel out to 64 px with the
 /// tail beyond from 16 pyramid levels, f32 on the CPU, 128² split-sum tables of 8192
-/// samples, 512 SSRT steps at a 1 px stride, every pixel's distance ray, 512 probe-march
+/// samples, 512 linear SSRT steps at a 1 px stride, every pixel's distance ray, 512 probe-march
 /// steps with 8 refinements, 4 bounces). No variant, the `reference` preset included,
 /// shares its settings, so none is on the front by construction.
 fn exact_reference() -> Settings {
