@@ -53,7 +53,7 @@ fn diffuse_term(c: vec2<i32>, lut: Lut, t: f32, m: f32) -> vec3<f32> {
         factor = lut.burley;
     }
     if (has_flag(FLAG_ENERGY_CONSERVATION)) {
-        factor = factor * max(1.0 - (lut.a * DIELECTRIC_F0 + lut.b), 0.0);
+        factor = factor * max(1.0 - dielectric_reflectance(lut), 0.0);
     }
     let a = textureLoad(albedo_tex, c, 0).rgb;
     let e = textureLoad(irradiance_tex, c, 0).rgb;
@@ -94,7 +94,7 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     let a = textureLoad(albedo_tex, c, 0).rgb;
     if (t > 0.0) {
         let lt = sample_lut(n_dot_v, r * params.transmission_roughness_scale);
-        let reflected = lut.a * DIELECTRIC_F0 + lut.b;
+        let reflected = dielectric_reflectance(lut);
         let w = select(lt.transmit_two, lt.transmit_single, has_flag(FLAG_SINGLE_INTERFACE));
         let wt = min(w, max(1.0 - reflected, 0.0));
         out.transmission = textureLoad(background_tex, c, 0).rgb * a * (t * wt);
@@ -102,7 +102,6 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
     if (!with_specular) {
         return out;
     }
-    let f0 = mix(vec3<f32>(DIELECTRIC_F0), a, m);
     let mirror = textureLoad(mirror_tex, c, 0);
     var mirror_radiance = mirror.rgb;
     if (has_flag(FLAG_FILL_IRRADIANCE) || has_flag(FLAG_FILL_LOBE)) {
@@ -117,7 +116,7 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
         }
         mirror_radiance = mirror.rgb + (fill_target - mirror.rgb) * ((1.0 - covered) * weight);
     }
-    out.specular = (f0 * lut.a + vec3<f32>(lut.b)) * mirror_radiance;
+    out.specular = specular_weight(lut, a, m) * mirror_radiance;
     return out;
 }
 

@@ -266,7 +266,7 @@ fn reshade_hit(q: vec2<i32>, r: vec3<f32>) -> vec3<f32> {
     let metallic = select(material.g, 0.0, material.b > 0.0);
     let lut = sample_lut(clamp_cos(n_dot_v), roughness);
     let albedo = textureLoad(albedo_tex, q, 0).rgb;
-    let weight = mix(vec3<f32>(DIELECTRIC_F0), albedo, metallic) * lut.a + vec3<f32>(lut.b);
+    let weight = specular_weight(lut, albedo, metallic);
     let m_raw = mirror_direction(n, v);
     let mirrored = select(n, normalize(m_raw), dot(m_raw, m_raw) > 0.0);
     let hit = probe_march_from(ray_origin(p, n), mirrored);

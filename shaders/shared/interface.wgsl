@@ -60,6 +60,7 @@ const FLAG_SSRT_BACK_FACES: u32 = 131072u; // SSRT hits on pixels facing away fr
 const FLAG_SSRT_BILINEAR_HITS: u32 = 262144u; // SSRT hits read the radiance bilinearly where the ray met the surface (`HitFilter::Bilinear`).
 const FLAG_PROBE_FAR_SIDE: u32 = 524288u; // A probe march that ends hidden returns the far side of the silhouette it went behind (`HiddenRay::FarSide`); else the nearer surface at the crossing.
 const FLAG_DISTANCE_CELLS: u32 = 1048576u; // The mirror's travel distances are per 2×2 cell (`trace_distance_cells`, `DistanceResolution::Half`).
+const FLAG_EXACT_FRESNEL: u32 = 2097152u; // Dielectrics reflect with the exact Fresnel (the tables' dielectric channel, `Fresnel::Exact`); else Schlick's A·0.04 + B.
 
 const ALPHA_MIN: f32 = 0.001; // epbr_core::bsdf::ALPHA_MIN
 const COS_MIN: f32 = 0.0001; // epbr_core::bsdf::COS_MIN

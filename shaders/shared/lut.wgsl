@@ -1,4 +1,5 @@
-// The split-sum tables (A, B, W_t two interfaces, W_t single; Burley), bilinear over
+// The split-sum tables (A, B, W_t two interfaces, W_t single; Burley, the exact-Fresnel
+// dielectric), bilinear over
 // (n·v, roughness) as epbr_core::lut::SplitSumLut::sample. Imported by the passes that
 // declare `lut_tex` and `burley_tex` (composite.wgsl, ssrt.wgsl).
 // #import shared/common.wgsl
@@ -9,6 +10,7 @@ struct Lut {
     transmit_two: f32,
     transmit_single: f32,
     burley: f32,
+    dielectric: f32,
 }
 
 // Bilinear lookup over nodes k/(size−1), as SplitSumLut::sample.
@@ -24,13 +26,35 @@ fn sample_lut(n_dot_v: f32, roughness: f32) -> Lut {
     let e10 = textureLoad(lut_tex, vec2<i32>(i + 1, j), 0);
     let e01 = textureLoad(lut_tex, vec2<i32>(i, j + 1), 0);
     let e11 = textureLoad(lut_tex, vec2<i32>(i + 1, j + 1), 0);
-    let b00 = textureLoad(burley_tex, vec2<i32>(i, j), 0).r;
-    let b10 = textureLoad(burley_tex, vec2<i32>(i + 1, j), 0).r;
-    let b01 = textureLoad(burley_tex, vec2<i32>(i, j + 1), 0).r;
-    let b11 = textureLoad(burley_tex, vec2<i32>(i + 1, j + 1), 0).r;
+    let b00 = textureLoad(burley_tex, vec2<i32>(i, j), 0).rg;
+    let b10 = textureLoad(burley_tex, vec2<i32>(i + 1, j), 0).rg;
+    let b01 = textureLoad(burley_tex, vec2<i32>(i, j + 1), 0).rg;
+    let b11 = textureLoad(burley_tex, vec2<i32>(i + 1, j + 1), 0).rg;
     let e = mix(e00 + (e10 - e00) * tx, e01 + (e11 - e01) * tx, ty);
     let lo = b00 + (b10 - b00) * tx;
     let hi = b01 + (b11 - b01) * tx;
-    return Lut(e.x, e.y, e.z, e.w, lo + (hi - lo) * ty);
+    let bd = lo + (hi - lo) * ty;
+    return Lut(e.x, e.y, e.z, e.w, bd.x, bd.y);
+}
+
+// A dielectric's specular weight: A·0.04 + B (Schlick), or the exact-Fresnel channel with
+// FLAG_EXACT_FRESNEL (LutEntry::dielectric_reflectance).
+fn dielectric_reflectance(lut: Lut) -> f32 {
+    if (has_flag(FLAG_EXACT_FRESNEL)) {
+        return lut.dielectric;
+    }
+    return lut.a * DIELECTRIC_F0 + lut.b;
+}
+
+// The metallic workflow's specular weight A·F0 + B, F0 = mix(0.04, albedo, metallic); with
+// FLAG_EXACT_FRESNEL the dielectric's share takes the exact-Fresnel channel
+// (LutEntry::specular_weight).
+fn specular_weight(lut: Lut, albedo: vec3<f32>, metallic: f32) -> vec3<f32> {
+    let m = clamp(metallic, 0.0, 1.0);
+    let schlick = mix(vec3<f32>(DIELECTRIC_F0), albedo, m) * lut.a + vec3<f32>(lut.b);
+    if (has_flag(FLAG_EXACT_FRESNEL)) {
+        return schlick + vec3<f32>((lut.dielectric - (lut.a * DIELECTRIC_F0 + lut.b)) * (1.0 - m));
+    }
+    return schlick;
 }
 

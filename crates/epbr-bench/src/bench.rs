@@ -387,6 +387,7 @@ fn variants(quick: bool) -> Vec<Variant> {
     out.push(v("tail full resolution".into(), "tail", Settings { tail_finest_level: 0, ..base }));
     out.push(v("tail finest level 1".into(), "tail", Settings { tail_finest_level: 1, ..base }));
     out.push(v("shape gaussian".into(), "shape", Settings { kernel_shape: KernelShape::Gaussian, ..base }));
+    out.push(v("fresnel exact".into(), "fresnel", Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base }));
     out.push(v(
         "hole fill pull-push".into(),
         "hole fill",

@@ -8,7 +8,7 @@ use clap::{Args, ValueEnum};
 use epbr_core::bsdf::DiffuseModel;
 use epbr_core::io::{write_multilayer_exr, write_png, write_png_bytes, write_rgb_exr, FolderSource, LayerPixels};
 use epbr_core::reference::Layers;
-use epbr_core::settings::{HoleFill, KernelMode, KernelShape, Preset, TransmissionLobe};
+use epbr_core::settings::{Fresnel, HoleFill, KernelMode, KernelShape, Preset, TransmissionLobe};
 use epbr_core::{ChannelSource, LoadOptions, LoadedScene, Settings};
 use glam::Vec3;
 use std::path::{Path, PathBuf};
@@ -286,6 +286,10 @@ pub struct CompositeArgs {
     /// Diffuse model.
     #[arg(long, value_enum)]
     pub diffuse: Option<DiffuseModel>,
+    /// Dielectric Fresnel reflectance: Schlick's approximation or the exact interface at
+    /// index 1.5 (no cost).
+    #[arg(long, value_enum)]
+    pub fresnel: Option<Fresnel>,
     /// Transmission lobe model.
     #[arg(long, value_enum)]
     pub transmission_lobe: Option<TransmissionLobe>,
@@ -369,6 +373,9 @@ impl CompositeArgs {
         }
         if let Some(f) = self.hole_fill {
             s.hole_fill = f;
+        }
+        if let Some(f) = self.fresnel {
+            s.fresnel = f;
         }
         if let Some(k) = self.kernel_shape {
             s.kernel_shape = k;

@@ -26,6 +26,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ),
         ("lambert", Settings { diffuse: DiffuseModel::Lambert, ..base }),
         ("energy-conserving", Settings { diffuse_energy_conservation: true, ..base }),
+        ("exact-fresnel", Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base }),
         ("two-interface slab", Settings { thin_slab: ThinSlab::TwoInterfaces, ..base }),
         ("double-interface lobe", Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..base }),
         ("gaussian", Settings { kernel_shape: KernelShape::Gaussian, ..base }),

@@ -151,6 +151,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut variants: Vec<(String, Scene, Settings)> = vec![("given mirror".into(), given.clone(), base)];
         let full = Settings { distance_resolution: epbr_core::settings::DistanceResolution::Full, ..base };
         variants.push(("given mirror, distances at full resolution".into(), given.clone(), full));
+        let exact = Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base };
+        variants.push(("given mirror, exact Fresnel".into(), given.clone(), exact));
         let every_pixel = Settings { tail_stride: 1, ..base };
         variants.push(("given mirror, tail at every pixel".into(), given.clone(), every_pixel));
         let full_resolution = Settings { tail_finest_level: 0, ..every_pixel };
@@ -180,6 +182,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut s = base;
             s.probe.hidden_rays = HiddenRay::Occluder;
             variants.push(("traced, probe, hidden rays at the occluder".into(), with_probe.clone(), s));
+            variants.push(("traced, probe, exact Fresnel".into(), with_probe.clone(), exact));
             let mut s = base;
             s.ssrt.hiz = false;
             variants.push(("traced, probe, linear march".into(), with_probe.clone(), s));

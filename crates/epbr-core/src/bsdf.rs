@@ -124,6 +124,24 @@ pub fn fresnel_schlick_scalar(f0: f32, cos_theta: f32) -> f32 {
     f0 + (1.0 - f0) * schlick_weight(cos_theta)
 }
 
+/// The exact (unpolarized) Fresnel reflectance of a dielectric interface of relative
+/// index `eta` (> 1, light arriving from outside) at incidence cosine `cos_i`: the mean of
+/// the s and p reflectances; 1 past the critical angle. At η = 1.5 it equals Schlick's
+/// 0.04 at normal incidence but is up to 27 % higher between (0.089 against 0.070 at
+/// cos 0.5) and 5 % lower near grazing.
+#[inline]
+pub fn fresnel_dielectric(cos_i: f32, eta: f32) -> f32 {
+    let c = if cos_i.is_nan() { 0.0 } else { cos_i.clamp(0.0, 1.0) };
+    let sin_t2 = (1.0 - c * c) / (eta * eta);
+    if sin_t2 >= 1.0 {
+        return 1.0;
+    }
+    let cos_t = (1.0 - sin_t2).sqrt();
+    let rs = (c - eta * cos_t) / (c + eta * cos_t);
+    let rp = (eta * c - cos_t) / (eta * c + cos_t);
+    0.5 * (rs * rs + rp * rp)
+}
+
 /// F0 of the metallic workflow: F0 = mix(0.04, albedo, metallic).
 #[inline]
 pub fn f0_from_metallic(albedo: Vec3, metallic: f32) -> Vec3 {

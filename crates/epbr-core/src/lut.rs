@@ -7,6 +7,9 @@
 //!   W_t = ∫ T_slab(F(v·h))·D·G/(4 n·v) dl over the far hemisphere, for both slab models
 //!   of [`ThinSlab`]. The paper's summary prints (A·F0+B) there, which is the
 //!   *reflectance* (≈ 0.04 at normal incidence): it would turn clear glass black.
+//! * Dielectric reflectance with the exact Fresnel: ∫ F_η(v·h)·D·G/(4 n·v) dl at η = 1.5
+//!   ([`crate::bsdf::fresnel_dielectric`]), the specular weight of dielectrics with
+//!   [`crate::settings::Fresnel::Exact`] (A·0.04 + B is its Schlick reading).
 //! * Burley diffuse albedo: ∫ f_Burley/(A/π)·(n·l)/π dl, so that under uniform light the
 //!   Burley diffuse is A·E·table; 1 everywhere for Lambert.
 //!
@@ -17,13 +20,18 @@
 //! bilinear; n·v at node 0 is evaluated at [`COS_MIN`].
 
 use crate::bsdf::{
-    alpha_from_roughness, diffuse_factor, fresnel_schlick_scalar, hammersley, sample_cosine_hemisphere,
-    sample_ggx_vndf, schlick_weight, smith_g1_ggx, DiffuseModel, Masking, ThinSlab, COS_MIN, DIELECTRIC_F0,
+    alpha_from_roughness, diffuse_factor, f0_from_metallic, fresnel_dielectric, fresnel_schlick_scalar, hammersley,
+    sample_cosine_hemisphere, sample_ggx_vndf, schlick_weight, smith_g1_ggx, DiffuseModel, Masking, ThinSlab, COS_MIN,
+    DIELECTRIC_ETA, DIELECTRIC_F0,
 };
+use crate::settings::Fresnel;
 use glam::Vec3;
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
+
+/// f32 channels per entry in [`SplitSumLut::to_bytes`]' layout: [`LutEntry`]'s fields.
+const CHANNELS: usize = 6;
 
 /// [`SplitSumLut::committed`]'s bytes: the default settings' table.
 const COMMITTED_TABLE: &[u8] = include_bytes!("../../../assets/lut/split_sum_32x1024_smith_ggx.f32le");
@@ -61,6 +69,34 @@ pub struct LutEntry {
     pub transmit_single: f32,
     /// Burley diffuse directional albedo (relative to Lambert).
     pub burley: f32,
+    /// Dielectric directional albedo with the exact Fresnel at η = 1.5.
+    pub dielectric: f32,
+}
+
+impl LutEntry {
+    /// The specular weight (directional albedo) of a dielectric: A·0.04 + B with Schlick,
+    /// the table's exact-Fresnel channel with [`Fresnel::Exact`].
+    #[inline]
+    pub fn dielectric_reflectance(&self, fresnel: Fresnel) -> f32 {
+        match fresnel {
+            Fresnel::Exact => self.dielectric,
+            _ => self.a * DIELECTRIC_F0 + self.b,
+        }
+    }
+
+    /// The specular weight of the metallic workflow, A·F0 + B with F0 = mix(0.04, albedo,
+    /// metallic); with [`Fresnel::Exact`] the dielectric's share (1 − metallic) takes the
+    /// exact-Fresnel channel instead of A·0.04 + B (metals keep Schlick's F0 = albedo).
+    /// Mirrors `specular_weight` in lut.wgsl.
+    #[inline]
+    pub fn specular_weight(&self, albedo: Vec3, metallic: f32, fresnel: Fresnel) -> Vec3 {
+        let m = metallic.clamp(0.0, 1.0);
+        let schlick = f0_from_metallic(albedo, m) * self.a + Vec3::splat(self.b);
+        match fresnel {
+            Fresnel::Exact => schlick + Vec3::splat((self.dielectric - (self.a * DIELECTRIC_F0 + self.b)) * (1.0 - m)),
+            _ => schlick,
+        }
+    }
 }
 
 /// The split-sum tables.
@@ -78,7 +114,7 @@ pub fn integrate_entry(n_dot_v: f32, roughness: f32, samples: u32, masking: Mask
     let alpha = alpha_from_roughness(roughness);
     let v = Vec3::new((1.0 - nv * nv).max(0.0).sqrt(), 0.0, nv);
     let g1v = smith_g1_ggx(nv, alpha);
-    let (mut a, mut b, mut t2, mut t1, mut burley) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let (mut a, mut b, mut t2, mut t1, mut burley, mut dielectric) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
     for i in 0..samples {
         let u = hammersley(i, samples);
         let h = sample_ggx_vndf(v, alpha, u);
@@ -90,6 +126,7 @@ pub fn integrate_entry(n_dot_v: f32, roughness: f32, samples: u32, masking: Mask
             let fw = schlick_weight(vh) as f64;
             a += (1.0 - fw) * w;
             b += fw * w;
+            dielectric += fresnel_dielectric(vh, DIELECTRIC_ETA) as f64 * w;
             // The transmitted direction is l mirrored through the surface: same weights.
             let r = fresnel_schlick_scalar(DIELECTRIC_F0, vh);
             t2 += ThinSlab::TwoInterfaces.transmittance(r) as f64 * w;
@@ -106,6 +143,7 @@ pub fn integrate_entry(n_dot_v: f32, roughness: f32, samples: u32, masking: Mask
         transmit_two: (t2 / n) as f32,
         transmit_single: (t1 / n) as f32,
         burley: (burley / n) as f32,
+        dielectric: (dielectric / n) as f32,
     }
 }
 
@@ -154,11 +192,11 @@ impl SplitSumLut {
         Self::from_bytes(LutSettings::default(), COMMITTED_TABLE)
     }
 
-    /// The entries as little-endian f32, five per entry in [`LutEntry`]'s field order.
+    /// The entries as little-endian f32, six per entry in [`LutEntry`]'s field order.
     pub fn to_bytes(&self) -> Vec<u8> {
         self.entries
             .iter()
-            .flat_map(|e| [e.a, e.b, e.transmit_two, e.transmit_single, e.burley])
+            .flat_map(|e| [e.a, e.b, e.transmit_two, e.transmit_single, e.burley, e.dielectric])
             .flat_map(f32::to_le_bytes)
             .collect()
     }
@@ -167,17 +205,18 @@ impl SplitSumLut {
     /// `bytes` holds exactly size² entries.
     pub fn from_bytes(settings: LutSettings, bytes: &[u8]) -> Option<Self> {
         let count = (settings.size as usize).pow(2);
-        if settings.size != settings.size.clamp(2, 256) || bytes.len() != count * 20 {
+        if settings.size != settings.size.clamp(2, 256) || bytes.len() != count * 4 * CHANNELS {
             return None;
         }
         let float = |k: usize| f32::from_le_bytes([bytes[4 * k], bytes[4 * k + 1], bytes[4 * k + 2], bytes[4 * k + 3]]);
         let entries = (0..count)
             .map(|i| LutEntry {
-                a: float(5 * i),
-                b: float(5 * i + 1),
-                transmit_two: float(5 * i + 2),
-                transmit_single: float(5 * i + 3),
-                burley: float(5 * i + 4),
+                a: float(CHANNELS * i),
+                b: float(CHANNELS * i + 1),
+                transmit_two: float(CHANNELS * i + 2),
+                transmit_single: float(CHANNELS * i + 3),
+                burley: float(CHANNELS * i + 4),
+                dielectric: float(CHANNELS * i + 5),
             })
             .collect();
         Some(Self { settings, entries })
@@ -201,6 +240,7 @@ impl SplitSumLut {
             transmit_two: p.transmit_two + (q.transmit_two - p.transmit_two) * t,
             transmit_single: p.transmit_single + (q.transmit_single - p.transmit_single) * t,
             burley: p.burley + (q.burley - p.burley) * t,
+            dielectric: p.dielectric + (q.dielectric - p.dielectric) * t,
         };
         lerp(lerp(e(i, j), e(i + 1, j), fx), lerp(e(i, j + 1), e(i + 1, j + 1), fx), fy)
     }
@@ -214,12 +254,12 @@ impl SplitSumLut {
         }
     }
 
-    /// The table as RGBA f32 texels (A, B, W_t two-interface, W_t single) and the Burley
-    /// channel separately, row-major by roughness: the layout the GPU uploads.
-    pub fn texels(&self) -> (Vec<[f32; 4]>, Vec<f32>) {
+    /// The table as RGBA f32 texels (A, B, W_t two-interface, W_t single) and RG f32 texels
+    /// (Burley, exact-Fresnel dielectric), row-major by roughness: the layout the GPU uploads.
+    pub fn texels(&self) -> (Vec<[f32; 4]>, Vec<[f32; 2]>) {
         (
             self.entries.iter().map(|e| [e.a, e.b, e.transmit_two, e.transmit_single]).collect(),
-            self.entries.iter().map(|e| e.burley).collect(),
+            self.entries.iter().map(|e| [e.burley, e.dielectric]).collect(),
         )
     }
 }
@@ -232,6 +272,12 @@ mod tests {
 
     /// Independent quadrature: midpoint rule over (θ, φ) of the BSDF itself.
     fn brute_force(nv: f32, roughness: f32, f0: f32, transmit: bool, masking: Masking) -> f64 {
+        brute_force_with(nv, roughness, f0, transmit, masking, false)
+    }
+
+    /// [`brute_force`], with `exact` the reflection weighted by the exact dielectric
+    /// Fresnel at η = 1.5 instead of Schlick's (F0 = 1 leaves D·G/(4 n·v n·l)).
+    fn brute_force_with(nv: f32, roughness: f32, f0: f32, transmit: bool, masking: Masking, exact: bool) -> f64 {
         let alpha = alpha_from_roughness(roughness);
         let v = Vec3::new((1.0 - nv * nv).sqrt(), 0.0, nv);
         // Substitute θ = (π/2)·s² to resolve the narrow lobes near the mirror direction.
@@ -248,6 +294,10 @@ mod tests {
                 let f = if transmit {
                     l.z = -l.z;
                     thin_transmission_btdf(Vec3::Z, v, l, alpha, ThinSlab::SingleInterface, masking) as f64
+                } else if exact {
+                    let h = (v + l).normalize();
+                    let f = fresnel_dielectric(v.dot(h), DIELECTRIC_ETA) as f64;
+                    specular_brdf(Vec3::Z, v, l, Vec3::ONE, alpha, masking).x as f64 * f
                 } else {
                     specular_brdf(Vec3::Z, v, l, Vec3::splat(f0), alpha, masking).x as f64
                 };
@@ -273,6 +323,12 @@ mod tests {
                     let ours = (e.a * f0 + e.b) as f64;
                     assert!((exact - ours).abs() < 1e-3, "nv {nv} r {r} f0 {f0}: lut {ours} quad {exact}");
                 }
+                let exact_d = brute_force_with(nv, r, 1.0, false, masking, true);
+                assert!(
+                    (exact_d - e.dielectric as f64).abs() < 1e-3,
+                    "nv {nv} r {r}: dielectric {} vs {exact_d}",
+                    e.dielectric
+                );
                 let exact_t = brute_force(nv, r, 0.0, true, masking);
                 assert!(
                     (exact_t - e.transmit_single as f64).abs() < 1e-3,
@@ -305,6 +361,7 @@ mod tests {
                     g.transmit_two - c.transmit_two,
                     g.transmit_single - c.transmit_single,
                     g.burley - c.burley,
+                    g.dielectric - c.dielectric,
                 ]
             })
             .fold(0.0f32, |m, d| m.max(d.abs()));
@@ -319,6 +376,34 @@ mod tests {
         let small = LutSettings { size: 8, samples: 64, masking: Masking::SmithGgx };
         assert_eq!(SplitSumLut::cached(small).entries, SplitSumLut::generate(small).entries);
         assert!(SplitSumLut::from_bytes(LutSettings::default(), &committed.to_bytes()[4..]).is_none());
+    }
+
+    /// The exact dielectric Fresnel at η = 1.5: 0.04 at normal incidence, 0.0892 at cos 0.5
+    /// (s 0.1766, p 0.0018), 1 at grazing; Schlick's 0.0700 at cos 0.5. The exact table
+    /// channel equals Schlick's A·0.04 + B where v·h is 1 (a mirror seen head-on) and is
+    /// larger between.
+    #[test]
+    fn exact_fresnel_is_the_dielectric_interface() {
+        use crate::bsdf::fresnel_schlick_scalar;
+        assert!((fresnel_dielectric(1.0, 1.5) - 0.04).abs() < 1e-6);
+        assert!((fresnel_dielectric(0.5, 1.5) - 0.0892).abs() < 1e-4, "{}", fresnel_dielectric(0.5, 1.5));
+        assert!((fresnel_schlick_scalar(0.04, 0.5) - 0.07).abs() < 1e-6);
+        assert_eq!(fresnel_dielectric(0.0, 1.5), 1.0);
+        assert_eq!(fresnel_dielectric(f32::NAN, 1.5), 1.0);
+        let lut = SplitSumLut::cached(LutSettings::default());
+        let head_on = lut.sample(1.0, 0.0);
+        assert!(
+            (head_on.dielectric_reflectance(Fresnel::Exact) - head_on.dielectric_reflectance(Fresnel::Schlick)).abs()
+                < 1e-3
+        );
+        let mid = lut.sample(0.5, 0.0);
+        assert!(mid.dielectric_reflectance(Fresnel::Exact) > 1.2 * mid.dielectric_reflectance(Fresnel::Schlick));
+        // The metallic end is Schlick's with F0 = albedo whatever the dielectric's Fresnel.
+        let albedo = Vec3::new(0.9, 0.6, 0.3);
+        assert_eq!(
+            mid.specular_weight(albedo, 1.0, Fresnel::Exact),
+            mid.specular_weight(albedo, 1.0, Fresnel::Schlick)
+        );
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //! gathers another surface's mirror radiance; sky taps get weight 0. The background layer
 //! is radiance along view rays and is gathered without geometric weights.
 
-use crate::bsdf::{clamp_cos, f0_from_metallic, mirror_direction, DiffuseModel, DIELECTRIC_F0};
+use crate::bsdf::{clamp_cos, mirror_direction, DiffuseModel};
 use crate::camera::Camera;
 use crate::kernel::{self, radius_px, weight_1d, weight_2d, Ellipse, Footprint};
 use crate::lut::{LutEntry, SplitSumLut};

@@ -13,7 +13,7 @@
 //! is traced: SSRT over the composite, then the probe); the environment as a probe at
 //! infinity.
 
-use crate::bsdf::{clamp_cos, f0_from_metallic, mirror_direction};
+use crate::bsdf::{clamp_cos, mirror_direction};
 use crate::error::{Error, Result};
 use crate::io::gltf::{CameraNode, GltfScene};
 use crate::lighting::{light_view, Environment, LightingSettings, Lit, SceneLights};
@@ -398,8 +398,7 @@ pub fn deferred_baseline(scene: &Scene, environment: &Environment, settings: &cr
             let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
             let e = lut.sample(n_dot_v, r);
             let diffuse = diffuse_term(scene, settings, idx, &e);
-            let specular =
-                (f0_from_metallic(a, m) * e.a + Vec3::splat(e.b)) * prefiltered(rot * mirror_direction(n, v), r);
+            let specular = e.specular_weight(a, m, settings.fresnel) * prefiltered(rot * mirror_direction(n, v), r);
             // What shows through: the environment straight behind, at the lobe's roughness.
             let behind = if t > 0.0 {
                 prefiltered(rot * ray, settings.transmission_lobe.lobe_roughness(r).min(1.0))

@@ -315,6 +315,24 @@ impl Default for ProbeSettings {
     }
 }
 
+/// The Fresnel reflectance of dielectrics (index 1.5; metals take Schlick's with F0 =
+/// albedo either way) in the specular weight, the transmission's cap and the diffuse's
+/// energy conservation.
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum Fresnel {
+    /// Schlick's approximation F0 + (1 − F0)(1 − v·h)⁵ with F0 = 0.04, split into the
+    /// tables' A·F0 + B.
+    #[default]
+    Schlick,
+    /// The exact dielectric Fresnel at η = 1.5 (`bsdf::fresnel_dielectric`), integrated
+    /// over the GGX lobe into its own table channel: what path tracers' dielectric and
+    /// principled BSDFs reflect.
+    Exact,
+}
+
 /// All compositor settings.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Settings {
@@ -324,6 +342,11 @@ pub struct Settings {
     /// plus specular never exceeds the white furnace. Default false (renderers' principled
     /// BSDFs do not). Cost: none.
     pub diffuse_energy_conservation: bool,
+    /// The dielectric Fresnel reflectance. Default Schlick. Exact: +0.15 to +0.76 dB on
+    /// the four shared scenes, FLIP 0.0469 → 0.0310 (hall), 0.0536 → 0.0290 (studio)
+    /// (docs/accuracy.md). Cost: none (one more table channel, read with the others).
+    #[serde(default)]
+    pub fresnel: Fresnel,
     /// Thin-slab model for W_t. Default single interface (see [`ThinSlab`]).
     pub thin_slab: ThinSlab,
     /// Transmission lobe. Default Disney thin (one blur).
@@ -448,6 +471,7 @@ impl Default for Settings {
         Self {
             diffuse: DiffuseModel::Burley,
             diffuse_energy_conservation: false,
+            fresnel: Fresnel::Schlick,
             thin_slab: ThinSlab::SingleInterface,
             transmission_lobe: TransmissionLobe::DisneyThin,
             kernel_shape: KernelShape::Ggx,

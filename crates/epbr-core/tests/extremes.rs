@@ -103,6 +103,13 @@ fn white_furnace() {
     let conserving =
         Settings { diffuse: DiffuseModel::Lambert, diffuse_energy_conservation: true, ..Settings::default() };
     let worst = furnace(&conserving).expect("furnace composites");
+    // With the exact dielectric Fresnel the coat reflects its own channel and the diffuse
+    // keeps the rest: still no more than the light that arrives.
+    let exact = Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..conserving };
+    let worst_exact = furnace(&exact).expect("furnace composites");
+    println!("white furnace: conserving, exact Fresnel max {worst_exact:.5}");
+    assert!(worst_exact <= 1.0 + 1e-4, "furnace, exact Fresnel {worst_exact}");
+    assert!(worst_exact >= 0.5, "furnace, exact Fresnel {worst_exact}: lost its light");
     let worst_default = furnace(&Settings::default()).expect("furnace composites");
     // A furnace that cannot composite is an error, not a pass.
     assert!(furnace(&Settings { taps: 0, ..Settings::default() }).is_err());

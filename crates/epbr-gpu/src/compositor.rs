@@ -84,12 +84,12 @@ impl Compositor {
         let burley_texture = device.create_texture_with_data(
             queue,
             &wgpu::TextureDescriptor {
-                label: Some("epbr Burley table"),
+                label: Some("epbr Burley and exact-Fresnel table"),
                 size: extent,
                 mip_level_count: 1,
                 sample_count: 1,
                 dimension: wgpu::TextureDimension::D2,
-                format: wgpu::TextureFormat::R32Float,
+                format: wgpu::TextureFormat::Rg32Float,
                 usage: wgpu::TextureUsages::TEXTURE_BINDING,
                 view_formats: &[],
             },
@@ -242,7 +242,7 @@ impl Compositor {
     /// Bytes of GPU memory held by the compositor's own textures and buffers.
     pub fn allocated_bytes(&self) -> u64 {
         let lut = self.lut.settings.size as u64;
-        let mut total = lut * lut * (16 + 4) + 16 + std::mem::size_of::<GpuParams>() as u64;
+        let mut total = lut * lut * (16 + 8) + 16 + std::mem::size_of::<GpuParams>() as u64;
         total += self.textures.as_ref().map_or(0, FrameTextures::bytes);
         if self.recorder.timestamps.is_some() {
             total += MAX_PASSES as u64 * 2 * 8 * 2;

@@ -59,6 +59,8 @@ flags! {
     FLAG_PROBE_FAR_SIDE = 524288;
     /// The mirror's travel distances are per 2×2 cell (`trace_distance_cells`, `DistanceResolution::Half`).
     FLAG_DISTANCE_CELLS = 1048576;
+    /// Dielectrics reflect with the exact Fresnel (the tables' dielectric channel, `Fresnel::Exact`); else Schlick's A·0.04 + B.
+    FLAG_EXACT_FRESNEL = 2097152;
 }
 
 /// Defines the uniform block once: the Rust struct, and [`GpuParams::FIELDS`] (name, WGSL
@@ -250,6 +252,9 @@ impl GpuParams {
         }
         if settings.diffuse_energy_conservation {
             flags |= FLAG_ENERGY_CONSERVATION;
+        }
+        if settings.fresnel == epbr_core::settings::Fresnel::Exact {
+            flags |= FLAG_EXACT_FRESNEL;
         }
         if settings.thin_slab == ThinSlab::SingleInterface {
             flags |= FLAG_SINGLE_INTERFACE;

@@ -187,6 +187,16 @@ fn setting_variants_match_reference() {
             Settings { diffuse: epbr_core::bsdf::DiffuseModel::Lambert, diffuse_energy_conservation: true, ..base },
         ),
         ("few_taps", Settings { taps: 3, ..base }),
+        ("exact_fresnel", Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base }),
+        (
+            "exact_fresnel_conserving",
+            Settings {
+                fresnel: epbr_core::settings::Fresnel::Exact,
+                diffuse: epbr_core::bsdf::DiffuseModel::Lambert,
+                diffuse_energy_conservation: true,
+                ..base
+            },
+        ),
         ("exact_2d", Settings { kernel_mode: epbr_core::settings::KernelMode::Exact2d, max_radius_px: 16.0, ..base }),
         ("fill_irradiance", Settings { coverage_fill: epbr_core::settings::CoverageFill::Irradiance, ..base }),
         (
@@ -390,6 +400,9 @@ fn traced_with_probe_matches_reference() {
     let mut hiz = base;
     hiz.ssrt.hiz = true;
     check_within("probe_hiz_96x64", &scene, &hiz, Precision::F32, Some(3e-3));
+    // Re-shaded hits reflect with the exact Fresnel too.
+    let exact = Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base };
+    check_within("probe_exact_fresnel_96x64", &scene, &exact, Precision::F32, Some(3e-3));
     let mut march_on = base;
     march_on.ssrt.back_faces = epbr_core::settings::BackFaceHit::MarchOn;
     check_within("probe_back_faces_march_on_96x64", &scene, &march_on, Precision::F32, Some(3e-3));
@@ -495,7 +508,12 @@ fn white_furnace_on_gpu() {
         diffuse_energy_conservation: true,
         ..Settings::default()
     };
-    for (label, settings) in [("energy-conserving Lambert", conserving), ("default", Settings::default())] {
+    let exact = Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..conserving };
+    for (label, settings) in [
+        ("energy-conserving Lambert", conserving),
+        ("energy-conserving Lambert, exact Fresnel", exact),
+        ("default", Settings::default()),
+    ] {
         let cpu = composite_scene(&frame, &settings).expect("cpu");
         let cpu_max = cpu.layers.image.iter().map(|p| p.max_element()).fold(0.0f32, f32::max);
         for precision in every_precision() {

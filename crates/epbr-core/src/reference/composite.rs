@@ -85,8 +85,7 @@ pub fn composite(
             let r = c.roughness[idx];
             let e = lut.sample(n_dot_v, r);
             let diffuse = diffuse_term(scene, settings, idx, &e);
-            let f0 = f0_from_metallic(a, m);
-            let specular = (f0 * e.a + Vec3::splat(e.b)) * mirror[idx];
+            let specular = e.specular_weight(a, m, settings.fresnel) * mirror[idx];
             let transmission = transmission_term(scene, lut, settings, idx, n_dot_v, &e, background[idx]);
             let cov = c.coverage.as_ref().map_or(1.0, |v| v[idx]);
             let sky = c.background.as_ref().map_or(settings.environment, |b| b[idx]);
@@ -117,7 +116,7 @@ pub(crate) fn transmission_term(
         return Vec3::ZERO;
     }
     let r = c.roughness[idx];
-    let reflected = e.a * DIELECTRIC_F0 + e.b;
+    let reflected = e.dielectric_reflectance(settings.fresnel);
     let wt = lut
         .transmittance(n_dot_v, settings.transmission_lobe.lobe_roughness(r), settings.thin_slab)
         .min((1.0 - reflected).max(0.0));
@@ -135,7 +134,7 @@ pub(crate) fn diffuse_term(scene: &Scene, settings: &Settings, idx: usize, e: &L
         _ => 1.0,
     };
     if settings.diffuse_energy_conservation {
-        factor *= (1.0 - (e.a * DIELECTRIC_F0 + e.b)).max(0.0);
+        factor *= (1.0 - e.dielectric_reflectance(settings.fresnel)).max(0.0);
     }
     c.albedo[idx] * c.irradiance[idx] * ((1.0 - t) * (1.0 - m) * factor)
 }

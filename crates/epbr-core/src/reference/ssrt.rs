@@ -93,6 +93,8 @@ pub struct ProbeLookup<'a> {
     pub pyramid: Option<ProbePyramid>,
     /// Hits are re-shaded for the ray's view from the probe ([`Plan::reshade_hits`]).
     pub reshade: bool,
+    /// The dielectric Fresnel re-shaded hits reflect with ([`Settings::fresnel`]).
+    pub fresnel: crate::settings::Fresnel,
 }
 
 impl<'a> ProbeLookup<'a> {
@@ -119,7 +121,14 @@ impl<'a> ProbeLookup<'a> {
             far_side: p.hidden_rays == crate::settings::HiddenRay::FarSide,
         };
         let pyramid = plan.probe_fill.then(|| probe::build_pyramid(probe, p.prefilter_levels, p.prefilter_samples));
-        Some(Self { probe, frame: ProbeFrame::new(probe, &scene.camera), march, pyramid, reshade: plan.reshade_hits })
+        Some(Self {
+            probe,
+            frame: ProbeFrame::new(probe, &scene.camera),
+            march,
+            pyramid,
+            reshade: plan.reshade_hits,
+            fresnel: settings.fresnel,
+        })
     }
 
     /// The parallax march of a camera-space ray from surface point `p` (normal `n`, offset
@@ -308,7 +317,7 @@ pub fn trace_distance_cells(scene: &Scene, settings: &Settings, probe: Option<&P
 }
 
 /// The specular term of hit pixel `q` for the view along the ray `r` that hit it:
-/// (A_lut·F0 + B_lut)(n·v′, R)·P_R(d) with v′ = −r, d the probe direction found by marching
+/// W(n·v′, R)·P_R(d) with v′ = −r, W the specular weight ([`LutEntry::specular_weight`]), d the probe direction found by marching
 /// from the hit along reflect(−v′, n), P_R the probe prefiltered at the hit's roughness (the
 /// sharp probe without a pyramid). A hit facing away from the ray is re-shaded as the
 /// object's back ([`back_normal`]). Mirrors `reshade_hit` in ssrt.wgsl.
@@ -320,7 +329,7 @@ pub fn reshade_hit(scene: &Scene, geometry: &Geometry, pl: &ProbeLookup, lut: &S
     let roughness = c.roughness[q];
     let e = lut.sample(clamp_cos(n_dot_v), roughness);
     let metallic = if c.transparency[q] > 0.0 { 0.0 } else { c.metallic[q] };
-    let weight = f0_from_metallic(c.albedo[q], metallic) * e.a + Vec3::splat(e.b);
+    let weight = e.specular_weight(c.albedo[q], metallic, pl.fresnel);
     let mirrored = mirror_direction(n, v).normalize_or(n);
     let hit = pl.march_from(geometry.position[q], n, mirrored);
     let radiance = match &pl.pyramid {
