@@ -1,8 +1,10 @@
 //! Where a one-frame GPU process spends its time: adapter and device, the compositor (its
 //! split-sum tables), the scene's load and upload, the first frame (which builds its
-//! pipelines), a second frame, and the download.
+//! pipelines), a second frame, and the download. With `--prepare` the pipelines are built
+//! first on their own (`Compositor::prepare`), so that the first frame shows what its
+//! first dispatches cost beyond them.
 //!
-//! `cargo run --release -p epbr-gpu --example startup -- SCENE_DIR [--pipeline-cache DIR]`
+//! `cargo run --release -p epbr-gpu --example startup -- SCENE_DIR [--pipeline-cache DIR] [--prepare]`
 
 use epbr_core::{ChannelSource, LoadOptions, Settings};
 use std::time::Instant;
@@ -10,7 +12,7 @@ use std::time::Instant;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some(dir) = args.first() else {
-        return Err("usage: startup SCENE_DIR [--pipeline-cache DIR]".into());
+        return Err("usage: startup SCENE_DIR [--pipeline-cache DIR] [--prepare]".into());
     };
     let cache_dir = args.iter().position(|a| a == "--pipeline-cache").and_then(|k| args.get(k + 1));
     let mut t = Instant::now();
@@ -29,8 +31,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     lap("load");
     let prepared = epbr_gpu::context::PreparedFrame::new(&ctx, &scene, compositor.settings(), compositor.precision())?;
     lap("upload");
+    let ahead = args.iter().any(|a| a == "--prepare");
+    if ahead {
+        compositor.prepare(prepared.frame(), prepared.output_format(), false)?;
+        lap("pipelines (prepare)");
+    }
     prepared.run(&ctx, &mut compositor, false)?;
-    lap("first frame (pipelines built)");
+    lap(if ahead { "first frame" } else { "first frame (pipelines built)" });
     prepared.run(&ctx, &mut compositor, false)?;
     lap("second frame");
     prepared.image(&ctx)?;

@@ -621,6 +621,12 @@ impl PreparedFrame {
             .get_or_init(|| ["diffuse", "specular", "transmission"].map(|l| Self::output_texture(ctx, &self.gpu, l)))
     }
 
+    /// The format of the image output (and of the layer outputs): what
+    /// [`crate::Compositor::prepare`] is given to build this frame's pipelines ahead.
+    pub fn output_format(&self) -> wgpu::TextureFormat {
+        self.image.0.format()
+    }
+
     /// The frame description.
     pub fn frame(&self) -> &Frame {
         &self.gpu.frame
