@@ -342,9 +342,9 @@ pub struct Settings {
     /// plus specular never exceeds the white furnace. Default false (renderers' principled
     /// BSDFs do not). Cost: none.
     pub diffuse_energy_conservation: bool,
-    /// The dielectric Fresnel reflectance. Default Schlick. Exact: +0.15 to +0.76 dB on
-    /// the four shared scenes, FLIP 0.0469 → 0.0310 (hall), 0.0536 → 0.0290 (studio)
-    /// (docs/accuracy.md). Cost: none (one more table channel, read with the others).
+    /// The dielectric Fresnel reflectance. Default Schlick; exact gains on every shared
+    /// scene and loses on two dev scenes (measured in docs/settings.md and
+    /// docs/accuracy.md). Cost: none (one more table channel, read with the others).
     #[serde(default)]
     pub fresnel: Fresnel,
     /// Thin-slab model for W_t. Default single interface (see [`ThinSlab`]).
