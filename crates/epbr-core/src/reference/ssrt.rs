@@ -317,10 +317,11 @@ pub fn trace_distance_cells(scene: &Scene, settings: &Settings, probe: Option<&P
 }
 
 /// The specular term of hit pixel `q` for the view along the ray `r` that hit it:
-/// W(n·v′, R)·P_R(d) with v′ = −r, W the specular weight ([`crate::lut::LutEntry::specular_weight`]),
-/// d the probe direction found by marching from the hit along reflect(−v′, n), P_R the
-/// probe prefiltered at the hit's roughness (the sharp probe without a pyramid). A hit facing away from the ray is re-shaded as the
-/// object's back ([`back_normal`]). Mirrors `reshade_hit` in ssrt.wgsl.
+/// W(n·v′, R)·P_R(d) with v′ = −r, W the specular weight
+/// ([`crate::lut::LutEntry::specular_weight`]), d the probe direction found by marching
+/// from the hit along reflect(−v′, n), P_R the probe prefiltered at the hit's roughness
+/// (the sharp probe without a pyramid). A hit facing away from the ray is re-shaded as
+/// the object's back ([`back_normal`]). Mirrors `reshade_hit` in ssrt.wgsl.
 pub fn reshade_hit(scene: &Scene, geometry: &Geometry, pl: &ProbeLookup, lut: &SplitSumLut, q: usize, r: Vec3) -> Vec3 {
     let c = &scene.channels;
     let v = -r;
