@@ -1,7 +1,7 @@
 // The split-sum tables (A, B, W_t two interfaces, W_t single; Burley, the exact-Fresnel
-// dielectric), bilinear over
-// (n·v, roughness) as epbr_core::lut::SplitSumLut::sample. Imported by the passes that
-// declare `lut_tex` and `burley_tex` (composite.wgsl, ssrt.wgsl).
+// dielectric), bilinear over (n·v, roughness) as epbr_core::lut::SplitSumLut::sample.
+// Imported by the passes that declare `lut_tex` and `burley_tex` (composite.wgsl,
+// ssrt.wgsl).
 // #import shared/common.wgsl
 
 struct Lut {
@@ -43,6 +43,11 @@ fn dielectric_reflectance(lut: Lut) -> f32 {
     if (has_flag(FLAG_EXACT_FRESNEL)) {
         return lut.dielectric;
     }
+    return schlick_dielectric_reflectance(lut);
+}
+
+// A dielectric's specular weight with Schlick's Fresnel: A·0.04 + B.
+fn schlick_dielectric_reflectance(lut: Lut) -> f32 {
     return lut.a * DIELECTRIC_F0 + lut.b;
 }
 
@@ -52,9 +57,7 @@ fn dielectric_reflectance(lut: Lut) -> f32 {
 fn specular_weight(lut: Lut, albedo: vec3<f32>, metallic: f32) -> vec3<f32> {
     let m = clamp(metallic, 0.0, 1.0);
     let schlick = mix(vec3<f32>(DIELECTRIC_F0), albedo, m) * lut.a + vec3<f32>(lut.b);
-    if (has_flag(FLAG_EXACT_FRESNEL)) {
-        return schlick + vec3<f32>((lut.dielectric - (lut.a * DIELECTRIC_F0 + lut.b)) * (1.0 - m));
-    }
-    return schlick;
+    let correction = dielectric_reflectance(lut) - schlick_dielectric_reflectance(lut);
+    return schlick + vec3<f32>(correction * (1.0 - m));
 }
 

@@ -92,10 +92,8 @@ impl LutEntry {
     pub fn specular_weight(&self, albedo: Vec3, metallic: f32, fresnel: Fresnel) -> Vec3 {
         let m = metallic.clamp(0.0, 1.0);
         let schlick = f0_from_metallic(albedo, m) * self.a + Vec3::splat(self.b);
-        match fresnel {
-            Fresnel::Exact => schlick + Vec3::splat((self.dielectric - (self.a * DIELECTRIC_F0 + self.b)) * (1.0 - m)),
-            _ => schlick,
-        }
+        let correction = self.dielectric_reflectance(fresnel) - self.dielectric_reflectance(Fresnel::Schlick);
+        schlick + Vec3::splat(correction * (1.0 - m))
     }
 }
 

@@ -189,9 +189,10 @@ pub enum DistanceResolution {
     /// One ray per 2×2 cell, cast from the cell's first surface pixel in row order; a
     /// pixel interpolates the distances of the four cells around it that cast their ray
     /// from its own surface, else takes the cell cast from the depth nearest its own
-    /// (`trace_distance_cells`, then `footprint`; `reference::cell_distance`). A quarter of the rays and a half-resolution `Rg32Float` image instead
-    /// of four full-resolution `Rgba32Float` ones. The cells' rays march linearly whatever
-    /// `ssrt.hiz` says (a quarter of the rays needs no pyramid).
+    /// (`trace_distance_cells`, then `footprint`; `reference::cell_distance`). A quarter
+    /// of the rays and a half-resolution `Rg32Float` image instead of four full-resolution
+    /// `Rgba32Float` ones. The cells' rays march linearly whatever `ssrt.hiz` says (a
+    /// quarter of the rays needs no pyramid).
     Half,
 }
 

@@ -135,7 +135,8 @@ impl Compositor {
         self.recorder.cache = cache;
     }
 
-    /// Views of the split-sum and the Burley and exact-Fresnel tables (the engine path's lighting reads them).
+    /// Views of the split-sum and the Burley and exact-Fresnel tables (the engine path's
+    /// lighting reads them).
     pub(crate) fn lut_views(&self) -> (wgpu::TextureView, wgpu::TextureView) {
         (self.lut_texture.create_view(&Default::default()), self.burley_texture.create_view(&Default::default()))
     }
