@@ -49,7 +49,9 @@ fn weight_1d(u: f32) -> f32 {
     if (KERNEL_SHAPE == 0u) {
         return exp(-u2 / (2.0 * GAUSSIAN_KAPPA * GAUSSIAN_KAPPA));
     }
-    let t = 1.0 / (1.0 + u2);
+    // The peak-matched profile: the marginal at scale β·c (kernel::separable_profile_scale).
+    let beta = select(1.0, PEAK_MATCHED_PROFILE_SCALE, has_flag(FLAG_PEAK_MATCHED_PROFILE));
+    let t = 1.0 / (1.0 + u2 / (beta * beta));
     return t * sqrt(t);
 }
 

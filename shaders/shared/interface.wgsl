@@ -61,12 +61,14 @@ const FLAG_SSRT_BILINEAR_HITS: u32 = 262144u; // SSRT hits read the radiance bil
 const FLAG_PROBE_FAR_SIDE: u32 = 524288u; // A probe march that ends hidden returns the far side of the silhouette it went behind (`HiddenRay::FarSide`); else the nearer surface at the crossing.
 const FLAG_DISTANCE_CELLS: u32 = 1048576u; // The mirror's travel distances are per 2×2 cell (`trace_distance_cells`, `DistanceResolution::Half`).
 const FLAG_EXACT_FRESNEL: u32 = 2097152u; // Dielectrics reflect with the exact Fresnel (the tables' dielectric channel, `Fresnel::Exact`); else Schlick's A·0.04 + B.
+const FLAG_PEAK_MATCHED_PROFILE: u32 = 4194304u; // The separable passes' GGX profile is the marginal at scale PEAK_MATCHED_PROFILE_SCALE·c (`SeparableProfile::PeakMatched`); else at c.
 
 const ALPHA_MIN: f32 = 0.001; // epbr_core::bsdf::ALPHA_MIN
 const COS_MIN: f32 = 0.0001; // epbr_core::bsdf::COS_MIN
 const DIELECTRIC_F0: f32 = 0.04; // epbr_core::bsdf::DIELECTRIC_F0
 const DISTANCE_ESCAPE: f32 = 1000000000.0; // epbr_core::sanitize::DISTANCE_ESCAPE
 const GAUSSIAN_KAPPA: f32 = 0.8493218; // epbr_core::kernel::GAUSSIAN_KAPPA
+const PEAK_MATCHED_PROFILE_SCALE: f32 = 0.8862269; // epbr_core::kernel::PEAK_MATCHED_PROFILE_SCALE
 const F16_MAX: f32 = 65504.0; // epbr_core::exposure::F16_MAX
 const TAIL_TAPS: u32 = 8u; // epbr_core::pyramid::TAIL_TAPS
 const TAIL_MAX_RINGS: u32 = 24u; // epbr_core::pyramid::TAIL_MAX_RINGS

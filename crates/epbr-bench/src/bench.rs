@@ -389,6 +389,11 @@ fn variants(quick: bool) -> Vec<Variant> {
     out.push(v("shape gaussian".into(), "shape", Settings { kernel_shape: KernelShape::Gaussian, ..base }));
     out.push(v("fresnel exact".into(), "fresnel", Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base }));
     out.push(v(
+        "profile peak-matched".into(),
+        "profile",
+        Settings { separable_profile: epbr_core::settings::SeparableProfile::PeakMatched, ..base },
+    ));
+    out.push(v(
         "hole fill pull-push".into(),
         "hole fill",
         Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..base },

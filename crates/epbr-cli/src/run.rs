@@ -8,7 +8,7 @@ use clap::{Args, ValueEnum};
 use epbr_core::bsdf::DiffuseModel;
 use epbr_core::io::{write_multilayer_exr, write_png, write_png_bytes, write_rgb_exr, FolderSource, LayerPixels};
 use epbr_core::reference::Layers;
-use epbr_core::settings::{Fresnel, HoleFill, KernelMode, KernelShape, Preset, TransmissionLobe};
+use epbr_core::settings::{Fresnel, HoleFill, KernelMode, KernelShape, Preset, SeparableProfile, TransmissionLobe};
 use epbr_core::{ChannelSource, LoadOptions, LoadedScene, Settings};
 use glam::Vec3;
 use std::path::{Path, PathBuf};
@@ -283,6 +283,11 @@ pub struct CompositeArgs {
     /// Kernel profile.
     #[arg(long, value_enum)]
     pub kernel_shape: Option<KernelShape>,
+    /// The separable core's 1D profile: the GGX marginal, or the marginal narrowed by √π/2
+    /// so that a small source's peak comes out at the 2D lobe's (edges 11 % sharper; no
+    /// cost).
+    #[arg(long, value_enum)]
+    pub separable_profile: Option<SeparableProfile>,
     /// Diffuse model.
     #[arg(long, value_enum)]
     pub diffuse: Option<DiffuseModel>,
@@ -379,6 +384,9 @@ impl CompositeArgs {
         }
         if let Some(k) = self.kernel_shape {
             s.kernel_shape = k;
+        }
+        if let Some(p) = self.separable_profile {
+            s.separable_profile = p;
         }
         if let Some(d) = self.diffuse {
             s.diffuse = d;

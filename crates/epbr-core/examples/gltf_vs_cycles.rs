@@ -32,7 +32,7 @@ struct Variant {
     edit: fn(&mut RenderOptions, &mut Settings),
 }
 
-const VARIANTS: [Variant; 11] = [
+const VARIANTS: [Variant; 12] = [
     Variant { name: "default (8 rays, 2048² pcf3, probe 64²)", edit: |_, _| {} },
     Variant { name: "no bounce, no occlusion", edit: |o, _| o.lighting.bounce.rays = 0 },
     Variant { name: "32 bounce rays", edit: |o, _| o.lighting.bounce.rays = 32 },
@@ -44,6 +44,10 @@ const VARIANTS: [Variant; 11] = [
     Variant { name: "no camera probe (environment only)", edit: |o, _| o.camera_probe = None },
     Variant { name: "camera probe 128²", edit: |o, _| o.camera_probe = Some(128) },
     Variant { name: "exact Fresnel", edit: |_, s| s.fresnel = epbr_core::settings::Fresnel::Exact },
+    Variant {
+        name: "peak-matched profile",
+        edit: |_, s| s.separable_profile = epbr_core::settings::SeparableProfile::PeakMatched,
+    },
 ];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -30,6 +30,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("two-interface slab", Settings { thin_slab: ThinSlab::TwoInterfaces, ..base }),
         ("double-interface lobe", Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..base }),
         ("gaussian", Settings { kernel_shape: KernelShape::Gaussian, ..base }),
+        ("peak-matched", Settings { separable_profile: epbr_core::settings::SeparableProfile::PeakMatched, ..base }),
         ("taps64", Settings { taps: 64, ..base }),
         (
             "renormalize",

@@ -153,6 +153,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         variants.push(("given mirror, distances at full resolution".into(), given.clone(), full));
         let exact = Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base };
         variants.push(("given mirror, exact Fresnel".into(), given.clone(), exact));
+        let peak = Settings { separable_profile: epbr_core::settings::SeparableProfile::PeakMatched, ..base };
+        variants.push(("given mirror, peak-matched profile".into(), given.clone(), peak));
+        let peak_exact = Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..peak };
+        variants.push(("given mirror, peak-matched profile, exact Fresnel".into(), given.clone(), peak_exact));
         let every_pixel = Settings { tail_stride: 1, ..base };
         variants.push(("given mirror, tail at every pixel".into(), given.clone(), every_pixel));
         let full_resolution = Settings { tail_finest_level: 0, ..every_pixel };

@@ -27,7 +27,7 @@
 
 use crate::bsdf::{alpha_from_roughness, clamp_cos, mirror_direction};
 use crate::scene::Scene;
-use crate::settings::{KernelShape, Settings};
+use crate::settings::{KernelShape, SeparableProfile, Settings};
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
@@ -95,6 +95,21 @@ pub fn weight_2d(shape: KernelShape, q: f32) -> f32 {
             let t = 1.0 / (1.0 + q);
             t * t
         }
+    }
+}
+
+/// The scale of [`SeparableProfile::PeakMatched`]'s 1D profile in units of the lobe scale
+/// c: √π/2. The GGX marginal at scale β·c peaks at 1/(2β·c); the product of two peaks at
+/// 1/(4β²·c_x·c_y), which is the 2D profile's 1/(π·c_x·c_y) at β = √π/2.
+pub const PEAK_MATCHED_PROFILE_SCALE: f32 = 0.886_226_9;
+
+/// The separable passes' profile scale in units of c for these settings: β of
+/// [`SeparableProfile::PeakMatched`] with the GGX profile, else 1.
+#[inline]
+pub fn separable_profile_scale(settings: &Settings) -> f32 {
+    match (settings.kernel_shape, settings.separable_profile) {
+        (KernelShape::Ggx, SeparableProfile::PeakMatched) => PEAK_MATCHED_PROFILE_SCALE,
+        _ => 1.0,
     }
 }
 

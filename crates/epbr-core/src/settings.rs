@@ -334,6 +334,27 @@ pub enum Fresnel {
     Exact,
 }
 
+/// The 1D profile of the separable core's two passes (GGX kernels; the Gaussian's product
+/// of marginals is the 2D Gaussian, so it has no choice to make).
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum SeparableProfile {
+    /// The 2D profile's marginal (1 + u²)^(−3/2) at the lobe's scale c: a straight edge
+    /// along an image axis comes out as the 2D lobe blurs it, but a small source's peak
+    /// comes out at π/4 of the 2D lobe's (0.80 within the core's 3c) with its energy
+    /// pushed into a cross along the axes.
+    #[default]
+    Marginal,
+    /// The same marginal at scale (√π/2)·c ([`crate::kernel::PEAK_MATCHED_PROFILE_SCALE`]):
+    /// the product of the two passes has the 2D lobe's peak density 1/(π·c_x·c_y), and
+    /// within the core its L2 distance to the 2D profile is 0.080 of the profile's norm
+    /// against the marginal's 0.144 (the same at every cut from 0.5c to 3c). Edges come out
+    /// 11 % sharper than the 2D lobe blurs them.
+    PeakMatched,
+}
+
 /// All compositor settings.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Settings {
@@ -356,6 +377,12 @@ pub struct Settings {
     pub kernel_shape: KernelShape,
     /// Separable or exact 2D. Default separable.
     pub kernel_mode: KernelMode,
+    /// The separable core's 1D profile ([`SeparableProfile`]): the GGX marginal (default)
+    /// or the marginal narrowed by √π/2 so that a small source's peak comes out right.
+    /// Measured in docs/accuracy.md (`glossy_plane` example against the exact BRDF, and the
+    /// scenes). Cost: none.
+    #[serde(default)]
+    pub separable_profile: SeparableProfile,
     /// Taps per side of a separable pass (2·taps+1 in all). Range 1–256; default 16.
     /// Kernels wider than `taps` pixels are sampled with a stride. Cost linear.
     pub taps: u32,
@@ -476,6 +503,7 @@ impl Default for Settings {
             thin_slab: ThinSlab::SingleInterface,
             transmission_lobe: TransmissionLobe::DisneyThin,
             kernel_shape: KernelShape::Ggx,
+            separable_profile: SeparableProfile::Marginal,
             kernel_mode: KernelMode::Separable,
             taps: 16,
             radius_scale: 3.0,

@@ -1,7 +1,8 @@
 //! A procedural scene at any resolution (tests and benchmarks): a floor with roughness
 //! bands, a metallic sphere, a rough glass pane and a back wall, ray-traced analytically,
 //! with procedural mirror, background and irradiance channels; and a chrome sphere before
-//! a plane mirror that faces the camera, traced exactly ([`facing_mirror`]).
+//! a plane mirror that faces the camera, traced exactly ([`facing_mirror`]); and a glossy
+//! metal plane under two small distant lights with its exact reflection ([`glossy_plane`]).
 
 use crate::camera::Camera;
 use crate::scene::{Channels, Scene};
@@ -290,4 +291,128 @@ pub fn facing_mirror_sees_the_sphere(scene: &Scene) -> Vec<usize> {
                 .is_some_and(|(_, m)| m.dot(mirror_wall_normal()) < 0.999)
         })
         .collect()
+}
+
+/// A glossy plane under two small distant lights with what it truly reflects: the oracle
+/// of the kernel K against the GGX BRDF itself ([`glossy_plane`]).
+#[derive(Clone, Debug)]
+pub struct GlossyPlane {
+    /// The channels: a white metal floor (F = 1, so the specular layer is the lobe alone),
+    /// no irradiance, the lights in its mirror channel, mirror distances +∞.
+    pub scene: Scene,
+    /// Per pixel, ∫ f_r·L·(n·l) dω: the GGX BRDF (Smith-GGX masking, F = 1) integrated
+    /// over each light by a 21×21 midpoint rule over ±3.5σ (the sky is black).
+    pub truth: Vec<Vec3>,
+    /// The pixels that see each light's mirror image (its specular peak).
+    pub peaks: Vec<(usize, usize)>,
+}
+
+/// How a specular layer compares with [`GlossyPlane::truth`] (red channel; the scene is
+/// grey).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GlossyPlaneScore {
+    /// PSNR over the plane's pixels, the exact reflection's peak as the signal's peak, dB.
+    pub psnr: f64,
+    /// At each light's peak pixel, the layer over the exact reflection.
+    pub peaks: Vec<f32>,
+    /// The layer's sum over the plane against the exact reflection's.
+    pub energy: f64,
+}
+
+impl GlossyPlane {
+    /// Score a specular layer (of [`GlossyPlane::scene`]) against the exact reflection.
+    pub fn score(&self, specular: &[Vec3]) -> GlossyPlaneScore {
+        let c = &self.scene.channels;
+        let on_plane: Vec<usize> = (0..c.len()).filter(|&i| c.is_surface(i)).collect();
+        let peak = on_plane.iter().map(|&i| self.truth[i].x).fold(1e-12f32, f32::max) as f64;
+        let mse = on_plane.iter().map(|&i| ((specular[i].x - self.truth[i].x) as f64).powi(2)).sum::<f64>()
+            / on_plane.len().max(1) as f64;
+        let truth: f64 = on_plane.iter().map(|&i| self.truth[i].x as f64).sum();
+        let energy = on_plane.iter().map(|&i| specular[i].x as f64).sum::<f64>() / truth;
+        let peaks = self
+            .peaks
+            .iter()
+            .map(|&(i, j)| {
+                let idx = j * c.width + i;
+                specular[idx].x / self.truth[idx].x
+            })
+            .collect();
+        GlossyPlaneScore { psnr: 10.0 * (peak * peak / mse).log10(), peaks, energy }
+    }
+}
+
+/// Angular radius σ of the glossy plane's lights (Gaussian in angle): 0.4°, about one pixel
+/// at 192² and 60°, far below any lobe of roughness ≥ 0.1 there.
+pub const GLOSSY_PLANE_LIGHT_SIGMA: f32 = 0.4 * std::f32::consts::PI / 180.0;
+
+/// The glossy plane at `width`×`height` (60° vertical field of view), floor `roughness`,
+/// camera pitched 30° down: two lights at elevations 20° and 38°, azimuths ∓10°, whose
+/// mirror images lie well inside the frame (their lobes at roughness 0.25 too).
+pub fn glossy_plane(width: usize, height: usize, roughness: f32) -> GlossyPlane {
+    use crate::bsdf::{specular_brdf, Masking};
+    let pitch = 30f32.to_radians();
+    let camera = Camera::looking_down_z(width, height, 60.0);
+    let n = Vec3::new(0.0, pitch.cos(), pitch.sin());
+    let forward = (Vec3::NEG_Z - n * n.dot(Vec3::NEG_Z)).normalize();
+    let side = forward.cross(n);
+    let light = |elevation: f32, azimuth: f32| {
+        let (e, a) = (elevation.to_radians(), azimuth.to_radians());
+        (forward * e.cos() * a.cos() + side * e.cos() * a.sin() + n * e.sin()).normalize()
+    };
+    let lights = [light(20.0, -10.0), light(38.0, 10.0)];
+    let peak = 50.0;
+    let sigma = GLOSSY_PLANE_LIGHT_SIGMA;
+    const QUADRATURE: usize = 21;
+    const REACH: f32 = 3.5;
+    let cell = 2.0 * REACH * sigma / QUADRATURE as f32;
+    let radiance = |d: Vec3| -> Vec3 {
+        let l: f32 =
+            lights.iter().map(|&c| peak * (-0.5 * (d.dot(c).clamp(-1.0, 1.0).acos() / sigma).powi(2)).exp()).sum();
+        Vec3::splat(l)
+    };
+    let mut c = Channels::uniform(width, height, Vec3::ONE, roughness, 0.0);
+    let mut mirror = vec![Vec3::ZERO; c.len()];
+    let mut truth = vec![Vec3::ZERO; c.len()];
+    let alpha = crate::bsdf::alpha_from_roughness(roughness);
+    for j in 0..height {
+        for i in 0..width {
+            let idx = j * width + i;
+            let d = camera.ray_dir(i as f32, j as f32);
+            let t = -1.0 / n.dot(d);
+            if !(t > 0.0 && t < 1e4) {
+                c.normal[idx] = Vec3::ZERO;
+                continue;
+            }
+            c.depth[idx] = t;
+            c.normal[idx] = n;
+            c.metallic[idx] = 1.0;
+            c.irradiance[idx] = Vec3::ZERO;
+            mirror[idx] = radiance(d - 2.0 * d.dot(n) * n);
+            for &l in &lights {
+                let (t1, t2) = crate::bsdf::orthonormal_basis(l);
+                for a in 0..QUADRATURE {
+                    for b in 0..QUADRATURE {
+                        let offset = |k: usize| (k as f32 + 0.5) / QUADRATURE as f32 * 2.0 - 1.0;
+                        let (u, v) = (offset(a) * REACH * sigma, offset(b) * REACH * sigma);
+                        // Directions on the tangent plane: dω = du·dv·cos³ of the offset.
+                        let w = l + t1 * u + t2 * v;
+                        let solid_angle = cell * cell / w.length_squared().powf(1.5);
+                        let w = w.normalize();
+                        let f = specular_brdf(n, -d, w, Vec3::ONE, alpha, Masking::SmithGgx) * n.dot(w).max(0.0);
+                        truth[idx] += f * radiance(w).x * solid_angle;
+                    }
+                }
+            }
+        }
+    }
+    c.mirror = Some(mirror);
+    c.mirror_distance = Some(vec![f32::INFINITY; c.len()]);
+    // The view ray that sees a light's mirror image is the light's direction mirrored in
+    // the plane.
+    let peaks = lights
+        .iter()
+        .filter_map(|&l| camera.project(l - 2.0 * l.dot(n) * n))
+        .map(|(x, y)| (x as usize, y as usize))
+        .collect();
+    GlossyPlane { scene: Scene::new(camera, c).0, truth, peaks }
 }

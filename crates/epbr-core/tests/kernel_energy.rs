@@ -181,3 +181,44 @@ fn the_tail_has_bounded_rings_and_all_the_mass() {
         assert_eq!(most, (rings as usize).min(20), "{rings} rings allowed");
     }
 }
+
+/// A glossy plane seen at n·v 0.34–0.6 under two small lights (`synthetic::glossy_plane`),
+/// against the GGX BRDF integrated over each light: the kernel's model (the footprint and
+/// the 2D GGX profile) reproduces the highlight where its core is gathered whole, and the
+/// peak-matched separable profile brings a small source's peak to it where the marginal
+/// falls short by about the product of marginals' π/4.
+#[test]
+fn the_glossy_plane_matches_the_brdf() {
+    use epbr_core::settings::{KernelMode, SeparableProfile};
+    let planes = [0.1, 0.25].map(|r| (r, epbr_core::synthetic::glossy_plane(192, 192, r)));
+    let run = |roughness: f32, settings: Settings| {
+        let plane = &planes.iter().find(|(r, _)| *r == roughness).expect("a plane of that roughness").1;
+        let out = epbr_core::reference::composite_scene(&plane.scene, &settings).expect("composites");
+        plane.score(&out.layers.specular)
+    };
+    let wide = Settings { taps: 64, ..Settings::default() };
+    let exact = run(0.25, Settings { kernel_mode: KernelMode::Exact2d, ..wide });
+    let marginal = run(0.25, wide);
+    let matched = run(0.25, Settings { separable_profile: SeparableProfile::PeakMatched, ..wide });
+    println!("roughness 0.25, 64 taps: exact 2D {exact:?}\n  marginal {marginal:?}\n  peak-matched {matched:?}");
+    assert!(exact.psnr > 38.0, "exact 2D kernel {:.2} dB", exact.psnr);
+    for (k, &p) in exact.peaks.iter().enumerate() {
+        assert!((p - 1.0).abs() < 0.05, "exact 2D, light {k}: peak {p}");
+        let (m, pm) = (marginal.peaks[k], matched.peaks[k]);
+        assert!((pm - 1.0).abs() < 0.05, "peak-matched, light {k}: peak {pm}");
+        assert!((m - 1.0).abs() > 3.0 * (pm - 1.0).abs(), "light {k}: marginal {m}, peak-matched {pm}");
+    }
+    assert!(matched.psnr > marginal.psnr + 0.5, "{:.2} against {:.2} dB", matched.psnr, marginal.psnr);
+    // The default core (16 taps) at roughness 0.1 holds the whole lobe.
+    let marginal = run(0.1, Settings::default());
+    let matched = run(0.1, Settings { separable_profile: SeparableProfile::PeakMatched, ..Settings::default() });
+    println!("roughness 0.1: marginal {marginal:?}\n  peak-matched {matched:?}");
+    for (k, (&m, &pm)) in marginal.peaks.iter().zip(&matched.peaks).enumerate() {
+        assert!((pm - 1.0).abs() < 0.03, "peak-matched, light {k}: peak {pm}");
+        assert!(m < 0.92, "marginal, light {k}: peak {m}");
+    }
+    assert!(matched.psnr > marginal.psnr + 3.0, "{:.2} against {:.2} dB", matched.psnr, marginal.psnr);
+    for score in [&marginal, &matched, &exact] {
+        assert!((score.energy - 1.0).abs() < 0.06, "energy {}", score.energy);
+    }
+}

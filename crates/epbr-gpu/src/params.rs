@@ -61,6 +61,8 @@ flags! {
     FLAG_DISTANCE_CELLS = 1048576;
     /// Dielectrics reflect with the exact Fresnel (the tables' dielectric channel, `Fresnel::Exact`); else Schlick's A·0.04 + B.
     FLAG_EXACT_FRESNEL = 2097152;
+    /// The separable passes' GGX profile is the marginal at scale PEAK_MATCHED_PROFILE_SCALE·c (`SeparableProfile::PeakMatched`); else at c.
+    FLAG_PEAK_MATCHED_PROFILE = 4194304;
 }
 
 /// Defines the uniform block once: the Rust struct, and [`GpuParams::FIELDS`] (name, WGSL
@@ -180,6 +182,11 @@ pub fn shared_constants() -> Vec<(&'static str, SharedConstant, &'static str)> {
         ("DIELECTRIC_F0", F32(epbr_core::bsdf::DIELECTRIC_F0), "epbr_core::bsdf::DIELECTRIC_F0"),
         ("DISTANCE_ESCAPE", F32(epbr_core::sanitize::DISTANCE_ESCAPE), "epbr_core::sanitize::DISTANCE_ESCAPE"),
         ("GAUSSIAN_KAPPA", F32(epbr_core::kernel::GAUSSIAN_KAPPA), "epbr_core::kernel::GAUSSIAN_KAPPA"),
+        (
+            "PEAK_MATCHED_PROFILE_SCALE",
+            F32(epbr_core::kernel::PEAK_MATCHED_PROFILE_SCALE),
+            "epbr_core::kernel::PEAK_MATCHED_PROFILE_SCALE",
+        ),
         ("F16_MAX", F32(epbr_core::exposure::F16_MAX), "epbr_core::exposure::F16_MAX"),
         ("TAIL_TAPS", U32(tail::TAIL_TAPS as u32), "epbr_core::pyramid::TAIL_TAPS"),
         ("TAIL_MAX_RINGS", U32(tail::TAIL_MAX_RINGS as u32), "epbr_core::pyramid::TAIL_MAX_RINGS"),
@@ -255,6 +262,9 @@ impl GpuParams {
         }
         if settings.fresnel == epbr_core::settings::Fresnel::Exact {
             flags |= FLAG_EXACT_FRESNEL;
+        }
+        if epbr_core::kernel::separable_profile_scale(settings) != 1.0 {
+            flags |= FLAG_PEAK_MATCHED_PROFILE;
         }
         if settings.thin_slab == ThinSlab::SingleInterface {
             flags |= FLAG_SINGLE_INTERFACE;

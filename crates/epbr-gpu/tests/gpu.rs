@@ -187,6 +187,10 @@ fn setting_variants_match_reference() {
             Settings { diffuse: epbr_core::bsdf::DiffuseModel::Lambert, diffuse_energy_conservation: true, ..base },
         ),
         ("few_taps", Settings { taps: 3, ..base }),
+        (
+            "peak_matched_profile",
+            Settings { separable_profile: epbr_core::settings::SeparableProfile::PeakMatched, ..base },
+        ),
         ("exact_fresnel", Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base }),
         (
             "exact_fresnel_conserving",

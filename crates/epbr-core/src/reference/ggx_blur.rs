@@ -111,6 +111,7 @@ fn blur_axis(
             }
             let stride = (radius / settings.taps as f32).max(1.0);
             let n = (radius / stride).floor() as i32;
+            let profile = c * kernel::separable_profile_scale(settings);
             let mut gather = Gather::new(scene, src, geometry, fill, settings, idx);
             for t in -n..=n {
                 // floor(x + ½), not round(): the shader's round() is half-to-even.
@@ -119,7 +120,7 @@ fn blur_axis(
                 let inside = ti >= 0 && tj >= 0 && ti < w as isize && tj < h as isize;
                 gather.add(
                     inside.then(|| tj as usize * w + ti as usize),
-                    weight_1d(settings.kernel_shape, t as f32 * stride / c),
+                    weight_1d(settings.kernel_shape, t as f32 * stride / profile),
                 );
             }
             if let Some(v) = gather.finish() {
