@@ -394,6 +394,15 @@ fn variants(quick: bool) -> Vec<Variant> {
         Settings { separable_profile: epbr_core::settings::SeparableProfile::PeakMatched, ..base },
     ));
     out.push(v(
+        "profile peak-matched, fresnel exact".into(),
+        "profile",
+        Settings {
+            separable_profile: epbr_core::settings::SeparableProfile::PeakMatched,
+            fresnel: epbr_core::settings::Fresnel::Exact,
+            ..base
+        },
+    ));
+    out.push(v(
         "hole fill pull-push".into(),
         "hole fill",
         Settings { hole_fill: epbr_core::settings::HoleFill::PullPush, ..base },
@@ -430,7 +439,7 @@ fn variants(quick: bool) -> Vec<Variant> {
         for hiz in [false, true] {
             settings.ssrt.hiz = hiz;
             out.push(Variant {
-                label: format!("ssrt{} {s} steps (traced)", if hiz { " Hi-Z" } else { "" }),
+                label: ssrt_label(s, hiz),
                 knob: "ssrt",
                 settings,
                 precision: Precision::F16,
@@ -482,6 +491,11 @@ fn variants(quick: bool) -> Vec<Variant> {
     out
 }
 
+/// The label of the SSRT sweep's variant with `steps` steps, marched by Hi-Z or linearly.
+fn ssrt_label(steps: u32, hiz: bool) -> String {
+    format!("ssrt{} {steps} steps (traced)", if hiz { " Hi-Z" } else { "" })
+}
+
 /// The screen-space path per scene: the given mirror against the traced one under each
 /// part of the fallback chain, and the probe's one-off preparation.
 fn screen_space_section(ms: &[Measurement], probe_prep: &[(String, Option<f64>)]) -> String {
@@ -500,12 +514,15 @@ fn screen_space_section(ms: &[Measurement], probe_prep: &[(String, Option<f64>)]
             )
         })
     };
+    // The traced default: the sweep's row with the balanced preset's steps and march.
+    let ssrt = Preset::Balanced.settings().ssrt;
+    let traced_default = ssrt_label(ssrt.max_steps, ssrt.hiz);
     for (scene, prep) in probe_prep {
         let _ = writeln!(
             s,
             "| {scene} | {} | {} | {} | {} | {} |",
             cell(scene, "preset balanced"),
-            cell(scene, "ssrt 64 steps (traced)"),
+            cell(scene, &traced_default),
             cell(scene, "probe at infinity (traced)"),
             cell(scene, "no probe (traced)"),
             prep.map_or("no probe".into(), |p| format!("{p:.1} ms"))
