@@ -28,8 +28,9 @@ fn cpu_passes(c: &mut Criterion) {
     g.bench_function("blur_vertical", |b| {
         b.iter(|| reference::blur_vertical(&scene, Some(&geometry), None, &mirror, &kernels, &settings))
     });
+    let vertical = reference::Blurred { layer: mirror.clone(), root_mean: None };
     g.bench_function("blur_horizontal", |b| {
-        b.iter(|| reference::blur_horizontal(&scene, Some(&geometry), None, &mirror, &kernels, &settings))
+        b.iter(|| reference::blur_horizontal(&scene, Some(&geometry), None, &vertical, &kernels, &settings))
     });
     let plain: Vec<_> = mirror.iter().map(|v| v.truncate()).collect();
     g.bench_function("fill_pull", |b| b.iter(|| reference::fill_pull(&scene, &geometry, &plain, &settings)));

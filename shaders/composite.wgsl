@@ -22,6 +22,7 @@
 @group(0) @binding(11) var image_out: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
 @group(0) @binding(15) var emission_tex: texture_2d<f32>;       // FLAG_EMISSION
 @group(0) @binding(16) var probe_fill_tex: texture_2d<f32>;     // FLAG_PROBE_FILL
+@group(0) @binding(17) var mirror_root_tex: texture_2d<f32>;    // FLAG_FILL_ROBUST: Σ w·√Y / Σ w
 // #if LAYERS
 @group(0) @binding(12) var diffuse_out: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
 @group(0) @binding(13) var specular_out: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
@@ -58,6 +59,15 @@ fn diffuse_term(c: vec2<i32>, lut: Lut, t: f32, m: f32) -> vec3<f32> {
     let a = textureLoad(albedo_tex, c, 0).rgb;
     let e = textureLoad(irradiance_tex, c, 0).rgb;
     return a * e * ((1.0 - t) * (1.0 - m) * factor);
+}
+
+// As epbr_core::reference::robust_scale: min(1, root²/Y(rgb)), 1 where rgb is black.
+fn robust_scale(rgb: vec3<f32>, root: f32) -> f32 {
+    let y = luminance(rgb);
+    if (y > 0.0) {
+        return min(root * root / y, 1.0);
+    }
+    return 1.0;
 }
 
 fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
@@ -115,6 +125,11 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
             weight = 1.0;
         }
         mirror_radiance = mirror.rgb + (fill_target - mirror.rgb) * ((1.0 - covered) * weight);
+        if (has_flag(FLAG_FILL_ROBUST)) {
+            // The visible part at its square-root mean's luminance (robust_scale).
+            let x = mirror.rgb * robust_scale(mirror.rgb, textureLoad(mirror_root_tex, c, 0).r);
+            mirror_radiance = mirror.rgb * covered + (x + (fill_target - x) * weight) * (1.0 - covered);
+        }
     }
     out.specular = specular_weight(lut, a, m) * mirror_radiance;
     return out;

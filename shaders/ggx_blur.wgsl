@@ -29,6 +29,10 @@ override HOLE_FILL: bool = false;
 // normal_tex's alpha holds the distances (Frame::depth_in_normal_w): a tap reads one
 // texture for its depth and normal instead of two.
 override DEPTH_IN_NORMAL: bool = false;
+// The robust fill (CoverageFill::LobeIrradianceRobust, mirror layer): also gather
+// Σ w·√Y / Σ w into root_dst, Y the luminance of what a tap adds in the first pass (and
+// the exact kernel), the first pass's root_src_tex in the second.
+override ROBUST_FILL: bool = false;
 
 @group(0) @binding(1) var src_tex: texture_2d<f32>;
 @group(0) @binding(2) var ellipse_tex: texture_2d<f32>;
@@ -38,6 +42,8 @@ override DEPTH_IN_NORMAL: bool = false;
 @group(0) @binding(6) var fill_tex: texture_2d<f32>;
 @group(0) @binding(7) var fill_position_tex: texture_2d<f32>;
 @group(0) @binding(8) var irradiance_tex: texture_2d<f32>;
+@group(0) @binding(10) var root_src_tex: texture_2d<f32>;
+@group(0) @binding(11) var root_dst: texture_storage_2d<r32float, write>;
 @group(0) @binding(9) var material_tex: texture_2d<f32>;
 
 // The largest value a store keeps: 65504 for rgba16float layers (f16's largest finite),
@@ -117,6 +123,8 @@ struct Gather {
     wsum: acc,
     wall: f32,
     norm: f32,
+    // Σ w·√Y with the weights of `sum` (ROBUST_FILL).
+    root: f32,
 }
 
 // A radiance as an accumulator value: f16 saturates at 65504 (HDR input is not yet
@@ -129,7 +137,7 @@ fn to_acc(v: vec3<f32>) -> vec3<acc> {
 }
 
 fn gather_new(norm: f32) -> Gather {
-    return Gather(vec3<acc>(0.0), acc(0.0), 0.0, norm);
+    return Gather(vec3<acc>(0.0), acc(0.0), 0.0, norm, 0.0);
 }
 
 // rgb = Σ w·v / Σ w, a = coverage Σ w / Σ w0.
@@ -160,15 +168,42 @@ fn gather_tap(g_in: Gather, ctr: Centre, t: vec2<i32>, w0: f32) -> Gather {
             if (f.a > 0.0) {
                 let plane = plane_distance(ctr, textureLoad(fill_position_tex, t, 0).xyz);
                 let wf = acc(w0 * (1.0 - b.x) * exp(-plane * plane) * g.norm);
-                g.sum = g.sum + to_acc(f.rgb + (ctr.e - f.rgb) * ctr.ew) * wf;
+                let filled = f.rgb + (ctr.e - f.rgb) * ctr.ew;
+                g.sum = g.sum + to_acc(filled) * wf;
                 g.wsum = g.wsum + wf;
+                if (ROBUST_FILL) {
+                    g.root = g.root + sqrt(max(luminance(filled), 0.0)) * f32(wf);
+                }
             }
         }
     }
     let wn = acc(w * g.norm);
     g.sum = g.sum + to_acc(tap.rgb) * wn;
     g.wsum = g.wsum + wn;
+    if (ROBUST_FILL) {
+        g.root = g.root + own_root(t, tap.rgb) * f32(wn);
+    }
     return g;
+}
+
+// A pixel's √Y as the robust fill gathers it: of its radiance `rgb` in the first pass, the
+// first pass's square-root mean in the second (as the CPU's own_root and RootSource).
+fn own_root(c: vec2<i32>, rgb: vec3<f32>) -> f32 {
+    if (FIRST_PASS) {
+        return sqrt(max(luminance(rgb), 0.0));
+    }
+    return textureLoad(root_src_tex, c, 0).r;
+}
+
+fn store_root(c: vec2<i32>, r: f32) {
+    if (ROBUST_FILL) {
+        textureStore(root_dst, c, vec4<f32>(r, 0.0, 0.0, 0.0));
+    }
+}
+
+// The square-root mean of a gather that found data.
+fn gather_root(g: Gather) -> f32 {
+    return g.root / f32(g.wsum);
 }
 
 fn store(c: vec2<i32>, v: vec4<f32>) {
@@ -186,6 +221,7 @@ fn blur(gid: vec3<u32>, axis: vec2<i32>) {
     let radius = radius_px(scale);
     if (radius < 0.5 || scale <= 0.0) {
         store(c, vec4<f32>(centre.rgb, select(centre.a, 1.0, FIRST_PASS)));
+        store_root(c, own_root(c, centre.rgb));
         return;
     }
     let stride = max(radius / f32(params.taps), 1.0);
@@ -206,8 +242,10 @@ fn blur(gid: vec3<u32>, axis: vec2<i32>) {
     }
     if (g.wsum > acc(0.0)) {
         store(c, gather_result(g));
+        store_root(c, gather_root(g));
     } else {
         store(c, vec4<f32>(centre.rgb, select(centre.a, 1.0, FIRST_PASS)));
+        store_root(c, own_root(c, centre.rgb));
     }
 }
 
@@ -235,6 +273,7 @@ fn blur_exact_2d(@builtin(global_invocation_id) gid: vec3<u32>) {
     let ryf = radius_px(sqrt(max(e.z, 0.0)));
     if (rxf < 0.5 && ryf < 0.5) {
         store(c, vec4<f32>(centre.rgb, 1.0));
+        store_root(c, own_root(c, centre.rgb));
         return;
     }
     let rx = i32(floor(rxf));
@@ -259,7 +298,9 @@ fn blur_exact_2d(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     if (g.wsum > acc(0.0)) {
         store(c, gather_result(g));
+        store_root(c, gather_root(g));
     } else {
         store(c, vec4<f32>(centre.rgb, 1.0));
+        store_root(c, own_root(c, centre.rgb));
     }
 }

@@ -59,6 +59,11 @@ fn ray_dir(i: f32, j: f32) -> vec3<f32> {
     return normalize(vec3<f32>(x / f, y / f, -1.0));
 }
 
+// Luminance 0.2126R + 0.7152G + 0.0722B (epbr_core::metrics::luminance).
+fn luminance(c: vec3<f32>) -> f32 {
+    return dot(c, vec3<f32>(0.2126, 0.7152, 0.0722));
+}
+
 // Weight of E in the estimate of a lobe part without data, as
 // epbr_core::reference::uncovered_irradiance_weight: 1 (irradiance fill), sin²(2·atan α)
 // (lobe-weighted fill) or 0 (renormalize).

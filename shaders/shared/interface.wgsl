@@ -62,6 +62,7 @@ const FLAG_PROBE_FAR_SIDE: u32 = 524288u; // A probe march that ends hidden retu
 const FLAG_DISTANCE_CELLS: u32 = 1048576u; // The mirror's travel distances are per 2×2 cell (`trace_distance_cells`, `DistanceResolution::Half`).
 const FLAG_EXACT_FRESNEL: u32 = 2097152u; // Dielectrics reflect with the exact Fresnel (the tables' dielectric channel, `Fresnel::Exact`); else Schlick's A·0.04 + B.
 const FLAG_PEAK_MATCHED_PROFILE: u32 = 4194304u; // The separable passes' GGX profile is the marginal at scale PEAK_MATCHED_PROFILE_SCALE·c (`SeparableProfile::PeakMatched`); else at c.
+const FLAG_FILL_ROBUST: u32 = 8388608u; // Uncovered lobe parts take the visible part at its square-root mean's luminance (`CoverageFill::LobeIrradianceRobust`; `mirror_root_tex`).
 
 const ALPHA_MIN: f32 = 0.001; // epbr_core::bsdf::ALPHA_MIN
 const COS_MIN: f32 = 0.0001; // epbr_core::bsdf::COS_MIN

@@ -394,6 +394,11 @@ fn variants(quick: bool) -> Vec<Variant> {
         Settings { separable_profile: epbr_core::settings::SeparableProfile::PeakMatched, ..base },
     ));
     out.push(v(
+        "fill robust".into(),
+        "fill",
+        Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust, ..base },
+    ));
+    out.push(v(
         "profile peak-matched, fresnel exact".into(),
         "profile",
         Settings {

@@ -32,7 +32,7 @@ struct Variant {
     edit: fn(&mut RenderOptions, &mut Settings),
 }
 
-const VARIANTS: [Variant; 12] = [
+const VARIANTS: [Variant; 13] = [
     Variant { name: "default (8 rays, 2048² pcf3, probe 64²)", edit: |_, _| {} },
     Variant { name: "no bounce, no occlusion", edit: |o, _| o.lighting.bounce.rays = 0 },
     Variant { name: "32 bounce rays", edit: |o, _| o.lighting.bounce.rays = 32 },
@@ -47,6 +47,10 @@ const VARIANTS: [Variant; 12] = [
     Variant {
         name: "peak-matched profile",
         edit: |_, s| s.separable_profile = epbr_core::settings::SeparableProfile::PeakMatched,
+    },
+    Variant {
+        name: "robust fill",
+        edit: |_, s| s.coverage_fill = epbr_core::settings::CoverageFill::LobeIrradianceRobust,
     },
 ];
 

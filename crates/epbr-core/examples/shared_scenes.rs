@@ -31,6 +31,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("double-interface lobe", Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..base }),
         ("gaussian", Settings { kernel_shape: KernelShape::Gaussian, ..base }),
         ("peak-matched", Settings { separable_profile: epbr_core::settings::SeparableProfile::PeakMatched, ..base }),
+        ("robust-fill", Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust, ..base }),
         ("taps64", Settings { taps: 64, ..base }),
         (
             "renormalize",

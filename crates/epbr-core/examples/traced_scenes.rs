@@ -157,6 +157,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         variants.push(("given mirror, peak-matched profile".into(), given.clone(), peak));
         let peak_exact = Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..peak };
         variants.push(("given mirror, peak-matched profile, exact Fresnel".into(), given.clone(), peak_exact));
+        let robust = Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust, ..base };
+        variants.push(("given mirror, robust fill".into(), given.clone(), robust));
+        let all_three =
+            Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust, ..peak_exact };
+        variants.push((
+            "given mirror, peak-matched profile, exact Fresnel, robust fill".into(),
+            given.clone(),
+            all_three,
+        ));
         let every_pixel = Settings { tail_stride: 1, ..base };
         variants.push(("given mirror, tail at every pixel".into(), given.clone(), every_pixel));
         let full_resolution = Settings { tail_finest_level: 0, ..every_pixel };
@@ -187,6 +196,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             s.probe.hidden_rays = HiddenRay::Occluder;
             variants.push(("traced, probe, hidden rays at the occluder".into(), with_probe.clone(), s));
             variants.push(("traced, probe, exact Fresnel".into(), with_probe.clone(), exact));
+            variants.push(("traced, probe, robust fill".into(), with_probe.clone(), robust));
+            variants.push((
+                "traced, probe, peak-matched profile, exact Fresnel, robust fill".into(),
+                with_probe.clone(),
+                all_three,
+            ));
             let mut s = base;
             s.ssrt.hiz = false;
             variants.push(("traced, probe, linear march".into(), with_probe.clone(), s));

@@ -235,7 +235,9 @@ pub struct Plan {
     /// trace with a probe and `probe.prefilter_levels` > 1).
     pub probe_fill: bool,
     /// What fills the uncovered part of the mirror layer's lobe ([`CoverageFill`]); the
-    /// background layer always renormalizes. `Renormalize` when the mirror is not blurred.
+    /// background layer always renormalizes. `Renormalize` when the mirror is not blurred;
+    /// `LobeIrradianceRobust` becomes `LobeIrradiance` where the probe fills (the mirror
+    /// blur then keeps no square-root means).
     pub coverage_fill: CoverageFill,
     /// The scheduled passes.
     pub steps: Vec<Step>,
@@ -268,7 +270,12 @@ impl Plan {
         let probe_fill = trace_radiance && features.probe_given && settings.probe.prefilter_levels > 1;
         let reshade_hits =
             trace_radiance && features.probe_given && !features.radiance_given && settings.probe.reshade_hits;
-        let coverage_fill = if blur_mirror { settings.coverage_fill } else { CoverageFill::Renormalize };
+        let coverage_fill = match settings.coverage_fill {
+            _ if !blur_mirror => CoverageFill::Renormalize,
+            // The probe fills what the screen lacks: the visible part's estimate is not read.
+            CoverageFill::LobeIrradianceRobust if probe_fill => CoverageFill::LobeIrradiance,
+            fill => fill,
+        };
         if probe_fill {
             let why = format!(
                 "traced mirror with a probe: GGX-prefiltered probe ({} levels) fills lobe parts off screen",

@@ -111,7 +111,7 @@ pub fn convolve(
     src: &[Vec4],
     kernels: &[Ellipse],
     settings: &Settings,
-) -> Vec<Vec4> {
+) -> Blurred {
     match settings.kernel_mode {
         // Vertical first: the second pass gathers along rows, where kernels vary least
         // (depth and hence footprint change mostly with the image row on floors and
@@ -180,12 +180,14 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
         let fill = plan
             .runs(Pass::FillPush)
             .then(|| fill_push(scene, &fill_pull(scene, &geometry, mirror, settings), settings));
-        let mut blurred = convolve(scene, Some(&geometry), fill.as_ref(), &src, &k, settings);
+        let fill_settings = Settings { coverage_fill: plan.coverage_fill, ..*settings };
+        let Blurred { layer: mut blurred, root_mean } =
+            convolve(scene, Some(&geometry), fill.as_ref(), &src, &k, &fill_settings);
         if plan.runs(Pass::BlurMirrorTail) {
             let pyramid = tail_pull(scene, Some(&geometry), &src, settings);
             blurred = gather_the_tail(scene, Some(&geometry), &pyramid, &src, &blurred, &k, settings);
         }
-        fill_uncovered(scene, &blurred, &Settings { coverage_fill: plan.coverage_fill, ..*settings }, probe_fill)
+        fill_uncovered(scene, &blurred, &fill_settings, probe_fill, root_mean.as_deref())
     };
     let mut blurred_background = background_src;
     if plan.background_blurs > 0 {
@@ -193,7 +195,7 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
         let free = Settings { coverage_fill: CoverageFill::Renormalize, coverage_edges: false, ..*settings };
         for _ in 0..plan.background_blurs {
             let src: Vec<Vec4> = blurred_background.iter().map(|m| m.extend(1.0)).collect();
-            let mut blurred = convolve(scene, None, None, &src, &k, &free);
+            let mut blurred = convolve(scene, None, None, &src, &k, &free).layer;
             if plan.runs(Pass::BlurBackgroundTail) {
                 let pyramid = tail_pull(scene, None, &src, &free);
                 blurred = gather_the_tail(scene, None, &pyramid, &src, &blurred, &k, &free);

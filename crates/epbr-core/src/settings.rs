@@ -84,6 +84,14 @@ pub enum CoverageFill {
     /// lobe's missing part looks like its visible part; a wide one's like E. No fitted
     /// constant.
     LobeIrradiance,
+    /// As [`CoverageFill::LobeIrradiance`], with the visible part taken at its power mean
+    /// of order ½ instead of its mean: its colour scaled to the luminance (Σ w·√Y / Σ w)²
+    /// over the core's covered taps, never above the mean's. A small bright source in the
+    /// visible part (a highlight beside an occluder or the frame's edge) is not extrapolated
+    /// into the part without data; a uniform visible part fills as before. Scale-covariant,
+    /// so pre-exposure does not change it. Costs one more channel through the separable
+    /// pair (two full-resolution `R32Float` images).
+    LobeIrradianceRobust,
 }
 
 /// How a tap of the lobe's tail reads its pyramid level (`Settings::tail_reads`).
@@ -458,7 +466,9 @@ pub struct Settings {
     /// What fills the uncovered part of a reflection lobe. Default lobe-weighted
     /// irradiance: +0.07 to +0.74 dB over renormalizing on all four shared scenes, where
     /// the plain irradiance fill loses 1.1 dB under a sun. Cost: none (the coverage rides
-    /// in the blur's alpha).
+    /// in the blur's alpha); the robust variant two `R32Float` images (8 B/px) and a
+    /// square root a tap. Measured in docs/accuracy.md (`traced_scenes`' `robust fill`
+    /// variants).
     pub coverage_fill: CoverageFill,
     /// Hole filling of the mirror layer before the blur. Default off (see [`HoleFill`]
     /// for the measured effect).

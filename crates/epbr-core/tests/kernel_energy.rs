@@ -222,3 +222,53 @@ fn the_glossy_plane_matches_the_brdf() {
         assert!((score.energy - 1.0).abs() < 0.06, "energy {}", score.energy);
     }
 }
+
+/// The robust fill ([`CoverageFill::LobeIrradianceRobust`]): a rough plane facing the
+/// camera, a dim uniform mirror with a small bright source 4 px from the frame's left edge,
+/// whose lobe runs off the frame there. The default fill takes the missing part at the
+/// visible mean, which the source dominates (0.373 at the source's pixel); the robust one
+/// at its square-root mean (0.159). Where the visible part is uniform the two are the same.
+#[test]
+fn the_robust_fill_does_not_extrapolate_a_small_source() {
+    let (w, h) = (64usize, 48usize);
+    let scene = |source: bool| {
+        let camera = Camera::looking_down_z(w, h, 40.0);
+        let mut c = Channels::uniform(w, h, Vec3::splat(0.5), 0.3, 1.0);
+        c.irradiance = vec![Vec3::splat(0.1); c.len()];
+        let mut mirror = vec![Vec3::splat(0.1); c.len()];
+        if source {
+            for j in 23..26 {
+                for i in 3..6 {
+                    mirror[j * w + i] = Vec3::splat(100.0);
+                }
+            }
+        }
+        c.mirror = Some(mirror);
+        c.mirror_distance = Some(vec![2.0; c.len()]);
+        Scene::new(camera, c).0
+    };
+    let lobe = Settings::default();
+    let robust = Settings { coverage_fill: CoverageFill::LobeIrradianceRobust, ..lobe };
+    let specular = |s: &Scene, settings: &Settings| {
+        epbr_core::reference::composite_scene(s, settings).expect("composites").layers.specular
+    };
+    // A uniform mirror: identical, edges included.
+    let uniform = scene(false);
+    let (a, b) = (specular(&uniform, &lobe), specular(&uniform, &robust));
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| ((*x - *y).abs() / x.abs().max(Vec3::splat(1e-9))).max_element())
+        .fold(0.0, f32::max);
+    assert!(worst < 1e-5, "uniform mirror: robust differs by {worst}");
+    // The source beside the edge: the robust fill is darker there, the same far from it.
+    let lit = scene(true);
+    let (a, b) = (specular(&lit, &lobe), specular(&lit, &robust));
+    let at = 24 * w + 4;
+    println!("source pixel: lobe fill {:.4}, robust {:.4}", a[at].x, b[at].x);
+    assert!(b[at].x < 0.9 * a[at].x, "robust {} against {}", b[at].x, a[at].x);
+    assert!(b[at].x > 0.3 * a[at].x, "robust {} against {}: lost the source", b[at].x, a[at].x);
+    // Across the frame only the tail's far reach sees the source: within 5 %.
+    let far = 24 * w + 60;
+    assert!((a[far].x - b[far].x).abs() <= 0.05 * a[far].x, "far pixel {} against {}", b[far].x, a[far].x);
+}

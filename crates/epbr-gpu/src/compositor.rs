@@ -572,7 +572,10 @@ impl Compositor {
             set(plan.reshade_hits, params::FLAG_RESHADE);
         }
         set(plan.coverage_fill == epbr_core::settings::CoverageFill::Irradiance, params::FLAG_FILL_IRRADIANCE);
-        set(plan.coverage_fill == epbr_core::settings::CoverageFill::LobeIrradiance, params::FLAG_FILL_LOBE);
+        use epbr_core::settings::CoverageFill;
+        let robust = plan.coverage_fill == CoverageFill::LobeIrradianceRobust;
+        set(plan.coverage_fill == CoverageFill::LobeIrradiance || robust, params::FLAG_FILL_LOBE);
+        set(robust, params::FLAG_FILL_ROBUST);
         flags
     }
 
@@ -637,6 +640,7 @@ impl Compositor {
             settings: &self.settings,
             precision: self.precision,
             depth_in_normal: frame.depth_in_normal_w && frame.hardware_depth.is_none(),
+            robust_fill: plan.coverage_fill == epbr_core::settings::CoverageFill::LobeIrradianceRobust,
             lut: view(&self.lut_texture),
             burley: view(&self.burley_texture),
         };

@@ -63,6 +63,8 @@ flags! {
     FLAG_EXACT_FRESNEL = 2097152;
     /// The separable passes' GGX profile is the marginal at scale PEAK_MATCHED_PROFILE_SCALE·c (`SeparableProfile::PeakMatched`); else at c.
     FLAG_PEAK_MATCHED_PROFILE = 4194304;
+    /// Uncovered lobe parts take the visible part at its square-root mean's luminance (`CoverageFill::LobeIrradianceRobust`; `mirror_root_tex`).
+    FLAG_FILL_ROBUST = 8388608;
 }
 
 /// Defines the uniform block once: the Rust struct, and [`GpuParams::FIELDS`] (name, WGSL

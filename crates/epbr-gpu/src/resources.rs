@@ -106,6 +106,8 @@ pub(crate) struct Needs {
     /// Full-resolution layers of the intermediates' format the plan's steps write
     /// ([`LayerSchedule::slots`]).
     pub layers: usize,
+    /// The mirror blur's square-root means (`CoverageFill::LobeIrradianceRobust`).
+    pub robust_fill: bool,
 }
 
 impl Needs {
@@ -125,6 +127,7 @@ impl Needs {
             blur: plan.runs(Pass::Footprint),
             background_blur: plan.background_blurs > 0,
             layers: schedule.slots,
+            robust_fill: plan.coverage_fill == epbr_core::settings::CoverageFill::LobeIrradianceRobust,
         }
     }
 }
@@ -220,6 +223,11 @@ pub(crate) struct FrameTextures {
     ellipse_background: Option<wgpu::Texture>,
     /// What a frame without background blurs writes its unused background kernels to.
     sink: wgpu::Texture,
+    /// The mirror blur's square-root means after its first pass and after its last
+    /// (`R32Float`, robust fill), and what other blurs write their unused ones to.
+    root_vertical: Option<wgpu::Texture>,
+    root_horizontal: Option<wgpu::Texture>,
+    root_sink: wgpu::Texture,
     /// The pool of full-resolution layers ([`LayerSchedule`]).
     layers: Vec<wgpu::Texture>,
     /// The environment image and the radiance it holds.
@@ -258,6 +266,9 @@ impl FrameTextures {
             ellipse_mirror: None,
             ellipse_background: None,
             sink: float_texture(device, "epbr unused kernels", 1, 1, wgpu::TextureFormat::Rgba32Float),
+            root_vertical: None,
+            root_horizontal: None,
+            root_sink: float_texture(device, "epbr unused square-root means", 1, 1, wgpu::TextureFormat::R32Float),
             layers: Vec::new(),
             environment: None,
             hiz: None,
@@ -301,6 +312,9 @@ impl FrameTextures {
         make(&mut self.diffuse, needs.diffuse, "epbr diffuse radiance", f32s);
         make(&mut self.ellipse_mirror, needs.blur, "epbr mirror kernels", f32s);
         make(&mut self.ellipse_background, needs.background_blur, "epbr background kernels", f32s);
+        let r32 = wgpu::TextureFormat::R32Float;
+        make(&mut self.root_vertical, needs.robust_fill, "epbr square-root means, first pass", r32);
+        make(&mut self.root_horizontal, needs.robust_fill, "epbr square-root means", r32);
         while self.layers.len() < needs.layers {
             let label = format!("epbr layer {}", self.layers.len());
             self.layers.push(float_texture(d, &label, w, h, inter));
@@ -405,6 +419,9 @@ impl FrameTextures {
             diffuse: or_dummy(&self.diffuse),
             ellipse_mirror: or_dummy(&self.ellipse_mirror),
             ellipse_background: view(self.ellipse_background.as_ref().unwrap_or(&self.sink)),
+            root_vertical: or_dummy(&self.root_vertical),
+            root_horizontal: or_dummy(&self.root_horizontal),
+            root_sink: view(&self.root_sink),
             layers: self.layers.iter().map(view).collect(),
             environment,
             dummy: view(dummy),
@@ -414,7 +431,7 @@ impl FrameTextures {
     /// Bytes of GPU memory these textures hold, summed over the textures themselves
     /// (every mip, each at its format's texel size).
     pub fn bytes(&self) -> u64 {
-        let mut held: Vec<&wgpu::Texture> = vec![&self.sink];
+        let mut held: Vec<&wgpu::Texture> = vec![&self.sink, &self.root_sink];
         held.extend(self.layers.iter());
         let singles = [
             &self.traced,
@@ -423,6 +440,8 @@ impl FrameTextures {
             &self.ellipse_mirror,
             &self.ellipse_background,
             &self.hiz,
+            &self.root_vertical,
+            &self.root_horizontal,
         ];
         held.extend(singles.into_iter().flatten());
         held.extend(self.linear_depth.iter().chain(self.environment.iter().map(|(_, t)| t)));
@@ -448,6 +467,11 @@ pub(crate) struct FrameViews {
     pub diffuse: wgpu::TextureView,
     pub ellipse_mirror: wgpu::TextureView,
     pub ellipse_background: wgpu::TextureView,
+    /// The mirror blur's square-root means (robust fill; else the unused binding) and the
+    /// sink other blurs write theirs to.
+    pub root_vertical: wgpu::TextureView,
+    pub root_horizontal: wgpu::TextureView,
+    pub root_sink: wgpu::TextureView,
     /// The pool's layers, by slot ([`LayerSchedule`]).
     pub layers: Vec<wgpu::TextureView>,
     pub environment: Option<wgpu::TextureView>,

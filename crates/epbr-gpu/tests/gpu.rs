@@ -208,6 +208,24 @@ fn setting_variants_match_reference() {
             Settings { coverage_fill: epbr_core::settings::CoverageFill::Renormalize, coverage_edges: false, ..base },
         ),
         ("pull_push", Settings { hole_fill: HoleFill::PullPush, ..base }),
+        ("fill_robust", Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust, ..base }),
+        (
+            "fill_robust_pull_push",
+            Settings {
+                coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust,
+                hole_fill: HoleFill::PullPush,
+                ..base
+            },
+        ),
+        (
+            "fill_robust_exact_2d",
+            Settings {
+                coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust,
+                kernel_mode: epbr_core::settings::KernelMode::Exact2d,
+                max_radius_px: 16.0,
+                ..base
+            },
+        ),
         ("tail", Settings { tail_levels: 8, ..base }),
         ("tail_gaussian", Settings { tail_levels: 8, kernel_shape: KernelShape::Gaussian, ..base }),
         ("tail_capped", Settings { tail_levels: 3, max_radius_px: 6.0, ..base }),

@@ -26,22 +26,50 @@ pub fn uncovered_irradiance_weight(settings: &Settings, roughness: f32) -> f32 {
 /// With a prefiltered probe (`probe_fill`, see [`Traced::probe_fill`]) the uncovered part
 /// is the probe's GGX-prefiltered radiance along the pixel's parallax-corrected mirror
 /// direction: mirror = rgb + (P_α − rgb)·(1 − a), unless the fill is
-/// [`CoverageFill::Renormalize`].
-pub fn fill_uncovered(scene: &Scene, blurred: &[Vec4], settings: &Settings, probe_fill: Option<&[Vec3]>) -> Vec<Vec3> {
+/// [`CoverageFill::Renormalize`]. Otherwise mirror = rgb·a + (1 − a)·(X + (E − X)·w), with
+/// X the visible part's estimate: rgb itself, or with [`CoverageFill::LobeIrradianceRobust`]
+/// and the core's square-root means (`root_mean`) rgb·min(1, R²/Y(rgb)).
+pub fn fill_uncovered(
+    scene: &Scene,
+    blurred: &[Vec4],
+    settings: &Settings,
+    probe_fill: Option<&[Vec3]>,
+    root_mean: Option<&[f32]>,
+) -> Vec<Vec3> {
     let c = &scene.channels;
     let renormalize = settings.coverage_fill == CoverageFill::Renormalize;
+    let robust = root_mean.filter(|_| settings.coverage_fill == CoverageFill::LobeIrradianceRobust);
     blurred
         .iter()
         .enumerate()
         .map(|(idx, v)| {
             let a = v.w.clamp(0.0, 1.0);
+            let rgb = v.truncate();
             let (target, weight) = match probe_fill {
                 Some(f) if !renormalize => (f[idx], 1.0),
                 _ => (c.irradiance[idx], uncovered_irradiance_weight(settings, c.roughness[idx])),
             };
-            v.truncate() + (target - v.truncate()) * ((1.0 - a) * weight)
+            match robust.filter(|_| probe_fill.is_none()) {
+                Some(r) => {
+                    let x = rgb * robust_scale(rgb, r[idx]);
+                    rgb * a + (x + (target - x) * weight) * (1.0 - a)
+                }
+                None => rgb + (target - rgb) * ((1.0 - a) * weight),
+            }
         })
         .collect()
+}
+
+/// The robust fill's scale of the visible mean `rgb` with square-root mean `root`:
+/// min(1, root²/Y(rgb)), 1 where rgb is black.
+#[inline]
+pub fn robust_scale(rgb: Vec3, root: f32) -> f32 {
+    let y = crate::metrics::luminance(rgb);
+    if y > 0.0 {
+        (root * root / y).min(1.0)
+    } else {
+        1.0
+    }
 }
 
 /// The composited image and its layers.

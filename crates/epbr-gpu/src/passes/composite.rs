@@ -60,6 +60,7 @@ fn resources<'a>(
         ("image_out", out),
         ("emission_tex", inputs.emission.unwrap_or(&fv.dummy)),
         ("probe_fill_tex", probe_fill),
+        ("mirror_root_tex", &fv.root_horizontal),
     ]
 }
 

@@ -31,12 +31,23 @@ pub(crate) struct Key {
     shape: KernelShape,
     /// The normal's alpha holds the distances: the bilateral taps read no depth texture.
     depth_in_normal: bool,
+    /// The mirror blur also keeps its square-root means (`CoverageFill::LobeIrradianceRobust`).
+    robust_fill: bool,
 }
 
 impl Key {
     pub fn describe(self) -> PassDesc {
-        let Key { direction, bilateral, edges_missing, hole_fill, storage, f16_accumulator, shape, depth_in_normal } =
-            self;
+        let Key {
+            direction,
+            bilateral,
+            edges_missing,
+            hole_fill,
+            storage,
+            f16_accumulator,
+            shape,
+            depth_in_normal,
+            robust_fill,
+        } = self;
         let (entry, pass) = match (direction, bilateral) {
             (Direction::Vertical, true) => ("blur_vertical", Pass::BlurMirrorVertical),
             (Direction::Horizontal, true) => ("blur_horizontal", Pass::BlurMirrorHorizontal),
@@ -59,13 +70,16 @@ impl Key {
                 ("F16_ACCUMULATOR", flag(f16_accumulator)),
                 ("KERNEL_SHAPE", kernel_shape(shape)),
                 ("DEPTH_IN_NORMAL", flag(depth_in_normal)),
+                ("ROBUST_FILL", flag(robust_fill)),
             ],
         }
     }
 }
 
 /// One blur pass of the mirror (`bilateral`: depth/normal weights, coverage edges and,
-/// with `fill`, hole fill) or of the background layer, `src` → `dst`.
+/// with `fill`, hole fill; with the robust fill also the square-root means, from
+/// `FrameViews::root_vertical` in the second pass, into it in the first and into
+/// `root_horizontal` in the last) or of the background layer, `src` → `dst`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn record(
     rec: &mut Recorder,
@@ -78,6 +92,14 @@ pub(crate) fn record(
     dst: &wgpu::TextureView,
 ) -> Result<()> {
     let fv = fp.fv;
+    let robust_fill = bilateral && fp.robust_fill;
+    // Unused root bindings read the 1×1 binding and write the root sink.
+    let (root_src, root_dst) = match (robust_fill, direction) {
+        (false, _) => (&fv.dummy, &fv.root_sink),
+        (true, Direction::Vertical) => (&fv.dummy, &fv.root_vertical),
+        (true, Direction::Horizontal) => (&fv.root_vertical, &fv.root_horizontal),
+        (true, Direction::Exact2d) => (&fv.dummy, &fv.root_horizontal),
+    };
     // Only the mirror blur fills holes (the background has no bilateral weights).
     let fill = fill.filter(|_| bilateral).map(|f| (view(&f.fill), view(&f.fill_position)));
     let hole_fill = fill.is_some();
@@ -92,6 +114,8 @@ pub(crate) fn record(
         ("fill_position_tex", fill_position_view),
         ("irradiance_tex", fp.inputs.irradiance),
         ("material_tex", fp.inputs.material),
+        ("root_src_tex", root_src),
+        ("root_dst", root_dst),
     ];
     let key = Key {
         direction,
@@ -105,6 +129,7 @@ pub(crate) fn record(
         shape: fp.settings.kernel_shape,
         // Only the mirror's blur reads depth and normal at its taps.
         depth_in_normal: bilateral && fp.depth_in_normal,
+        robust_fill,
     };
     rec.record(encoder, PipelineKey::Blur(key), Uniforms::Frame, &r, fp.size)
 }

@@ -521,6 +521,8 @@ pub(crate) struct FramePass<'a> {
     /// The normal's alpha holds the distances (`Frame::depth_in_normal_w`, not with a
     /// hardware depth buffer).
     pub depth_in_normal: bool,
+    /// The mirror blur keeps its square-root means for the composite's robust fill.
+    pub robust_fill: bool,
     /// The split-sum table.
     pub lut: wgpu::TextureView,
     /// Burley's diffuse table.
