@@ -8,7 +8,9 @@ use clap::{Args, ValueEnum};
 use epbr_core::bsdf::DiffuseModel;
 use epbr_core::io::{write_multilayer_exr, write_png, write_png_bytes, write_rgb_exr, FolderSource, LayerPixels};
 use epbr_core::reference::Layers;
-use epbr_core::settings::{Fresnel, HoleFill, KernelMode, KernelShape, Preset, SeparableProfile, TransmissionLobe};
+use epbr_core::settings::{
+    CoverageFill, Fresnel, HoleFill, KernelMode, KernelShape, Preset, SeparableProfile, TransmissionLobe,
+};
 use epbr_core::{ChannelSource, LoadOptions, LoadedScene, Settings};
 use glam::Vec3;
 use std::path::{Path, PathBuf};
@@ -280,6 +282,12 @@ pub struct CompositeArgs {
     /// full-resolution RGBA32F images).
     #[arg(long, value_enum)]
     pub hole_fill: Option<HoleFill>,
+    /// What fills lobe parts with no data (off the frame, behind a nearer object): the
+    /// visible part renormalized, E, their mix weighted by the lobe's width (default), or
+    /// that mix with the visible part at its square-root mean, so that a small bright
+    /// source is not extrapolated (8 B/px more).
+    #[arg(long, value_enum)]
+    pub coverage_fill: Option<CoverageFill>,
     /// Kernel profile.
     #[arg(long, value_enum)]
     pub kernel_shape: Option<KernelShape>,
@@ -378,6 +386,9 @@ impl CompositeArgs {
         }
         if let Some(f) = self.hole_fill {
             s.hole_fill = f;
+        }
+        if let Some(f) = self.coverage_fill {
+            s.coverage_fill = f;
         }
         if let Some(f) = self.fresnel {
             s.fresnel = f;
