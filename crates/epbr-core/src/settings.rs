@@ -357,9 +357,8 @@ pub enum SeparableProfile {
     Marginal,
     /// The same marginal at scale (√π/2)·c ([`crate::kernel::PEAK_MATCHED_PROFILE_SCALE`]):
     /// the product of the two passes has the 2D lobe's peak density 1/(π·c_x·c_y), and
-    /// within the core its L2 distance to the 2D profile is 0.080 of the profile's norm
-    /// against the marginal's 0.144 (the same at every cut from 0.5c to 3c). Edges come out
-    /// 11 % sharper than the 2D lobe blurs them.
+    /// within the core it is about half as far from the 2D profile (L2) as the marginal's
+    /// product. Edges come out 11 % sharper than the 2D lobe blurs them.
     PeakMatched,
 }
 
