@@ -124,11 +124,12 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
             fill_target = textureLoad(probe_fill_tex, c, 0).rgb;
             weight = 1.0;
         }
-        mirror_radiance = mirror.rgb + (fill_target - mirror.rgb) * ((1.0 - covered) * weight);
         if (has_flag(FLAG_FILL_ROBUST)) {
             // The visible part at its square-root mean's luminance (robust_scale).
             let x = mirror.rgb * robust_scale(mirror.rgb, textureLoad(mirror_root_tex, c, 0).r);
             mirror_radiance = mirror.rgb * covered + (x + (fill_target - x) * weight) * (1.0 - covered);
+        } else {
+            mirror_radiance = mirror.rgb + (fill_target - mirror.rgb) * ((1.0 - covered) * weight);
         }
     }
     out.specular = specular_weight(lut, a, m) * mirror_radiance;

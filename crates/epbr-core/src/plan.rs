@@ -392,6 +392,12 @@ impl Plan {
                 == (other.bounces, other.reads_probe, other.reshade_hits, other.probe_fill, other.coverage_fill)
     }
 
+    /// The mirror blur keeps its square-root means for the composite's robust fill
+    /// ([`CoverageFill::LobeIrradianceRobust`]).
+    pub fn robust_fill(&self) -> bool {
+        self.coverage_fill == CoverageFill::LobeIrradianceRobust
+    }
+
     /// Whether `pass` is scheduled.
     pub fn runs(&self, pass: Pass) -> bool {
         self.steps.iter().any(|s| s.pass == pass)

@@ -572,10 +572,9 @@ impl Compositor {
             set(plan.reshade_hits, params::FLAG_RESHADE);
         }
         set(plan.coverage_fill == epbr_core::settings::CoverageFill::Irradiance, params::FLAG_FILL_IRRADIANCE);
-        use epbr_core::settings::CoverageFill;
-        let robust = plan.coverage_fill == CoverageFill::LobeIrradianceRobust;
-        set(plan.coverage_fill == CoverageFill::LobeIrradiance || robust, params::FLAG_FILL_LOBE);
-        set(robust, params::FLAG_FILL_ROBUST);
+        let lobe = plan.coverage_fill == epbr_core::settings::CoverageFill::LobeIrradiance;
+        set(lobe || plan.robust_fill(), params::FLAG_FILL_LOBE);
+        set(plan.robust_fill(), params::FLAG_FILL_ROBUST);
         flags
     }
 
@@ -640,7 +639,7 @@ impl Compositor {
             settings: &self.settings,
             precision: self.precision,
             depth_in_normal: frame.depth_in_normal_w && frame.hardware_depth.is_none(),
-            robust_fill: plan.coverage_fill == epbr_core::settings::CoverageFill::LobeIrradianceRobust,
+            robust_fill: plan.robust_fill(),
             lut: view(&self.lut_texture),
             burley: view(&self.burley_texture),
         };

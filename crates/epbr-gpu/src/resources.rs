@@ -127,7 +127,7 @@ impl Needs {
             blur: plan.runs(Pass::Footprint),
             background_blur: plan.background_blurs > 0,
             layers: schedule.slots,
-            robust_fill: plan.coverage_fill == epbr_core::settings::CoverageFill::LobeIrradianceRobust,
+            robust_fill: plan.robust_fill(),
         }
     }
 }

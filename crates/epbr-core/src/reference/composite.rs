@@ -38,6 +38,7 @@ pub fn fill_uncovered(
 ) -> Vec<Vec3> {
     let c = &scene.channels;
     let renormalize = settings.coverage_fill == CoverageFill::Renormalize;
+    // The plan keeps the robust fill only where no probe fills (`Plan::coverage_fill`).
     let robust = root_mean.filter(|_| settings.coverage_fill == CoverageFill::LobeIrradianceRobust);
     blurred
         .iter()
@@ -49,7 +50,7 @@ pub fn fill_uncovered(
                 Some(f) if !renormalize => (f[idx], 1.0),
                 _ => (c.irradiance[idx], uncovered_irradiance_weight(settings, c.roughness[idx])),
             };
-            match robust.filter(|_| probe_fill.is_none()) {
+            match robust {
                 Some(r) => {
                     let x = rgb * robust_scale(rgb, r[idx]);
                     rgb * a + (x + (target - x) * weight) * (1.0 - a)

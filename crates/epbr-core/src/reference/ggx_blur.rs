@@ -69,7 +69,7 @@ impl<'a> Gather<'a> {
         if let Some((source, sum)) = self.root.as_mut() {
             let r = match (source, tap) {
                 (RootSource::Given(g), Some(t)) => g[t],
-                _ => crate::metrics::luminance(value).max(0.0).sqrt(),
+                _ => root_of(value),
             };
             *sum += r * w;
         }
@@ -140,11 +140,19 @@ fn root_source<'a>(
         .then(|| given.map_or(RootSource::Radiance, RootSource::Given))
 }
 
-/// The square-root mean a pixel keeps where its pass gathers nothing: its own.
-fn own_root(src: &[Vec4], root: Option<RootSource>, idx: usize) -> f32 {
+/// √Y of a radiance, as the robust fill gathers it.
+#[inline]
+fn root_of(v: Vec3) -> f32 {
+    crate::metrics::luminance(v).max(0.0).sqrt()
+}
+
+/// The square-root mean each pixel keeps where its pass gathers nothing (its own: the
+/// given one, or its radiance's √Y); zeros, never read, without a root source.
+fn own_roots(src: &[Vec4], root: Option<RootSource>) -> Vec<f32> {
     match root {
-        Some(RootSource::Given(g)) => g[idx],
-        _ => crate::metrics::luminance(src[idx].truncate()).max(0.0).sqrt(),
+        Some(RootSource::Given(g)) => g.to_vec(),
+        Some(RootSource::Radiance) => src.iter().map(|v| root_of(v.truncate())).collect(),
+        None => vec![0.0; src.len()],
     }
 }
 
@@ -170,7 +178,7 @@ fn blur_axis(
     let (w, h) = (scene.channels.width, scene.channels.height);
     let source = root_source(geometry, settings, root);
     let mut out = src.to_vec();
-    let mut roots: Vec<f32> = (0..w * h).map(|idx| own_root(src, source, idx)).collect();
+    let mut roots = own_roots(src, source);
     out.par_chunks_mut(w.max(1)).zip(roots.par_chunks_mut(w.max(1))).enumerate().for_each(|(j, (row, root_row))| {
         for (i, (px, r)) in row.iter_mut().zip(root_row.iter_mut()).enumerate() {
             let idx = j * w + i;
@@ -244,7 +252,7 @@ pub fn blur_exact_2d(
     let (w, h) = (scene.channels.width, scene.channels.height);
     let source = root_source(geometry, settings, None);
     let mut out = src.to_vec();
-    let mut roots: Vec<f32> = (0..w * h).map(|idx| own_root(src, source, idx)).collect();
+    let mut roots = own_roots(src, source);
     out.par_chunks_mut(w.max(1)).zip(roots.par_chunks_mut(w.max(1))).enumerate().for_each(|(j, (row, root_row))| {
         for (i, (px, r)) in row.iter_mut().zip(root_row.iter_mut()).enumerate() {
             let idx = j * w + i;
