@@ -387,23 +387,29 @@ fn variants(quick: bool) -> Vec<Variant> {
     out.push(v("tail full resolution".into(), "tail", Settings { tail_finest_level: 0, ..base }));
     out.push(v("tail finest level 1".into(), "tail", Settings { tail_finest_level: 1, ..base }));
     out.push(v("shape gaussian".into(), "shape", Settings { kernel_shape: KernelShape::Gaussian, ..base }));
-    out.push(v("fresnel exact".into(), "fresnel", Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base }));
     out.push(v(
-        "profile peak-matched".into(),
-        "profile",
-        Settings { separable_profile: epbr_core::settings::SeparableProfile::PeakMatched, ..base },
+        "fresnel schlick".into(),
+        "fresnel",
+        Settings { fresnel: epbr_core::settings::Fresnel::Schlick, ..base },
     ));
     out.push(v(
-        "fill robust".into(),
+        "profile marginal".into(),
+        "profile",
+        Settings { separable_profile: epbr_core::settings::SeparableProfile::Marginal, ..base },
+    ));
+    out.push(v(
+        "fill mean".into(),
         "fill",
-        Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust, ..base },
+        Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradiance, ..base },
     ));
+    // The defaults before the exact Fresnel, the peak-matched profile and the robust fill.
     out.push(v(
-        "profile peak-matched, fresnel exact".into(),
-        "profile",
+        "fresnel schlick, profile marginal, fill mean".into(),
+        "fill",
         Settings {
-            separable_profile: epbr_core::settings::SeparableProfile::PeakMatched,
-            fresnel: epbr_core::settings::Fresnel::Exact,
+            fresnel: epbr_core::settings::Fresnel::Schlick,
+            separable_profile: epbr_core::settings::SeparableProfile::Marginal,
+            coverage_fill: epbr_core::settings::CoverageFill::LobeIrradiance,
             ..base
         },
     ));

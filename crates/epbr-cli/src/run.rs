@@ -283,24 +283,24 @@ pub struct CompositeArgs {
     #[arg(long, value_enum)]
     pub hole_fill: Option<HoleFill>,
     /// What fills lobe parts with no data (off the frame, behind a nearer object): the
-    /// visible part renormalized, E, their mix weighted by the lobe's width (default), or
-    /// that mix with the visible part at its square-root mean, so that a small bright
-    /// source is not extrapolated (8 B/px more).
+    /// visible part renormalized, E, their mix weighted by the lobe's width, or that mix
+    /// with the visible part at its square-root mean, so that a small bright source is not
+    /// extrapolated (8 B/px more; the default, `--preset draft` takes the mix).
     #[arg(long, value_enum)]
     pub coverage_fill: Option<CoverageFill>,
     /// Kernel profile.
     #[arg(long, value_enum)]
     pub kernel_shape: Option<KernelShape>,
-    /// The separable core's 1D profile: the GGX marginal, or the marginal narrowed by √π/2
-    /// so that a small source's peak comes out at the 2D lobe's (edges 11 % sharper; no
-    /// cost).
+    /// The separable core's 1D profile: the GGX marginal narrowed by √π/2 so that a small
+    /// source's peak comes out at the 2D lobe's (the default; edges 11 % sharper), or the
+    /// marginal itself (no cost either way).
     #[arg(long, value_enum)]
     pub separable_profile: Option<SeparableProfile>,
     /// Diffuse model.
     #[arg(long, value_enum)]
     pub diffuse: Option<DiffuseModel>,
-    /// Dielectric Fresnel reflectance: Schlick's approximation or the exact interface at
-    /// index 1.5 (no cost).
+    /// Dielectric Fresnel reflectance: the exact interface at index 1.5 (the default) or
+    /// Schlick's approximation (no cost either way).
     #[arg(long, value_enum)]
     pub fresnel: Option<Fresnel>,
     /// Transmission lobe model.

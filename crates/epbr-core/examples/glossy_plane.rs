@@ -3,29 +3,33 @@
 //! against the exact reflection ∫ f_r·L·(n·l) dω. For each roughness and kernel setting
 //! it prints the PSNR over the plane (peak-normalized), each light's peak as a fraction of
 //! the exact one, and the plane's energy against the exact one. No renderer is involved:
-//! what is left is the kernel's shape and how it is gathered.
+//! what is left is the kernel's shape and how it is gathered. Every row but the last fills
+//! uncovered lobe parts at the visible mean (`CoverageFill::LobeIrradiance`).
 //!
 //! ```text
 //! cargo run --release -p epbr-core --example glossy_plane
 //! ```
 
-use epbr_core::settings::{KernelMode, SeparableProfile};
+use epbr_core::settings::{CoverageFill, KernelMode, SeparableProfile};
 use epbr_core::synthetic::glossy_plane;
 use epbr_core::Settings;
 
 const SIZE: usize = 192;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let base = Settings::default();
-    let peak_matched = Settings { separable_profile: SeparableProfile::PeakMatched, ..base };
+    // The mean coverage fill, so that the kernel's shape is what is measured; the default
+    // robust fill is the last row.
+    let base = Settings { coverage_fill: CoverageFill::LobeIrradiance, ..Settings::default() };
+    let marginal = Settings { separable_profile: SeparableProfile::Marginal, ..base };
     let variants: Vec<(&str, Settings)> = vec![
-        ("default (marginal profile, 16 taps, tail)", base),
-        ("peak-matched profile", peak_matched),
-        ("64 taps", Settings { taps: 64, ..base }),
-        ("64 taps, peak-matched profile", Settings { taps: 64, ..peak_matched }),
+        ("marginal profile", marginal),
+        ("peak-matched profile (default: 16 taps, tail)", base),
+        ("64 taps, marginal profile", Settings { taps: 64, ..marginal }),
+        ("64 taps, peak-matched profile", Settings { taps: 64, ..base }),
         ("exact 2D", Settings { kernel_mode: KernelMode::Exact2d, ..base }),
         ("exact 2D, 64 taps", Settings { kernel_mode: KernelMode::Exact2d, taps: 64, ..base }),
         ("tail off", Settings { tail_levels: 0, ..base }),
+        ("defaults (robust fill)", Settings::default()),
     ];
     println!("specular layer against the exact GGX reflection, {SIZE}x{SIZE}");
     println!("| roughness | kernel | PSNR (dB) | peak, light 1 | peak, light 2 | energy |\n|---|---|---|---|---|---|");

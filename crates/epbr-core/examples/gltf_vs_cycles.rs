@@ -32,7 +32,7 @@ struct Variant {
     edit: fn(&mut RenderOptions, &mut Settings),
 }
 
-const VARIANTS: [Variant; 13] = [
+const VARIANTS: [Variant; 14] = [
     Variant { name: "default (8 rays, 2048² pcf3, probe 64²)", edit: |_, _| {} },
     Variant { name: "no bounce, no occlusion", edit: |o, _| o.lighting.bounce.rays = 0 },
     Variant { name: "32 bounce rays", edit: |o, _| o.lighting.bounce.rays = 32 },
@@ -43,14 +43,19 @@ const VARIANTS: [Variant; 13] = [
     Variant { name: "probe prefiltered (6 levels)", edit: |_, s| s.probe.prefilter_levels = 6 },
     Variant { name: "no camera probe (environment only)", edit: |o, _| o.camera_probe = None },
     Variant { name: "camera probe 128²", edit: |o, _| o.camera_probe = Some(128) },
-    Variant { name: "exact Fresnel", edit: |_, s| s.fresnel = epbr_core::settings::Fresnel::Exact },
+    Variant { name: "Schlick Fresnel", edit: |_, s| s.fresnel = epbr_core::settings::Fresnel::Schlick },
     Variant {
-        name: "peak-matched profile",
-        edit: |_, s| s.separable_profile = epbr_core::settings::SeparableProfile::PeakMatched,
+        name: "marginal profile",
+        edit: |_, s| s.separable_profile = epbr_core::settings::SeparableProfile::Marginal,
     },
+    Variant { name: "mean fill", edit: |_, s| s.coverage_fill = epbr_core::settings::CoverageFill::LobeIrradiance },
     Variant {
-        name: "robust fill",
-        edit: |_, s| s.coverage_fill = epbr_core::settings::CoverageFill::LobeIrradianceRobust,
+        name: "Schlick, marginal, mean fill",
+        edit: |_, s| {
+            s.fresnel = epbr_core::settings::Fresnel::Schlick;
+            s.separable_profile = epbr_core::settings::SeparableProfile::Marginal;
+            s.coverage_fill = epbr_core::settings::CoverageFill::LobeIrradiance;
+        },
     },
 ];
 

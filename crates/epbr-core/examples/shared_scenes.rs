@@ -26,12 +26,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ),
         ("lambert", Settings { diffuse: DiffuseModel::Lambert, ..base }),
         ("energy-conserving", Settings { diffuse_energy_conservation: true, ..base }),
-        ("exact-fresnel", Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base }),
+        ("schlick-fresnel", Settings { fresnel: epbr_core::settings::Fresnel::Schlick, ..base }),
         ("two-interface slab", Settings { thin_slab: ThinSlab::TwoInterfaces, ..base }),
         ("double-interface lobe", Settings { transmission_lobe: TransmissionLobe::DoubleInterface, ..base }),
         ("gaussian", Settings { kernel_shape: KernelShape::Gaussian, ..base }),
-        ("peak-matched", Settings { separable_profile: epbr_core::settings::SeparableProfile::PeakMatched, ..base }),
-        ("robust-fill", Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust, ..base }),
+        ("marginal-profile", Settings { separable_profile: epbr_core::settings::SeparableProfile::Marginal, ..base }),
+        ("mean-fill", Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradiance, ..base }),
+        (
+            "schlick-marginal-mean-fill",
+            Settings {
+                fresnel: epbr_core::settings::Fresnel::Schlick,
+                separable_profile: epbr_core::settings::SeparableProfile::Marginal,
+                coverage_fill: epbr_core::settings::CoverageFill::LobeIrradiance,
+                ..base
+            },
+        ),
         ("taps64", Settings { taps: 64, ..base }),
         (
             "renormalize",

@@ -151,21 +151,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut variants: Vec<(String, Scene, Settings)> = vec![("given mirror".into(), given.clone(), base)];
         let full = Settings { distance_resolution: epbr_core::settings::DistanceResolution::Full, ..base };
         variants.push(("given mirror, distances at full resolution".into(), given.clone(), full));
-        let exact = Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base };
-        variants.push(("given mirror, exact Fresnel".into(), given.clone(), exact));
-        let peak = Settings { separable_profile: epbr_core::settings::SeparableProfile::PeakMatched, ..base };
-        variants.push(("given mirror, peak-matched profile".into(), given.clone(), peak));
-        let peak_exact = Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..peak };
-        variants.push(("given mirror, peak-matched profile, exact Fresnel".into(), given.clone(), peak_exact));
-        let robust = Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust, ..base };
-        variants.push(("given mirror, robust fill".into(), given.clone(), robust));
-        let all_three =
-            Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust, ..peak_exact };
-        variants.push((
-            "given mirror, peak-matched profile, exact Fresnel, robust fill".into(),
-            given.clone(),
-            all_three,
-        ));
+        // The defaults before the exact Fresnel, the peak-matched profile and the robust
+        // fill, one at a time and all three.
+        let schlick = Settings { fresnel: epbr_core::settings::Fresnel::Schlick, ..base };
+        variants.push(("given mirror, Schlick Fresnel".into(), given.clone(), schlick));
+        let marginal = Settings { separable_profile: epbr_core::settings::SeparableProfile::Marginal, ..base };
+        variants.push(("given mirror, marginal profile".into(), given.clone(), marginal));
+        let mean_fill = Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradiance, ..base };
+        variants.push(("given mirror, mean fill".into(), given.clone(), mean_fill));
+        let before = Settings {
+            fresnel: epbr_core::settings::Fresnel::Schlick,
+            separable_profile: epbr_core::settings::SeparableProfile::Marginal,
+            ..mean_fill
+        };
+        variants.push(("given mirror, Schlick Fresnel, marginal profile, mean fill".into(), given.clone(), before));
         let every_pixel = Settings { tail_stride: 1, ..base };
         variants.push(("given mirror, tail at every pixel".into(), given.clone(), every_pixel));
         let full_resolution = Settings { tail_finest_level: 0, ..every_pixel };
@@ -195,12 +194,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut s = base;
             s.probe.hidden_rays = HiddenRay::Occluder;
             variants.push(("traced, probe, hidden rays at the occluder".into(), with_probe.clone(), s));
-            variants.push(("traced, probe, exact Fresnel".into(), with_probe.clone(), exact));
-            variants.push(("traced, probe, robust fill".into(), with_probe.clone(), robust));
+            variants.push(("traced, probe, Schlick Fresnel".into(), with_probe.clone(), schlick));
+            variants.push(("traced, probe, mean fill".into(), with_probe.clone(), mean_fill));
             variants.push((
-                "traced, probe, peak-matched profile, exact Fresnel, robust fill".into(),
+                "traced, probe, Schlick Fresnel, marginal profile, mean fill".into(),
                 with_probe.clone(),
-                all_three,
+                before,
             ));
             let mut s = base;
             s.ssrt.hiz = false;

@@ -334,11 +334,11 @@ impl Default for ProbeSettings {
 pub enum Fresnel {
     /// Schlick's approximation F0 + (1 − F0)(1 − v·h)⁵ with F0 = 0.04, split into the
     /// tables' A·F0 + B.
-    #[default]
     Schlick,
     /// The exact dielectric Fresnel at η = 1.5 (`bsdf::fresnel_dielectric`), integrated
     /// over the GGX lobe into its own table channel: what path tracers' dielectric and
     /// principled BSDFs reflect.
+    #[default]
     Exact,
 }
 
@@ -353,12 +353,12 @@ pub enum SeparableProfile {
     /// along an image axis comes out as the 2D lobe blurs it, but a small source's peak
     /// comes out at π/4 of the 2D lobe's (0.80 within the core's 3c) with its energy
     /// pushed into a cross along the axes.
-    #[default]
     Marginal,
     /// The same marginal at scale (√π/2)·c ([`crate::kernel::PEAK_MATCHED_PROFILE_SCALE`]):
     /// the product of the two passes has the 2D lobe's peak density 1/(π·c_x·c_y), and
     /// within the core it is about half as far from the 2D profile (L2) as the marginal's
     /// product. Edges come out 11 % sharper than the 2D lobe blurs them.
+    #[default]
     PeakMatched,
 }
 
@@ -371,9 +371,9 @@ pub struct Settings {
     /// plus specular never exceeds the white furnace. Default false (renderers' principled
     /// BSDFs do not). Cost: none.
     pub diffuse_energy_conservation: bool,
-    /// The dielectric Fresnel reflectance. Default Schlick; exact gains on every shared
-    /// scene and loses on two dev scenes (measured in docs/settings.md and
-    /// docs/accuracy.md). Cost: none (one more table channel, read with the others).
+    /// The dielectric Fresnel reflectance. Default exact (what path tracers' dielectrics
+    /// reflect); Schlick's approximation is measured against it in docs/settings.md and
+    /// docs/accuracy.md. Cost: none (one more table channel, read with the others).
     #[serde(default)]
     pub fresnel: Fresnel,
     /// Thin-slab model for W_t. Default single interface (see [`ThinSlab`]).
@@ -384,8 +384,8 @@ pub struct Settings {
     pub kernel_shape: KernelShape,
     /// Separable or exact 2D. Default separable.
     pub kernel_mode: KernelMode,
-    /// The separable core's 1D profile ([`SeparableProfile`]): the GGX marginal (default)
-    /// or the marginal narrowed by √π/2 so that a small source's peak comes out right.
+    /// The separable core's 1D profile ([`SeparableProfile`]): the GGX marginal narrowed
+    /// by √π/2 so that a small source's peak comes out right (default), or the marginal.
     /// Measured in docs/accuracy.md (`glossy_plane` example against the exact BRDF, and the
     /// scenes). Cost: none.
     #[serde(default)]
@@ -463,11 +463,10 @@ pub struct Settings {
     #[serde(default = "default_true")]
     pub tail_background: bool,
     /// What fills the uncovered part of a reflection lobe. Default lobe-weighted
-    /// irradiance: +0.07 to +0.74 dB over renormalizing on all four shared scenes, where
-    /// the plain irradiance fill loses 1.1 dB under a sun. Cost: none (the coverage rides
-    /// in the blur's alpha); the robust variant two `R32Float` images (8 B/px) and a
-    /// square root a tap. Measured in docs/accuracy.md (`traced_scenes`' `robust fill`
-    /// variants).
+    /// irradiance, robust (the visible part at its square-root mean; `draft` takes the
+    /// mean). Cost: the robust fill two `R32Float` images (8 B/px) and a square root a
+    /// tap; the others none (the coverage rides in the blur's alpha). Measured in
+    /// docs/accuracy.md (`shared_scenes` and `traced_scenes`' fill variants).
     pub coverage_fill: CoverageFill,
     /// Hole filling of the mirror layer before the blur. Default off (see [`HoleFill`]
     /// for the measured effect).
@@ -508,11 +507,11 @@ impl Default for Settings {
         Self {
             diffuse: DiffuseModel::Burley,
             diffuse_energy_conservation: false,
-            fresnel: Fresnel::Schlick,
+            fresnel: Fresnel::Exact,
             thin_slab: ThinSlab::SingleInterface,
             transmission_lobe: TransmissionLobe::DisneyThin,
             kernel_shape: KernelShape::Ggx,
-            separable_profile: SeparableProfile::Marginal,
+            separable_profile: SeparableProfile::PeakMatched,
             kernel_mode: KernelMode::Separable,
             taps: 16,
             radius_scale: 3.0,
@@ -523,7 +522,7 @@ impl Default for Settings {
             tail_finest_level: default_tail_finest_level(),
             tail_stride: default_tail_stride(),
             tail_background: true,
-            coverage_fill: CoverageFill::LobeIrradiance,
+            coverage_fill: CoverageFill::LobeIrradianceRobust,
             hole_fill: HoleFill::Off,
             coverage_edges: true,
             depth_tolerance: 0.02,
@@ -647,7 +646,7 @@ impl Settings {
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
     /// 6 taps a side, Gaussian profile, 24 SSRT steps of 4 px, 16² tables, one bounce,
-    /// 16 probe-march steps, no tail, f16 layers.
+    /// 16 probe-march steps, no tail, the mean coverage fill, f16 layers.
     Draft,
     /// 16 taps a side, GGX profile, 64 SSRT steps of 2 px, 32² tables, f16 layers
     /// (default; f16 matched f32 to 0.01 dB and was faster).
@@ -679,8 +678,10 @@ impl Preset {
                 s.lut.samples = 256;
                 s.ssrt.bounces = 1;
                 s.probe.march_steps = 16;
-                // The core alone: the tail costs ×3 a frame on lavapipe (trade study).
+                // The core alone: the tail is the largest cost beyond it (trade study).
                 s.tail_levels = 0;
+                // The mean fill: no root images (8 B/px) and no square root a tap.
+                s.coverage_fill = CoverageFill::LobeIrradiance;
             }
             Preset::Balanced => {}
             Preset::Reference => {

@@ -100,8 +100,12 @@ fn tiny_images() {
 #[test]
 fn white_furnace() {
     use epbr_core::stability::furnace;
-    let conserving =
-        Settings { diffuse: DiffuseModel::Lambert, diffuse_energy_conservation: true, ..Settings::default() };
+    let conserving = Settings {
+        diffuse: DiffuseModel::Lambert,
+        diffuse_energy_conservation: true,
+        fresnel: epbr_core::settings::Fresnel::Schlick,
+        ..Settings::default()
+    };
     let worst = furnace(&conserving).expect("furnace composites");
     // With the exact dielectric Fresnel the coat reflects its own channel and the diffuse
     // keeps the rest: still no more than the light that arrives.
@@ -118,7 +122,8 @@ fn white_furnace() {
     // Burley with an unweighted specular exceeds 1 (retro-reflection at grazing view on
     // rough surfaces plus the coat): the composite must add nothing beyond its tables.
     let lut = epbr_core::lut::SplitSumLut::cached(Settings::default().lut);
-    let table_max = lut.entries.iter().map(|e| e.burley + e.a * 0.04 + e.b).fold(0.0f32, f32::max);
+    let fresnel = Settings::default().fresnel;
+    let table_max = lut.entries.iter().map(|e| e.burley + e.dielectric_reflectance(fresnel)).fold(0.0f32, f32::max);
     let metal_max = lut.entries.iter().map(|e| e.a + e.b).fold(0.0f32, f32::max);
     println!("tables: Burley + coat max {table_max:.4}, metal max {metal_max:.4}");
     assert!(metal_max <= 1.0 + 1e-4);

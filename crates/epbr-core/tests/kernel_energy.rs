@@ -90,7 +90,7 @@ fn truth(scene: &Scene, settings: &Settings, roughness: f32) -> (Vec<f32>, Vec<f
                 lobe += epbr_core::bsdf::ggx_d(n.dot(h), alpha) * n.dot(h) / (4.0 * v.dot(h)) * d_omega;
             }
             let e = lut.sample(n.dot(v), roughness);
-            (brdf, (e.a * 0.04 + e.b) * lobe)
+            (brdf, e.dielectric_reflectance(settings.fresnel) * lobe)
         })
         .unzip()
 }
@@ -196,9 +196,11 @@ fn the_glossy_plane_matches_the_brdf() {
         let out = epbr_core::reference::composite_scene(&plane.scene, &settings).expect("composites");
         plane.score(&out.layers.specular)
     };
-    let wide = Settings { taps: 64, ..Settings::default() };
+    // The mean fill: the kernel's shape is what is measured, and the robust fill takes the
+    // lobe's off-frame parts lower (energy 0.89 against 0.95 at roughness 0.25).
+    let wide = Settings { taps: 64, coverage_fill: CoverageFill::LobeIrradiance, ..Settings::default() };
     let exact = run(0.25, Settings { kernel_mode: KernelMode::Exact2d, ..wide });
-    let marginal = run(0.25, wide);
+    let marginal = run(0.25, Settings { separable_profile: SeparableProfile::Marginal, ..wide });
     let matched = run(0.25, Settings { separable_profile: SeparableProfile::PeakMatched, ..wide });
     println!("roughness 0.25, 64 taps: exact 2D {exact:?}\n  marginal {marginal:?}\n  peak-matched {matched:?}");
     assert!(exact.psnr > 38.0, "exact 2D kernel {:.2} dB", exact.psnr);
@@ -210,7 +212,7 @@ fn the_glossy_plane_matches_the_brdf() {
     }
     assert!(matched.psnr > marginal.psnr + 0.5, "{:.2} against {:.2} dB", matched.psnr, marginal.psnr);
     // The default core (16 taps) at roughness 0.1 holds the whole lobe.
-    let marginal = run(0.1, Settings::default());
+    let marginal = run(0.1, Settings { separable_profile: SeparableProfile::Marginal, ..Settings::default() });
     let matched = run(0.1, Settings { separable_profile: SeparableProfile::PeakMatched, ..Settings::default() });
     println!("roughness 0.1: marginal {marginal:?}\n  peak-matched {matched:?}");
     for (k, (&m, &pm)) in marginal.peaks.iter().zip(&matched.peaks).enumerate() {
@@ -247,7 +249,7 @@ fn the_robust_fill_does_not_extrapolate_a_small_source() {
         c.mirror_distance = Some(vec![2.0; c.len()]);
         Scene::new(camera, c).0
     };
-    let lobe = Settings::default();
+    let lobe = Settings { coverage_fill: CoverageFill::LobeIrradiance, ..Settings::default() };
     let robust = Settings { coverage_fill: CoverageFill::LobeIrradianceRobust, ..lobe };
     let specular = |s: &Scene, settings: &Settings| {
         epbr_core::reference::composite_scene(s, settings).expect("composites").layers.specular

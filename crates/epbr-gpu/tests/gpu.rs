@@ -91,8 +91,8 @@ fn dump(name: &str, scene: &Scene, gpu: &[Vec3], cpu: &[Vec3]) {
 /// GPU vs CPU reference with the stated tolerance: 99.9% of pixels within 1e-3 relative,
 /// mean within 1e-4, max abs error within 1e-3 of the image's peak on 99.9% of pixels,
 /// PSNR ≥ 70 dB, FLIP mean ≤ 1e-3 (f16: 4e-3, 1e-3, 55 dB, FLIP 5e-3), the FLIP bound at
-/// least twice what one sRGB code in one pixel scores at the frame's size ([`flip_of_one_code`]:
-/// tiny frames). (Isolated pixels
+/// least twice what one sRGB code in one pixel scores at the frame's size ([`flip_of_one_code`]),
+/// times the pixels whose 8-bit code differs (tiny frames). (Isolated pixels
 /// may differ more where a float comparison — an SSRT hit, a same-surface test — tips
 /// the other way; the max relative error is reported.)
 fn check(name: &str, scene: &Scene, settings: &Settings, precision: Precision) -> Option<(f32, f32, f32, f64)> {
@@ -135,11 +135,14 @@ fn check_within(
         tol_p = b;
         tol_mean = f32::max(tol_mean, 0.1 * b);
     }
-    // On a tiny frame a code step or two of 8-bit sRGB in one pixel is already that much.
-    let tol_flip = tol_flip.max(2.0 * flip_of_one_code(w, h));
+    // On a tiny frame a code step of 8-bit sRGB in one pixel is already that much: the
+    // bound is at least twice what a one-code step scores at each pixel whose code a
+    // rounding tips (a difference of more than one code scores more).
+    let (tipped, code_steps) = code_steps(&gpu.layers.image, &cpu.layers.image, w, h);
+    let tol_flip = tol_flip.max(2.0 * flip_of_one_code(w, h)).max(2.0 * code_steps);
     if !(p999 <= tol_p && mean <= tol_mean && db >= tol_db && flip <= tol_flip && abs_p999 <= tol_abs) {
         dump(name, scene, &gpu.layers.image, &cpu.layers.image);
-        panic!("{name}: GPU differs from the CPU reference (p99.9 {p999:.2e}, mean {mean:.2e}, abs p99.9 {abs_p999:.2e} of peak, {db:.1} dB); images in target/test-output");
+        panic!("{name}: GPU differs from the CPU reference (p99.9 {p999:.2e}, mean {mean:.2e}, abs p99.9 {abs_p999:.2e} of peak, {db:.1} dB, FLIP {flip:.2e} against {tol_flip:.2e} with {tipped} pixels of another 8-bit code); images in target/test-output");
     }
     Some(stats)
 }
@@ -169,6 +172,39 @@ fn flip_of_one_code(width: usize, height: usize) -> f32 {
     epbr_core::metrics::flip_tonemapped(&test, &reference, width, height).mean
 }
 
+/// Frames up to this many pixels are tiny: one code step in one pixel moves FLIP's mean
+/// by 2.9e-3 at 7×3 and 5.4e-6 at 160×90 ([`flip_of_one_code`]).
+const TINY_FRAME: usize = 4096;
+
+/// The pixels whose tonemapped 8-bit sRGB code differs between `test` and `reference`, and
+/// on a tiny frame the FLIP mean that a one-code step at each of them scores on its own
+/// (the reference with that pixel scaled until its code moves by one toward `test`'s),
+/// summed.
+fn code_steps(test: &[Vec3], reference: &[Vec3], width: usize, height: usize) -> (usize, f32) {
+    let k = epbr_core::metrics::tonemap_scale(reference);
+    let code = |v: Vec3| epbr_core::io::to_srgb8(&[v], k);
+    let mut tipped = 0;
+    let mut sum = 0.0;
+    for (i, (t, r)) in test.iter().zip(reference).enumerate() {
+        let (ct, cr) = (code(*t), code(*r));
+        if ct == cr {
+            continue;
+        }
+        tipped += 1;
+        if width * height > TINY_FRAME {
+            continue;
+        }
+        let sum_of = |c: &[u8]| c.iter().map(|&x| u32::from(x)).sum::<u32>();
+        let step = if sum_of(&ct) > sum_of(&cr) { 1.0005 } else { 1.0 / 1.0005 };
+        let mut nudged = reference.to_vec();
+        while code(nudged[i]) == cr && nudged[i].max_element() > 0.0 && nudged[i].max_element() < 1e30 {
+            nudged[i] *= step;
+        }
+        sum += epbr_core::metrics::flip_tonemapped(&nudged, reference, width, height).mean;
+    }
+    (tipped, sum)
+}
+
 #[test]
 fn large_frame_matches_reference() {
     let scene = epbr_core::synthetic::scene(1921, 1079);
@@ -187,15 +223,12 @@ fn setting_variants_match_reference() {
             Settings { diffuse: epbr_core::bsdf::DiffuseModel::Lambert, diffuse_energy_conservation: true, ..base },
         ),
         ("few_taps", Settings { taps: 3, ..base }),
+        ("marginal_profile", Settings { separable_profile: epbr_core::settings::SeparableProfile::Marginal, ..base }),
+        ("schlick_fresnel", Settings { fresnel: epbr_core::settings::Fresnel::Schlick, ..base }),
         (
-            "peak_matched_profile",
-            Settings { separable_profile: epbr_core::settings::SeparableProfile::PeakMatched, ..base },
-        ),
-        ("exact_fresnel", Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base }),
-        (
-            "exact_fresnel_conserving",
+            "schlick_fresnel_conserving",
             Settings {
-                fresnel: epbr_core::settings::Fresnel::Exact,
+                fresnel: epbr_core::settings::Fresnel::Schlick,
                 diffuse: epbr_core::bsdf::DiffuseModel::Lambert,
                 diffuse_energy_conservation: true,
                 ..base
@@ -208,19 +241,19 @@ fn setting_variants_match_reference() {
             Settings { coverage_fill: epbr_core::settings::CoverageFill::Renormalize, coverage_edges: false, ..base },
         ),
         ("pull_push", Settings { hole_fill: HoleFill::PullPush, ..base }),
-        ("fill_robust", Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust, ..base }),
+        ("fill_mean", Settings { coverage_fill: epbr_core::settings::CoverageFill::LobeIrradiance, ..base }),
         (
-            "fill_robust_pull_push",
+            "fill_mean_pull_push",
             Settings {
-                coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust,
+                coverage_fill: epbr_core::settings::CoverageFill::LobeIrradiance,
                 hole_fill: HoleFill::PullPush,
                 ..base
             },
         ),
         (
-            "fill_robust_exact_2d",
+            "fill_mean_exact_2d",
             Settings {
-                coverage_fill: epbr_core::settings::CoverageFill::LobeIrradianceRobust,
+                coverage_fill: epbr_core::settings::CoverageFill::LobeIrradiance,
                 kernel_mode: epbr_core::settings::KernelMode::Exact2d,
                 max_radius_px: 16.0,
                 ..base
@@ -422,9 +455,9 @@ fn traced_with_probe_matches_reference() {
     let mut hiz = base;
     hiz.ssrt.hiz = true;
     check_within("probe_hiz_96x64", &scene, &hiz, Precision::F32, Some(3e-3));
-    // Re-shaded hits reflect with the exact Fresnel too.
-    let exact = Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..base };
-    check_within("probe_exact_fresnel_96x64", &scene, &exact, Precision::F32, Some(3e-3));
+    // Re-shaded hits reflect with Schlick's Fresnel too.
+    let schlick = Settings { fresnel: epbr_core::settings::Fresnel::Schlick, ..base };
+    check_within("probe_schlick_fresnel_96x64", &scene, &schlick, Precision::F32, Some(3e-3));
     let mut march_on = base;
     march_on.ssrt.back_faces = epbr_core::settings::BackFaceHit::MarchOn;
     check_within("probe_back_faces_march_on_96x64", &scene, &march_on, Precision::F32, Some(3e-3));
@@ -528,11 +561,12 @@ fn white_furnace_on_gpu() {
     let conserving = Settings {
         diffuse: epbr_core::bsdf::DiffuseModel::Lambert,
         diffuse_energy_conservation: true,
+        fresnel: epbr_core::settings::Fresnel::Schlick,
         ..Settings::default()
     };
     let exact = Settings { fresnel: epbr_core::settings::Fresnel::Exact, ..conserving };
     for (label, settings) in [
-        ("energy-conserving Lambert", conserving),
+        ("energy-conserving Lambert, Schlick Fresnel", conserving),
         ("energy-conserving Lambert, exact Fresnel", exact),
         ("default", Settings::default()),
     ] {
