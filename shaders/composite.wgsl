@@ -119,6 +119,10 @@ fn terms(c: vec2<i32>, with_specular: bool) -> Terms {
         // one, else E weighted by the lobe.
         let covered = clamp(mirror.a, 0.0, 1.0);
         var fill_target = textureLoad(irradiance_tex, c, 0).rgb;
+        if (has_flag(FLAG_IRRADIANCE_SHADED)) {
+            // The irradiance under uniform light, without the material's Burley response.
+            fill_target = fill_target / max(lut.burley, BURLEY_MIN);
+        }
         var weight = uncovered_irradiance_weight(r);
         if (has_flag(FLAG_PROBE_FILL)) {
             fill_target = textureLoad(probe_fill_tex, c, 0).rgb;

@@ -63,9 +63,11 @@ const FLAG_DISTANCE_CELLS: u32 = 1048576u; // The mirror's travel distances are 
 const FLAG_EXACT_FRESNEL: u32 = 2097152u; // Dielectrics reflect with the exact Fresnel (the tables' dielectric channel, `Fresnel::Exact`); else Schlick's A·0.04 + B.
 const FLAG_PEAK_MATCHED_PROFILE: u32 = 4194304u; // The separable passes' GGX profile is the marginal at scale PEAK_MATCHED_PROFILE_SCALE·c (`SeparableProfile::PeakMatched`); else at c.
 const FLAG_FILL_ROBUST: u32 = 8388608u; // Uncovered lobe parts take the visible part at its square-root mean's luminance (`CoverageFill::LobeIrradianceRobust`; `mirror_root_tex`).
+const FLAG_IRRADIANCE_SHADED: u32 = 16777216u; // E holds the material's own diffuse response (`SceneFeatures::irradiance_shaded`): the coverage fill takes E / max(B_d, BURLEY_MIN).
 
 const ALPHA_MIN: f32 = 0.001; // epbr_core::bsdf::ALPHA_MIN
 const COS_MIN: f32 = 0.0001; // epbr_core::bsdf::COS_MIN
+const BURLEY_MIN: f32 = 0.001; // epbr_core::reference::composite::BURLEY_MIN
 const DIELECTRIC_F0: f32 = 0.04; // epbr_core::bsdf::DIELECTRIC_F0
 const DISTANCE_ESCAPE: f32 = 1000000000.0; // epbr_core::sanitize::DISTANCE_ESCAPE
 const GAUSSIAN_KAPPA: f32 = 0.8493218; // epbr_core::kernel::GAUSSIAN_KAPPA

@@ -187,7 +187,15 @@ pub fn composite_scene(scene: &Scene, settings: &Settings) -> crate::Result<Outp
             let pyramid = tail_pull(scene, Some(&geometry), &src, settings);
             blurred = gather_the_tail(scene, Some(&geometry), &pyramid, &src, &blurred, &k, settings);
         }
-        fill_uncovered(scene, &blurred, &fill_settings, probe_fill, root_mean.as_deref())
+        fill_uncovered(
+            scene,
+            &lut,
+            &blurred,
+            &fill_settings,
+            plan.features.irradiance_shaded,
+            probe_fill,
+            root_mean.as_deref(),
+        )
     };
     let mut blurred_background = background_src;
     if plan.background_blurs > 0 {

@@ -565,6 +565,7 @@ impl Compositor {
         set(inputs.background.is_some(), params::FLAG_BACKGROUND_GIVEN);
         set(f.emission_given, params::FLAG_EMISSION);
         set(f.coverage_given, params::FLAG_COVERAGE);
+        set(f.irradiance_shaded, params::FLAG_IRRADIANCE_SHADED);
         if let Some(pr) = probe {
             set(true, params::FLAG_PROBE);
             set(pr.has_distance, params::FLAG_PROBE_DISTANCE);

@@ -65,6 +65,8 @@ flags! {
     FLAG_PEAK_MATCHED_PROFILE = 4194304;
     /// Uncovered lobe parts take the visible part at its square-root mean's luminance (`CoverageFill::LobeIrradianceRobust`; `mirror_root_tex`).
     FLAG_FILL_ROBUST = 8388608;
+    /// E holds the material's own diffuse response (`SceneFeatures::irradiance_shaded`): the coverage fill takes E / max(B_d, BURLEY_MIN).
+    FLAG_IRRADIANCE_SHADED = 16777216;
 }
 
 /// Defines the uniform block once: the Rust struct, and [`GpuParams::FIELDS`] (name, WGSL
@@ -181,6 +183,7 @@ pub fn shared_constants() -> Vec<(&'static str, SharedConstant, &'static str)> {
     vec![
         ("ALPHA_MIN", F32(epbr_core::bsdf::ALPHA_MIN), "epbr_core::bsdf::ALPHA_MIN"),
         ("COS_MIN", F32(epbr_core::bsdf::COS_MIN), "epbr_core::bsdf::COS_MIN"),
+        ("BURLEY_MIN", F32(epbr_core::reference::composite::BURLEY_MIN), "epbr_core::reference::composite::BURLEY_MIN"),
         ("DIELECTRIC_F0", F32(epbr_core::bsdf::DIELECTRIC_F0), "epbr_core::bsdf::DIELECTRIC_F0"),
         ("DISTANCE_ESCAPE", F32(epbr_core::sanitize::DISTANCE_ESCAPE), "epbr_core::sanitize::DISTANCE_ESCAPE"),
         ("GAUSSIAN_KAPPA", F32(epbr_core::kernel::GAUSSIAN_KAPPA), "epbr_core::kernel::GAUSSIAN_KAPPA"),

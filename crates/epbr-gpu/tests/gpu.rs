@@ -307,6 +307,15 @@ fn setting_variants_match_reference() {
     // (many workgroups of the indirect dispatch).
     let sieve = epbr_core::synthetic::without_tail_representatives(epbr_core::synthetic::scene(64, 48), 4);
     check("tail_fallback_everywhere", &sieve, &base, Precision::F32);
+    // E as the material's own response (Blender's): the coverage fill divides out Burley's.
+    let mut shaded = scene.clone();
+    shaded.camera.irradiance = epbr_core::camera::IrradianceKind::Shaded;
+    let plain = composite_scene(&scene, &base).expect("cpu");
+    let shaded_cpu = composite_scene(&shaded, &base).expect("cpu");
+    let moved = plain.layers.specular.iter().zip(&shaded_cpu.layers.specular).filter(|(a, b)| a != b).count();
+    println!("irradiance shaded: the specular layer moves on {moved} of {} pixels", plain.layers.specular.len());
+    assert!(moved > 100, "the shaded fill moved {moved} pixels");
+    check("irradiance_shaded", &shaded, &base, Precision::F32);
     check("f16", &scene, &base, Precision::F16);
     if f16_arithmetic_available() {
         check("f16_arithmetic", &scene, &base, Precision::F16Arithmetic);

@@ -3,6 +3,11 @@
 
 use super::*;
 
+/// The least Burley albedo a shaded irradiance is divided by in the coverage fill (the
+/// Burley albedo lies within about 0.5–1.6 over every n·v and roughness; the floor keeps a
+/// table of zeros from dividing by zero).
+pub const BURLEY_MIN: f32 = 1e-3;
+
 /// Weight of E in the fill of [`CoverageFill::LobeIrradiance`]: sin²(2·atan α).
 #[inline]
 pub fn lobe_irradiance_weight(alpha: f32) -> f32 {
@@ -28,11 +33,17 @@ pub fn uncovered_irradiance_weight(settings: &Settings, roughness: f32) -> f32 {
 /// direction: mirror = rgb + (P_α − rgb)·(1 − a), unless the fill is
 /// [`CoverageFill::Renormalize`]. Otherwise mirror = rgb·a + (1 − a)·(X + (E − X)·w), with
 /// X the visible part's estimate: rgb itself, or with [`CoverageFill::LobeIrradianceRobust`]
-/// and the core's square-root means (`root_mean`) rgb·min(1, R²/Y(rgb)).
+/// and the core's square-root means (`root_mean`) rgb·min(1, R²/Y(rgb)). Where E holds
+/// the material's own diffuse response (`irradiance_shaded`: Cycles' DiffDir + DiffInd,
+/// Burley's view-dependent retro-reflection included) the fill takes E / B_d, B_d the
+/// tables' Burley albedo at the pixel's (n·v, roughness): the irradiance under uniform
+/// light, which is what the lobe's missing part is estimated from.
 pub fn fill_uncovered(
     scene: &Scene,
+    lut: &SplitSumLut,
     blurred: &[Vec4],
     settings: &Settings,
+    irradiance_shaded: bool,
     probe_fill: Option<&[Vec3]>,
     root_mean: Option<&[f32]>,
 ) -> Vec<Vec3> {
@@ -48,7 +59,15 @@ pub fn fill_uncovered(
             let rgb = v.truncate();
             let (target, weight) = match probe_fill {
                 Some(f) if !renormalize => (f[idx], 1.0),
-                _ => (c.irradiance[idx], uncovered_irradiance_weight(settings, c.roughness[idx])),
+                _ => {
+                    let mut e = c.irradiance[idx];
+                    if irradiance_shaded && c.is_surface(idx) {
+                        let (i, j) = (idx % c.width, idx / c.width);
+                        let v = -scene.camera.ray_dir(i as f32, j as f32);
+                        e /= lut.sample(clamp_cos(c.normal[idx].dot(v)), c.roughness[idx]).burley.max(BURLEY_MIN);
+                    }
+                    (e, uncovered_irradiance_weight(settings, c.roughness[idx]))
+                }
             };
             match robust {
                 Some(r) => {
