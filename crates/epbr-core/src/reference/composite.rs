@@ -62,9 +62,7 @@ pub fn fill_uncovered(
                 _ => {
                     let mut e = c.irradiance[idx];
                     if irradiance_shaded && c.is_surface(idx) {
-                        let (i, j) = (idx % c.width, idx / c.width);
-                        let v = -scene.camera.ray_dir(i as f32, j as f32);
-                        e /= lut.sample(clamp_cos(c.normal[idx].dot(v)), c.roughness[idx]).burley.max(BURLEY_MIN);
+                        e /= view_entry(scene, lut, idx).1.burley.max(BURLEY_MIN);
                     }
                     (e, uncovered_irradiance_weight(settings, c.roughness[idx]))
                 }
@@ -78,6 +76,15 @@ pub fn fill_uncovered(
             }
         })
         .collect()
+}
+
+/// Surface pixel `idx`'s n·v (clamped) and the tables' entry at its (n·v, roughness).
+#[inline]
+fn view_entry(scene: &Scene, lut: &SplitSumLut, idx: usize) -> (f32, LutEntry) {
+    let c = &scene.channels;
+    let v = -scene.camera.ray_dir((idx % c.width) as f32, (idx / c.width) as f32);
+    let n_dot_v = clamp_cos(c.normal[idx].dot(v));
+    (n_dot_v, lut.sample(n_dot_v, c.roughness[idx]))
 }
 
 /// The robust fill's scale of the visible mean `rgb` with square-root mean `root`:
@@ -124,14 +131,10 @@ pub fn composite(
                 let sky = c.background.as_ref().map_or(settings.environment, |b| b[idx]);
                 return [sky, Vec3::ZERO, Vec3::ZERO, Vec3::ZERO];
             }
-            let (i, j) = (idx % c.width, idx / c.width);
-            let v = -scene.camera.ray_dir(i as f32, j as f32);
-            let n_dot_v = clamp_cos(c.normal[idx].dot(v));
+            let (n_dot_v, e) = view_entry(scene, lut, idx);
             let t = c.transparency[idx];
             let m = if t > 0.0 { 0.0 } else { c.metallic[idx] };
             let a = c.albedo[idx];
-            let r = c.roughness[idx];
-            let e = lut.sample(n_dot_v, r);
             let diffuse = diffuse_term(scene, settings, idx, &e);
             let specular = e.specular_weight(a, m, settings.fresnel) * mirror[idx];
             let transmission = transmission_term(scene, lut, settings, idx, n_dot_v, &e, background[idx]);
@@ -201,10 +204,7 @@ pub fn estimate_radiance(scene: &Scene, lut: &SplitSumLut, settings: &Settings) 
             if !c.is_surface(idx) {
                 return background;
             }
-            let (i, j) = (idx % c.width, idx / c.width);
-            let v = -scene.camera.ray_dir(i as f32, j as f32);
-            let n_dot_v = clamp_cos(c.normal[idx].dot(v));
-            let e = lut.sample(n_dot_v, c.roughness[idx]);
+            let (n_dot_v, e) = view_entry(scene, lut, idx);
             let surface = diffuse_term(scene, settings, idx, &e)
                 + transmission_term(scene, lut, settings, idx, n_dot_v, &e, background)
                 + scene.emission(idx);
