@@ -162,14 +162,20 @@ fn synthetic_scenes_match_reference_at_odd_sizes() {
 /// at 160×90 5.4e-6), so a FLIP bound below a small multiple of it cannot be asserted.
 fn flip_of_one_code(width: usize, height: usize) -> f32 {
     let reference = vec![Vec3::splat(0.18); width * height];
-    let k = epbr_core::metrics::tonemap_scale(&reference);
-    let centre = (height / 2) * width + width / 2;
-    let code = |v: Vec3| epbr_core::io::to_srgb8(&[v], k)[0];
-    let mut test = reference.clone();
-    while code(test[centre]) == code(reference[centre]) {
-        test[centre] *= 1.0005;
+    flip_of_code_step(&reference, width, height, (height / 2) * width + width / 2, true)
+}
+
+/// FLIP's mean of `reference` against itself with pixel `i` scaled until its tonemapped
+/// 8-bit sRGB code moves by one (`up`: brighter).
+fn flip_of_code_step(reference: &[Vec3], width: usize, height: usize, i: usize, up: bool) -> f32 {
+    let k = epbr_core::metrics::tonemap_scale(reference);
+    let code = |v: Vec3| epbr_core::io::to_srgb8(&[v], k);
+    let step = if up { 1.0005 } else { 1.0 / 1.0005 };
+    let mut nudged = reference.to_vec();
+    while code(nudged[i]) == code(reference[i]) && nudged[i].max_element() > 0.0 && nudged[i].max_element() < 1e30 {
+        nudged[i] *= step;
     }
-    epbr_core::metrics::flip_tonemapped(&test, &reference, width, height).mean
+    epbr_core::metrics::flip_tonemapped(&nudged, reference, width, height).mean
 }
 
 /// Frames up to this many pixels are tiny: one code step in one pixel moves FLIP's mean
@@ -195,12 +201,7 @@ fn code_steps(test: &[Vec3], reference: &[Vec3], width: usize, height: usize) ->
             continue;
         }
         let sum_of = |c: &[u8]| c.iter().map(|&x| u32::from(x)).sum::<u32>();
-        let step = if sum_of(&ct) > sum_of(&cr) { 1.0005 } else { 1.0 / 1.0005 };
-        let mut nudged = reference.to_vec();
-        while code(nudged[i]) == cr && nudged[i].max_element() > 0.0 && nudged[i].max_element() < 1e30 {
-            nudged[i] *= step;
-        }
-        sum += epbr_core::metrics::flip_tonemapped(&nudged, reference, width, height).mean;
+        sum += flip_of_code_step(reference, width, height, i, sum_of(&ct) > sum_of(&cr));
     }
     (tipped, sum)
 }
