@@ -34,11 +34,10 @@ const SQRT2: f32 = 1.41421356;
 @group(0) @binding(2) var depth_tex: texture_2d<f32>;
 @group(0) @binding(3) var normal_tex: texture_2d<f32>;
 @group(0) @binding(4) var pyramid_color: texture_2d<f32>;     // level L−1 (pull) or all levels (tail)
-@group(0) @binding(5) var pyramid_position: texture_2d<f32>;
-@group(0) @binding(6) var pyramid_normal: texture_2d<f32>;
+// s·x (f32 bits) and the code of s·n (pack_geometry); the weight s is pyramid_color's alpha.
+@group(0) @binding(5) var pyramid_geometry: texture_2d<u32>;
 @group(0) @binding(7) var out_color: texture_storage_2d<rgba32float, write>;
-@group(0) @binding(8) var out_position: texture_storage_2d<rgba32float, write>;
-@group(0) @binding(9) var out_normal: texture_storage_2d<rgba32float, write>;
+@group(0) @binding(8) var out_geometry: texture_storage_2d<rgba32uint, write>;
 @group(0) @binding(10) var core_tex: texture_2d<f32>;         // the core's result
 @group(0) @binding(11) var ellipse_tex: texture_2d<f32>;
 @group(0) @binding(12) var dst: texture_storage_2d<{{STORAGE_FORMAT}}, write>;
@@ -86,10 +85,36 @@ fn level0(p: vec2<i32>) -> Cell {
     return Cell(vec4<f32>(textureLoad(src_tex, p, 0).rgb, 1.0), vec4<f32>(x, 1.0), vec4<f32>(n, 1.0));
 }
 
+// A mean normal (components in [−1, 1]) as one word of 11, 11 and 10 bits
+// (epbr_core::pyramid::tail_normal_code).
+fn normal_code(n: vec3<f32>) -> u32 {
+    let h = vec3<f32>(TAIL_NORMAL_HALF_STEPS);
+    let q = vec3<u32>(floor(clamp(n, vec3<f32>(-1.0), vec3<f32>(1.0)) * h + h + 0.5));
+    return (q.x << 21u) | (q.y << 10u) | q.z;
+}
+
+// The mean normal a code stands for (epbr_core::pyramid::tail_normal_of_code).
+fn normal_of_code(code: u32) -> vec3<f32> {
+    let h = vec3<f32>(TAIL_NORMAL_HALF_STEPS);
+    let q = vec3<f32>(vec3<u32>(code >> 21u, (code >> 10u) & 2047u, code & 1023u));
+    return (q - h) / h;
+}
+
+// A cell's geometry in one texel: s·x (f32 bits) and the code of s·n.
+fn pack_geometry(cell: Cell) -> vec4<u32> {
+    return vec4<u32>(bitcast<vec3<u32>>(cell.position.xyz), normal_code(cell.normal.xyz));
+}
+
+// The cell of colour `color` (its alpha the weight s) and packed geometry `g`.
+fn unpack_cell(color: vec4<f32>, g: vec4<u32>) -> Cell {
+    return Cell(color, vec4<f32>(bitcast<vec3<f32>>(g.xyz), color.a), vec4<f32>(normal_of_code(g.w), color.a));
+}
+
 fn store_cell(c: vec2<i32>, cell: Cell) {
     textureStore(out_color, c, cell.color);
-    textureStore(out_position, c, cell.position);
-    textureStore(out_normal, c, cell.normal);
+    if (BILATERAL) {
+        textureStore(out_geometry, c, pack_geometry(cell));
+    }
 }
 
 // Level 1 from the full-resolution pixels (tail::tail_pull).
@@ -121,9 +146,11 @@ fn tail_pull(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var k = 0; k < 4; k = k + 1) {
         let p = 2 * c + vec2<i32>(k % 2, k / 2);
         if (p.x < below.x && p.y < below.y) {
-            sum.color = sum.color + textureLoad(pyramid_color, p, 0);
-            sum.position = sum.position + textureLoad(pyramid_position, p, 0);
-            sum.normal = sum.normal + textureLoad(pyramid_normal, p, 0);
+            var child = Cell(textureLoad(pyramid_color, p, 0), vec4<f32>(0.0), vec4<f32>(0.0));
+            if (BILATERAL) {
+                child = unpack_cell(child.color, textureLoad(pyramid_geometry, p, 0));
+            }
+            sum = Cell(sum.color + child.color, sum.position + child.position, sum.normal + child.normal);
         }
     }
     store_cell(c, Cell(sum.color * 0.25, sum.position * 0.25, sum.normal * 0.25));
@@ -224,7 +251,7 @@ fn read_cell(level: i32, cell: vec2<i32>, dims: vec2<i32>) -> Cell {
     if (!BILATERAL) {
         return Cell(textureLoad(pyramid_color, cell, mip), vec4<f32>(0.0), vec4<f32>(0.0));
     }
-    return Cell(textureLoad(pyramid_color, cell, mip), textureLoad(pyramid_position, cell, mip), textureLoad(pyramid_normal, cell, mip));
+    return unpack_cell(textureLoad(pyramid_color, cell, mip), textureLoad(pyramid_geometry, cell, mip));
 }
 
 // Cells of level `level` (0: the image). Mip m is max(1, mip 0 >> m): lavapipe's

@@ -78,5 +78,6 @@ const TAIL_MAX_RINGS: u32 = 24u; // epbr_core::pyramid::TAIL_MAX_RINGS
 const TAIL_LAST_MASS: f32 = 0.01; // epbr_core::pyramid::TAIL_LAST_MASS
 const TAIL_UPSAMPLE_MIN_WEIGHT: f32 = 0.01; // epbr_core::pyramid::TAIL_UPSAMPLE_MIN_WEIGHT
 const RING_STEP: f32 = 0.70710677; // epbr_core::pyramid::RING_STEP
+const TAIL_NORMAL_HALF_STEPS: vec3<u32> = vec3<u32>(1023u, 1023u, 511u); // epbr_core::pyramid::TAIL_NORMAL_HALF_STEPS
 const FAR_SIDE_HALF_STEPS: u32 = 2u; // epbr_core::probe::FAR_SIDE_HALF_STEPS
 const RING_HALF_STEP: vec2<f32> = vec2<f32>(0.9238795, 0.38268343); // epbr_core::pyramid::RING_HALF_STEP

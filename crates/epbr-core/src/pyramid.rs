@@ -13,6 +13,30 @@ pub const TAIL_LAST_MASS: f32 = 0.01;
 /// this in all (bilinear × plane × normal weights: none on its surface) gathers its own tail.
 pub const TAIL_UPSAMPLE_MIN_WEIGHT: f32 = 0.01;
 
+/// The tail pyramid's mean normals are stored as codes of 11, 11 and 10 bits in one word
+/// (x, y, z; [`tail_normal_code`]): each component v ∈ [−1, 1] as ⌊v·h + h + ½⌋ with h
+/// these half-ranges, so that 0 and ±1 are exact (an empty cell's zero stays zero).
+pub const TAIL_NORMAL_HALF_STEPS: [u32; 3] = [1023, 1023, 511];
+
+/// A tail cell's mean normal (each component in [−1, 1], clamped) as one word:
+/// x in bits 21–31, y in 10–20, z in 0–9 (`normal_code` in tail.wgsl).
+pub fn tail_normal_code(n: [f32; 3]) -> u32 {
+    let q: [u32; 3] = std::array::from_fn(|k| {
+        let h = TAIL_NORMAL_HALF_STEPS[k] as f32;
+        (n[k].clamp(-1.0, 1.0) * h + h + 0.5).floor() as u32
+    });
+    (q[0] << 21) | (q[1] << 10) | q[2]
+}
+
+/// The mean normal a code stands for (`normal_of_code` in tail.wgsl).
+pub fn tail_normal_of_code(code: u32) -> [f32; 3] {
+    let q = [code >> 21, (code >> 10) & 2047, code & 1023];
+    std::array::from_fn(|k| {
+        let h = TAIL_NORMAL_HALF_STEPS[k] as f32;
+        (q[k] as f32 - h) / h
+    })
+}
+
 /// cos = sin of the angle between a ring's taps, 2π/8.
 pub const RING_STEP: f32 = std::f32::consts::FRAC_1_SQRT_2;
 /// (cos, sin) of half that angle: odd rings are turned by it.
@@ -39,4 +63,30 @@ pub fn tail_levels(width: usize, height: usize, wanted: u32) -> usize {
 pub fn probe_levels(width: usize, height: usize, wanted: u32) -> usize {
     let mips = usize::BITS - width.max(height).max(1).leading_zeros();
     (wanted.max(1) as usize).min(mips as usize)
+}
+
+#[cfg(test)]
+mod normal_code_tests {
+    use super::*;
+
+    #[test]
+    fn normal_codes_keep_zero_and_unit_components_exact_and_round_to_the_nearest_step() {
+        for n in [[0.0, 0.0, 0.0], [1.0, -1.0, 1.0], [-1.0, 1.0, -1.0]] {
+            assert_eq!(tail_normal_of_code(tail_normal_code(n)), n);
+        }
+        let mut worst = [0.0f32; 3];
+        for i in 0..=4000 {
+            let v = -1.0 + i as f32 / 2000.0;
+            let n = [v, -v * 0.7, v * 0.3];
+            let back = tail_normal_of_code(tail_normal_code(n));
+            for k in 0..3 {
+                worst[k] = worst[k].max((back[k] - n[k]).abs());
+            }
+        }
+        // Half a step: 1/(2·1023) for x and y, 1/(2·511) for z.
+        assert!(worst[0] <= 0.5 / 1023.0 + 1e-6 && worst[1] <= 0.5 / 1023.0 + 1e-6, "{worst:?}");
+        assert!(worst[2] <= 0.5 / 511.0 + 1e-6 && worst[2] > 0.4 / 511.0, "{worst:?}");
+        // Out-of-range components clamp.
+        assert_eq!(tail_normal_of_code(tail_normal_code([2.0, -3.0, f32::MAX])), [1.0, -1.0, 1.0]);
+    }
 }

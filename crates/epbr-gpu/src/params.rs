@@ -173,13 +173,15 @@ pub enum SharedConstant {
     U32(u32),
     /// A `vec2<f32>`.
     Vec2(f32, f32),
+    /// A `vec3<u32>`.
+    Vec3U([u32; 3]),
 }
 
 /// The constants the shaders share with the CPU reference, defined in `epbr_core`:
 /// (name, value, where the Rust one lives).
 pub fn shared_constants() -> Vec<(&'static str, SharedConstant, &'static str)> {
     use epbr_core::pyramid as tail;
-    use SharedConstant::{Vec2, F32, U32};
+    use SharedConstant::{Vec2, Vec3U, F32, U32};
     vec![
         ("ALPHA_MIN", F32(epbr_core::bsdf::ALPHA_MIN), "epbr_core::bsdf::ALPHA_MIN"),
         ("COS_MIN", F32(epbr_core::bsdf::COS_MIN), "epbr_core::bsdf::COS_MIN"),
@@ -202,6 +204,7 @@ pub fn shared_constants() -> Vec<(&'static str, SharedConstant, &'static str)> {
             "epbr_core::pyramid::TAIL_UPSAMPLE_MIN_WEIGHT",
         ),
         ("RING_STEP", F32(tail::RING_STEP), "epbr_core::pyramid::RING_STEP"),
+        ("TAIL_NORMAL_HALF_STEPS", Vec3U(tail::TAIL_NORMAL_HALF_STEPS), "epbr_core::pyramid::TAIL_NORMAL_HALF_STEPS"),
         ("FAR_SIDE_HALF_STEPS", U32(epbr_core::probe::FAR_SIDE_HALF_STEPS), "epbr_core::probe::FAR_SIDE_HALF_STEPS"),
         ("RING_HALF_STEP", Vec2(tail::RING_HALF_STEP.0, tail::RING_HALF_STEP.1), "epbr_core::pyramid::RING_HALF_STEP"),
     ]
@@ -241,6 +244,7 @@ pub fn interface_wgsl() -> String {
             SharedConstant::F32(v) => ("f32", wgsl_f32(v)),
             SharedConstant::U32(v) => ("u32", format!("{v}u")),
             SharedConstant::Vec2(x, y) => ("vec2<f32>", format!("vec2<f32>({}, {})", wgsl_f32(x), wgsl_f32(y))),
+            SharedConstant::Vec3U([x, y, z]) => ("vec3<u32>", format!("vec3<u32>({x}u, {y}u, {z}u)")),
         };
         out += &format!("const {name}: {ty} = {v}; // {rust}\n");
     }

@@ -12,10 +12,13 @@ pub enum BindingKind {
         /// Size of the WGSL type in bytes.
         size: u64,
     },
-    /// `texture_2d<f32>` / `texture_cube<f32>` read with `textureLoad` (non-filterable).
+    /// `texture_2d<f32>` / `texture_cube<f32>` read with `textureLoad` (non-filterable), or
+    /// `texture_2d<u32>` (packed values).
     Texture {
         /// View dimension.
         dimension: wgpu::TextureViewDimension,
+        /// `texture_2d<u32>`.
+        uint: bool,
     },
     /// `texture_storage_2d<format, write>`.
     StorageTexture {
@@ -51,8 +54,12 @@ impl Binding {
                 has_dynamic_offset: false,
                 min_binding_size: wgpu::BufferSize::new(size),
             },
-            BindingKind::Texture { dimension } => wgpu::BindingType::Texture {
-                sample_type: wgpu::TextureSampleType::Float { filterable: false },
+            BindingKind::Texture { dimension, uint } => wgpu::BindingType::Texture {
+                sample_type: if uint {
+                    wgpu::TextureSampleType::Uint
+                } else {
+                    wgpu::TextureSampleType::Float { filterable: false }
+                },
                 view_dimension: dimension,
                 multisampled: false,
             },
@@ -96,6 +103,7 @@ fn storage_format(f: naga::StorageFormat) -> Option<wgpu::TextureFormat> {
         naga::StorageFormat::Rgba16Float => wgpu::TextureFormat::Rgba16Float,
         naga::StorageFormat::R32Float => wgpu::TextureFormat::R32Float,
         naga::StorageFormat::Rg32Float => wgpu::TextureFormat::Rg32Float,
+        naga::StorageFormat::Rgba32Uint => wgpu::TextureFormat::Rgba32Uint,
         _ => return None,
     })
 }
@@ -154,7 +162,11 @@ impl Reflected {
                     BindingKind::StorageBuffer { read_only: !access.contains(naga::StorageAccess::STORE) }
                 }
                 (_, naga::TypeInner::Image { dim, arrayed, class }) => match class {
-                    naga::ImageClass::Sampled { kind: naga::ScalarKind::Float, multi: false } => BindingKind::Texture {
+                    naga::ImageClass::Sampled {
+                        kind: kind @ (naga::ScalarKind::Float | naga::ScalarKind::Uint),
+                        multi: false,
+                    } => BindingKind::Texture {
+                        uint: *kind == naga::ScalarKind::Uint,
                         dimension: match (dim, arrayed) {
                             (naga::ImageDimension::D2, false) => wgpu::TextureViewDimension::D2,
                             (naga::ImageDimension::D2, true) => wgpu::TextureViewDimension::D2Array,

@@ -30,7 +30,8 @@
 //!
 //! The pyramid holds, per cell of 2^ℓ × 2^ℓ pixels (power-of-two padded; padding is empty),
 //! the means of (s·rgb, s), (s·x, s) and (s·n, s) with s = 1 on a surface pixel (every
-//! pixel for the background layer): a tap takes rgb = Σ s·rgb / Σ s, weight mass·s̄·bilateral
+//! pixel for the background layer), the normal's as an 11/11/10-bit code
+//! ([`crate::pyramid::tail_normal_code`]: the shader keeps a cell's geometry in one texel): a tap takes rgb = Σ s·rgb / Σ s, weight mass·s̄·bilateral
 //! against the cell's mean position and normal (with bilateral weights), or mass·s̄.
 //! Off-image taps count as missing coverage with `coverage_edges`, as in the core, so the
 //! coverage fill accounts for the lobe's part beyond the frame.
@@ -38,7 +39,8 @@
 use super::*;
 use crate::kernel::GAUSSIAN_KAPPA;
 use crate::pyramid::{
-    tail_levels, RING_HALF_STEP, RING_STEP, TAIL_LAST_MASS, TAIL_MAX_RINGS, TAIL_TAPS, TAIL_UPSAMPLE_MIN_WEIGHT,
+    tail_levels, tail_normal_code, tail_normal_of_code, RING_HALF_STEP, RING_STEP, TAIL_LAST_MASS, TAIL_MAX_RINGS,
+    TAIL_TAPS, TAIL_UPSAMPLE_MIN_WEIGHT,
 };
 use crate::settings::{KernelShape, TailReads};
 
@@ -105,6 +107,10 @@ pub fn tail_pull(scene: &Scene, geometry: Option<&Geometry>, src: &[Vec4], setti
                 for q in 0..3 {
                     level[q][j * lw + i] = sum[q] * 0.25;
                 }
+                // The shader stores the mean normal as a code (`pack_geometry`).
+                let n = &mut level[2][j * lw + i];
+                let [x, y, z] = tail_normal_of_code(tail_normal_code([n.x, n.y, n.z]));
+                *n = Vec4::new(x, y, z, n.w);
             }
         }
         out.levels.push(level.clone());

@@ -2,11 +2,9 @@
 //! multi-scale pyramid (`tail_pull_base`, `tail_pull`, `blur_tail`, or `blur_tail_coarse`,
 //! `blur_tail_upsample` and `blur_tail_fallback`).
 
-use super::{
-    flag, hole_fill, kernel_shape, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Size, Uniforms, Work,
-};
+use super::{flag, kernel_shape, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Size, Uniforms, Work};
 use crate::error::Result;
-use crate::resources::{float_texture, pyramid_chains, texture_bytes, view};
+use crate::resources::{float_texture, mip_view, tail_chains, texture_bytes, view};
 use crate::shaders::{self, StorageFormat};
 use epbr_core::plan::Pass;
 use epbr_core::settings::{KernelMode, KernelShape, TailReads};
@@ -91,13 +89,14 @@ impl Key {
     }
 }
 
-/// The tail's pyramid (colour, position, normal; mip m = level m + 1), and with
+/// The tail's pyramid (colour and weight, packed geometry: [`crate::resources::tail_chains`];
+/// mip m = level m + 1), and with
 /// `Settings::tail_stride` > 1 the coarse cells' tails (`RGBA32F` colour and weight per
 /// unit of tail mass; `RGBA32F` counted mass per unit of tail mass, the representative's
 /// depth and octahedral normal) and the fallback's list.
 #[derive(Clone)]
 pub(crate) struct Textures {
-    pub chains: [wgpu::Texture; 3],
+    pub chains: [wgpu::Texture; 2],
     pub coarse: Option<Coarse>,
 }
 
@@ -135,7 +134,7 @@ impl Textures {
                 }),
             }
         });
-        Self { chains: pyramid_chains(device, "tail", width, height, levels), coarse }
+        Self { chains: tail_chains(device, width, height, levels), coarse }
     }
 
     /// Bytes of GPU memory held (every mip and buffer).
@@ -158,7 +157,25 @@ pub(crate) fn record_tail_pull(
 ) -> Result<()> {
     let base = PipelineKey::Tail(Key::TailPullBase { bilateral });
     let level = PipelineKey::Tail(Key::TailPull { bilateral });
-    hole_fill::record_pull(rec, encoder, fp, &tail.chains, ("src_tex", layer), base, level)
+    let chains = &tail.chains;
+    let level_views = |l: u32| chains.each_ref().map(|t| mip_view(t, l));
+    let [c0, g0] = level_views(0);
+    let r = [
+        ("src_tex", layer),
+        ("depth_tex", fp.inputs.depth),
+        ("normal_tex", fp.inputs.normal),
+        ("out_color", &c0),
+        ("out_geometry", &g0),
+    ];
+    let (cw, ch) = (chains[0].width(), chains[0].height());
+    rec.record(encoder, base, Uniforms::Frame, &r, Size(cw, ch))?;
+    for l in 1..chains[0].mip_level_count() {
+        let [cb, gb] = level_views(l - 1);
+        let [cl, gl] = level_views(l);
+        let r = [("pyramid_color", &cb), ("pyramid_geometry", &gb), ("out_color", &cl), ("out_geometry", &gl)];
+        rec.record(encoder, level, Uniforms::Frame, &r, Size((cw >> l).max(1), (ch >> l).max(1)))?;
+    }
+    Ok(())
 }
 
 /// `Pass::BlurMirrorTail` (`bilateral`) or `Pass::BlurBackgroundTail`: the core
@@ -174,15 +191,14 @@ pub(crate) fn record_blur_tail(
     core: &wgpu::TextureView,
     dst: &wgpu::TextureView,
 ) -> Result<()> {
-    let [pc, pp, pn] = tail.chains.each_ref().map(view);
+    let [pc, pg] = tail.chains.each_ref().map(view);
     let ellipse = if bilateral { &fp.fv.ellipse_mirror } else { &fp.fv.ellipse_background };
     let r = vec![
         ("src_tex", src),
         ("depth_tex", fp.inputs.depth),
         ("normal_tex", fp.inputs.normal),
         ("pyramid_color", &pc),
-        ("pyramid_position", &pp),
-        ("pyramid_normal", &pn),
+        ("pyramid_geometry", &pg),
         ("core_tex", core),
         ("ellipse_tex", ellipse),
         ("dst", dst),
