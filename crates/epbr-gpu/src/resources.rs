@@ -30,9 +30,30 @@ pub(crate) fn float_texture(
     })
 }
 
-/// The three RGBA32F mip chains (colour, position, normal) of a `levels`-level pyramid:
-/// level 1 at mip 0, so mip m holds cells of 2^(m+1) pixels (as
-/// epbr_core::reference::fill_pull). `what` names them for debuggers.
+/// One mip chain of a `levels`-level pyramid over the padded frame: level 1 at mip 0, so
+/// mip m holds cells of 2^(m+1) pixels (as epbr_core::reference::fill_pull and tail_pull).
+fn pyramid_chain(
+    device: &wgpu::Device,
+    label: &str,
+    [width, height]: [u32; 2],
+    levels: u32,
+    format: wgpu::TextureFormat,
+) -> wgpu::Texture {
+    let [pw, ph] = pyramid_padding(width, height, levels);
+    device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d { width: (pw / 2).max(1), height: (ph / 2).max(1), depth_or_array_layers: 1 },
+        mip_level_count: levels.max(1),
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
+        view_formats: &[],
+    })
+}
+
+/// The hole fill's three RGBA32F mip chains (colour, position, normal) of a `levels`-level
+/// pyramid ([`pyramid_chain`]). `what` names them for debuggers.
 pub(crate) fn pyramid_chains(
     device: &wgpu::Device,
     what: &str,
@@ -40,39 +61,18 @@ pub(crate) fn pyramid_chains(
     height: u32,
     levels: u32,
 ) -> [wgpu::Texture; 3] {
-    let [pw, ph] = pyramid_padding(width, height, levels);
     ["colour", "position", "normal"].map(|part| {
-        device.create_texture(&wgpu::TextureDescriptor {
-            label: Some(&format!("epbr {what} pyramid {part}")),
-            size: wgpu::Extent3d { width: (pw / 2).max(1), height: (ph / 2).max(1), depth_or_array_layers: 1 },
-            mip_level_count: levels.max(1),
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Float,
-            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
-            view_formats: &[],
-        })
+        let label = format!("epbr {what} pyramid {part}");
+        pyramid_chain(device, &label, [width, height], levels, wgpu::TextureFormat::Rgba32Float)
     })
 }
 
-/// The tail's two mip chains: colour and weight (`RGBA32F`), and the geometry
-/// (`RGBA32Uint`: s·x as f32 bits and s·n as one 11/11/10-bit code; the weight s is the
-/// colour's alpha), level 1 at mip 0 (as epbr_core::reference::tail_pull).
+/// The tail's two mip chains ([`pyramid_chain`]): colour and weight (`RGBA32F`), and the
+/// geometry (`RGBA32Uint`: s·x as f32 bits and s·n as one 11/11/10-bit code; the weight s
+/// is the colour's alpha).
 pub(crate) fn tail_chains(device: &wgpu::Device, width: u32, height: u32, levels: u32) -> [wgpu::Texture; 2] {
-    let [pw, ph] = pyramid_padding(width, height, levels);
     [("colour", wgpu::TextureFormat::Rgba32Float), ("geometry", wgpu::TextureFormat::Rgba32Uint)].map(
-        |(part, format)| {
-            device.create_texture(&wgpu::TextureDescriptor {
-                label: Some(&format!("epbr tail pyramid {part}")),
-                size: wgpu::Extent3d { width: (pw / 2).max(1), height: (ph / 2).max(1), depth_or_array_layers: 1 },
-                mip_level_count: levels.max(1),
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format,
-                usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
-                view_formats: &[],
-            })
-        },
+        |(part, format)| pyramid_chain(device, &format!("epbr tail pyramid {part}"), [width, height], levels, format),
     )
 }
 
