@@ -101,6 +101,9 @@ pub struct FrameStats {
     /// The compositor's part of it: its tables and the frame's intermediates (what an
     /// engine that holds its own G-buffer adds).
     pub compositor_bytes: Option<u64>,
+    /// `compositor_bytes` by use: the split-sum tables, the pooled layers, the kernels,
+    /// the tail's pyramid, … (empty on the CPU).
+    pub compositor_memory: Vec<MemoryStats>,
     /// The GPU's intermediate precision for the frame (`null` on the CPU).
     pub precision: Option<String>,
     /// Composited with f32 layers because the frame is wider than f16 layers hold.
@@ -130,6 +133,7 @@ impl FrameStats {
             frame_ms_from: "wall clock",
             gpu_bytes_peak: None,
             compositor_bytes: None,
+            compositor_memory: Vec::new(),
             precision: None,
             f32_fallback: false,
             pre_exposure: None,
@@ -138,6 +142,22 @@ impl FrameStats {
             bytes_moved: 0,
             floor_bytes: 0,
         }
+    }
+}
+
+/// One use of the compositor's GPU memory in `--stats`.
+#[derive(serde::Serialize)]
+pub struct MemoryStats {
+    /// What it holds.
+    pub name: &'static str,
+    /// Bytes.
+    pub bytes: u64,
+}
+
+impl MemoryStats {
+    /// The compositor's memory by use ([`epbr_gpu::Compositor::allocated_by_use`]).
+    pub fn of(by_use: &[(&'static str, u64)]) -> Vec<Self> {
+        by_use.iter().map(|&(name, bytes)| Self { name, bytes }).collect()
     }
 }
 

@@ -418,6 +418,7 @@ fn render_on_device(args: &RenderArgs, source: &GltfSource, load: &LoadOptions) 
             frame_ms_from: "wall clock",
             gpu_bytes_peak: Some(gpu_bytes),
             compositor_bytes: Some(compositor.allocated_bytes()),
+            compositor_memory: crate::batch::MemoryStats::of(&compositor.allocated_by_use()),
             precision: Some(format!("{:?}", compositor.precision())),
             f32_fallback: false,
             pre_exposure: Some(1.0),

@@ -135,6 +135,7 @@ impl Engine {
                     frame_ms_from: if timed { "gpu timestamps" } else { "wall clock" },
                     gpu_bytes_peak: Some(out.gpu_bytes),
                     compositor_bytes: Some(out.compositor_bytes),
+                    compositor_memory: crate::batch::MemoryStats::of(&out.compositor_memory),
                     precision: Some(format!("{:?}", out.precision)),
                     f32_fallback: fallback,
                     pre_exposure: Some(out.pre_exposure),
@@ -246,9 +247,9 @@ pub struct CompositeArgs {
     #[arg(long, value_name = "FILE.jsonl")]
     pub log: Option<PathBuf>,
     /// Append one JSON object per composited frame to FILE (one line each): adapter, size,
-    /// frame_ms, gpu_bytes_peak, precision, pre-exposure, radiance range, and per pass
-    /// name, ms, invocations, bytes read and written (the compulsory-traffic model), with
-    /// the frame's traffic floor.
+    /// frame_ms, gpu_bytes_peak, compositor_bytes and its split by use, precision,
+    /// pre-exposure, radiance range, and per pass name, ms, invocations, bytes read and
+    /// written (the compulsory-traffic model), with the frame's traffic floor.
     #[arg(long, value_name = "FILE.json")]
     pub stats: Option<PathBuf>,
     /// Frames decoded ahead on a worker thread while the device composites, with a writer

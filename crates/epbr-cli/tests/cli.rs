@@ -875,6 +875,10 @@ fn stats_describe_each_frame() {
     assert_eq!((j["width"].as_u64(), j["height"].as_u64()), (Some(16), Some(12)));
     assert!(j["frame_ms"].as_f64().is_some_and(|v| v > 0.0), "{j}");
     assert!(j["gpu_bytes_peak"].as_u64().is_some_and(|v| v > 16 * 12 * 16), "{j}");
+    let by_use = j["compositor_memory"].as_array().expect("compositor_memory");
+    let held: u64 = by_use.iter().map(|m| m["bytes"].as_u64().unwrap_or(0)).sum();
+    assert_eq!(Some(held), j["compositor_bytes"].as_u64(), "{j}");
+    assert!(by_use.iter().any(|m| m["name"] == "layers" && m["bytes"].as_u64() > Some(0)), "{j}");
     assert!(j["adapter"].as_str().is_some_and(|a| !a.is_empty()));
     let passes = j["passes"].as_array().expect("passes");
     assert!(passes.iter().any(|p| p["name"] == "composite"), "{j}");

@@ -240,18 +240,29 @@ impl Compositor {
         self.recorder.pipelines_built()
     }
 
-    /// Bytes of GPU memory held by the compositor's own textures and buffers.
+    /// Bytes of GPU memory held by the compositor's own textures and buffers
+    /// ([`Compositor::allocated_by_use`], summed).
     pub fn allocated_bytes(&self) -> u64 {
+        self.allocated_by_use().iter().map(|(_, b)| b).sum()
+    }
+
+    /// What the compositor's own GPU memory holds, by use: (name, bytes) for the split-sum
+    /// tables, the uniform blocks and timestamp queries, the probe, and the last frame's
+    /// intermediates (the pooled layers, the kernels, the tail's pyramid, …); what is not
+    /// allocated is left out. Each texture counts every mip at its format's texel size.
+    pub fn allocated_by_use(&self) -> Vec<(&'static str, u64)> {
         let lut = self.lut.settings.size as u64;
-        let mut total = lut * lut * (16 + 8) + 16 + std::mem::size_of::<GpuParams>() as u64;
-        total += self.textures.as_ref().map_or(0, FrameTextures::bytes);
+        let mut uniforms = 16 + std::mem::size_of::<GpuParams>() as u64;
         if self.recorder.timestamps.is_some() {
-            total += MAX_PASSES as u64 * 2 * 8 * 2;
+            uniforms += MAX_PASSES as u64 * 2 * 8 * 2;
         }
+        let mut out = vec![("split-sum tables", lut * lut * (16 + 8)), ("uniforms and timestamps", uniforms)];
         if let Some(p) = &self.probe {
-            total += [&p.mips, &p.prefiltered, &p.distance, &p.irradiance].into_iter().map(texture_bytes).sum::<u64>();
+            let probe = [&p.mips, &p.prefiltered, &p.distance, &p.irradiance].into_iter().map(texture_bytes).sum();
+            out.push(("probe", probe));
         }
-        total
+        out.extend(self.textures.as_ref().map(FrameTextures::breakdown).unwrap_or_default());
+        out
     }
 
     /// The last trace's (hit, fallback, prefiltered fill) textures, when a frame traced.

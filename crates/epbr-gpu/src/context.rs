@@ -455,6 +455,8 @@ pub struct GpuOutput {
     pub gpu_bytes: u64,
     /// The compositor's part of `gpu_bytes`: its tables and the frame's intermediates.
     pub compositor_bytes: u64,
+    /// `compositor_bytes` by use ([`Compositor::allocated_by_use`]).
+    pub compositor_memory: Vec<(&'static str, u64)>,
     /// Passes dispatched, in order.
     pub dispatched: Vec<&'static str>,
     /// GPU time per pass (empty without timestamp queries).
@@ -850,6 +852,7 @@ fn composite_outputs(ctx: &Context, compositor: &mut Compositor, scene: &Scene, 
         traffic_floor: compositor.traffic_floor(),
         gpu_bytes: compositor.allocated_bytes() + prepared.allocated_bytes(),
         compositor_bytes: compositor.allocated_bytes(),
+        compositor_memory: compositor.allocated_by_use(),
     })
 }
 

@@ -449,33 +449,37 @@ impl FrameTextures {
         }
     }
 
-    /// Bytes of GPU memory these textures hold, summed over the textures themselves
-    /// (every mip, each at its format's texel size).
-    pub fn bytes(&self) -> u64 {
-        let mut held: Vec<&wgpu::Texture> = vec![&self.sink, &self.root_sink];
-        held.extend(self.layers.iter());
-        let singles = [
-            &self.traced,
-            &self.distance_cells,
-            &self.diffuse,
-            &self.ellipse_mirror,
-            &self.ellipse_background,
-            &self.hiz,
-            &self.root_vertical,
-            &self.root_horizontal,
+    /// What these textures hold, by what they are for: (name, bytes), each summed over
+    /// the textures themselves (every mip at its format's texel size); unallocated ones
+    /// are left out.
+    pub fn breakdown(&self) -> Vec<(&'static str, u64)> {
+        let sum = |ts: &[Option<&wgpu::Texture>]| ts.iter().flatten().map(|t| texture_bytes(t)).sum::<u64>();
+        let mut out = vec![
+            ("layers", self.layers.iter().map(texture_bytes).sum()),
+            ("mirror kernels", sum(&[self.ellipse_mirror.as_ref()])),
+            ("background kernels", sum(&[self.ellipse_background.as_ref()])),
+            ("robust fill roots", sum(&[self.root_vertical.as_ref(), self.root_horizontal.as_ref()])),
+            ("traced mirror", sum(&[self.traced.as_ref()])),
+            ("distance cells", sum(&[self.distance_cells.as_ref()])),
+            ("diffuse estimate", sum(&[self.diffuse.as_ref()])),
+            ("min-depth pyramid", sum(&[self.hiz.as_ref()])),
+            ("linear depth", sum(&[self.linear_depth.as_ref()])),
+            ("environment", sum(&[self.environment.as_ref().map(|(_, t)| t)])),
+            ("trace", self.trace.as_ref().map_or(0, |t| sum(&[Some(&t.hit), Some(&t.fallback), Some(&t.fill)]))),
+            ("bounce", self.bounce.as_ref().map_or(0, |b| sum(&[Some(&b.radiance), Some(&b.mirror)]))),
+            (
+                "hole fill",
+                self.hole_fill
+                    .as_ref()
+                    .map_or(0, |f| f.chains.iter().chain([&f.fill, &f.fill_position]).map(texture_bytes).sum()),
+            ),
+            ("unused bindings", sum(&[Some(&self.sink), Some(&self.root_sink)])),
         ];
-        held.extend(singles.into_iter().flatten());
-        held.extend(self.linear_depth.iter().chain(self.environment.iter().map(|(_, t)| t)));
-        if let Some(t) = &self.trace {
-            held.extend([&t.hit, &t.fallback, &t.fill]);
+        if let Some(t) = &self.tail {
+            out.extend(t.breakdown());
         }
-        if let Some(b) = &self.bounce {
-            held.extend([&b.radiance, &b.mirror]);
-        }
-        if let Some(f) = &self.hole_fill {
-            held.extend(f.chains.iter().chain([&f.fill, &f.fill_position]));
-        }
-        held.into_iter().map(texture_bytes).sum::<u64>() + self.tail.as_ref().map_or(0, tail::Textures::bytes)
+        out.retain(|(_, b)| *b > 0);
+        out
     }
 }
 

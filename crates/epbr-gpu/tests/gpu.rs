@@ -1544,6 +1544,43 @@ fn rgba16float_outputs_hold_the_image_to_f16_rounding() {
     assert!(unexposed.iter().any(|p| p.max_element() == 65504.0), "the highlight saturates");
 }
 
+/// The compositor's memory by use sums to its total, names each use once, and sizes what
+/// a frame allocates as the formats say: the tail's pyramid two 16-byte chains (colour,
+/// packed geometry) over the padded half-resolution frame, the robust fill's two
+/// `R32Float` images, the kernels one `Rgba32Float`, the fallback's list an index a pixel.
+#[test]
+fn memory_by_use_sums_to_the_total_and_follows_the_formats() {
+    use epbr_gpu::context::PreparedFrame;
+    let Some(ctx) = context() else { return };
+    let settings = Settings::default();
+    let (w, h) = (40u64, 30u64);
+    let scene = epbr_core::synthetic::scene(w as usize, h as usize);
+    let px = w * h;
+    let mut compositor =
+        epbr_gpu::Compositor::with_precision(&ctx.device, &ctx.queue, settings, Precision::F16).expect("compositor");
+    let frame = PreparedFrame::new(ctx, &scene, &settings, Precision::F16).expect("upload");
+    frame.run(ctx, &mut compositor, false).expect("frame");
+    let by_use = compositor.allocated_by_use();
+    let total: u64 = by_use.iter().map(|(_, b)| b).sum();
+    assert_eq!(total, compositor.allocated_bytes());
+    let names: std::collections::HashSet<&str> = by_use.iter().map(|(n, _)| *n).collect();
+    assert_eq!(names.len(), by_use.len(), "{by_use:?}");
+    let of = |name: &str| by_use.iter().find(|(n, _)| *n == name).map(|(_, b)| *b);
+    // 6 levels over 64×64 padded pixels: mips of 32², 16², … 1² cells.
+    let levels = epbr_core::pyramid::tail_levels(w as usize, h as usize, settings.tail_levels);
+    assert_eq!(levels, 6);
+    let cells: u64 = (0..levels).map(|m| (32u64 >> m).max(1).pow(2)).sum();
+    assert_eq!(of("tail pyramid"), Some(cells * (16 + 16)), "{by_use:?}");
+    assert_eq!(of("robust fill roots"), Some(px * 4 * 2));
+    assert_eq!(of("mirror kernels"), Some(px * 16));
+    let stride = u64::from(settings.tail_stride);
+    assert_eq!(of("tail coarse cells"), Some(w.div_ceil(stride) * h.div_ceil(stride) * 16 * 2));
+    assert_eq!(of("tail fallback list"), Some(4 * (1 + px) + 12));
+    let layers = of("layers").expect("layers");
+    assert!(layers % (px * 8) == 0 && layers / (px * 8) >= 2, "f16 layers: {layers} bytes");
+    assert!(of("split-sum tables").is_some_and(|b| b > 0));
+}
+
 /// A frame prepared for f16 layers uploads its colour channels (albedo and the radiance
 /// inputs) as `Rgba16Float`, normal, material and depth staying f32, and writes an
 /// `Rgba16Float` image: 8 bytes a pixel less each, its image within f16 rounding of the

@@ -137,11 +137,16 @@ impl Textures {
         Self { chains: tail_chains(device, width, height, levels), coarse }
     }
 
-    /// Bytes of GPU memory held (every mip and buffer).
-    pub fn bytes(&self) -> u64 {
-        let textures = self.chains.iter().chain(self.coarse.iter().flat_map(|c| c.cells.iter()));
-        let buffers = self.coarse.iter().map(|c| c.fallback_list.size() + c.fallback_args.size());
-        textures.map(texture_bytes).sum::<u64>() + buffers.sum::<u64>()
+    /// Bytes of GPU memory held (every mip and buffer), by part: the pyramid, the coarse
+    /// cells' tails and the fallback's list.
+    pub fn breakdown(&self) -> [(&'static str, u64); 3] {
+        let cells = self.coarse.iter().flat_map(|c| c.cells.iter()).map(texture_bytes).sum();
+        let list = self.coarse.iter().map(|c| c.fallback_list.size() + c.fallback_args.size()).sum();
+        [
+            ("tail pyramid", self.chains.iter().map(texture_bytes).sum()),
+            ("tail coarse cells", cells),
+            ("tail fallback list", list),
+        ]
     }
 }
 
