@@ -11,7 +11,9 @@
 //!
 //! With `--attribute` it prints instead where the traced composite loses against the given
 //! mirror: the PSNR it would have with one class of pixels taken from the given-mirror
-//! composite (bright reflections, glass, metal, dielectric).
+//! composite (bright reflections, glass, metal, dielectric), and by what each pixel's own
+//! mirror ray met (an SSRT hit, faded or not; a probe hit; a probe march that ended hidden
+//! behind a surface; nothing).
 
 use epbr_core::io::{blender_view_layer_of, read_layer_rgb, read_rgb_exr, FolderSource};
 use epbr_core::metrics::{flip_tonemapped, psnr_tonemapped};
@@ -48,7 +50,8 @@ fn attribute(
 ) -> Result<(), Box<dyn std::error::Error>> {
     let s = Settings::default();
     let a = composite_scene(given, &s)?.layers.image;
-    let b = composite_scene(traced, &s)?.layers.image;
+    let out = composite_scene(traced, &s)?;
+    let b = out.layers.image;
     let c = &given.channels;
     let (w, h) = (c.width, c.height);
     let mut lum: Vec<f32> = beauty.iter().map(|v| v.dot(glam::Vec3::new(0.2126, 0.7152, 0.0722))).collect();
@@ -95,7 +98,78 @@ fn attribute(
         }
     }
     println!();
+    if let Some(t) = &out.traced {
+        let source = ray_sources(traced, &s, t);
+        print!("{:10} | by what the pixel's own mirror ray met, if given on:", "");
+        for k in RaySource::ALL {
+            let n = source.iter().filter(|x| **x == Some(k)).count();
+            if n > 0 {
+                print!(" {} ({n} px) {:.2} |", k.label(), with(&|i| source[i] == Some(k)));
+            }
+        }
+        println!();
+    }
     Ok(())
+}
+
+/// What a surface pixel's own mirror ray met in the traced composite.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RaySource {
+    /// An SSRT hit at full confidence.
+    Screen,
+    /// An SSRT hit faded toward the fallback (near the screen's border).
+    ScreenFaded,
+    /// The probe march met a surface the probe sees.
+    ProbeHit,
+    /// The probe march ended hidden behind a surface (`probe.hidden_rays`).
+    ProbeHidden,
+    /// Nothing: the probe or the environment at infinity.
+    Escaped,
+}
+
+impl RaySource {
+    const ALL: [RaySource; 5] =
+        [RaySource::Screen, RaySource::ScreenFaded, RaySource::ProbeHit, RaySource::ProbeHidden, RaySource::Escaped];
+
+    fn label(self) -> &'static str {
+        match self {
+            RaySource::Screen => "SSRT hits",
+            RaySource::ScreenFaded => "faded SSRT hits",
+            RaySource::ProbeHit => "probe hits",
+            RaySource::ProbeHidden => "probe rays ended hidden",
+            RaySource::Escaped => "escaped",
+        }
+    }
+}
+
+/// Each pixel's [`RaySource`] (`None` off a surface): the trace's hit and confidence, and
+/// where SSRT has none, the probe march again along the pixel's mirror direction.
+fn ray_sources(scene: &Scene, s: &Settings, t: &epbr_core::reference::ssrt::Traced) -> Vec<Option<RaySource>> {
+    let c = &scene.channels;
+    let geometry = epbr_core::reference::Geometry::of(scene);
+    let probe = epbr_core::reference::ssrt::ProbeLookup::new(scene, s);
+    (0..c.len())
+        .map(|i| {
+            if !c.is_surface(i) {
+                return None;
+            }
+            if t.hit[i] != epbr_core::reference::ssrt::NO_HIT {
+                return Some(if t.confidence[i] >= 1.0 { RaySource::Screen } else { RaySource::ScreenFaded });
+            }
+            let Some(pl) = &probe else { return Some(RaySource::Escaped) };
+            let (p, n) = (geometry.position[i], geometry.normal[i]);
+            let v = -scene.camera.ray_dir((i % c.width) as f32, (i / c.width) as f32);
+            let r = epbr_core::bsdf::mirror_direction(n, v).normalize_or(n);
+            let hit = pl.march_from(p, n, r);
+            Some(if hit.hidden {
+                RaySource::ProbeHidden
+            } else if hit.distance.is_finite() {
+                RaySource::ProbeHit
+            } else {
+                RaySource::Escaped
+            })
+        })
+        .collect()
 }
 
 /// A scene to score: its name, its input and the reference image.

@@ -228,6 +228,10 @@ pub struct ProbeHit {
     pub dir: Vec3,
     /// Travel distance from the ray's origin to the hit; +∞ when it escapes.
     pub distance: f32,
+    /// The march ended hidden behind a surface the probe sees and never came out: `dir`
+    /// is then what [`crate::settings::HiddenRay`] says (read by the harness's
+    /// attribution; the shader returns the same direction and distance).
+    pub hidden: bool,
 }
 
 /// Sanitize a probe distance: as [`sanitize_distance`], except that a negative value −d

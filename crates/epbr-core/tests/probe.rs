@@ -107,10 +107,11 @@ fn march_hits_a_plane_where_geometry_says() {
         );
         assert!(rel < 0.02, "distance {} against {exact}", hit.distance);
         assert!(hit.dir.angle_between(true_dir) < 2.0 * probe.texel_angle());
+        assert!(!hit.hidden);
     }
     // Upwards the ray escapes.
     let hit = probe_march(&probe, &m, Vec3::new(0.0, -0.5, 0.0), Vec3::new(0.3, 1.0, 0.0).normalize());
-    assert!(hit.distance.is_infinite());
+    assert!(hit.distance.is_infinite() && !hit.hidden);
 }
 
 #[test]
@@ -125,6 +126,7 @@ fn march_goes_behind_nearer_surfaces() {
     let hit = probe_march(&probe, &march_params(&probe, 256), p, r);
     println!("behind the pillar: distance {} (wall at {exact})", hit.distance);
     assert!((hit.distance - exact).abs() / exact < 0.03, "{}", hit.distance);
+    assert!(!hit.hidden, "it came out from behind the pillar");
 }
 
 #[test]
@@ -151,8 +153,9 @@ fn rays_that_end_hidden_take_the_far_side_of_the_silhouette() {
     let edge = 0.5 - 0.05;
     let du = edge - equirect_uv(far.dir).0;
     assert!(du > 0.0 && du < 4.0 / 512.0, "u {} against the edge {edge}", equirect_uv(far.dir).0);
-    // Both travel distances are the crossing's.
+    // Both travel distances are the crossing's, and both say the march ended hidden.
     assert!((far.distance - occluder.distance).abs() < 1e-6);
+    assert!(far.hidden && occluder.hidden);
 }
 
 trait HalfBand {

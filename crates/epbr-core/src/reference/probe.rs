@@ -26,7 +26,7 @@ use std::f32::consts::PI;
 /// along r that the ray passed by, along the ray's end point (the open sky it reached).
 /// Mirrors `probe_march` in shared/probe.wgsl.
 pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit {
-    let escape = ProbeHit { dir: r, distance: f32::INFINITY };
+    let escape = ProbeHit { dir: r, distance: f32::INFINITY, hidden: false };
     if probe.distance.is_none() || m.max_distance <= 0.0 || m.steps == 0 {
         return escape;
     }
@@ -68,7 +68,7 @@ pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit
             }
             let t = t_of(hi);
             let hit = p + r * t;
-            let found = ProbeHit { dir: hit.normalize_or(r), distance: t };
+            let found = ProbeHit { dir: hit.normalize_or(r), distance: t, hidden: false };
             let d_hit = probe.signed_distance_along(hit);
             if d_hit < 0.0 {
                 // A thin surface (an emitter plane) has no depth: only a ray that passes
@@ -84,9 +84,9 @@ pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit
             } else if hidden.is_none() {
                 hidden = Some(if m.far_side {
                     let dir = |s: f32| (p + r * t_of(s)).normalize_or(r);
-                    ProbeHit { dir: far_side(m, dir, found.dir, lo, s_prev, step), distance: t }
+                    ProbeHit { dir: far_side(m, dir, found.dir, lo, s_prev, step), distance: t, hidden: true }
                 } else {
-                    found
+                    ProbeHit { hidden: true, ..found }
                 });
             }
         }
@@ -98,7 +98,7 @@ pub fn probe_march(probe: &Probe, m: &MarchParams, p: Vec3, r: Vec3) -> ProbeHit
         // surface along r that the ray passed by (an area light, an object beside its
         // path): then the sky where the ray ends, which is open (|x_end| ≥ max distance).
         if probe.distance_along(r).is_finite() {
-            return ProbeHit { dir: (p + r * t_end).normalize_or(r), distance: f32::INFINITY };
+            return ProbeHit { dir: (p + r * t_end).normalize_or(r), distance: f32::INFINITY, hidden: false };
         }
         escape
     } else {
