@@ -50,41 +50,30 @@ impl Textures {
 
 /// A pyramid's pull: `base` builds level 1 from the full-resolution `source` (bound
 /// under its WGSL name) and the geometry, `level` each further level from the one
-/// below, one dispatch per level (hole_fill.wgsl and tail.wgsl share the bindings).
+/// below, one dispatch per level. `chains[k]` is read as `parts[k].0` and written as
+/// `parts[k].1` (hole_fill.wgsl's three chains, tail.wgsl's two).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn record_pull(
     rec: &mut Recorder,
     encoder: &mut wgpu::CommandEncoder,
     fp: &FramePass,
-    chains: &[wgpu::Texture; 3],
+    chains: &[wgpu::Texture],
+    parts: &[(&str, &str)],
     source: (&str, &wgpu::TextureView),
     base: PipelineKey,
     level: PipelineKey,
 ) -> Result<()> {
-    let level_views = |l: u32| chains.each_ref().map(|t| mip_view(t, l));
-    let [c0, p0, n0] = level_views(0);
-    let r = [
-        source,
-        ("depth_tex", fp.inputs.depth),
-        ("normal_tex", fp.inputs.normal),
-        ("out_color", &c0),
-        ("out_position", &p0),
-        ("out_normal", &n0),
-    ];
+    let level_views = |l: u32| chains.iter().map(|t| mip_view(t, l)).collect::<Vec<_>>();
+    let first = level_views(0);
+    let mut r = vec![source, ("depth_tex", fp.inputs.depth), ("normal_tex", fp.inputs.normal)];
+    r.extend(parts.iter().map(|p| p.1).zip(&first));
     let (cw, ch) = (chains[0].width(), chains[0].height());
     rec.record(encoder, base, Uniforms::Frame, &r, Size(cw, ch))?;
     for l in 1..chains[0].mip_level_count() {
-        let [cb, pb, nb] = level_views(l - 1);
-        let [cl, pl, nl] = level_views(l);
-        let r = [
-            ("pyramid_color", &cb),
-            ("pyramid_position", &pb),
-            ("pyramid_normal", &nb),
-            ("out_color", &cl),
-            ("out_position", &pl),
-            ("out_normal", &nl),
-        ];
-        let size = Size((cw >> l).max(1), (ch >> l).max(1));
-        rec.record(encoder, level, Uniforms::Frame, &r, size)?;
+        let (below, this) = (level_views(l - 1), level_views(l));
+        let inputs = parts.iter().map(|p| p.0).zip(&below);
+        let r: Vec<(&str, &wgpu::TextureView)> = inputs.chain(parts.iter().map(|p| p.1).zip(&this)).collect();
+        rec.record(encoder, level, Uniforms::Frame, &r, Size((cw >> l).max(1), (ch >> l).max(1)))?;
     }
     Ok(())
 }
@@ -98,7 +87,9 @@ pub(crate) fn record_fill_pull(
     mirror: &wgpu::TextureView,
 ) -> Result<()> {
     let (base, level) = (PipelineKey::HoleFill(Key::PullBase), PipelineKey::HoleFill(Key::Pull));
-    record_pull(rec, encoder, fp, &fill.chains, ("mirror_tex", mirror), base, level)
+    let parts =
+        [("pyramid_color", "out_color"), ("pyramid_position", "out_position"), ("pyramid_normal", "out_normal")];
+    record_pull(rec, encoder, fp, &fill.chains, &parts, ("mirror_tex", mirror), base, level)
 }
 
 /// `Pass::FillPush`: each pixel's estimate of the surface hidden behind it.

@@ -2,9 +2,11 @@
 //! multi-scale pyramid (`tail_pull_base`, `tail_pull`, `blur_tail`, or `blur_tail_coarse`,
 //! `blur_tail_upsample` and `blur_tail_fallback`).
 
-use super::{flag, kernel_shape, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Size, Uniforms, Work};
+use super::{
+    flag, hole_fill, kernel_shape, store_max, FramePass, Module, PassDesc, PipelineKey, Recorder, Size, Uniforms, Work,
+};
 use crate::error::Result;
-use crate::resources::{float_texture, mip_view, tail_chains, texture_bytes, view};
+use crate::resources::{float_texture, tail_chains, texture_bytes, view};
 use crate::shaders::{self, StorageFormat};
 use epbr_core::plan::Pass;
 use epbr_core::settings::{KernelMode, KernelShape, TailReads};
@@ -162,25 +164,8 @@ pub(crate) fn record_tail_pull(
 ) -> Result<()> {
     let base = PipelineKey::Tail(Key::TailPullBase { bilateral });
     let level = PipelineKey::Tail(Key::TailPull { bilateral });
-    let chains = &tail.chains;
-    let level_views = |l: u32| chains.each_ref().map(|t| mip_view(t, l));
-    let [c0, g0] = level_views(0);
-    let r = [
-        ("src_tex", layer),
-        ("depth_tex", fp.inputs.depth),
-        ("normal_tex", fp.inputs.normal),
-        ("out_color", &c0),
-        ("out_geometry", &g0),
-    ];
-    let (cw, ch) = (chains[0].width(), chains[0].height());
-    rec.record(encoder, base, Uniforms::Frame, &r, Size(cw, ch))?;
-    for l in 1..chains[0].mip_level_count() {
-        let [cb, gb] = level_views(l - 1);
-        let [cl, gl] = level_views(l);
-        let r = [("pyramid_color", &cb), ("pyramid_geometry", &gb), ("out_color", &cl), ("out_geometry", &gl)];
-        rec.record(encoder, level, Uniforms::Frame, &r, Size((cw >> l).max(1), (ch >> l).max(1)))?;
-    }
-    Ok(())
+    let parts = [("pyramid_color", "out_color"), ("pyramid_geometry", "out_geometry")];
+    hole_fill::record_pull(rec, encoder, fp, &tail.chains, &parts, ("src_tex", layer), base, level)
 }
 
 /// `Pass::BlurMirrorTail` (`bilateral`) or `Pass::BlurBackgroundTail`: the core
